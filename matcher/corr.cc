@@ -1,0 +1,269 @@
+#include "matcher/corr.h"
+
+#include <ATen/Parallel.h>
+#include <array>
+#include <cmath>
+#include <map>
+
+#include "matcher/geometry.h"
+
+namespace F = torch::nn::functional;
+
+namespace rgm {
+
+CorrPyramid::CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels, int radius)
+    : levels_(levels), radius_(radius) {
+  TORCH_CHECK(f_ref.dim() == 4 && f_ref.sizes() == f_tgt.sizes(), "CorrPyramid: expected two [B,D,H,W]");
+  batch_ = f_ref.size(0);
+  const int64_t d = f_ref.size(1);
+  height_ = f_ref.size(2);
+  width_ = f_ref.size(3);
+  auto a = f_ref.flatten(2).transpose(1, 2) * (1.0 / std::sqrt(static_cast<double>(d)));  // [B, HW, D]
+  auto b = f_tgt.flatten(2);                                                          // [B, D, HW]
+  full_ = torch::matmul(a, b);                                                        // [B, HW, HW]
+  auto level = full_.reshape({batch_ * height_ * width_, 1, height_, width_});
+  pyramid_.push_back(level);
+  for (int l = 1; l < levels; ++l) {
+    if (level.size(2) < 2 || level.size(3) < 2) break;
+    level = F::avg_pool2d(level, F::AvgPool2dFuncOptions(2).stride(2));
+    pyramid_.push_back(level);
+  }
+}
+
+torch::Tensor CorrPyramid::Lookup(const torch::Tensor& coords) const {
+  const int r = radius_;
+  const int64_t n = batch_ * height_ * width_;
+  auto d = torch::arange(-r, r + 1, coords.options());
+  auto mesh = torch::meshgrid({d, d}, "ij");
+  auto delta = torch::stack({mesh[1], mesh[0]}, 0).view({1, 2, 2 * r + 1, 2 * r + 1});  // (dx, dy)
+  auto centre = coords.permute({0, 2, 3, 1}).reshape({n, 2, 1, 1});
+  std::vector<torch::Tensor> out;
+  for (int l = 0; l < levels_; ++l) {
+    torch::Tensor values;
+    if (l < static_cast<int>(pyramid_.size())) {
+      // Level l holds the target at 1/2^l; with avg-pooling by 2 the centre
+      // of pooled pixel j is at 2j + 0.5 in level-0 pixels.
+      auto c = (centre + 0.5) / std::pow(2.0, l) - 0.5;
+      values = BilinearSample(pyramid_[l], c + delta);  // [n, 1, 2r+1, 2r+1]
+    } else {
+      values = torch::zeros({n, 1, 2 * r + 1, 2 * r + 1}, coords.options());
+    }
+    out.push_back(values.view({batch_, height_, width_, -1}));
+  }
+  return torch::cat(out, -1).permute({0, 3, 1, 2}).contiguous();
+}
+
+torch::Tensor GlobalMatchingFlow(const torch::Tensor& corr, int64_t h, int64_t w) {
+  const int64_t b = corr.size(0), n = h * w;
+  TORCH_CHECK(corr.size(1) == n && corr.size(2) == n, "GlobalMatchingFlow: corr must be [B,HW,HW]");
+  auto grid = CoordsGrid(1, h, w, corr.options()).view({2, n}).t();  // [HW, 2]
+  const int64_t chunk = 4096;
+  std::vector<torch::Tensor> parts;
+  for (int64_t start = 0; start < n; start += chunk) {
+    const int64_t end = std::min(n, start + chunk);
+    auto prob = torch::softmax(corr.slice(1, start, end), -1);  // [B, c, HW]
+    parts.push_back(torch::matmul(prob, grid));                 // [B, c, 2]
+  }
+  auto matched = torch::cat(parts, 1);  // [B, HW, 2]
+  auto flow = matched - grid.unsqueeze(0);
+  return flow.transpose(1, 2).reshape({b, 2, h, w});
+}
+
+torch::Tensor L1BallOffsets(int radius) {
+  std::vector<float> values;
+  for (int dy = -radius; dy <= radius; ++dy) {
+    for (int dx = -radius; dx <= radius; ++dx) {
+      if (std::abs(dx) + std::abs(dy) <= radius) {
+        values.push_back(static_cast<float>(dx));
+        values.push_back(static_cast<float>(dy));
+      }
+    }
+  }
+  return torch::tensor(values).view({-1, 2});
+}
+
+namespace {
+
+// Relative integer positions (dx, dy) in [-r, r+1]^2 touched by the bilinear
+// corners of the L1-ball offsets, and for every offset the indices of its four
+// corners in that list.
+struct BallCorners {
+  std::vector<int> dx, dy;             // needed integer positions
+  std::vector<std::array<int, 4>> at;  // per offset: (0,0), (1,0), (0,1), (1,1)
+};
+
+const BallCorners& CornersOf(int radius) {
+  static thread_local std::map<int, BallCorners> cache;
+  auto it = cache.find(radius);
+  if (it != cache.end()) return it->second;
+  BallCorners c;
+  const int side = 2 * radius + 2;
+  std::vector<int> index(side * side, -1);
+  auto id = [&](int x, int y) {
+    int& slot = index[(y + radius) * side + (x + radius)];
+    if (slot < 0) {
+      slot = static_cast<int>(c.dx.size());
+      c.dx.push_back(x);
+      c.dy.push_back(y);
+    }
+    return slot;
+  };
+  for (int oy = -radius; oy <= radius; ++oy) {
+    for (int ox = -radius; ox <= radius; ++ox) {
+      if (std::abs(ox) + std::abs(oy) > radius) continue;
+      c.at.push_back({id(ox, oy), id(ox + 1, oy), id(ox, oy + 1), id(ox + 1, oy + 1)});
+    }
+  }
+  return cache.emplace(radius, std::move(c)).first->second;
+}
+
+inline float Dot(const float* a, const float* b, int64_t n) {
+  float s = 0.f;
+  for (int64_t i = 0; i < n; ++i) s += a[i] * b[i];
+  return s;
+}
+
+// fr, ft: [B, H, W, C] contiguous; coords: [B, 2, H, W]; out: [B, K, H, W].
+void LocalCorrForwardCpu(const torch::Tensor& fr, const torch::Tensor& ft, const torch::Tensor& coords, int radius,
+                         torch::Tensor& out) {
+  const int64_t b = fr.size(0), h = fr.size(1), w = fr.size(2), c = fr.size(3);
+  const BallCorners& bc = CornersOf(radius);
+  const int64_t k = static_cast<int64_t>(bc.at.size()), np = static_cast<int64_t>(bc.dx.size());
+  const float scale = 1.0f / std::sqrt(static_cast<float>(c));
+  const float* pr = fr.data_ptr<float>();
+  const float* pt = ft.data_ptr<float>();
+  const float* pc = coords.data_ptr<float>();
+  float* po = out.data_ptr<float>();
+  at::parallel_for(0, b * h, 1, [&](int64_t begin, int64_t end) {
+    std::vector<float> dots(np);
+    for (int64_t row = begin; row < end; ++row) {
+      const int64_t bi = row / h, y = row % h;
+      for (int64_t x = 0; x < w; ++x) {
+        const float cx = pc[((bi * 2 + 0) * h + y) * w + x], cy = pc[((bi * 2 + 1) * h + y) * w + x];
+        const float fx = std::floor(cx), fy = std::floor(cy);
+        const float ax = cx - fx, ay = cy - fy;
+        const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy);
+        const float* ref = pr + ((bi * h + y) * w + x) * c;
+        for (int64_t p = 0; p < np; ++p) {
+          const int64_t tx = x0 + bc.dx[p], ty = y0 + bc.dy[p];
+          dots[p] = (tx >= 0 && ty >= 0 && tx < w && ty < h) ? Dot(ref, pt + ((bi * h + ty) * w + tx) * c, c) : 0.f;
+        }
+        const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
+        for (int64_t i = 0; i < k; ++i) {
+          const auto& a = bc.at[i];
+          po[((bi * k + i) * h + y) * w + x] =
+              scale * (w00 * dots[a[0]] + w10 * dots[a[1]] + w01 * dots[a[2]] + w11 * dots[a[3]]);
+        }
+      }
+    }
+  });
+}
+
+// Gradients of the above with respect to fr and ft (channel-last).
+void LocalCorrBackwardCpu(const torch::Tensor& fr, const torch::Tensor& ft, const torch::Tensor& coords, int radius,
+                          const torch::Tensor& grad, torch::Tensor& gr, torch::Tensor& gt) {
+  const int64_t b = fr.size(0), h = fr.size(1), w = fr.size(2), c = fr.size(3);
+  const BallCorners& bc = CornersOf(radius);
+  const int64_t k = static_cast<int64_t>(bc.at.size()), np = static_cast<int64_t>(bc.dx.size());
+  const float scale = 1.0f / std::sqrt(static_cast<float>(c));
+  const float* pr = fr.data_ptr<float>();
+  const float* pt = ft.data_ptr<float>();
+  const float* pc = coords.data_ptr<float>();
+  const float* pg = grad.data_ptr<float>();
+  float* pgr = gr.data_ptr<float>();
+  float* pgt = gt.data_ptr<float>();
+  // One batch item per task: the target gradients of different items never overlap.
+  at::parallel_for(0, b, 1, [&](int64_t begin, int64_t end) {
+    std::vector<float> g(np);
+    for (int64_t bi = begin; bi < end; ++bi) {
+      for (int64_t y = 0; y < h; ++y) {
+        for (int64_t x = 0; x < w; ++x) {
+          const float cx = pc[((bi * 2 + 0) * h + y) * w + x], cy = pc[((bi * 2 + 1) * h + y) * w + x];
+          const float fx = std::floor(cx), fy = std::floor(cy);
+          const float ax = cx - fx, ay = cy - fy;
+          const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy);
+          const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
+          std::fill(g.begin(), g.end(), 0.f);
+          for (int64_t i = 0; i < k; ++i) {
+            const float gi = scale * pg[((bi * k + i) * h + y) * w + x];
+            const auto& a = bc.at[i];
+            g[a[0]] += gi * w00;
+            g[a[1]] += gi * w10;
+            g[a[2]] += gi * w01;
+            g[a[3]] += gi * w11;
+          }
+          const float* ref = pr + ((bi * h + y) * w + x) * c;
+          float* gref = pgr + ((bi * h + y) * w + x) * c;
+          for (int64_t p = 0; p < np; ++p) {
+            const int64_t tx = x0 + bc.dx[p], ty = y0 + bc.dy[p];
+            if (g[p] == 0.f || tx < 0 || ty < 0 || tx >= w || ty >= h) continue;
+            const int64_t off = ((bi * h + ty) * w + tx) * c;
+            const float* tgt = pt + off;
+            float* gtgt = pgt + off;
+            const float gp = g[p];
+            for (int64_t j = 0; j < c; ++j) {
+              gref[j] += gp * tgt[j];
+              gtgt[j] += gp * ref[j];
+            }
+          }
+        }
+      }
+    }
+  });
+}
+
+class LocalCorrFunction : public torch::autograd::Function<LocalCorrFunction> {
+ public:
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& f_ref,
+                               const torch::Tensor& f_tgt, const torch::Tensor& coords, int64_t radius) {
+    auto fr = f_ref.permute({0, 2, 3, 1}).contiguous();
+    auto ft = f_tgt.permute({0, 2, 3, 1}).contiguous();
+    auto co = coords.detach().contiguous();
+    const int64_t k = L1BallSize(static_cast<int>(radius));
+    auto out = torch::empty({f_ref.size(0), k, f_ref.size(2), f_ref.size(3)}, f_ref.options());
+    LocalCorrForwardCpu(fr, ft, co, static_cast<int>(radius), out);
+    ctx->save_for_backward({fr, ft, co});
+    ctx->saved_data["radius"] = radius;
+    return out;
+  }
+
+  static torch::autograd::tensor_list backward(torch::autograd::AutogradContext* ctx,
+                                               torch::autograd::tensor_list grads) {
+    auto saved = ctx->get_saved_variables();
+    const int radius = static_cast<int>(ctx->saved_data["radius"].toInt());
+    auto grad = grads[0].contiguous();
+    auto gr = torch::zeros_like(saved[0]), gt = torch::zeros_like(saved[1]);
+    LocalCorrBackwardCpu(saved[0], saved[1], saved[2], radius, grad, gr, gt);
+    return {gr.permute({0, 3, 1, 2}), gt.permute({0, 3, 1, 2}), torch::Tensor(), torch::Tensor()};
+  }
+};
+
+}  // namespace
+
+torch::Tensor LocalCorrelationReference(const torch::Tensor& f_ref, const torch::Tensor& f_tgt,
+                                        const torch::Tensor& coords, int radius) {
+  TORCH_CHECK(f_ref.dim() == 4 && f_ref.sizes() == f_tgt.sizes(), "LocalCorrelation: expected two [B,D,H,W]");
+  const int64_t b = f_ref.size(0), d = f_ref.size(1), h = f_ref.size(2), w = f_ref.size(3);
+  auto offsets = L1BallOffsets(radius).to(coords.options());  // [K, 2]
+  const int64_t k = offsets.size(0);
+  // Sample grid [B, 2, H, W*K]: pixel (y, x*K + i) holds coords(y, x) + offset i.
+  auto grid = coords.unsqueeze(-1) + offsets.t().view({1, 2, 1, 1, k});  // [B, 2, H, W, K]
+  auto sampled = BilinearSample(f_tgt, grid.view({b, 2, h, w * k}));      // [B, D, H, W*K]
+  sampled = sampled.view({b, d, h, w, k});
+  auto corr = (sampled * f_ref.unsqueeze(-1)).sum(1) / std::sqrt(static_cast<double>(d));  // [B, H, W, K]
+  return corr.permute({0, 3, 1, 2}).contiguous();
+}
+
+torch::Tensor LocalCorrelation(const torch::Tensor& f_ref, const torch::Tensor& f_tgt,
+                               const torch::Tensor& coords, int radius) {
+  TORCH_CHECK(f_ref.dim() == 4 && f_ref.sizes() == f_tgt.sizes(), "LocalCorrelation: expected two [B,D,H,W]");
+  TORCH_CHECK(coords.dim() == 4 && coords.size(1) == 2 && coords.size(2) == f_ref.size(2) &&
+                  coords.size(3) == f_ref.size(3),
+              "LocalCorrelation: coords must be [B,2,H,W]");
+  if (f_ref.is_cuda() || f_ref.scalar_type() != torch::kFloat32) {
+    return LocalCorrelationReference(f_ref, f_tgt, coords, radius);
+  }
+  return LocalCorrFunction::apply(f_ref, f_tgt, coords.to(torch::kFloat32), static_cast<int64_t>(radius));
+}
+
+}  // namespace rgm

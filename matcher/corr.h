@@ -1,0 +1,54 @@
+// Correlation: the all-pairs pyramid at 1/8 with RAFT lookups, global
+// matching for the initial flow, and local correlation over an L1 ball at the
+// finer scales. All weightless.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <vector>
+
+namespace rgm {
+
+// All-pairs correlation C = F_r F_t^T / sqrt(D) of two [B, D, H, W] maps,
+// average-pooled over the target axes into `levels` levels.
+class CorrPyramid {
+ public:
+  CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels, int radius);
+
+  // coords: [B, 2, H, W] target positions at 1/8. Returns the (2r+1)^2 values
+  // around coords/2^l at every level l: [B, levels * (2r+1)^2, H, W].
+  torch::Tensor Lookup(const torch::Tensor& coords) const;
+  int Channels() const { return levels_ * (2 * radius_ + 1) * (2 * radius_ + 1); }
+
+  // Level-0 correlation [B, H*W, H*W].
+  const torch::Tensor& Full() const { return full_; }
+
+ private:
+  int levels_;
+  int radius_;
+  int64_t batch_, height_, width_;
+  torch::Tensor full_;
+  std::vector<torch::Tensor> pyramid_;  // [B*H*W, 1, H/2^l, W/2^l]
+};
+
+// Flow from global matching: softmax over all target pixels of the
+// correlation, expected target position minus source position (GMFlow).
+// corr: [B, H*W, H*W]; returns [B, 2, H, W]. Row chunks bound the memory.
+torch::Tensor GlobalMatchingFlow(const torch::Tensor& corr, int64_t height, int64_t width);
+
+// Offsets (dx, dy) with |dx| + |dy| <= radius, in a fixed order: [K, 2].
+torch::Tensor L1BallOffsets(int radius);
+inline int L1BallSize(int radius) { return 2 * radius * radius + 2 * radius + 1; }
+
+// Local correlation over the L1 ball: for every reference pixel, the dot
+// product / sqrt(D) with the target features sampled bilinearly at
+// coords + offset. f_ref, f_tgt: [B, D, H, W]; coords: [B, 2, H, W].
+// Returns [B, K, H, W], K = L1BallSize(radius).
+// On CPU a dedicated kernel (forward and backward); elsewhere, and as the
+// reference it is tested against, bilinear sampling with grid_sample.
+torch::Tensor LocalCorrelation(const torch::Tensor& f_ref, const torch::Tensor& f_tgt,
+                               const torch::Tensor& coords, int radius);
+torch::Tensor LocalCorrelationReference(const torch::Tensor& f_ref, const torch::Tensor& f_tgt,
+                                        const torch::Tensor& coords, int radius);
+
+}  // namespace rgm

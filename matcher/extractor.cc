@@ -1,0 +1,56 @@
+#include "matcher/extractor.h"
+
+namespace nn = torch::nn;
+
+namespace rgm {
+namespace {
+nn::Conv2d Conv(int in, int out, int k, int stride = 1) {
+  return nn::Conv2d(nn::Conv2dOptions(in, out, k).stride(stride).padding(k / 2));
+}
+nn::InstanceNorm2d Norm(int dim) { return nn::InstanceNorm2d(nn::InstanceNorm2dOptions(dim)); }
+}  // namespace
+
+ResidualBlockImpl::ResidualBlockImpl(int in_dim, int out_dim, int stride) {
+  conv1_ = register_module("conv1", Conv(in_dim, out_dim, 3, stride));
+  conv2_ = register_module("conv2", Conv(out_dim, out_dim, 3));
+  norm1_ = register_module("norm1", Norm(out_dim));
+  norm2_ = register_module("norm2", Norm(out_dim));
+  if (stride != 1 || in_dim != out_dim) {
+    down_ = register_module("down", nn::Conv2d(nn::Conv2dOptions(in_dim, out_dim, 1).stride(stride)));
+    norm3_ = register_module("norm3", Norm(out_dim));
+  }
+}
+
+torch::Tensor ResidualBlockImpl::forward(const torch::Tensor& x) {
+  auto y = torch::relu(norm1_(conv1_(x)));
+  y = torch::relu(norm2_(conv2_(y)));
+  auto skip = down_ ? norm3_(down_(x)) : x;
+  return torch::relu(skip + y);
+}
+
+FeaturePyramidImpl::FeaturePyramidImpl(const RGMOptions& o) {
+  const int c2 = o.cnn_dims[0], c4 = o.cnn_dims[1], c8 = o.cnn_dims[2];
+  stem_ = register_module("stem", Conv(3, c2, 7, 2));
+  stem_norm_ = register_module("stem_norm", Norm(c2));
+  layer2_ = register_module("layer2", ResidualBlock(c2, c2, 1));
+  layer4a_ = register_module("layer4a", ResidualBlock(c2, c4, 2));
+  layer4b_ = register_module("layer4b", ResidualBlock(c4, c4, 1));
+  layer8a_ = register_module("layer8a", ResidualBlock(c4, c8, 2));
+  layer8b_ = register_module("layer8b", ResidualBlock(c8, c8, 1));
+  out2_ = register_module("out2", nn::Conv2d(nn::Conv2dOptions(c2, o.feature_dims[2], 1)));
+  out4_ = register_module("out4", nn::Conv2d(nn::Conv2dOptions(c4, o.feature_dims[1], 1)));
+  out8_ = register_module("out8", nn::Conv2d(nn::Conv2dOptions(c8, o.feature_dims[0], 1)));
+}
+
+FeaturePyramidOutput FeaturePyramidImpl::forward(const torch::Tensor& image) {
+  TORCH_CHECK(image.dim() == 4 && image.size(1) == 3, "FeaturePyramid: expected [B,3,H,W]");
+  TORCH_CHECK(image.size(2) % 8 == 0 && image.size(3) % 8 == 0,
+              "FeaturePyramid: H and W must be multiples of 8");
+  auto x2 = torch::relu(stem_norm_(stem_(image)));  // [B, c2, H/2, W/2]
+  x2 = layer2_(x2);
+  auto x4 = layer4b_(layer4a_(x2));  // [B, c4, H/4, W/4]
+  auto x8 = layer8b_(layer8a_(x4));  // [B, c8, H/8, W/8]
+  return {out8_(x8), out4_(x4), out2_(x2)};
+}
+
+}  // namespace rgm

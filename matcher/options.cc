@@ -1,0 +1,154 @@
+#include "matcher/options.h"
+
+#include <sstream>
+#include <stdexcept>
+#include <vector>
+
+namespace rgm {
+namespace {
+
+template <size_t N>
+std::string JoinArray(const std::array<int, N>& a) {
+  std::ostringstream out;
+  for (size_t i = 0; i < N; ++i) out << (i ? "," : "") << a[i];
+  return out.str();
+}
+
+template <size_t N>
+std::array<int, N> SplitArray(const std::string& key, const std::string& text) {
+  std::array<int, N> a{};
+  std::stringstream stream(text);
+  std::string item;
+  size_t i = 0;
+  while (std::getline(stream, item, ',')) {
+    if (i >= N) throw std::invalid_argument("RGM option " + key + ": too many values");
+    a[i++] = std::stoi(item);
+  }
+  if (i != N) throw std::invalid_argument("RGM option " + key + ": expected " + std::to_string(N) + " values");
+  return a;
+}
+
+void CheckPositive(const char* name, int value) {
+  if (value <= 0) throw std::invalid_argument(std::string("RGM option ") + name + " must be positive");
+}
+
+}  // namespace
+
+int RGMOptions::SizeMultiple() const {
+  // 1/8 features split in attn_splits[0] windows with a half-window shift, and
+  // 1/4 features in attn_splits[1] windows.
+  const int m8 = 8 * attn_splits[0] * 2;
+  const int m4 = 4 * attn_splits[1] * 2;
+  int m = m8 > m4 ? m8 : m4;
+  if (m % m8 != 0 || m % m4 != 0) m = m8 * m4;
+  return m;
+}
+
+void RGMOptions::Check() const {
+  for (int s = 0; s < 3; ++s) {
+    CheckPositive("cnn_dims", cnn_dims[s]);
+    CheckPositive("feature_dims", feature_dims[s]);
+    CheckPositive("hidden_dims", hidden_dims[s]);
+    CheckPositive("context_dims", context_dims[s]);
+    if (motion_dims[s] < 8) throw std::invalid_argument("RGM option motion_dims must be >= 8");
+    CheckPositive("radii", radii[s]);
+    if (train_iters[s] < 0 || eval_iters[s] < 0) throw std::invalid_argument("RGM iterations must be >= 0");
+  }
+  for (int s = 0; s < 2; ++s) {
+    if (attn_layers[s] < 0) throw std::invalid_argument("RGM option attn_layers must be >= 0");
+    CheckPositive("attn_splits", attn_splits[s]);
+  }
+  CheckPositive("ffn_expansion", ffn_expansion);
+  CheckPositive("corr_levels", corr_levels);
+  CheckPositive("uncertainty_dims", uncertainty_dims);
+  CheckPositive("head_factor", head_factor);
+  if (gru_gate_kernel != 1 && gru_gate_kernel != 3) throw std::invalid_argument("RGM option gru_gate_kernel must be 1 or 3");
+  for (int s = 0; s < 2; ++s) {
+    if (feature_dims[s] % 4 != 0) throw std::invalid_argument("RGM option feature_dims at 1/8 and 1/4 must be divisible by 4");
+  }
+}
+
+std::map<std::string, std::string> RGMOptions::ToMap() const {
+  return {{"preset", preset},
+          {"cnn_dims", JoinArray(cnn_dims)},
+          {"feature_dims", JoinArray(feature_dims)},
+          {"attn_layers", JoinArray(attn_layers)},
+          {"attn_splits", JoinArray(attn_splits)},
+          {"ffn_expansion", std::to_string(ffn_expansion)},
+          {"corr_levels", std::to_string(corr_levels)},
+          {"radii", JoinArray(radii)},
+          {"hidden_dims", JoinArray(hidden_dims)},
+          {"context_dims", JoinArray(context_dims)},
+          {"motion_dims", JoinArray(motion_dims)},
+          {"train_iters", JoinArray(train_iters)},
+          {"eval_iters", JoinArray(eval_iters)},
+          {"global_init", global_init ? "1" : "0"},
+          {"uncertainty_dims", std::to_string(uncertainty_dims)},
+          {"gru_gate_kernel", std::to_string(gru_gate_kernel)},
+          {"head_factor", std::to_string(head_factor)}};
+}
+
+RGMOptions RGMOptions::FromMap(const std::map<std::string, std::string>& map) {
+  RGMOptions o;
+  for (const auto& [key, value] : map) {
+    if (key == "preset") o.preset = value;
+    else if (key == "cnn_dims") o.cnn_dims = SplitArray<3>(key, value);
+    else if (key == "feature_dims") o.feature_dims = SplitArray<3>(key, value);
+    else if (key == "attn_layers") o.attn_layers = SplitArray<2>(key, value);
+    else if (key == "attn_splits") o.attn_splits = SplitArray<2>(key, value);
+    else if (key == "ffn_expansion") o.ffn_expansion = std::stoi(value);
+    else if (key == "corr_levels") o.corr_levels = std::stoi(value);
+    else if (key == "radii") o.radii = SplitArray<3>(key, value);
+    else if (key == "hidden_dims") o.hidden_dims = SplitArray<3>(key, value);
+    else if (key == "context_dims") o.context_dims = SplitArray<3>(key, value);
+    else if (key == "motion_dims") o.motion_dims = SplitArray<3>(key, value);
+    else if (key == "train_iters") o.train_iters = SplitArray<3>(key, value);
+    else if (key == "eval_iters") o.eval_iters = SplitArray<3>(key, value);
+    else if (key == "global_init") o.global_init = value == "1";
+    else if (key == "uncertainty_dims") o.uncertainty_dims = std::stoi(value);
+    else if (key == "gru_gate_kernel") o.gru_gate_kernel = std::stoi(value);
+    else if (key == "head_factor") o.head_factor = std::stoi(value);
+    else throw std::invalid_argument("unknown RGM option '" + key + "'");
+  }
+  o.Check();
+  return o;
+}
+
+RGMOptions PresetOptions(const std::string& name) {
+  RGMOptions o;
+  if (name == "small") {
+    // Defaults above.
+  } else if (name == "paper") {
+    o.preset = "paper";
+    o.cnn_dims = {64, 96, 128};
+    o.feature_dims = {128, 128, 128};
+    o.attn_layers = {6, 3};
+    o.attn_splits = {2, 4};
+    o.ffn_expansion = 4;
+    o.hidden_dims = {128, 128, 128};
+    o.context_dims = {128, 128, 128};
+    o.motion_dims = {128, 128, 128};
+    o.global_init = false;
+    o.uncertainty_dims = 32;
+    o.gru_gate_kernel = 3;
+    o.head_factor = 2;
+  } else if (name == "tiny") {
+    // For tests: the same structure at a width that runs in milliseconds.
+    o.preset = "tiny";
+    o.cnn_dims = {8, 16, 24};
+    o.feature_dims = {24, 16, 8};
+    o.attn_layers = {1, 1};
+    o.attn_splits = {2, 4};
+    o.hidden_dims = {16, 12, 8};
+    o.context_dims = {8, 8, 8};
+    o.motion_dims = {16, 12, 8};
+    o.train_iters = {2, 2, 1};
+    o.eval_iters = {2, 2, 1};
+    o.uncertainty_dims = 8;
+  } else {
+    throw std::invalid_argument("unknown RGM preset '" + name + "' (small, paper, tiny)");
+  }
+  return o;
+}
+
+}  // namespace rgm

@@ -1,0 +1,61 @@
+// The RGM matching network: feature pyramid -> transformers at 1/8 and 1/4 ->
+// cascaded GRU refinement at 1/8 (all-pairs correlation pyramid), 1/4 and 1/2
+// (local correlation over the L1 ball) with the hidden state carried from
+// scale to scale by bilinear upsampling -> convex upsampling to full
+// resolution.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <array>
+#include <vector>
+
+#include "matcher/corr.h"
+#include "matcher/extractor.h"
+#include "matcher/options.h"
+#include "matcher/transformer.h"
+#include "matcher/update.h"
+
+namespace rgm {
+
+struct RGMOutput {
+  // Full-resolution flow of every prediction, in order (the global-matching
+  // initialisation, then every iteration at 1/8, 1/4, 1/2); filled only when
+  // asked for (training).
+  std::vector<torch::Tensor> flow_preds;  // each [B', 2, H, W]
+  // Scale (0, 1, 2 for 1/8, 1/4, 1/2) of every entry of flow_preds.
+  std::vector<int> pred_scales;
+  torch::Tensor flow;           // [B', 2, H, W] final flow, reference -> target
+  torch::Tensor feat_half_ref;  // [B', D2, H/2, W/2] 1/2-scale features of the reference
+  torch::Tensor feat_half_tgt;  // [B', D2, H/2, W/2] and of the target
+  torch::Tensor image_ref;      // [B', 3, H, W] the inputs, per direction (0..1)
+  torch::Tensor image_tgt;
+};
+
+class RGMImpl : public torch::nn::Module {
+ public:
+  explicit RGMImpl(const RGMOptions& options);
+
+  // image0, image1: [B, 3, H, W] RGB in [0, 1], H and W multiples of
+  // options.SizeMultiple(). iters: refinement iterations per scale.
+  // bidirectional: the output batch is 2B, the first B for 0 -> 1, then the
+  // B for 1 -> 0 (features and attention are computed once).
+  RGMOutput forward(const torch::Tensor& image0, const torch::Tensor& image1,
+                    const std::array<int, 3>& iters, bool all_predictions, bool bidirectional = false);
+
+  const RGMOptions& options() const { return options_; }
+
+ private:
+  RGMOptions options_;
+  torch::Tensor mean_, std_;
+  FeaturePyramid pyramid_{nullptr};
+  FeatureTransformer transformer8_{nullptr}, transformer4_{nullptr};
+  torch::nn::Conv2d fuse84_{nullptr};
+  torch::nn::Conv2d hidden_init_{nullptr};
+  torch::nn::Conv2d context8_{nullptr}, context4_{nullptr}, context2_{nullptr};
+  torch::nn::Conv2d hidden84_{nullptr}, hidden42_{nullptr};
+  UpdateBlock update8_{nullptr}, update4_{nullptr}, update2_{nullptr};
+};
+TORCH_MODULE(RGM);
+
+}  // namespace rgm

@@ -1,0 +1,60 @@
+// The network with its uncertainty head, and its weights on disk.
+//
+// File format (little-endian): "RGMW", u32 version, u32 n_meta, n_meta x
+// (string key, string value), u32 n_tensors, n_tensors x (string name, u8
+// dtype [0 = f32, 1 = f16, 2 = i64], u32 ndim, ndim x i64 size, raw data),
+// "END!". Strings are u32 length + bytes. The metadata holds the RGMOptions
+// (so loading rebuilds the right network) and free-form training facts.
+// Writes go to a temporary file renamed into place.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "matcher/options.h"
+#include "matcher/rgm.h"
+#include "matcher/uncertainty.h"
+
+namespace rgm {
+
+// The matcher and its uncertainty head; parameters are "matcher.*" and
+// "uncertainty.*", so the head can be trained with the matcher frozen.
+class MatcherNetImpl : public torch::nn::Module {
+ public:
+  explicit MatcherNetImpl(const RGMOptions& options);
+  RGM matcher{nullptr};
+  UncertaintyHead uncertainty{nullptr};
+  const RGMOptions& options() const { return matcher->options(); }
+};
+TORCH_MODULE(MatcherNet);
+
+using NamedTensors = std::vector<std::pair<std::string, torch::Tensor>>;
+
+struct WeightsFile {
+  std::map<std::string, std::string> meta;
+  NamedTensors tensors;
+};
+
+// Writes tensors (moved to CPU; floating ones as f16 when `half`).
+void WriteWeightsFile(const std::string& path, const WeightsFile& file, bool half = false);
+// Reads a file; throws UserError naming the file when it is not a valid one.
+WeightsFile ReadWeightsFile(const std::string& path);
+
+// Parameters and buffers of a module, by name.
+NamedTensors StateOf(const torch::nn::Module& module);
+// Copies `tensors` into the module's parameters and buffers, strictly: a
+// UserError lists every missing, unexpected and mis-shaped tensor.
+void LoadStateStrict(torch::nn::Module& module, const NamedTensors& tensors, const std::string& source);
+
+// Saves a network with its options and `extra` metadata.
+void SaveMatcherNet(MatcherNet& net, const std::string& path, bool half = false,
+                    const std::map<std::string, std::string>& extra = {});
+// Rebuilds the network from the options in the file and loads its weights.
+// `meta`, when given, receives the file's metadata.
+MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::string>* meta = nullptr);
+
+}  // namespace rgm

@@ -1,0 +1,46 @@
+#include "plugin/commands.h"
+#include "train/trainer.h"
+#include "util/options.h"
+
+namespace rgm {
+
+int RunTrain(int argc, char** argv) {
+  TrainOptions o;
+  std::string photo_folders;
+  OptionParser p("rgm train [options]\n\n"
+                 "Trains RGM in two decoupled stages: --stage matching (the matching network, multi-scale L1\n"
+                 "loss), then --stage uncertainty --init_weights MODEL (the uncertainty head, matcher frozen).\n"
+                 "Writes OUTPUT/checkpoint.rgmw, OUTPUT/model.rgmw, OUTPUT/log.csv and OUTPUT/loss.png.");
+  p.Add("stage", &o.stage, "matching or uncertainty");
+  p.Add("preset", &o.preset, "network preset of a new run: small, paper, tiny");
+  p.Add("output_path", &o.output_path, "output folder");
+  p.Add("init_weights", &o.init_weights, "start from these weights");
+  p.Add("resume", &o.resume, "continue from OUTPUT/checkpoint.rgmw when it exists");
+  p.Add("max_steps", &o.max_steps, "length of the learning-rate schedule, in steps");
+  p.Add("stop_after", &o.stop_after, "stop after this many steps in this run (0: run to max_steps)");
+  p.Add("batch_size", &o.batch_size, "pairs per step");
+  p.Add("height", &o.height, "crop height (a multiple of the network's size multiple)");
+  p.Add("width", &o.width, "crop width");
+  p.Add("lr", &o.lr, "peak learning rate (AdamW)");
+  p.Add("weight_decay", &o.weight_decay, "AdamW weight decay");
+  p.Add("warmup_fraction", &o.warmup_fraction, "fraction of the schedule spent warming up");
+  p.Add("gamma", &o.gamma, "loss weight decay over the sequence of predictions");
+  p.Add("certainty_max_epe", &o.certainty_max_epe,
+        "uncertainty stage: pixels with a flow error above this are negatives too (0: P only)");
+  p.Add("checkpoint_every", &o.checkpoint_every, "steps between checkpoints");
+  p.Add("validate_every", &o.validate_every, "steps between validations on held-out pairs (0: never)");
+  p.Add("validation_pairs", &o.validation_pairs, "held-out pairs in the validation set");
+  p.Add("seed", &o.seed, "random seed");
+  p.Add("threads", &o.threads, "CPU threads (0: all cores)");
+  p.Add("data", &o.data, "training sources with weights, e.g. homography=1,scenes=1");
+  p.Add("photo_folders", &photo_folders, "comma-separated folders of photos (default: the installed wallpapers)");
+  if (!p.Parse(argc, argv)) return 0;
+  if (!photo_folders.empty()) {
+    std::stringstream s(photo_folders);
+    std::string f;
+    while (std::getline(s, f, ',')) o.photo_folders.push_back(f);
+  }
+  return RunTraining(o);
+}
+
+}  // namespace rgm

@@ -1,0 +1,57 @@
+// rgm: RGM dense matching for COLMAP.
+#include <torch/torch.h>
+
+#include <cstring>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include "plugin/commands.h"
+#include "util/logging.h"
+
+namespace {
+
+struct Command {
+  const char* name;
+  int (*run)(int, char**);
+  const char* help;
+};
+
+const std::vector<Command>& Commands() {
+  static const std::vector<Command> commands = {
+      {"train", rgm::RunTrain, "train the network (stage matching, then uncertainty)"},
+  };
+  return commands;
+}
+
+void PrintUsage() {
+  std::cout << "RGM for COLMAP: learned dense matching into COLMAP 3.8 databases\n\n"
+            << "Usage: rgm COMMAND [options]   (rgm COMMAND --help lists the options)\n\nCommands:\n";
+  for (const Command& c : Commands()) std::printf("  %-18s %s\n", c.name, c.help);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2 || !std::strcmp(argv[1], "-h") || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "help")) {
+    PrintUsage();
+    return argc < 2 ? 1 : 0;
+  }
+  for (const Command& c : Commands()) {
+    if (std::strcmp(argv[1], c.name) != 0) continue;
+    try {
+      return c.run(argc, argv);
+    } catch (const rgm::UserError& e) {
+      std::cerr << "rgm " << c.name << ": error: " << e.what() << std::endl;
+      return 1;
+    } catch (const c10::Error& e) {
+      std::cerr << "rgm " << c.name << ": internal error: " << e.what_without_backtrace() << std::endl;
+      return 2;
+    } catch (const std::exception& e) {
+      std::cerr << "rgm " << c.name << ": internal error: " << e.what() << std::endl;
+      return 2;
+    }
+  }
+  std::cerr << "rgm: unknown command '" << argv[1] << "' (rgm --help lists the commands)" << std::endl;
+  return 1;
+}

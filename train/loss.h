@@ -1,0 +1,26 @@
+// The multi-scale L1 loss of RGM and flow metrics.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <vector>
+
+namespace rgm {
+
+struct FlowMetrics {
+  double epe = 0;    // mean end-point error over valid pixels
+  double pck1 = 0;   // fraction of valid pixels with error < 1, 3, 5 px
+  double pck3 = 0;
+  double pck5 = 0;
+  int64_t count = 0;  // valid pixels
+};
+
+// sum_i gamma^(N-1-i) * mean over valid pixels of |pred_i - gt|_1, where
+// valid also excludes |gt| >= max_flow. preds: N x [B, 2, H, W];
+// gt: [B, 2, H, W]; valid: [B, H, W].
+torch::Tensor SequenceLoss(const std::vector<torch::Tensor>& preds, const torch::Tensor& gt,
+                           const torch::Tensor& valid, double gamma = 0.9, double max_flow = 400.0);
+
+FlowMetrics ComputeFlowMetrics(const torch::Tensor& pred, const torch::Tensor& gt, const torch::Tensor& valid);
+
+}  // namespace rgm

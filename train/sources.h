@@ -1,0 +1,20 @@
+// The training sources named by `rgm train --data`, and the held-out
+// validation batches.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include "train/datasets.h"
+#include "train/trainer.h"
+
+namespace rgm {
+
+struct TrainingData {
+  std::shared_ptr<MixedSource> train;
+  std::vector<FlowBatch> validation;  // fixed, from held-out photos and seeds
+};
+
+TrainingData MakeTrainingData(const TrainOptions& options);
+
+}  // namespace rgm

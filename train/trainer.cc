@@ -1,0 +1,352 @@
+#include "train/trainer.h"
+
+#include <atomic>
+#include <csignal>
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "matcher/weights.h"
+#include "synth/homography_pairs.h"
+#include "train/loss.h"
+#include "train/sources.h"
+#include "util/image_io.h"
+#include "util/logging.h"
+#include "util/progress.h"
+#include "util/threads.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+namespace {
+
+std::atomic<bool> g_stop_requested{false};
+void OnSignal(int) { g_stop_requested = true; }
+
+// Key of a parameter in the optimizer's state map, whatever its key type is in
+// this LibTorch version (std::string in 1.x, void* in later ones).
+template <typename Map>
+typename Map::key_type StateKey(const Map&, const torch::Tensor& p) {
+  using Key = typename Map::key_type;
+  if constexpr (std::is_same_v<Key, std::string>) {
+    std::ostringstream s;
+    s << p.unsafeGetTensorImpl();
+    return s.str();
+  } else {
+    return static_cast<Key>(p.unsafeGetTensorImpl());
+  }
+}
+
+using NamedParams = std::vector<std::pair<std::string, torch::Tensor>>;
+
+void SaveOptimizerState(torch::optim::AdamW& opt, const NamedParams& params, WeightsFile& file) {
+  auto& state = opt.state();
+  for (const auto& [name, p] : params) {
+    auto it = state.find(StateKey(state, p));
+    if (it == state.end()) continue;
+    auto& s = static_cast<torch::optim::AdamWParamState&>(*it->second);
+    file.tensors.emplace_back("optim." + name + ".exp_avg", s.exp_avg());
+    file.tensors.emplace_back("optim." + name + ".exp_avg_sq", s.exp_avg_sq());
+    file.meta["optim." + name + ".step"] = std::to_string(s.step());
+  }
+}
+
+void LoadOptimizerState(torch::optim::AdamW& opt, const NamedParams& params, const WeightsFile& file) {
+  std::map<std::string, torch::Tensor> t(file.tensors.begin(), file.tensors.end());
+  auto& state = opt.state();
+  int restored = 0;
+  for (const auto& [name, p] : params) {
+    auto a = t.find("optim." + name + ".exp_avg"), b = t.find("optim." + name + ".exp_avg_sq");
+    auto st = file.meta.find("optim." + name + ".step");
+    if (a == t.end() || b == t.end() || st == file.meta.end()) continue;
+    auto s = std::make_unique<torch::optim::AdamWParamState>();
+    s->step(std::stoll(st->second));
+    s->exp_avg(a->second.to(p.device()).to(p.dtype()).clone());
+    s->exp_avg_sq(b->second.to(p.device()).to(p.dtype()).clone());
+    state[StateKey(state, p)] = std::move(s);
+    ++restored;
+  }
+  LOG_INFO << "restored optimizer state of " << restored << "/" << params.size() << " tensors";
+}
+
+struct LogRow {
+  int step;
+  double lr, loss, epe, val_epe;
+};
+
+// A PNG of the training loss (smoothed) and validation EPE, log scale.
+void PlotCurves(const std::vector<LogRow>& rows, const std::string& path, const std::string& title) {
+  if (rows.size() < 2) return;
+  const int W = 900, H = 500, L = 70, R = 20, T = 40, B = 50;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  double lo = 1e9, hi = -1e9;
+  std::vector<double> smooth(rows.size());
+  double ema = rows[0].loss;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    ema = i == 0 ? rows[i].loss : 0.95 * ema + 0.05 * rows[i].loss;
+    smooth[i] = ema;
+    lo = std::min(lo, std::min(ema, rows[i].epe));
+    hi = std::max(hi, std::max(ema, rows[i].epe));
+    if (rows[i].val_epe > 0) {
+      lo = std::min(lo, rows[i].val_epe);
+      hi = std::max(hi, rows[i].val_epe);
+    }
+  }
+  lo = std::log10(std::max(lo, 1e-3));
+  hi = std::log10(std::max(hi, 1e-2));
+  if (hi - lo < 0.5) hi = lo + 0.5;
+  const double s0 = rows.front().step, s1 = std::max<double>(rows.back().step, s0 + 1);
+  auto px = [&](double step, double v) {
+    const double x = L + (step - s0) / (s1 - s0) * (W - L - R);
+    const double y = T + (hi - std::log10(std::max(v, 1e-3))) / (hi - lo) * (H - T - B);
+    return cv::Point(static_cast<int>(x), static_cast<int>(y));
+  };
+  cv::rectangle(img, cv::Point(L, T), cv::Point(W - R, H - B), cv::Scalar(0, 0, 0));
+  for (int e = static_cast<int>(std::floor(lo)); e <= static_cast<int>(std::ceil(hi)); ++e) {
+    for (int m : {1, 2, 5}) {
+      const double v = m * std::pow(10.0, e);
+      if (std::log10(v) < lo || std::log10(v) > hi) continue;
+      const cv::Point p = px(s0, v);
+      cv::line(img, cv::Point(L, p.y), cv::Point(W - R, p.y), cv::Scalar(225, 225, 225));
+      std::ostringstream label;
+      label << v;
+      cv::putText(img, label.str(), cv::Point(5, p.y + 4), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0));
+    }
+  }
+  for (size_t i = 1; i < rows.size(); ++i) {
+    cv::line(img, px(rows[i - 1].step, smooth[i - 1]), px(rows[i].step, smooth[i]), cv::Scalar(200, 60, 0), 2);
+  }
+  cv::Point last(-1, -1);
+  for (const LogRow& r : rows) {
+    if (r.val_epe <= 0) continue;
+    const cv::Point p = px(r.step, r.val_epe);
+    cv::circle(img, p, 3, cv::Scalar(0, 0, 220), cv::FILLED);
+    if (last.x >= 0) cv::line(img, last, p, cv::Scalar(0, 0, 220), 1);
+    last = p;
+  }
+  cv::putText(img, title, cv::Point(L, 25), cv::FONT_HERSHEY_SIMPLEX, 0.6, cv::Scalar(0, 0, 0), 1);
+  cv::putText(img, "train loss (EMA)", cv::Point(W - 330, 25), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(200, 60, 0));
+  cv::putText(img, "validation EPE (px)", cv::Point(W - 170, 25), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 220));
+  std::ostringstream xl;
+  xl << "step " << static_cast<int>(s0) << " .. " << static_cast<int>(s1);
+  cv::putText(img, xl.str(), cv::Point(L, H - 15), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
+  cv::Mat bgr;
+  cv::cvtColor(img, bgr, cv::COLOR_RGB2BGR);
+  WriteImage(path, bgr);
+}
+
+std::vector<LogRow> ReadLog(const std::string& path) {
+  std::vector<LogRow> rows;
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    std::stringstream s(line);
+    std::string cell;
+    std::vector<double> v;
+    while (std::getline(s, cell, ',')) v.push_back(cell.empty() ? 0.0 : std::stod(cell));
+    if (v.size() >= 5) rows.push_back({static_cast<int>(v[0]), v[1], v[2], v[3], v[4]});
+  }
+  return rows;
+}
+
+}  // namespace
+
+double ScheduledLearningRate(const TrainOptions& o, int step) {
+  const int warm = std::max(1, static_cast<int>(o.warmup_fraction * o.max_steps));
+  if (step < warm) return o.lr * (step + 1) / warm;
+  const double t = std::min(1.0, static_cast<double>(step - warm) / std::max(1, o.max_steps - warm));
+  const double lo = o.lr * o.min_lr_fraction;
+  return lo + 0.5 * (o.lr - lo) * (1.0 + std::cos(M_PI * t));
+}
+
+int RunTraining(const TrainOptions& o) {
+  if (o.stage != "matching" && o.stage != "uncertainty") {
+    RGM_USER_ERROR << "--stage must be 'matching' or 'uncertainty', got '" << o.stage << "'";
+  }
+  SetThreads(o.threads);
+  const torch::Device device = torch::cuda::is_available() ? torch::kCUDA : torch::kCPU;
+  fs::create_directories(o.output_path);
+  const std::string checkpoint_path = (fs::path(o.output_path) / "checkpoint.rgmw").string();
+  const std::string log_path = (fs::path(o.output_path) / "log.csv").string();
+  torch::manual_seed(o.seed);
+  std::mt19937 rng(o.seed);
+
+  // The network: from the checkpoint, from given weights, or new.
+  MatcherNet net{nullptr};
+  WeightsFile checkpoint;
+  int step = 0;
+  if (o.resume && fs::exists(checkpoint_path)) {
+    checkpoint = ReadWeightsFile(checkpoint_path);
+    if (checkpoint.meta["train.stage"] != o.stage) {
+      RGM_USER_ERROR << checkpoint_path << ": checkpoint is of stage '" << checkpoint.meta["train.stage"]
+                     << "', not '" << o.stage << "'";
+    }
+    net = LoadMatcherNet(checkpoint_path);
+    step = std::stoi(checkpoint.meta["train.step"]);
+    std::istringstream(checkpoint.meta["train.rng"]) >> rng;
+    torch::manual_seed(o.seed + step);
+    LOG_INFO << "resuming " << o.stage << " training at step " << step << " from " << checkpoint_path;
+  } else if (!o.init_weights.empty()) {
+    net = LoadMatcherNet(o.init_weights);
+    LOG_INFO << "starting from " << o.init_weights;
+  } else {
+    if (o.stage == "uncertainty") RGM_USER_ERROR << "the uncertainty stage needs --init_weights (a trained matcher)";
+    net = MatcherNet(PresetOptions(o.preset));
+  }
+  net->to(device);
+  const RGMOptions& net_options = net->options();
+
+  // Parameters trained in this stage; the others are frozen.
+  NamedParams trained;
+  for (auto& p : net->named_parameters(true)) {
+    const bool is_matcher = p.key().rfind("matcher.", 0) == 0;
+    const bool train_it = o.stage == "matching" ? is_matcher : !is_matcher;
+    p.value().set_requires_grad(train_it);
+    if (train_it) trained.emplace_back(p.key(), p.value());
+  }
+  std::vector<torch::Tensor> params;
+  int64_t count = 0;
+  for (auto& [n, p] : trained) {
+    params.push_back(p);
+    count += p.numel();
+  }
+  torch::optim::AdamW optimizer(params, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
+  if (!checkpoint.tensors.empty()) LoadOptimizerState(optimizer, trained, checkpoint);
+
+  // Data: photos split into training and held-out validation photos.
+  TrainingData data = MakeTrainingData(o);
+  LOG_INFO << "stage " << o.stage << ", preset " << net_options.preset << ", " << count
+           << " trained parameters, device " << (device.is_cuda() ? "CUDA" : "CPU") << ", "
+           << torch::get_num_threads() << " threads";
+  LOG_INFO << "data: " << data.train->Name() << "; " << data.validation.size() << " validation batches";
+
+  std::ofstream log(log_path, std::ios::app);
+  if (fs::file_size(log_path) == 0) log << "step,lr,loss,epe,val_epe,val_pck1,val_pck3,val_pck5,sec_per_step\n";
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+
+  auto save = [&](const std::string& reason) {
+    WeightsFile file;
+    for (const auto& [k, v] : net_options.ToMap()) file.meta["option." + k] = v;
+    file.meta["train.stage"] = o.stage;
+    file.meta["train.step"] = std::to_string(step);
+    file.meta["train.max_steps"] = std::to_string(o.max_steps);
+    file.meta["train.data"] = data.train->Name();
+    std::ostringstream r;
+    r << rng;
+    file.meta["train.rng"] = r.str();
+    file.tensors = StateOf(*net);
+    SaveOptimizerState(optimizer, trained, file);
+    WriteWeightsFile(checkpoint_path, file);
+    SaveMatcherNet(net, (fs::path(o.output_path) / "model.rgmw").string(), false,
+                   {{"train.stage", o.stage}, {"train.step", std::to_string(step)}, {"train.data", data.train->Name()}});
+    log.flush();
+    PlotCurves(ReadLog(log_path), (fs::path(o.output_path) / "loss.png").string(),
+               "RGM " + net_options.preset + " " + o.stage + " training");
+    LOG_INFO << "checkpoint at step " << step << " (" << reason << ") -> " << checkpoint_path;
+  };
+
+  auto validate = [&]() {
+    torch::NoGradGuard no_grad;
+    net->eval();
+    FlowMetrics total;
+    double loss_sum = 0;
+    for (const FlowBatch& b : data.validation) {
+      auto out = net->matcher->forward(b.image0.to(device), b.image1.to(device), net_options.eval_iters, false);
+      FlowMetrics m = ComputeFlowMetrics(out.flow.cpu(), b.flow, b.valid);
+      total.epe += m.epe * m.count;
+      total.pck1 += m.pck1 * m.count;
+      total.pck3 += m.pck3 * m.count;
+      total.pck5 += m.pck5 * m.count;
+      total.count += m.count;
+      if (o.stage == "uncertainty") {
+        auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt, out.flow);
+        loss_sum += torch::binary_cross_entropy_with_logits(logits.squeeze(1).cpu(), b.valid).item<double>();
+      }
+    }
+    net->train();
+    if (total.count > 0) {
+      total.epe /= total.count;
+      total.pck1 /= total.count;
+      total.pck3 /= total.count;
+      total.pck5 /= total.count;
+    }
+    return total;
+  };
+
+  const int end_step = o.stop_after > 0 ? std::min(o.max_steps, step + o.stop_after) : o.max_steps;
+  ProgressBar bar(o.stage + " training", o.max_steps, "steps", step);
+  net->train();
+  Timer window;
+  int window_steps = 0;
+  while (step < end_step && !g_stop_requested) {
+    std::vector<FlowSample> samples;
+    for (int i = 0; i < o.batch_size; ++i) samples.push_back(data.train->Sample(rng));
+    FlowBatch batch = ToBatch(samples);
+    auto i0 = batch.image0.to(device), i1 = batch.image1.to(device);
+    auto gt = batch.flow.to(device), valid = batch.valid.to(device);
+    const double lr = ScheduledLearningRate(o, step);
+    for (auto& group : optimizer.param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
+
+    torch::Tensor loss, final_flow;
+    if (o.stage == "matching") {
+      auto out = net->matcher->forward(i0, i1, net_options.train_iters, true);
+      loss = SequenceLoss(out.flow_preds, gt, valid, o.gamma);
+      final_flow = out.flow;
+    } else {
+      RGMOutput out;
+      {
+        torch::NoGradGuard no_grad;
+        out = net->matcher->forward(i0, i1, net_options.train_iters, false);
+      }
+      auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt,
+                                              out.flow).squeeze(1);
+      auto target = valid;
+      if (o.certainty_max_epe > 0) {
+        target = target * ((out.flow - gt).pow(2).sum(1).sqrt() < o.certainty_max_epe).to(valid.dtype());
+      }
+      loss = torch::binary_cross_entropy_with_logits(logits, target);
+      final_flow = out.flow;
+    }
+    optimizer.zero_grad();
+    loss.backward();
+    torch::nn::utils::clip_grad_norm_(params, o.clip_grad);
+    optimizer.step();
+    ++step;
+    ++window_steps;
+
+    const double loss_value = loss.item<double>();
+    if (!std::isfinite(loss_value)) {
+      RGM_USER_ERROR << "training diverged at step " << step << " (loss " << loss_value
+                     << "); resume from the last checkpoint with a lower --lr";
+    }
+    const FlowMetrics m = ComputeFlowMetrics(final_flow.detach().cpu(), batch.flow, batch.valid);
+    FlowMetrics v;
+    const bool do_val = o.validate_every > 0 && (step % o.validate_every == 0 || step == end_step);
+    if (do_val) v = validate();
+    const double sec = window.ElapsedSeconds() / window_steps;
+    log << step << "," << lr << "," << loss_value << "," << m.epe << ",";
+    if (do_val) log << v.epe << "," << v.pck1 << "," << v.pck3 << "," << v.pck5;
+    else log << ",,,";
+    log << "," << sec << "\n";
+    if (step % 20 == 0) {
+      window.Restart();
+      window_steps = 0;
+    }
+    char status[160];
+    std::snprintf(status, sizeof(status), "loss %.3f epe %.2f lr %.1e", loss_value, m.epe, lr);
+    bar.Advance(1, status);
+    if (do_val) {
+      LOG_INFO << "step " << step << ": validation EPE " << v.epe << " px, PCK-1/3/5 " << 100 * v.pck1 << "/"
+               << 100 * v.pck3 << "/" << 100 * v.pck5 << " %";
+    }
+    if (step % o.checkpoint_every == 0) save("interval");
+  }
+  bar.Finish();
+  save(g_stop_requested ? "signal" : "end");
+  return 0;
+}
+
+}  // namespace rgm

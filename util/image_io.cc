@@ -1,0 +1,117 @@
+#include "util/image_io.h"
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "util/logging.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+namespace {
+
+std::string Lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+// Checks the container of JPEG and PNG files for truncation, which OpenCV
+// only reports as a warning while returning a partly grey image.
+void CheckNotTruncated(const std::string& path, const std::vector<unsigned char>& bytes) {
+  const std::string ext = Lower(fs::path(path).extension().string());
+  if (bytes.size() >= 2 && bytes[0] == 0xFF && bytes[1] == 0xD8) {
+    // JPEG: the end-of-image marker FFD9 must be among the last bytes.
+    const size_t tail = std::min<size_t>(bytes.size(), 64);
+    bool found = false;
+    for (size_t i = bytes.size() - tail; i + 1 < bytes.size(); ++i) {
+      if (bytes[i] == 0xFF && bytes[i + 1] == 0xD9) found = true;
+    }
+    if (!found) RGM_USER_ERROR << path << ": truncated JPEG file (no end-of-image marker)";
+  } else if (bytes.size() >= 8 && bytes[0] == 0x89 && bytes[1] == 'P' && bytes[2] == 'N' &&
+             bytes[3] == 'G') {
+    const std::string iend = "IEND";
+    const size_t tail = std::min<size_t>(bytes.size(), 32);
+    auto it = std::search(bytes.end() - tail, bytes.end(), iend.begin(), iend.end());
+    if (it == bytes.end()) RGM_USER_ERROR << path << ": truncated PNG file (no IEND chunk)";
+  }
+  (void)ext;
+}
+
+}  // namespace
+
+bool HasImageExtension(const std::string& path) {
+  static const std::vector<std::string> kExt = {".jpg", ".jpeg", ".png", ".ppm", ".pgm", ".bmp",
+                                                ".tif", ".tiff", ".webp"};
+  const std::string ext = Lower(fs::path(path).extension().string());
+  return std::find(kExt.begin(), kExt.end(), ext) != kExt.end();
+}
+
+cv::Mat ReadImage(const std::string& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) RGM_USER_ERROR << path << ": image file does not exist";
+  if (fs::is_directory(path, ec)) RGM_USER_ERROR << path << ": is a folder, not an image";
+  std::ifstream file(path, std::ios::binary);
+  if (!file) RGM_USER_ERROR << path << ": image file cannot be opened (permissions?)";
+  std::vector<unsigned char> bytes((std::istreambuf_iterator<char>(file)),
+                                   std::istreambuf_iterator<char>());
+  if (bytes.empty()) RGM_USER_ERROR << path << ": image file is empty";
+  CheckNotTruncated(path, bytes);
+  cv::Mat image = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+  if (image.empty()) RGM_USER_ERROR << path << ": not a readable image (unknown or corrupt format)";
+  if (image.depth() != CV_8U && image.depth() != CV_16U && image.depth() != CV_32F) {
+    RGM_USER_ERROR << path << ": unsupported pixel depth";
+  }
+  return image;
+}
+
+cv::Mat ToRgb8(const cv::Mat& image) {
+  cv::Mat eight;
+  if (image.depth() == CV_16U) {
+    image.convertTo(eight, CV_8U, 1.0 / 257.0);
+  } else if (image.depth() == CV_32F) {
+    image.convertTo(eight, CV_8U, 255.0);
+  } else {
+    eight = image;
+  }
+  cv::Mat rgb;
+  switch (eight.channels()) {
+    case 1: cv::cvtColor(eight, rgb, cv::COLOR_GRAY2RGB); break;
+    case 3: cv::cvtColor(eight, rgb, cv::COLOR_BGR2RGB); break;
+    case 4: cv::cvtColor(eight, rgb, cv::COLOR_BGRA2RGB); break;
+    default: RGM_USER_ERROR << "unsupported number of image channels: " << eight.channels();
+  }
+  return rgb;
+}
+
+void WriteImage(const std::string& path, const cv::Mat& image) {
+  bool ok = false;
+  try {
+    ok = cv::imwrite(path, image);
+  } catch (const cv::Exception& e) {
+    ok = false;
+  }
+  if (!ok) RGM_USER_ERROR << path << ": cannot write image";
+}
+
+cv::Size ReadImageSize(const std::string& path) { return ReadImage(path).size(); }
+
+std::vector<std::string> ListImages(const std::string& root) {
+  std::error_code ec;
+  if (!fs::is_directory(root, ec)) RGM_USER_ERROR << root << ": image folder does not exist";
+  std::vector<std::string> names;
+  for (auto it = fs::recursive_directory_iterator(root, ec); it != fs::recursive_directory_iterator();
+       it.increment(ec)) {
+    if (ec) break;
+    if (it->is_regular_file() && HasImageExtension(it->path().string())) {
+      names.push_back(fs::relative(it->path(), root).generic_string());
+    }
+  }
+  std::sort(names.begin(), names.end());
+  if (names.empty()) RGM_USER_ERROR << root << ": image folder holds no images (jpg, png, ppm, tif, ...)";
+  return names;
+}
+
+}  // namespace rgm

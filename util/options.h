@@ -1,0 +1,51 @@
+// Command-line options in COLMAP's style: `--name value` or `--name=value`,
+// with sections written `--Section.field`. Every option has a default and a
+// one-line help text; `--help` prints them all.
+#pragma once
+
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+namespace rgm {
+
+class OptionParser {
+ public:
+  explicit OptionParser(std::string usage) : usage_(std::move(usage)) {}
+
+  void Add(const std::string& name, std::string* value, const std::string& help);
+  void Add(const std::string& name, int* value, const std::string& help);
+  void Add(const std::string& name, double* value, const std::string& help);
+  void Add(const std::string& name, bool* value, const std::string& help);
+  // A required option: Parse fails with a clear message when it is absent.
+  void Require(const std::string& name);
+  // Options whose name starts with `prefix` (e.g. "Mapper.") and that are not
+  // registered are collected into `sink` instead of being refused.
+  void PassThrough(const std::string& prefix, std::map<std::string, std::string>* sink);
+
+  // Parses argv[first..argc). Returns false when --help was asked (help is
+  // printed). Throws UserError on unknown options or bad values.
+  bool Parse(int argc, char** argv, int first = 2);
+  std::string Help() const;
+
+ private:
+  struct Entry {
+    std::string name;
+    std::string help;
+    std::string default_text;
+    bool is_bool = false;
+    std::function<void(const std::string&)> set;
+  };
+  void AddEntry(Entry entry);
+
+  std::string usage_;
+  std::vector<Entry> entries_;
+  std::vector<std::string> required_;
+  std::vector<std::pair<std::string, std::map<std::string, std::string>*>> pass_through_;
+};
+
+// Parses comma-separated integers, e.g. "12,12,2".
+std::vector<int> ParseIntList(const std::string& text, const std::string& option_name);
+
+}  // namespace rgm
