@@ -23,19 +23,36 @@ add_library(rgm_util STATIC
 target_include_directories(rgm_util PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rgm_util PUBLIC ${OpenCV_LIBS} Eigen3::Eigen Threads::Threads ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
 
-add_library(rgm_synth STATIC synth/homography_pairs.cc synth/photo_bank.cc)
+add_library(rgm_synth STATIC
+  synth/homography_pairs.cc synth/photo_bank.cc synth/camera.cc synth/scene.cc synth/renderer.cc)
 target_link_libraries(rgm_synth PUBLIC rgm_util)
 
 add_library(rgm_matcher STATIC
   matcher/options.cc matcher/geometry.cc matcher/extractor.cc matcher/transformer.cc
-  matcher/corr.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc)
+  matcher/corr.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
+  matcher/dense_matcher.cc matcher/sampling.cc matcher/flow_io.cc)
 target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})
+
+add_library(rgm_db STATIC db/database.cc db/camera_models.cc db/exif.cc)
+target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
+
+add_library(rgm_sfm STATIC
+  sfm/pairing.cc sfm/tracks.cc sfm/two_view_geometry.cc sfm/colmap_runner.cc sfm/model_io.cc sfm/metrics.cc)
+target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util Ceres::ceres)
 
 add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/sources.cc train/trainer.cc)
 target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth)
 
-add_library(rgm_plugin STATIC plugin/cmd_train.cc)
-target_link_libraries(rgm_plugin PUBLIC rgm_train rgm_matcher)
+add_library(rgm_pipeline STATIC
+  pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/verify_stage.cc
+  pipeline/map_stage.cc)
+target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db)
+
+add_library(rgm_plugin STATIC
+  plugin/option_groups.cc plugin/cmd_pipeline.cc plugin/cmd_pair.cc plugin/cmd_train.cc plugin/cmd_eval.cc
+  plugin/match_drawing.cc)
+target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_train)
+target_compile_definitions(rgm_plugin PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 add_executable(rgm plugin/main.cc)
 target_link_libraries(rgm PRIVATE rgm_plugin)

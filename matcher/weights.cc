@@ -197,8 +197,7 @@ void SaveMatcherNet(MatcherNet& net, const std::string& path, bool half,
   WriteWeightsFile(path, file, half);
 }
 
-MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::string>* meta) {
-  WeightsFile file = ReadWeightsFile(path);
+MatcherNet MatcherNetFromFile(const WeightsFile& file, const std::string& path, const std::string& ignore_prefix) {
   std::map<std::string, std::string> option_map;
   for (const auto& [k, v] : file.meta) {
     if (k.rfind(kOptionPrefix, 0) == 0) option_map[k.substr(kOptionPrefix.size())] = v;
@@ -211,7 +210,17 @@ MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::st
     RGM_USER_ERROR << path << ": " << e.what();
   }
   MatcherNet net(options);
-  LoadStateStrict(*net, file.tensors, path);
+  NamedTensors tensors;
+  for (const auto& [name, t] : file.tensors) {
+    if (ignore_prefix.empty() || name.rfind(ignore_prefix, 0) != 0) tensors.emplace_back(name, t);
+  }
+  LoadStateStrict(*net, tensors, path);
+  return net;
+}
+
+MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::string>* meta) {
+  WeightsFile file = ReadWeightsFile(path);
+  MatcherNet net = MatcherNetFromFile(file, path);
   if (meta) *meta = file.meta;
   return net;
 }

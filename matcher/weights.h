@@ -56,5 +56,8 @@ void SaveMatcherNet(MatcherNet& net, const std::string& path, bool half = false,
 // Rebuilds the network from the options in the file and loads its weights.
 // `meta`, when given, receives the file's metadata.
 MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::string>* meta = nullptr);
+// The same from a file already read, ignoring tensors whose names start with
+// `ignore_prefix` (a training checkpoint's "optim." state).
+MatcherNet MatcherNetFromFile(const WeightsFile& file, const std::string& path, const std::string& ignore_prefix = "");
 
 }  // namespace rgm

@@ -1,3 +1,5 @@
+#include <sstream>
+
 #include "plugin/commands.h"
 #include "train/trainer.h"
 #include "util/options.h"

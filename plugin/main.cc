@@ -19,7 +19,14 @@ struct Command {
 
 const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
+      {"database_creator", rgm::RunDatabaseCreator, "create a COLMAP 3.8 database (and add images)"},
+      {"match", rgm::RunMatch, "dense RGM matching into keypoints and matches"},
+      {"verify", rgm::RunVerify, "geometric verification into two_view_geometries"},
+      {"map", rgm::RunMap, "colmap mapper + bundle_adjuster"},
+      {"reconstruct", rgm::RunReconstruct, "all of the above, from an image folder"},
+      {"pair", rgm::RunPair, "match two images: flows, certainties, matches, pictures"},
       {"train", rgm::RunTrain, "train the network (stage matching, then uncertainty)"},
+      {"eval", rgm::RunEval, "evaluate: rgm eval flow"},
   };
   return commands;
 }

@@ -3,6 +3,8 @@
 #include <sstream>
 
 #include "synth/homography_pairs.h"
+#include "synth/renderer.h"
+#include "synth/scene.h"
 #include "synth/photo_bank.h"
 #include "util/logging.h"
 
@@ -24,6 +26,62 @@ class HomographySource : public FlowSource {
   std::shared_ptr<PhotoBank> bank_;
   HomographyPairGenerator generator_;
   bool augment_;
+};
+
+// Rendered 3D scenes (the TartanAir-Sampled recipe on scenes we can render):
+// a textured room with boxes and planes, two cameras with large baselines and
+// rotations, flow from depth and poses, valid by the forward-backward check.
+class SceneSource : public FlowSource {
+ public:
+  SceneSource(std::shared_ptr<PhotoBank> bank, int height, int width, bool augment)
+      : bank_(std::move(bank)), height_(height), width_(width), augment_(augment) {}
+
+  FlowSample Sample(std::mt19937& rng) override {
+    for (int attempt = 0;; ++attempt) {
+      if (uses_ >= kPairsPerScene || scene_.quads.empty()) {
+        scene_ = RandomScene(rng, bank_.get());
+        uses_ = 0;
+      }
+      ++uses_;
+      PinholeCamera a, b;
+      RandomCameraPair(rng, &a, &b);
+      FlowSample reverse;
+      FlowSample s = RenderPair(scene_, a, b, &reverse, false);
+      if (std::uniform_int_distribution<int>(0, 1)(rng)) std::swap(s, reverse);
+      const double valid = cv::countNonZero(s.valid) / static_cast<double>(s.valid.total());
+      if (valid < 0.25 && attempt < 8) continue;
+      if (augment_) PhotometricAugment(s, rng);
+      return s;
+    }
+  }
+  std::string Name() const override { return "scenes(" + std::to_string(bank_->size()) + " photos)"; }
+
+ private:
+  static constexpr int kPairsPerScene = 4;
+
+  void RandomCameraPair(std::mt19937& rng, PinholeCamera* a, PinholeCamera* b) const {
+    auto u = [&](double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); };
+    const double s = 8.0;  // SceneOptions::room_half_size
+    const Eigen::Vector3d ca(u(-0.6, 0.6) * s, u(-0.3, 0.3) * s, u(-0.6, 0.6) * s);
+    const Eigen::Vector3d target(u(-0.4, 0.4) * s, u(-0.2, 0.3) * s, u(-0.4, 0.4) * s);
+    const double focal = u(0.5, 1.1) * width_;
+    *a = PinholeCamera::LookAt(ca, target, u(-0.2, 0.2), width_, height_, focal);
+    // Baseline relative to the viewing distance: small to wide.
+    const double distance = (target - ca).norm();
+    Eigen::Vector3d dir(u(-1, 1), u(-0.5, 0.5), u(-1, 1));
+    dir.normalize();
+    const double baseline = distance * u(0.02, 0.35);
+    const Eigen::Vector3d cb = ca + baseline * dir;
+    const Eigen::Vector3d target_b = target + Eigen::Vector3d(u(-1, 1), u(-0.5, 0.5), u(-1, 1)) * 0.15 * distance;
+    const double roll = u(0, 1) < 0.2 ? u(-0.8, 0.8) : u(-0.25, 0.25);
+    *b = PinholeCamera::LookAt(cb, target_b, roll, width_, height_, focal * std::exp(u(-0.25, 0.25)));
+  }
+
+  std::shared_ptr<PhotoBank> bank_;
+  int height_, width_;
+  bool augment_;
+  Scene scene_;
+  int uses_ = 0;
 };
 
 std::vector<std::pair<std::string, double>> ParseDataList(const std::string& text) {
@@ -64,8 +122,11 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
     if (name == "homography") {
       data.train->Add(std::make_shared<HomographySource>(train_bank, hp, true), weight);
       validation.Add(std::make_shared<HomographySource>(val_bank, hp, false), weight);
+    } else if (name == "scenes") {
+      data.train->Add(std::make_shared<SceneSource>(train_bank, o.height, o.width, true), weight);
+      validation.Add(std::make_shared<SceneSource>(val_bank, o.height, o.width, false), weight);
     } else {
-      RGM_USER_ERROR << "--data: unknown source '" << name << "' (homography)";
+      RGM_USER_ERROR << "--data: unknown source '" << name << "' (homography, scenes)";
     }
   }
   std::mt19937 val_rng(20261212);

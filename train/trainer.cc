@@ -183,7 +183,7 @@ int RunTraining(const TrainOptions& o) {
       RGM_USER_ERROR << checkpoint_path << ": checkpoint is of stage '" << checkpoint.meta["train.stage"]
                      << "', not '" << o.stage << "'";
     }
-    net = LoadMatcherNet(checkpoint_path);
+    net = MatcherNetFromFile(checkpoint, checkpoint_path, "optim.");
     step = std::stoi(checkpoint.meta["train.step"]);
     std::istringstream(checkpoint.meta["train.rng"]) >> rng;
     torch::manual_seed(o.seed + step);

@@ -26,7 +26,7 @@ void ProgressBar::Advance(int64_t count, const std::string& status) {
   if (!status.empty()) status_ = status;
   const double now = timer_.ElapsedSeconds();
   const double interval = is_tty_ ? 0.2 : 10.0;
-  if (now - last_draw_ >= interval || done_ == total_) {
+  if (now - last_draw_ >= interval || (is_tty_ && done_ == total_)) {
     last_draw_ = now;
     Draw(false);
   }

@@ -1,0 +1,150 @@
+// The COLMAP 3.8 database, written with SQLite following COLMAP's schema
+// exactly (same tables, columns, index and user_version), so that COLMAP
+// reads what we write as its own and we read what COLMAP writes.
+//
+// Conventions (as COLMAP 3.8):
+//  - keypoints: float32 rows (x, y[, ...]) with the first pixel's centre at
+//    (0.5, 0.5);
+//  - matches: uint32 (idx1, idx2) rows under pair_id = 2147483647 * min + max,
+//    the columns swapped when image_id1 > image_id2;
+//  - two-view geometries: config as TwoViewGeometry::ConfigurationType, F, E,
+//    H as row-major float64 3x3, qvec (w, x, y, z), tvec; when the ids are
+//    swapped the geometry is inverted (F^T, E^T, H^-1, inverse pose).
+// Every public write is one statement; group them with DatabaseTransaction.
+#pragma once
+
+#include <sqlite3.h>
+
+#include <Eigen/Core>
+#include <array>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "db/camera_models.h"
+
+namespace rgm {
+
+constexpr int64_t kMaxNumImages = 2147483647;
+
+struct Image {
+  int64_t image_id = -1;
+  std::string name;
+  int64_t camera_id = -1;
+};
+
+using Keypoints = std::vector<std::array<float, 2>>;
+using FeatureMatches = std::vector<std::array<uint32_t, 2>>;
+
+// COLMAP's TwoViewGeometry::ConfigurationType.
+enum TwoViewConfig : int {
+  kUndefined = 0,
+  kDegenerate = 1,
+  kCalibrated = 2,
+  kUncalibrated = 3,
+  kPlanar = 4,
+  kPanoramic = 5,
+  kPlanarOrPanoramic = 6,
+  kWatermark = 7,
+  kMultiple = 8,
+};
+const char* TwoViewConfigName(int config);
+
+struct TwoViewGeometry {
+  int config = kUndefined;
+  Eigen::Matrix3d F = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d E = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
+  Eigen::Vector4d qvec = Eigen::Vector4d(1, 0, 0, 0);  // cam2_from_cam1 rotation (w, x, y, z)
+  Eigen::Vector3d tvec = Eigen::Vector3d::Zero();      // cam2_from_cam1 translation
+  FeatureMatches inlier_matches;
+
+  // The geometry seen from image 2 to image 1.
+  TwoViewGeometry Inverted() const;
+};
+
+int64_t ImagePairToPairId(int64_t image_id1, int64_t image_id2);
+std::pair<int64_t, int64_t> PairIdToImagePair(int64_t pair_id);
+
+class Database {
+ public:
+  // Opens or creates the database file. Throws UserError naming the file
+  // when it is not an SQLite database, is corrupt, or cannot be created.
+  explicit Database(const std::string& path);
+  ~Database();
+  Database(const Database&) = delete;
+  Database& operator=(const Database&) = delete;
+
+  const std::string& path() const { return path_; }
+
+  // Cameras.
+  int64_t WriteCamera(const Camera& camera);  // returns the new camera_id
+  void UpdateCamera(const Camera& camera);
+  bool ExistsCamera(int64_t camera_id) const;
+  Camera ReadCamera(int64_t camera_id) const;
+  std::vector<Camera> ReadAllCameras() const;
+  int64_t NumCameras() const;
+
+  // Images.
+  int64_t WriteImage(const Image& image);  // returns the new image_id
+  bool ExistsImageWithName(const std::string& name) const;
+  std::optional<Image> ReadImageWithName(const std::string& name) const;
+  Image ReadImage(int64_t image_id) const;
+  std::vector<Image> ReadAllImages() const;
+  int64_t NumImages() const;
+
+  // Keypoints.
+  void WriteKeypoints(int64_t image_id, const Keypoints& keypoints);
+  bool ExistsKeypoints(int64_t image_id) const;
+  Keypoints ReadKeypoints(int64_t image_id) const;
+  int64_t NumKeypointRows() const;  // images with keypoints
+  void DeleteKeypoints(int64_t image_id);
+
+  // Matches.
+  void WriteMatches(int64_t image_id1, int64_t image_id2, const FeatureMatches& matches);
+  bool ExistsMatches(int64_t image_id1, int64_t image_id2) const;
+  FeatureMatches ReadMatches(int64_t image_id1, int64_t image_id2) const;
+  std::vector<std::pair<int64_t, int64_t>> ReadMatchedPairs() const;  // (id1 < id2)
+  int64_t NumMatchedPairs() const;
+  void DeleteMatches(int64_t image_id1, int64_t image_id2);
+  void ClearMatches();
+
+  // Two-view geometries.
+  void WriteTwoViewGeometry(int64_t image_id1, int64_t image_id2, const TwoViewGeometry& geometry);
+  bool ExistsTwoViewGeometry(int64_t image_id1, int64_t image_id2) const;
+  TwoViewGeometry ReadTwoViewGeometry(int64_t image_id1, int64_t image_id2) const;
+  std::vector<std::pair<int64_t, int64_t>> ReadTwoViewGeometryPairs() const;
+  int64_t NumVerifiedPairs() const;  // rows with inliers
+  void ClearTwoViewGeometries();
+
+  // Raw SQL for transactions and tests.
+  void Execute(const std::string& sql);
+
+ private:
+  friend class DatabaseTransaction;
+  void CreateTables();
+  sqlite3_stmt* Prepare(const std::string& sql) const;
+  int64_t CountRows(const std::string& sql) const;
+
+  std::string path_;
+  sqlite3* db_ = nullptr;
+};
+
+// BEGIN ... COMMIT. Without Commit(), the destructor rolls back, so a failure
+// half-way through leaves the database as it was.
+class DatabaseTransaction {
+ public:
+  explicit DatabaseTransaction(Database* database);
+  ~DatabaseTransaction();
+  void Commit();
+
+ private:
+  Database* database_;
+  bool done_ = false;
+};
+
+// The CREATE statements of COLMAP 3.8, in its order.
+const std::vector<std::string>& Colmap38Schema();
+
+}  // namespace rgm

@@ -1,0 +1,150 @@
+#include "matcher/dense_matcher.h"
+
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "matcher/geometry.h"
+#include "util/image_io.h"
+#include "util/logging.h"
+#include "util/options.h"
+#include "util/threads.h"
+
+namespace rgm {
+namespace {
+
+torch::Tensor ToTensor(const cv::Mat& rgb8) {
+  cv::Mat c = rgb8.isContinuous() ? rgb8 : rgb8.clone();
+  auto t = torch::from_blob(c.data, {c.rows, c.cols, 3}, torch::kUInt8).clone();
+  return t.permute({2, 0, 1}).to(torch::kFloat32).div_(255.0);  // [3, H, W]
+}
+
+// Resized image on a zero canvas: [3, Hp, Wp].
+torch::Tensor Canvas(const cv::Mat& rgb8, const cv::Size& work, const cv::Size& padded) {
+  cv::Mat resized;
+  cv::resize(rgb8, resized, work, 0, 0, work.area() < rgb8.size().area() ? cv::INTER_AREA : cv::INTER_LINEAR);
+  auto canvas = torch::zeros({3, padded.height, padded.width});
+  canvas.slice(1, 0, work.height).slice(2, 0, work.width).copy_(ToTensor(resized));
+  return canvas;
+}
+
+cv::Mat TensorToMat(const torch::Tensor& t, int type) {
+  auto c = t.contiguous().to(torch::kCPU);
+  cv::Mat m(static_cast<int>(c.size(0)), static_cast<int>(c.size(1)), type);
+  std::memcpy(m.data, c.data_ptr(), c.numel() * sizeof(float));
+  return m;
+}
+
+}  // namespace
+
+cv::Size WorkingSize(const cv::Size& original, int max_size) {
+  const double s = static_cast<double>(max_size) / std::max(original.width, original.height);
+  return {std::max(1, static_cast<int>(std::lround(original.width * s))),
+          std::max(1, static_cast<int>(std::lround(original.height * s)))};
+}
+
+cv::Size PaddedSize(const cv::Size& a, const cv::Size& b, int multiple) {
+  auto up = [multiple](int v) { return (v + multiple - 1) / multiple * multiple; };
+  return {up(std::max(a.width, b.width)), up(std::max(a.height, b.height))};
+}
+
+void FlowToOriginal(const torch::Tensor& flow_work, const torch::Tensor& certainty_work, const cv::Size& size_a,
+                    const cv::Size& work_a, const cv::Size& size_b, const cv::Size& work_b, cv::Mat* flow,
+                    cv::Mat* certainty) {
+  const double sax = static_cast<double>(work_a.width) / size_a.width;
+  const double say = static_cast<double>(work_a.height) / size_a.height;
+  const double sbx = static_cast<double>(work_b.width) / size_b.width;
+  const double sby = static_cast<double>(work_b.height) / size_b.height;
+  auto opts = flow_work.options();
+  auto grid = CoordsGrid(1, size_a.height, size_a.width, opts.dtype(torch::kFloat64));  // [1, 2, H, W] original
+  auto px = grid.select(1, 0), py = grid.select(1, 1);
+  auto wx = ((px + 0.5) * sax - 0.5).clamp(0, work_a.width - 1);
+  auto wy = ((py + 0.5) * say - 0.5).clamp(0, work_a.height - 1);
+  auto work_coords = torch::stack({wx, wy}, 1).to(torch::kFloat32);                 // [1, 2, H, W]
+  auto fields = torch::cat({flow_work, certainty_work.unsqueeze(0)}, 0).unsqueeze(0);  // [1, 3, Hp, Wp]
+  auto sampled = BilinearSample(fields.to(torch::kFloat32), work_coords).squeeze(0).to(torch::kFloat64);
+  auto qx = (wx.squeeze(0) + sampled[0] + 0.5) / sbx - 0.5;
+  auto qy = (wy.squeeze(0) + sampled[1] + 0.5) / sby - 0.5;
+  auto f = torch::stack({qx - px.squeeze(0), qy - py.squeeze(0)}, -1).to(torch::kFloat32);  // [H, W, 2]
+  *flow = TensorToMat(f.view({size_a.height, size_a.width * 2}), CV_32F).reshape(2, size_a.height);
+  *certainty = TensorToMat(sampled[2].to(torch::kFloat32), CV_32F);
+}
+
+RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(options) {
+  if (options_.weights_path.empty()) {
+    RGM_USER_ERROR << "no matcher weights given (--Matcher.weights_path); the shipped model is models/rgm_small.rgmw";
+  }
+  SetThreads(options_.threads);
+  std::map<std::string, std::string> meta;
+  net_ = LoadMatcherNet(options_.weights_path, &meta);
+  net_->eval();
+  if (options_.use_cuda && torch::cuda::is_available()) device_ = torch::kCUDA;
+  net_->to(device_);
+  iters_ = net_->options().eval_iters;
+  if (!options_.iterations.empty()) {
+    const auto v = ParseIntList(options_.iterations, "Matcher.iterations");
+    if (v.size() != 3) RGM_USER_ERROR << "--Matcher.iterations takes three counts (1/8, 1/4, 1/2), e.g. 12,12,2";
+    iters_ = {v[0], v[1], v[2]};
+  }
+  head_trained_ = meta.count("train.stage") && meta.at("train.stage") == "uncertainty";
+  if (options_.certainty == "head" && !head_trained_) {
+    LOG_WARN << options_.weights_path << ": the uncertainty head of this model was never trained";
+  }
+  if (options_.certainty != "head" && options_.certainty != "fb" && options_.certainty != "auto") {
+    RGM_USER_ERROR << "--Matcher.certainty must be head, fb or auto, got '" << options_.certainty << "'";
+  }
+  if (options_.max_image_size < 64) RGM_USER_ERROR << "--Matcher.max_image_size must be at least 64";
+  std::ostringstream d;
+  d << "RGM " << net_->options().preset << " (" << options_.weights_path;
+  if (meta.count("train.step")) d << ", " << meta["train.stage"] << " step " << meta["train.step"];
+  d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
+    << ", certainty " << (options_.certainty == "auto" ? (head_trained_ ? "head" : "fb") : options_.certainty) << ", "
+    << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
+  description_ = d.str();
+}
+
+std::string RGMDenseMatcher::Describe() const { return description_; }
+
+DenseMatch RGMDenseMatcher::Match(const ImageView& view_a, const ImageView& view_b) {
+  torch::NoGradGuard no_grad;
+  const cv::Mat a = ToRgb8(view_a.pixels), b = ToRgb8(view_b.pixels);
+  const cv::Size work_a = WorkingSize(a.size(), options_.max_image_size);
+  const cv::Size work_b = WorkingSize(b.size(), options_.max_image_size);
+  const cv::Size padded = PaddedSize(work_a, work_b, net_->options().SizeMultiple());
+  auto ta = Canvas(a, work_a, padded).unsqueeze(0).to(device_);
+  auto tb = Canvas(b, work_b, padded).unsqueeze(0).to(device_);
+  RGMOutput out = net_->matcher->forward(ta, tb, iters_, false, true);  // batch: [a->b, b->a]
+  auto flow = out.flow;                                                 // [2, 2, Hp, Wp]
+
+  // Certainty: the head, or forward-backward consistency; zero outside the
+  // real (unpadded) image area of either side.
+  const bool use_head = options_.certainty == "head" || (options_.certainty == "auto" && head_trained_);
+  torch::Tensor cert;
+  if (use_head) {
+    cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt,
+                                                     flow)).squeeze(1);  // [2, Hp, Wp]
+  } else {
+    auto fb_ab = ForwardBackwardMask(flow.slice(0, 0, 1), flow.slice(0, 1, 2), options_.fb_alpha1, options_.fb_alpha2);
+    auto fb_ba = ForwardBackwardMask(flow.slice(0, 1, 2), flow.slice(0, 0, 1), options_.fb_alpha1, options_.fb_alpha2);
+    cert = torch::cat({fb_ab, fb_ba}, 0).to(torch::kFloat32);
+  }
+  auto inside = [&](const cv::Size& ref, const cv::Size& tgt, int i) {
+    auto grid = CoordsGrid(1, padded.height, padded.width, flow.options()).squeeze(0) + flow[i];
+    auto x = grid[0], y = grid[1];
+    auto target_ok = (x >= -0.5) & (x <= tgt.width - 0.5) & (y >= -0.5) & (y <= tgt.height - 0.5);
+    auto ref_ok = torch::zeros({padded.height, padded.width}, torch::TensorOptions().dtype(torch::kBool).device(device_));
+    ref_ok.slice(0, 0, ref.height).slice(1, 0, ref.width).fill_(true);
+    return (target_ok & ref_ok).to(torch::kFloat32);
+  };
+  cert = cert * torch::stack({inside(work_a, work_b, 0), inside(work_b, work_a, 1)}, 0);
+  flow = flow.to(torch::kCPU);
+  cert = cert.to(torch::kCPU);
+
+  DenseMatch m;
+  FlowToOriginal(flow[0], cert[0], a.size(), work_a, b.size(), work_b, &m.flow_ab, &m.certainty_ab);
+  FlowToOriginal(flow[1], cert[1], b.size(), work_b, a.size(), work_a, &m.flow_ba, &m.certainty_ba);
+  m.scale_a = static_cast<double>(work_a.width) / a.cols;
+  m.scale_b = static_cast<double>(work_b.width) / b.cols;
+  return m;
+}
+
+}  // namespace rgm

@@ -1,0 +1,87 @@
+// The dense-match API the pipeline calls: two images of any size and layout
+// in, flows A->B and B->A at the original resolutions with certainties out.
+//
+// Pixel convention of DenseMatch: pixel (i, j) has its centre at (x, y) =
+// (j, i); flow(p) = q - p with q in the other image's pixels. COLMAP
+// coordinates are these + 0.5 (util/correspondence.h).
+#pragma once
+
+#include <torch/torch.h>
+
+#include <memory>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "matcher/options.h"
+#include "matcher/weights.h"
+
+namespace rgm {
+
+struct DenseMatch {
+  cv::Mat flow_ab;       // CV_32FC2, size of A
+  cv::Mat certainty_ab;  // CV_32F in [0, 1], size of A
+  cv::Mat flow_ba;       // CV_32FC2, size of B
+  cv::Mat certainty_ba;  // CV_32F, size of B
+  double scale_a = 1.0;  // working / original resolution of A and B
+  double scale_b = 1.0;
+};
+
+// An image handed to a matcher: its name in the database and its pixels as
+// read by ReadImage (8/16-bit, 1/3/4 channels).
+struct ImageView {
+  std::string name;
+  cv::Mat pixels;
+};
+
+// What the pipeline needs from a dense matcher (the network, or exact
+// correspondences from a renderer in tests).
+class DenseMatcherInterface {
+ public:
+  virtual ~DenseMatcherInterface() = default;
+  virtual DenseMatch Match(const ImageView& a, const ImageView& b) = 0;
+  virtual std::string Describe() const = 0;
+};
+
+struct DenseMatcherOptions {
+  std::string weights_path;          // an RGM weights file
+  int max_image_size = 640;          // longer side at the working resolution
+  std::string iterations;            // "12,12,2"; empty: the model's eval iterations
+  std::string certainty = "auto";    // head | fb | auto (head once trained, else fb)
+  double fb_alpha1 = 0.05;           // forward-backward check (working pixels)
+  double fb_alpha2 = 0.5;
+  int threads = 0;                   // 0: all cores
+  bool use_cuda = true;              // when LibTorch has CUDA
+};
+
+class RGMDenseMatcher : public DenseMatcherInterface {
+ public:
+  explicit RGMDenseMatcher(const DenseMatcherOptions& options);
+  DenseMatch Match(const ImageView& a, const ImageView& b) override;
+  DenseMatch Match(const cv::Mat& image_a, const cv::Mat& image_b) { return Match({"", image_a}, {"", image_b}); }
+  std::string Describe() const override;
+  const MatcherNet& net() const { return net_; }
+
+ private:
+  DenseMatcherOptions options_;
+  MatcherNet net_{nullptr};
+  std::array<int, 3> iters_;
+  bool head_trained_ = false;
+  torch::Device device_ = torch::kCPU;
+  std::string description_;
+};
+
+// The working size of an image (aspect kept, longer side max_size) and the
+// padded canvas both images share (multiples of `multiple`).
+cv::Size WorkingSize(const cv::Size& original, int max_size);
+cv::Size PaddedSize(const cv::Size& a, const cv::Size& b, int multiple);
+
+// Maps a working-resolution flow [2, Hp, Wp] (and certainty [Hp, Wp]) of an
+// image of original size `size_a` resized to `work_a`, towards an image of
+// original size `size_b` resized to `work_b`, back to original pixels:
+// p_w = (p + 0.5) s_a - 0.5, q = (p_w + f(p_w) + 0.5) / s_b - 0.5, flow = q - p.
+void FlowToOriginal(const torch::Tensor& flow_work, const torch::Tensor& certainty_work, const cv::Size& size_a,
+                    const cv::Size& work_a, const cv::Size& size_b, const cv::Size& work_b, cv::Mat* flow,
+                    cv::Mat* certainty);
+
+}  // namespace rgm

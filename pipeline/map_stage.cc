@@ -1,0 +1,67 @@
+#include <filesystem>
+
+#include "pipeline/stages.h"
+#include "util/logging.h"
+#include "util/timer.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+
+MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
+                     const std::string& workspace_path, const MapStageOptions& o) {
+  MapStats stats;
+  std::error_code ec;
+  if (!fs::exists(database_path, ec)) RGM_USER_ERROR << database_path << ": database does not exist";
+  if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
+  const fs::path sparse = fs::path(workspace_path) / "sparse";
+  // A fresh mapper output: earlier models are moved aside, not mixed in.
+  if (fs::exists(sparse)) {
+    const fs::path old = fs::path(workspace_path) / "sparse.previous";
+    fs::remove_all(old, ec);
+    fs::rename(sparse, old, ec);
+  }
+  fs::create_directories(sparse);
+  FindColmapBinary(o.colmap.binary);
+
+  Timer timer;
+  std::vector<std::string> args = {"--database_path", database_path, "--image_path", image_path, "--output_path",
+                                   sparse.string()};
+  const auto extra = OptionArgs(o.mapper_options);
+  args.insert(args.end(), extra.begin(), extra.end());
+  LOG_INFO << "running colmap mapper (log: " << o.colmap.log_path << ")";
+  RunColmap(o.colmap, "mapper", args);
+  stats.seconds_mapper = timer.ElapsedSeconds();
+
+  // Largest model first: rename it to 0 (swapping with the current 0).
+  const std::string largest = LargestModel(sparse.string());
+  if (largest.empty()) {
+    RGM_USER_ERROR << "colmap mapper produced no model (too few verified matches?); log: " << o.colmap.log_path;
+  }
+  for (const auto& entry : fs::directory_iterator(sparse)) {
+    if (entry.is_directory()) ++stats.num_models;
+  }
+  const fs::path zero = sparse / "0";
+  if (fs::path(largest) != zero) {
+    const fs::path tmp = sparse / "tmp_swap";
+    fs::rename(zero, tmp);
+    fs::rename(largest, zero);
+    fs::rename(tmp, largest);
+  }
+  if (o.bundle_adjust) {
+    timer.Restart();
+    std::vector<std::string> ba = {"--input_path", zero.string(), "--output_path", zero.string()};
+    const auto extra_ba = OptionArgs(o.ba_options);
+    ba.insert(ba.end(), extra_ba.begin(), extra_ba.end());
+    LOG_INFO << "running colmap bundle_adjuster on the largest model";
+    RunColmap(o.colmap, "bundle_adjuster", ba);
+    stats.seconds_bundle_adjuster = timer.ElapsedSeconds();
+  }
+  stats.summary = Summarise(ReadModel(zero.string()));
+  LOG_INFO << "model 0: " << stats.summary.num_images << " images, " << stats.summary.num_points << " points, mean track "
+           << stats.summary.mean_track_length << ", mean reprojection error " << stats.summary.mean_reprojection_error
+           << " px (" << stats.num_models << " model(s))";
+  return stats;
+}
+
+}  // namespace rgm

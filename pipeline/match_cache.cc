@@ -1,0 +1,84 @@
+#include "pipeline/match_cache.h"
+
+#include <cstring>
+
+#include "util/logging.h"
+
+namespace rgm {
+
+MatchCache::MatchCache(const std::string& path, std::string settings) : path_(path), settings_(std::move(settings)) {
+  if (sqlite3_open(path.c_str(), &db_) != SQLITE_OK) {
+    sqlite3_close(db_);
+    db_ = nullptr;
+    RGM_USER_ERROR << path << ": cannot open the match cache";
+  }
+  sqlite3_busy_timeout(db_, 10000);
+  char* error = nullptr;
+  if (sqlite3_exec(db_,
+                   "CREATE TABLE IF NOT EXISTS pair_matches (name1 TEXT NOT NULL, name2 TEXT NOT NULL, settings TEXT "
+                   "NOT NULL, data BLOB, PRIMARY KEY(name1, name2));"
+                   "CREATE TABLE IF NOT EXISTS state (key TEXT PRIMARY KEY NOT NULL, value TEXT);",
+                   nullptr, nullptr, &error) != SQLITE_OK) {
+    const std::string message = error ? error : "";
+    sqlite3_free(error);
+    sqlite3_close(db_);
+    db_ = nullptr;
+    RGM_USER_ERROR << path << ": not a valid match cache (" << message << "); delete it to start over";
+  }
+}
+
+MatchCache::~MatchCache() {
+  if (db_) sqlite3_close(db_);
+}
+
+std::optional<std::vector<Correspondence>> MatchCache::Read(const std::string& a, const std::string& b) const {
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db_, "SELECT settings, data FROM pair_matches WHERE name1=? AND name2=?;", -1, &s, nullptr);
+  sqlite3_bind_text(s, 1, a.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_text(s, 2, b.c_str(), -1, SQLITE_TRANSIENT);
+  std::optional<std::vector<Correspondence>> out;
+  if (sqlite3_step(s) == SQLITE_ROW &&
+      settings_ == reinterpret_cast<const char*>(sqlite3_column_text(s, 0))) {
+    const int bytes = sqlite3_column_bytes(s, 1);
+    std::vector<Correspondence> m(bytes / sizeof(Correspondence));
+    if (bytes > 0) std::memcpy(m.data(), sqlite3_column_blob(s, 1), m.size() * sizeof(Correspondence));
+    out = std::move(m);
+  }
+  sqlite3_finalize(s);
+  return out;
+}
+
+void MatchCache::Write(const std::string& a, const std::string& b, const std::vector<Correspondence>& m) {
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db_, "INSERT OR REPLACE INTO pair_matches(name1, name2, settings, data) VALUES(?, ?, ?, ?);", -1,
+                     &s, nullptr);
+  sqlite3_bind_text(s, 1, a.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_text(s, 2, b.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_text(s, 3, settings_.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_blob(s, 4, m.data(), static_cast<int>(m.size() * sizeof(Correspondence)), SQLITE_TRANSIENT);
+  const int rc = sqlite3_step(s);
+  sqlite3_finalize(s);
+  if (rc != SQLITE_DONE) RGM_USER_ERROR << path_ << ": cannot write the match cache: " << sqlite3_errmsg(db_);
+}
+
+std::string MatchCache::ReadState(const std::string& key) const {
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db_, "SELECT value FROM state WHERE key=?;", -1, &s, nullptr);
+  sqlite3_bind_text(s, 1, key.c_str(), -1, SQLITE_TRANSIENT);
+  std::string value;
+  if (sqlite3_step(s) == SQLITE_ROW && sqlite3_column_text(s, 0)) value = reinterpret_cast<const char*>(sqlite3_column_text(s, 0));
+  sqlite3_finalize(s);
+  return value;
+}
+
+void MatchCache::WriteState(const std::string& key, const std::string& value) {
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db_, "INSERT OR REPLACE INTO state(key, value) VALUES(?, ?);", -1, &s, nullptr);
+  sqlite3_bind_text(s, 1, key.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_text(s, 2, value.c_str(), -1, SQLITE_TRANSIENT);
+  const int rc = sqlite3_step(s);
+  sqlite3_finalize(s);
+  if (rc != SQLITE_DONE) RGM_USER_ERROR << path_ << ": cannot write the match cache: " << sqlite3_errmsg(db_);
+}
+
+}  // namespace rgm

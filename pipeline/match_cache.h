@@ -1,0 +1,36 @@
+// Raw per-pair dense matches, kept in an SQLite file beside the database so
+// that a rerun after a crash resumes from the pairs already matched. Each
+// pair is one row written in its own transaction; rows remember the matcher
+// settings and are ignored when those change.
+#pragma once
+
+#include <sqlite3.h>
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "util/correspondence.h"
+
+namespace rgm {
+
+class MatchCache {
+ public:
+  MatchCache(const std::string& path, std::string settings);
+  ~MatchCache();
+  MatchCache(const MatchCache&) = delete;
+  MatchCache& operator=(const MatchCache&) = delete;
+
+  std::optional<std::vector<Correspondence>> Read(const std::string& name1, const std::string& name2) const;
+  void Write(const std::string& name1, const std::string& name2, const std::vector<Correspondence>& matches);
+  // Free-form state ("merged" fingerprint of the keypoints written).
+  std::string ReadState(const std::string& key) const;
+  void WriteState(const std::string& key, const std::string& value);
+
+ private:
+  std::string path_;
+  std::string settings_;
+  sqlite3* db_ = nullptr;
+};
+
+}  // namespace rgm

@@ -1,0 +1,113 @@
+// The stages of `rgm reconstruct`, each usable alone (GLOMAP's layout: a
+// named stage, its options, a banner, a timer):
+//   ImportImages   image folder -> cameras and images in the database
+//   RunMatchStage  dense matches -> shared keypoints and matches
+//   RunVerifyStage matches -> two-view geometries
+//   RunMapStage    colmap mapper + bundle_adjuster -> WS/sparse/0
+// Data flows one way; a stage only reads what earlier stages wrote.
+#pragma once
+
+#include <map>
+#include <string>
+#include <vector>
+
+#include "db/database.h"
+#include "matcher/dense_matcher.h"
+#include "matcher/sampling.h"
+#include "sfm/colmap_runner.h"
+#include "sfm/model_io.h"
+#include "sfm/pairing.h"
+#include "sfm/tracks.h"
+#include "sfm/two_view_geometry.h"
+
+namespace rgm {
+
+// ---- images and cameras ----
+
+struct ImageReaderOptions {
+  std::string camera_model = "SIMPLE_RADIAL";  // a COLMAP camera model name
+  bool single_camera = false;                  // one camera for all images
+  bool single_camera_per_folder = false;       // one camera per sub-folder
+  bool single_camera_per_image = false;        // (default) one camera per image
+  std::string camera_params;                   // "f,cx,cy,k": fixed parameters (then prior_focal_length = 1)
+  double default_focal_length_factor = 1.2;    // f = factor * max(w, h) without EXIF
+};
+
+struct ImportStats {
+  int images_total = 0;
+  int images_added = 0;
+  int cameras_added = 0;
+  int exif_focal = 0;  // images whose focal length came from EXIF
+};
+
+// Adds every image of the folder (recursively, sorted by name) that the
+// database does not hold yet, with its camera; all in one transaction.
+// Images already in the database (e.g. from colmap feature_extractor) are
+// reused with their cameras.
+ImportStats ImportImages(Database& database, const std::string& image_path, const ImageReaderOptions& options);
+
+// ---- matching ----
+
+struct MatchStageOptions {
+  PairingOptions pairing;
+  SamplingOptions sampling;
+  TrackOptions tracks;
+  bool overwrite_keypoints = false;  // replace keypoints/matches that are already in the database
+  std::string cache_path;            // raw per-pair matches (default: DATABASE.rgm-cache)
+};
+
+struct MatchStats {
+  int pairs_total = 0;
+  int pairs_matched = 0;   // matched in this run
+  int pairs_cached = 0;    // found in the cache from an earlier run
+  int64_t raw_matches = 0;
+  int64_t keypoints = 0;
+  int64_t matches = 0;
+  double mean_track_length = 0;
+  double mean_snap_distance = 0;
+  double seconds_matching = 0;
+};
+
+MatchStats RunMatchStage(Database& database, const std::string& image_path, DenseMatcherInterface& matcher,
+                         const MatchStageOptions& options);
+
+// ---- verification ----
+
+struct VerifyStageOptions {
+  TwoViewGeometryOptions geometry;
+  bool overwrite = false;  // re-verify pairs that already have a geometry
+  int threads = 0;
+};
+
+struct VerifyStats {
+  int pairs_total = 0;
+  int pairs_verified = 0;  // in this run
+  int pairs_skipped = 0;   // verified earlier
+  std::map<int, int> configs;  // config -> pairs
+  int64_t inlier_matches = 0;
+};
+
+VerifyStats RunVerifyStage(Database& database, const VerifyStageOptions& options);
+
+// ---- mapping ----
+
+struct MapStageOptions {
+  ColmapOptions colmap;
+  std::map<std::string, std::string> mapper_options;  // --Mapper.* passed through
+  std::map<std::string, std::string> ba_options;      // --BundleAdjustment.* passed through
+  bool bundle_adjust = true;                          // run colmap bundle_adjuster on the largest model
+};
+
+struct MapStats {
+  int num_models = 0;
+  ModelSummary summary;  // of WS/sparse/0 (the largest model)
+  double seconds_mapper = 0;
+  double seconds_bundle_adjuster = 0;
+};
+
+// colmap mapper into WS/sparse, the largest model renamed to WS/sparse/0,
+// then colmap bundle_adjuster on it in place.
+MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
+                     const std::string& workspace_path, const MapStageOptions& options);
+
+}  // namespace rgm

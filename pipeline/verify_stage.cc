@@ -1,0 +1,90 @@
+#include <map>
+#include <mutex>
+#include <opencv2/core.hpp>
+#include <thread>
+
+#include "pipeline/stages.h"
+#include "util/logging.h"
+#include "util/progress.h"
+
+namespace rgm {
+
+VerifyStats RunVerifyStage(Database& db, const VerifyStageOptions& o) {
+  if (!o.geometry.Check()) RGM_USER_ERROR << "invalid two-view geometry options";
+  VerifyStats stats;
+  const auto pairs = db.ReadMatchedPairs();
+  stats.pairs_total = static_cast<int>(pairs.size());
+  if (pairs.empty()) RGM_USER_ERROR << db.path() << ": the database holds no matches (run rgm match first)";
+  std::vector<std::pair<int64_t, int64_t>> todo;
+  for (const auto& p : pairs) {
+    if (!o.overwrite && db.ExistsTwoViewGeometry(p.first, p.second)) {
+      ++stats.pairs_skipped;
+    } else {
+      todo.push_back(p);
+    }
+  }
+  if (stats.pairs_skipped > 0) LOG_INFO << "resuming: " << stats.pairs_skipped << " pairs verified earlier";
+  std::map<int64_t, Camera> cameras;
+  for (const Camera& c : db.ReadAllCameras()) cameras[c.camera_id] = c;
+  std::map<int64_t, int64_t> camera_of;
+  for (const Image& im : db.ReadAllImages()) camera_of[im.image_id] = im.camera_id;
+  std::map<int64_t, Keypoints> keypoints;
+  auto keypoints_of = [&](int64_t id) -> const Keypoints& {
+    auto it = keypoints.find(id);
+    if (it == keypoints.end()) it = keypoints.emplace(id, db.ReadKeypoints(id)).first;
+    return it->second;
+  };
+
+  ProgressBar bar("verifying", static_cast<int64_t>(todo.size()), "pairs");
+  const size_t batch = 64;
+  const int threads = o.threads > 0 ? o.threads : std::max(1u, std::thread::hardware_concurrency());
+  for (size_t start = 0; start < todo.size(); start += batch) {
+    const size_t end = std::min(todo.size(), start + batch);
+    struct Job {
+      const Camera* c1;
+      const Camera* c2;
+      const Keypoints* k1;
+      const Keypoints* k2;
+      FeatureMatches matches;
+      TwoViewGeometry result;
+    };
+    std::vector<Job> jobs;
+    for (size_t k = start; k < end; ++k) {
+      const auto [a, b] = todo[k];
+      Job j{&cameras.at(camera_of.at(a)), &cameras.at(camera_of.at(b)), &keypoints_of(a), &keypoints_of(b),
+            db.ReadMatches(a, b), {}};
+      for (const auto& m : j.matches) {
+        if (m[0] >= j.k1->size() || m[1] >= j.k2->size()) {
+          RGM_USER_ERROR << db.path() << ": matches of images " << a << " and " << b << " index missing keypoints";
+        }
+      }
+      jobs.push_back(std::move(j));
+    }
+    cv::parallel_for_(cv::Range(0, static_cast<int>(jobs.size())), [&](const cv::Range& r) {
+      for (int i = r.start; i < r.end; ++i) {
+        Job& j = jobs[i];
+        j.result = EstimateTwoViewGeometry(*j.c1, *j.k1, *j.c2, *j.k2, j.matches, o.geometry);
+      }
+    }, threads);
+    DatabaseTransaction transaction(&db);
+    for (size_t k = start; k < end; ++k) {
+      const Job& j = jobs[k - start];
+      db.WriteTwoViewGeometry(todo[k].first, todo[k].second, j.result);
+      ++stats.configs[j.result.config];
+      stats.inlier_matches += static_cast<int64_t>(j.result.inlier_matches.size());
+      ++stats.pairs_verified;
+    }
+    transaction.Commit();
+    bar.Advance(static_cast<int64_t>(end - start));
+  }
+  bar.Finish();
+  std::string summary;
+  for (const auto& [config, count] : stats.configs) {
+    summary += std::string(summary.empty() ? "" : ", ") + TwoViewConfigName(config) + " " + std::to_string(count);
+  }
+  LOG_INFO << "verified " << stats.pairs_verified << " pairs: " << (summary.empty() ? "none" : summary) << "; "
+           << stats.inlier_matches << " inlier matches";
+  return stats;
+}
+
+}  // namespace rgm

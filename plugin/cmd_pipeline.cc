@@ -1,0 +1,228 @@
+// database_creator, match, verify, map and reconstruct.
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+
+#include "plugin/commands.h"
+#include "plugin/option_groups.h"
+#include "util/logging.h"
+#include "util/timer.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+namespace {
+
+void Banner(int index, int total, const std::string& name) {
+  LOG_INFO << "==> [" << index << "/" << total << "] " << name;
+}
+
+std::unique_ptr<RGMDenseMatcher> MakeMatcher(DenseMatcherOptions o) {
+  if (o.weights_path.empty()) o.weights_path = DefaultWeightsPath();
+  if (o.weights_path.empty()) {
+    RGM_USER_ERROR << "no trained model found (models/rgm_small.rgmw next to the program); pass --Matcher.weights_path";
+  }
+  return std::make_unique<RGMDenseMatcher>(o);
+}
+
+void RequireFolder(const std::string& path, const char* option) {
+  std::error_code ec;
+  if (path.empty()) RGM_USER_ERROR << "missing --" << option;
+  if (!fs::is_directory(path, ec)) RGM_USER_ERROR << path << ": folder given by --" << option << " does not exist";
+}
+
+std::string JsonEscape(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    if (c == '"' || c == '\\') out += '\\';
+    out += c;
+  }
+  return out;
+}
+
+}  // namespace
+
+int RunDatabaseCreator(int argc, char** argv) {
+  std::string database_path, image_path;
+  ImageReaderOptions reader;
+  OptionParser p("rgm database_creator --database_path DB [--image_path IMAGES]\n\n"
+                 "Creates a COLMAP 3.8 database (the same schema as colmap database_creator). With --image_path,\n"
+                 "also adds the images and their cameras.");
+  p.Add("database_path", &database_path, "the database file");
+  p.Add("image_path", &image_path, "folder of images to add (optional)");
+  AddImageReaderOptions(p, &reader);
+  p.Require("database_path");
+  if (!p.Parse(argc, argv)) return 0;
+  Database db(database_path);
+  if (!image_path.empty()) {
+    const ImportStats s = ImportImages(db, image_path, reader);
+    LOG_INFO << "images: " << s.images_added << " added, " << s.images_total - s.images_added << " already present; "
+             << s.cameras_added << " cameras added (" << s.exif_focal << " with an EXIF focal length)";
+  }
+  LOG_INFO << database_path << ": " << db.NumCameras() << " cameras, " << db.NumImages() << " images";
+  return 0;
+}
+
+int RunMatch(int argc, char** argv) {
+  std::string database_path, image_path, match_type = "exhaustive";
+  DenseMatcherOptions matcher_options;
+  MatchStageOptions o;
+  OptionParser p("rgm match --database_path DB --image_path IMAGES [options]\n\n"
+                 "Dense RGM matching of the image pairs, sparsified, merged into shared keypoints per image and\n"
+                 "written as COLMAP keypoints and matches. Resumes from the pairs matched by an earlier run.");
+  p.Add("database_path", &database_path, "the database file");
+  p.Add("image_path", &image_path, "the image folder");
+  p.Add("overwrite_keypoints", &o.overwrite_keypoints, "replace keypoints and matches already in the database");
+  p.Add("cache_path", &o.cache_path, "file of raw per-pair matches (default: DB.rgm-cache)");
+  AddPairingOptions(p, &o.pairing, &match_type);
+  AddMatcherOptions(p, &matcher_options);
+  AddSamplingOptions(p, &o.sampling);
+  AddTrackOptions(p, &o.tracks);
+  p.Require("database_path");
+  p.Require("image_path");
+  if (!p.Parse(argc, argv)) return 0;
+  ResolvePairing(match_type, &o.pairing);
+  RequireFolder(image_path, "image_path");
+  if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist (run rgm database_creator)";
+  Database db(database_path);
+  std::vector<std::string> names;
+  for (const Image& im : db.ReadAllImages()) names.push_back(im.name);
+  MakePairs(names, o.pairing);  // bad pair lists fail before the model loads
+  auto matcher = MakeMatcher(matcher_options);
+  RunMatchStage(db, image_path, *matcher, o);
+  return 0;
+}
+
+int RunVerify(int argc, char** argv) {
+  std::string database_path;
+  VerifyStageOptions o;
+  OptionParser p("rgm verify --database_path DB [options]\n\n"
+                 "Geometric verification of every matched pair as COLMAP 3.8 does it (E with prior focal lengths,\n"
+                 "else F; H for planar/panoramic scenes); writes two_view_geometries. Resumes.");
+  p.Add("database_path", &database_path, "the database file");
+  p.Add("overwrite", &o.overwrite, "re-verify pairs that already have a two-view geometry");
+  p.Add("threads", &o.threads, "threads (0: all cores)");
+  AddVerifyOptions(p, &o);
+  p.Require("database_path");
+  if (!p.Parse(argc, argv)) return 0;
+  if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist";
+  Database db(database_path);
+  RunVerifyStage(db, o);
+  return 0;
+}
+
+int RunMap(int argc, char** argv) {
+  std::string database_path, image_path, workspace_path;
+  MapStageOptions o;
+  OptionParser p("rgm map --database_path DB --image_path IMAGES --workspace_path WS [--Mapper.* ...]\n\n"
+                 "Runs colmap mapper and colmap bundle_adjuster; writes WS/sparse/0 (the largest model) and\n"
+                 "WS/report.json.");
+  p.Add("database_path", &database_path, "the database file");
+  p.Add("image_path", &image_path, "the image folder");
+  p.Add("workspace_path", &workspace_path, "output folder");
+  AddMapOptions(p, &o);
+  p.Require("database_path");
+  p.Require("image_path");
+  p.Require("workspace_path");
+  if (!p.Parse(argc, argv)) return 0;
+  fs::create_directories(workspace_path);
+  o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
+  const MapStats s = RunMapStage(database_path, image_path, workspace_path, o);
+  std::ofstream report(fs::path(workspace_path) / "report.json");
+  report << std::setprecision(6) << "{\n  \"registered_images\": " << s.summary.num_images
+         << ",\n  \"points\": " << s.summary.num_points << ",\n  \"mean_track_length\": " << s.summary.mean_track_length
+         << ",\n  \"mean_reprojection_error\": " << s.summary.mean_reprojection_error
+         << ",\n  \"stage_seconds\": {\"mapper\": " << s.seconds_mapper
+         << ", \"bundle_adjuster\": " << s.seconds_bundle_adjuster << "}\n}\n";
+  return 0;
+}
+
+int RunReconstruct(int argc, char** argv) {
+  std::string image_path, workspace_path, database_path, match_type = "exhaustive";
+  ImageReaderOptions reader;
+  DenseMatcherOptions matcher_options;
+  MatchStageOptions match;
+  VerifyStageOptions verify;
+  MapStageOptions map;
+  bool skip_database = false, skip_match = false, skip_verify = false, skip_map = false;
+  OptionParser p("rgm reconstruct --image_path IMAGES --workspace_path WS [options]\n\n"
+                 "The whole pipeline: database_creator -> match (RGM) -> verify -> map (colmap mapper +\n"
+                 "bundle_adjuster). Writes WS/database.db, WS/sparse/0 and WS/report.json. Rerunning resumes.");
+  p.Add("image_path", &image_path, "the image folder");
+  p.Add("workspace_path", &workspace_path, "output folder");
+  p.Add("database_path", &database_path, "the database (default: WS/database.db)");
+  p.Add("skip_database_creator", &skip_database, "skip the database_creator stage");
+  p.Add("skip_match", &skip_match, "skip the match stage");
+  p.Add("skip_verify", &skip_verify, "skip the verify stage");
+  p.Add("skip_map", &skip_map, "skip the map stage");
+  p.Add("overwrite_keypoints", &match.overwrite_keypoints, "replace keypoints and matches already in the database");
+  AddImageReaderOptions(p, &reader);
+  AddPairingOptions(p, &match.pairing, &match_type);
+  AddMatcherOptions(p, &matcher_options);
+  AddSamplingOptions(p, &match.sampling);
+  AddTrackOptions(p, &match.tracks);
+  AddVerifyOptions(p, &verify);
+  AddMapOptions(p, &map);
+  p.Require("image_path");
+  p.Require("workspace_path");
+  if (!p.Parse(argc, argv)) return 0;
+  ResolvePairing(match_type, &match.pairing);
+  RequireFolder(image_path, "image_path");
+  fs::create_directories(workspace_path);
+  if (database_path.empty()) database_path = (fs::path(workspace_path) / "database.db").string();
+  map.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
+  if (!skip_map) FindColmapBinary(map.colmap.binary);  // fail before hours of matching
+
+  std::vector<std::pair<std::string, double>> times;
+  Timer total;
+  Database db(database_path);
+  ImportStats import_stats;
+  MatchStats match_stats;
+  VerifyStats verify_stats;
+  MapStats map_stats;
+  Timer t;
+  if (!skip_database) {
+    Banner(1, 4, "database_creator");
+    import_stats = ImportImages(db, image_path, reader);
+    LOG_INFO << db.NumImages() << " images, " << db.NumCameras() << " cameras";
+    times.emplace_back("database_creator", t.ElapsedSeconds());
+  }
+  if (!skip_match) {
+    Banner(2, 4, "match");
+    t.Restart();
+    auto matcher = MakeMatcher(matcher_options);
+    match_stats = RunMatchStage(db, image_path, *matcher, match);
+    times.emplace_back("match", t.ElapsedSeconds());
+  }
+  if (!skip_verify) {
+    Banner(3, 4, "verify");
+    t.Restart();
+    verify_stats = RunVerifyStage(db, verify);
+    times.emplace_back("verify", t.ElapsedSeconds());
+  }
+  if (!skip_map) {
+    Banner(4, 4, "map");
+    t.Restart();
+    map_stats = RunMapStage(database_path, image_path, workspace_path, map);
+    times.emplace_back("mapper", map_stats.seconds_mapper);
+    times.emplace_back("bundle_adjuster", map_stats.seconds_bundle_adjuster);
+  }
+  const std::string report_path = (fs::path(workspace_path) / "report.json").string();
+  std::ofstream report(report_path);
+  report << std::setprecision(6) << "{\n  \"image_path\": \"" << JsonEscape(image_path) << "\",\n  \"images\": "
+         << db.NumImages() << ",\n  \"registered_images\": " << map_stats.summary.num_images
+         << ",\n  \"points\": " << map_stats.summary.num_points
+         << ",\n  \"mean_track_length\": " << map_stats.summary.mean_track_length
+         << ",\n  \"mean_reprojection_error\": " << map_stats.summary.mean_reprojection_error
+         << ",\n  \"models\": " << map_stats.num_models << ",\n  \"matched_pairs\": " << db.NumMatchedPairs()
+         << ",\n  \"verified_pairs\": " << db.NumVerifiedPairs() << ",\n  \"keypoints\": " << match_stats.keypoints
+         << ",\n  \"stage_seconds\": {";
+  for (size_t i = 0; i < times.size(); ++i) report << (i ? ", " : "") << "\"" << times[i].first << "\": " << times[i].second;
+  report << "},\n  \"total_seconds\": " << total.ElapsedSeconds() << "\n}\n";
+  LOG_INFO << "done in " << FormatDuration(total.ElapsedSeconds()) << ": " << map_stats.summary.num_images << "/"
+           << db.NumImages() << " images registered, " << map_stats.summary.num_points << " points; report "
+           << report_path;
+  return 0;
+}
+
+}  // namespace rgm

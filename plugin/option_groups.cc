@@ -1,0 +1,100 @@
+#include "plugin/option_groups.h"
+
+#include <unistd.h>
+
+#include <filesystem>
+
+#include "util/logging.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+
+void AddImageReaderOptions(OptionParser& p, ImageReaderOptions* o) {
+  p.Add("ImageReader.camera_model", &o->camera_model, "COLMAP camera model (SIMPLE_RADIAL, PINHOLE, OPENCV, ...)");
+  p.Add("ImageReader.single_camera", &o->single_camera, "one camera shared by all images");
+  p.Add("ImageReader.single_camera_per_folder", &o->single_camera_per_folder, "one camera per sub-folder");
+  p.Add("ImageReader.single_camera_per_image", &o->single_camera_per_image, "one camera per image (the default)");
+  p.Add("ImageReader.camera_params", &o->camera_params, "fixed camera parameters, comma-separated, in the model's order");
+  p.Add("ImageReader.default_focal_length_factor", &o->default_focal_length_factor,
+        "focal length = factor * max(width, height) when EXIF has none");
+}
+
+void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
+  p.Add("Matcher.weights_path", &o->weights_path, "RGM weights file (default: the shipped model)");
+  p.Add("Matcher.max_image_size", &o->max_image_size, "longer image side at which the network matches");
+  p.Add("Matcher.iterations", &o->iterations, "refinement iterations at 1/8,1/4,1/2 (default: the model's)");
+  p.Add("Matcher.certainty", &o->certainty, "head | fb | auto: certainty from the uncertainty head or forward-backward check");
+  p.Add("Matcher.threads", &o->threads, "CPU threads (0: all cores)");
+  p.Add("Matcher.use_cuda", &o->use_cuda, "use CUDA when LibTorch has it");
+}
+
+void AddSamplingOptions(OptionParser& p, SamplingOptions* o) {
+  p.Add("Sampling.num_matches", &o->num_matches, "matches drawn per pair (both directions)");
+  p.Add("Sampling.min_certainty", &o->min_certainty, "certainty threshold: pixels below are never drawn");
+  p.Add("Sampling.certainty_saturation", &o->certainty_saturation, "certainties above count as 1 (DKM's sample_thresh)");
+  p.Add("Sampling.balanced", &o->balanced, "DKM balanced sampling (KDE in the 4-D match space)");
+  p.Add("Sampling.kde_bandwidth", &o->kde_bandwidth, "KDE bandwidth in normalised coordinates");
+}
+
+void AddPairingOptions(OptionParser& p, PairingOptions* o, std::string* match_type) {
+  p.Add("match_type", match_type, "exhaustive | sequential | pairs (pairs: --match_list_path)");
+  p.Add("match_list_path", &o->pairs_path, "file of image-name pairs, one 'name1 name2' per line (COLMAP's format)");
+  p.Add("SequentialMatching.overlap", &o->overlap, "sequential: images matched after each image");
+  p.Add("SequentialMatching.quadratic_overlap", &o->quadratic_overlap, "sequential: also match images 2^k apart");
+}
+
+void ResolvePairing(const std::string& match_type, PairingOptions* o) {
+  if (match_type == "exhaustive" || match_type == "sequential") {
+    o->mode = match_type;
+  } else if (match_type == "pairs") {
+    o->mode = "file";
+    if (o->pairs_path.empty()) RGM_USER_ERROR << "--match_type pairs needs --match_list_path";
+  } else {
+    RGM_USER_ERROR << "--match_type must be exhaustive, sequential or pairs, got '" << match_type << "'";
+  }
+}
+
+void AddTrackOptions(OptionParser& p, TrackOptions* o) {
+  p.Add("Tracks.cell_size", &o->cell_size, "pixels: locations closer than this merge into one keypoint");
+  p.Add("Tracks.max_keypoints", &o->max_keypoints, "keypoints kept per image (the best supported)");
+}
+
+void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o) {
+  p.Add("SiftMatching.max_error", &o->geometry.max_error, "RANSAC inlier threshold in pixels");
+  p.Add("SiftMatching.confidence", &o->geometry.confidence, "RANSAC confidence");
+  p.Add("SiftMatching.max_num_trials", &o->geometry.max_num_trials, "RANSAC trials at most");
+  p.Add("SiftMatching.min_inlier_ratio", &o->geometry.min_inlier_ratio, "assumed minimum inlier ratio (bounds the trials)");
+  p.Add("SiftMatching.min_num_inliers", &o->geometry.min_num_inliers, "inliers a verified pair needs");
+  p.Add("TwoViewGeometry.compute_relative_pose", &o->geometry.compute_relative_pose, "store qvec/tvec of each pair");
+  p.Add("TwoViewGeometry.detect_watermark", &o->geometry.detect_watermark, "detect watermark pairs");
+}
+
+void AddMapOptions(OptionParser& p, MapStageOptions* o) {
+  p.Add("colmap_path", &o->colmap.binary, "the colmap binary (a name on PATH or a path)");
+  p.Add("bundle_adjust", &o->bundle_adjust, "run colmap bundle_adjuster on the largest model");
+  p.PassThrough("Mapper.", &o->mapper_options);
+  p.PassThrough("BundleAdjustment.", &o->ba_options);
+}
+
+std::string DefaultWeightsPath() {
+  const std::string file = "models/rgm_small.rgmw";
+  std::vector<fs::path> roots;
+  char buf[4096];
+  const ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
+  if (n > 0) {
+    buf[n] = '\0';
+    const fs::path exe_dir = fs::path(buf).parent_path();
+    roots = {exe_dir, exe_dir.parent_path(), exe_dir.parent_path().parent_path(), exe_dir.parent_path() / "share/rgm"};
+  }
+#ifdef RGM_SOURCE_DIR
+  roots.emplace_back(RGM_SOURCE_DIR);
+#endif
+  for (const auto& r : roots) {
+    std::error_code ec;
+    if (fs::exists(r / file, ec)) return (r / file).string();
+  }
+  return "";
+}
+
+}  // namespace rgm

@@ -1,0 +1,29 @@
+// Option groups shared by several subcommands, under COLMAP's section names
+// where COLMAP has them (ImageReader, SiftMatching, Mapper, ...).
+#pragma once
+
+#include <string>
+
+#include "matcher/dense_matcher.h"
+#include "pipeline/stages.h"
+#include "util/options.h"
+
+namespace rgm {
+
+void AddImageReaderOptions(OptionParser& p, ImageReaderOptions* o);
+void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o);
+void AddSamplingOptions(OptionParser& p, SamplingOptions* o);
+// --match_type exhaustive|sequential|pairs, --match_list_path, --SequentialMatching.*
+void AddPairingOptions(OptionParser& p, PairingOptions* o, std::string* match_type);
+void AddTrackOptions(OptionParser& p, TrackOptions* o);
+void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o);
+void AddMapOptions(OptionParser& p, MapStageOptions* o);
+
+// Applies --match_type to the pairing options (UserError on bad values).
+void ResolvePairing(const std::string& match_type, PairingOptions* o);
+
+// The shipped model: next to the binary (../models, ../../models) or in the
+// source tree. Empty when not found.
+std::string DefaultWeightsPath();
+
+}  // namespace rgm

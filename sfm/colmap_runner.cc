@@ -1,0 +1,99 @@
+#include "sfm/colmap_runner.h"
+
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include "util/logging.h"
+
+extern char** environ;
+
+namespace rgm {
+
+std::string FindColmapBinary(const std::string& binary) {
+  auto executable = [](const std::string& p) {
+    struct stat st;
+    return stat(p.c_str(), &st) == 0 && S_ISREG(st.st_mode) && access(p.c_str(), X_OK) == 0;
+  };
+  if (binary.find('/') != std::string::npos) {
+    if (!executable(binary)) RGM_USER_ERROR << "colmap binary '" << binary << "' does not exist or is not executable";
+    return binary;
+  }
+  const char* path = std::getenv("PATH");
+  std::stringstream dirs(path ? path : "/usr/bin:/bin");
+  std::string dir;
+  while (std::getline(dirs, dir, ':')) {
+    const std::string candidate = (dir.empty() ? "." : dir) + "/" + binary;
+    if (executable(candidate)) return candidate;
+  }
+  RGM_USER_ERROR << "colmap binary '" << binary
+                 << "' not found on PATH (install COLMAP 3.8: scripts/install_deps.sh, or pass --colmap_path)";
+}
+
+void RunColmap(const ColmapOptions& o, const std::string& command, const std::vector<std::string>& args) {
+  RGM_CHECK(!o.log_path.empty()) << "colmap log path not set";
+  const std::string binary = FindColmapBinary(o.binary);
+  std::vector<std::string> argv_s = {binary, command};
+  argv_s.insert(argv_s.end(), args.begin(), args.end());
+  {
+    std::ofstream log(o.log_path, std::ios::app);
+    if (!log) RGM_USER_ERROR << o.log_path << ": cannot write the colmap log";
+    log << "\n$";
+    for (const auto& a : argv_s) log << " " << a;
+    log << "\n";
+  }
+  const int fd = open(o.log_path.c_str(), O_WRONLY | O_APPEND | O_CREAT, 0644);
+  if (fd < 0) RGM_USER_ERROR << o.log_path << ": cannot write the colmap log";
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_adddup2(&actions, fd, STDOUT_FILENO);
+  posix_spawn_file_actions_adddup2(&actions, fd, STDERR_FILENO);
+  posix_spawn_file_actions_addopen(&actions, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
+  std::vector<char*> argv;
+  for (auto& a : argv_s) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  // Headless: no display for Qt.
+  std::vector<std::string> env_s;
+  for (char** e = environ; *e; ++e) {
+    if (std::strncmp(*e, "QT_QPA_PLATFORM=", 16) != 0) env_s.emplace_back(*e);
+  }
+  env_s.emplace_back("QT_QPA_PLATFORM=offscreen");
+  std::vector<char*> envp;
+  for (auto& e : env_s) envp.push_back(e.data());
+  envp.push_back(nullptr);
+  pid_t pid;
+  const int rc = posix_spawn(&pid, binary.c_str(), &actions, nullptr, argv.data(), envp.data());
+  posix_spawn_file_actions_destroy(&actions);
+  close(fd);
+  if (rc != 0) RGM_USER_ERROR << "cannot start " << binary << ": " << std::strerror(rc);
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0) {
+    if (errno != EINTR) RGM_USER_ERROR << "waiting for colmap " << command << " failed";
+  }
+  if (WIFSIGNALED(status)) {
+    RGM_USER_ERROR << "colmap " << command << " was killed by signal " << WTERMSIG(status) << " (log: " << o.log_path
+                   << ")";
+  }
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+    RGM_USER_ERROR << "colmap " << command << " failed with exit status " << WEXITSTATUS(status)
+                   << " (log: " << o.log_path << ")";
+  }
+}
+
+std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& options) {
+  std::vector<std::string> args;
+  for (const auto& [k, v] : options) {
+    args.push_back("--" + k);
+    args.push_back(v);
+  }
+  return args;
+}
+
+}  // namespace rgm

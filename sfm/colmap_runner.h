@@ -1,0 +1,26 @@
+// Driving the colmap binary (3.8, headless command-line commands) as a
+// subprocess, its output appended to a log file.
+#pragma once
+
+#include <map>
+#include <string>
+#include <vector>
+
+namespace rgm {
+
+struct ColmapOptions {
+  std::string binary = "colmap";  // a name on PATH or a path
+  std::string log_path;           // where colmap's output goes (required)
+};
+
+// Resolves the binary; throws UserError when it is missing.
+std::string FindColmapBinary(const std::string& binary);
+
+// Runs `colmap command args...`; throws UserError naming the command, the
+// exit status and the log file when it fails.
+void RunColmap(const ColmapOptions& options, const std::string& command, const std::vector<std::string>& args);
+
+// "--Mapper.x value" pairs as arguments.
+std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& options);
+
+}  // namespace rgm

@@ -1,0 +1,57 @@
+// COLMAP sparse models (cameras, images, points3D) in the text and binary
+// formats of COLMAP 3.8: read, write, and summarise.
+#pragma once
+
+#include <Eigen/Core>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "db/camera_models.h"
+
+namespace rgm {
+
+struct ModelImage {
+  int64_t image_id = -1;
+  int64_t camera_id = -1;
+  std::string name;
+  Eigen::Vector4d qvec = Eigen::Vector4d(1, 0, 0, 0);  // cam_from_world rotation (w, x, y, z)
+  Eigen::Vector3d tvec = Eigen::Vector3d::Zero();      // cam_from_world translation
+  int64_t num_points2D = 0;
+  int64_t num_points3D = 0;  // observations with a 3D point
+
+  Eigen::Matrix3d R() const;
+  Eigen::Vector3d Center() const { return -R().transpose() * tvec; }
+};
+
+struct ModelPoint {
+  Eigen::Vector3d xyz;
+  double error = 0;
+  int64_t track_length = 0;
+};
+
+struct Model {
+  std::map<int64_t, Camera> cameras;
+  std::map<int64_t, ModelImage> images;  // registered images
+  std::vector<ModelPoint> points;
+};
+
+// Reads cameras/images/points3D from `path`, binary (.bin) when present,
+// else text (.txt). Throws UserError naming the missing or corrupt file.
+Model ReadModel(const std::string& path);
+// Writes the text format.
+void WriteTextModel(const Model& model, const std::string& path);
+
+struct ModelSummary {
+  int64_t num_images = 0;
+  int64_t num_points = 0;
+  double mean_track_length = 0;
+  double mean_observations_per_image = 0;
+  double mean_reprojection_error = 0;
+};
+ModelSummary Summarise(const Model& model);
+
+// The model folder under `sparse_path` (0, 1, ...) with the most images, or "".
+std::string LargestModel(const std::string& sparse_path);
+
+}  // namespace rgm

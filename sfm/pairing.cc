@@ -1,0 +1,84 @@
+#include "sfm/pairing.h"
+
+#include <algorithm>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "util/logging.h"
+
+namespace rgm {
+namespace {
+
+std::vector<std::pair<int, int>> Exhaustive(int n) {
+  std::vector<std::pair<int, int>> pairs;
+  for (int i = 0; i < n; ++i)
+    for (int j = i + 1; j < n; ++j) pairs.emplace_back(i, j);
+  return pairs;
+}
+
+std::vector<std::pair<int, int>> Sequential(const std::vector<std::string>& names, const PairingOptions& o) {
+  if (o.overlap < 1) RGM_USER_ERROR << "--SequentialMatching.overlap must be at least 1";
+  std::vector<int> order(names.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
+  std::sort(order.begin(), order.end(), [&](int a, int b) { return names[a] < names[b]; });
+  std::set<std::pair<int, int>> seen;
+  std::vector<std::pair<int, int>> pairs;
+  auto add = [&](int a, int b) {
+    const auto key = std::minmax(a, b);
+    if (a != b && seen.insert(key).second) pairs.emplace_back(a, b);
+  };
+  const int n = static_cast<int>(order.size());
+  for (int i = 0; i < n; ++i) {
+    for (int k = 1; k <= o.overlap && i + k < n; ++k) add(order[i], order[i + k]);
+    if (o.quadratic_overlap) {
+      for (int k = 0; k < o.overlap; ++k) {
+        const long step = 1L << k;
+        if (i + step >= n) break;
+        add(order[i], order[i + step]);
+      }
+    }
+  }
+  return pairs;
+}
+
+std::vector<std::pair<int, int>> FromFile(const std::vector<std::string>& names, const std::string& path) {
+  std::ifstream in(path);
+  if (!in) RGM_USER_ERROR << path << ": pairs file cannot be read";
+  std::map<std::string, int> index;
+  for (size_t i = 0; i < names.size(); ++i) index[names[i]] = static_cast<int>(i);
+  std::set<std::pair<int, int>> seen;
+  std::vector<std::pair<int, int>> pairs;
+  std::string line;
+  int line_number = 0;
+  while (std::getline(in, line)) {
+    ++line_number;
+    const size_t start = line.find_first_not_of(" \t\r");
+    if (start == std::string::npos || line[start] == '#') continue;
+    std::istringstream s(line);
+    std::string a, b;
+    if (!(s >> a >> b)) RGM_USER_ERROR << path << ":" << line_number << ": expected two image names";
+    auto ia = index.find(a), ib = index.find(b);
+    if (ia == index.end()) RGM_USER_ERROR << path << ":" << line_number << ": unknown image '" << a << "'";
+    if (ib == index.end()) RGM_USER_ERROR << path << ":" << line_number << ": unknown image '" << b << "'";
+    if (ia->second == ib->second) RGM_USER_ERROR << path << ":" << line_number << ": pairs an image with itself";
+    if (seen.insert(std::minmax(ia->second, ib->second)).second) pairs.emplace_back(ia->second, ib->second);
+  }
+  if (pairs.empty()) RGM_USER_ERROR << path << ": pairs file names no pairs";
+  return pairs;
+}
+
+}  // namespace
+
+std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names, const PairingOptions& o) {
+  if (o.mode == "exhaustive") return Exhaustive(static_cast<int>(names.size()));
+  if (o.mode == "sequential") return Sequential(names, o);
+  if (o.mode == "file") {
+    if (o.pairs_path.empty()) RGM_USER_ERROR << "pairing mode 'file' needs --pairs_path";
+    return FromFile(names, o.pairs_path);
+  }
+  RGM_USER_ERROR << "unknown pairing mode '" << o.mode << "' (exhaustive, sequential, file)";
+}
+
+}  // namespace rgm

@@ -1,0 +1,23 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+add_executable(rgm_tests
+  support/test_util.cc
+  support/ground_truth_matcher.cc
+  db/database_test.cc
+  db/camera_models_test.cc
+  sfm/pairing_test.cc
+  sfm/tracks_test.cc
+  sfm/two_view_geometry_test.cc
+  sfm/metrics_test.cc
+  matcher/network_test.cc
+  matcher/dense_matcher_test.cc
+  synth/renderer_test.cc
+  train/training_test.cc
+  pipeline/end_to_end_test.cc
+  plugin/cli_errors_test.cc)
+target_link_libraries(rgm_tests PRIVATE rgm_plugin GTest::gtest GTest::gtest_main)
+target_include_directories(rgm_tests PRIVATE ${CMAKE_SOURCE_DIR})
+target_compile_definitions(rgm_tests PRIVATE RGM_BINARY="$<TARGET_FILE:rgm>" RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(rgm_tests rgm)
+gtest_discover_tests(rgm_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 1200)

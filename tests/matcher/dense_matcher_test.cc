@@ -1,0 +1,95 @@
+#include "matcher/dense_matcher.h"
+
+#include <gtest/gtest.h>
+
+#include "matcher/sampling.h"
+
+namespace rgm {
+namespace {
+
+// An affine map q = M p + c in original pixels is affine in working pixels
+// too, so bilinear resampling recovers it exactly, borders included.
+TEST(DenseMatcher, ResizePadUnpadMappingIsExact) {
+  const cv::Size size_a(301, 173), size_b(250, 190);
+  const cv::Size work_a = WorkingSize(size_a, 128), work_b = WorkingSize(size_b, 128);
+  const cv::Size padded = PaddedSize(work_a, work_b, 64);
+  EXPECT_EQ(work_a.width, 128);
+  EXPECT_EQ(padded.width % 64, 0);
+  EXPECT_EQ(padded.height % 64, 0);
+  const double m00 = 0.8, m01 = 0.1, m10 = -0.05, m11 = 0.9, c0 = 12.5, c1 = -3.25;
+  const double sax = double(work_a.width) / size_a.width, say = double(work_a.height) / size_a.height;
+  const double sbx = double(work_b.width) / size_b.width, sby = double(work_b.height) / size_b.height;
+  // The flow the network would output at working resolution (garbage in the padding).
+  auto flow_work = torch::full({2, padded.height, padded.width}, 1000.0f);
+  auto acc = flow_work.accessor<float, 3>();
+  for (int y = 0; y < work_a.height; ++y) {
+    for (int x = 0; x < work_a.width; ++x) {
+      const double px = (x + 0.5) / sax - 0.5, py = (y + 0.5) / say - 0.5;  // original pixel of A
+      const double qx = m00 * px + m01 * py + c0, qy = m10 * px + m11 * py + c1;
+      acc[0][y][x] = static_cast<float>((qx + 0.5) * sbx - 0.5 - x);
+      acc[1][y][x] = static_cast<float>((qy + 0.5) * sby - 0.5 - y);
+    }
+  }
+  cv::Mat flow, cert;
+  FlowToOriginal(flow_work, torch::ones({padded.height, padded.width}), size_a, work_a, size_b, work_b, &flow, &cert);
+  ASSERT_EQ(flow.size(), size_a);
+  double worst = 0;
+  for (int y = 0; y < size_a.height; ++y) {
+    for (int x = 0; x < size_a.width; ++x) {
+      // Border pixels sample clamped coordinates: exclude the outer half pixel.
+      const double wx = (x + 0.5) * sax - 0.5, wy = (y + 0.5) * say - 0.5;
+      if (wx < 0 || wy < 0 || wx > work_a.width - 1 || wy > work_a.height - 1) continue;
+      const cv::Vec2f f = flow.at<cv::Vec2f>(y, x);
+      const double ex = m00 * x + m01 * y + c0 - x, ey = m10 * x + m11 * y + c1 - y;
+      worst = std::max({worst, std::abs(f[0] - ex), std::abs(f[1] - ey)});
+    }
+  }
+  EXPECT_LT(worst, 2e-3);
+}
+
+TEST(Sampling, DrawsFromCertainPixelsInColmapCoordinates) {
+  DenseMatch m;
+  m.flow_ab = cv::Mat(40, 60, CV_32FC2, cv::Scalar(5, -2));
+  m.flow_ba = cv::Mat(40, 60, CV_32FC2, cv::Scalar(-5, 2));
+  m.certainty_ab = cv::Mat::zeros(40, 60, CV_32F);
+  m.certainty_ba = cv::Mat::zeros(40, 60, CV_32F);
+  m.certainty_ab(cv::Rect(10, 10, 20, 20)).setTo(1.0f);  // only this block is certain
+  SamplingOptions o;
+  o.num_matches = 200;
+  const auto matches = SampleMatches(m, o);
+  ASSERT_GT(matches.size(), 100u);
+  for (const auto& c : matches) {
+    EXPECT_GE(c.x1, 10.5f);
+    EXPECT_LE(c.x1, 29.5f);
+    EXPECT_NEAR(c.x2 - c.x1, 5.0f, 1e-5);
+    EXPECT_NEAR(c.y2 - c.y1, -2.0f, 1e-5);
+    EXPECT_EQ(c.x1 - std::floor(c.x1), 0.5f);  // pixel centres at .5
+  }
+}
+
+TEST(Sampling, BalancedSamplingSpreadsMatches) {
+  // Certain everywhere, far more certain in a central block: a certainty-
+  // weighted draw piles matches into the block, the KDE balancing spreads them.
+  DenseMatch m;
+  m.flow_ab = cv::Mat(200, 200, CV_32FC2, cv::Scalar(0, 0));
+  m.flow_ba = m.flow_ab.clone();
+  m.certainty_ab = cv::Mat(200, 200, CV_32F, cv::Scalar(0.05));
+  m.certainty_ab(cv::Rect(80, 80, 40, 40)).setTo(1.0f);
+  m.certainty_ba = cv::Mat::zeros(200, 200, CV_32F);
+  SamplingOptions balanced, plain;
+  balanced.num_matches = plain.num_matches = 2000;
+  balanced.certainty_saturation = plain.certainty_saturation = 1.1;  // keep certainties as weights
+  balanced.min_certainty = plain.min_certainty = 0.01;
+  plain.balanced = false;
+  auto block_share = [](const std::vector<Correspondence>& v) {
+    int n = 0;
+    for (const auto& c : v) n += (c.x1 > 80 && c.x1 < 120 && c.y1 > 80 && c.y1 < 120) ? 1 : 0;
+    return static_cast<double>(n) / v.size();
+  };
+  const double with_kde = block_share(SampleMatches(m, balanced)), without = block_share(SampleMatches(m, plain));
+  EXPECT_LT(with_kde, 0.5 * without) << with_kde << " vs " << without;
+  EXPECT_GT(with_kde, 0.0);
+}
+
+}  // namespace
+}  // namespace rgm

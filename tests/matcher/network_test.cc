@@ -1,0 +1,163 @@
+// Properties of the network on random weights (trained behaviour is measured
+// by benchmarks, not tests).
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "matcher/corr.h"
+#include "matcher/geometry.h"
+#include "matcher/transformer.h"
+#include "matcher/weights.h"
+#include "tests/support/test_util.h"
+#include "train/loss.h"
+#include "util/logging.h"
+
+namespace rgm {
+namespace {
+
+RGMOptions Tiny() { return PresetOptions("tiny"); }
+
+TEST(Network, OutputShapesAndFiniteness) {
+  torch::manual_seed(0);
+  MatcherNet net(Tiny());
+  const int64_t m = Tiny().SizeMultiple();
+  const int64_t h = 2 * m, w = 3 * m;
+  auto a = torch::rand({2, 3, h, w}), b = torch::rand({2, 3, h, w});
+  const RGMOutput out = net->matcher->forward(a, b, {2, 2, 1}, true, true);
+  EXPECT_EQ(out.flow.sizes(), (std::vector<int64_t>{4, 2, h, w}));
+  EXPECT_EQ(out.feat_half_ref.sizes(), (std::vector<int64_t>{4, Tiny().feature_dims[2], h / 2, w / 2}));
+  // Global init + 2 + 2 + 1 iterations.
+  ASSERT_EQ(out.flow_preds.size(), 6u);
+  EXPECT_EQ(out.pred_scales, (std::vector<int>{0, 0, 0, 1, 1, 2}));
+  for (const auto& f : out.flow_preds) {
+    EXPECT_EQ(f.sizes(), out.flow.sizes());
+    EXPECT_TRUE(torch::isfinite(f).all().item<bool>());
+  }
+  auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt, out.flow);
+  EXPECT_EQ(logits.sizes(), (std::vector<int64_t>{4, 1, h, w}));
+}
+
+TEST(Network, ModuleShapesAtOddFeatureSizes) {
+  // 1/8 maps of odd size: the pyramid, correlation and local correlation.
+  RGMOptions o = Tiny();
+  FeaturePyramid pyramid(o);
+  auto f = pyramid(torch::rand({1, 3, 8 * 7, 8 * 9}));
+  EXPECT_EQ(f.f8.sizes(), (std::vector<int64_t>{1, o.feature_dims[0], 7, 9}));
+  EXPECT_EQ(f.f4.sizes(), (std::vector<int64_t>{1, o.feature_dims[1], 14, 18}));
+  EXPECT_EQ(f.f2.sizes(), (std::vector<int64_t>{1, o.feature_dims[2], 28, 36}));
+  CorrPyramid corr(f.f8, f.f8, 4, 4);
+  EXPECT_EQ(corr.Lookup(CoordsGrid(1, 7, 9)).sizes(), (std::vector<int64_t>{1, 4 * 81, 7, 9}));
+  EXPECT_EQ(LocalCorrelation(f.f4, f.f4, CoordsGrid(1, 14, 18), 4).sizes(), (std::vector<int64_t>{1, 41, 14, 18}));
+  EXPECT_EQ(L1BallSize(2), 13);
+}
+
+TEST(Network, SizesNotMultiplesOfTheWindowsAreRefused) {
+  MatcherNet net(Tiny());
+  auto a = torch::rand({1, 3, 72, 72});
+  EXPECT_THROW(net->matcher->forward(a, a, {1, 1, 1}, false), c10::Error);
+}
+
+TEST(Network, LocalCorrelationKernelMatchesGridSampleReference) {
+  torch::manual_seed(1);
+  auto a = torch::randn({2, 8, 9, 11}, torch::requires_grad()), b = torch::randn({2, 8, 9, 11}, torch::requires_grad());
+  auto coords = CoordsGrid(2, 9, 11) + 2.5 * torch::randn({2, 2, 9, 11});
+  auto fast = LocalCorrelation(a, b, coords, 3), ref = LocalCorrelationReference(a, b, coords, 3);
+  EXPECT_LT((fast - ref).abs().max().item<float>(), 1e-5);
+  auto g = torch::randn_like(fast);
+  auto gf = torch::autograd::grad({fast}, {a, b}, {g});
+  auto gr = torch::autograd::grad({ref}, {a, b}, {g});
+  EXPECT_LT((gf[0] - gr[0]).abs().max().item<float>(), 1e-4);
+  EXPECT_LT((gf[1] - gr[1]).abs().max().item<float>(), 1e-4);
+}
+
+TEST(Network, ShiftedWindowMaskSeparatesWrappedRegions) {
+  const auto mask = ShiftedWindowMask(8, 8, 2, torch::kFloat32);  // windows 4x4, shift 2
+  EXPECT_EQ(mask.sizes(), (std::vector<int64_t>{4, 16, 16}));
+  // The first window holds one region only; the last holds four.
+  EXPECT_EQ(mask[0].abs().sum().item<float>(), 0.0f);
+  EXPECT_GT((mask[3] != 0).sum().item<int64_t>(), 0);
+}
+
+TEST(Network, GradientsReachEveryMatcherParameter) {
+  torch::manual_seed(2);
+  MatcherNet net(Tiny());
+  const int64_t m = Tiny().SizeMultiple();
+  auto a = torch::rand({1, 3, m, 2 * m}), b = torch::rand({1, 3, m, 2 * m});
+  auto gt = torch::randn({1, 2, m, 2 * m}) * 3, valid = torch::ones({1, m, 2 * m});
+  const RGMOutput out = net->matcher->forward(a, b, {2, 2, 1}, true);
+  SequenceLoss(out.flow_preds, gt, valid).backward();
+  for (const auto& p : net->matcher->named_parameters()) {
+    ASSERT_TRUE(p.value().grad().defined()) << p.key();
+    EXPECT_GT(p.value().grad().abs().sum().item<double>(), 0.0) << p.key();
+  }
+}
+
+TEST(Network, FrozenMatcherGetsNoGradientFromTheUncertaintyHead) {
+  MatcherNet net(Tiny());
+  for (auto& p : net->matcher->parameters()) p.set_requires_grad(false);
+  const int64_t m = Tiny().SizeMultiple();
+  auto a = torch::rand({1, 3, m, m}), b = torch::rand({1, 3, m, m});
+  RGMOutput out;
+  {
+    torch::NoGradGuard no_grad;
+    out = net->matcher->forward(a, b, {1, 1, 1}, false);
+  }
+  auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt, out.flow);
+  torch::binary_cross_entropy_with_logits(logits, torch::ones_like(logits)).backward();
+  for (const auto& p : net->matcher->parameters()) EXPECT_FALSE(p.grad().defined());
+  for (const auto& p : net->uncertainty->parameters()) EXPECT_TRUE(p.grad().defined());
+}
+
+TEST(Weights, SaveThenLoadGivesIdenticalOutputs) {
+  testing::TempDir dir;
+  torch::manual_seed(3);
+  MatcherNet net(Tiny());
+  net->eval();
+  SaveMatcherNet(net, dir.File("w.rgmw"), false, {{"note", "test"}});
+  std::map<std::string, std::string> meta;
+  MatcherNet loaded = LoadMatcherNet(dir.File("w.rgmw"), &meta);
+  loaded->eval();
+  EXPECT_EQ(meta.at("note"), "test");
+  EXPECT_EQ(loaded->options().ToMap(), net->options().ToMap());
+  torch::NoGradGuard no_grad;
+  const int64_t m = Tiny().SizeMultiple();
+  auto a = torch::rand({1, 3, m, m}), b = torch::rand({1, 3, m, m});
+  auto x = net->matcher->forward(a, b, {2, 1, 1}, false).flow, y = loaded->matcher->forward(a, b, {2, 1, 1}, false).flow;
+  EXPECT_TRUE(torch::equal(x, y));
+  // Half precision: close, not equal.
+  SaveMatcherNet(net, dir.File("h.rgmw"), true);
+  MatcherNet half = LoadMatcherNet(dir.File("h.rgmw"));
+  half->eval();
+  auto z = half->matcher->forward(a, b, {2, 1, 1}, false).flow;
+  EXPECT_LT((x - z).abs().max().item<float>(), 0.5);
+}
+
+TEST(Weights, MismatchedWeightsFailWithAClearError) {
+  testing::TempDir dir;
+  MatcherNet net(Tiny());
+  WeightsFile file;
+  for (const auto& [k, v] : Tiny().ToMap()) file.meta["option." + k] = v;
+  file.tensors = StateOf(*net);
+  file.tensors.erase(file.tensors.begin());                               // one missing
+  file.tensors.emplace_back("matcher.extra.weight", torch::zeros({2}));   // one unexpected
+  for (auto& [name, t] : file.tensors) {
+    if (name == "matcher.context8.weight") t = torch::zeros({1, 1, 1, 1});  // one mis-shaped
+  }
+  WriteWeightsFile(dir.File("bad.rgmw"), file);
+  try {
+    LoadMatcherNet(dir.File("bad.rgmw"));
+    FAIL() << "bad weights loaded";
+  } catch (const UserError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("bad.rgmw"), std::string::npos);
+    EXPECT_NE(m.find("1 missing"), std::string::npos);
+    EXPECT_NE(m.find("matcher.extra.weight"), std::string::npos);
+    EXPECT_NE(m.find("matcher.context8.weight"), std::string::npos);
+  }
+  // A truncated file names the file and the problem.
+  std::filesystem::resize_file(dir.File("bad.rgmw"), 100);
+  EXPECT_THROW(LoadMatcherNet(dir.File("bad.rgmw")), UserError);
+}
+
+}  // namespace
+}  // namespace rgm

@@ -1,0 +1,115 @@
+// Bad input: one clear error line naming the problem, a non-zero exit, and
+// nothing lost from the database.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+
+#include "db/database.h"
+#include "synth/scene.h"
+#include "tests/support/test_util.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+namespace {
+
+class CliErrors : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    images_ = dir_.File("images");
+    fs::create_directories(images_);
+    std::mt19937 rng(2);
+    for (int i = 0; i < 3; ++i) cv::imwrite(images_ + "/im" + std::to_string(i) + ".png", ProceduralTexture(rng, 96));
+    db_ = dir_.File("db.db");
+    const auto r = testing::RunRgm("database_creator --database_path " + db_ + " --image_path " + images_);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  }
+  int64_t NumImages() { return Database(db_).NumImages(); }
+  void ExpectOneError(const testing::CommandResult& r, const std::string& needle) {
+    EXPECT_NE(r.exit_code, 0) << r.output;
+    EXPECT_EQ(testing::CountErrorLines(r.output), 1) << r.output;
+    EXPECT_NE(r.output.find(needle), std::string::npos) << "expected '" << needle << "' in: " << r.output;
+  }
+  testing::TempDir dir_;
+  std::string images_, db_;
+};
+
+TEST_F(CliErrors, MissingImage) {
+  const auto r = testing::RunRgm("pair --image1 " + images_ + "/nothere.png --image2 " + images_ +
+                                 "/im0.png --output_path " + dir_.File("out") + " --Matcher.weights_path x");
+  ExpectOneError(r, "nothere.png: image file does not exist");
+}
+
+TEST_F(CliErrors, UnreadableAndTruncatedImagesLeaveTheDatabaseAlone) {
+  {
+    std::ofstream f(images_ + "/zz_broken.jpg", std::ios::binary);
+    f << "\xff\xd8\xff\xe0 not a real jpeg";
+  }
+  auto r = testing::RunRgm("database_creator --database_path " + db_ + " --image_path " + images_);
+  ExpectOneError(r, "zz_broken.jpg: truncated JPEG");
+  EXPECT_EQ(NumImages(), 3);
+  fs::remove(images_ + "/zz_broken.jpg");
+  // A PNG cut in half.
+  const auto full = fs::file_size(images_ + "/im0.png");
+  fs::copy_file(images_ + "/im0.png", images_ + "/zz_half.png");
+  fs::resize_file(images_ + "/zz_half.png", full / 2);
+  r = testing::RunRgm("database_creator --database_path " + db_ + " --image_path " + images_);
+  ExpectOneError(r, "zz_half.png: truncated PNG");
+  EXPECT_EQ(NumImages(), 3);
+  // Not an image at all.
+  fs::remove(images_ + "/zz_half.png");
+  {
+    std::ofstream f(images_ + "/zz_text.png");
+    f << "hello";
+  }
+  r = testing::RunRgm("database_creator --database_path " + db_ + " --image_path " + images_);
+  ExpectOneError(r, "zz_text.png");
+  EXPECT_EQ(NumImages(), 3);
+}
+
+TEST_F(CliErrors, CorruptDatabase) {
+  {
+    std::ofstream f(dir_.File("corrupt.db"));
+    f << std::string(4096, 'z');
+  }
+  const auto r = testing::RunRgm("verify --database_path " + dir_.File("corrupt.db"));
+  ExpectOneError(r, "corrupt.db: not a valid COLMAP database");
+  EXPECT_EQ(fs::file_size(dir_.File("corrupt.db")), 4096u);
+}
+
+TEST_F(CliErrors, PairsFileNamingUnknownImages) {
+  {
+    std::ofstream f(dir_.File("pairs.txt"));
+    f << "im0.png im1.png\nim0.png ghost.png\n";
+  }
+  const auto r = testing::RunRgm("match --database_path " + db_ + " --image_path " + images_ +
+                                 " --match_type pairs --match_list_path " + dir_.File("pairs.txt") +
+                                 " --Matcher.weights_path " + std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw");
+  ExpectOneError(r, "unknown image 'ghost.png'");
+  EXPECT_EQ(Database(db_).NumMatchedPairs(), 0);
+  EXPECT_EQ(NumImages(), 3);
+}
+
+TEST_F(CliErrors, ImageFolderWithNoImages) {
+  fs::create_directories(dir_.File("empty"));
+  const auto r = testing::RunRgm("database_creator --database_path " + dir_.File("e.db") + " --image_path " +
+                                 dir_.File("empty"));
+  ExpectOneError(r, "holds no images");
+}
+
+TEST_F(CliErrors, MissingColmapBinary) {
+  const auto r = testing::RunRgm("map --database_path " + db_ + " --image_path " + images_ + " --workspace_path " +
+                                 dir_.File("ws") + " --colmap_path /nonexistent/colmap");
+  ExpectOneError(r, "colmap binary '/nonexistent/colmap' does not exist");
+  EXPECT_EQ(NumImages(), 3);
+}
+
+TEST_F(CliErrors, UnknownOptionAndMissingRequiredOption) {
+  ExpectOneError(testing::RunRgm("verify --database_path " + db_ + " --nonsense 3"), "unknown option --nonsense");
+  ExpectOneError(testing::RunRgm("verify"), "missing required option --database_path");
+}
+
+}  // namespace
+}  // namespace rgm

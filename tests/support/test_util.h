@@ -1,0 +1,33 @@
+// Helpers for tests: temporary folders and running the rgm binary.
+#pragma once
+
+#include <string>
+
+namespace rgm::testing {
+
+// A fresh folder under the system temp dir, removed by the destructor.
+class TempDir {
+ public:
+  TempDir();
+  ~TempDir();
+  const std::string& path() const { return path_; }
+  std::string File(const std::string& name) const { return path_ + "/" + name; }
+
+ private:
+  std::string path_;
+};
+
+struct CommandResult {
+  int exit_code = -1;
+  std::string output;  // stdout and stderr together
+};
+
+// Runs a shell command line, capturing its output.
+CommandResult RunCommand(const std::string& command_line);
+// Runs the rgm binary under test with the given arguments.
+CommandResult RunRgm(const std::string& arguments);
+
+// Lines of the output that are not progress or log lines (start with "[").
+int CountErrorLines(const std::string& output);
+
+}  // namespace rgm::testing

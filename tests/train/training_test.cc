@@ -1,0 +1,146 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <opencv2/imgproc.hpp>
+
+#include "matcher/weights.h"
+#include "synth/homography_pairs.h"
+#include "synth/scene.h"
+#include "tests/support/test_util.h"
+#include "train/datasets.h"
+#include "train/loss.h"
+#include "train/trainer.h"
+#include "util/image_io.h"
+
+namespace rgm {
+namespace {
+
+// A folder of procedural "photos" for the photo bank.
+void WritePhotos(const std::string& folder, int count) {
+  std::filesystem::create_directories(folder);
+  std::mt19937 rng(5);
+  for (int i = 0; i < count; ++i) {
+    cv::Mat bgr;
+    cv::cvtColor(ProceduralTexture(rng, 400), bgr, cv::COLOR_RGB2BGR);
+    WriteImage(folder + "/photo" + std::to_string(i) + ".png", bgr);
+  }
+}
+
+TrainOptions TinyRun(const std::string& dir) {
+  TrainOptions o;
+  o.preset = "tiny";
+  o.output_path = dir + "/run";
+  o.photo_folders = {dir + "/photos"};
+  o.batch_size = 2;
+  o.height = 64;
+  o.width = 96;
+  o.max_steps = 6;
+  o.checkpoint_every = 100;
+  o.validate_every = 0;
+  o.validation_pairs = 2;
+  o.threads = 1;
+  return o;
+}
+
+std::map<std::string, torch::Tensor> Weights(const std::string& path) {
+  const WeightsFile f = ReadWeightsFile(path);
+  std::map<std::string, torch::Tensor> m;
+  for (const auto& [k, v] : f.tensors) m[k] = v;
+  return m;
+}
+
+TEST(Training, StepsOnAFixedBatchReduceTheLoss) {
+  torch::manual_seed(0);
+  std::mt19937 rng(1);
+  std::vector<cv::Mat> photos;
+  for (int i = 0; i < 2; ++i) photos.push_back(ProceduralTexture(rng, 400));
+  PhotoBank bank(photos);
+  HomographyPairOptions hp;
+  hp.height = 64;
+  hp.width = 96;
+  HomographyPairGenerator gen(&bank, hp);
+  const FlowBatch batch = ToBatch({gen.Sample(rng), gen.Sample(rng)});
+  MatcherNet net(PresetOptions("tiny"));
+  torch::optim::AdamW opt(net->matcher->parameters(), torch::optim::AdamWOptions(1e-3));
+  double first = 0, last = 0;
+  for (int step = 0; step < 40; ++step) {
+    const RGMOutput out = net->matcher->forward(batch.image0, batch.image1, {2, 2, 1}, true);
+    auto loss = SequenceLoss(out.flow_preds, batch.flow, batch.valid);
+    opt.zero_grad();
+    loss.backward();
+    opt.step();
+    if (step == 0) first = loss.item<double>();
+    last = loss.item<double>();
+  }
+  EXPECT_LT(last, 0.7 * first);
+}
+
+TEST(Training, ScheduleWarmsUpThenDecays) {
+  TrainOptions o;
+  o.max_steps = 1000;
+  o.lr = 1e-3;
+  o.warmup_fraction = 0.1;
+  EXPECT_NEAR(ScheduledLearningRate(o, 0), 1e-5, 1e-12);
+  EXPECT_NEAR(ScheduledLearningRate(o, 99), 1e-3, 1e-12);
+  EXPECT_LT(ScheduledLearningRate(o, 500), 1e-3);
+  EXPECT_NEAR(ScheduledLearningRate(o, 1000), o.lr * o.min_lr_fraction, 1e-12);
+}
+
+TEST(Training, ResumeContinuesExactlyWhereItStopped) {
+  testing::TempDir dir;
+  WritePhotos(dir.File("photos"), 3);
+  TrainOptions straight = TinyRun(dir.path());
+  straight.output_path = dir.File("straight");
+  ASSERT_EQ(RunTraining(straight), 0);
+
+  TrainOptions split = TinyRun(dir.path());
+  split.output_path = dir.File("split");
+  split.stop_after = 3;
+  ASSERT_EQ(RunTraining(split), 0);
+  EXPECT_EQ(ReadWeightsFile(dir.File("split/checkpoint.rgmw")).meta.at("train.step"), "3");
+  split.resume = true;
+  ASSERT_EQ(RunTraining(split), 0);
+  const WeightsFile done = ReadWeightsFile(dir.File("split/checkpoint.rgmw"));
+  EXPECT_EQ(done.meta.at("train.step"), "6");
+
+  // Same weights and the same optimizer moments as the uninterrupted run.
+  const auto a = Weights(dir.File("straight/checkpoint.rgmw")), b = Weights(dir.File("split/checkpoint.rgmw"));
+  ASSERT_EQ(a.size(), b.size());
+  int optim = 0;
+  for (const auto& [name, t] : a) {
+    ASSERT_TRUE(b.count(name)) << name;
+    EXPECT_LT((t - b.at(name)).abs().max().item<double>(), 1e-5) << name;
+    optim += name.rfind("optim.", 0) == 0 ? 1 : 0;
+  }
+  EXPECT_GT(optim, 0);
+  EXPECT_TRUE(std::filesystem::exists(dir.File("split/log.csv")));
+  EXPECT_TRUE(std::filesystem::exists(dir.File("split/loss.png")));
+}
+
+TEST(Training, UncertaintyStageLeavesTheMatcherUnchanged) {
+  testing::TempDir dir;
+  WritePhotos(dir.File("photos"), 3);
+  TrainOptions matching = TinyRun(dir.path());
+  matching.max_steps = 2;
+  ASSERT_EQ(RunTraining(matching), 0);
+  TrainOptions uncertainty = TinyRun(dir.path());
+  uncertainty.stage = "uncertainty";
+  uncertainty.init_weights = dir.File("run/model.rgmw");
+  uncertainty.output_path = dir.File("unc");
+  uncertainty.max_steps = 3;
+  uncertainty.lr = 1e-2;
+  ASSERT_EQ(RunTraining(uncertainty), 0);
+  const auto before = Weights(dir.File("run/model.rgmw")), after = Weights(dir.File("unc/model.rgmw"));
+  int changed_head = 0;
+  for (const auto& [name, t] : before) {
+    if (name.rfind("matcher.", 0) == 0) {
+      EXPECT_TRUE(torch::equal(t, after.at(name))) << name;
+    } else if (!torch::equal(t, after.at(name))) {
+      ++changed_head;
+    }
+  }
+  EXPECT_GT(changed_head, 0);
+}
+
+}  // namespace
+}  // namespace rgm
