@@ -30,7 +30,7 @@ target_link_libraries(rgm_synth PUBLIC rgm_util)
 add_library(rgm_matcher STATIC
   matcher/options.cc matcher/geometry.cc matcher/extractor.cc matcher/transformer.cc
   matcher/corr.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
-  matcher/dense_matcher.cc matcher/sampling.cc matcher/flow_io.cc)
+  matcher/dense_matcher.cc matcher/sampling.cc matcher/flow_io.cc matcher/flops.cc)
 target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})
 
 add_library(rgm_db STATIC db/database.cc db/camera_models.cc db/exif.cc)
@@ -56,6 +56,9 @@ target_compile_definitions(rgm_plugin PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR
 
 add_executable(rgm plugin/main.cc)
 target_link_libraries(rgm PRIVATE rgm_plugin)
+
+add_executable(rgm_bench_matcher bench/bench_matcher.cc)
+target_link_libraries(rgm_bench_matcher PRIVATE rgm_matcher)
 
 option(RGM_BUILD_TESTS "Build the tests" ON)
 if(RGM_BUILD_TESTS)

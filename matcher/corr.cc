@@ -30,23 +30,118 @@ CorrPyramid::CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt,
   }
 }
 
+namespace {
+
+// Bilinear lookup of a (2r+1)^2 window in one correlation map per query:
+// map [N, h, w], centre [N, 2] (x, y) -> [N, (2r+1)^2], ordered (dy, dx)
+// row-major, zero outside the map (grid_sample's zeros padding).
+class WindowLookupFunction : public torch::autograd::Function<WindowLookupFunction> {
+ public:
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& map,
+                               const torch::Tensor& centre, int64_t radius) {
+    auto m = map.contiguous();
+    auto c = centre.detach().contiguous();
+    const int64_t n = m.size(0), h = m.size(1), w = m.size(2), r = radius, side = 2 * r + 1;
+    auto out = torch::empty({n, side * side}, m.options());
+    const float* pm = m.data_ptr<float>();
+    const float* pc = c.data_ptr<float>();
+    float* po = out.data_ptr<float>();
+    at::parallel_for(0, n, 256, [&](int64_t begin, int64_t end) {
+      std::vector<float> v((side + 1) * (side + 1));
+      for (int64_t q = begin; q < end; ++q) {
+        const float cx = pc[2 * q], cy = pc[2 * q + 1];
+        const float fx = std::floor(cx), fy = std::floor(cy);
+        const float ax = cx - fx, ay = cy - fy;
+        const int64_t x0 = static_cast<int64_t>(fx) - r, y0 = static_cast<int64_t>(fy) - r;
+        const float* row = pm + q * h * w;
+        for (int64_t j = 0; j <= side; ++j) {
+          const int64_t y = y0 + j;
+          for (int64_t i = 0; i <= side; ++i) {
+            const int64_t x = x0 + i;
+            v[j * (side + 1) + i] = (x >= 0 && y >= 0 && x < w && y < h) ? row[y * w + x] : 0.f;
+          }
+        }
+        const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
+        float* o = po + q * side * side;
+        for (int64_t j = 0; j < side; ++j) {
+          for (int64_t i = 0; i < side; ++i) {
+            const float* p = v.data() + j * (side + 1) + i;
+            o[j * side + i] = w00 * p[0] + w10 * p[1] + w01 * p[side + 1] + w11 * p[side + 2];
+          }
+        }
+      }
+    });
+    ctx->save_for_backward({c});
+    ctx->saved_data["radius"] = radius;
+    ctx->saved_data["h"] = h;
+    ctx->saved_data["w"] = w;
+    return out;
+  }
+
+  static torch::autograd::tensor_list backward(torch::autograd::AutogradContext* ctx,
+                                               torch::autograd::tensor_list grads) {
+    auto c = ctx->get_saved_variables()[0];
+    const int64_t r = ctx->saved_data["radius"].toInt(), h = ctx->saved_data["h"].toInt(),
+                  w = ctx->saved_data["w"].toInt(), side = 2 * r + 1;
+    auto g = grads[0].contiguous();
+    const int64_t n = g.size(0);
+    auto gm = torch::zeros({n, h, w}, g.options());
+    const float* pg = g.data_ptr<float>();
+    const float* pc = c.data_ptr<float>();
+    float* pm = gm.data_ptr<float>();
+    // Every query owns its map: no two tasks write the same element.
+    at::parallel_for(0, n, 256, [&](int64_t begin, int64_t end) {
+      for (int64_t q = begin; q < end; ++q) {
+        const float cx = pc[2 * q], cy = pc[2 * q + 1];
+        const float fx = std::floor(cx), fy = std::floor(cy);
+        const float ax = cx - fx, ay = cy - fy;
+        const int64_t x0 = static_cast<int64_t>(fx) - r, y0 = static_cast<int64_t>(fy) - r;
+        const float wts[4] = {(1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay};
+        float* row = pm + q * h * w;
+        const float* gq = pg + q * side * side;
+        for (int64_t j = 0; j < side; ++j) {
+          for (int64_t i = 0; i < side; ++i) {
+            const float gv = gq[j * side + i];
+            if (gv == 0.f) continue;
+            for (int k = 0; k < 4; ++k) {
+              const int64_t x = x0 + i + (k & 1), y = y0 + j + (k >> 1);
+              if (x >= 0 && y >= 0 && x < w && y < h) row[y * w + x] += gv * wts[k];
+            }
+          }
+        }
+      }
+    });
+    return {gm, torch::Tensor(), torch::Tensor()};
+  }
+};
+
+}  // namespace
+
 torch::Tensor CorrPyramid::Lookup(const torch::Tensor& coords) const {
   const int r = radius_;
   const int64_t n = batch_ * height_ * width_;
-  auto d = torch::arange(-r, r + 1, coords.options());
-  auto mesh = torch::meshgrid({d, d}, "ij");
-  auto delta = torch::stack({mesh[1], mesh[0]}, 0).view({1, 2, 2 * r + 1, 2 * r + 1});  // (dx, dy)
-  auto centre = coords.permute({0, 2, 3, 1}).reshape({n, 2, 1, 1});
+  const bool kernel = !coords.is_cuda() && coords.scalar_type() == torch::kFloat32;
+  auto centre = coords.permute({0, 2, 3, 1}).reshape({n, 2});  // [n, (x, y)]
+  torch::Tensor delta;
+  if (!kernel) {
+    auto d = torch::arange(-r, r + 1, coords.options());
+    auto mesh = torch::meshgrid({d, d}, "ij");
+    delta = torch::stack({mesh[1], mesh[0]}, 0).view({1, 2, 2 * r + 1, 2 * r + 1});  // (dx, dy)
+  }
   std::vector<torch::Tensor> out;
   for (int l = 0; l < levels_; ++l) {
-    torch::Tensor values;
+    torch::Tensor values;  // [n, (2r+1)^2]
     if (l < static_cast<int>(pyramid_.size())) {
       // Level l holds the target at 1/2^l; with avg-pooling by 2 the centre
       // of pooled pixel j is at 2j + 0.5 in level-0 pixels.
       auto c = (centre + 0.5) / std::pow(2.0, l) - 0.5;
-      values = BilinearSample(pyramid_[l], c + delta);  // [n, 1, 2r+1, 2r+1]
+      if (kernel) {
+        values = WindowLookupFunction::apply(pyramid_[l].squeeze(1), c, static_cast<int64_t>(r));
+      } else {
+        values = BilinearSample(pyramid_[l], c.view({n, 2, 1, 1}) + delta).view({n, -1});
+      }
     } else {
-      values = torch::zeros({n, 1, 2 * r + 1, 2 * r + 1}, coords.options());
+      values = torch::zeros({n, (2 * r + 1) * (2 * r + 1)}, coords.options());
     }
     out.push_back(values.view({batch_, height_, width_, -1}));
   }

@@ -19,6 +19,13 @@ torch::Tensor Candidates(const cv::Mat& flow, const cv::Mat& certainty, const Sa
   auto weights = torch::where(cert >= o.min_certainty,
                               torch::where(cert > o.certainty_saturation, torch::ones_like(cert), cert),
                               torch::zeros_like(cert));
+  if (o.lattice_step > 1) {
+    // Keep pixels whose centre is a lattice point: x, y = step/2 (mod step).
+    const int64_t s = o.lattice_step;
+    auto all = torch::arange(static_cast<int64_t>(flow.rows) * flow.cols, torch::kLong);
+    auto on = ((all % flow.cols) % s == s / 2) & ((torch::div(all, flow.cols, "floor") % s) == s / 2);
+    weights = weights * on.to(weights.dtype());
+  }
   const int64_t available = (weights > 0).sum().item<int64_t>();
   count = std::min(count, available);
   if (count <= 0) return torch::empty({0, 5});
@@ -31,7 +38,7 @@ torch::Tensor Candidates(const cv::Mat& flow, const cv::Mat& certainty, const Sa
 }  // namespace
 
 bool SamplingOptions::Check() const {
-  return num_matches > 0 && min_certainty >= 0 && min_certainty <= 1 && kde_bandwidth > 0 && expansion >= 1 &&
+  return num_matches > 0 && lattice_step >= 0 && min_certainty >= 0 && min_certainty <= 1 && kde_bandwidth > 0 && expansion >= 1 &&
          kde_reference_points > 0;
 }
 

@@ -22,6 +22,10 @@ struct SamplingOptions {
   int expansion = 4;                   // candidates drawn per final match
   double isolated_density = 10.0;      // KDE density under which a candidate is isolated
   int kde_reference_points = 4096;     // density estimated against at most this many candidates
+  // Draw only pixels on a lattice of this step (original pixels; 0: any
+  // pixel). Matches of different pairs then share their source locations
+  // exactly, which lets tracks form (sfm/tracks.h).
+  int lattice_step = 0;
   int seed = 0;
 
   bool Check() const;

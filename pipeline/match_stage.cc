@@ -17,7 +17,7 @@ std::string SamplingFingerprint(const SamplingOptions& s) {
   std::ostringstream out;
   out << "n=" << s.num_matches << " minc=" << s.min_certainty << " sat=" << s.certainty_saturation
       << " bal=" << s.balanced << " bw=" << s.kde_bandwidth << " exp=" << s.expansion << " iso=" << s.isolated_density
-      << " seed=" << s.seed;
+      << " lattice=" << s.lattice_step << " seed=" << s.seed;
   return out.str();
 }
 

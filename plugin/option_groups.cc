@@ -35,6 +35,7 @@ void AddSamplingOptions(OptionParser& p, SamplingOptions* o) {
   p.Add("Sampling.certainty_saturation", &o->certainty_saturation, "certainties above count as 1 (DKM's sample_thresh)");
   p.Add("Sampling.balanced", &o->balanced, "DKM balanced sampling (KDE in the 4-D match space)");
   p.Add("Sampling.kde_bandwidth", &o->kde_bandwidth, "KDE bandwidth in normalised coordinates");
+  p.Add("Sampling.lattice_step", &o->lattice_step, "draw only pixels on a lattice of this step (0: any pixel)");
 }
 
 void AddPairingOptions(OptionParser& p, PairingOptions* o, std::string* match_type) {

@@ -82,8 +82,14 @@ void RunColmap(const ColmapOptions& o, const std::string& command, const std::ve
                    << ")";
   }
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+    // The last error line colmap wrote says why.
+    std::ifstream log(o.log_path);
+    std::string line, reason;
+    while (std::getline(log, line)) {
+      if (line.find("ERROR") != std::string::npos || line.rfind("F1", 0) == 0 || line.rfind("E1", 0) == 0) reason = line;
+    }
     RGM_USER_ERROR << "colmap " << command << " failed with exit status " << WEXITSTATUS(status)
-                   << " (log: " << o.log_path << ")";
+                   << (reason.empty() ? "" : ": " + reason) << " (log: " << o.log_path << ")";
   }
 }
 

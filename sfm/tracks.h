@@ -28,7 +28,7 @@ struct PairCorrespondences {
 
 struct TrackOptions {
   double cell_size = 2.0;       // pixels of the original image (measured: docs/TRACKS.md)
-  int max_keypoints = 16384;    // per image
+  int max_keypoints = 65536;    // per image (dense matchers give many)
 };
 
 struct MergedMatches {

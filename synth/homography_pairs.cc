@@ -76,7 +76,16 @@ FlowSample HomographyPairGenerator::Sample(std::mt19937& rng) const {
   const cv::Matx33d Ha(s * std::cos(a0), -s * std::sin(a0), cx - s * (std::cos(a0) * w / 2 - std::sin(a0) * h / 2),
                        s * std::sin(a0), s * std::cos(a0), cy - s * (std::sin(a0) * w / 2 + std::cos(a0) * h / 2), 0,
                        0, 1);
-  const cv::Matx33d Hr = RandomHomography(rng, options_);
+  HomographyPairOptions ranges = options_;
+  if (Uniform(rng, 0, 1) < options_.mild_prob) {
+    ranges.max_rotation_deg *= 0.25;
+    ranges.large_rotation_prob = 0;
+    ranges.min_scale = std::pow(options_.min_scale, 0.25);
+    ranges.max_scale = std::pow(options_.max_scale, 0.25);
+    ranges.max_perspective *= 0.25;
+    ranges.max_translation *= 0.25;
+  }
+  const cv::Matx33d Hr = RandomHomography(rng, ranges);
   const cv::Matx33d Hr_inv = Hr.inv();
   const cv::Matx33d Hb = Ha * Hr;
   const cv::Mat deform = SmoothDeformation(rng, h, w, options_.max_deformation * std::max(w, h));

@@ -21,6 +21,7 @@ struct HomographyPairOptions {
   double max_perspective = 0.22;     // corner displacement / size
   double max_translation = 0.2;      // / size
   double max_deformation = 0.02;     // smooth local deformation amplitude / size
+  double mild_prob = 0.35;           // pairs with every range above shrunk 4x (small motion)
 };
 
 class HomographyPairGenerator {

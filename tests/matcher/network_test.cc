@@ -70,6 +70,24 @@ TEST(Network, LocalCorrelationKernelMatchesGridSampleReference) {
   EXPECT_LT((gf[1] - gr[1]).abs().max().item<float>(), 1e-4);
 }
 
+TEST(Network, CorrelationLookupKernelMatchesGridSampleReference) {
+  // The float32 CPU path uses the lookup kernel, float64 the grid_sample one.
+  torch::manual_seed(4);
+  // (grid_sample cannot serve as the reference on maps of width or height 1.)
+  auto fa = torch::randn({2, 16, 12, 16}, torch::requires_grad()), fb = torch::randn({2, 16, 12, 16}, torch::requires_grad());
+  auto coords = CoordsGrid(2, 12, 16) + 3.0 * torch::randn({2, 2, 12, 16});
+  CorrPyramid fast(fa, fb, 3, 2);
+  auto da = fa.detach().to(torch::kFloat64).requires_grad_(), db = fb.detach().to(torch::kFloat64).requires_grad_();
+  CorrPyramid ref(da, db, 3, 2);
+  auto x = fast.Lookup(coords), y = ref.Lookup(coords.to(torch::kFloat64));
+  EXPECT_LT((x.to(torch::kFloat64) - y).abs().max().item<double>(), 1e-4);
+  auto g = torch::randn_like(x);
+  auto gx = torch::autograd::grad({x}, {fa, fb}, {g});
+  auto gy = torch::autograd::grad({y}, {da, db}, {g.to(torch::kFloat64)});
+  EXPECT_LT((gx[0].to(torch::kFloat64) - gy[0]).abs().max().item<double>(), 1e-3);
+  EXPECT_LT((gx[1].to(torch::kFloat64) - gy[1]).abs().max().item<double>(), 1e-3);
+}
+
 TEST(Network, ShiftedWindowMaskSeparatesWrappedRegions) {
   const auto mask = ShiftedWindowMask(8, 8, 2, torch::kFloat32);  // windows 4x4, shift 2
   EXPECT_EQ(mask.sizes(), (std::vector<int64_t>{4, 16, 16}));
