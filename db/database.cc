@@ -40,6 +40,14 @@ Eigen::Matrix3d ReadMatrix3(sqlite3_stmt* stmt, int column) {
   return m;
 }
 
+// A uint32 (idx1, idx2) match blob as COLMAP stores it.
+FeatureMatches BlobToMatches(sqlite3_stmt* stmt, int column) {
+  const auto data = BlobToVector<uint32_t>(stmt, column);
+  FeatureMatches matches(data.size() / 2);
+  for (size_t i = 0; i < matches.size(); ++i) matches[i] = {data[2 * i], data[2 * i + 1]};
+  return matches;
+}
+
 std::vector<double> RowMajor(const Eigen::Matrix3d& m) {
   std::vector<double> v(9);
   for (int r = 0; r < 3; ++r)
@@ -325,9 +333,7 @@ FeatureMatches Database::ReadMatches(int64_t image_id1, int64_t image_id2) const
   sqlite3_bind_int64(s, 1, ImagePairToPairId(image_id1, image_id2));
   FeatureMatches matches;
   if (sqlite3_step(s) != SQLITE_ROW) return matches;
-  const auto data = BlobToVector<uint32_t>(s, 2);
-  matches.resize(data.size() / 2);
-  for (size_t i = 0; i < matches.size(); ++i) matches[i] = {data[2 * i], data[2 * i + 1]};
+  matches = BlobToMatches(s, 2);
   if (image_id1 > image_id2) {
     for (auto& m : matches) std::swap(m[0], m[1]);
   }
@@ -385,9 +391,7 @@ TwoViewGeometry Database::ReadTwoViewGeometry(int64_t image_id1, int64_t image_i
   sqlite3_bind_int64(s, 1, ImagePairToPairId(image_id1, image_id2));
   TwoViewGeometry g;
   if (sqlite3_step(s) != SQLITE_ROW) return g;
-  const auto data = BlobToVector<uint32_t>(s, 2);
-  g.inlier_matches.resize(data.size() / 2);
-  for (size_t i = 0; i < g.inlier_matches.size(); ++i) g.inlier_matches[i] = {data[2 * i], data[2 * i + 1]};
+  g.inlier_matches = BlobToMatches(s, 2);
   g.config = static_cast<int>(sqlite3_column_int64(s, 3));
   g.F = ReadMatrix3(s, 4);
   g.E = ReadMatrix3(s, 5);
