@@ -96,8 +96,8 @@ int RunEval(int argc, char** argv) {
   p.Add("synthetic", &synthetic, "evaluate on this many held-out synthetic pairs instead");
   AddMatcherOptions(p, &matcher_options);
   if (!p.Parse(argc, argv, 3)) return 0;
-  if (matcher_options.weights_path.empty()) matcher_options.weights_path = DefaultWeightsPath();
-  RGMDenseMatcher matcher(matcher_options);
+  auto matcher_ptr = MakeMatcher(matcher_options);
+  RGMDenseMatcher& matcher = *matcher_ptr;
   LOG_INFO << "matcher: " << matcher.Describe();
 
   if (synthetic > 0) {

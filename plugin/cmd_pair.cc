@@ -37,8 +37,8 @@ int RunPair(int argc, char** argv) {
   p.Require("output_path");
   if (!p.Parse(argc, argv)) return 0;
   const cv::Mat a = ReadImage(image1), b = ReadImage(image2);
-  if (matcher_options.weights_path.empty()) matcher_options.weights_path = DefaultWeightsPath();
-  RGMDenseMatcher matcher(matcher_options);
+  auto matcher_ptr = MakeMatcher(matcher_options);
+  RGMDenseMatcher& matcher = *matcher_ptr;
   LOG_INFO << "matcher: " << matcher.Describe();
   fs::create_directories(output_path);
   Timer timer;

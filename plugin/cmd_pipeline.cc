@@ -17,14 +17,6 @@ void Banner(int index, int total, const std::string& name) {
   LOG_INFO << "==> [" << index << "/" << total << "] " << name;
 }
 
-std::unique_ptr<RGMDenseMatcher> MakeMatcher(DenseMatcherOptions o) {
-  if (o.weights_path.empty()) o.weights_path = DefaultWeightsPath();
-  if (o.weights_path.empty()) {
-    RGM_USER_ERROR << "no trained model found (models/rgm_small.rgmw next to the program); pass --Matcher.weights_path";
-  }
-  return std::make_unique<RGMDenseMatcher>(o);
-}
-
 void RequireFolder(const std::string& path, const char* option) {
   std::error_code ec;
   if (path.empty()) RGM_USER_ERROR << "missing --" << option;

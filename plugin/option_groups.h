@@ -2,6 +2,7 @@
 // where COLMAP has them (ImageReader, SiftMatching, Mapper, ...).
 #pragma once
 
+#include <memory>
 #include <string>
 
 #include "matcher/dense_matcher.h"
@@ -25,5 +26,9 @@ void ResolvePairing(const std::string& match_type, PairingOptions* o);
 // The shipped model: next to the binary (../models, ../../models) or in the
 // source tree. Empty when not found.
 std::string DefaultWeightsPath();
+
+// The RGM matcher from the options, with the shipped model when no weights
+// are given (UserError when there is none).
+std::unique_ptr<RGMDenseMatcher> MakeMatcher(DenseMatcherOptions options);
 
 }  // namespace rgm
