@@ -17,9 +17,10 @@ find_package(Threads REQUIRED)
 set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
 add_compile_options(-Wall -Wno-sign-compare)
 
-# Layers, lowest first: util -> synth -> matcher -> db -> sfm -> train -> plugin.
+# Layers, lowest first: util -> synth -> matcher -> db -> sfm -> posegraph, train -> pipeline -> plugin.
 add_library(rgm_util STATIC
-  util/logging.cc util/progress.cc util/image_io.cc util/options.cc util/timer.cc util/threads.cc)
+  util/logging.cc util/progress.cc util/image_io.cc util/options.cc util/timer.cc util/threads.cc
+  util/plot.cc)
 target_include_directories(rgm_util PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rgm_util PUBLIC ${OpenCV_LIBS} Eigen3::Eigen Threads::Threads ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
 
@@ -37,8 +38,14 @@ add_library(rgm_db STATIC db/database.cc db/camera_models.cc db/exif.cc)
 target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
 
 add_library(rgm_sfm STATIC
-  sfm/pairing.cc sfm/tracks.cc sfm/two_view_geometry.cc sfm/colmap_runner.cc sfm/model_io.cc sfm/metrics.cc)
+  sfm/pairing.cc sfm/tracks.cc sfm/relative_pose.cc sfm/pose_eval.cc sfm/two_view_geometry.cc sfm/colmap_runner.cc sfm/model_io.cc
+  sfm/metrics.cc)
 target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util Ceres::ceres)
+
+add_library(rgm_posegraph STATIC
+  posegraph/view_graph.cc posegraph/rotation_averaging.cc posegraph/translation_averaging.cc posegraph/g2o_io.cc
+  posegraph/global_mapper.cc)
+target_link_libraries(rgm_posegraph PUBLIC rgm_sfm)
 
 add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/sources.cc train/trainer.cc)
 target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth)
@@ -50,8 +57,8 @@ target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db)
 
 add_library(rgm_plugin STATIC
   plugin/option_groups.cc plugin/cmd_pipeline.cc plugin/cmd_pair.cc plugin/cmd_train.cc plugin/cmd_eval.cc
-  plugin/match_drawing.cc)
-target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_train)
+  plugin/cmd_posegraph.cc plugin/match_drawing.cc)
+target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_posegraph rgm_train)
 target_compile_definitions(rgm_plugin PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 add_executable(rgm plugin/main.cc)

@@ -156,6 +156,12 @@ double Camera::MeanFocalLength() const {
   return 0.5 * (params.at(l.fx) + params.at(l.fy));
 }
 
+void Camera::SetFocalLength(double f) {
+  const Layout l = LayoutOf(static_cast<CameraModelId>(model_id));
+  params.at(l.fx) = f;
+  params.at(l.fy) = f;
+}
+
 Eigen::Matrix3d Camera::CalibrationMatrix() const {
   const Layout l = LayoutOf(static_cast<CameraModelId>(model_id));
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();

@@ -45,6 +45,8 @@ struct Camera {
 
   // Mean focal length (f, or (fx + fy) / 2).
   double MeanFocalLength() const;
+  // Sets f (or fx and fy).
+  void SetFocalLength(double f);
   // Image pixel (COLMAP convention, first centre at 0.5) -> normalised
   // camera plane, undistorted.
   Eigen::Vector2d ImageToWorld(const Eigen::Vector2d& image) const;

@@ -10,6 +10,13 @@
 namespace F = torch::nn::functional;
 
 namespace rgm {
+namespace {
+inline float Dot(const float* a, const float* b, int64_t n) {
+  float s = 0.f;
+  for (int64_t i = 0; i < n; ++i) s += a[i] * b[i];
+  return s;
+}
+}  // namespace
 
 CorrPyramid::CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels, int radius)
     : levels_(levels), radius_(radius) {
@@ -148,6 +155,95 @@ torch::Tensor CorrPyramid::Lookup(const torch::Tensor& coords) const {
   return torch::cat(out, -1).permute({0, 3, 1, 2}).contiguous();
 }
 
+OnTheFlyCorrPyramid::OnTheFlyCorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels,
+                                         int radius)
+    : levels_(levels), radius_(radius) {
+  TORCH_CHECK(f_ref.dim() == 4 && f_ref.sizes() == f_tgt.sizes(), "OnTheFlyCorrPyramid: expected two [B,D,H,W]");
+  TORCH_CHECK(!f_ref.is_cuda() && f_ref.scalar_type() == torch::kFloat32, "OnTheFlyCorrPyramid: CPU float32 only");
+  const double scale = 1.0 / std::sqrt(static_cast<double>(f_ref.size(1)));
+  ref_ = (f_ref * scale).permute({0, 2, 3, 1}).contiguous();
+  auto level = f_tgt;
+  tgt_.push_back(level.permute({0, 2, 3, 1}).contiguous());
+  for (int l = 1; l < levels; ++l) {
+    if (level.size(2) < 2 || level.size(3) < 2) break;
+    level = F::avg_pool2d(level, F::AvgPool2dFuncOptions(2).stride(2));
+    tgt_.push_back(level.permute({0, 2, 3, 1}).contiguous());
+  }
+}
+
+torch::Tensor OnTheFlyCorrPyramid::Lookup(const torch::Tensor& coords) const {
+  const int64_t b = ref_.size(0), h = ref_.size(1), w = ref_.size(2), c = ref_.size(3);
+  TORCH_CHECK(coords.dim() == 4 && coords.size(0) == b && coords.size(1) == 2 && coords.size(2) == h &&
+                  coords.size(3) == w,
+              "OnTheFlyCorrPyramid: coords must be [B,2,H,W]");
+  const int r = radius_, side = 2 * r + 1, kk = side * side;
+  auto co = coords.to(torch::kFloat32).contiguous();
+  auto out = torch::zeros({b, levels_ * kk, h, w}, ref_.options());
+  const float* pr = ref_.data_ptr<float>();
+  const float* pc = co.data_ptr<float>();
+  float* po = out.data_ptr<float>();
+  for (size_t l = 0; l < tgt_.size(); ++l) {
+    const torch::Tensor& t = tgt_[l];
+    const int64_t ht = t.size(1), wt = t.size(2);
+    const float* pt = t.data_ptr<float>();
+    const float inv = 1.0f / static_cast<float>(1 << l);
+    at::parallel_for(0, b * h, 1, [&](int64_t begin, int64_t end) {
+      std::vector<float> v((side + 1) * (side + 1));
+      for (int64_t row = begin; row < end; ++row) {
+        const int64_t bi = row / h, y = row % h;
+        for (int64_t x = 0; x < w; ++x) {
+          // As CorrPyramid: pooled pixel j is centred at 2^l j + (2^l - 1) / 2.
+          const float cx = (pc[((bi * 2 + 0) * h + y) * w + x] + 0.5f) * inv - 0.5f;
+          const float cy = (pc[((bi * 2 + 1) * h + y) * w + x] + 0.5f) * inv - 0.5f;
+          const float fx = std::floor(cx), fy = std::floor(cy);
+          const float ax = cx - fx, ay = cy - fy;
+          const int64_t x0 = static_cast<int64_t>(fx) - r, y0 = static_cast<int64_t>(fy) - r;
+          const float* ref = pr + ((bi * h + y) * w + x) * c;
+          for (int64_t j = 0; j <= side; ++j) {
+            const int64_t ty = y0 + j;
+            for (int64_t i = 0; i <= side; ++i) {
+              const int64_t tx = x0 + i;
+              v[j * (side + 1) + i] =
+                  (tx >= 0 && ty >= 0 && tx < wt && ty < ht) ? Dot(ref, pt + ((bi * ht + ty) * wt + tx) * c, c) : 0.f;
+            }
+          }
+          const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
+          for (int64_t j = 0; j < side; ++j) {
+            for (int64_t i = 0; i < side; ++i) {
+              const float* p = v.data() + j * (side + 1) + i;
+              po[((bi * levels_ * kk + l * kk + j * side + i) * h + y) * w + x] =
+                  w00 * p[0] + w10 * p[1] + w01 * p[side + 1] + w11 * p[side + 2];
+            }
+          }
+        }
+      }
+    });
+  }
+  return out;
+}
+
+int64_t CorrPyramidBytes(int64_t batch, int64_t height, int64_t width) {
+  const int64_t n = height * width;
+  return batch * n * n * 4 * 4 / 3;  // level 0 plus the pooled levels (1/4 + 1/16 + ...)
+}
+
+torch::Tensor GlobalMatchingFlowFromFeatures(const torch::Tensor& f_ref, const torch::Tensor& f_tgt) {
+  TORCH_CHECK(f_ref.dim() == 4 && f_ref.sizes() == f_tgt.sizes(), "GlobalMatchingFlow: expected two [B,D,H,W]");
+  const int64_t b = f_ref.size(0), d = f_ref.size(1), h = f_ref.size(2), w = f_ref.size(3), n = h * w;
+  auto a = f_ref.flatten(2).transpose(1, 2) * (1.0 / std::sqrt(static_cast<double>(d)));  // [B, HW, D]
+  auto t = f_tgt.flatten(2);                                                          // [B, D, HW]
+  auto grid = CoordsGrid(1, h, w, f_ref.options()).view({2, n}).t();                   // [HW, 2]
+  const int64_t chunk = 1024;
+  std::vector<torch::Tensor> parts;
+  for (int64_t start = 0; start < n; start += chunk) {
+    const int64_t end = std::min(n, start + chunk);
+    auto prob = torch::softmax(torch::matmul(a.slice(1, start, end), t), -1);  // [B, c, HW]
+    parts.push_back(torch::matmul(prob, grid));                                 // [B, c, 2]
+  }
+  auto flow = torch::cat(parts, 1) - grid.unsqueeze(0);
+  return flow.transpose(1, 2).reshape({b, 2, h, w});
+}
+
 torch::Tensor GlobalMatchingFlow(const torch::Tensor& corr, int64_t h, int64_t w) {
   const int64_t b = corr.size(0), n = h * w;
   TORCH_CHECK(corr.size(1) == n && corr.size(2) == n, "GlobalMatchingFlow: corr must be [B,HW,HW]");
@@ -210,12 +306,6 @@ const BallCorners& CornersOf(int radius) {
     }
   }
   return cache.emplace(radius, std::move(c)).first->second;
-}
-
-inline float Dot(const float* a, const float* b, int64_t n) {
-  float s = 0.f;
-  for (int64_t i = 0; i < n; ++i) s += a[i] * b[i];
-  return s;
 }
 
 // fr, ft: [B, H, W, C] contiguous; coords: [B, 2, H, W]; out: [B, K, H, W].

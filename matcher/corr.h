@@ -31,10 +31,35 @@ class CorrPyramid {
   std::vector<torch::Tensor> pyramid_;  // [B*H*W, 1, H/2^l, W/2^l]
 };
 
+// The same pyramid and lookups without the [HW, HW] volume (RAFT's
+// "alternate" correlation): by linearity, average-pooling the correlation
+// over the target equals correlating with average-pooled target features, so
+// each lookup takes dot products with the pooled target maps on the fly.
+// Memory O(HW * D) instead of O((HW)^2); forward only (inference), CPU
+// float32. Lookup() equals CorrPyramid's to rounding.
+class OnTheFlyCorrPyramid {
+ public:
+  OnTheFlyCorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels, int radius);
+  torch::Tensor Lookup(const torch::Tensor& coords) const;
+  int Channels() const { return levels_ * (2 * radius_ + 1) * (2 * radius_ + 1); }
+
+ private:
+  int levels_;
+  int radius_;
+  torch::Tensor ref_;                // [B, H, W, D] scaled by 1/sqrt(D)
+  std::vector<torch::Tensor> tgt_;   // [B, H/2^l, W/2^l, D]
+};
+
+// Bytes the all-pairs volume and its pyramid would take for [B, D, H, W] maps.
+int64_t CorrPyramidBytes(int64_t batch, int64_t height, int64_t width);
+
 // Flow from global matching: softmax over all target pixels of the
 // correlation, expected target position minus source position (GMFlow).
 // corr: [B, H*W, H*W]; returns [B, 2, H, W]. Row chunks bound the memory.
 torch::Tensor GlobalMatchingFlow(const torch::Tensor& corr, int64_t height, int64_t width);
+// The same from the feature maps [B, D, H, W], the correlation made one row
+// chunk at a time (never whole).
+torch::Tensor GlobalMatchingFlowFromFeatures(const torch::Tensor& f_ref, const torch::Tensor& f_tgt);
 
 // Offsets (dx, dy) with |dx| + |dy| <= radius, in a fixed order: [K, 2].
 torch::Tensor L1BallOffsets(int radius);

@@ -77,6 +77,7 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(
   std::map<std::string, std::string> meta;
   net_ = LoadMatcherNet(options_.weights_path, &meta);
   net_->eval();
+  net_->matcher->set_max_corr_bytes(static_cast<int64_t>(options_.max_corr_mb) << 20);
   if (options_.use_cuda && torch::cuda::is_available()) device_ = torch::kCUDA;
   net_->to(device_);
   iters_ = net_->options().eval_iters;

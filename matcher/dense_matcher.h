@@ -51,6 +51,7 @@ struct DenseMatcherOptions {
   double fb_alpha1 = 0.05;           // forward-backward check (working pixels)
   double fb_alpha2 = 0.5;
   int threads = 0;                   // 0: all cores
+  int max_corr_mb = 256;             // larger 1/8 correlation volumes are replaced by on-the-fly lookups
   bool use_cuda = true;              // when LibTorch has CUDA
 };
 

@@ -1,5 +1,7 @@
 #include "matcher/rgm.h"
 
+#include <optional>
+
 #include "matcher/geometry.h"
 
 namespace nn = torch::nn;
@@ -72,22 +74,31 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
     out.pred_scales.push_back(scale);
   };
 
-  // 1/8: all-pairs correlation pyramid.
+  // 1/8: all-pairs correlation pyramid (a volume, or on the fly when large).
   const int64_t h8 = H / 8, w8 = W / 8;
-  CorrPyramid corr(ref8, tgt8, options_.corr_levels, options_.radii[0]);
+  const bool on_the_fly = !torch::GradMode::is_enabled() && !ref8.is_cuda() &&
+                          ref8.scalar_type() == torch::kFloat32 && CorrPyramidBytes(bb, h8, w8) > max_corr_bytes_;
+  std::optional<CorrPyramid> volume;
+  std::optional<OnTheFlyCorrPyramid> fly;
+  if (on_the_fly) {
+    fly.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
+  } else {
+    volume.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
+  }
+  auto lookup = [&](const torch::Tensor& coords) { return fly ? fly->Lookup(coords) : volume->Lookup(coords); };
   auto grid8 = CoordsGrid(bb, h8, w8, ref8.options());
   auto hidden = torch::tanh(hidden_init_(ref8));    // [B', Hd0, H/8, W/8]
   auto context = torch::relu(context8_(ref8));      // [B', Cd0, H/8, W/8]
   torch::Tensor flow;                               // [B', 2, H/8, W/8]
   if (options_.global_init) {
-    flow = GlobalMatchingFlow(corr.Full(), h8, w8);
+    flow = fly ? GlobalMatchingFlowFromFeatures(ref8, tgt8) : GlobalMatchingFlow(volume->Full(), h8, w8);
     if (all_predictions) record(ResizeFlow(flow, H, W), 0);
   } else {
     flow = torch::zeros({bb, 2, h8, w8}, ref8.options());
   }
   for (int i = 0; i < iters[0]; ++i) {
     flow = flow.detach();
-    auto step = update8_(hidden, context, corr.Lookup(grid8 + flow), flow);
+    auto step = update8_(hidden, context, lookup(grid8 + flow), flow);
     hidden = step.hidden;
     flow = flow + step.delta;
     if (all_predictions) record(ResizeFlow(flow, H, W), 0);

@@ -44,9 +44,14 @@ class RGMImpl : public torch::nn::Module {
                     const std::array<int, 3>& iters, bool all_predictions, bool bidirectional = false);
 
   const RGMOptions& options() const { return options_; }
+  // Without gradients on CPU, an all-pairs volume larger than this is not
+  // built: the 1/8 lookups and global matching run on the fly instead
+  // (same values, O(HW) memory). Not a trained option: a run-time one.
+  void set_max_corr_bytes(int64_t bytes) { max_corr_bytes_ = bytes; }
 
  private:
   RGMOptions options_;
+  int64_t max_corr_bytes_ = int64_t{256} << 20;
   torch::Tensor mean_, std_;
   FeaturePyramid pyramid_{nullptr};
   FeatureTransformer transformer8_{nullptr}, transformer4_{nullptr};

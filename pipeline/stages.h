@@ -92,6 +92,7 @@ VerifyStats RunVerifyStage(Database& database, const VerifyStageOptions& options
 // ---- mapping ----
 
 struct MapStageOptions {
+  std::string type = "incremental";  // incremental (colmap mapper) or global (rgm posegraph + triangulation)
   ColmapOptions colmap;
   std::map<std::string, std::string> mapper_options;  // --Mapper.* passed through
   std::map<std::string, std::string> ba_options;      // --BundleAdjustment.* passed through

@@ -1,5 +1,9 @@
-// rgm eval flow: AEPE and PCK of the dense matcher against ground truth.
+// rgm eval flow | pose | sfm | recall_plot: measuring matches, poses and reconstructions.
+#include <algorithm>
+#include <cmath>
 #include <cstring>
+#include <fstream>
+#include <sstream>
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
@@ -7,6 +11,9 @@
 #include <opencv2/imgproc.hpp>
 
 #include "matcher/flow_io.h"
+#include "sfm/metrics.h"
+#include "sfm/pose_eval.h"
+#include "util/plot.h"
 #include "plugin/commands.h"
 #include "plugin/option_groups.h"
 #include "synth/photo_bank.h"
@@ -71,16 +78,8 @@ void PrintRow(const std::string& name, const FlowMetrics& m, const FlowMetrics& 
             << 100 * zero.pck5 << " %)  [" << m.count << " valid px]" << std::endl;
 }
 
-}  // namespace
 
-int RunEval(int argc, char** argv) {
-  if (argc < 3 || std::strcmp(argv[2], "flow") != 0) {
-    if (argc >= 3 && (!std::strcmp(argv[2], "--help") || !std::strcmp(argv[2], "-h"))) {
-      std::cout << "rgm eval flow [options]   dense-matching accuracy against ground truth (--help)\n";
-      return 0;
-    }
-    RGM_USER_ERROR << "usage: rgm eval flow [options] (see rgm eval flow --help)";
-  }
+int RunEvalFlow(int argc, char** argv) {
   std::string image1, image2, flo, kitti, homography;
   int synthetic = 0;
   DenseMatcherOptions matcher_options;
@@ -157,6 +156,200 @@ int RunEval(int argc, char** argv) {
   PrintRow(fs::path(image1).filename().string(), ComputeFlowMetrics(FlowTensor(m.flow_ab), gt_t, valid_t),
            ComputeFlowMetrics(torch::zeros_like(gt_t), gt_t, valid_t));
   return 0;
+}
+
+const std::vector<double> kAucThresholds = {5, 10, 20};
+
+void PrintPoseSummary(const std::string& what, const std::vector<PairPoseError>& pairs) {
+  const auto errors = Errors(pairs);
+  const auto auc = PoseAuc(errors, kAucThresholds);
+  int failures = 0;
+  std::vector<double> finite;
+  for (double e : errors) std::isinf(e) ? ++failures : (finite.push_back(e), 0);
+  std::printf("%s: %zu pairs, %d failed\n  AUC@5/10/20: %.1f / %.1f / %.1f\n  median error %.2f deg (of the posed pairs)\n",
+              what.c_str(), pairs.size(), failures, auc[0], auc[1], auc[2], finite.empty() ? NAN : Median(finite));
+}
+
+void WritePoseJson(std::ostream& out, const std::vector<PairPoseError>& pairs) {
+  const auto errors = Errors(pairs);
+  const auto auc = PoseAuc(errors, kAucThresholds);
+  int failures = 0;
+  for (double e : errors) failures += std::isinf(e) ? 1 : 0;
+  out << "\"pairs\": " << pairs.size() << ", \"failed_pairs\": " << failures << ", \"auc5\": " << auc[0]
+      << ", \"auc10\": " << auc[1] << ", \"auc20\": " << auc[2];
+}
+
+Model ReadGroundTruth(const std::string& path) {
+  std::error_code ec;
+  if (!fs::is_directory(path, ec)) RGM_USER_ERROR << path << ": ground-truth model folder does not exist";
+  Model gt = ReadModel(path);
+  if (gt.images.size() < 2) RGM_USER_ERROR << path << ": the ground truth has fewer than 2 images";
+  return gt;
+}
+
+int RunEvalPose(int argc, char** argv) {
+  std::string database_path, gt_path, errors_path, report_path;
+  DatabasePoseEvalOptions o;
+  OptionParser p("rgm eval pose --database_path DB --gt_path GT [--errors_path E.csv] [--report_path R.json]\n\n"
+                 "Relative-pose AUC@5/10/20 of a database's verified matches (rgm's or COLMAP SIFT's) for every\n"
+                 "pair of the ground-truth images (a COLMAP model folder): E by RANSAC with the true intrinsics\n"
+                 "at 0.5 px / mean focal, error = max(rotation, translation-direction angle); pairs without\n"
+                 "matches are failures (LoFTR / DKM protocol).");
+  p.Add("database_path", &database_path, "the database file");
+  p.Add("gt_path", &gt_path, "ground-truth model folder (cameras, images; text or binary)");
+  p.Add("errors_path", &errors_path, "write the per-pair errors as CSV");
+  p.Add("report_path", &report_path, "write the summary as JSON");
+  p.Add("ransac_threshold", &o.ransac_threshold, "RANSAC threshold in pixels");
+  p.Add("verified", &o.verified, "use the verified inliers (false: the raw matches)");
+  p.Require("database_path");
+  p.Require("gt_path");
+  if (!p.Parse(argc, argv, 3)) return 0;
+  if (!o.Check()) RGM_USER_ERROR << "invalid options (--ransac_threshold must be > 0)";
+  std::error_code ec;
+  if (!fs::exists(database_path, ec)) RGM_USER_ERROR << database_path << ": database does not exist";
+  const Model gt = ReadGroundTruth(gt_path);
+  Database db(database_path);
+  const auto pairs = EvaluateDatabasePoses(db, gt, o);
+  PrintPoseSummary(database_path, pairs);
+  if (!errors_path.empty()) WritePairErrors(pairs, errors_path);
+  if (!report_path.empty()) {
+    std::ofstream out(report_path);
+    out << "{";
+    WritePoseJson(out, pairs);
+    out << "}\n";
+    if (!out) RGM_USER_ERROR << report_path << ": cannot write";
+  }
+  return 0;
+}
+
+int RunEvalSfm(int argc, char** argv) {
+  std::string model_path, gt_path, errors_path, report_path;
+  OptionParser p("rgm eval sfm --model_path WS/sparse/0 --gt_path GT [--errors_path E.csv] [--report_path R.json]\n\n"
+                 "A reconstruction against ground-truth cameras (matched by image name): registered images, the\n"
+                 "pair-wise relative-pose AUC@5/10/20 (unregistered images make failed pairs), and rotation and\n"
+                 "camera-centre errors after a similarity alignment of the centres.");
+  p.Add("model_path", &model_path, "the model folder (text or binary)");
+  p.Add("gt_path", &gt_path, "ground-truth model folder");
+  p.Add("errors_path", &errors_path, "write the per-pair errors as CSV");
+  p.Add("report_path", &report_path, "write the summary as JSON");
+  p.Require("model_path");
+  p.Require("gt_path");
+  if (!p.Parse(argc, argv, 3)) return 0;
+  std::error_code ec;
+  if (!fs::is_directory(model_path, ec)) RGM_USER_ERROR << model_path << ": model folder does not exist";
+  const Model model = ReadModel(model_path);
+  const Model gt = ReadGroundTruth(gt_path);
+  const auto pairs = PairwisePoseErrors(model, gt);
+  const AbsoluteErrors abs = CompareToGroundTruth(model, gt);
+  std::printf("registered images: %d / %d\n", abs.registered, abs.total);
+  PrintPoseSummary(model_path, pairs);
+  auto stat = [](const std::vector<double>& v, bool max) -> double {
+    if (v.empty()) return NAN;
+    return max ? *std::max_element(v.begin(), v.end()) : Median(v);
+  };
+  if (!abs.rotation_deg.empty()) {
+    std::printf("  after similarity alignment: rotation error median %.3f max %.3f deg; centre error median %.4f "
+                "max %.4f (%.3f%% / %.3f%% of the ground-truth extent %.3f)\n",
+                stat(abs.rotation_deg, false), stat(abs.rotation_deg, true), stat(abs.centre_error, false),
+                stat(abs.centre_error, true), 100 * stat(abs.centre_error, false) / abs.scene_size,
+                100 * stat(abs.centre_error, true) / abs.scene_size, abs.scene_size);
+  } else {
+    std::printf("  fewer than 3 registered images: no alignment\n");
+  }
+  if (!errors_path.empty()) WritePairErrors(pairs, errors_path);
+  if (!report_path.empty()) {
+    std::ofstream out(report_path);
+    const ModelSummary summary = Summarise(model);
+    out << std::setprecision(6) << "{\"registered_images\": " << abs.registered << ", \"images\": " << abs.total
+        << ", \"points\": " << summary.num_points << ", \"mean_track_length\": " << summary.mean_track_length
+        << ", \"mean_reprojection_error\": " << summary.mean_reprojection_error << ", ";
+    WritePoseJson(out, pairs);
+    auto num = [](double v) { return std::isfinite(v) ? std::to_string(v) : std::string("null"); };
+    out << ", \"rotation_error_median_deg\": " << num(stat(abs.rotation_deg, false))
+        << ", \"rotation_error_max_deg\": " << num(stat(abs.rotation_deg, true))
+        << ", \"centre_error_median\": " << num(stat(abs.centre_error, false))
+        << ", \"centre_error_max\": " << num(stat(abs.centre_error, true))
+        << ", \"scene_extent\": " << num(abs.scene_size) << "}\n";
+    if (!out) RGM_USER_ERROR << report_path << ": cannot write";
+  }
+  return 0;
+}
+
+int RunEvalRecallPlot(int argc, char** argv) {
+  std::string inputs, labels, output_path, title = "relative pose error recall";
+  double max_error = 20;
+  OptionParser p("rgm eval recall_plot --input_paths A.csv,B.csv --labels A,B --output_path recall.png\n\n"
+                 "Recall curves (share of pairs with error below a threshold) of per-pair error files written by\n"
+                 "rgm eval pose / sfm --errors_path, in one PNG.");
+  p.Add("input_paths", &inputs, "comma-separated error CSV files");
+  p.Add("labels", &labels, "comma-separated legend labels (default: the file names)");
+  p.Add("output_path", &output_path, "the PNG to write");
+  p.Add("title", &title, "plot title");
+  p.Add("max_error", &max_error, "largest threshold on the x axis, degrees");
+  p.Require("input_paths");
+  p.Require("output_path");
+  if (!p.Parse(argc, argv, 3)) return 0;
+  auto split = [](const std::string& s) {
+    std::vector<std::string> out;
+    std::stringstream ss(s);
+    std::string item;
+    while (std::getline(ss, item, ',')) out.push_back(item);
+    return out;
+  };
+  const auto files = split(inputs);
+  auto names = split(labels);
+  if (!labels.empty() && names.size() != files.size()) RGM_USER_ERROR << "--labels needs one label per input";
+  const std::vector<cv::Scalar> colours = {{0, 90, 200}, {220, 40, 20}, {30, 150, 30}, {150, 60, 170}};
+  std::vector<PlotSeries> series;
+  for (size_t k = 0; k < files.size(); ++k) {
+    std::vector<double> e = Errors(ReadPairErrors(files[k]));
+    std::sort(e.begin(), e.end());
+    PlotSeries s;
+    const auto auc = PoseAuc(e, kAucThresholds);
+    std::ostringstream label;
+    label << std::fixed << std::setprecision(1) << (labels.empty() ? fs::path(files[k]).stem().string() : names[k])
+          << " (AUC@5 " << auc[0] << ")";
+    s.label = label.str();
+    s.colour = colours[k % colours.size()];
+    const int steps = 400;
+    for (int i = 0; i <= steps; ++i) {
+      const double t = max_error * i / steps;
+      s.x.push_back(t);
+      s.y.push_back(e.empty() ? 0.0
+                              : 100.0 * (std::upper_bound(e.begin(), e.end(), t) - e.begin()) / e.size());
+    }
+    series.push_back(s);
+  }
+  PlotOptions o;
+  o.title = title;
+  o.x_label = "pose error threshold (deg)";
+  o.y_label = "pairs below (%)";
+  o.x_min = 0, o.x_max = max_error, o.y_min = 0, o.y_max = 100;
+  WriteLinePlot(series, o, output_path);
+  LOG_INFO << "wrote " << output_path;
+  return 0;
+}
+
+}  // namespace
+
+int RunEval(int argc, char** argv) {
+  const std::string usage =
+      "usage: rgm eval SUBCOMMAND [options]   (rgm eval SUBCOMMAND --help)\n"
+      "  flow         dense-matching AEPE / PCK against ground-truth flow, a homography or held-out synthetic pairs\n"
+      "  pose         relative-pose AUC@5/10/20 of a database's matches against ground-truth cameras\n"
+      "  sfm          a reconstruction against ground-truth cameras\n"
+      "  recall_plot  PNG of pose-error recall curves from --errors_path files\n";
+  const std::string sub = argc >= 3 ? argv[2] : "";
+  if (sub == "flow") return RunEvalFlow(argc, argv);
+  if (sub == "pose") return RunEvalPose(argc, argv);
+  if (sub == "sfm") return RunEvalSfm(argc, argv);
+  if (sub == "recall_plot") return RunEvalRecallPlot(argc, argv);
+  if (sub == "--help" || sub == "-h") {
+    std::cout << usage;
+    return 0;
+  }
+  RGM_USER_ERROR << (sub.empty() ? "missing subcommand" : "unknown subcommand '" + sub + "'") << "\n" << usage;
+  return 1;
 }
 
 }  // namespace rgm

@@ -106,20 +106,23 @@ int RunVerify(int argc, char** argv) {
 int RunMap(int argc, char** argv) {
   std::string database_path, image_path, workspace_path;
   MapStageOptions o;
+  PoseGraphOptions pg;
   OptionParser p("rgm map --database_path DB --image_path IMAGES --workspace_path WS [--Mapper.* ...]\n\n"
-                 "Runs colmap mapper and colmap bundle_adjuster; writes WS/sparse/0 (the largest model) and\n"
+                 "Runs colmap mapper and colmap bundle_adjuster (or, with --Mapper.type global, the pose graph\n"
+                 "and colmap point_triangulator + bundle_adjuster); writes WS/sparse/0 (the largest model) and\n"
                  "WS/report.json.");
   p.Add("database_path", &database_path, "the database file");
   p.Add("image_path", &image_path, "the image folder");
   p.Add("workspace_path", &workspace_path, "output folder");
   AddMapOptions(p, &o);
+  AddPoseGraphOptions(p, &pg);
   p.Require("database_path");
   p.Require("image_path");
   p.Require("workspace_path");
   if (!p.Parse(argc, argv)) return 0;
   fs::create_directories(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
-  const MapStats s = RunMapStage(database_path, image_path, workspace_path, o);
+  const MapStats s = RunMapping(database_path, image_path, workspace_path, o, pg);
   std::ofstream report(fs::path(workspace_path) / "report.json");
   report << std::setprecision(6) << "{\n  \"registered_images\": " << s.summary.num_images
          << ",\n  \"points\": " << s.summary.num_points << ",\n  \"mean_track_length\": " << s.summary.mean_track_length
@@ -136,6 +139,7 @@ int RunReconstruct(int argc, char** argv) {
   MatchStageOptions match;
   VerifyStageOptions verify;
   MapStageOptions map;
+  PoseGraphOptions posegraph;
   bool skip_database = false, skip_match = false, skip_verify = false, skip_map = false;
   OptionParser p("rgm reconstruct --image_path IMAGES --workspace_path WS [options]\n\n"
                  "The whole pipeline: database_creator -> match (RGM) -> verify -> map (colmap mapper +\n"
@@ -155,6 +159,7 @@ int RunReconstruct(int argc, char** argv) {
   AddTrackOptions(p, &match.tracks);
   AddVerifyOptions(p, &verify);
   AddMapOptions(p, &map);
+  AddPoseGraphOptions(p, &posegraph);
   p.Require("image_path");
   p.Require("workspace_path");
   if (!p.Parse(argc, argv)) return 0;
@@ -164,6 +169,9 @@ int RunReconstruct(int argc, char** argv) {
   if (database_path.empty()) database_path = (fs::path(workspace_path) / "database.db").string();
   map.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
   if (!skip_map) FindColmapBinary(map.colmap.binary);  // fail before hours of matching
+  if (map.type != "incremental" && map.type != "global") {
+    RGM_USER_ERROR << "--Mapper.type must be incremental or global, not '" << map.type << "'";
+  }
 
   std::vector<std::pair<std::string, double>> times;
   Timer total;
@@ -195,7 +203,7 @@ int RunReconstruct(int argc, char** argv) {
   if (!skip_map) {
     Banner(4, 4, "map");
     t.Restart();
-    map_stats = RunMapStage(database_path, image_path, workspace_path, map);
+    map_stats = RunMapping(database_path, image_path, workspace_path, map, posegraph);
     times.emplace_back("mapper", map_stats.seconds_mapper);
     times.emplace_back("bundle_adjuster", map_stats.seconds_bundle_adjuster);
   }

@@ -24,6 +24,7 @@ const std::vector<Command>& Commands() {
       {"verify", rgm::RunVerify, "geometric verification into two_view_geometries"},
       {"map", rgm::RunMap, "colmap mapper + bundle_adjuster"},
       {"reconstruct", rgm::RunReconstruct, "all of the above, from an image folder"},
+      {"posegraph", rgm::RunPoseGraphCommand, "initial poses from the view graph (rotation + position averaging)"},
       {"pair", rgm::RunPair, "match two images: flows, certainties, matches, pictures"},
       {"train", rgm::RunTrain, "train the network (stage matching, then uncertainty)"},
       {"eval", rgm::RunEval, "evaluate: rgm eval flow"},

@@ -26,6 +26,8 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.iterations", &o->iterations, "refinement iterations at 1/8,1/4,1/2 (default: the model's)");
   p.Add("Matcher.certainty", &o->certainty, "head | fb | auto: certainty from the uncertainty head or forward-backward check");
   p.Add("Matcher.threads", &o->threads, "CPU threads (0: all cores)");
+  p.Add("Matcher.max_corr_mb", &o->max_corr_mb,
+        "largest 1/8 all-pairs correlation volume kept in memory; larger ones are looked up on the fly");
   p.Add("Matcher.use_cuda", &o->use_cuda, "use CUDA when LibTorch has it");
 }
 
@@ -74,8 +76,46 @@ void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o) {
 void AddMapOptions(OptionParser& p, MapStageOptions* o) {
   p.Add("colmap_path", &o->colmap.binary, "the colmap binary (a name on PATH or a path)");
   p.Add("bundle_adjust", &o->bundle_adjust, "run colmap bundle_adjuster on the largest model");
+  p.Add("Mapper.type", &o->type,
+        "incremental (colmap mapper) or global (rotation and position averaging, then colmap point_triangulator "
+        "and bundle_adjuster)");
   p.PassThrough("Mapper.", &o->mapper_options);
   p.PassThrough("BundleAdjustment.", &o->ba_options);
+}
+
+void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o) {
+  p.Add("PoseGraph.min_num_inliers", &o->view_graph.min_num_inliers, "edges need this many verified inliers");
+  p.Add("PoseGraph.self_calibrate", &o->view_graph.self_calibrate,
+        "estimate the focal length of cameras without a prior from the fundamental matrices");
+  p.Add("PoseGraph.max_cycle_error_deg", &o->view_graph.max_cycle_error_deg,
+        "rotation triangles composing to more than this are inconsistent");
+  p.Add("PoseGraph.max_edge_rotation_error_deg", &o->max_edge_rotation_error_deg,
+        "edges this far from the averaged rotations are dropped");
+  p.Add("PoseGraph.rotation_loss_scale_deg", &o->rotation.loss_scale_deg, "Cauchy scale of rotation averaging");
+  p.Add("PoseGraph.position_loss_scale", &o->translation.loss_scale, "pseudo-Huber scale of position averaging");
+  p.Add("PoseGraph.max_direction_error_deg", &o->translation.max_direction_error_deg,
+        "edges whose direction the positions contradict by more are dropped, then positions are solved again");
+  p.Add("PoseGraph.triangulation_rounds", &o->triangulation_rounds,
+        "rounds of point_triangulator + bundle_adjuster (all but the last permissive)");
+}
+
+MapStats RunMapping(const std::string& database_path, const std::string& image_path, const std::string& workspace_path,
+                    const MapStageOptions& map, PoseGraphOptions pg) {
+  if (map.type == "incremental") return RunMapStage(database_path, image_path, workspace_path, map);
+  if (map.type != "global") RGM_USER_ERROR << "--Mapper.type must be incremental or global, not '" << map.type << "'";
+  pg.triangulate = true;
+  pg.colmap = map.colmap;
+  pg.mapper_options = map.mapper_options;
+  pg.ba_options = map.ba_options;
+  const PoseGraphResult r = RunPoseGraph(database_path, image_path, workspace_path, pg);
+  MapStats stats;
+  stats.num_models = 1;
+  stats.summary = r.summary;
+  stats.seconds_mapper = r.seconds_averaging + r.seconds_triangulation;
+  stats.seconds_bundle_adjuster = r.seconds_bundle_adjustment;
+  LOG_INFO << "global model: " << r.summary.num_images << " images, " << r.summary.num_points << " points, mean track "
+           << r.summary.mean_track_length << ", mean reprojection error " << r.summary.mean_reprojection_error << " px";
+  return stats;
 }
 
 std::string DefaultWeightsPath() {

@@ -7,6 +7,7 @@
 
 #include "matcher/dense_matcher.h"
 #include "pipeline/stages.h"
+#include "posegraph/global_mapper.h"
 #include "util/options.h"
 
 namespace rgm {
@@ -19,6 +20,13 @@ void AddPairingOptions(OptionParser& p, PairingOptions* o, std::string* match_ty
 void AddTrackOptions(OptionParser& p, TrackOptions* o);
 void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o);
 void AddMapOptions(OptionParser& p, MapStageOptions* o);
+// --PoseGraph.*: view graph filters and averaging (not the colmap parts).
+void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o);
+
+// The map stage of either type: colmap mapper (incremental) or the pose
+// graph with triangulation (global, written to WS/sparse/0 as well).
+MapStats RunMapping(const std::string& database_path, const std::string& image_path, const std::string& workspace_path,
+                    const MapStageOptions& map, PoseGraphOptions posegraph);
 
 // Applies --match_type to the pairing options (UserError on bad values).
 void ResolvePairing(const std::string& match_type, PairingOptions* o);

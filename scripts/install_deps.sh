@@ -10,6 +10,7 @@ PACKAGES=(
   libopenblas0-pthread    # BLAS for LibTorch/colmap (colmap pulls ATLAS; OpenBLAS is ~5x faster here)
   libceres-dev libopencv-dev libeigen3-dev libsqlite3-dev libexif-dev
   libgtest-dev libgmock-dev
+  time python3            # scripts/benchmark.sh: peak memory and its table
 )
 
 missing=()

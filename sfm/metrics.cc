@@ -1,9 +1,13 @@
 #include "sfm/metrics.h"
 
+#include <Eigen/Dense>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <iomanip>
 #include <limits>
+#include <sstream>
 
 #include "util/logging.h"
 
@@ -59,10 +63,16 @@ AbsoluteErrors CompareToGroundTruth(const Model& model, const Model& gt) {
     dst.push_back(ref[i]->Center());
   }
   const Similarity s = AlignPoints(src, dst);
+  // Rotations are compared after their own best alignment (the chordal mean
+  // of R_est^T R_gt), so noise in the centres does not tilt them.
+  Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
+  for (size_t i = 0; i < est.size(); ++i) sum += est[i]->R().transpose() * ref[i]->R();
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(sum, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+  D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
+  const Eigen::Matrix3d A = svd.matrixU() * D * svd.matrixV().transpose();  // R_est A ~ R_gt
   for (size_t i = 0; i < est.size(); ++i) {
-    // World_gt = s R world_est + t, so R_cam_from_gt = R_est * R^T.
-    const Eigen::Matrix3d R_aligned = est[i]->R() * s.R.transpose();
-    e.rotation_deg.push_back(RotationAngleDeg(R_aligned * ref[i]->R().transpose()));
+    e.rotation_deg.push_back(RotationAngleDeg(est[i]->R() * A * ref[i]->R().transpose()));
     e.centre_error.push_back((s.Apply(src[i]) - dst[i]).norm());
   }
   return e;
@@ -106,27 +116,75 @@ std::vector<double> PoseAuc(std::vector<double> errors, const std::vector<double
   return aucs;
 }
 
-std::vector<double> PairwisePoseErrors(const Model& model, const Model& gt) {
+std::vector<double> Errors(const std::vector<PairPoseError>& pairs) {
+  std::vector<double> e;
+  for (const auto& p : pairs) e.push_back(p.Error());
+  return e;
+}
+
+std::vector<PairPoseError> PairwisePoseErrors(const Model& model, const Model& gt) {
   std::map<std::string, const ModelImage*> by_name;
   for (const auto& [id, im] : model.images) by_name[im.name] = &im;
   std::vector<const ModelImage*> g;
   for (const auto& [id, im] : gt.images) g.push_back(&im);
-  std::vector<double> errors;
+  std::vector<PairPoseError> errors;
   for (size_t i = 0; i < g.size(); ++i) {
     for (size_t j = i + 1; j < g.size(); ++j) {
+      PairPoseError pe;
+      pe.name1 = g[i]->name;
+      pe.name2 = g[j]->name;
       auto a = by_name.find(g[i]->name), b = by_name.find(g[j]->name);
-      if (a == by_name.end() || b == by_name.end()) {
-        errors.push_back(std::numeric_limits<double>::infinity());
-        continue;
+      if (a != by_name.end() && b != by_name.end()) {
+        Eigen::Matrix3d Rg, Re;
+        Eigen::Vector3d tg, te;
+        RelativePose(*g[i], *g[j], &Rg, &tg);
+        RelativePose(*a->second, *b->second, &Re, &te);
+        RelativePoseError(Re, te, Rg, tg, &pe.rotation_deg, &pe.translation_deg);
       }
-      Eigen::Matrix3d Rg, Re;
-      Eigen::Vector3d tg, te;
-      RelativePose(*g[i], *g[j], &Rg, &tg);
-      RelativePose(*a->second, *b->second, &Re, &te);
-      errors.push_back(RelativePoseError(Re, te, Rg, tg));
+      errors.push_back(pe);
     }
   }
   return errors;
+}
+
+void WritePairErrors(const std::vector<PairPoseError>& pairs, const std::string& path) {
+  std::ofstream out(path);
+  if (!out) RGM_USER_ERROR << path << ": cannot write";
+  out << "name1,name2,matches,rotation_deg,translation_deg,error\n" << std::setprecision(8);
+  for (const auto& p : pairs) {
+    out << p.name1 << "," << p.name2 << "," << p.num_matches << "," << p.rotation_deg << "," << p.translation_deg << ","
+        << p.Error() << "\n";
+  }
+}
+
+std::vector<PairPoseError> ReadPairErrors(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) RGM_USER_ERROR << path << ": cannot open the pair errors";
+  std::vector<PairPoseError> pairs;
+  std::string line;
+  std::getline(in, line);
+  int number = 1;
+  while (std::getline(in, line)) {
+    ++number;
+    if (line.empty()) continue;
+    std::stringstream s(line);
+    std::vector<std::string> cells;
+    std::string cell;
+    while (std::getline(s, cell, ',')) cells.push_back(cell);
+    if (cells.size() != 6) RGM_USER_ERROR << path << ":" << number << ": expected 6 comma-separated columns";
+    PairPoseError p;
+    p.name1 = cells[0];
+    p.name2 = cells[1];
+    try {
+      p.num_matches = std::stoi(cells[2]);
+      p.rotation_deg = std::stod(cells[3]);
+      p.translation_deg = std::stod(cells[4]);
+    } catch (const std::exception&) {
+      RGM_USER_ERROR << path << ":" << number << ": not a number";
+    }
+    pairs.push_back(p);
+  }
+  return pairs;
 }
 
 double Median(std::vector<double> v) {

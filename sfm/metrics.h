@@ -4,6 +4,8 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
+#include <limits>
 #include <map>
 #include <string>
 #include <vector>
@@ -35,7 +37,8 @@ struct AbsoluteErrors {
   double scene_size = 0;        // diagonal of the ground-truth camera centres' bounding box
 };
 // Aligns the model's camera centres to the ground truth's (matched by image
-// name) and compares rotations and centres.
+// name) by a similarity and compares the centres; rotations are compared
+// after the best global rotation between the two sets of rotations.
 AbsoluteErrors CompareToGroundTruth(const Model& model, const Model& ground_truth);
 
 // Relative pose error of a pair: max(rotation angle, translation-direction
@@ -51,9 +54,24 @@ void RelativePose(const ModelImage& image1, const ModelImage& image2, Eigen::Mat
 // percent; errors that are infinite (failures) count as misses.
 std::vector<double> PoseAuc(std::vector<double> errors, const std::vector<double>& thresholds);
 
+// The relative-pose error of one image pair; infinite when it failed
+// (no pose, an unregistered image, too few matches).
+struct PairPoseError {
+  std::string name1, name2;
+  int num_matches = 0;  // matches the pose was estimated from (0: from a model)
+  double rotation_deg = std::numeric_limits<double>::infinity();
+  double translation_deg = std::numeric_limits<double>::infinity();
+  double Error() const { return std::max(rotation_deg, translation_deg); }
+};
+std::vector<double> Errors(const std::vector<PairPoseError>& pairs);
+
 // Errors of every pair of ground-truth images, from the model's poses
 // (pairs with an unregistered image get an infinite error).
-std::vector<double> PairwisePoseErrors(const Model& model, const Model& ground_truth);
+std::vector<PairPoseError> PairwisePoseErrors(const Model& model, const Model& ground_truth);
+
+// Per-pair errors as CSV (name1,name2,matches,rotation_deg,translation_deg,error; "inf" for failures).
+void WritePairErrors(const std::vector<PairPoseError>& pairs, const std::string& path);
+std::vector<PairPoseError> ReadPairErrors(const std::string& path);
 
 double Median(std::vector<double> values);
 

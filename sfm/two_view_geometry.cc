@@ -1,5 +1,7 @@
 #include "sfm/two_view_geometry.h"
 
+#include "sfm/relative_pose.h"
+
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 #include <opencv2/calib3d.hpp>
@@ -80,62 +82,6 @@ bool DetectWatermark(const Camera& c1, const std::vector<cv::Point2f>& p1, const
     best = std::max(best, support);
   }
   return static_cast<double>(best) / a.size() >= o.watermark_min_inlier_ratio;
-}
-
-void RelativePose(const Camera& c1, const Camera& c2, const std::vector<cv::Point2d>& n1,
-                  const std::vector<cv::Point2d>& n2, const std::vector<uchar>& mask, TwoViewGeometry* g) {
-  std::vector<cv::Point2d> a, b;
-  for (size_t i = 0; i < mask.size(); ++i) {
-    if (mask[i]) {
-      a.push_back(n1[i]);
-      b.push_back(n2[i]);
-    }
-  }
-  if (a.size() < 5) return;
-  const cv::Mat I = cv::Mat::eye(3, 3, CV_64F);
-  cv::Mat R, t;
-  if (g->config == kCalibrated || g->config == kUncalibrated) {
-    cv::Mat E;
-    cv::eigen2cv(g->E, E);
-    cv::recoverPose(E, a, b, I, R, t);
-  } else if (g->config == kPlanarOrPanoramic) {
-    // H on the normalised planes; decomposition, cheirality by the inliers.
-    const Eigen::Matrix3d Hn = c2.CalibrationMatrix().inverse() * g->H * c1.CalibrationMatrix();
-    Eigen::JacobiSVD<Eigen::Matrix3d> svd(Hn);
-    const Eigen::Vector3d s = svd.singularValues();
-    if (std::abs(s[0] - s[2]) < 1e-3 * s[1]) {
-      // All singular values equal: a rotation, no translation.
-      Eigen::Matrix3d Rn = Hn / s[1];
-      if (Rn.determinant() < 0) Rn = -Rn;
-      Eigen::JacobiSVD<Eigen::Matrix3d> rs(Rn, Eigen::ComputeFullU | Eigen::ComputeFullV);
-      const Eigen::Matrix3d Rp = rs.matrixU() * rs.matrixV().transpose();
-      const Eigen::Quaterniond q(Rp);
-      g->qvec = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
-      g->tvec.setZero();
-      g->config = kPanoramic;
-      return;
-    }
-    cv::Mat H;
-    cv::eigen2cv(Hn, H);
-    std::vector<cv::Mat> Rs, ts, ns;
-    cv::decomposeHomographyMat(H, I, Rs, ts, ns);
-    std::vector<cv::Point2f> fa(a.begin(), a.end()), fb(b.begin(), b.end());
-    std::vector<int> good;
-    cv::filterHomographyDecompByVisibleRefpoints(Rs, ns, fa, fb, good);
-    if (good.empty()) return;
-    R = Rs[good[0]];
-    t = ts[good[0]];
-    g->config = cv::norm(t) < 1e-9 ? kPanoramic : kPlanar;
-  } else {
-    return;
-  }
-  if (R.empty()) return;
-  const Eigen::Matrix3d Re = ToEigen(R);
-  Eigen::Vector3d te;
-  cv::cv2eigen(t, te);
-  const Eigen::Quaterniond q(Re);
-  g->qvec = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
-  g->tvec = te.norm() > 0 ? te.normalized() : te;
 }
 
 }  // namespace
@@ -256,7 +202,19 @@ TwoViewGeometry EstimateTwoViewGeometry(const Camera& c1, const Keypoints& k1, c
       // The essential matrix implied by F and the current intrinsics.
       g.E = c2.CalibrationMatrix().transpose() * g.F * c1.CalibrationMatrix();
     }
-    RelativePose(c1, c2, n1, n2, *best, &g);
+    std::vector<Eigen::Vector2d> a, b;
+    for (size_t i = 0; i < matches.size(); ++i) {
+      if (!(*best)[i]) continue;
+      a.emplace_back(n1[i].x, n1[i].y);
+      b.emplace_back(n2[i].x, n2[i].y);
+    }
+    const RelativePoseResult pose = RelativePoseFromGeometry(c1, c2, g, a, b);
+    if (pose.success) {
+      const Eigen::Quaterniond q(pose.R);
+      g.qvec = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
+      g.tvec = pose.t;
+      if (g.config == kPlanarOrPanoramic) g.config = pose.config;
+    }
   }
   return g;
 }

@@ -13,6 +13,7 @@
 #include "train/sources.h"
 #include "util/image_io.h"
 #include "util/logging.h"
+#include "util/plot.h"
 #include "util/progress.h"
 #include "util/threads.h"
 
@@ -78,62 +79,26 @@ struct LogRow {
 // A PNG of the training loss (smoothed) and validation EPE, log scale.
 void PlotCurves(const std::vector<LogRow>& rows, const std::string& path, const std::string& title) {
   if (rows.size() < 2) return;
-  const int W = 900, H = 500, L = 70, R = 20, T = 40, B = 50;
-  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
-  double lo = 1e9, hi = -1e9;
-  std::vector<double> smooth(rows.size());
+  PlotSeries loss{"train loss (EMA)"}, val{"validation EPE (px)"};
+  loss.colour = cv::Scalar(200, 60, 0);
+  val.colour = cv::Scalar(0, 0, 220);
+  val.markers = true;
+  val.thickness = 1;
   double ema = rows[0].loss;
-  for (size_t i = 0; i < rows.size(); ++i) {
-    ema = i == 0 ? rows[i].loss : 0.95 * ema + 0.05 * rows[i].loss;
-    smooth[i] = ema;
-    lo = std::min(lo, std::min(ema, rows[i].epe));
-    hi = std::max(hi, std::max(ema, rows[i].epe));
-    if (rows[i].val_epe > 0) {
-      lo = std::min(lo, rows[i].val_epe);
-      hi = std::max(hi, rows[i].val_epe);
-    }
-  }
-  lo = std::log10(std::max(lo, 1e-3));
-  hi = std::log10(std::max(hi, 1e-2));
-  if (hi - lo < 0.5) hi = lo + 0.5;
-  const double s0 = rows.front().step, s1 = std::max<double>(rows.back().step, s0 + 1);
-  auto px = [&](double step, double v) {
-    const double x = L + (step - s0) / (s1 - s0) * (W - L - R);
-    const double y = T + (hi - std::log10(std::max(v, 1e-3))) / (hi - lo) * (H - T - B);
-    return cv::Point(static_cast<int>(x), static_cast<int>(y));
-  };
-  cv::rectangle(img, cv::Point(L, T), cv::Point(W - R, H - B), cv::Scalar(0, 0, 0));
-  for (int e = static_cast<int>(std::floor(lo)); e <= static_cast<int>(std::ceil(hi)); ++e) {
-    for (int m : {1, 2, 5}) {
-      const double v = m * std::pow(10.0, e);
-      if (std::log10(v) < lo || std::log10(v) > hi) continue;
-      const cv::Point p = px(s0, v);
-      cv::line(img, cv::Point(L, p.y), cv::Point(W - R, p.y), cv::Scalar(225, 225, 225));
-      std::ostringstream label;
-      label << v;
-      cv::putText(img, label.str(), cv::Point(5, p.y + 4), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0));
-    }
-  }
-  for (size_t i = 1; i < rows.size(); ++i) {
-    cv::line(img, px(rows[i - 1].step, smooth[i - 1]), px(rows[i].step, smooth[i]), cv::Scalar(200, 60, 0), 2);
-  }
-  cv::Point last(-1, -1);
   for (const LogRow& r : rows) {
-    if (r.val_epe <= 0) continue;
-    const cv::Point p = px(r.step, r.val_epe);
-    cv::circle(img, p, 3, cv::Scalar(0, 0, 220), cv::FILLED);
-    if (last.x >= 0) cv::line(img, last, p, cv::Scalar(0, 0, 220), 1);
-    last = p;
+    ema = 0.95 * ema + 0.05 * r.loss;
+    loss.x.push_back(r.step);
+    loss.y.push_back(ema);
+    if (r.val_epe > 0) {
+      val.x.push_back(r.step);
+      val.y.push_back(r.val_epe);
+    }
   }
-  cv::putText(img, title, cv::Point(L, 25), cv::FONT_HERSHEY_SIMPLEX, 0.6, cv::Scalar(0, 0, 0), 1);
-  cv::putText(img, "train loss (EMA)", cv::Point(W - 330, 25), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(200, 60, 0));
-  cv::putText(img, "validation EPE (px)", cv::Point(W - 170, 25), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 220));
-  std::ostringstream xl;
-  xl << "step " << static_cast<int>(s0) << " .. " << static_cast<int>(s1);
-  cv::putText(img, xl.str(), cv::Point(L, H - 15), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
-  cv::Mat bgr;
-  cv::cvtColor(img, bgr, cv::COLOR_RGB2BGR);
-  WriteImage(path, bgr);
+  PlotOptions o;
+  o.title = title;
+  o.x_label = "step";
+  o.log_y = true;
+  WriteLinePlot({loss, val}, o, path);
 }
 
 std::vector<LogRow> ReadLog(const std::string& path) {

@@ -126,6 +126,33 @@ TEST(Network, FrozenMatcherGetsNoGradientFromTheUncertaintyHead) {
   for (const auto& p : net->uncertainty->parameters()) EXPECT_TRUE(p.grad().defined());
 }
 
+TEST(Network, OnTheFlyCorrelationEqualsTheVolume) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(6);
+  // Odd sizes: the pooled levels drop a row and a column as the volume's do.
+  auto fa = torch::randn({2, 16, 13, 17}), fb = torch::randn({2, 16, 13, 17});
+  auto coords = CoordsGrid(2, 13, 17) + 4.0 * torch::randn({2, 2, 13, 17});
+  CorrPyramid volume(fa, fb, 4, 3);
+  OnTheFlyCorrPyramid fly(fa, fb, 4, 3);
+  ASSERT_EQ(fly.Channels(), volume.Channels());
+  EXPECT_LT((fly.Lookup(coords) - volume.Lookup(coords)).abs().max().item<float>(), 1e-4);
+  auto g1 = GlobalMatchingFlowFromFeatures(fa, fb), g2 = GlobalMatchingFlow(volume.Full(), 13, 17);
+  EXPECT_LT((g1 - g2).abs().max().item<float>(), 1e-3);
+}
+
+TEST(Network, OnTheFlyCorrelationGivesTheSameFlow) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(8);
+  MatcherNet net(Tiny());
+  net->eval();
+  const int64_t m = Tiny().SizeMultiple();
+  auto a = torch::rand({1, 3, m, 2 * m}), b = torch::rand({1, 3, m, 2 * m});
+  auto x = net->matcher->forward(a, b, {3, 1, 1}, false, true).flow;
+  net->matcher->set_max_corr_bytes(0);  // every volume is "too large"
+  auto y = net->matcher->forward(a, b, {3, 1, 1}, false, true).flow;
+  EXPECT_LT((x - y).abs().max().item<float>(), 1e-3);
+}
+
 TEST(Weights, SaveThenLoadGivesIdenticalOutputs) {
   testing::TempDir dir;
   torch::manual_seed(3);

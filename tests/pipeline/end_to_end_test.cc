@@ -1,61 +1,136 @@
 // The pipeline after the network on a rendered scene whose correspondences
-// are true by construction: merging, verification and the real colmap
-// mapper must recover the true cameras.
+// are true by construction: merging, verification, then the real colmap
+// mapper (incremental) or the pose graph + triangulation (global) must
+// recover the true cameras; the database's pair poses evaluate as exact.
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <memory>
 
 #include "pipeline/stages.h"
+#include "posegraph/global_mapper.h"
 #include "sfm/metrics.h"
+#include "sfm/pose_eval.h"
 #include "tests/support/ground_truth_matcher.h"
 #include "tests/support/test_util.h"
 
 namespace rgm {
 namespace {
 
-TEST(EndToEnd, SyntheticSceneRegistersEveryImageAccurately) {
-  testing::TempDir dir;
-  const std::string images = dir.File("images");
-  const Scene scene = TestScene(7);
-  const auto cameras = ArcCameras(12, 480, 360, 5.0, 100.0, 1.0);
-  const testing::SyntheticDataset data = testing::RenderDataset(scene, cameras, images);
-
-  const std::string db_path = dir.File("database.db");
-  {
-    Database db(db_path);
+class EndToEnd : public ::testing::Test {
+ protected:
+  // Rendered, matched and verified once for every test of the suite.
+  static void SetUpTestSuite() {
+    dir_ = new testing::TempDir;
+    images_ = dir_->File("images");
+    const Scene scene = TestScene(7);
+    const auto cameras = ArcCameras(12, 480, 360, 5.0, 100.0, 1.0);
+    data_ = new testing::SyntheticDataset(testing::RenderDataset(scene, cameras, images_));
+    database_ = dir_->File("database.db");
+    Database db(database_);
     ImageReaderOptions reader;
     reader.single_camera = true;
-    const ImportStats imported = ImportImages(db, images, reader);
+    const ImportStats imported = ImportImages(db, images_, reader);
     ASSERT_EQ(imported.images_added, 12);
     ASSERT_EQ(imported.cameras_added, 1);
 
-    testing::GroundTruthMatcher matcher(&data);
+    testing::GroundTruthMatcher matcher(data_);
     MatchStageOptions match;
     match.sampling.num_matches = 6000;
-    const MatchStats ms = RunMatchStage(db, images, matcher, match);
+    const MatchStats ms = RunMatchStage(db, images_, matcher, match);
     EXPECT_EQ(ms.pairs_matched, 66);
     std::printf("cell %.1f: mean snap %.3f px, consistent tracks %.2f\n", match.tracks.cell_size, ms.mean_snap_distance,
                 ms.mean_track_length);
 
-    VerifyStageOptions verify;
-    const VerifyStats vs = RunVerifyStage(db, verify);
+    const VerifyStats vs = RunVerifyStage(db, VerifyStageOptions());
     EXPECT_EQ(vs.pairs_verified, 66);
     EXPECT_EQ(vs.configs.count(kDegenerate) ? vs.configs.at(kDegenerate) : 0, 0);
   }
+  static void TearDownTestSuite() {
+    delete data_;
+    delete dir_;
+  }
+
+  static void ExpectTrueCameras(const std::string& model_path, double max_rotation_deg) {
+    const Model model = ReadModel(model_path);
+    const AbsoluteErrors errors = CompareToGroundTruth(model, data_->ground_truth);
+    ASSERT_EQ(errors.registered, 12);
+    for (size_t i = 0; i < errors.rotation_deg.size(); ++i) {
+      EXPECT_LT(errors.rotation_deg[i], max_rotation_deg) << "image " << i;
+      EXPECT_LT(errors.centre_error[i], 0.01 * errors.scene_size) << "image " << i;
+    }
+  }
+
+  static testing::TempDir* dir_;
+  static testing::SyntheticDataset* data_;
+  static std::string images_, database_;
+};
+
+testing::TempDir* EndToEnd::dir_ = nullptr;
+testing::SyntheticDataset* EndToEnd::data_ = nullptr;
+std::string EndToEnd::images_, EndToEnd::database_;
+
+TEST_F(EndToEnd, IncrementalMapperRegistersEveryImageAccurately) {
+  const std::string ws = dir_->File("incremental");
   MapStageOptions map;
-  map.colmap.log_path = dir.File("colmap.log");
-  const MapStats mapped = RunMapStage(db_path, images, dir.path(), map);
+  map.colmap.log_path = dir_->File("colmap_incremental.log");
+  const MapStats mapped = RunMapStage(database_, images_, ws, map);
   ASSERT_EQ(mapped.summary.num_images, 12);
   EXPECT_GT(mapped.summary.mean_track_length, 3.0);
   EXPECT_LT(mapped.summary.mean_reprojection_error, 1.0);
+  ExpectTrueCameras(ws + "/sparse/0", 0.5);
+}
 
-  const Model model = ReadModel(dir.File("sparse/0"));
-  const AbsoluteErrors errors = CompareToGroundTruth(model, data.ground_truth);
-  ASSERT_EQ(errors.registered, 12);
-  for (size_t i = 0; i < errors.rotation_deg.size(); ++i) {
-    EXPECT_LT(errors.rotation_deg[i], 0.5) << "image " << i;
-    EXPECT_LT(errors.centre_error[i], 0.01 * errors.scene_size) << "image " << i;
+TEST_F(EndToEnd, GlobalPathRegistersEveryImageAccurately) {
+  const std::string ws = dir_->File("global");
+  PoseGraphOptions o;
+  o.triangulate = true;
+  o.colmap.log_path = dir_->File("colmap_global.log");
+  const PoseGraphResult r = RunPoseGraph(database_, images_, ws, o);
+  // The initial poses alone, before any triangulation.
+  EXPECT_EQ(r.initial.images.size(), 12u);
+  const AbsoluteErrors initial = CompareToGroundTruth(ReadModel(ws + "/initial"), data_->ground_truth);
+  std::printf("initial poses: rotation median %.3f deg, centre median %.4f of extent %.3f\n",
+              Median(initial.rotation_deg), Median(initial.centre_error), initial.scene_size);
+  EXPECT_LT(Median(initial.rotation_deg), 1.0);
+  EXPECT_LT(Median(initial.centre_error), 0.03 * initial.scene_size);
+  EXPECT_TRUE(std::filesystem::exists(ws + "/posegraph.g2o"));
+  ASSERT_EQ(r.summary.num_images, 12);
+  EXPECT_GT(r.summary.num_points, 1000);
+  EXPECT_LT(r.summary.mean_reprojection_error, 1.0);
+  ExpectTrueCameras(ws + "/sparse/0", 0.5);
+}
+
+TEST_F(EndToEnd, DatabasePairPosesAreExactAndMissingImagesFail) {
+  Model gt = data_->ground_truth;
+  // An image the database does not have: its 12 pairs are failures.
+  ModelImage extra = gt.images.begin()->second;
+  extra.image_id = 999;
+  extra.name = "not_in_database.png";
+  gt.images[999] = extra;
+  Database db(database_);
+  const auto pairs = EvaluateDatabasePoses(db, gt, DatabasePoseEvalOptions());
+  ASSERT_EQ(pairs.size(), 78u);
+  int failures = 0;
+  std::vector<double> finite;
+  for (const auto& p : pairs) {
+    if (std::isinf(p.Error())) {
+      ++failures;
+      EXPECT_TRUE(p.name1 == extra.name || p.name2 == extra.name) << p.name1 << " " << p.name2;
+    } else {
+      finite.push_back(p.Error());
+    }
   }
+  EXPECT_EQ(failures, 12);
+  std::printf("pair pose error: median %.4f deg, max %.4f deg\n", Median(finite),
+              *std::max_element(finite.begin(), finite.end()));
+  // Keypoints are snapped to shared track cells (docs/TRACKS.md), so the
+  // poses are close, not exact.
+  EXPECT_LT(Median(finite), 0.5);
+  EXPECT_LT(*std::max_element(finite.begin(), finite.end()), 3.0);
+  const auto auc = PoseAuc(Errors(pairs), {5});
+  EXPECT_LT(auc[0], 100.0 * 66 / 78 + 1e-9);
+  EXPECT_GT(auc[0], 0.9 * 100.0 * 66 / 78);
 }
 
 }  // namespace

@@ -44,7 +44,7 @@ TEST(Metrics, SimilarityCopyOfGroundTruthHasZeroError) {
   EXPECT_EQ(e.registered, 6);
   for (double r : e.rotation_deg) EXPECT_LT(r, 1e-6);
   for (double c : e.centre_error) EXPECT_LT(c, 1e-9);
-  for (double err : PairwisePoseErrors(est, gt)) EXPECT_LT(err, 1e-5);
+  for (double err : Errors(PairwisePoseErrors(est, gt))) EXPECT_LT(err, 1e-5);
 }
 
 TEST(Metrics, KnownRotationOffsetGivesItsAngle) {
@@ -78,7 +78,7 @@ TEST(Metrics, UnregisteredImagesMakeFailedPairs) {
   const Model gt = RandomModel();
   Model est = gt;
   est.images.erase(2);
-  const auto errors = PairwisePoseErrors(est, gt);
+  const auto errors = Errors(PairwisePoseErrors(est, gt));
   EXPECT_EQ(errors.size(), 15u);
   int failures = 0;
   for (double e : errors) failures += std::isinf(e) ? 1 : 0;

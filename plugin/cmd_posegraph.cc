@@ -1,0 +1,63 @@
+// rgm posegraph: initial poses of every image from the database's view graph.
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+
+#include "plugin/commands.h"
+#include "plugin/option_groups.h"
+#include "util/logging.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+
+int RunPoseGraphCommand(int argc, char** argv) {
+  std::string database_path, output_path, image_path;
+  PoseGraphOptions o;
+  OptionParser p(
+      "rgm posegraph --database_path DB --output_path OUT [--triangulate --image_path IMAGES] [options]\n\n"
+      "Pose-graph initialisation from the verified two-view geometries of any COLMAP 3.8 database (rgm's\n"
+      "or COLMAP's SIFT pipeline): relative poses from E (or F, H with the intrinsics), triangle-cycle\n"
+      "filtering, rotation averaging (chordal + robust Ceres), position averaging (LUD, Ceres). Writes\n"
+      "OUT/posegraph.g2o, OUT/initial/ (COLMAP text model) and OUT/report.json; with --triangulate also\n"
+      "OUT/sparse/0 from colmap point_triangulator + bundle_adjuster.");
+  p.Add("database_path", &database_path, "the database file");
+  p.Add("output_path", &output_path, "output folder");
+  p.Add("image_path", &image_path, "the image folder (needed by --triangulate)");
+  p.Add("triangulate", &o.triangulate, "triangulate and bundle-adjust the initial poses with colmap");
+  p.Add("colmap_path", &o.colmap.binary, "the colmap binary (a name on PATH or a path)");
+  AddPoseGraphOptions(p, &o);
+  p.PassThrough("Mapper.", &o.mapper_options);
+  p.PassThrough("BundleAdjustment.", &o.ba_options);
+  p.Require("database_path");
+  p.Require("output_path");
+  if (!p.Parse(argc, argv)) return 0;
+  if (o.triangulate && image_path.empty()) RGM_USER_ERROR << "--triangulate needs --image_path";
+  if (!o.Check()) RGM_USER_ERROR << "invalid --PoseGraph.* values (see rgm posegraph --help)";
+  fs::create_directories(output_path);
+  o.colmap.log_path = (fs::path(output_path) / "colmap.log").string();
+  const PoseGraphResult r = RunPoseGraph(database_path, image_path, output_path, o);
+
+  const std::string report_path = (fs::path(output_path) / "report.json").string();
+  std::ofstream report(report_path);
+  const ViewGraphReport& v = r.view_graph;
+  report << std::setprecision(6) << "{\n  \"images\": " << r.images_in_database
+         << ",\n  \"posed_images\": " << r.initial.images.size() << ",\n  \"verified_pairs\": " << v.pairs_read
+         << ",\n  \"edges_few_inliers\": " << v.edges_few_inliers << ",\n  \"edges_without_pose\": " << v.edges_no_pose
+         << ",\n  \"edges_dropped_by_cycles\": " << v.edges_cycles
+         << ",\n  \"edges_dropped_after_rotation_averaging\": " << r.edges_rotation_outliers
+         << ",\n  \"edges_rejected_by_positions\": " << r.translation.edges_rejected
+         << ",\n  \"edges_used\": " << r.edges_used << ",\n  \"seconds_averaging\": " << r.seconds_averaging;
+  if (o.triangulate) {
+    report << ",\n  \"registered_images\": " << r.summary.num_images << ",\n  \"points\": " << r.summary.num_points
+           << ",\n  \"mean_track_length\": " << r.summary.mean_track_length
+           << ",\n  \"mean_reprojection_error\": " << r.summary.mean_reprojection_error
+           << ",\n  \"seconds_triangulation\": " << r.seconds_triangulation
+           << ",\n  \"seconds_bundle_adjustment\": " << r.seconds_bundle_adjustment;
+  }
+  report << "\n}\n";
+  LOG_INFO << r.initial.images.size() << "/" << r.images_in_database << " images posed; report " << report_path;
+  return 0;
+}
+
+}  // namespace rgm

@@ -1,0 +1,182 @@
+#include "posegraph/global_mapper.h"
+
+#include <Eigen/Geometry>
+#include <filesystem>
+
+#include "posegraph/g2o_io.h"
+#include "util/logging.h"
+#include "util/timer.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+namespace {
+
+G2oGraph ToG2o(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& R,
+               const std::map<int64_t, Eigen::Vector3d>& C) {
+  G2oGraph g;
+  for (const auto& [id, c] : C) g.vertices[id] = {Eigen::Quaterniond(R.at(id).transpose()), c};
+  for (const auto& e : graph.edges) {
+    if (!C.count(e.image_id1) || !C.count(e.image_id2)) continue;
+    // cam1_from_cam2 = (R^T, -R^T t), the direction scaled by the averaged baseline.
+    const double length = (C.at(e.image_id2) - C.at(e.image_id1)).norm();
+    G2oEdge edge;
+    edge.from = e.image_id1;
+    edge.to = e.image_id2;
+    edge.measurement.q = Eigen::Quaterniond(e.R.transpose());
+    edge.measurement.p = -e.R.transpose() * e.t * length;
+    // Information grows with the inliers; unknown translations get almost none.
+    edge.information.setIdentity();
+    edge.information *= e.num_inliers;
+    if (!e.HasTranslation()) edge.information.topLeftCorner<3, 3>() *= 1e-6;
+    g.edges.push_back(edge);
+  }
+  return g;
+}
+
+// Triangulation thresholds for the rounds before the last, when the poses
+// are still the averaged ones; the user's options win.
+std::map<std::string, std::string> PermissiveTriangulation(std::map<std::string, std::string> user) {
+  const std::map<std::string, std::string> loose = {{"Mapper.tri_create_max_angle_error", "8"},
+                                                    {"Mapper.tri_continue_max_angle_error", "8"},
+                                                    {"Mapper.tri_merge_max_reproj_error", "16"},
+                                                    {"Mapper.tri_complete_max_reproj_error", "16"},
+                                                    {"Mapper.filter_max_reproj_error", "16"},
+                                                    {"Mapper.tri_min_angle", "1"}};
+  for (const auto& [k, v] : loose) user.emplace(k, v);
+  return user;
+}
+
+}  // namespace
+
+bool PoseGraphOptions::Check() const {
+  return view_graph.Check() && rotation.Check() && translation.Check() && max_edge_rotation_error_deg > 0 &&
+         triangulation_rounds >= 1;
+}
+
+Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& R,
+                   const std::map<int64_t, Eigen::Vector3d>& C) {
+  Model m;
+  for (const auto& [id, c] : C) {
+    const Image& image = graph.images.at(id);
+    ModelImage im;
+    im.image_id = id;
+    im.camera_id = image.camera_id;
+    im.name = image.name;
+    const Eigen::Quaterniond q(R.at(id));
+    im.qvec = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
+    im.tvec = -R.at(id) * c;
+    m.images[id] = im;
+    m.cameras[image.camera_id] = graph.cameras.at(image.camera_id);
+  }
+  return m;
+}
+
+PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string& image_path,
+                             const std::string& output_path, const PoseGraphOptions& o) {
+  RGM_CHECK(o.Check()) << "invalid pose graph options";
+  std::error_code ec;
+  if (!fs::exists(database_path, ec)) RGM_USER_ERROR << database_path << ": database does not exist";
+  if (o.triangulate) {
+    if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
+    FindColmapBinary(o.colmap.binary);
+  }
+  PoseGraphResult res;
+  Timer timer;
+  ViewGraph graph;
+  {
+    Database db(database_path);
+    res.images_in_database = static_cast<int>(db.NumImages());
+    graph = ReadViewGraph(db, o.view_graph, &res.view_graph);
+  }
+  const ViewGraphReport& vr = res.view_graph;
+  LOG_INFO << "view graph: " << res.images_in_database << " images, " << vr.pairs_read << " verified pairs; "
+           << graph.edges.size() << " edges with a pose (" << vr.edges_few_inliers << " under "
+           << o.view_graph.min_num_inliers << " inliers, " << vr.edges_no_pose << " without a pose)";
+  for (const auto& [camera_id, f] : vr.self_calibrated) {
+    LOG_INFO << "camera " << camera_id << " has no prior focal length: self-calibrated f = " << f.second
+             << " px from its fundamental matrices (database: " << f.first << " px)";
+  }
+  res.view_graph.edges_cycles = FilterByTriangles(&graph, o.view_graph.max_cycle_error_deg);
+  res.view_graph.images_outside = KeepLargestComponent(&graph, false);
+  LOG_INFO << "dropped " << vr.edges_cycles << " edges inconsistent in their rotation triangles (> "
+           << o.view_graph.max_cycle_error_deg << " deg); " << vr.images_outside
+           << " images outside the largest connected component";
+  if (graph.images.size() < 2) RGM_USER_ERROR << database_path << ": the view graph has fewer than 2 connected images";
+
+  auto rotations = AverageRotations(graph, o.rotation);
+  {
+    std::vector<ViewGraphEdge> kept;
+    for (const auto& e : graph.edges) {
+      if (EdgeRotationErrorDeg(e, rotations) <= o.max_edge_rotation_error_deg) kept.push_back(e);
+    }
+    res.edges_rotation_outliers = static_cast<int>(graph.edges.size() - kept.size());
+    graph.edges = std::move(kept);
+  }
+  const int outside = KeepLargestComponent(&graph, true);
+  LOG_INFO << "rotations averaged over " << graph.edges.size() << " edges; " << res.edges_rotation_outliers
+           << " edges off by more than " << o.max_edge_rotation_error_deg << " deg dropped; " << outside
+           << " images left without translation constraints";
+  for (auto it = rotations.begin(); it != rotations.end();) {
+    it = graph.images.count(it->first) ? std::next(it) : rotations.erase(it);
+  }
+  const auto centres = AveragePositions(graph, rotations, o.translation, &res.translation);
+  res.edges_used = res.translation.edges_used;
+  res.seconds_averaging = timer.ElapsedSeconds();
+  LOG_INFO << "positions averaged over " << res.translation.edges_used << " edges (" << res.translation.edges_rejected
+           << " rejected; " << res.translation.images_unconstrained << " images with under 2 translation edges left out); " << centres.size() << " of " << res.images_in_database << " images posed in "
+           << res.seconds_averaging << " s";
+
+  fs::create_directories(output_path);
+  res.initial = PosesToModel(graph, rotations, centres);
+  const fs::path initial = fs::path(output_path) / "initial";
+  WriteTextModel(res.initial, initial.string());
+  WriteG2o(ToG2o(graph, rotations, centres), (fs::path(output_path) / "posegraph.g2o").string());
+  LOG_INFO << "wrote " << (fs::path(output_path) / "posegraph.g2o").string() << " and the model " << initial.string();
+  if (!o.triangulate) return res;
+
+  // A fresh output: an earlier model is moved aside, not mixed in.
+  if (fs::exists(fs::path(output_path) / "sparse")) {
+    const fs::path old = fs::path(output_path) / "sparse.previous";
+    fs::remove_all(old, ec);
+    fs::rename(fs::path(output_path) / "sparse", old, ec);
+  }
+  const fs::path sparse = fs::path(output_path) / "sparse" / "0";
+  fs::create_directories(sparse);
+  fs::path input = initial;
+  for (int round = 1; round <= o.triangulation_rounds; ++round) {
+    const bool last = round == o.triangulation_rounds;
+    if (round > 1) {
+      // Re-triangulate from the adjusted poses, without the old points.
+      Model poses = ReadModel(sparse.string());
+      poses.points.clear();
+      input = fs::path(output_path) / "adjusted_poses";
+      fs::remove_all(input, ec);
+      WriteTextModel(poses, input.string());
+    }
+    timer.Restart();
+    std::vector<std::string> args = {"--database_path", database_path, "--image_path",  image_path,
+                                     "--input_path",    input.string(), "--output_path", sparse.string()};
+    const auto extra = OptionArgs(last ? o.mapper_options : PermissiveTriangulation(o.mapper_options));
+    args.insert(args.end(), extra.begin(), extra.end());
+    LOG_INFO << "round " << round << "/" << o.triangulation_rounds << ": colmap point_triangulator"
+             << (last ? "" : " (permissive thresholds)") << " (log: " << o.colmap.log_path << ")";
+    RunColmap(o.colmap, "point_triangulator", args);
+    res.seconds_triangulation += timer.ElapsedSeconds();
+    timer.Restart();
+    std::vector<std::string> ba = {"--input_path", sparse.string(), "--output_path", sparse.string()};
+    const auto extra_ba = OptionArgs(o.ba_options);
+    ba.insert(ba.end(), extra_ba.begin(), extra_ba.end());
+    LOG_INFO << "round " << round << "/" << o.triangulation_rounds << ": colmap bundle_adjuster";
+    RunColmap(o.colmap, "bundle_adjuster", ba);
+    res.seconds_bundle_adjustment += timer.ElapsedSeconds();
+    const ModelSummary s = Summarise(ReadModel(sparse.string()));
+    LOG_INFO << "  " << s.num_images << " images, " << s.num_points << " points, mean track " << s.mean_track_length
+             << ", mean reprojection error " << s.mean_reprojection_error << " px";
+  }
+  fs::remove_all(fs::path(output_path) / "adjusted_poses", ec);
+  res.summary = Summarise(ReadModel(sparse.string()));
+  return res;
+}
+
+}  // namespace rgm

@@ -1,0 +1,50 @@
+// The global reconstruction path: view graph -> rotation averaging ->
+// position averaging -> initial poses (g2o pose graph and COLMAP text model)
+// -> optionally colmap point_triangulator and colmap bundle_adjuster.
+#pragma once
+
+#include <map>
+#include <string>
+
+#include "posegraph/rotation_averaging.h"
+#include "posegraph/translation_averaging.h"
+#include "posegraph/view_graph.h"
+#include "sfm/colmap_runner.h"
+#include "sfm/model_io.h"
+
+namespace rgm {
+
+struct PoseGraphOptions {
+  ViewGraphOptions view_graph;
+  RotationAveragingOptions rotation;
+  TranslationAveragingOptions translation;
+  double max_edge_rotation_error_deg = 5.0;  // edges this far from the averaged rotations are dropped
+  bool triangulate = false;                  // point_triangulator + bundle_adjuster on the initial poses
+  int triangulation_rounds = 2;              // rounds of triangulate + adjust; all but the last are permissive
+  ColmapOptions colmap;
+  std::map<std::string, std::string> mapper_options;  // --Mapper.* for point_triangulator (last round)
+  std::map<std::string, std::string> ba_options;      // --BundleAdjustment.* for bundle_adjuster
+  bool Check() const;
+};
+
+struct PoseGraphResult {
+  ViewGraphReport view_graph;
+  int images_in_database = 0;
+  int edges_used = 0;               // edges after every filter
+  int edges_rotation_outliers = 0;  // dropped after rotation averaging
+  TranslationAveragingReport translation;
+  Model initial;                    // the initial poses, no points
+  ModelSummary summary;             // after triangulation (when asked)
+  double seconds_averaging = 0, seconds_triangulation = 0, seconds_bundle_adjustment = 0;
+};
+
+// Writes OUT/posegraph.g2o and OUT/initial/ (text model); with triangulate,
+// OUT/sparse/0 as well. `image_path` is needed only to triangulate.
+PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string& image_path,
+                             const std::string& output_path, const PoseGraphOptions& options);
+
+// Cameras and poses as a model (no points) from rotations and centres.
+Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& rotations,
+                   const std::map<int64_t, Eigen::Vector3d>& centres);
+
+}  // namespace rgm

@@ -1,0 +1,29 @@
+// Rotation averaging over a view graph: a weighted chordal (linear)
+// initialisation, reweighted to resist outliers, refined by robust least
+// squares with Ceres on the angle-axis residual of every edge.
+#pragma once
+
+#include <Eigen/Core>
+#include <map>
+
+#include "posegraph/view_graph.h"
+
+namespace rgm {
+
+struct RotationAveragingOptions {
+  int irls_iterations = 5;         // reweighting rounds of the chordal initialisation
+  double loss_scale_deg = 2.0;     // Cauchy loss scale of the refinement
+  int max_num_iterations = 100;    // Ceres iterations
+  bool refine = true;              // run the Ceres refinement
+  bool Check() const { return irls_iterations >= 0 && loss_scale_deg > 0 && max_num_iterations > 0; }
+};
+
+// cam_from_world rotations of the images of a connected graph; the image
+// with most edges is the identity.
+std::map<int64_t, Eigen::Matrix3d> AverageRotations(const ViewGraph& graph, const RotationAveragingOptions& options);
+
+// Angle between an edge's relative rotation and the one implied by the
+// absolute rotations, degrees.
+double EdgeRotationErrorDeg(const ViewGraphEdge& edge, const std::map<int64_t, Eigen::Matrix3d>& rotations);
+
+}  // namespace rgm

@@ -1,0 +1,242 @@
+#include "posegraph/view_graph.h"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <array>
+#include <functional>
+#include <cmath>
+#include <numeric>
+#include <set>
+
+#include "sfm/metrics.h"
+#include "sfm/relative_pose.h"
+#include "util/logging.h"
+
+namespace rgm {
+namespace {
+
+// 0 for an essential matrix, up to 1: (s1 - s2) / s1 of K^T F K.
+double EssentialDefect(const Eigen::Matrix3d& F, double f, double cx, double cy) {
+  Eigen::Matrix3d K;
+  K << f, 0, cx, 0, f, cy, 0, 0, 1;
+  const Eigen::Vector3d s = Eigen::JacobiSVD<Eigen::Matrix3d>(K.transpose() * F * K).singularValues();
+  return s[0] > 0 ? (s[0] - s[1]) / s[0] : 1.0;
+}
+
+bool UsableConfig(int config) {
+  return config == kCalibrated || config == kUncalibrated || config == kPlanar || config == kPanoramic ||
+         config == kPlanarOrPanoramic;
+}
+
+}  // namespace
+
+double SelfCalibrateFocal(const std::vector<Eigen::Matrix3d>& Fs, const std::vector<double>& weights, double cx,
+                          double cy, double min_focal, double max_focal) {
+  if (Fs.size() < 3) return 0.0;
+  // Robust mean defect: each F's defect is capped, so a few wrong F's do not
+  // pull the minimum.
+  auto cost = [&](double log_f) {
+    const double f = std::exp(log_f);
+    double c = 0, w = 0;
+    for (size_t i = 0; i < Fs.size(); ++i) {
+      c += weights[i] * std::min(EssentialDefect(Fs[i], f, cx, cy), 0.3);
+      w += weights[i];
+    }
+    return c / w;
+  };
+  const double lo = std::log(min_focal), hi = std::log(max_focal);
+  const int steps = 400;
+  double best = lo, best_cost = 1e300;
+  for (int k = 0; k <= steps; ++k) {
+    const double x = lo + (hi - lo) * k / steps;
+    const double c = cost(x);
+    if (c < best_cost) {
+      best_cost = c;
+      best = x;
+    }
+  }
+  // Golden-section search in the grid cell around the best sample.
+  const double step = (hi - lo) / steps;
+  double a = best - step, b = best + step;
+  const double g = (std::sqrt(5.0) - 1) / 2;
+  double x1 = b - g * (b - a), x2 = a + g * (b - a), f1 = cost(x1), f2 = cost(x2);
+  for (int it = 0; it < 60; ++it) {
+    if (f1 < f2) {
+      b = x2, x2 = x1, f2 = f1, x1 = b - g * (b - a), f1 = cost(x1);
+    } else {
+      a = x1, x1 = x2, f1 = f2, x2 = a + g * (b - a), f2 = cost(x2);
+    }
+  }
+  return std::exp(0.5 * (a + b));
+}
+
+ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraphReport* report) {
+  RGM_CHECK(o.Check()) << "invalid view graph options";
+  ViewGraphReport local;
+  ViewGraphReport& rep = report ? *report : local;
+  ViewGraph graph;
+  for (const Image& im : db.ReadAllImages()) graph.images[im.image_id] = im;
+  for (const Camera& c : db.ReadAllCameras()) graph.cameras[c.camera_id] = c;
+
+  struct Pair {
+    int64_t id1, id2;
+    TwoViewGeometry geometry;
+  };
+  std::vector<Pair> pairs;
+  for (const auto& [id1, id2] : db.ReadTwoViewGeometryPairs()) {
+    TwoViewGeometry g = db.ReadTwoViewGeometry(id1, id2);
+    if (g.inlier_matches.empty()) continue;
+    ++rep.pairs_read;
+    if (static_cast<int>(g.inlier_matches.size()) < o.min_num_inliers) {
+      ++rep.edges_few_inliers;
+      continue;
+    }
+    if (!UsableConfig(g.config)) {
+      ++rep.edges_no_pose;
+      continue;
+    }
+    pairs.push_back({id1, id2, std::move(g)});
+  }
+
+  // Cameras without a prior focal length: f from the fundamental matrices of
+  // the pairs that see it on both sides.
+  if (o.self_calibrate) {
+    for (auto& [camera_id, camera] : graph.cameras) {
+      if (camera.prior_focal_length) continue;
+      std::vector<Eigen::Matrix3d> Fs;
+      std::vector<double> w;
+      for (const Pair& p : pairs) {
+        if (p.geometry.config != kUncalibrated) continue;
+        if (graph.images.at(p.id1).camera_id != camera_id || graph.images.at(p.id2).camera_id != camera_id) continue;
+        Fs.push_back(p.geometry.F);
+        w.push_back(std::sqrt(static_cast<double>(p.geometry.inlier_matches.size())));
+      }
+      const Eigen::Matrix3d K = camera.CalibrationMatrix();
+      const double size = std::max(camera.width, camera.height);
+      const double f = SelfCalibrateFocal(Fs, w, K(0, 2), K(1, 2), 0.3 * size, 5.0 * size);
+      if (f > 0) {
+        rep.self_calibrated[camera_id] = {camera.MeanFocalLength(), f};
+        camera.SetFocalLength(f);
+      }
+    }
+  }
+
+  std::map<int64_t, Keypoints> keypoints;
+  auto kp = [&](int64_t id) -> const Keypoints& {
+    auto it = keypoints.find(id);
+    if (it == keypoints.end()) it = keypoints.emplace(id, db.ReadKeypoints(id)).first;
+    return it->second;
+  };
+  for (const Pair& p : pairs) {
+    const Camera& c1 = graph.cameras.at(graph.images.at(p.id1).camera_id);
+    const Camera& c2 = graph.cameras.at(graph.images.at(p.id2).camera_id);
+    std::vector<Eigen::Vector2d> x1, x2;
+    NormalisedInliers(c1, kp(p.id1), c2, kp(p.id2), p.geometry.inlier_matches, &x1, &x2);
+    RelativePoseResult pose;
+    const bool rotation_only = p.geometry.config == kPanoramic;
+    if (o.reestimate_essential && !rotation_only) {
+      const double threshold = o.essential_max_error / (0.5 * (c1.MeanFocalLength() + c2.MeanFocalLength()));
+      pose = EstimateRelativePose(x1, x2, threshold, 0.9999, 10000, true);
+    }
+    if (!pose.success) pose = RelativePoseFromGeometry(c1, c2, p.geometry, x1, x2);
+    if (!pose.success || pose.num_in_front < o.min_num_inliers / 2) {
+      ++rep.edges_no_pose;
+      continue;
+    }
+    ViewGraphEdge e;
+    e.image_id1 = p.id1;
+    e.image_id2 = p.id2;
+    e.R = pose.R;
+    e.t = pose.config == kPanoramic ? Eigen::Vector3d::Zero() : pose.t;
+    e.num_inliers = static_cast<int>(p.geometry.inlier_matches.size());
+    e.config = pose.config;
+    graph.edges.push_back(e);
+  }
+  return graph;
+}
+
+int FilterByTriangles(ViewGraph* graph, double max_error_deg) {
+  auto& edges = graph->edges;
+  std::map<std::pair<int64_t, int64_t>, int> index;
+  std::map<int64_t, std::set<int64_t>> adjacent;
+  for (size_t k = 0; k < edges.size(); ++k) {
+    index[{edges[k].image_id1, edges[k].image_id2}] = static_cast<int>(k);
+    adjacent[edges[k].image_id1].insert(edges[k].image_id2);
+    adjacent[edges[k].image_id2].insert(edges[k].image_id1);
+  }
+  // Every triangle i < j < l once, with its consistency.
+  struct Triangle {
+    std::array<int, 3> edges;
+    bool ok;
+  };
+  std::vector<Triangle> triangles;
+  for (size_t k = 0; k < edges.size(); ++k) {
+    const int64_t i = edges[k].image_id1, j = edges[k].image_id2;
+    for (int64_t l : adjacent[j]) {
+      if (l <= j || !adjacent[i].count(l)) continue;
+      const int jl = index.at({j, l}), il = index.at({i, l});
+      // R_jl R_ij should equal R_il.
+      const Eigen::Matrix3d cycle = edges[il].R.transpose() * edges[jl].R * edges[k].R;
+      triangles.push_back({{static_cast<int>(k), jl, il}, RotationAngleDeg(cycle) <= max_error_deg});
+    }
+  }
+  // An inconsistent triangle blames all three edges, so one outlier makes
+  // its good neighbours look bad too. Edges are dropped in rounds, the most
+  // contradicted first, each round counting only triangles whose edges are
+  // all still in: once the outliers are gone their neighbours recover.
+  std::vector<bool> removed(edges.size(), false);
+  for (double share : {0.9, 0.8, 0.7, 0.6, 0.5}) {
+    for (int again = 0; again < 3; ++again) {
+      std::vector<int> good(edges.size(), 0), bad(edges.size(), 0);
+      for (const Triangle& t : triangles) {
+        if (removed[t.edges[0]] || removed[t.edges[1]] || removed[t.edges[2]]) continue;
+        for (int e : t.edges) (t.ok ? good : bad)[e]++;
+      }
+      bool any = false;
+      for (size_t k = 0; k < edges.size(); ++k) {
+        const int n = good[k] + bad[k];
+        if (!removed[k] && n > 0 && bad[k] > share * n) removed[k] = any = true;
+      }
+      if (!any) break;
+    }
+  }
+  std::vector<ViewGraphEdge> kept;
+  for (size_t k = 0; k < edges.size(); ++k) {
+    if (!removed[k]) kept.push_back(edges[k]);
+  }
+  const int dropped = static_cast<int>(edges.size() - kept.size());
+  edges = std::move(kept);
+  return dropped;
+}
+
+int KeepLargestComponent(ViewGraph* graph, bool translation_only) {
+  std::map<int64_t, int64_t> parent;
+  for (const auto& [id, im] : graph->images) parent[id] = id;
+  std::function<int64_t(int64_t)> find = [&](int64_t x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  for (const auto& e : graph->edges) {
+    if (translation_only && !e.HasTranslation()) continue;
+    parent[find(e.image_id1)] = find(e.image_id2);
+  }
+  std::map<int64_t, int> size;
+  for (const auto& [id, p] : parent) size[find(id)]++;
+  int64_t root = -1;
+  int best = 0;
+  for (const auto& [r, n] : size) {
+    if (n > best) best = n, root = r;
+  }
+  const int before = static_cast<int>(graph->images.size());
+  for (auto it = graph->images.begin(); it != graph->images.end();) {
+    it = find(it->first) == root ? std::next(it) : graph->images.erase(it);
+  }
+  std::vector<ViewGraphEdge> kept;
+  for (const auto& e : graph->edges) {
+    if (graph->images.count(e.image_id1) && graph->images.count(e.image_id2)) kept.push_back(e);
+  }
+  graph->edges = std::move(kept);
+  return before - static_cast<int>(graph->images.size());
+}
+
+}  // namespace rgm
