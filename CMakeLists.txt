@@ -47,8 +47,8 @@ add_library(rgm_posegraph STATIC
   posegraph/global_mapper.cc)
 target_link_libraries(rgm_posegraph PUBLIC rgm_sfm)
 
-add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/sources.cc train/trainer.cc)
-target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth)
+add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc)
+target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth rgm_sfm)
 
 add_library(rgm_pipeline STATIC
   pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/verify_stage.cc

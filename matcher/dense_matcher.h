@@ -62,6 +62,7 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   DenseMatch Match(const cv::Mat& image_a, const cv::Mat& image_b) { return Match({"", image_a}, {"", image_b}); }
   std::string Describe() const override;
   const MatcherNet& net() const { return net_; }
+  const std::array<int, 3>& iterations() const { return iters_; }
 
  private:
   DenseMatcherOptions options_;

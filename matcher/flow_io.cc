@@ -80,6 +80,17 @@ cv::Mat ReadPfm(const std::string& path) {
   return m;
 }
 
+void WritePfm(const std::string& path, const cv::Mat& m) {
+  RGM_CHECK(m.type() == CV_32FC1 || m.type() == CV_32FC3) << "WritePfm: CV_32FC1 or CV_32FC3 only";
+  std::ofstream out(path, std::ios::binary);
+  if (!out) RGM_USER_ERROR << path << ": cannot write";
+  out << (m.channels() == 3 ? "PF" : "Pf") << "\n" << m.cols << " " << m.rows << "\n-1\n";
+  for (int y = m.rows - 1; y >= 0; --y) {
+    out.write(reinterpret_cast<const char*>(m.ptr<float>(y)), static_cast<std::streamsize>(m.cols) * m.channels() * 4);
+  }
+  if (!out) RGM_USER_ERROR << path << ": write failed";
+}
+
 cv::Mat FlowToColor(const cv::Mat& flow, double max_flow) {
   cv::Mat out(flow.size(), CV_8UC3);
   if (max_flow <= 0) {

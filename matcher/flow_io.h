@@ -14,6 +14,8 @@ void WriteFlo(const std::string& path, const cv::Mat& flow);
 cv::Mat ReadKittiFlow(const std::string& path, cv::Mat* valid);
 // PFM (as FlyingThings3D / Sintel depth): CV_32FC1 or CV_32FC3, top row first.
 cv::Mat ReadPfm(const std::string& path);
+// CV_32FC1 or CV_32FC3, little-endian.
+void WritePfm(const std::string& path, const cv::Mat& m);
 // Middlebury colour wheel, magnitudes normalised by max_flow (<= 0: auto). BGR.
 cv::Mat FlowToColor(const cv::Mat& flow, double max_flow = -1.0);
 

@@ -14,6 +14,7 @@ add_executable(rgm_tests
   matcher/dense_matcher_test.cc
   synth/renderer_test.cc
   train/training_test.cc
+  train/readers_test.cc
   posegraph/posegraph_test.cc
   pipeline/end_to_end_test.cc
   plugin/cli_errors_test.cc)

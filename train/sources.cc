@@ -3,6 +3,7 @@
 #include <sstream>
 
 #include "synth/homography_pairs.h"
+#include "train/readers.h"
 #include "synth/renderer.h"
 #include "synth/scene.h"
 #include "synth/photo_bank.h"
@@ -125,8 +126,17 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
     } else if (name == "scenes") {
       data.train->Add(std::make_shared<SceneSource>(train_bank, o.height, o.width, true), weight);
       validation.Add(std::make_shared<SceneSource>(val_bank, o.height, o.width, false), weight);
+    } else if (name.find(':') != std::string::npos) {
+      // A real dataset: KIND:PATH (validation stays on the held-out synthetic pairs).
+      SpatialAugmentOptions spatial;
+      spatial.crop_height = o.height;
+      spatial.crop_width = o.width;
+      const std::string kind = name.substr(0, name.find(':')), path = name.substr(name.find(':') + 1);
+      data.train->Add(MakeDatasetReader(kind, path, spatial, true), weight);
     } else {
-      RGM_USER_ERROR << "--data: unknown source '" << name << "' (homography, scenes)";
+      RGM_USER_ERROR << "--data: unknown source '" << name
+                     << "' (homography, scenes, or KIND:PATH with KIND chairs, things, sintel, kitti, tartanair, "
+                        "megadepth)";
     }
   }
   std::mt19937 val_rng(20261212);
