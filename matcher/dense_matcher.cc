@@ -106,46 +106,86 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(
 std::string RGMDenseMatcher::Describe() const { return description_; }
 
 DenseMatch RGMDenseMatcher::Match(const ImageView& view_a, const ImageView& view_b) {
+  return MatchBatch({{view_a, view_b}}).front();
+}
+
+std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs) {
   torch::NoGradGuard no_grad;
-  const cv::Mat a = ToRgb8(view_a.pixels), b = ToRgb8(view_b.pixels);
-  const cv::Size work_a = WorkingSize(a.size(), options_.max_image_size);
-  const cv::Size work_b = WorkingSize(b.size(), options_.max_image_size);
-  const cv::Size padded = PaddedSize(work_a, work_b, net_->options().SizeMultiple());
-  auto ta = Canvas(a, work_a, padded).unsqueeze(0).to(device_);
-  auto tb = Canvas(b, work_b, padded).unsqueeze(0).to(device_);
-  RGMOutput out = net_->matcher->forward(ta, tb, iters_, false, true);  // batch: [a->b, b->a]
-  auto flow = out.flow;                                                 // [2, 2, Hp, Wp]
-
-  // Certainty: the head, or forward-backward consistency; zero outside the
-  // real (unpadded) image area of either side.
-  const bool use_head = options_.certainty == "head" || (options_.certainty == "auto" && head_trained_);
-  torch::Tensor cert;
-  if (use_head) {
-    cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt,
-                                                     flow)).squeeze(1);  // [2, Hp, Wp]
-  } else {
-    auto fb_ab = ForwardBackwardMask(flow.slice(0, 0, 1), flow.slice(0, 1, 2), options_.fb_alpha1, options_.fb_alpha2);
-    auto fb_ba = ForwardBackwardMask(flow.slice(0, 1, 2), flow.slice(0, 0, 1), options_.fb_alpha1, options_.fb_alpha2);
-    cert = torch::cat({fb_ab, fb_ba}, 0).to(torch::kFloat32);
-  }
-  auto inside = [&](const cv::Size& ref, const cv::Size& tgt, int i) {
-    auto grid = CoordsGrid(1, padded.height, padded.width, flow.options()).squeeze(0) + flow[i];
-    auto x = grid[0], y = grid[1];
-    auto target_ok = (x >= -0.5) & (x <= tgt.width - 0.5) & (y >= -0.5) & (y <= tgt.height - 0.5);
-    auto ref_ok = torch::zeros({padded.height, padded.width}, torch::TensorOptions().dtype(torch::kBool).device(device_));
-    ref_ok.slice(0, 0, ref.height).slice(1, 0, ref.width).fill_(true);
-    return (target_ok & ref_ok).to(torch::kFloat32);
+  struct Prepared {
+    cv::Mat a, b;
+    cv::Size work_a, work_b, padded;
   };
-  cert = cert * torch::stack({inside(work_a, work_b, 0), inside(work_b, work_a, 1)}, 0);
-  flow = flow.to(torch::kCPU);
-  cert = cert.to(torch::kCPU);
+  std::vector<Prepared> prep;
+  for (const auto& [va, vb] : pairs) {
+    Prepared p;
+    p.a = ToRgb8(va.pixels);
+    p.b = ToRgb8(vb.pixels);
+    p.work_a = WorkingSize(p.a.size(), options_.max_image_size);
+    p.work_b = WorkingSize(p.b.size(), options_.max_image_size);
+    p.padded = PaddedSize(p.work_a, p.work_b, net_->options().SizeMultiple());
+    prep.push_back(p);
+  }
+  std::vector<DenseMatch> results(pairs.size());
+  std::vector<bool> done(pairs.size(), false);
+  for (size_t first = 0; first < prep.size(); ++first) {
+    if (done[first]) continue;
+    // One forward pass for every pair of this padded size.
+    std::vector<size_t> group;
+    for (size_t k = first; k < prep.size(); ++k) {
+      if (!done[k] && prep[k].padded == prep[first].padded) group.push_back(k), done[k] = true;
+    }
+    const cv::Size padded = prep[first].padded;
+    std::vector<torch::Tensor> as, bs;
+    for (size_t k : group) {
+      as.push_back(Canvas(prep[k].a, prep[k].work_a, padded));
+      bs.push_back(Canvas(prep[k].b, prep[k].work_b, padded));
+    }
+    const int64_t n = static_cast<int64_t>(group.size());
+    auto ta = torch::stack(as, 0).to(device_), tb = torch::stack(bs, 0).to(device_);
+    RGMOutput out = net_->matcher->forward(ta, tb, iters_, false, true);  // batch: [a->b x n, b->a x n]
+    auto flow = out.flow;                                                 // [2n, 2, Hp, Wp]
 
-  DenseMatch m;
-  FlowToOriginal(flow[0], cert[0], a.size(), work_a, b.size(), work_b, &m.flow_ab, &m.certainty_ab);
-  FlowToOriginal(flow[1], cert[1], b.size(), work_b, a.size(), work_a, &m.flow_ba, &m.certainty_ba);
-  m.scale_a = static_cast<double>(work_a.width) / a.cols;
-  m.scale_b = static_cast<double>(work_b.width) / b.cols;
-  return m;
+    // Certainty: the head, or forward-backward consistency; zero outside the
+    // real (unpadded) image area of either side.
+    const bool use_head = options_.certainty == "head" || (options_.certainty == "auto" && head_trained_);
+    torch::Tensor cert;
+    if (use_head) {
+      cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,
+                                                       out.feat_half_tgt, flow)).squeeze(1);  // [2n, Hp, Wp]
+    } else {
+      auto ab = flow.slice(0, 0, n), ba = flow.slice(0, n, 2 * n);
+      cert = torch::cat({ForwardBackwardMask(ab, ba, options_.fb_alpha1, options_.fb_alpha2),
+                         ForwardBackwardMask(ba, ab, options_.fb_alpha1, options_.fb_alpha2)}, 0)
+                 .to(torch::kFloat32);
+    }
+    auto inside = [&](const cv::Size& ref, const cv::Size& tgt, int64_t i) {
+      auto grid = CoordsGrid(1, padded.height, padded.width, flow.options()).squeeze(0) + flow[i];
+      auto x = grid[0], y = grid[1];
+      auto target_ok = (x >= -0.5) & (x <= tgt.width - 0.5) & (y >= -0.5) & (y <= tgt.height - 0.5);
+      auto ref_ok =
+          torch::zeros({padded.height, padded.width}, torch::TensorOptions().dtype(torch::kBool).device(device_));
+      ref_ok.slice(0, 0, ref.height).slice(1, 0, ref.width).fill_(true);
+      return (target_ok & ref_ok).to(torch::kFloat32);
+    };
+    std::vector<torch::Tensor> masks(2 * n);
+    for (int64_t i = 0; i < n; ++i) {
+      const Prepared& p = prep[group[i]];
+      masks[i] = inside(p.work_a, p.work_b, i);
+      masks[n + i] = inside(p.work_b, p.work_a, n + i);
+    }
+    cert = (cert * torch::stack(masks, 0)).to(torch::kCPU);
+    flow = flow.to(torch::kCPU);
+    for (int64_t i = 0; i < n; ++i) {
+      const Prepared& p = prep[group[i]];
+      DenseMatch& m = results[group[i]];
+      FlowToOriginal(flow[i], cert[i], p.a.size(), p.work_a, p.b.size(), p.work_b, &m.flow_ab, &m.certainty_ab);
+      FlowToOriginal(flow[n + i], cert[n + i], p.b.size(), p.work_b, p.a.size(), p.work_a, &m.flow_ba,
+                     &m.certainty_ba);
+      m.scale_a = static_cast<double>(p.work_a.width) / p.a.cols;
+      m.scale_b = static_cast<double>(p.work_b.width) / p.b.cols;
+    }
+  }
+  return results;
 }
 
 }  // namespace rgm

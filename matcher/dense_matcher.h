@@ -60,6 +60,10 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   explicit RGMDenseMatcher(const DenseMatcherOptions& options);
   DenseMatch Match(const ImageView& a, const ImageView& b) override;
   DenseMatch Match(const cv::Mat& image_a, const cv::Mat& image_b) { return Match({"", image_a}, {"", image_b}); }
+  // Several pairs: those of the same padded working size go through the
+  // network as one batch (both directions of each). Results in input order,
+  // identical to matching each pair alone.
+  std::vector<DenseMatch> MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs);
   std::string Describe() const override;
   const MatcherNet& net() const { return net_; }
   const std::array<int, 3>& iterations() const { return iters_; }

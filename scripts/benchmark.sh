@@ -98,3 +98,7 @@ PLOT_IN="$OUT/sift_pairs.csv"; LABELS="COLMAP SIFT (database)"
 MODEL_ID="models/rgm_small.rgmw @ $(git -C "$ROOT" log -1 --format=%h -- models/rgm_small.rgmw 2>/dev/null || echo '?')"
 python3 "$ROOT/scripts/benchmark_table.py" "$OUT" "$NAME" "$MODEL_ID" > "$OUT/table.md"
 cat "$OUT/table.md"
+# The repository's copies (BENCHMARKS.md quotes docs/benchmarks/SCENE.md).
+mkdir -p "$ROOT/docs/benchmarks"
+cp "$OUT/table.md" "$ROOT/docs/benchmarks/$NAME.md"
+cp "$OUT/recall.png" "$ROOT/docs/benchmarks/${NAME}_recall.png"

@@ -59,7 +59,7 @@ rows.append(("total (s)", [total(sift_matching, t("sift_mapper"), t("sift_bundle
                            total(sift_matching, t("sift_global")),
                            total(total(rgm_stage.get("database_creator"), rgm_stage.get("match"),
                                        rgm_stage.get("verify")), t("rgm_global"))]))
-rows.append(("peak memory (MiB)", [mem("sift_feature_extractor", "sift_exhaustive_matcher", "sift_mapper",
+rows.append(("peak memory (MiB; global columns: the global step alone)", [mem("sift_feature_extractor", "sift_exhaustive_matcher", "sift_mapper",
                                        "sift_bundle_adjuster"), mem("rgm_reconstruct"), mem("sift_global"),
                                    mem("rgm_global")]))
 order = ["sift", "rgm", "sift_global", "rgm_global"]

@@ -96,13 +96,22 @@ void WriteLinePlot(const std::vector<PlotSeries>& series, const PlotOptions& o, 
     }
   }
   cv::putText(img, o.title, cv::Point(L, 25), cv::FONT_HERSHEY_SIMPLEX, 0.6, black, 1);
-  int lx = W - R - 10;
-  for (auto it = series.rbegin(); it != series.rend(); ++it) {
+  // Legend: one line per series in a box at the lower right of the frame.
+  int widest = 0;
+  for (const auto& s : series) {
     int baseline = 0;
-    const cv::Size size = cv::getTextSize(it->label, cv::FONT_HERSHEY_SIMPLEX, 0.5, 1, &baseline);
-    lx -= size.width;
-    cv::putText(img, it->label, cv::Point(lx, 25), cv::FONT_HERSHEY_SIMPLEX, 0.5, it->colour);
-    lx -= 20;
+    widest = std::max(widest, cv::getTextSize(s.label, cv::FONT_HERSHEY_SIMPLEX, 0.5, 1, &baseline).width);
+  }
+  if (!series.empty()) {
+    const int lh = 20, bw = widest + 40, bh = lh * static_cast<int>(series.size()) + 10;
+    const cv::Point corner(W - R - bw - 10, H - B - bh - 10);
+    cv::rectangle(img, corner, corner + cv::Point(bw, bh), cv::Scalar(255, 255, 255), cv::FILLED);
+    cv::rectangle(img, corner, corner + cv::Point(bw, bh), grid);
+    for (size_t k = 0; k < series.size(); ++k) {
+      const int y = corner.y + 15 + lh * static_cast<int>(k);
+      cv::line(img, cv::Point(corner.x + 8, y - 4), cv::Point(corner.x + 28, y - 4), series[k].colour, 2);
+      cv::putText(img, series[k].label, cv::Point(corner.x + 34, y), cv::FONT_HERSHEY_SIMPLEX, 0.5, black);
+    }
   }
   cv::putText(img, o.x_label, cv::Point(L, H - 12), cv::FONT_HERSHEY_SIMPLEX, 0.5, black);
   if (!o.y_label.empty()) cv::putText(img, o.y_label, cv::Point(L + 5, T + 15), cv::FONT_HERSHEY_SIMPLEX, 0.45, black);

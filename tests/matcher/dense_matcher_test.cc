@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include "matcher/sampling.h"
+#include "matcher/weights.h"
+#include "tests/support/test_util.h"
 
 namespace rgm {
 namespace {
@@ -45,6 +47,39 @@ TEST(DenseMatcher, ResizePadUnpadMappingIsExact) {
     }
   }
   EXPECT_LT(worst, 2e-3);
+}
+
+TEST(DenseMatcher, BatchOfPairsEqualsPairsOneByOne) {
+  testing::TempDir dir;
+  torch::manual_seed(2);
+  MatcherNet net(PresetOptions("tiny"));
+  SaveMatcherNet(net, dir.File("tiny.rgmw"));
+  DenseMatcherOptions o;
+  o.weights_path = dir.File("tiny.rgmw");
+  o.max_image_size = 96;
+  for (const char* certainty : {"fb", "head"}) {
+    o.certainty = certainty;
+    RGMDenseMatcher matcher(o);
+    // Two pairs of one padded size and one of another, grey and colour.
+    std::vector<cv::Mat> images;
+    for (auto [w, h, c] : std::vector<std::array<int, 3>>{{96, 64, 3}, {96, 64, 3}, {90, 60, 1}, {96, 64, 3}, {64, 96, 3}, {64, 90, 3}}) {
+      cv::Mat m(h, w, c == 3 ? CV_8UC3 : CV_8UC1);
+      cv::randu(m, 0, 255);
+      images.push_back(m);
+    }
+    std::vector<std::pair<ImageView, ImageView>> pairs = {
+        {{"a", images[0]}, {"b", images[1]}}, {{"c", images[4]}, {"d", images[5]}}, {{"e", images[2]}, {"f", images[3]}}};
+    const auto batch = matcher.MatchBatch(pairs);
+    ASSERT_EQ(batch.size(), 3u);
+    for (size_t i = 0; i < pairs.size(); ++i) {
+      const DenseMatch one = matcher.Match(pairs[i].first, pairs[i].second);
+      EXPECT_EQ(batch[i].flow_ab.size(), pairs[i].first.pixels.size());
+      EXPECT_EQ(batch[i].flow_ba.size(), pairs[i].second.pixels.size());
+      EXPECT_LT(cv::norm(batch[i].flow_ab, one.flow_ab, cv::NORM_INF), 1e-3) << certainty << " pair " << i;
+      EXPECT_LT(cv::norm(batch[i].flow_ba, one.flow_ba, cv::NORM_INF), 1e-3) << certainty << " pair " << i;
+      EXPECT_LT(cv::norm(batch[i].certainty_ab, one.certainty_ab, cv::NORM_INF), 1e-3) << certainty << " pair " << i;
+    }
+  }
 }
 
 TEST(Sampling, DrawsFromCertainPixelsInColmapCoordinates) {
