@@ -3,6 +3,7 @@
 // beside the machine's measured matrix-product GFLOP/s. A benchmark, not a
 // test: it prints figures. One configuration per process (peak memory).
 #include <torch/torch.h>
+#include <torch/csrc/autograd/profiler_legacy.h>
 
 #include <cstdio>
 #include <cstring>
@@ -45,7 +46,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (argc < 4) {
-    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS] | --matmul\n");
+    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS [ITERATIONS]] | --matmul\n");
     return 1;
   }
   const std::string preset = argv[1];
@@ -61,22 +62,28 @@ int main(int argc, char** argv) {
   o.weights_path = weights;
   o.max_image_size = std::max(width, height);
   o.certainty = "head";
+  if (argc > 5) o.iterations = argv[5];
   RGMDenseMatcher matcher(o);
   cv::Mat a(height, width, CV_8UC3), b(height, width, CV_8UC3);
   cv::randu(a, 0, 255);
   cv::randu(b, 0, 255);
   matcher.Match(a, b);  // warm-up
+  if (getenv("RGM_PROFILE")) {
+    torch::autograd::profiler::RecordProfile guard(getenv("RGM_PROFILE"));
+    matcher.Match(a, b);
+  }
   Timer t;
   for (int i = 0; i < repeats; ++i) matcher.Match(a, b);
   const double ms = 1000.0 * t.ElapsedSeconds() / repeats;
   const RGMOptions& opt = matcher.net()->options();
   const int m = opt.SizeMultiple();
   const int ph = (height + m - 1) / m * m, pw = (width + m - 1) / m * m;
-  const FlopCount count = CountMacs(opt, ph, pw, opt.eval_iters, true);
+  const std::array<int, 3> iters = matcher.iterations();
+  const FlopCount count = CountMacs(opt, ph, pw, iters, true);
   const double gflops = 2.0 * count.Total() / 1e9;
   std::printf("%-6s %4dx%-4d  %8.0f ms/pair  peak %6.0f MiB  %7.1f GFLOP/pair  %6.1f GFLOP/s  (%d threads, iters %d,%d,%d)\n",
               preset.c_str(), width, height, ms, PeakMemoryMiB(), gflops, gflops / (ms / 1000.0), threads,
-              opt.eval_iters[0], opt.eval_iters[1], opt.eval_iters[2]);
+              iters[0], iters[1], iters[2]);
   std::printf("       GFLOP: pyramid %.1f, transformers %.1f, correlation %.1f, refinement %.1f, uncertainty %.1f; "
               "%.2fM matcher parameters\n",
               2e-9 * count.pyramid, 2e-9 * count.transformers, 2e-9 * count.correlation, 2e-9 * count.refinement,

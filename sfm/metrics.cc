@@ -7,6 +7,7 @@
 #include <fstream>
 #include <iomanip>
 #include <limits>
+#include <numeric>
 #include <sstream>
 
 #include "util/logging.h"
@@ -29,8 +30,9 @@ Similarity AlignPoints(const std::vector<Eigen::Vector3d>& src, const std::vecto
 }
 
 double RotationAngleDeg(const Eigen::Matrix3d& R) {
-  const double c = std::clamp((R.trace() - 1.0) / 2.0, -1.0, 1.0);
-  return std::acos(c) * 180.0 / M_PI;
+  // atan2 of sine and cosine: accurate for small angles too (acos is not).
+  const Eigen::Vector3d v(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1));
+  return std::atan2(0.5 * v.norm(), 0.5 * (R.trace() - 1.0)) * 180.0 / M_PI;
 }
 
 double AngleBetweenDeg(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
@@ -63,14 +65,35 @@ AbsoluteErrors CompareToGroundTruth(const Model& model, const Model& gt) {
     dst.push_back(ref[i]->Center());
   }
   const Similarity s = AlignPoints(src, dst);
-  // Rotations are compared after their own best alignment (the chordal mean
-  // of R_est^T R_gt), so noise in the centres does not tilt them.
-  Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
-  for (size_t i = 0; i < est.size(); ++i) sum += est[i]->R().transpose() * ref[i]->R();
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(sum, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
-  D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
-  const Eigen::Matrix3d A = svd.matrixU() * D * svd.matrixV().transpose();  // R_est A ~ R_gt
+  // Rotations are compared after their own best alignment, so noise in the
+  // centres does not tilt them: the medoid of the per-image offsets
+  // R_est^T R_gt, refined by the chordal mean over the better half of images.
+  std::vector<Eigen::Matrix3d> offsets;
+  for (size_t i = 0; i < est.size(); ++i) offsets.push_back(est[i]->R().transpose() * ref[i]->R());
+  auto errors_under = [&](const Eigen::Matrix3d& A) {
+    std::vector<double> err;
+    for (size_t i = 0; i < est.size(); ++i) err.push_back(RotationAngleDeg(est[i]->R() * A * ref[i]->R().transpose()));
+    return err;
+  };
+  Eigen::Matrix3d A = offsets[0];
+  double best = std::numeric_limits<double>::infinity();
+  for (const auto& candidate : offsets) {
+    const auto err = errors_under(candidate);
+    const double total = std::accumulate(err.begin(), err.end(), 0.0);
+    if (total < best) best = total, A = candidate;
+  }
+  {
+    const auto err = errors_under(A);
+    const double median = Median(err);
+    Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
+    for (size_t i = 0; i < est.size(); ++i) {
+      if (err[i] <= median) sum += offsets[i];
+    }
+    Eigen::JacobiSVD<Eigen::Matrix3d> svd(sum, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+    D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
+    A = svd.matrixU() * D * svd.matrixV().transpose();  // R_est A ~ R_gt
+  }
   for (size_t i = 0; i < est.size(); ++i) {
     e.rotation_deg.push_back(RotationAngleDeg(est[i]->R() * A * ref[i]->R().transpose()));
     e.centre_error.push_back((s.Apply(src[i]) - dst[i]).norm());

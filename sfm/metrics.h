@@ -38,7 +38,8 @@ struct AbsoluteErrors {
 };
 // Aligns the model's camera centres to the ground truth's (matched by image
 // name) by a similarity and compares the centres; rotations are compared
-// after the best global rotation between the two sets of rotations.
+// after a robust global rotation between the two sets (the medoid of the
+// per-image offsets, refined over the better half).
 AbsoluteErrors CompareToGroundTruth(const Model& model, const Model& ground_truth);
 
 // Relative pose error of a pair: max(rotation angle, translation-direction
