@@ -7,6 +7,7 @@
 #include <Eigen/Sparse>
 #include <algorithm>
 
+#include "posegraph/solve.h"
 #include "sfm/metrics.h"
 #include "util/logging.h"
 
@@ -143,14 +144,7 @@ std::map<int64_t, Eigen::Matrix3d> AverageRotations(const ViewGraph& graph, cons
     problem.AddResidualBlock(cost, loss, aa[e.image_id1].data(), aa[e.image_id2].data());
   }
   if (problem.HasParameterBlock(aa[root].data())) problem.SetParameterBlockConstant(aa[root].data());
-  ceres::Solver::Options so;
-  so.max_num_iterations = o.max_num_iterations;
-  so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-  so.num_threads = 2;
-  so.function_tolerance = 1e-10;
-  so.parameter_tolerance = 1e-10;
-  ceres::Solver::Summary summary;
-  ceres::Solve(so, &problem, &summary);
+  SolveAveraging(&problem, o.max_num_iterations, 1e-10);
   for (auto& [id, R] : rotations) {
     double m[9];
     ceres::AngleAxisToRotationMatrix(aa[id].data(), ceres::ColumnMajorAdapter3x3(m));

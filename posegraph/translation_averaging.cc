@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <random>
 
+#include "posegraph/solve.h"
 #include "sfm/metrics.h"
 #include "util/logging.h"
 
@@ -118,14 +119,7 @@ void Solve(const std::vector<const ViewGraphEdge*>& edges, const std::vector<Eig
                              (*centres)[edges[k]->image_id2].data(), &s[k]);
   }
   problem.SetParameterBlockConstant((*centres)[root].data());
-  ceres::Solver::Options so;
-  so.max_num_iterations = o.max_num_iterations;
-  so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-  so.num_threads = 2;
-  so.function_tolerance = 1e-12;
-  so.parameter_tolerance = 1e-12;
-  ceres::Solver::Summary summary;
-  ceres::Solve(so, &problem, &summary);
+  SolveAveraging(&problem, o.max_num_iterations, 1e-12);
 }
 
 }  // namespace
