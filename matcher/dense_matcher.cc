@@ -1,5 +1,7 @@
 #include "matcher/dense_matcher.h"
 
+#include <malloc.h>
+
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
@@ -11,6 +13,15 @@
 
 namespace rgm {
 namespace {
+
+// glibc keeps freed blocks below its (adaptive, up to 32 MiB) mmap threshold
+// in the heap; fixing the threshold at 4 MiB hands large tensors back at once.
+void UseLowMemoryAllocation() {
+  static bool done = false;
+  if (done) return;
+  done = true;
+  mallopt(M_MMAP_THRESHOLD, 4 << 20);
+}
 
 torch::Tensor ToTensor(const cv::Mat& rgb8) {
   cv::Mat c = rgb8.isContinuous() ? rgb8 : rgb8.clone();
@@ -133,6 +144,9 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     std::vector<size_t> group;
     for (size_t k = first; k < prep.size(); ++k) {
       if (!done[k] && prep[k].padded == prep[first].padded) group.push_back(k), done[k] = true;
+    }
+    if (options_.low_memory_mpx > 0 && prep[first].padded.area() >= options_.low_memory_mpx * 1e6) {
+      UseLowMemoryAllocation();
     }
     const cv::Size padded = prep[first].padded;
     std::vector<torch::Tensor> as, bs;

@@ -53,6 +53,12 @@ struct DenseMatcherOptions {
   int threads = 0;                   // 0: all cores
   int max_corr_mb = 256;             // larger 1/8 correlation volumes are replaced by on-the-fly lookups
   bool use_cuda = true;              // when LibTorch has CUDA
+  // From this many padded working megapixels per pair on, buffers of 4 MiB
+  // and more are returned to the system as soon as they are freed (glibc's
+  // mmap threshold): at 1024x768 the heap otherwise keeps ~700 MB of freed
+  // attention scores resident. It costs speed, so small images keep the
+  // default allocator. 0: never.
+  double low_memory_mpx = 0.5;
 };
 
 class RGMDenseMatcher : public DenseMatcherInterface {

@@ -6,6 +6,11 @@ namespace nn = torch::nn;
 
 namespace rgm {
 
+namespace {
+// Score given to pairs of pixels a shifted window must not connect (GMFlow: -100).
+constexpr double kMaskedScore = -100.0;
+}  // namespace
+
 torch::Tensor SinePositionEncoding(int64_t channels, int64_t height, int64_t width,
                                    const torch::TensorOptions& options) {
   TORCH_CHECK(channels % 4 == 0, "SinePositionEncoding: channels must be divisible by 4");
@@ -38,7 +43,7 @@ torch::Tensor MergeWindows(const torch::Tensor& x, int64_t k) {
 }
 
 torch::Tensor ShiftedWindowMask(int64_t height, int64_t width, int64_t splits,
-                                const torch::TensorOptions& options) {
+                                const torch::Device& device) {
   const int64_t wh = height / splits, ww = width / splits;
   const int64_t sh = wh / 2, sw = ww / 2;
   // Region labels: [0, H-wh), [H-wh, H-sh), [H-sh, H) and the same along x.
@@ -48,14 +53,12 @@ torch::Tensor ShiftedWindowMask(int64_t height, int64_t width, int64_t splits,
     return labels;
   };
   const auto ly = label_axis(height, wh, sh), lx = label_axis(width, ww, sw);
-  auto img = torch::empty({1, height, width, 1}, torch::kFloat32);
-  auto acc = img.accessor<float, 4>();
+  auto img = torch::empty({1, height, width, 1}, torch::kUInt8);
+  auto acc = img.accessor<uint8_t, 4>();
   for (int64_t y = 0; y < height; ++y)
-    for (int64_t x = 0; x < width; ++x) acc[0][y][x][0] = static_cast<float>(ly[y] * 3 + lx[x]);
-  auto windows = SplitWindows(img, splits).view({splits * splits, wh * ww});
-  auto diff = windows.unsqueeze(1) - windows.unsqueeze(2);  // [K*K, N, N]
-  auto mask = torch::zeros_like(diff).masked_fill(diff != 0, -100.0);
-  return mask.to(options.device()).to(options.dtype());
+    for (int64_t x = 0; x < width; ++x) acc[0][y][x][0] = static_cast<uint8_t>(ly[y] * 3 + lx[x]);
+  auto windows = SplitWindows(img, splits).view({splits * splits, wh * ww}).to(device);
+  return windows.unsqueeze(2) != windows.unsqueeze(1);  // [K*K, N, N] bool
 }
 
 torch::Tensor WindowAttention(const torch::Tensor& q, const torch::Tensor& k,
@@ -74,11 +77,23 @@ torch::Tensor WindowAttention(const torch::Tensor& q, const torch::Tensor& k,
   auto kw = SplitWindows(k4, splits).reshape({-1, n, c});
   auto vw = SplitWindows(v4, splits).reshape({-1, n, c});
   auto scores = torch::matmul(qw, kw.transpose(1, 2));  // [B*K*K, N, N], scaled by 1/sqrt(C) via q
+  // The score tensors are the largest of the network (at 1024x768 each is
+  // 300 MB), so without autograd they are masked and normalised in place.
+  const bool in_place = !torch::GradMode::is_enabled() && !getenv("RGM_NO_INPLACE");
   if (shift) {
-    auto mask = ShiftedWindowMask(h, w, splits, scores.options());  // [K*K, N, N]
-    scores = (scores.view({b, splits * splits, n, n}) + mask.unsqueeze(0)).view({-1, n, n});
+    const auto mask = ShiftedWindowMask(h, w, splits, scores.device()).unsqueeze(0);  // [1, K*K, N, N]
+    auto view = scores.view({b, splits * splits, n, n});
+    scores = (in_place ? view.masked_fill_(mask, kMaskedScore) : view.masked_fill(mask, kMaskedScore))
+                 .view({-1, n, n});
   }
-  auto out = torch::matmul(torch::softmax(scores, -1), vw);  // [B*K*K, N, C]
+  torch::Tensor attention;
+  if (in_place) {
+    scores.sub_(scores.amax(-1, true)).exp_();
+    attention = scores.div_(scores.sum(-1, true));
+  } else {
+    attention = torch::softmax(scores, -1);
+  }
+  auto out = torch::matmul(attention, vw);  // [B*K*K, N, C]
   out = MergeWindows(out.view({-1, h / splits, w / splits, c}), splits);
   if (shift) out = torch::roll(out, {sh, sw}, {1, 2});
   return out.reshape({b, h * w, c});

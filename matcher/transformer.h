@@ -16,10 +16,10 @@ torch::Tensor SinePositionEncoding(int64_t channels, int64_t height, int64_t wid
 torch::Tensor SplitWindows(const torch::Tensor& x, int64_t splits);
 torch::Tensor MergeWindows(const torch::Tensor& x, int64_t splits);
 
-// Additive mask [K*K, N, N] (0 or -100) that stops attention between pixels
-// that a cyclic shift brought into one window from different regions.
+// Boolean mask [K*K, N, N], true between pixels that a cyclic shift brought
+// into one window from different regions (their scores are set to -100).
 torch::Tensor ShiftedWindowMask(int64_t height, int64_t width, int64_t splits,
-                                const torch::TensorOptions& options);
+                                const torch::Device& device);
 
 // Window attention of q over (k, v), all [B, H*W, C]; returns [B, H*W, C].
 torch::Tensor WindowAttention(const torch::Tensor& q, const torch::Tensor& k,

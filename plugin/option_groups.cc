@@ -28,6 +28,8 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.threads", &o->threads, "CPU threads (0: all cores)");
   p.Add("Matcher.max_corr_mb", &o->max_corr_mb,
         "largest 1/8 all-pairs correlation volume kept in memory; larger ones are looked up on the fly");
+  p.Add("Matcher.low_memory_mpx", &o->low_memory_mpx,
+        "from this many working megapixels on, free large buffers at once (lower peak memory, a little slower; 0: never)");
   p.Add("Matcher.use_cuda", &o->use_cuda, "use CUDA when LibTorch has it");
 }
 

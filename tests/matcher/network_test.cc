@@ -89,11 +89,26 @@ TEST(Network, CorrelationLookupKernelMatchesGridSampleReference) {
 }
 
 TEST(Network, ShiftedWindowMaskSeparatesWrappedRegions) {
-  const auto mask = ShiftedWindowMask(8, 8, 2, torch::kFloat32);  // windows 4x4, shift 2
+  const auto mask = ShiftedWindowMask(8, 8, 2, torch::kCPU);  // windows 4x4, shift 2
   EXPECT_EQ(mask.sizes(), (std::vector<int64_t>{4, 16, 16}));
-  // The first window holds one region only; the last holds four.
-  EXPECT_EQ(mask[0].abs().sum().item<float>(), 0.0f);
-  EXPECT_GT((mask[3] != 0).sum().item<int64_t>(), 0);
+  EXPECT_EQ(mask.scalar_type(), torch::kBool);
+  // The first window holds one region only; the last holds four (2x2 pixels each).
+  EXPECT_EQ(mask[0].sum().item<int64_t>(), 0);
+  EXPECT_EQ(mask[3].sum().item<int64_t>(), 16 * 12);
+  // Symmetric, and a pixel never masks itself.
+  EXPECT_TRUE(mask.equal(mask.transpose(1, 2)));
+  EXPECT_EQ(mask.diagonal(0, 1, 2).sum().item<int64_t>(), 0);
+}
+
+TEST(Network, WindowAttentionWithoutAutogradEqualsTheAutogradPath) {
+  torch::manual_seed(5);
+  auto q = torch::randn({2, 16 * 12, 8}), k = torch::randn({2, 16 * 12, 8}), v = torch::randn({2, 16 * 12, 8});
+  for (const bool shift : {false, true}) {
+    const auto with_grad = WindowAttention(q, k, v, 16, 12, 2, shift);
+    torch::NoGradGuard no_grad;
+    const auto in_place = WindowAttention(q, k, v, 16, 12, 2, shift);
+    EXPECT_LT((with_grad - in_place).abs().max().item<float>(), 1e-5) << "shift " << shift;
+  }
 }
 
 TEST(Network, GradientsReachEveryMatcherParameter) {
