@@ -25,7 +25,7 @@ target_include_directories(rgm_util PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rgm_util PUBLIC ${OpenCV_LIBS} Eigen3::Eigen Threads::Threads ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
 
 add_library(rgm_synth STATIC
-  synth/homography_pairs.cc synth/photo_bank.cc synth/camera.cc synth/scene.cc synth/renderer.cc)
+  synth/homography_pairs.cc synth/layer_pairs.cc synth/photo_bank.cc synth/camera.cc synth/scene.cc synth/renderer.cc)
 target_link_libraries(rgm_synth PUBLIC rgm_util)
 
 add_library(rgm_matcher STATIC

@@ -35,7 +35,7 @@ int RunTrain(int argc, char** argv) {
   p.Add("seed", &o.seed, "random seed");
   p.Add("threads", &o.threads, "CPU threads (0: all cores)");
   p.Add("data", &o.data,
-        "training sources with weights: homography, scenes (synthetic, made here) and real datasets as "
+        "training sources with weights: homography, layers, scenes (synthetic, made here) and real datasets as "
         "KIND:PATH (chairs, things, sintel, kitti, tartanair, megadepth; layouts in train/readers.h), e.g. "
         "homography=1,scenes=1,tartanair:/data/tartanair=2");
   p.Add("photo_folders", &photo_folders, "comma-separated folders of photos (default: the installed wallpapers)");

@@ -13,6 +13,7 @@ add_executable(rgm_tests
   matcher/network_test.cc
   matcher/dense_matcher_test.cc
   synth/renderer_test.cc
+  synth/layer_pairs_test.cc
   train/training_test.cc
   train/readers_test.cc
   posegraph/posegraph_test.cc

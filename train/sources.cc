@@ -3,6 +3,7 @@
 #include <sstream>
 
 #include "synth/homography_pairs.h"
+#include "synth/layer_pairs.h"
 #include "train/readers.h"
 #include "synth/renderer.h"
 #include "synth/scene.h"
@@ -26,6 +27,24 @@ class HomographySource : public FlowSource {
  private:
   std::shared_ptr<PhotoBank> bank_;
   HomographyPairGenerator generator_;
+  bool augment_;
+};
+
+// Independently moving cut-out objects over a background (FlyingChairs-like).
+class LayerSource : public FlowSource {
+ public:
+  LayerSource(std::shared_ptr<PhotoBank> bank, const LayerPairOptions& o, bool augment)
+      : bank_(std::move(bank)), generator_(bank_.get(), o), augment_(augment) {}
+  FlowSample Sample(std::mt19937& rng) override {
+    FlowSample s = generator_.Sample(rng);
+    if (augment_) PhotometricAugment(s, rng);
+    return s;
+  }
+  std::string Name() const override { return "layers(" + std::to_string(bank_->size()) + " photos)"; }
+
+ private:
+  std::shared_ptr<PhotoBank> bank_;
+  LayerPairGenerator generator_;
   bool augment_;
 };
 
@@ -123,6 +142,12 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
     if (name == "homography") {
       data.train->Add(std::make_shared<HomographySource>(train_bank, hp, true), weight);
       validation.Add(std::make_shared<HomographySource>(val_bank, hp, false), weight);
+    } else if (name == "layers") {
+      LayerPairOptions lp;
+      lp.height = o.height;
+      lp.width = o.width;
+      data.train->Add(std::make_shared<LayerSource>(train_bank, lp, true), weight);
+      validation.Add(std::make_shared<LayerSource>(val_bank, lp, false), weight);
     } else if (name == "scenes") {
       data.train->Add(std::make_shared<SceneSource>(train_bank, o.height, o.width, true), weight);
       validation.Add(std::make_shared<SceneSource>(val_bank, o.height, o.width, false), weight);
@@ -135,7 +160,7 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
       data.train->Add(MakeDatasetReader(kind, path, spatial, true), weight);
     } else {
       RGM_USER_ERROR << "--data: unknown source '" << name
-                     << "' (homography, scenes, or KIND:PATH with KIND chairs, things, sintel, kitti, tartanair, "
+                     << "' (homography, layers, scenes, or KIND:PATH with KIND chairs, things, sintel, kitti, tartanair, "
                         "megadepth)";
     }
   }
