@@ -56,7 +56,7 @@ add_library(rgm_pipeline STATIC
 target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db)
 
 add_library(rgm_plugin STATIC
-  plugin/option_groups.cc plugin/cmd_pipeline.cc plugin/cmd_pair.cc plugin/cmd_train.cc plugin/cmd_eval.cc
+  plugin/option_groups.cc plugin/cmd_pipeline.cc plugin/cmd_pair.cc plugin/cmd_train.cc plugin/cmd_eval.cc plugin/cmd_export.cc
   plugin/cmd_posegraph.cc plugin/match_drawing.cc)
 target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_posegraph rgm_train)
 target_compile_definitions(rgm_plugin PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -220,7 +220,8 @@ MatcherNet MatcherNetFromFile(const WeightsFile& file, const std::string& path, 
 
 MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::string>* meta) {
   WeightsFile file = ReadWeightsFile(path);
-  MatcherNet net = MatcherNetFromFile(file, path);
+  // A training checkpoint matches too: its optimizer state is left aside.
+  MatcherNet net = MatcherNetFromFile(file, path, "optim.");
   if (meta) *meta = file.meta;
   return net;
 }

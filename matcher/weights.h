@@ -53,7 +53,8 @@ void LoadStateStrict(torch::nn::Module& module, const NamedTensors& tensors, con
 // Saves a network with its options and `extra` metadata.
 void SaveMatcherNet(MatcherNet& net, const std::string& path, bool half = false,
                     const std::map<std::string, std::string>& extra = {});
-// Rebuilds the network from the options in the file and loads its weights.
+// Rebuilds the network from the options in the file and loads its weights
+// (a training checkpoint's optimizer state, "optim.*", is ignored).
 // `meta`, when given, receives the file's metadata.
 MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::string>* meta = nullptr);
 // The same from a file already read, ignoring tensors whose names start with

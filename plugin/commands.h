@@ -12,6 +12,7 @@ int RunReconstruct(int argc, char** argv);
 int RunPair(int argc, char** argv);
 int RunTrain(int argc, char** argv);
 int RunEval(int argc, char** argv);
+int RunExport(int argc, char** argv);
 int RunPoseGraphCommand(int argc, char** argv);
 
 }  // namespace rgm

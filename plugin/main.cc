@@ -27,7 +27,8 @@ const std::vector<Command>& Commands() {
       {"posegraph", rgm::RunPoseGraphCommand, "initial poses from the view graph (rotation + position averaging)"},
       {"pair", rgm::RunPair, "match two images: flows, certainties, matches, pictures"},
       {"train", rgm::RunTrain, "train the network (stage matching, then uncertainty)"},
-      {"eval", rgm::RunEval, "evaluate: rgm eval flow"},
+      {"eval", rgm::RunEval, "evaluate: rgm eval flow | pose | sfm | recall_plot"},
+      {"export", rgm::RunExport, "a training output as a model file to ship (eval iterations, half precision)"},
   };
   return commands;
 }

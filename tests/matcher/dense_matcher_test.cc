@@ -2,9 +2,13 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+
 #include "matcher/sampling.h"
 #include "matcher/weights.h"
 #include "tests/support/test_util.h"
+
+namespace fs = std::filesystem;
 
 namespace rgm {
 namespace {
@@ -80,6 +84,52 @@ TEST(DenseMatcher, BatchOfPairsEqualsPairsOneByOne) {
       EXPECT_LT(cv::norm(batch[i].certainty_ab, one.certainty_ab, cv::NORM_INF), 1e-3) << certainty << " pair " << i;
     }
   }
+}
+
+// rgm export: optimizer state dropped, eval iterations rewritten, half
+// precision half the size and matching within half-precision rounding.
+TEST(DenseMatcher, ExportedModelKeepsTheNetworkAndTakesNewIterations) {
+  testing::TempDir dir;
+  torch::manual_seed(3);
+  MatcherNet net(PresetOptions("tiny"));
+  WeightsFile checkpoint;
+  for (const auto& [k, v] : net->options().ToMap()) checkpoint.meta["option." + k] = v;
+  checkpoint.meta["train.stage"] = "matching";
+  checkpoint.meta["optim.lr"] = "0.1";
+  checkpoint.tensors = StateOf(*net);
+  checkpoint.tensors.emplace_back("optim.matcher.fnet.conv.exp_avg", torch::zeros({4}));
+  WriteWeightsFile(dir.File("checkpoint.rgmw"), checkpoint);
+  auto r = testing::RunRgm("export --input_path " + dir.File("checkpoint.rgmw") + " --output_path " +
+                           dir.File("half.rgmw") + " --eval_iterations 3,1,0 --half 1");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const WeightsFile half = ReadWeightsFile(dir.File("half.rgmw"));
+  EXPECT_EQ(half.meta.count("optim.lr"), 0u);
+  for (const auto& t : half.tensors) EXPECT_NE(t.first.rfind("optim.", 0), 0u) << t.first;
+  EXPECT_EQ(half.meta.at("train.stage"), "matching");
+  EXPECT_EQ(half.meta.at("option.eval_iters"), "3,1,0");
+  EXPECT_LT(fs::file_size(dir.File("half.rgmw")), 0.6 * fs::file_size(dir.File("checkpoint.rgmw")));
+
+  DenseMatcherOptions o;
+  o.max_image_size = 96;
+  o.certainty = "fb";
+  o.weights_path = dir.File("half.rgmw");
+  RGMDenseMatcher exported(o);
+  EXPECT_EQ(exported.iterations(), (std::array<int, 3>{3, 1, 0}));
+  o.weights_path = dir.File("checkpoint.rgmw");
+  o.iterations = "3,1,0";
+  RGMDenseMatcher original(o);
+  cv::Mat a(64, 96, CV_8UC3), b(64, 96, CV_8UC3);
+  cv::randu(a, 0, 255);
+  cv::randu(b, 0, 255);
+  const DenseMatch ma = exported.Match(a, b), mb = original.Match(a, b);
+  const double range = cv::norm(mb.flow_ab, cv::NORM_INF);
+  EXPECT_LT(cv::norm(ma.flow_ab, mb.flow_ab, cv::NORM_INF), 0.05 * range + 0.05);
+
+  r = testing::RunRgm("export --input_path " + dir.File("checkpoint.rgmw") + " --output_path " +
+                      dir.File("bad.rgmw") + " --eval_iterations 3,1");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("--eval_iterations takes three counts"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(dir.File("bad.rgmw")));
 }
 
 TEST(Sampling, DrawsFromCertainPixelsInColmapCoordinates) {
