@@ -77,9 +77,10 @@ struct LogRow {
 };
 
 // A PNG of the training loss (smoothed) and validation EPE, log scale.
-void PlotCurves(const std::vector<LogRow>& rows, const std::string& path, const std::string& title) {
+void PlotCurves(const std::vector<LogRow>& rows, const std::string& path, const std::string& title,
+                const std::string& val_label) {
   if (rows.size() < 2) return;
-  PlotSeries loss{"train loss (EMA)"}, val{"validation EPE (px)"};
+  PlotSeries loss{"train loss (EMA)"}, val{val_label};
   loss.colour = cv::Scalar(200, 60, 0);
   val.colour = cv::Scalar(0, 0, 220);
   val.markers = true;
@@ -117,6 +118,11 @@ std::vector<LogRow> ReadLog(const std::string& path) {
 }
 
 }  // namespace
+
+torch::Tensor CertaintyTarget(const torch::Tensor& valid, const torch::Tensor& flow_error, double max_epe) {
+  if (max_epe <= 0) return valid;
+  return valid * flow_error.lt(max_epe).to(valid.dtype());
+}
 
 double ScheduledLearningRate(const TrainOptions& o, int step) {
   const int warm = std::max(1, static_cast<int>(o.warmup_fraction * o.max_steps));
@@ -188,7 +194,11 @@ int RunTraining(const TrainOptions& o) {
   LOG_INFO << "data: " << data.train->Name() << "; " << data.validation.size() << " validation batches";
 
   std::ofstream log(log_path, std::ios::app);
-  if (fs::file_size(log_path) == 0) log << "step,lr,loss,epe,val_epe,val_pck1,val_pck3,val_pck5,sec_per_step\n";
+  if (fs::file_size(log_path) == 0) {
+    log << (o.stage == "matching" ? "step,lr,loss,epe,val_epe,val_pck1,val_pck3,val_pck5,sec_per_step\n"
+                                  : "step,lr,loss,epe,val_bce,val_certain_fraction,val_certain_epe,val_certain_pck3,"
+                                    "sec_per_step\n");
+  }
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
 
@@ -209,15 +219,24 @@ int RunTraining(const TrainOptions& o) {
                    {{"train.stage", o.stage}, {"train.step", std::to_string(step)}, {"train.data", data.train->Name()}});
     log.flush();
     PlotCurves(ReadLog(log_path), (fs::path(o.output_path) / "loss.png").string(),
-               "RGM " + net_options.preset + " " + o.stage + " training");
+               "RGM " + net_options.preset + " " + o.stage + " training",
+               o.stage == "matching" ? "validation EPE (px)" : "validation BCE");
     LOG_INFO << "checkpoint at step " << step << " (" << reason << ") -> " << checkpoint_path;
   };
 
+  // Validation on the held-out batches. The uncertainty stage also scores
+  // the head: binary cross-entropy against its training target, and how
+  // accurate the flow is where it says "certain" (> 0.5).
+  struct Validation {
+    FlowMetrics flow;
+    double bce = 0, certain_fraction = 0, certain_epe = 0, certain_pck3 = 0;
+  };
   auto validate = [&]() {
     torch::NoGradGuard no_grad;
     net->eval();
-    FlowMetrics total;
-    double loss_sum = 0;
+    Validation v;
+    FlowMetrics& total = v.flow;
+    double certain = 0, certain_err = 0, certain_ok = 0, pixels = 0;
     for (const FlowBatch& b : data.validation) {
       auto out = net->matcher->forward(b.image0.to(device), b.image1.to(device), net_options.eval_iters, false);
       FlowMetrics m = ComputeFlowMetrics(out.flow.cpu(), b.flow, b.valid);
@@ -227,8 +246,16 @@ int RunTraining(const TrainOptions& o) {
       total.pck5 += m.pck5 * m.count;
       total.count += m.count;
       if (o.stage == "uncertainty") {
-        auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt, out.flow);
-        loss_sum += torch::binary_cross_entropy_with_logits(logits.squeeze(1).cpu(), b.valid).item<double>();
+        auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt, out.flow)
+                          .squeeze(1).cpu();
+        const auto err = (out.flow.cpu() - b.flow).pow(2).sum(1).sqrt();
+        const auto target = CertaintyTarget(b.valid, err, o.certainty_max_epe);
+        v.bce += torch::binary_cross_entropy_with_logits(logits, target).item<double>() / data.validation.size();
+        const auto sure = (logits > 0).logical_and(b.valid > 0.5);
+        pixels += (b.valid > 0.5).sum().item<double>();
+        certain += sure.sum().item<double>();
+        certain_err += err.masked_select(sure).sum().item<double>();
+        certain_ok += err.lt(3.0).logical_and(sure).sum().item<double>();
       }
     }
     net->train();
@@ -238,7 +265,9 @@ int RunTraining(const TrainOptions& o) {
       total.pck3 /= total.count;
       total.pck5 /= total.count;
     }
-    return total;
+    if (pixels > 0) v.certain_fraction = certain / pixels;
+    if (certain > 0) v.certain_epe = certain_err / certain, v.certain_pck3 = certain_ok / certain;
+    return v;
   };
 
   const int end_step = o.stop_after > 0 ? std::min(o.max_steps, step + o.stop_after) : o.max_steps;
@@ -264,14 +293,12 @@ int RunTraining(const TrainOptions& o) {
       RGMOutput out;
       {
         torch::NoGradGuard no_grad;
-        out = net->matcher->forward(i0, i1, net_options.train_iters, false);
+        // The iterations matching will use: the head learns the errors of those flows.
+        out = net->matcher->forward(i0, i1, net_options.eval_iters, false);
       }
       auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt,
                                               out.flow).squeeze(1);
-      auto target = valid;
-      if (o.certainty_max_epe > 0) {
-        target = target * ((out.flow - gt).pow(2).sum(1).sqrt() < o.certainty_max_epe).to(valid.dtype());
-      }
+      const auto target = CertaintyTarget(valid, (out.flow - gt).pow(2).sum(1).sqrt(), o.certainty_max_epe);
       loss = torch::binary_cross_entropy_with_logits(logits, target);
       final_flow = out.flow;
     }
@@ -288,13 +315,15 @@ int RunTraining(const TrainOptions& o) {
                      << "); resume from the last checkpoint with a lower --lr";
     }
     const FlowMetrics m = ComputeFlowMetrics(final_flow.detach().cpu(), batch.flow, batch.valid);
-    FlowMetrics v;
+    Validation val;
+    const FlowMetrics& v = val.flow;
     const bool do_val = o.validate_every > 0 && (step % o.validate_every == 0 || step == end_step);
-    if (do_val) v = validate();
+    if (do_val) val = validate();
     const double sec = window.ElapsedSeconds() / window_steps;
     log << step << "," << lr << "," << loss_value << "," << m.epe << ",";
-    if (do_val) log << v.epe << "," << v.pck1 << "," << v.pck3 << "," << v.pck5;
-    else log << ",,,";
+    if (!do_val) log << ",,,";
+    else if (o.stage == "matching") log << v.epe << "," << v.pck1 << "," << v.pck3 << "," << v.pck5;
+    else log << val.bce << "," << val.certain_fraction << "," << val.certain_epe << "," << val.certain_pck3;
     log << "," << sec << "\n";
     if (step % 20 == 0) {
       window.Restart();
@@ -303,9 +332,13 @@ int RunTraining(const TrainOptions& o) {
     char status[160];
     std::snprintf(status, sizeof(status), "loss %.3f epe %.2f lr %.1e", loss_value, m.epe, lr);
     bar.Advance(1, status);
-    if (do_val) {
+    if (do_val && o.stage == "matching") {
       LOG_INFO << "step " << step << ": validation EPE " << v.epe << " px, PCK-1/3/5 " << 100 * v.pck1 << "/"
                << 100 * v.pck3 << "/" << 100 * v.pck5 << " %";
+    } else if (do_val) {
+      LOG_INFO << "step " << step << ": validation BCE " << val.bce << ", certain (> 0.5) " << 100 * val.certain_fraction
+               << " % of valid pixels, their EPE " << val.certain_epe << " px and PCK-3 " << 100 * val.certain_pck3
+               << " % (all valid pixels: EPE " << v.epe << " px, PCK-3 " << 100 * v.pck3 << " %)";
     }
     if (step % o.checkpoint_every == 0) save("interval");
   }

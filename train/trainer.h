@@ -52,4 +52,8 @@ int RunTraining(const TrainOptions& options);
 // The learning rate at `step` of the schedule (linear warm-up, cosine decay).
 double ScheduledLearningRate(const TrainOptions& options, int step);
 
+// The uncertainty head's target: the valid mask P, and with max_epe > 0 also
+// 0 where the frozen matcher's flow is off by max_epe pixels or more.
+torch::Tensor CertaintyTarget(const torch::Tensor& valid, const torch::Tensor& flow_error, double max_epe);
+
 }  // namespace rgm
