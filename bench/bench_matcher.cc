@@ -46,7 +46,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (argc < 4) {
-    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS [ITERATIONS]] | --matmul\n");
+    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS [ITERATIONS [CERTAINTY head|fb]]] | --matmul\n");
     return 1;
   }
   const std::string preset = argv[1];
@@ -61,7 +61,7 @@ int main(int argc, char** argv) {
   DenseMatcherOptions o;
   o.weights_path = weights;
   o.max_image_size = std::max(width, height);
-  o.certainty = "head";
+  o.certainty = argc > 6 ? argv[6] : "head";
   if (argc > 5) o.iterations = argv[5];
   RGMDenseMatcher matcher(o);
   cv::Mat a(height, width, CV_8UC3), b(height, width, CV_8UC3);
@@ -79,11 +79,12 @@ int main(int argc, char** argv) {
   const int m = opt.SizeMultiple();
   const int ph = (height + m - 1) / m * m, pw = (width + m - 1) / m * m;
   const std::array<int, 3> iters = matcher.iterations();
-  const FlopCount count = CountMacs(opt, ph, pw, iters, true);
+  FlopCount count = CountMacs(opt, ph, pw, iters, true);
+  if (o.certainty != "head") count.uncertainty = 0;  // the forward-backward check instead
   const double gflops = 2.0 * count.Total() / 1e9;
-  std::printf("%-6s %4dx%-4d  %8.0f ms/pair  peak %6.0f MiB  %7.1f GFLOP/pair  %6.1f GFLOP/s  (%d threads, iters %d,%d,%d)\n",
+  std::printf("%-6s %4dx%-4d  %8.0f ms/pair  peak %6.0f MiB  %7.1f GFLOP/pair  %6.1f GFLOP/s  (%d threads, iters %d,%d,%d, certainty %s)\n",
               preset.c_str(), width, height, ms, PeakMemoryMiB(), gflops, gflops / (ms / 1000.0), threads,
-              iters[0], iters[1], iters[2]);
+              iters[0], iters[1], iters[2], o.certainty.c_str());
   std::printf("       GFLOP: pyramid %.1f, transformers %.1f, correlation %.1f, refinement %.1f, uncertainty %.1f; "
               "%.2fM matcher parameters\n",
               2e-9 * count.pyramid, 2e-9 * count.transformers, 2e-9 * count.correlation, 2e-9 * count.refinement,

@@ -69,7 +69,8 @@ FlopCount CountMacs(const RGMOptions& o, int64_t H, int64_t W, const std::array<
                            o.motion_dims[2], k, o.head_factor * o.hidden_dims[2], true);
   f.refinement = dirs * ref;
   const int u = o.uncertainty_dims, in = 3 + o.feature_dims[2] + 1;
-  f.uncertainty = dirs * (Conv(full, in, u, 1) + 2 * Conv(full, u, u, 3) + Conv(full, u, 1, 3));
+  const double quarter = full / 4;  // the CNN runs on 2x2 averages
+  f.uncertainty = dirs * (Conv(quarter, in, u, 1) + 2 * Conv(quarter, u, u, 3) + Conv(quarter, u, 1, 3));
   return f;
 }
 

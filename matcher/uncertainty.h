@@ -1,7 +1,11 @@
 // The decoupled uncertainty head of RGM: the target image and the 1/2-scale
 // target features (upsampled to full resolution) are warped by the final
 // flow; their absolute differences to the reference go through a shallow CNN
-// that predicts a certainty per pixel. Trained with the matcher frozen.
+// that predicts a certainty per pixel. When the image is twice the feature
+// size (always, inside the network) the CNN runs at 1/2 scale: image terms
+// averaged over 2x2 pixels, features compared at 1/2 scale where the 2x2-
+// averaged flow takes them, logits upsampled bilinearly. Trained with the
+// matcher frozen.
 #pragma once
 
 #include <torch/torch.h>
