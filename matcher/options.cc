@@ -117,7 +117,10 @@ RGMOptions RGMOptions::FromMap(const std::map<std::string, std::string>& map) {
 RGMOptions PresetOptions(const std::string& name) {
   RGMOptions o;
   if (name == "small") {
-    // Defaults above.
+    // Defaults above, but fewer evaluation iterations than the paper's
+    // {12, 12, 2}: measured as accurate on this model (MODEL.md) and the
+    // difference between 1.9 s and 0.9 s per 512x384 pair (BENCHMARKS.md).
+    o.eval_iters = {4, 2, 1};
   } else if (name == "paper") {
     o.preset = "paper";
     o.cnn_dims = {64, 96, 128};
