@@ -13,40 +13,29 @@
 namespace rgm {
 namespace {
 
-class HomographySource : public FlowSource {
+// Pairs from a generator over photographs (homography pairs, moving layers),
+// augmented for training.
+template <typename Generator, typename Options>
+class GeneratedSource : public FlowSource {
  public:
-  HomographySource(std::shared_ptr<PhotoBank> bank, const HomographyPairOptions& o, bool augment)
-      : bank_(std::move(bank)), generator_(bank_.get(), o), augment_(augment) {}
+  GeneratedSource(std::string kind, std::shared_ptr<PhotoBank> bank, const Options& o, bool augment)
+      : kind_(std::move(kind)), bank_(std::move(bank)), generator_(bank_.get(), o), augment_(augment) {}
   FlowSample Sample(std::mt19937& rng) override {
     FlowSample s = generator_.Sample(rng);
     if (augment_) PhotometricAugment(s, rng);
     return s;
   }
-  std::string Name() const override { return "homography(" + std::to_string(bank_->size()) + " photos)"; }
+  std::string Name() const override { return kind_ + "(" + std::to_string(bank_->size()) + " photos)"; }
 
  private:
+  std::string kind_;
   std::shared_ptr<PhotoBank> bank_;
-  HomographyPairGenerator generator_;
+  Generator generator_;
   bool augment_;
 };
-
+using HomographySource = GeneratedSource<HomographyPairGenerator, HomographyPairOptions>;
 // Independently moving cut-out objects over a background (FlyingChairs-like).
-class LayerSource : public FlowSource {
- public:
-  LayerSource(std::shared_ptr<PhotoBank> bank, const LayerPairOptions& o, bool augment)
-      : bank_(std::move(bank)), generator_(bank_.get(), o), augment_(augment) {}
-  FlowSample Sample(std::mt19937& rng) override {
-    FlowSample s = generator_.Sample(rng);
-    if (augment_) PhotometricAugment(s, rng);
-    return s;
-  }
-  std::string Name() const override { return "layers(" + std::to_string(bank_->size()) + " photos)"; }
-
- private:
-  std::shared_ptr<PhotoBank> bank_;
-  LayerPairGenerator generator_;
-  bool augment_;
-};
+using LayerSource = GeneratedSource<LayerPairGenerator, LayerPairOptions>;
 
 // Rendered 3D scenes (the TartanAir-Sampled recipe on scenes we can render):
 // a textured room with boxes and planes, two cameras with large baselines and
@@ -140,14 +129,14 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
   MixedSource validation;
   for (const auto& [name, weight] : ParseDataList(o.data)) {
     if (name == "homography") {
-      data.train->Add(std::make_shared<HomographySource>(train_bank, hp, true), weight);
-      validation.Add(std::make_shared<HomographySource>(val_bank, hp, false), weight);
+      data.train->Add(std::make_shared<HomographySource>("homography", train_bank, hp, true), weight);
+      validation.Add(std::make_shared<HomographySource>("homography", val_bank, hp, false), weight);
     } else if (name == "layers") {
       LayerPairOptions lp;
       lp.height = o.height;
       lp.width = o.width;
-      data.train->Add(std::make_shared<LayerSource>(train_bank, lp, true), weight);
-      validation.Add(std::make_shared<LayerSource>(val_bank, lp, false), weight);
+      data.train->Add(std::make_shared<LayerSource>("layers", train_bank, lp, true), weight);
+      validation.Add(std::make_shared<LayerSource>("layers", val_bank, lp, false), weight);
     } else if (name == "scenes") {
       data.train->Add(std::make_shared<SceneSource>(train_bank, o.height, o.width, true), weight);
       validation.Add(std::make_shared<SceneSource>(val_bank, o.height, o.width, false), weight);
