@@ -79,7 +79,7 @@ torch::Tensor WindowAttention(const torch::Tensor& q, const torch::Tensor& k,
   auto scores = torch::matmul(qw, kw.transpose(1, 2));  // [B*K*K, N, N], scaled by 1/sqrt(C) via q
   // The score tensors are the largest of the network (at 1024x768 each is
   // 300 MB), so without autograd they are masked and normalised in place.
-  const bool in_place = !torch::GradMode::is_enabled() && !getenv("RGM_NO_INPLACE");
+  const bool in_place = !torch::GradMode::is_enabled();
   if (shift) {
     const auto mask = ShiftedWindowMask(h, w, splits, scores.device()).unsqueeze(0);  // [1, K*K, N, N]
     auto view = scores.view({b, splits * splits, n, n});
