@@ -3,12 +3,10 @@
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 
+#include "synth/random.h"
+
 namespace rgm {
 namespace {
-
-double Uniform(std::mt19937& rng, double lo, double hi) {
-  return std::uniform_real_distribution<double>(lo, hi)(rng);
-}
 
 // Random homography of a w x h image about its centre.
 cv::Matx33d RandomHomography(std::mt19937& rng, const HomographyPairOptions& o) {
@@ -43,11 +41,6 @@ cv::Mat SmoothDeformation(std::mt19937& rng, int h, int w, double amplitude) {
   cv::Mat field;
   cv::resize(coarse, field, cv::Size(w, h), 0, 0, cv::INTER_CUBIC);
   return field;
-}
-
-cv::Point2d Apply(const cv::Matx33d& H, double x, double y) {
-  const double z = H(2, 0) * x + H(2, 1) * y + H(2, 2);
-  return {(H(0, 0) * x + H(0, 1) * y + H(0, 2)) / z, (H(1, 0) * x + H(1, 1) * y + H(1, 2)) / z};
 }
 
 }  // namespace
@@ -98,14 +91,14 @@ FlowSample HomographyPairGenerator::Sample(std::mt19937& rng) const {
     for (int x = 0; x < w; ++x) {
       const cv::Vec2f d = deform.at<cv::Vec2f>(y, x);
       const double px = x + d[0], py = y + d[1];
-      const cv::Point2d a = Apply(Ha, px, py);
+      const cv::Point2d a = ApplyHomography(Ha, px, py);
       map0.at<cv::Vec2f>(y, x) = cv::Vec2f(float(a.x), float(a.y));
-      const cv::Point2d b = Apply(Hb, x, y);
+      const cv::Point2d b = ApplyHomography(Hb, x, y);
       map1.at<cv::Vec2f>(y, x) = cv::Vec2f(float(b.x), float(b.y));
-      const cv::Point2d q = Apply(Hr_inv, px, py);
+      const cv::Point2d q = ApplyHomography(Hr_inv, px, py);
       sample.flow.at<cv::Vec2f>(y, x) = cv::Vec2f(float(q.x - x), float(q.y - y));
       const bool in_target = q.x >= 0 && q.x <= w - 1 && q.y >= 0 && q.y <= h - 1;
-      const cv::Point2d qb = Apply(Hb, q.x, q.y);
+      const cv::Point2d qb = ApplyHomography(Hb, q.x, q.y);
       const bool in_photo = a.x >= 0 && a.y >= 0 && a.x <= photo.cols - 1 && a.y <= photo.rows - 1 &&
                             qb.x >= 0 && qb.y >= 0 && qb.x <= photo.cols - 1 && qb.y <= photo.rows - 1;
       sample.valid.at<uint8_t>(y, x) = in_target && in_photo ? 1 : 0;

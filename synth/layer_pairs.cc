@@ -2,14 +2,12 @@
 
 #include <cmath>
 #include <opencv2/imgproc.hpp>
+
+#include "synth/random.h"
 #include <vector>
 
 namespace rgm {
 namespace {
-
-double Uniform(std::mt19937& rng, double lo, double hi) {
-  return std::uniform_real_distribution<double>(lo, hi)(rng);
-}
 
 double LogUniform(std::mt19937& rng, double max_factor) {
   return std::exp(Uniform(rng, -std::log(max_factor), std::log(max_factor)));
@@ -20,11 +18,6 @@ struct Layer {
   cv::Mat alpha;         // CV_8U, 255 inside the object; empty for the background
   cv::Matx33d to_frame[2];
 };
-
-cv::Point2d Apply(const cv::Matx33d& H, double x, double y) {
-  const double z = H(2, 0) * x + H(2, 1) * y + H(2, 2);
-  return {(H(0, 0) * x + H(0, 1) * y + H(0, 2)) / z, (H(1, 0) * x + H(1, 1) * y + H(1, 2)) / z};
-}
 
 // Similarity about `centre`: rotation, scale, then translation.
 cv::Matx33d SimilarityAbout(cv::Point2d centre, double angle, double scale, cv::Point2d shift) {
@@ -99,7 +92,7 @@ FlowSample LayerPairGenerator::Sample(std::mt19937& rng) const {
                         LogUniform(rng, o.background_scale),
                         {Uniform(rng, -1, 1) * o.background_translation * w, Uniform(rng, -1, 1) * o.background_translation * h});
     for (const auto& p : src) {
-      const cv::Point2d q = Apply(motion, p.x, p.y);
+      const cv::Point2d q = ApplyHomography(motion, p.x, p.y);
       dst.emplace_back(float(q.x + Uniform(rng, -d, d) * w), float(q.y + Uniform(rng, -d, d) * h));
     }
     const cv::Matx33d H(cv::getPerspectiveTransform(src, dst));
@@ -170,7 +163,7 @@ FlowSample LayerPairGenerator::Sample(std::mt19937& rng) const {
   for (int y = 0; y < h; ++y) {
     for (int x = 0; x < w; ++x) {
       const int l = front[0].at<uint8_t>(y, x);
-      const cv::Point2d q = Apply(ref_to_tgt[l], x, y);
+      const cv::Point2d q = ApplyHomography(ref_to_tgt[l], x, y);
       s.flow.at<cv::Vec2f>(y, x) = cv::Vec2f(float(q.x - x), float(q.y - y));
       const int qx = static_cast<int>(std::lround(q.x)), qy = static_cast<int>(std::lround(q.y));
       const bool inside = q.x >= 0 && q.y >= 0 && q.x <= w - 1 && q.y <= h - 1;

@@ -3,9 +3,10 @@
 #include <Eigen/Geometry>
 #include <opencv2/imgproc.hpp>
 
+#include "synth/random.h"
+
 namespace rgm {
 namespace {
-double Uniform(std::mt19937& rng, double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); }
 
 Eigen::Matrix3d RandomRotation(std::mt19937& rng, double max_angle) {
   Eigen::Vector3d axis(Uniform(rng, -1, 1), Uniform(rng, -1, 1), Uniform(rng, -1, 1));

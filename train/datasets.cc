@@ -2,13 +2,11 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "synth/random.h"
 #include "util/logging.h"
 
 namespace rgm {
 namespace {
-double Uniform(std::mt19937& rng, double lo, double hi) {
-  return std::uniform_real_distribution<double>(lo, hi)(rng);
-}
 
 void JitterColour(cv::Mat& rgb, std::mt19937& rng, const AugmentOptions& o) {
   cv::Mat f;
