@@ -17,10 +17,8 @@ namespace {
 // glibc keeps freed blocks below its (adaptive, up to 32 MiB) mmap threshold
 // in the heap; fixing the threshold at 4 MiB hands large tensors back at once.
 void UseLowMemoryAllocation() {
-  static bool done = false;
-  if (done) return;
-  done = true;
-  mallopt(M_MMAP_THRESHOLD, 4 << 20);
+  static const bool done = mallopt(M_MMAP_THRESHOLD, 4 << 20);
+  (void)done;
 }
 
 torch::Tensor ToTensor(const cv::Mat& rgb8) {
@@ -136,6 +134,7 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     p.padded = PaddedSize(p.work_a, p.work_b, net_->options().SizeMultiple());
     prep.push_back(p);
   }
+  const bool use_head = options_.certainty == "head" || (options_.certainty == "auto" && head_trained_);
   std::vector<DenseMatch> results(pairs.size());
   std::vector<bool> done(pairs.size(), false);
   for (size_t first = 0; first < prep.size(); ++first) {
@@ -161,7 +160,6 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
 
     // Certainty: the head, or forward-backward consistency; zero outside the
     // real (unpadded) image area of either side.
-    const bool use_head = options_.certainty == "head" || (options_.certainty == "auto" && head_trained_);
     torch::Tensor cert;
     if (use_head) {
       cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,

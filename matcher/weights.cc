@@ -188,10 +188,14 @@ MatcherNetImpl::MatcherNetImpl(const RGMOptions& options) {
   uncertainty = register_module("uncertainty", UncertaintyHead(options.feature_dims[2], options.uncertainty_dims));
 }
 
+void WriteOptionsMeta(const RGMOptions& options, std::map<std::string, std::string>* meta) {
+  for (const auto& [k, v] : options.ToMap()) (*meta)[kOptionPrefix + k] = v;
+}
+
 void SaveMatcherNet(MatcherNet& net, const std::string& path, bool half,
                     const std::map<std::string, std::string>& extra) {
   WeightsFile file;
-  for (const auto& [k, v] : net->options().ToMap()) file.meta[kOptionPrefix + k] = v;
+  WriteOptionsMeta(net->options(), &file.meta);
   for (const auto& [k, v] : extra) file.meta[k] = v;
   file.tensors = StateOf(*net);
   WriteWeightsFile(path, file, half);

@@ -50,6 +50,9 @@ NamedTensors StateOf(const torch::nn::Module& module);
 // UserError lists every missing, unexpected and mis-shaped tensor.
 void LoadStateStrict(torch::nn::Module& module, const NamedTensors& tensors, const std::string& source);
 
+// Records `options` in a file's metadata ("option.KEY"), as loading reads them.
+void WriteOptionsMeta(const RGMOptions& options, std::map<std::string, std::string>* meta);
+
 // Saves a network with its options and `extra` metadata.
 void SaveMatcherNet(MatcherNet& net, const std::string& path, bool half = false,
                     const std::map<std::string, std::string>& extra = {});

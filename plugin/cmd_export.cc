@@ -1,7 +1,5 @@
 // rgm export: turn a training output into a model file to ship: optimizer
 // state dropped, evaluation iterations set, optionally half precision.
-#include <sstream>
-
 #include "matcher/weights.h"
 #include "plugin/commands.h"
 #include "util/logging.h"
@@ -44,7 +42,7 @@ int RunExport(int argc, char** argv) {
     } catch (const std::invalid_argument& e) {
       RGM_USER_ERROR << "--eval_iterations " << eval_iterations << ": " << e.what();
     }
-    for (const auto& [k, value] : o.ToMap()) out.meta["option." + k] = value;
+    WriteOptionsMeta(o, &out.meta);
   }
   out.meta["export.source"] = input_path;
   out.meta["export.half"] = half ? "1" : "0";

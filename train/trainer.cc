@@ -204,7 +204,7 @@ int RunTraining(const TrainOptions& o) {
 
   auto save = [&](const std::string& reason) {
     WeightsFile file;
-    for (const auto& [k, v] : net_options.ToMap()) file.meta["option." + k] = v;
+    WriteOptionsMeta(net_options, &file.meta);
     file.meta["train.stage"] = o.stage;
     file.meta["train.step"] = std::to_string(step);
     file.meta["train.max_steps"] = std::to_string(o.max_steps);
