@@ -90,11 +90,7 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(
   if (options_.use_cuda && torch::cuda::is_available()) device_ = torch::kCUDA;
   net_->to(device_);
   iters_ = net_->options().eval_iters;
-  if (!options_.iterations.empty()) {
-    const auto v = ParseIntList(options_.iterations, "Matcher.iterations");
-    if (v.size() != 3) RGM_USER_ERROR << "--Matcher.iterations takes three counts (1/8, 1/4, 1/2), e.g. 12,12,2";
-    iters_ = {v[0], v[1], v[2]};
-  }
+  if (!options_.iterations.empty()) iters_ = ParseIterations(options_.iterations, "Matcher.iterations");
   head_trained_ = meta.count("train.stage") && meta.at("train.stage") == "uncertainty";
   if (options_.certainty == "head" && !head_trained_) {
     LOG_WARN << options_.weights_path << ": the uncertainty head of this model was never trained";

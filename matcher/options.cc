@@ -1,5 +1,8 @@
 #include "matcher/options.h"
 
+#include "util/logging.h"
+#include "util/options.h"
+
 #include <sstream>
 #include <stdexcept>
 #include <vector>
@@ -152,6 +155,17 @@ RGMOptions PresetOptions(const std::string& name) {
     throw std::invalid_argument("unknown RGM preset '" + name + "' (small, paper, tiny)");
   }
   return o;
+}
+
+std::array<int, 3> ParseIterations(const std::string& text, const std::string& option_name) {
+  const std::vector<int> v = ParseIntList(text, option_name);
+  if (v.size() != 3) {
+    RGM_USER_ERROR << "--" << option_name << " takes three counts (1/8, 1/4, 1/2), e.g. 4,2,1; got '" << text << "'";
+  }
+  for (int n : v) {
+    if (n < 0) RGM_USER_ERROR << "--" << option_name << ": iteration counts must be >= 0, got '" << text << "'";
+  }
+  return {v[0], v[1], v[2]};
 }
 
 }  // namespace rgm

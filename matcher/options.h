@@ -67,4 +67,9 @@ struct RGMOptions {
 // RAFT (128-d features, 6 transformer blocks at 1/8, 128-d GRUs).
 RGMOptions PresetOptions(const std::string& name);
 
+// Parses a command-line list of refinement iterations per scale ("4,2,1":
+// 1/8, 1/4, 1/2). Raises a user error naming `option_name` unless it holds
+// exactly three counts >= 0.
+std::array<int, 3> ParseIterations(const std::string& text, const std::string& option_name);
+
 }  // namespace rgm

@@ -33,10 +33,8 @@ int RunExport(int argc, char** argv) {
     if (t.first.rfind("optim.", 0) != 0) out.tensors.push_back(t);
   }
   if (!eval_iterations.empty()) {
-    const auto v = ParseIntList(eval_iterations, "eval_iterations");
-    if (v.size() != 3) RGM_USER_ERROR << "--eval_iterations takes three counts (1/8, 1/4, 1/2), e.g. 4,2,1";
     RGMOptions o = net->options();
-    o.eval_iters = {v[0], v[1], v[2]};
+    o.eval_iters = ParseIterations(eval_iterations, "eval_iterations");
     try {
       o.Check();
     } catch (const std::invalid_argument& e) {

@@ -6,6 +6,7 @@
 
 #include "matcher/corr.h"
 #include "matcher/geometry.h"
+#include "matcher/options.h"
 #include "matcher/transformer.h"
 #include "matcher/weights.h"
 #include "tests/support/test_util.h"
@@ -55,6 +56,19 @@ TEST(Network, SizesNotMultiplesOfTheWindowsAreRefused) {
   MatcherNet net(Tiny());
   auto a = torch::rand({1, 3, 72, 72});
   EXPECT_THROW(net->matcher->forward(a, a, {1, 1, 1}, false), c10::Error);
+}
+
+TEST(Network, IterationListsAreParsedAndCheckedInOnePlace) {
+  EXPECT_EQ(ParseIterations("4,2,1", "Matcher.iterations"), (std::array<int, 3>{4, 2, 1}));
+  EXPECT_EQ(ParseIterations("12,12,0", "x"), (std::array<int, 3>{12, 12, 0}));
+  try {
+    ParseIterations("3,1", "eval_iterations");
+    FAIL() << "two counts accepted";
+  } catch (const UserError& e) {
+    EXPECT_NE(std::string(e.what()).find("--eval_iterations takes three counts"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(ParseIterations("3,-1,1", "Matcher.iterations"), UserError);
+  EXPECT_THROW(ParseIterations("3,x,1", "Matcher.iterations"), UserError);
 }
 
 TEST(Network, LocalCorrelationKernelMatchesGridSampleReference) {
