@@ -79,8 +79,56 @@ void PrintRow(const std::string& name, const FlowMetrics& m, const FlowMetrics& 
 }
 
 
+// The end-point error per pixel as a heat map (black 0 px, white >= max_epe),
+// invalid ground truth in blue. BGR.
+cv::Mat ErrorImage(const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid, double max_epe) {
+  cv::Mat gray(flow.size(), CV_8U);
+  for (int y = 0; y < flow.rows; ++y) {
+    for (int x = 0; x < flow.cols; ++x) {
+      const cv::Vec2f d = flow.at<cv::Vec2f>(y, x) - gt.at<cv::Vec2f>(y, x);
+      gray.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(255.0 * std::hypot(d[0], d[1]) / max_epe);
+    }
+  }
+  cv::Mat out;
+  cv::applyColorMap(gray, out, cv::COLORMAP_INFERNO);
+  out.setTo(cv::Scalar(160, 60, 0), valid == 0);
+  return out;
+}
+
+// Writes NAME.flo (the prediction) and NAME.png: image 1 | ground truth |
+// prediction (one colour scale) over image 2 | error map (0-10 px).
+void WriteEvalPictures(const std::string& dir, const std::string& name, const cv::Mat& a, const cv::Mat& b,
+                       const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) RGM_USER_ERROR << dir << ": cannot create the output folder (" << ec.message() << ")";
+  WriteFlo((fs::path(dir) / (name + ".flo")).string(), flow);
+  double max_flow = 1.0;
+  for (int y = 0; y < gt.rows; ++y) {
+    for (int x = 0; x < gt.cols; ++x) {
+      const cv::Vec2f f = gt.at<cv::Vec2f>(y, x);
+      if (valid.at<uint8_t>(y, x)) max_flow = std::max<double>(max_flow, std::hypot(f[0], f[1]));
+    }
+  }
+  cv::Mat gt_shown = FlowToColor(gt, max_flow);
+  gt_shown.setTo(cv::Scalar(0, 0, 0), valid == 0);
+  auto bgr = [&](const cv::Mat& m) {
+    cv::Mat c = ToRgb8(m), out;
+    cv::cvtColor(c, out, cv::COLOR_RGB2BGR);
+    if (out.size() != a.size()) cv::resize(out, out, a.size(), 0, 0, cv::INTER_AREA);
+    return out;
+  };
+  cv::Mat top, bottom, panel, blank = cv::Mat::zeros(a.size(), CV_8UC3);
+  cv::hconcat(std::vector<cv::Mat>{bgr(a), gt_shown, FlowToColor(flow, max_flow)}, top);
+  cv::hconcat(std::vector<cv::Mat>{bgr(b), blank, ErrorImage(flow, gt, valid, 10.0)}, bottom);
+  cv::vconcat(top, bottom, panel);
+  const std::string path = (fs::path(dir) / (name + ".png")).string();
+  WriteImage(path, panel);
+  LOG_INFO << "wrote " << path << " (image 1 | ground truth | prediction / image 2 | - | error 0-10 px)";
+}
+
 int RunEvalFlow(int argc, char** argv) {
-  std::string image1, image2, flo, kitti, homography;
+  std::string image1, image2, flo, kitti, homography, output_path;
   int synthetic = 0;
   DenseMatcherOptions matcher_options;
   OptionParser p("rgm eval flow (--image1 A --image2 B (--flo F | --kitti_flow K | --homography H) | --synthetic N)\n\n"
@@ -93,6 +141,8 @@ int RunEvalFlow(int argc, char** argv) {
   p.Add("kitti_flow", &kitti, "ground truth: KITTI flow PNG");
   p.Add("homography", &homography, "ground truth: homography image1 -> image2 (OpenCV FileStorage)");
   p.Add("synthetic", &synthetic, "evaluate on this many held-out synthetic pairs instead");
+  p.Add("output_path", &output_path,
+        "folder for the predicted flow (.flo) and a picture of ground truth, prediction and error");
   AddMatcherOptions(p, &matcher_options);
   if (!p.Parse(argc, argv, 3)) return 0;
   auto matcher_ptr = MakeMatcher(matcher_options);
@@ -118,9 +168,9 @@ int RunEvalFlow(int argc, char** argv) {
         cv::cvtColor(a, abgr, cv::COLOR_RGB2BGR);
         cv::cvtColor(c, cbgr, cv::COLOR_RGB2BGR);
         const DenseMatch m = matcher.Match({"a", abgr}, {"b", cbgr});
-        add(total, ComputeFlowMetrics(FlowTensor(m.flow_ab), b.flow.slice(0, i, i + 1), b.valid.slice(0, i, i + 1)));
+        add(total, ComputeFlowMetrics(FlowTensor(m.flow_ab), b.flow.slice(0, i, i + 1), b.visible.slice(0, i, i + 1)));
         add(zero_total, ComputeFlowMetrics(torch::zeros_like(b.flow.slice(0, i, i + 1)), b.flow.slice(0, i, i + 1),
-                                           b.valid.slice(0, i, i + 1)));
+                                           b.visible.slice(0, i, i + 1)));
       }
     }
     for (FlowMetrics* m : {&total, &zero_total}) {
@@ -155,6 +205,9 @@ int RunEvalFlow(int argc, char** argv) {
   const auto gt_t = FlowTensor(gt), valid_t = MaskTensor(valid);
   PrintRow(fs::path(image1).filename().string(), ComputeFlowMetrics(FlowTensor(m.flow_ab), gt_t, valid_t),
            ComputeFlowMetrics(torch::zeros_like(gt_t), gt_t, valid_t));
+  if (!output_path.empty()) {
+    WriteEvalPictures(output_path, fs::path(image1).stem().string(), a, b, m.flow_ab, gt, valid);
+  }
   return 0;
 }
 

@@ -87,6 +87,7 @@ FlowSample HomographyPairGenerator::Sample(std::mt19937& rng) const {
   FlowSample sample;
   sample.flow.create(h, w, CV_32FC2);
   sample.valid.create(h, w, CV_8U);
+  sample.visible.create(h, w, CV_8U);
   for (int y = 0; y < h; ++y) {
     for (int x = 0; x < w; ++x) {
       const cv::Vec2f d = deform.at<cv::Vec2f>(y, x);
@@ -99,9 +100,13 @@ FlowSample HomographyPairGenerator::Sample(std::mt19937& rng) const {
       sample.flow.at<cv::Vec2f>(y, x) = cv::Vec2f(float(q.x - x), float(q.y - y));
       const bool in_target = q.x >= 0 && q.x <= w - 1 && q.y >= 0 && q.y <= h - 1;
       const cv::Point2d qb = ApplyHomography(Hb, q.x, q.y);
-      const bool in_photo = a.x >= 0 && a.y >= 0 && a.x <= photo.cols - 1 && a.y <= photo.rows - 1 &&
-                            qb.x >= 0 && qb.y >= 0 && qb.x <= photo.cols - 1 && qb.y <= photo.rows - 1;
-      sample.valid.at<uint8_t>(y, x) = in_target && in_photo ? 1 : 0;
+      // Known where the reference shows the photo (not its mirrored border),
+      // also when it leaves the target; visible where it lands on the photo
+      // inside the target.
+      const bool ref_in_photo = a.x >= 0 && a.y >= 0 && a.x <= photo.cols - 1 && a.y <= photo.rows - 1;
+      const bool tgt_in_photo = qb.x >= 0 && qb.y >= 0 && qb.x <= photo.cols - 1 && qb.y <= photo.rows - 1;
+      sample.valid.at<uint8_t>(y, x) = ref_in_photo ? 1 : 0;
+      sample.visible.at<uint8_t>(y, x) = in_target && ref_in_photo && tgt_in_photo ? 1 : 0;
     }
   }
   cv::remap(photo, sample.image0, map0, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REFLECT);

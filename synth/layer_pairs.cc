@@ -157,7 +157,8 @@ FlowSample LayerPairGenerator::Sample(std::mt19937& rng) const {
   s.image0 = image[0];
   s.image1 = image[1];
   s.flow.create(h, w, CV_32FC2);
-  s.valid.create(h, w, CV_8U);
+  s.valid = cv::Mat::ones(h, w, CV_8U);  // every reference pixel's flow is known, hidden or not
+  s.visible.create(h, w, CV_8U);
   std::vector<cv::Matx33d> ref_to_tgt(layers.size());
   for (size_t l = 0; l < layers.size(); ++l) ref_to_tgt[l] = layers[l].to_frame[1] * layers[l].to_frame[0].inv();
   for (int y = 0; y < h; ++y) {
@@ -167,7 +168,7 @@ FlowSample LayerPairGenerator::Sample(std::mt19937& rng) const {
       s.flow.at<cv::Vec2f>(y, x) = cv::Vec2f(float(q.x - x), float(q.y - y));
       const int qx = static_cast<int>(std::lround(q.x)), qy = static_cast<int>(std::lround(q.y));
       const bool inside = q.x >= 0 && q.y >= 0 && q.x <= w - 1 && q.y <= h - 1;
-      s.valid.at<uint8_t>(y, x) = inside && front[1].at<uint8_t>(qy, qx) == l ? 1 : 0;
+      s.visible.at<uint8_t>(y, x) = inside && front[1].at<uint8_t>(qy, qx) == l ? 1 : 0;
     }
   }
   return s;

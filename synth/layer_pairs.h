@@ -6,9 +6,10 @@
 // Every layer L is a texture placed in each frame by a 3x3 map T_L^f
 // (texture -> frame f), so a reference pixel p on the front-most layer L
 // moves to q = T_L^1 (T_L^0)^-1 p: exact flow, also at object borders.
-// The valid mask P is 1 where q is inside the target and L is still the
-// front-most layer there (not occluded), as RGM's loss and uncertainty
-// head expect.
+// The flow is known (valid) at every pixel, occluded or out of frame, as in
+// FlyingChairs, for the dense loss; the mask P (`visible`) is 1 where q is
+// inside the target and L is still the front-most layer there, for the
+// uncertainty head.
 #pragma once
 
 #include <random>

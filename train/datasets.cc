@@ -113,6 +113,8 @@ FlowSample SpatialAugment(const FlowSample& in, std::mt19937& rng, const Spatial
     // Move every valid ground-truth point to its nearest new pixel.
     out.flow = cv::Mat::zeros(size, CV_32FC2);
     out.valid = cv::Mat::zeros(size, CV_8U);
+    out.visible = cv::Mat::zeros(size, CV_8U);
+    const cv::Mat& in_visible = in.Visible();
     for (int y = 0; y < in.flow.rows; ++y) {
       for (int x = 0; x < in.flow.cols; ++x) {
         if (!in.valid.at<uint8_t>(y, x)) continue;
@@ -122,6 +124,7 @@ FlowSample SpatialAugment(const FlowSample& in, std::mt19937& rng, const Spatial
         const cv::Vec2f f = in.flow.at<cv::Vec2f>(y, x);
         out.flow.at<cv::Vec2f>(ny, nx) = cv::Vec2f(float(f[0] * rx), float(f[1] * ry));
         out.valid.at<uint8_t>(ny, nx) = 1;
+        out.visible.at<uint8_t>(ny, nx) = in_visible.at<uint8_t>(y, x);
       }
     }
   } else {
@@ -132,12 +135,14 @@ FlowSample SpatialAugment(const FlowSample& in, std::mt19937& rng, const Spatial
     ch[1] *= ry;
     cv::merge(ch, out.flow);
     cv::resize(in.valid, out.valid, size, 0, 0, cv::INTER_NEAREST);
+    cv::resize(in.Visible(), out.visible, size, 0, 0, cv::INTER_NEAREST);
   }
   if (Uniform(rng, 0, 1) < o.hflip_prob) {
     cv::flip(out.image0, out.image0, 1);
     cv::flip(out.image1, out.image1, 1);
     cv::flip(out.flow, out.flow, 1);
     cv::flip(out.valid, out.valid, 1);
+    cv::flip(out.visible, out.visible, 1);
     std::vector<cv::Mat> ch;
     cv::split(out.flow, ch);
     ch[0] *= -1;
@@ -152,12 +157,14 @@ FlowSample SpatialAugment(const FlowSample& in, std::mt19937& rng, const Spatial
   crop.image1 = out.image1(roi).clone();
   crop.flow = out.flow(roi).clone();
   crop.valid = out.valid(roi).clone();
-  // Flows that leave the cropped target are no longer valid.
+  crop.visible = out.visible(roi).clone();
+  // Flows that leave the cropped target stay known (the loss keeps them, as
+  // the dense loss on FlyingChairs does) but are no longer visible.
   for (int y = 0; y < crop.flow.rows; ++y) {
     for (int x = 0; x < crop.flow.cols; ++x) {
       const cv::Vec2f f = crop.flow.at<cv::Vec2f>(y, x);
       const float tx = x + f[0], ty = y + f[1];
-      if (tx < 0 || ty < 0 || tx > o.crop_width - 1 || ty > o.crop_height - 1) crop.valid.at<uint8_t>(y, x) = 0;
+      if (tx < 0 || ty < 0 || tx > o.crop_width - 1 || ty > o.crop_height - 1) crop.visible.at<uint8_t>(y, x) = 0;
     }
   }
   return crop;
@@ -178,16 +185,20 @@ cv::Mat TensorToImage(const torch::Tensor& chw) {
 }
 
 FlowBatch ToBatch(const std::vector<FlowSample>& samples) {
-  std::vector<torch::Tensor> i0, i1, fl, va;
+  std::vector<torch::Tensor> i0, i1, fl, va, vi;
+  auto mask = [](const cv::Mat& m) {
+    cv::Mat c = m.isContinuous() ? m : m.clone();
+    return torch::from_blob(c.data, {c.rows, c.cols}, torch::kUInt8).clone().to(torch::kFloat32);
+  };
   for (const FlowSample& s : samples) {
     i0.push_back(ImageToTensor(s.image0));
     i1.push_back(ImageToTensor(s.image1));
     cv::Mat f = s.flow.isContinuous() ? s.flow : s.flow.clone();
     fl.push_back(torch::from_blob(f.data, {f.rows, f.cols, 2}, torch::kFloat32).clone().permute({2, 0, 1}));
-    cv::Mat v = s.valid.isContinuous() ? s.valid : s.valid.clone();
-    va.push_back(torch::from_blob(v.data, {v.rows, v.cols}, torch::kUInt8).clone().to(torch::kFloat32));
+    va.push_back(mask(s.valid));
+    vi.push_back(mask(s.Visible()));
   }
-  return {torch::stack(i0), torch::stack(i1), torch::stack(fl), torch::stack(va)};
+  return {torch::stack(i0), torch::stack(i1), torch::stack(fl), torch::stack(va), torch::stack(vi)};
 }
 
 }  // namespace rgm

@@ -68,7 +68,8 @@ struct FlowBatch {
   torch::Tensor image0;  // [B, 3, H, W] float in [0, 1]
   torch::Tensor image1;  // [B, 3, H, W]
   torch::Tensor flow;    // [B, 2, H, W]
-  torch::Tensor valid;   // [B, H, W] float 0/1
+  torch::Tensor valid;   // [B, H, W] float 0/1: flow known (loss mask)
+  torch::Tensor visible; // [B, H, W] float 0/1: seen in the target (the mask P)
 };
 
 FlowBatch ToBatch(const std::vector<FlowSample>& samples);

@@ -239,7 +239,9 @@ int RunTraining(const TrainOptions& o) {
     double certain = 0, certain_err = 0, certain_ok = 0, pixels = 0;
     for (const FlowBatch& b : data.validation) {
       auto out = net->matcher->forward(b.image0.to(device), b.image1.to(device), net_options.eval_iters, false);
-      FlowMetrics m = ComputeFlowMetrics(out.flow.cpu(), b.flow, b.valid);
+      // On the visible pixels (P): the figure stays comparable across sources
+      // whose loss masks differ.
+      FlowMetrics m = ComputeFlowMetrics(out.flow.cpu(), b.flow, b.visible);
       total.epe += m.epe * m.count;
       total.pck1 += m.pck1 * m.count;
       total.pck3 += m.pck3 * m.count;
@@ -249,10 +251,10 @@ int RunTraining(const TrainOptions& o) {
         auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt, out.flow)
                           .squeeze(1).cpu();
         const auto err = (out.flow.cpu() - b.flow).pow(2).sum(1).sqrt();
-        const auto target = CertaintyTarget(b.valid, err, o.certainty_max_epe);
+        const auto target = CertaintyTarget(b.visible, err, o.certainty_max_epe);
         v.bce += torch::binary_cross_entropy_with_logits(logits, target).item<double>() / data.validation.size();
-        const auto sure = (logits > 0).logical_and(b.valid > 0.5);
-        pixels += (b.valid > 0.5).sum().item<double>();
+        const auto sure = (logits > 0).logical_and(b.visible > 0.5);
+        pixels += (b.visible > 0.5).sum().item<double>();
         certain += sure.sum().item<double>();
         certain_err += err.masked_select(sure).sum().item<double>();
         certain_ok += err.lt(3.0).logical_and(sure).sum().item<double>();
@@ -280,7 +282,7 @@ int RunTraining(const TrainOptions& o) {
     for (int i = 0; i < o.batch_size; ++i) samples.push_back(data.train->Sample(rng));
     FlowBatch batch = ToBatch(samples);
     auto i0 = batch.image0.to(device), i1 = batch.image1.to(device);
-    auto gt = batch.flow.to(device), valid = batch.valid.to(device);
+    auto gt = batch.flow.to(device), valid = batch.valid.to(device), visible = batch.visible.to(device);
     const double lr = ScheduledLearningRate(o, step);
     for (auto& group : optimizer.param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
 
@@ -298,7 +300,8 @@ int RunTraining(const TrainOptions& o) {
       }
       auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt,
                                               out.flow).squeeze(1);
-      const auto target = CertaintyTarget(valid, (out.flow - gt).pow(2).sum(1).sqrt(), o.certainty_max_epe);
+      // Certain = seen in the target (P) and accurate.
+      const auto target = CertaintyTarget(visible, (out.flow - gt).pow(2).sum(1).sqrt(), o.certainty_max_epe);
       loss = torch::binary_cross_entropy_with_logits(logits, target);
       final_flow = out.flow;
     }
@@ -314,7 +317,7 @@ int RunTraining(const TrainOptions& o) {
       RGM_USER_ERROR << "training diverged at step " << step << " (loss " << loss_value
                      << "); resume from the last checkpoint with a lower --lr";
     }
-    const FlowMetrics m = ComputeFlowMetrics(final_flow.detach().cpu(), batch.flow, batch.valid);
+    const FlowMetrics m = ComputeFlowMetrics(final_flow.detach().cpu(), batch.flow, batch.visible);
     Validation val;
     const FlowMetrics& v = val.flow;
     const bool do_val = o.validate_every > 0 && (step % o.validate_every == 0 || step == end_step);

@@ -23,7 +23,7 @@ PhotoBank SmoothBank() {
   return PhotoBank(photos);
 }
 
-// Mean |I1(p + flow(p)) - I0(p)| over valid pixels away from layer borders.
+// Mean |I1(p + flow(p)) - I0(p)| over visible pixels away from layer borders.
 double WarpError(const FlowSample& s) {
   cv::Mat map(s.flow.size(), CV_32FC2);
   for (int y = 0; y < map.rows; ++y)
@@ -36,7 +36,7 @@ double WarpError(const FlowSample& s) {
   cv::Mat dx = cv::abs(channels[0] - [&] { cv::Mat b; cv::blur(channels[0], b, cv::Size(5, 5)); return b; }());
   cv::Mat dy = cv::abs(channels[1] - [&] { cv::Mat b; cv::blur(channels[1], b, cv::Size(5, 5)); return b; }());
   cv::Mat valid_eroded;
-  cv::erode(s.valid, valid_eroded, cv::Mat::ones(5, 5, CV_8U));
+  cv::erode(s.Visible(), valid_eroded, cv::Mat::ones(5, 5, CV_8U));
   double sum = 0;
   int n = 0;
   for (int y = 0; y < map.rows; ++y)
@@ -70,9 +70,11 @@ TEST(LayerPairs, ObjectsMoveIndependentlyAndOccludeTheBackground) {
   int occluded_samples = 0;
   for (int i = 0; i < 6; ++i) {
     const FlowSample s = gen.Sample(rng);
-    const double valid = cv::countNonZero(s.valid) / double(s.valid.total());
-    EXPECT_GT(valid, 0.4) << "sample " << i;
-    if (valid < 0.995) ++occluded_samples;
+    // The flow is known everywhere (dense loss); P marks what stays in view.
+    EXPECT_EQ(cv::countNonZero(s.valid), static_cast<int>(s.valid.total())) << "sample " << i;
+    const double visible = cv::countNonZero(s.visible) / double(s.visible.total());
+    EXPECT_GT(visible, 0.4) << "sample " << i;
+    if (visible < 0.995) ++occluded_samples;
     // One homography cannot explain the flow: fit it on all pixels, look at the residual.
     std::vector<cv::Point2f> p, q;
     for (int y = 0; y < s.flow.rows; y += 4)

@@ -72,6 +72,24 @@ TEST(DatasetReaders, FlyingChairs) {
   ExpectCropSize(*reader);
 }
 
+TEST(DatasetReaders, CropKeepsTheFlowOfPixelsLeavingItButNotTheirVisibility) {
+  FlowSample in;
+  in.image0 = RandomImage(64, 48, 1);
+  in.image1 = RandomImage(64, 48, 2);
+  in.flow = cv::Mat(48, 64, CV_32FC2, cv::Scalar(30.f, 0.f));  // everything moves 30 px right
+  in.valid = cv::Mat::ones(48, 64, CV_8U);
+  SpatialAugmentOptions o = Crop();
+  o.min_log2_scale = o.max_log2_scale = 0;
+  o.stretch_prob = o.hflip_prob = 0;
+  std::mt19937 rng(3);
+  const FlowSample s = SpatialAugment(in, rng, o);
+  ASSERT_EQ(s.flow.size(), cv::Size(40, 32));
+  EXPECT_EQ(cv::countNonZero(s.valid), 40 * 32) << "flow leaving the crop is still known";
+  for (int x = 0; x < 40; ++x) {
+    EXPECT_EQ(s.visible.at<uint8_t>(5, x), x + 30 <= 39 ? 1 : 0) << "x " << x;
+  }
+}
+
 TEST(DatasetReaders, FlyingThings3D) {
   testing::TempDir dir;
   const fs::path root = dir.path();
