@@ -95,7 +95,11 @@ PLOT_IN="$OUT/sift_pairs.csv"; LABELS="COLMAP SIFT (database)"
 "$RGM" eval recall_plot --input_paths "$PLOT_IN" --labels "$LABELS" --output_path "$OUT/recall.png" \
   --title "$NAME: relative pose error of every image pair" >> "$OUT/eval.log" 2>&1
 
+# The model measured: its last commit, or its content hash when it differs from that commit.
 MODEL_ID="models/rgm_small.rgmw @ $(git -C "$ROOT" log -1 --format=%h -- models/rgm_small.rgmw 2>/dev/null || echo '?')"
+if ! git -C "$ROOT" diff --quiet -- models/rgm_small.rgmw 2>/dev/null; then
+  MODEL_ID="models/rgm_small.rgmw (uncommitted, sha256 $(sha256sum "$ROOT/models/rgm_small.rgmw" | cut -c1-12))"
+fi
 python3 "$ROOT/scripts/benchmark_table.py" "$OUT" "$NAME" "$MODEL_ID" > "$OUT/table.md"
 cat "$OUT/table.md"
 # The repository's copies (BENCHMARKS.md quotes docs/benchmarks/SCENE.md).
