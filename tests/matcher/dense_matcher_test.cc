@@ -3,7 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <opencv2/imgcodecs.hpp>
 
+#include "matcher/flow_io.h"
 #include "matcher/sampling.h"
 #include "matcher/weights.h"
 #include "tests/support/test_util.h"
@@ -130,6 +132,42 @@ TEST(DenseMatcher, ExportedModelKeepsTheNetworkAndTakesNewIterations) {
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("--eval_iterations takes three counts"), std::string::npos) << r.output;
   EXPECT_FALSE(fs::exists(dir.File("bad.rgmw")));
+}
+
+// rgm eval flow --output_path: the flow it measured, as a .flo file, and the
+// picture of both images, ground truth, prediction and error.
+TEST(DenseMatcher, EvalFlowWritesTheMeasuredFlowAndAPicture) {
+  testing::TempDir dir;
+  torch::manual_seed(4);
+  MatcherNet net(PresetOptions("tiny"));
+  WeightsFile file;
+  for (const auto& [k, v] : net->options().ToMap()) file.meta["option." + k] = v;
+  file.tensors = StateOf(*net);
+  WriteWeightsFile(dir.File("tiny.rgmw"), file);
+  cv::Mat a(64, 96, CV_8UC3), b(64, 96, CV_8UC3);
+  cv::randu(a, 0, 255);
+  cv::randu(b, 0, 255);
+  ASSERT_TRUE(cv::imwrite(dir.File("a.png"), a));
+  ASSERT_TRUE(cv::imwrite(dir.File("b.png"), b));
+  {
+    cv::FileStorage h(dir.File("H.xml"), cv::FileStorage::WRITE);
+    h << "H" << cv::Mat(cv::Matx33d(1, 0, 3, 0, 1, 2, 0, 0, 1));
+  }
+  const auto r = testing::RunRgm("eval flow --image1 " + dir.File("a.png") + " --image2 " + dir.File("b.png") +
+                                 " --homography " + dir.File("H.xml") + " --Matcher.weights_path " +
+                                 dir.File("tiny.rgmw") + " --Matcher.max_image_size 96 --output_path " +
+                                 dir.File("out"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("a.png  AEPE"), std::string::npos) << r.output;
+  const cv::Mat flow = ReadFlo(dir.File("out/a.flo"));
+  ASSERT_EQ(flow.size(), a.size());
+  DenseMatcherOptions o;
+  o.max_image_size = 96;
+  o.weights_path = dir.File("tiny.rgmw");
+  RGMDenseMatcher matcher(o);
+  EXPECT_LT(cv::norm(flow, matcher.Match(a, b).flow_ab, cv::NORM_INF), 1e-3) << "the .flo is the measured flow";
+  const cv::Mat picture = cv::imread(dir.File("out/a.png"));
+  EXPECT_EQ(picture.size(), cv::Size(3 * 96, 2 * 64));
 }
 
 TEST(Sampling, DrawsFromCertainPixelsInColmapCoordinates) {
