@@ -99,21 +99,20 @@ class TripleReader : public DatasetReader {
   bool kitti_;
 };
 
-std::vector<Triple> ChairsTriples(const fs::path& root) {
-  std::vector<Triple> t;
-  for (const auto& f : FindFiles(root, std::regex(R"((.+)_img1\.ppm)"))) {
-    const std::string stem = f.string().substr(0, f.string().size() - 9);
-    if (fs::exists(stem + "_img2.ppm") && fs::exists(stem + "_flow.flo")) {
-      t.push_back({f.string(), stem + "_img2.ppm", stem + "_flow.flo"});
-    }
+// The triples (f, pair_of(f), flow_of(f)) for every file f under `dir` whose
+// name matches, where the second image and the flow file both exist.
+template <typename PairOf, typename FlowOf>
+void AddTriples(const fs::path& dir, const std::regex& name, PairOf pair_of, FlowOf flow_of, std::vector<Triple>* t) {
+  for (const auto& f : FindFiles(dir, name)) {
+    const fs::path b = pair_of(f), flow = flow_of(f);
+    if (fs::exists(b) && fs::exists(flow)) t->push_back({f.string(), b.string(), flow.string()});
   }
-  for (const auto& f : FindFiles(root, std::regex(R"((.+)-img0\.ppm)"))) {
-    const std::string stem = f.string().substr(0, f.string().size() - 9);
-    if (fs::exists(stem + "-img1.ppm") && fs::exists(stem + "-gt.flo")) {
-      t.push_back({f.string(), stem + "-img1.ppm", stem + "-gt.flo"});
-    }
-  }
-  return t;
+}
+
+// `f` with its last `n` characters replaced by `suffix`.
+fs::path ReplaceTail(const fs::path& f, size_t n, const std::string& suffix) {
+  const std::string s = f.string();
+  return s.substr(0, s.size() - n) + suffix;
 }
 
 std::string Padded(int n, int width) {
@@ -121,43 +120,57 @@ std::string Padded(int n, int width) {
   return std::string(std::max(0, width - static_cast<int>(s.size())), '0') + s;
 }
 
+std::vector<Triple> ChairsTriples(const fs::path& root) {
+  std::vector<Triple> t;
+  // The release's NNNNN_img1.ppm / _img2.ppm / _flow.flo, and the NNNNNNN-img0 / -img1 / -gt.flo of samples.
+  AddTriples(
+      root, std::regex(R"((.+)_img1\.ppm)"), [](const fs::path& f) { return ReplaceTail(f, 9, "_img2.ppm"); },
+      [](const fs::path& f) { return ReplaceTail(f, 9, "_flow.flo"); }, &t);
+  AddTriples(
+      root, std::regex(R"((.+)-img0\.ppm)"), [](const fs::path& f) { return ReplaceTail(f, 9, "-img1.ppm"); },
+      [](const fs::path& f) { return ReplaceTail(f, 9, "-gt.flo"); }, &t);
+  return t;
+}
+
 std::vector<Triple> ThingsTriples(const fs::path& root) {
   std::vector<Triple> t;
   const fs::path frames = root / "frames_cleanpass" / "TRAIN";
-  for (const auto& f : FindFiles(frames, std::regex(R"(\d{4}\.png)"))) {
-    if (f.parent_path().filename() != "left") continue;
-    const int n = std::stoi(f.stem().string());
-    const fs::path next = f.parent_path() / (Padded(n + 1, 4) + ".png");
-    // frames_cleanpass/TRAIN/A/0000/left -> optical_flow/TRAIN/A/0000/into_future/left
-    const fs::path rel = fs::relative(f.parent_path().parent_path(), frames);
-    const fs::path flow = root / "optical_flow" / "TRAIN" / rel / "into_future" / "left" /
-                          ("OpticalFlowIntoFuture_" + Padded(n, 4) + "_L.pfm");
-    if (fs::exists(next) && fs::exists(flow)) t.push_back({f.string(), next.string(), flow.string()});
-  }
+  AddTriples(
+      frames, std::regex(R"(\d{4}\.png)"),
+      [](const fs::path& f) { return f.parent_path() / (Padded(std::stoi(f.stem().string()) + 1, 4) + ".png"); },
+      [&](const fs::path& f) -> fs::path {
+        // frames_cleanpass/TRAIN/A/0000/left -> optical_flow/TRAIN/A/0000/into_future/left
+        if (f.parent_path().filename() != "left") return {};
+        const fs::path rel = fs::relative(f.parent_path().parent_path(), frames);
+        return root / "optical_flow" / "TRAIN" / rel / "into_future" / "left" /
+               ("OpticalFlowIntoFuture_" + Padded(std::stoi(f.stem().string()), 4) + "_L.pfm");
+      },
+      &t);
   return t;
 }
 
 std::vector<Triple> SintelTriples(const fs::path& root) {
   std::vector<Triple> t;
-  const fs::path clean = root / "training" / "clean";
-  for (const auto& f : FindFiles(clean, std::regex(R"(frame_\d{4}\.png)"))) {
-    const int n = std::stoi(f.stem().string().substr(6));
-    const fs::path next = f.parent_path() / ("frame_" + Padded(n + 1, 4) + ".png");
-    const fs::path flow = root / "training" / "flow" / f.parent_path().filename() / (f.stem().string() + ".flo");
-    if (fs::exists(next) && fs::exists(flow)) t.push_back({f.string(), next.string(), flow.string()});
-  }
+  AddTriples(
+      root / "training" / "clean", std::regex(R"(frame_\d{4}\.png)"),
+      [](const fs::path& f) {
+        return f.parent_path() / ("frame_" + Padded(std::stoi(f.stem().string().substr(6)) + 1, 4) + ".png");
+      },
+      [&](const fs::path& f) {
+        return root / "training" / "flow" / f.parent_path().filename() / (f.stem().string() + ".flo");
+      },
+      &t);
   return t;
 }
 
 std::vector<Triple> KittiTriples(const fs::path& root) {
   std::vector<Triple> t;
   const fs::path images = root / "training" / "image_2";
-  for (const auto& f : FindFiles(images, std::regex(R"(\d{6}_10\.png)"))) {
-    const std::string id = f.stem().string().substr(0, 6);
-    const fs::path next = images / (id + "_11.png");
-    const fs::path flow = root / "training" / "flow_occ" / (id + "_10.png");
-    if (fs::exists(next) && fs::exists(flow)) t.push_back({f.string(), next.string(), flow.string()});
-  }
+  AddTriples(
+      images, std::regex(R"(\d{6}_10\.png)"),
+      [&](const fs::path& f) { return images / (f.stem().string().substr(0, 6) + "_11.png"); },
+      [&](const fs::path& f) { return root / "training" / "flow_occ" / (f.stem().string().substr(0, 6) + "_10.png"); },
+      &t);
   return t;
 }
 
