@@ -88,17 +88,23 @@ TEST(DenseMatcher, BatchOfPairsEqualsPairsOneByOne) {
   }
 }
 
+// A randomly initialised tiny network as the contents of a weights file.
+WeightsFile TinyWeights(int seed) {
+  torch::manual_seed(seed);
+  MatcherNet net(PresetOptions("tiny"));
+  WeightsFile file;
+  WriteOptionsMeta(net->options(), &file.meta);
+  file.tensors = StateOf(*net);
+  return file;
+}
+
 // rgm export: optimizer state dropped, eval iterations rewritten, half
 // precision half the size and matching within half-precision rounding.
 TEST(DenseMatcher, ExportedModelKeepsTheNetworkAndTakesNewIterations) {
   testing::TempDir dir;
-  torch::manual_seed(3);
-  MatcherNet net(PresetOptions("tiny"));
-  WeightsFile checkpoint;
-  for (const auto& [k, v] : net->options().ToMap()) checkpoint.meta["option." + k] = v;
+  WeightsFile checkpoint = TinyWeights(3);
   checkpoint.meta["train.stage"] = "matching";
   checkpoint.meta["optim.lr"] = "0.1";
-  checkpoint.tensors = StateOf(*net);
   checkpoint.tensors.emplace_back("optim.matcher.fnet.conv.exp_avg", torch::zeros({4}));
   WriteWeightsFile(dir.File("checkpoint.rgmw"), checkpoint);
   auto r = testing::RunRgm("export --input_path " + dir.File("checkpoint.rgmw") + " --output_path " +
@@ -138,12 +144,7 @@ TEST(DenseMatcher, ExportedModelKeepsTheNetworkAndTakesNewIterations) {
 // picture of both images, ground truth, prediction and error.
 TEST(DenseMatcher, EvalFlowWritesTheMeasuredFlowAndAPicture) {
   testing::TempDir dir;
-  torch::manual_seed(4);
-  MatcherNet net(PresetOptions("tiny"));
-  WeightsFile file;
-  for (const auto& [k, v] : net->options().ToMap()) file.meta["option." + k] = v;
-  file.tensors = StateOf(*net);
-  WriteWeightsFile(dir.File("tiny.rgmw"), file);
+  WriteWeightsFile(dir.File("tiny.rgmw"), TinyWeights(4));
   cv::Mat a(64, 96, CV_8UC3), b(64, 96, CV_8UC3);
   cv::randu(a, 0, 255);
   cv::randu(b, 0, 255);
