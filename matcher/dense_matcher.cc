@@ -92,11 +92,12 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(
   iters_ = net_->options().eval_iters;
   if (!options_.iterations.empty()) iters_ = ParseIterations(options_.iterations, "Matcher.iterations");
   head_trained_ = meta.count("train.stage") && meta.at("train.stage") == "uncertainty";
-  if (options_.certainty == "head" && !head_trained_) {
+  if ((options_.certainty == "head" || options_.certainty == "both") && !head_trained_) {
     LOG_WARN << options_.weights_path << ": the uncertainty head of this model was never trained";
   }
-  if (options_.certainty != "head" && options_.certainty != "fb" && options_.certainty != "auto") {
-    RGM_USER_ERROR << "--Matcher.certainty must be head, fb or auto, got '" << options_.certainty << "'";
+  if (options_.certainty != "head" && options_.certainty != "fb" && options_.certainty != "both" &&
+      options_.certainty != "auto") {
+    RGM_USER_ERROR << "--Matcher.certainty must be head, fb, both or auto, got '" << options_.certainty << "'";
   }
   if (options_.max_image_size < 64) RGM_USER_ERROR << "--Matcher.max_image_size must be at least 64";
   std::ostringstream d;
@@ -130,7 +131,10 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     p.padded = PaddedSize(p.work_a, p.work_b, net_->options().SizeMultiple());
     prep.push_back(p);
   }
-  const bool use_head = options_.certainty == "head" || (options_.certainty == "auto" && head_trained_);
+  const bool use_head = options_.certainty == "head" || options_.certainty == "both" ||
+                        (options_.certainty == "auto" && head_trained_);
+  const bool use_fb = options_.certainty == "fb" || options_.certainty == "both" ||
+                      (options_.certainty == "auto" && !head_trained_);
   std::vector<DenseMatch> results(pairs.size());
   std::vector<bool> done(pairs.size(), false);
   for (size_t first = 0; first < prep.size(); ++first) {
@@ -156,15 +160,16 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
 
     // Certainty: the head, or forward-backward consistency; zero outside the
     // real (unpadded) image area of either side.
-    torch::Tensor cert;
+    torch::Tensor cert = torch::ones({2 * n, padded.height, padded.width}, flow.options());
     if (use_head) {
       cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,
                                                        out.feat_half_tgt, flow)).squeeze(1);  // [2n, Hp, Wp]
-    } else {
+    }
+    if (use_fb) {
       auto ab = flow.slice(0, 0, n), ba = flow.slice(0, n, 2 * n);
-      cert = torch::cat({ForwardBackwardMask(ab, ba, options_.fb_alpha1, options_.fb_alpha2),
-                         ForwardBackwardMask(ba, ab, options_.fb_alpha1, options_.fb_alpha2)}, 0)
-                 .to(torch::kFloat32);
+      cert = cert * torch::cat({ForwardBackwardMask(ab, ba, options_.fb_alpha1, options_.fb_alpha2),
+                                ForwardBackwardMask(ba, ab, options_.fb_alpha1, options_.fb_alpha2)}, 0)
+                        .to(cert.dtype());
     }
     auto inside = [&](const cv::Size& ref, const cv::Size& tgt, int64_t i) {
       auto grid = CoordsGrid(1, padded.height, padded.width, flow.options()).squeeze(0) + flow[i];

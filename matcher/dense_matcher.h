@@ -47,7 +47,8 @@ struct DenseMatcherOptions {
   std::string weights_path;          // an RGM weights file
   int max_image_size = 640;          // longer side at the working resolution
   std::string iterations;            // "12,12,2"; empty: the model's eval iterations
-  std::string certainty = "auto";    // head | fb | auto (head once trained, else fb)
+  // head | fb | both (head x forward-backward mask) | auto (head once trained, else fb)
+  std::string certainty = "auto";
   double fb_alpha1 = 0.05;           // forward-backward check (working pixels)
   double fb_alpha2 = 0.5;
   int threads = 0;                   // 0: all cores

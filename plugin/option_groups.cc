@@ -24,7 +24,7 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.weights_path", &o->weights_path, "RGM weights file (default: the shipped model)");
   p.Add("Matcher.max_image_size", &o->max_image_size, "longer image side at which the network matches");
   p.Add("Matcher.iterations", &o->iterations, "refinement iterations at 1/8,1/4,1/2 (default: the model's)");
-  p.Add("Matcher.certainty", &o->certainty, "head | fb | auto: certainty from the uncertainty head or forward-backward check");
+  p.Add("Matcher.certainty", &o->certainty, "head | fb | both | auto: certainty from the uncertainty head, the forward-backward check, their product; auto: head once trained, else fb");
   p.Add("Matcher.threads", &o->threads, "CPU threads (0: all cores)");
   p.Add("Matcher.max_corr_mb", &o->max_corr_mb,
         "largest 1/8 all-pairs correlation volume kept in memory; larger ones are looked up on the fly");

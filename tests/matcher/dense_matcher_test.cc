@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <map>
 #include <opencv2/imgcodecs.hpp>
 
 #include "matcher/flow_io.h"
@@ -96,6 +97,29 @@ WeightsFile TinyWeights(int seed) {
   WriteOptionsMeta(net->options(), &file.meta);
   file.tensors = StateOf(*net);
   return file;
+}
+
+// --Matcher.certainty both: the head's certainty where the forward-backward
+// check passes, zero elsewhere.
+TEST(DenseMatcher, BothCertaintiesIsTheHeadTimesTheForwardBackwardMask) {
+  testing::TempDir dir;
+  WriteWeightsFile(dir.File("tiny.rgmw"), TinyWeights(5));
+  cv::Mat a(64, 96, CV_8UC3), b(64, 96, CV_8UC3);
+  cv::randu(a, 0, 255);
+  cv::randu(b, 0, 255);
+  std::map<std::string, DenseMatch> m;
+  for (const char* certainty : {"head", "fb", "both"}) {
+    DenseMatcherOptions o;
+    o.weights_path = dir.File("tiny.rgmw");
+    o.max_image_size = 96;
+    o.certainty = certainty;
+    m[certainty] = RGMDenseMatcher(o).Match(a, b);
+  }
+  const cv::Mat fb = m["fb"].certainty_ab;
+  ASSERT_GT(cv::countNonZero(fb), 0);
+  ASSERT_LT(cv::countNonZero(fb), static_cast<int>(fb.total())) << "the test needs both outcomes of the check";
+  EXPECT_LT(cv::norm(m["both"].certainty_ab, m["head"].certainty_ab.mul(fb), cv::NORM_INF), 1e-5);
+  EXPECT_LT(cv::norm(m["both"].certainty_ba, m["head"].certainty_ba.mul(m["fb"].certainty_ba), cv::NORM_INF), 1e-5);
 }
 
 // rgm export: optimizer state dropped, eval iterations rewritten, half
