@@ -79,6 +79,32 @@ void PrintRow(const std::string& name, const FlowMetrics& m, const FlowMetrics& 
 }
 
 
+// How well the certainty ranks the flow: the valid pixels it calls certain
+// (>= 0.5) and their error, and the error of the most certain quarter.
+void PrintCertaintyRow(const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid, const cv::Mat& certainty) {
+  std::vector<std::pair<float, float>> px;  // (certainty, error)
+  for (int y = 0; y < flow.rows; ++y) {
+    for (int x = 0; x < flow.cols; ++x) {
+      if (!valid.at<uint8_t>(y, x)) continue;
+      const cv::Vec2f d = flow.at<cv::Vec2f>(y, x) - gt.at<cv::Vec2f>(y, x);
+      px.emplace_back(certainty.at<float>(y, x), std::hypot(d[0], d[1]));
+    }
+  }
+  if (px.empty()) return;
+  // Ties (a binary mask) keep image order.
+  std::stable_sort(px.begin(), px.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+  double certain = 0, certain_err = 0, top_err = 0, top_ok = 0;
+  const size_t quarter = std::max<size_t>(1, px.size() / 4);
+  for (size_t i = 0; i < px.size(); ++i) {
+    if (px[i].first >= 0.5f) certain += 1, certain_err += px[i].second;
+    if (i < quarter) top_err += px[i].second, top_ok += px[i].second < 3.0f;
+  }
+  std::cout << std::fixed << std::setprecision(2) << "  certainty: " << 100 * certain / px.size()
+            << " % of valid px >= 0.5, their AEPE " << (certain > 0 ? certain_err / certain : NAN)
+            << " px; most certain quarter: AEPE " << top_err / quarter << " px, PCK-3 " << 100 * top_ok / quarter
+            << " %" << std::endl;
+}
+
 // The end-point error per pixel as a heat map (black 0 px, white >= max_epe),
 // invalid ground truth in blue. BGR.
 cv::Mat ErrorImage(const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid, double max_epe) {
@@ -203,6 +229,8 @@ int RunEvalFlow(int argc, char** argv) {
   }
   const DenseMatch m = matcher.Match({image1, a}, {image2, b});
   const auto gt_t = FlowTensor(gt), valid_t = MaskTensor(valid);
+  // The certainty line first: scripts read the summary row as the last line.
+  PrintCertaintyRow(m.flow_ab, gt, valid, m.certainty_ab);
   PrintRow(fs::path(image1).filename().string(), ComputeFlowMetrics(FlowTensor(m.flow_ab), gt_t, valid_t),
            ComputeFlowMetrics(torch::zeros_like(gt_t), gt_t, valid_t));
   if (!output_path.empty()) {

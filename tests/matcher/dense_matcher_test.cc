@@ -184,6 +184,7 @@ TEST(DenseMatcher, EvalFlowWritesTheMeasuredFlowAndAPicture) {
                                  dir.File("out"));
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_NE(r.output.find("a.png  AEPE"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("certainty: "), std::string::npos) << r.output;
   const cv::Mat flow = ReadFlo(dir.File("out/a.flo"));
   ASSERT_EQ(flow.size(), a.size());
   DenseMatcherOptions o;
