@@ -91,18 +91,10 @@ void PrintCertaintyRow(const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& va
     }
   }
   if (px.empty()) return;
-  // Ties (a binary mask) keep image order.
-  std::stable_sort(px.begin(), px.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
-  double certain = 0, certain_err = 0, top_err = 0, top_ok = 0;
-  const size_t quarter = std::max<size_t>(1, px.size() / 4);
-  for (size_t i = 0; i < px.size(); ++i) {
-    if (px[i].first >= 0.5f) certain += 1, certain_err += px[i].second;
-    if (i < quarter) top_err += px[i].second, top_ok += px[i].second < 3.0f;
-  }
-  std::cout << std::fixed << std::setprecision(2) << "  certainty: " << 100 * certain / px.size()
-            << " % of valid px >= 0.5, their AEPE " << (certain > 0 ? certain_err / certain : NAN)
-            << " px; most certain quarter: AEPE " << top_err / quarter << " px, PCK-3 " << 100 * top_ok / quarter
-            << " %" << std::endl;
+  const CertaintyRanking r = RankByCertainty(std::move(px));
+  std::cout << std::fixed << std::setprecision(2) << "  certainty: " << 100 * r.certain_fraction
+            << " % of valid px >= 0.5, their AEPE " << r.certain_epe << " px; most certain quarter: AEPE "
+            << r.top_quarter_epe << " px, PCK-3 " << 100 * r.top_quarter_pck3 << " %" << std::endl;
 }
 
 // The end-point error per pixel as a heat map (black 0 px, white >= max_epe),

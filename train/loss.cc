@@ -1,5 +1,8 @@
 #include "train/loss.h"
 
+#include <algorithm>
+#include <cmath>
+
 namespace rgm {
 
 torch::Tensor SequenceLoss(const std::vector<torch::Tensor>& preds, const torch::Tensor& gt,
@@ -30,6 +33,30 @@ FlowMetrics ComputeFlowMetrics(const torch::Tensor& pred, const torch::Tensor& g
   m.pck3 = (e < 3.0).to(torch::kFloat64).mean().item<double>();
   m.pck5 = (e < 5.0).to(torch::kFloat64).mean().item<double>();
   return m;
+}
+
+CertaintyRanking RankByCertainty(std::vector<std::pair<float, float>> px) {
+  CertaintyRanking r;
+  if (px.empty()) return r;
+  std::sort(px.begin(), px.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+  double certain = 0, certain_err = 0;
+  for (const auto& [c, e] : px) {
+    if (c >= 0.5f) certain += 1, certain_err += e;
+  }
+  r.certain_fraction = certain / px.size();
+  r.certain_epe = certain > 0 ? certain_err / certain : std::nan("");
+  const size_t quarter = std::max<size_t>(1, px.size() / 4);
+  const float boundary = px[quarter - 1].first;
+  double top_err = 0, top_ok = 0, tie_err = 0, tie_ok = 0;
+  size_t above = 0, ties = 0;
+  for (const auto& [c, e] : px) {
+    if (c > boundary) ++above, top_err += e, top_ok += e < 3.0f;
+    if (c == boundary) ++ties, tie_err += e, tie_ok += e < 3.0f;
+  }
+  const double share = static_cast<double>(quarter - above) / ties;
+  r.top_quarter_epe = (top_err + share * tie_err) / quarter;
+  r.top_quarter_pck3 = (top_ok + share * tie_ok) / quarter;
+  return r;
 }
 
 }  // namespace rgm

@@ -3,6 +3,7 @@
 
 #include <torch/torch.h>
 
+#include <utility>
 #include <vector>
 
 namespace rgm {
@@ -22,5 +23,18 @@ torch::Tensor SequenceLoss(const std::vector<torch::Tensor>& preds, const torch:
                            const torch::Tensor& valid, double gamma = 0.9, double max_flow = 400.0);
 
 FlowMetrics ComputeFlowMetrics(const torch::Tensor& pred, const torch::Tensor& gt, const torch::Tensor& valid);
+
+// How well a certainty ranks the flow, from (certainty, end-point error) per
+// valid pixel: the share it calls certain (>= 0.5) and their mean error, and
+// the mean error and PCK-3 of the most certain quarter. Pixels tied at the
+// quarter's boundary (a binary mask is all ties) count with their group's
+// mean, the expectation of a random pick among them.
+struct CertaintyRanking {
+  double certain_fraction = 0;
+  double certain_epe = 0;  // NaN when no pixel is certain
+  double top_quarter_epe = 0;
+  double top_quarter_pck3 = 0;
+};
+CertaintyRanking RankByCertainty(std::vector<std::pair<float, float>> certainty_error);
 
 }  // namespace rgm

@@ -75,6 +75,24 @@ TEST(Training, StepsOnAFixedBatchReduceTheLoss) {
   EXPECT_LT(last, 0.7 * first);
 }
 
+TEST(Training, CertaintyRankingCountsTiesAtTheirMean) {
+  // A binary mask: four certain pixels (errors 1, 1, 5, 5), four not (9 each).
+  // The most certain quarter is 2 of the 4 tied ones: expected error 3, PCK-3 50 %.
+  const CertaintyRanking binary =
+      RankByCertainty({{1.f, 1.f}, {0.f, 9.f}, {1.f, 5.f}, {0.f, 9.f}, {1.f, 1.f}, {0.f, 9.f}, {1.f, 5.f}, {0.f, 9.f}});
+  EXPECT_DOUBLE_EQ(binary.certain_fraction, 0.5);
+  EXPECT_DOUBLE_EQ(binary.certain_epe, 3.0);
+  EXPECT_DOUBLE_EQ(binary.top_quarter_epe, 3.0);
+  EXPECT_DOUBLE_EQ(binary.top_quarter_pck3, 0.5);
+  // Graded: the quarter is the two most certain.
+  const CertaintyRanking graded =
+      RankByCertainty({{0.9f, 1.f}, {0.1f, 9.f}, {0.4f, 5.f}, {0.2f, 9.f}, {0.8f, 2.f}, {0.3f, 9.f}, {0.45f, 5.f}, {0.f, 9.f}});
+  EXPECT_DOUBLE_EQ(graded.certain_fraction, 0.25);
+  EXPECT_DOUBLE_EQ(graded.top_quarter_epe, 1.5);
+  EXPECT_DOUBLE_EQ(graded.top_quarter_pck3, 1.0);
+  EXPECT_TRUE(std::isnan(RankByCertainty({{0.1f, 1.f}}).certain_epe));
+}
+
 TEST(Training, ScheduleWarmsUpThenDecays) {
   TrainOptions o;
   o.max_steps = 1000;
