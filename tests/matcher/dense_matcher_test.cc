@@ -89,6 +89,13 @@ TEST(DenseMatcher, BatchOfPairsEqualsPairsOneByOne) {
   }
 }
 
+// Uniform noise, 8-bit colour.
+cv::Mat RandomImage(int rows, int cols) {
+  cv::Mat m(rows, cols, CV_8UC3);
+  cv::randu(m, 0, 255);
+  return m;
+}
+
 // A randomly initialised tiny network as the contents of a weights file.
 WeightsFile TinyWeights(int seed) {
   torch::manual_seed(seed);
@@ -104,9 +111,7 @@ WeightsFile TinyWeights(int seed) {
 TEST(DenseMatcher, BothCertaintiesIsTheHeadTimesTheForwardBackwardMask) {
   testing::TempDir dir;
   WriteWeightsFile(dir.File("tiny.rgmw"), TinyWeights(5));
-  cv::Mat a(64, 96, CV_8UC3), b(64, 96, CV_8UC3);
-  cv::randu(a, 0, 255);
-  cv::randu(b, 0, 255);
+  const cv::Mat a = RandomImage(64, 96), b = RandomImage(64, 96);
   std::map<std::string, DenseMatch> m;
   for (const char* certainty : {"head", "fb", "both"}) {
     DenseMatcherOptions o;
@@ -150,9 +155,7 @@ TEST(DenseMatcher, ExportedModelKeepsTheNetworkAndTakesNewIterations) {
   o.weights_path = dir.File("checkpoint.rgmw");
   o.iterations = "3,1,0";
   RGMDenseMatcher original(o);
-  cv::Mat a(64, 96, CV_8UC3), b(64, 96, CV_8UC3);
-  cv::randu(a, 0, 255);
-  cv::randu(b, 0, 255);
+  const cv::Mat a = RandomImage(64, 96), b = RandomImage(64, 96);
   const DenseMatch ma = exported.Match(a, b), mb = original.Match(a, b);
   const double range = cv::norm(mb.flow_ab, cv::NORM_INF);
   EXPECT_LT(cv::norm(ma.flow_ab, mb.flow_ab, cv::NORM_INF), 0.05 * range + 0.05);
@@ -169,9 +172,7 @@ TEST(DenseMatcher, ExportedModelKeepsTheNetworkAndTakesNewIterations) {
 TEST(DenseMatcher, EvalFlowWritesTheMeasuredFlowAndAPicture) {
   testing::TempDir dir;
   WriteWeightsFile(dir.File("tiny.rgmw"), TinyWeights(4));
-  cv::Mat a(64, 96, CV_8UC3), b(64, 96, CV_8UC3);
-  cv::randu(a, 0, 255);
-  cv::randu(b, 0, 255);
+  const cv::Mat a = RandomImage(64, 96), b = RandomImage(64, 96);
   ASSERT_TRUE(cv::imwrite(dir.File("a.png"), a));
   ASSERT_TRUE(cv::imwrite(dir.File("b.png"), b));
   {
