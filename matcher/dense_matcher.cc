@@ -91,20 +91,23 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(
   net_->to(device_);
   iters_ = net_->options().eval_iters;
   if (!options_.iterations.empty()) iters_ = ParseIterations(options_.iterations, "Matcher.iterations");
-  head_trained_ = meta.count("train.stage") && meta.at("train.stage") == "uncertainty";
-  if ((options_.certainty == "head" || options_.certainty == "both") && !head_trained_) {
-    LOG_WARN << options_.weights_path << ": the uncertainty head of this model was never trained";
+  const bool head_trained = meta.count("train.stage") && meta.at("train.stage") == "uncertainty";
+  const std::string& c = options_.certainty;
+  if (c != "head" && c != "fb" && c != "both" && c != "auto") {
+    RGM_USER_ERROR << "--Matcher.certainty must be head, fb, both or auto, got '" << c << "'";
   }
-  if (options_.certainty != "head" && options_.certainty != "fb" && options_.certainty != "both" &&
-      options_.certainty != "auto") {
-    RGM_USER_ERROR << "--Matcher.certainty must be head, fb, both or auto, got '" << options_.certainty << "'";
+  const std::string certainty = c == "auto" ? (head_trained ? "head" : "fb") : c;
+  use_head_ = certainty != "fb";
+  use_fb_ = certainty != "head";
+  if (use_head_ && !head_trained) {
+    LOG_WARN << options_.weights_path << ": the uncertainty head of this model was never trained";
   }
   if (options_.max_image_size < 64) RGM_USER_ERROR << "--Matcher.max_image_size must be at least 64";
   std::ostringstream d;
   d << "RGM " << net_->options().preset << " (" << options_.weights_path;
   if (meta.count("train.step")) d << ", " << meta["train.stage"] << " step " << meta["train.step"];
   d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
-    << ", certainty " << (options_.certainty == "auto" ? (head_trained_ ? "head" : "fb") : options_.certainty) << ", "
+    << ", certainty " << certainty << ", "
     << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
   description_ = d.str();
 }
@@ -131,10 +134,6 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     p.padded = PaddedSize(p.work_a, p.work_b, net_->options().SizeMultiple());
     prep.push_back(p);
   }
-  const bool use_head = options_.certainty == "head" || options_.certainty == "both" ||
-                        (options_.certainty == "auto" && head_trained_);
-  const bool use_fb = options_.certainty == "fb" || options_.certainty == "both" ||
-                      (options_.certainty == "auto" && !head_trained_);
   std::vector<DenseMatch> results(pairs.size());
   std::vector<bool> done(pairs.size(), false);
   for (size_t first = 0; first < prep.size(); ++first) {
@@ -158,18 +157,19 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     RGMOutput out = net_->matcher->forward(ta, tb, iters_, false, true);  // batch: [a->b x n, b->a x n]
     auto flow = out.flow;                                                 // [2n, 2, Hp, Wp]
 
-    // Certainty: the head, or forward-backward consistency; zero outside the
+    // Certainty: the head, forward-backward consistency or their product; zero outside the
     // real (unpadded) image area of either side.
-    torch::Tensor cert = torch::ones({2 * n, padded.height, padded.width}, flow.options());
-    if (use_head) {
+    torch::Tensor cert;  // [2n, Hp, Wp]
+    if (use_head_) {
       cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,
-                                                       out.feat_half_tgt, flow)).squeeze(1);  // [2n, Hp, Wp]
+                                                       out.feat_half_tgt, flow)).squeeze(1);
     }
-    if (use_fb) {
+    if (use_fb_) {
       auto ab = flow.slice(0, 0, n), ba = flow.slice(0, n, 2 * n);
-      cert = cert * torch::cat({ForwardBackwardMask(ab, ba, options_.fb_alpha1, options_.fb_alpha2),
-                                ForwardBackwardMask(ba, ab, options_.fb_alpha1, options_.fb_alpha2)}, 0)
-                        .to(cert.dtype());
+      auto fb = torch::cat({ForwardBackwardMask(ab, ba, options_.fb_alpha1, options_.fb_alpha2),
+                            ForwardBackwardMask(ba, ab, options_.fb_alpha1, options_.fb_alpha2)}, 0)
+                    .to(torch::kFloat32);
+      cert = cert.defined() ? cert * fb : fb;
     }
     auto inside = [&](const cv::Size& ref, const cv::Size& tgt, int64_t i) {
       auto grid = CoordsGrid(1, padded.height, padded.width, flow.options()).squeeze(0) + flow[i];

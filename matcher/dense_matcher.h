@@ -79,7 +79,10 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   DenseMatcherOptions options_;
   MatcherNet net_{nullptr};
   std::array<int, 3> iters_;
-  bool head_trained_ = false;
+  // The certainty in use, resolved once from --Matcher.certainty ("auto":
+  // the head once trained, else the forward-backward mask; "both": their product).
+  bool use_head_ = false;
+  bool use_fb_ = true;
   torch::Device device_ = torch::kCPU;
   std::string description_;
 };
