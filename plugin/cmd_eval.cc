@@ -79,15 +79,25 @@ void PrintRow(const std::string& name, const FlowMetrics& m, const FlowMetrics& 
 }
 
 
-// How well the certainty ranks the flow: the valid pixels it calls certain
-// (>= 0.5) and their error, and the error of the most certain quarter.
-void PrintCertaintyRow(const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid, const cv::Mat& certainty) {
-  std::vector<std::pair<float, float>> px;  // (certainty, error)
+// The end-point error |flow - gt| per pixel, CV_32F.
+cv::Mat EndPointError(const cv::Mat& flow, const cv::Mat& gt) {
+  cv::Mat epe(flow.size(), CV_32F);
   for (int y = 0; y < flow.rows; ++y) {
     for (int x = 0; x < flow.cols; ++x) {
-      if (!valid.at<uint8_t>(y, x)) continue;
       const cv::Vec2f d = flow.at<cv::Vec2f>(y, x) - gt.at<cv::Vec2f>(y, x);
-      px.emplace_back(certainty.at<float>(y, x), std::hypot(d[0], d[1]));
+      epe.at<float>(y, x) = std::hypot(d[0], d[1]);
+    }
+  }
+  return epe;
+}
+
+// How well the certainty ranks the flow: the valid pixels it calls certain
+// (>= 0.5) and their error, and the error of the most certain quarter.
+void PrintCertaintyRow(const cv::Mat& epe, const cv::Mat& valid, const cv::Mat& certainty) {
+  std::vector<std::pair<float, float>> px;  // (certainty, error)
+  for (int y = 0; y < epe.rows; ++y) {
+    for (int x = 0; x < epe.cols; ++x) {
+      if (valid.at<uint8_t>(y, x)) px.emplace_back(certainty.at<float>(y, x), epe.at<float>(y, x));
     }
   }
   if (px.empty()) return;
@@ -99,14 +109,9 @@ void PrintCertaintyRow(const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& va
 
 // The end-point error per pixel as a heat map (black 0 px, white >= max_epe),
 // invalid ground truth in blue. BGR.
-cv::Mat ErrorImage(const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid, double max_epe) {
-  cv::Mat gray(flow.size(), CV_8U);
-  for (int y = 0; y < flow.rows; ++y) {
-    for (int x = 0; x < flow.cols; ++x) {
-      const cv::Vec2f d = flow.at<cv::Vec2f>(y, x) - gt.at<cv::Vec2f>(y, x);
-      gray.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(255.0 * std::hypot(d[0], d[1]) / max_epe);
-    }
-  }
+cv::Mat ErrorImage(const cv::Mat& epe, const cv::Mat& valid, double max_epe) {
+  cv::Mat gray;
+  epe.convertTo(gray, CV_8U, 255.0 / max_epe);  // saturating
   cv::Mat out;
   cv::applyColorMap(gray, out, cv::COLORMAP_INFERNO);
   out.setTo(cv::Scalar(160, 60, 0), valid == 0);
@@ -116,7 +121,7 @@ cv::Mat ErrorImage(const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid,
 // Writes NAME.flo (the prediction) and NAME.png: image 1 | ground truth |
 // prediction (one colour scale) over image 2 | error map (0-10 px).
 void WriteEvalPictures(const std::string& dir, const std::string& name, const cv::Mat& a, const cv::Mat& b,
-                       const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid) {
+                       const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid, const cv::Mat& epe) {
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (ec) RGM_USER_ERROR << dir << ": cannot create the output folder (" << ec.message() << ")";
@@ -138,7 +143,7 @@ void WriteEvalPictures(const std::string& dir, const std::string& name, const cv
   };
   cv::Mat top, bottom, panel, blank = cv::Mat::zeros(a.size(), CV_8UC3);
   cv::hconcat(std::vector<cv::Mat>{bgr(a), gt_shown, FlowToColor(flow, max_flow)}, top);
-  cv::hconcat(std::vector<cv::Mat>{bgr(b), blank, ErrorImage(flow, gt, valid, 10.0)}, bottom);
+  cv::hconcat(std::vector<cv::Mat>{bgr(b), blank, ErrorImage(epe, valid, 10.0)}, bottom);
   cv::vconcat(top, bottom, panel);
   const std::string path = (fs::path(dir) / (name + ".png")).string();
   WriteImage(path, panel);
@@ -222,11 +227,12 @@ int RunEvalFlow(int argc, char** argv) {
   const DenseMatch m = matcher.Match({image1, a}, {image2, b});
   const auto gt_t = FlowTensor(gt), valid_t = MaskTensor(valid);
   // The certainty line first: scripts read the summary row as the last line.
-  PrintCertaintyRow(m.flow_ab, gt, valid, m.certainty_ab);
+  const cv::Mat epe = EndPointError(m.flow_ab, gt);
+  PrintCertaintyRow(epe, valid, m.certainty_ab);
   PrintRow(fs::path(image1).filename().string(), ComputeFlowMetrics(FlowTensor(m.flow_ab), gt_t, valid_t),
            ComputeFlowMetrics(torch::zeros_like(gt_t), gt_t, valid_t));
   if (!output_path.empty()) {
-    WriteEvalPictures(output_path, fs::path(image1).stem().string(), a, b, m.flow_ab, gt, valid);
+    WriteEvalPictures(output_path, fs::path(image1).stem().string(), a, b, m.flow_ab, gt, valid, epe);
   }
   return 0;
 }
