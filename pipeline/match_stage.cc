@@ -1,4 +1,7 @@
 #include <filesystem>
+#include <iomanip>
+#include <map>
+#include <memory>
 #include <sstream>
 
 #include "pipeline/match_cache.h"
@@ -21,20 +24,90 @@ std::string SamplingFingerprint(const SamplingOptions& s) {
   return out.str();
 }
 
+std::string RefinementFingerprint(const RefinementOptions& r) {
+  if (!r.enabled) return "refine=0";
+  std::ostringstream out;
+  out << "refine=1 win=" << r.window << " lev=" << r.levels << " it=" << r.max_iterations << " eps=" << r.epsilon
+      << " aff=" << r.affine << " fb=" << r.max_fb_error << " ncc=" << r.min_ncc << " eig=" << r.min_eigenvalue
+      << " shift=" << r.max_shift << " keep=" << r.keep_unrefined << "/" << r.unrefined_score_factor;
+  return out.str();
+}
+
+std::string AnchorFingerprint(const AnchorOptions& a) {
+  std::ostringstream out;
+  out << "anchors n=" << a.max_keypoints << " q=" << a.quality_level << " d=" << a.min_distance << " b=" << a.block_size
+      << " sub=" << a.subpixel << " snap=" << a.snap_radius << " minc=" << a.min_certainty
+      << " unsnapped=" << a.keep_unsnapped;
+  return out.str();
+}
+
+// Full-resolution grey pyramids for refinement, least recently used dropped
+// beyond a byte budget (exhaustive matching revisits each image often).
+class RefinementImageCache {
+ public:
+  RefinementImageCache(int levels, int64_t budget_bytes) : levels_(levels), budget_(budget_bytes) {}
+  std::shared_ptr<const RefinementImage> Get(int index, const cv::Mat& pixels) {
+    ++clock_;
+    auto it = entries_.find(index);
+    if (it != entries_.end()) {
+      it->second.used = clock_;
+      return it->second.image;
+    }
+    auto image = std::make_shared<const RefinementImage>(pixels, levels_);
+    bytes_ += static_cast<int64_t>(image->bytes());
+    entries_[index] = {image, clock_};
+    while (bytes_ > budget_ && entries_.size() > 2) {
+      auto oldest = entries_.begin();
+      for (auto e = entries_.begin(); e != entries_.end(); ++e) {
+        if (e->second.used < oldest->second.used) oldest = e;
+      }
+      bytes_ -= static_cast<int64_t>(oldest->second.image->bytes());
+      entries_.erase(oldest);
+    }
+    return image;
+  }
+
+ private:
+  struct Entry {
+    std::shared_ptr<const RefinementImage> image;
+    int64_t used = 0;
+  };
+  int levels_;
+  int64_t budget_;
+  int64_t bytes_ = 0;
+  int64_t clock_ = 0;
+  std::map<int, Entry> entries_;
+};
+
 }  // namespace
+
+KeypointSource ParseKeypointSource(const std::string& value) {
+  if (value == "anchored") return KeypointSource::kAnchored;
+  if (value != "sampled") RGM_USER_ERROR << "--Keypoints.source must be anchored or sampled, not '" << value << "'";
+  return KeypointSource::kSampled;
+}
+
+const char* KeypointSourceName(KeypointSource source) {
+  return source == KeypointSource::kAnchored ? "anchored" : "sampled";
+}
 
 MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatcherInterface& matcher,
                          const MatchStageOptions& o) {
   const std::vector<Image> images = db.ReadAllImages();
   if (images.empty()) RGM_USER_ERROR << db.path() << ": the database holds no images (run rgm database_creator first)";
+  if (!o.refinement.Check()) RGM_USER_ERROR << "invalid --Refinement.* options";
+  if (o.keypoints == KeypointSource::kAnchored && !o.anchors.Check()) RGM_USER_ERROR << "invalid --Anchors.* options";
   std::vector<std::string> names;
   for (const Image& im : images) names.push_back(im.name);
   const auto pairs = MakePairs(names, o.pairing);
   MatchStats stats;
   stats.pairs_total = static_cast<int>(pairs.size());
+  const bool anchored = o.keypoints == KeypointSource::kAnchored;
 
   const std::string cache_path = o.cache_path.empty() ? db.path() + ".rgm-cache" : o.cache_path;
-  const std::string settings = matcher.Describe() + " | " + SamplingFingerprint(o.sampling);
+  const std::string settings = matcher.Describe() + " | " +
+                               (anchored ? AnchorFingerprint(o.anchors) : SamplingFingerprint(o.sampling)) + " | " +
+                               RefinementFingerprint(o.refinement);
   MatchCache cache(cache_path, settings);
   std::ostringstream fp;
   fp << settings << " | pairs=" << pairs.size() << " cell=" << o.tracks.cell_size << " max=" << o.tracks.max_keypoints;
@@ -69,21 +142,53 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   }
   if (stats.pairs_cached > 0) LOG_INFO << "resuming: " << stats.pairs_cached << " of " << pairs.size() << " pairs already matched";
   LOG_INFO << "matcher: " << matcher.Describe();
+  LOG_INFO << "keypoints: " << KeypointSourceName(o.keypoints) << "; refinement: " << RefinementFingerprint(o.refinement);
+  const auto read = [&](int index) { return ReadImage((fs::path(image_path) / names[index]).string()); };
+  RefinementImageCache prepared(o.refinement.levels, static_cast<int64_t>(o.image_cache_mb) << 20);
+
+  // Anchors of every image, made once (deterministic: a rerun finds the same).
+  std::vector<Keypoints> anchors;
+  if (anchored) {
+    Timer anchor_timer;
+    ProgressBar anchor_bar("anchors", static_cast<int64_t>(images.size()), "images");
+    anchors.resize(images.size());
+    int64_t total = 0;
+    for (size_t i = 0; i < images.size(); ++i) {
+      anchors[i] = DetectAnchors(*prepared.Get(static_cast<int>(i), read(static_cast<int>(i))), o.anchors);
+      total += static_cast<int64_t>(anchors[i].size());
+      anchor_bar.Advance(1, names[i] + ": " + std::to_string(anchors[i].size()) + " anchors");
+    }
+    anchor_bar.Finish();
+    LOG_INFO << "anchors: " << total << " in " << images.size() << " images (" << total / static_cast<int64_t>(images.size())
+             << " per image) in " << FormatDuration(anchor_timer.ElapsedSeconds());
+  }
+
   Timer timer;
   ProgressBar bar("matching", static_cast<int64_t>(todo.size()), "pairs");
   int cached_index = -1;
   ImageView view_a;
+  RefinementStats refinement_stats;
+  AnchorMatchStats anchor_stats;
   for (size_t k : todo) {
     const auto [i, j] = pairs[k];
     if (cached_index != i) {
-      view_a = {names[i], ReadImage((fs::path(image_path) / names[i]).string())};
+      view_a = {names[i], read(i)};
       cached_index = i;
     }
-    const ImageView view_b{names[j], ReadImage((fs::path(image_path) / names[j]).string())};
+    const ImageView view_b{names[j], read(j)};
     const DenseMatch dense = matcher.Match(view_a, view_b);
-    SamplingOptions sampling = o.sampling;
-    sampling.seed = o.sampling.seed + static_cast<int>(k);
-    raw[k].matches = SampleMatches(dense, sampling);
+    if (anchored) {
+      raw[k].matches = MatchAnchors(dense, anchors[i], anchors[j], *prepared.Get(i, view_a.pixels),
+                                    *prepared.Get(j, view_b.pixels), o.anchors, o.refinement, &anchor_stats);
+    } else {
+      SamplingOptions sampling = o.sampling;
+      sampling.seed = o.sampling.seed + static_cast<int>(k);
+      raw[k].matches = SampleMatches(dense, sampling);
+      if (o.refinement.enabled) {
+        refinement_stats.Add(RefineCorrespondences(*prepared.Get(i, view_a.pixels), *prepared.Get(j, view_b.pixels),
+                                                   dense.flow_ab, o.refinement, &raw[k].matches));
+      }
+    }
     cache.Write(names[i], names[j], raw[k].matches);
     ++stats.pairs_matched;
     bar.Advance(1, names[i] + " - " + names[j] + ": " + std::to_string(raw[k].matches.size()) + " matches");
@@ -91,9 +196,24 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   bar.Finish();
   stats.seconds_matching = timer.ElapsedSeconds();
   for (const auto& p : raw) stats.raw_matches += static_cast<int64_t>(p.matches.size());
+  if (anchored) {
+    stats.refinement_input = anchor_stats.looked_up;
+    stats.refinement_kept = anchor_stats.refined;
+    stats.snapped = anchor_stats.snapped;
+  } else {
+    stats.refinement_input = refinement_stats.input;
+    stats.refinement_kept = refinement_stats.refined;
+  }
+  if (stats.refinement_input > 0) {
+    LOG_INFO << "refinement kept " << stats.refinement_kept << " of " << stats.refinement_input << " ("
+             << std::fixed << std::setprecision(1) << 100.0 * stats.refinement_kept / stats.refinement_input << " %)"
+             << (anchored ? ", " + std::to_string(stats.snapped) + " snapped to an anchor" : std::string())
+             << (anchored ? "" : ", mean shift " + std::to_string(refinement_stats.mean_shift) + " px");
+  }
 
   // Shared keypoints and per-pair matches, written in one transaction.
-  const MergedMatches merged = MergeCorrespondences(static_cast<int>(images.size()), raw, o.tracks);
+  const MergedMatches merged =
+      MergeCorrespondences(static_cast<int>(images.size()), raw, o.tracks, anchored ? &anchors : nullptr);
   const TrackStats tracks = ComputeTrackStats(merged.keypoints, merged.pairs);
   DatabaseTransaction transaction(&db);
   if (o.overwrite_keypoints) {

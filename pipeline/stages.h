@@ -12,7 +12,9 @@
 #include <vector>
 
 #include "db/database.h"
+#include "matcher/anchors.h"
 #include "matcher/dense_matcher.h"
+#include "matcher/refinement.h"
 #include "matcher/sampling.h"
 #include "sfm/colmap_runner.h"
 #include "sfm/model_io.h"
@@ -48,10 +50,23 @@ ImportStats ImportImages(Database& database, const std::string& image_path, cons
 
 // ---- matching ----
 
+// Where a pair's matches are placed (measured: docs/ACCURACY.md).
+enum class KeypointSource {
+  kAnchored,  // fixed corners per image; the flow looked up there, refined, snapped to the other image's corners
+  kSampled,   // DKM-balanced samples of each pair, refined, merged into cell keypoints
+};
+// "anchored" | "sampled"; throws UserError naming --Keypoints.source otherwise.
+KeypointSource ParseKeypointSource(const std::string& value);
+const char* KeypointSourceName(KeypointSource source);
+
 struct MatchStageOptions {
   PairingOptions pairing;
-  SamplingOptions sampling;
-  TrackOptions tracks;
+  KeypointSource keypoints = KeypointSource::kAnchored;
+  SamplingOptions sampling;        // kSampled
+  AnchorOptions anchors;           // kAnchored
+  RefinementOptions refinement;    // both
+  TrackOptions tracks;             // cell merging of sampled (and unsnapped) locations
+  int image_cache_mb = 1024;       // MiB of prepared full-resolution images kept for refinement
   bool overwrite_keypoints = false;  // replace keypoints/matches that are already in the database
   std::string cache_path;            // raw per-pair matches (default: DATABASE.rgm-cache)
 };
@@ -61,6 +76,11 @@ struct MatchStats {
   int pairs_matched = 0;   // matched in this run
   int pairs_cached = 0;    // found in the cache from an earlier run
   int64_t raw_matches = 0;
+  // Of the correspondences refined in this run: looked up (or sampled),
+  // passing the refinement's checks, snapped to an anchor.
+  int64_t refinement_input = 0;
+  int64_t refinement_kept = 0;
+  int64_t snapped = 0;
   int64_t keypoints = 0;
   int64_t matches = 0;
   double mean_track_length = 0;

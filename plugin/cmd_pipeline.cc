@@ -3,6 +3,7 @@
 #include <fstream>
 #include <iomanip>
 
+#include "matcher/dense_match_store.h"
 #include "plugin/commands.h"
 #include "plugin/option_groups.h"
 #include "util/logging.h"
@@ -66,14 +67,20 @@ int RunMatch(int argc, char** argv) {
   p.Add("image_path", &image_path, "the image folder");
   p.Add("overwrite_keypoints", &o.overwrite_keypoints, "replace keypoints and matches already in the database");
   p.Add("cache_path", &o.cache_path, "file of raw per-pair matches (default: DB.rgm-cache)");
+  std::string dense_store;
+  p.Add("dense_store_path", &dense_store,
+        "folder keeping every pair's dense match (~40 MB a pair at 1.5 Mpx) for reuse: tuning what follows the network");
   AddPairingOptions(p, &o.pairing, &match_type);
   AddMatcherOptions(p, &matcher_options);
   AddSamplingOptions(p, &o.sampling);
   AddTrackOptions(p, &o.tracks);
+  std::string keypoint_source = KeypointSourceName(o.keypoints);
+  AddKeypointOptions(p, &o, &keypoint_source);
   p.Require("database_path");
   p.Require("image_path");
   if (!p.Parse(argc, argv)) return 0;
   ResolvePairing(match_type, &o.pairing);
+  o.keypoints = ParseKeypointSource(keypoint_source);
   RequireFolder(image_path, "image_path");
   if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist (run rgm database_creator)";
   Database db(database_path);
@@ -81,7 +88,13 @@ int RunMatch(int argc, char** argv) {
   for (const Image& im : db.ReadAllImages()) names.push_back(im.name);
   MakePairs(names, o.pairing);  // bad pair lists fail before the model loads
   auto matcher = MakeMatcher(matcher_options);
-  RunMatchStage(db, image_path, *matcher, o);
+  if (!dense_store.empty()) {
+    StoredDenseMatcher stored(matcher.get(), dense_store);
+    RunMatchStage(db, image_path, stored, o);
+    LOG_INFO << stored.hits() << " dense matches reused from " << dense_store;
+  } else {
+    RunMatchStage(db, image_path, *matcher, o);
+  }
   return 0;
 }
 
@@ -157,6 +170,8 @@ int RunReconstruct(int argc, char** argv) {
   AddMatcherOptions(p, &matcher_options);
   AddSamplingOptions(p, &match.sampling);
   AddTrackOptions(p, &match.tracks);
+  std::string keypoint_source = KeypointSourceName(match.keypoints);
+  AddKeypointOptions(p, &match, &keypoint_source);
   AddVerifyOptions(p, &verify);
   AddMapOptions(p, &map);
   AddPoseGraphOptions(p, &posegraph);
@@ -164,6 +179,7 @@ int RunReconstruct(int argc, char** argv) {
   p.Require("workspace_path");
   if (!p.Parse(argc, argv)) return 0;
   ResolvePairing(match_type, &match.pairing);
+  match.keypoints = ParseKeypointSource(keypoint_source);
   RequireFolder(image_path, "image_path");
   fs::create_directories(workspace_path);
   if (database_path.empty()) database_path = (fs::path(workspace_path) / "database.db").string();

@@ -42,6 +42,34 @@ void AddSamplingOptions(OptionParser& p, SamplingOptions* o) {
   p.Add("Sampling.lattice_step", &o->lattice_step, "draw only pixels on a lattice of this step (0: any pixel)");
 }
 
+void AddKeypointOptions(OptionParser& p, MatchStageOptions* o, std::string* source) {
+  p.Add("Keypoints.source", source,
+        "anchored (corners fixed per image, the flow looked up and refined there) | sampled (DKM samples per pair, "
+        "merged in cells)");
+  AnchorOptions& a = o->anchors;
+  p.Add("Anchors.max_keypoints", &a.max_keypoints, "corners per image");
+  p.Add("Anchors.quality_level", &a.quality_level, "Shi-Tomasi quality, a fraction of the strongest corner");
+  p.Add("Anchors.min_distance", &a.min_distance, "pixels between corners");
+  p.Add("Anchors.snap_radius", &a.snap_radius, "pixels: a refined match snaps to the other image's corner this close");
+  p.Add("Anchors.min_certainty", &a.min_certainty, "corners whose flow is less certain are not matched");
+  p.Add("Anchors.keep_unsnapped", &a.keep_unsnapped,
+        "keep refined matches that found no corner as extra keypoints (merged in --Tracks.cell_size cells)");
+  RefinementOptions& r = o->refinement;
+  p.Add("Refinement.enabled", &r.enabled, "refine every match by Lucas-Kanade at the original resolution");
+  p.Add("Refinement.window", &r.window, "window side in pixels (odd)");
+  p.Add("Refinement.levels", &r.levels, "pyramid levels (1: full resolution only)");
+  p.Add("Refinement.max_iterations", &r.max_iterations, "Gauss-Newton iterations per level");
+  p.Add("Refinement.affine", &r.affine, "warp each window by the local affine map of the flow");
+  p.Add("Refinement.max_fb_error", &r.max_fb_error, "pixels: the backward refinement must return this close");
+  p.Add("Refinement.min_ncc", &r.min_ncc, "normalised cross-correlation a refined match needs");
+  p.Add("Refinement.min_eigenvalue", &r.min_eigenvalue, "smallest structure-tensor eigenvalue of a window (grey^2/px^2)");
+  p.Add("Refinement.max_shift", &r.max_shift, "pixels: refinement may move a match at most this far");
+  p.Add("Refinement.keep_unrefined", &r.keep_unrefined,
+        "keep matches whose refinement fails, unrefined, with a lower score (else drop them)");
+  p.Add("Refinement.unrefined_score_factor", &r.unrefined_score_factor, "score factor of unrefined matches");
+  p.Add("Refinement.image_cache_mb", &o->image_cache_mb, "MiB of prepared full-resolution images kept in memory");
+}
+
 void AddPairingOptions(OptionParser& p, PairingOptions* o, std::string* match_type) {
   p.Add("match_type", match_type, "exhaustive | sequential | pairs (pairs: --match_list_path)");
   p.Add("match_list_path", &o->pairs_path, "file of image-name pairs, one 'name1 name2' per line (COLMAP's format)");

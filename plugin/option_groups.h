@@ -18,6 +18,8 @@ void AddSamplingOptions(OptionParser& p, SamplingOptions* o);
 // --match_type exhaustive|sequential|pairs, --match_list_path, --SequentialMatching.*
 void AddPairingOptions(OptionParser& p, PairingOptions* o, std::string* match_type);
 void AddTrackOptions(OptionParser& p, TrackOptions* o);
+// --Keypoints.source, --Anchors.*, --Refinement.* (resolve the source with ParseKeypointSource).
+void AddKeypointOptions(OptionParser& p, MatchStageOptions* o, std::string* source);
 void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o);
 void AddMapOptions(OptionParser& p, MapStageOptions* o);
 // --PoseGraph.*: view graph filters and averaging (not the colmap parts).

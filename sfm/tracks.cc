@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <functional>
 #include <cmath>
+#include <cstring>
 #include <numeric>
 #include <unordered_map>
 
@@ -16,6 +17,13 @@ struct Cell {
   int32_t id = -1;
 };
 
+inline uint64_t PointKey(float x, float y) {
+  uint32_t bx, by;
+  std::memcpy(&bx, &x, 4);
+  std::memcpy(&by, &y, 4);
+  return (static_cast<uint64_t>(by) << 32) | bx;
+}
+
 inline int64_t CellKey(float x, float y, double cell) {
   const int64_t cx = static_cast<int64_t>(std::floor(x / cell));
   const int64_t cy = static_cast<int64_t>(std::floor(y / cell));
@@ -25,27 +33,44 @@ inline int64_t CellKey(float x, float y, double cell) {
 }  // namespace
 
 MergedMatches MergeCorrespondences(int num_images, const std::vector<PairCorrespondences>& pairs,
-                                   const TrackOptions& o) {
+                                   const TrackOptions& o, const std::vector<Keypoints>* fixed) {
   RGM_CHECK(o.cell_size > 0) << "cell size must be positive";
+  RGM_CHECK(!fixed || static_cast<int>(fixed->size()) == num_images) << "fixed keypoints of every image needed";
+  // Fixed keypoints by their exact coordinates.
+  std::vector<std::unordered_map<uint64_t, int32_t>> fixed_ids(num_images);
+  if (fixed) {
+    for (int i = 0; i < num_images; ++i) {
+      for (size_t k = 0; k < (*fixed)[i].size(); ++k) {
+        fixed_ids[i].emplace(PointKey((*fixed)[i][k][0], (*fixed)[i][k][1]), static_cast<int32_t>(k));
+      }
+    }
+  }
+  const auto fixed_id = [&](int image, float x, float y) {
+    if (fixed_ids[image].empty()) return -1;
+    const auto it = fixed_ids[image].find(PointKey(x, y));
+    return it == fixed_ids[image].end() ? -1 : it->second;
+  };
   std::vector<std::unordered_map<int64_t, Cell>> cells(num_images);
+  const auto add = [&](int image, float x, float y, double w) {
+    if (fixed_id(image, x, y) >= 0) return;
+    Cell& cell = cells[image][CellKey(x, y, o.cell_size)];
+    cell.sx += w * x;
+    cell.sy += w * y;
+    cell.sw += w;
+  };
   for (const auto& p : pairs) {
     RGM_CHECK(p.image1 >= 0 && p.image1 < num_images && p.image2 >= 0 && p.image2 < num_images && p.image1 != p.image2)
         << "bad image indices in pair";
     for (const Correspondence& c : p.matches) {
       const double w = std::max(1e-6f, c.score);
-      Cell& a = cells[p.image1][CellKey(c.x1, c.y1, o.cell_size)];
-      a.sx += w * c.x1;
-      a.sy += w * c.y1;
-      a.sw += w;
-      Cell& b = cells[p.image2][CellKey(c.x2, c.y2, o.cell_size)];
-      b.sx += w * c.x2;
-      b.sy += w * c.y2;
-      b.sw += w;
+      add(p.image1, c.x1, c.y1, w);
+      add(p.image2, c.x2, c.y2, w);
     }
   }
   MergedMatches out;
   out.keypoints.resize(num_images);
   for (int i = 0; i < num_images; ++i) {
+    if (fixed) out.keypoints[i] = (*fixed)[i];
     std::vector<Cell*> order;
     order.reserve(cells[i].size());
     for (auto& [key, cell] : cells[i]) order.push_back(&cell);
@@ -69,15 +94,18 @@ MergedMatches MergeCorrespondences(int num_images, const std::vector<PairCorresp
   for (const auto& p : pairs) {
     // Summed support of each keypoint link of this pair.
     std::unordered_map<uint64_t, double> links;
+    const auto keypoint_id = [&](int image, float x, float y) {
+      const int32_t f = fixed_id(image, x, y);
+      return f >= 0 ? f : cells[image].find(CellKey(x, y, o.cell_size))->second.id;
+    };
     for (const Correspondence& c : p.matches) {
-      const auto ia = cells[p.image1].find(CellKey(c.x1, c.y1, o.cell_size));
-      const auto ib = cells[p.image2].find(CellKey(c.x2, c.y2, o.cell_size));
-      if (ia->second.id < 0 || ib->second.id < 0) continue;
-      const auto& ka = out.keypoints[p.image1][ia->second.id];
-      const auto& kb = out.keypoints[p.image2][ib->second.id];
+      const int32_t ia = keypoint_id(p.image1, c.x1, c.y1), ib = keypoint_id(p.image2, c.x2, c.y2);
+      if (ia < 0 || ib < 0) continue;
+      const auto& ka = out.keypoints[p.image1][ia];
+      const auto& kb = out.keypoints[p.image2][ib];
       snap_sum += std::hypot(ka[0] - c.x1, ka[1] - c.y1) + std::hypot(kb[0] - c.x2, kb[1] - c.y2);
       snap_count += 2;
-      const uint64_t key = (static_cast<uint64_t>(ia->second.id) << 32) | static_cast<uint32_t>(ib->second.id);
+      const uint64_t key = (static_cast<uint64_t>(ia) << 32) | static_cast<uint32_t>(ib);
       links[key] += std::max(1e-6f, c.score);
     }
     std::vector<std::pair<double, uint64_t>> ranked;

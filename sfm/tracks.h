@@ -42,8 +42,12 @@ struct MergedMatches {
   double mean_snap_distance = 0;
 };
 
+// With `fixed` (one keypoint list per image, e.g. anchored keypoints), a
+// location equal to a fixed keypoint's coordinates becomes that keypoint;
+// fixed keypoints keep their ids (0, 1, ...) and come first, cell keypoints
+// of the other locations follow them.
 MergedMatches MergeCorrespondences(int num_images, const std::vector<PairCorrespondences>& pairs,
-                                   const TrackOptions& options);
+                                   const TrackOptions& options, const std::vector<Keypoints>* fixed = nullptr);
 
 // Mean length of the tracks the matches imply (connected components of
 // matched keypoints that hold no two keypoints of one image), and their count.

@@ -1,0 +1,200 @@
+#include "matcher/anchors.h"
+
+#include <algorithm>
+#include <cmath>
+#include <tuple>
+#include <unordered_map>
+#include <opencv2/imgproc.hpp>
+
+#include "util/logging.h"
+
+namespace rgm {
+namespace {
+
+// Nearest-anchor look-ups on a grid of cells of the snap radius.
+class AnchorGrid {
+ public:
+  AnchorGrid(const AnchorPoints& points, double radius) : points_(points), cell_(std::max(radius, 1e-3)) {
+    for (size_t i = 0; i < points.size(); ++i) cells_[Key(Cell(points[i][0]), Cell(points[i][1]))].push_back(static_cast<int>(i));
+  }
+  // Index of the nearest anchor within `radius` of (x, y) (COLMAP pixels), or
+  // -1; its distance in *distance.
+  int Nearest(float x, float y, double radius, double* distance) const {
+    const int64_t cx = Cell(x), cy = Cell(y);
+    int best = -1;
+    double best_d2 = radius * radius;
+    for (int64_t dy = -1; dy <= 1; ++dy) {
+      for (int64_t dx = -1; dx <= 1; ++dx) {
+        const auto it = cells_.find(Key(cx + dx, cy + dy));
+        if (it == cells_.end()) continue;
+        for (int i : it->second) {
+          const double ex = points_[i][0] - x, ey = points_[i][1] - y, d2 = ex * ex + ey * ey;
+          if (d2 <= best_d2) {
+            best_d2 = d2;
+            best = i;
+          }
+        }
+      }
+    }
+    *distance = std::sqrt(best_d2);
+    return best;
+  }
+
+ private:
+  int64_t Cell(float v) const { return static_cast<int64_t>(std::floor(v / cell_)); }
+  static int64_t Key(int64_t cx, int64_t cy) { return (cy << 32) ^ (cx & 0xffffffff); }
+  const AnchorPoints& points_;
+  double cell_;
+  std::unordered_map<int64_t, std::vector<int>> cells_;
+};
+
+inline cv::Vec2f SampleFlow(const cv::Mat& flow, float x, float y) {
+  x = std::min(std::max(x, 0.0f), static_cast<float>(flow.cols - 1));
+  y = std::min(std::max(y, 0.0f), static_cast<float>(flow.rows - 1));
+  const int x0 = std::min(static_cast<int>(x), std::max(flow.cols - 2, 0));
+  const int y0 = std::min(static_cast<int>(y), std::max(flow.rows - 2, 0));
+  const int x1 = std::min(x0 + 1, flow.cols - 1), y1 = std::min(y0 + 1, flow.rows - 1);
+  const float fx = x - x0, fy = y - y0;
+  return (1 - fy) * ((1 - fx) * flow.at<cv::Vec2f>(y0, x0) + fx * flow.at<cv::Vec2f>(y0, x1)) +
+         fy * ((1 - fx) * flow.at<cv::Vec2f>(y1, x0) + fx * flow.at<cv::Vec2f>(y1, x1));
+}
+
+// One candidate link between an anchor of A and one of B (or an unsnapped end).
+struct Link {
+  int a, b;          // anchor indices, -1 where the end did not snap
+  float x, y;        // the unsnapped end's refined position (COLMAP pixels)
+  double snap;       // snap distance (px)
+  float score;
+};
+
+// Anchors of `src` looked up in `flow`, refined in `dst` and snapped to its
+// anchors. Links are (src index, dst index).
+void LookUp(const cv::Mat& flow, const cv::Mat& certainty, const AnchorPoints& src, const AnchorPoints& dst,
+            const AnchorGrid& dst_grid, const RefinementImage& image_src, const RefinementImage& image_dst,
+            const AnchorOptions& o, const RefinementOptions& r, std::vector<Link>* links, AnchorMatchStats* stats) {
+  std::vector<int> index;
+  std::vector<cv::Point2f> p, q0;
+  std::vector<cv::Matx22f> jac;
+  std::vector<float> cert;
+  for (size_t i = 0; i < src.size(); ++i) {
+    const float x = FromColmapPixel(src[i][0]), y = FromColmapPixel(src[i][1]);
+    const int ix = std::min(std::max(static_cast<int>(std::lround(x)), 0), certainty.cols - 1);
+    const int iy = std::min(std::max(static_cast<int>(std::lround(y)), 0), certainty.rows - 1);
+    const float c = certainty.at<float>(iy, ix);
+    if (c < o.min_certainty) continue;
+    const cv::Vec2f f = SampleFlow(flow, x, y);
+    const float qx = x + f[0], qy = y + f[1];
+    if (qx < 0 || qy < 0 || qx > image_dst.size().width - 1 || qy > image_dst.size().height - 1) continue;
+    index.push_back(static_cast<int>(i));
+    p.emplace_back(x, y);
+    q0.emplace_back(qx, qy);
+    cert.push_back(c);
+    if (r.affine) jac.push_back(FlowJacobian(flow, x, y, static_cast<float>(r.window / 2)));
+  }
+  stats->looked_up += static_cast<int64_t>(index.size());
+  std::vector<RefinedPoint> refined;
+  if (r.enabled) {
+    refined = RefinePoints(image_src, image_dst, p, q0, jac, r);
+  } else {
+    refined.resize(p.size());
+    for (size_t k = 0; k < p.size(); ++k) refined[k] = {q0[k].x, q0[k].y, 1.0f, true};
+  }
+  for (size_t k = 0; k < index.size(); ++k) {
+    RefinedPoint q = refined[k];
+    float score = cert[k];
+    if (q.ok) {
+      ++stats->refined;
+      score *= std::max(q.ncc, 1e-3f);
+    } else if (r.keep_unrefined) {
+      q = {q0[k].x, q0[k].y, 0.0f, true};
+      score *= static_cast<float>(r.unrefined_score_factor);
+    } else {
+      continue;
+    }
+    const float x = ToColmapPixel(q.x), y = ToColmapPixel(q.y);
+    double snap = 0;
+    const int j = dst_grid.Nearest(x, y, o.snap_radius, &snap);
+    if (j >= 0) ++stats->snapped;
+    if (j < 0 && !o.keep_unsnapped) continue;
+    links->push_back({index[k], j, x, y, j >= 0 ? snap : o.snap_radius, score});
+  }
+}
+
+}  // namespace
+
+bool AnchorOptions::Check() const {
+  return max_keypoints > 0 && quality_level > 0 && quality_level < 1 && min_distance >= 0 && block_size >= 3 &&
+         snap_radius > 0 && min_certainty >= 0 && min_certainty <= 1;
+}
+
+AnchorPoints DetectAnchors(const RefinementImage& image, const AnchorOptions& o) {
+  RGM_CHECK(o.Check()) << "bad anchor options";
+  std::vector<cv::Point2f> corners;
+  const cv::Mat& grey = image.level(0);
+  cv::goodFeaturesToTrack(grey, corners, o.max_keypoints, o.quality_level, o.min_distance, cv::noArray(), o.block_size);
+  if (o.subpixel && !corners.empty()) {
+    cv::cornerSubPix(grey, corners, cv::Size(2, 2), cv::Size(-1, -1),
+                     cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 20, 0.01));
+  }
+  AnchorPoints out;
+  out.reserve(corners.size());
+  for (const cv::Point2f& c : corners) {
+    if (!std::isfinite(c.x) || !std::isfinite(c.y)) continue;
+    out.push_back({ToColmapPixel(c.x), ToColmapPixel(c.y)});
+  }
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a[1] != b[1] ? a[1] < b[1] : a[0] < b[0]; });
+  out.erase(std::unique(out.begin(), out.end()), out.end());
+  return out;
+}
+
+void AnchorMatchStats::Add(const AnchorMatchStats& o) {
+  looked_up += o.looked_up;
+  refined += o.refined;
+  snapped += o.snapped;
+  matches += o.matches;
+}
+
+std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPoints& anchors_a,
+                                         const AnchorPoints& anchors_b, const RefinementImage& image_a,
+                                         const RefinementImage& image_b, const AnchorOptions& o,
+                                         const RefinementOptions& r, AnchorMatchStats* stats) {
+  RGM_CHECK(o.Check() && r.Check()) << "bad anchor or refinement options";
+  AnchorMatchStats local;
+  const AnchorGrid grid_a(anchors_a, o.snap_radius), grid_b(anchors_b, o.snap_radius);
+  std::vector<Link> ab, ba;
+  LookUp(dense.flow_ab, dense.certainty_ab, anchors_a, anchors_b, grid_b, image_a, image_b, o, r, &ab, &local);
+  LookUp(dense.flow_ba, dense.certainty_ba, anchors_b, anchors_a, grid_a, image_b, image_a, o, r, &ba, &local);
+  // Both directions as (anchor of A, anchor of B); closest snaps first.
+  struct Candidate {
+    int a, b;
+    float x1, y1, x2, y2;
+    double snap;
+    float score;
+  };
+  std::vector<Candidate> all;
+  all.reserve(ab.size() + ba.size());
+  for (const Link& l : ab) {
+    all.push_back({l.a, l.b, anchors_a[l.a][0], anchors_a[l.a][1], l.b >= 0 ? anchors_b[l.b][0] : l.x,
+                   l.b >= 0 ? anchors_b[l.b][1] : l.y, l.snap, l.score});
+  }
+  for (const Link& l : ba) {
+    all.push_back({l.b, l.a, l.b >= 0 ? anchors_a[l.b][0] : l.x, l.b >= 0 ? anchors_a[l.b][1] : l.y,
+                   anchors_b[l.a][0], anchors_b[l.a][1], l.snap, l.score});
+  }
+  std::sort(all.begin(), all.end(), [](const Candidate& u, const Candidate& v) {
+    return std::tie(u.snap, v.score, u.a, u.b) < std::tie(v.snap, u.score, v.a, v.b);
+  });
+  std::vector<char> used_a(anchors_a.size(), 0), used_b(anchors_b.size(), 0);
+  std::vector<Correspondence> out;
+  for (const Candidate& c : all) {
+    if ((c.a >= 0 && used_a[c.a]) || (c.b >= 0 && used_b[c.b])) continue;
+    if (c.a >= 0) used_a[c.a] = 1;
+    if (c.b >= 0) used_b[c.b] = 1;
+    out.push_back({c.x1, c.y1, c.x2, c.y2, c.score});
+  }
+  local.matches = static_cast<int64_t>(out.size());
+  if (stats) stats->Add(local);
+  return out;
+}
+
+}  // namespace rgm

@@ -1,0 +1,283 @@
+#include "matcher/refinement.h"
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/core/utility.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "util/image_io.h"
+#include "util/logging.h"
+
+namespace rgm {
+namespace {
+
+// Bilinear sample of a CV_32F image, coordinates clamped to the image.
+inline float Sample(const cv::Mat& im, float x, float y) {
+  x = std::min(std::max(x, 0.0f), static_cast<float>(im.cols - 1));
+  y = std::min(std::max(y, 0.0f), static_cast<float>(im.rows - 1));
+  const int x0 = std::min(static_cast<int>(x), im.cols - 2 < 0 ? 0 : im.cols - 2);
+  const int y0 = std::min(static_cast<int>(y), im.rows - 2 < 0 ? 0 : im.rows - 2);
+  const float fx = x - x0, fy = y - y0;
+  const float* r0 = im.ptr<float>(y0);
+  const float* r1 = im.ptr<float>(std::min(y0 + 1, im.rows - 1));
+  const int x1 = std::min(x0 + 1, im.cols - 1);
+  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
+}
+
+inline bool Inside(const cv::Mat& im, float x, float y) {
+  return x >= 0 && y >= 0 && x <= im.cols - 1 && y <= im.rows - 1;
+}
+
+// Coordinates of a network pixel at pyramid level l (each level halves).
+inline float ToLevel(float v, int l) { return (v + 0.5f) / static_cast<float>(1 << l) - 0.5f; }
+inline float FromLevel(float v, int l) { return (v + 0.5f) * static_cast<float>(1 << l) - 0.5f; }
+
+// Scratch buffers of one thread.
+struct Workspace {
+  std::vector<float> t;       // template, [n]
+  std::vector<float> gx, gy;  // J^-T grad T, [n]
+  std::vector<float> w;       // warped B, [n]
+  std::vector<float> wide;    // template with a 1-px border, [(side+2)^2]
+};
+
+// Lucas-Kanade of one point at one level: q (level coordinates) updated in
+// place. Returns false when the window is ill-conditioned, flat or leaves B.
+bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* qx, float* qy, const cv::Matx22f& jac,
+                const cv::Matx22f& jac_inv_t, const RefinementOptions& o, bool check_conditioning, float* ncc,
+                Workspace* ws) {
+  const int half = o.window / 2, side = 2 * half + 1, wide = side + 2;
+  const int n = side * side;
+  ws->t.resize(n);
+  ws->gx.resize(n);
+  ws->gy.resize(n);
+  ws->w.resize(n);
+  ws->wide.resize(wide * wide);
+  // Template with a border for central differences.
+  for (int v = 0; v < wide; ++v) {
+    for (int u = 0; u < wide; ++u) ws->wide[v * wide + u] = Sample(a, px + (u - half - 1), py + (v - half - 1));
+  }
+  double mean_t = 0;
+  double h00 = 0, h01 = 0, h11 = 0;
+  for (int v = 0; v < side; ++v) {
+    for (int u = 0; u < side; ++u) {
+      const int k = v * side + u, c = (v + 1) * wide + (u + 1);
+      const float dx = 0.5f * (ws->wide[c + 1] - ws->wide[c - 1]);
+      const float dy = 0.5f * (ws->wide[c + wide] - ws->wide[c - wide]);
+      ws->t[k] = ws->wide[c];
+      mean_t += ws->t[k];
+      // Gradient of B in its own pixels: J^-T times the template's gradient.
+      ws->gx[k] = jac_inv_t(0, 0) * dx + jac_inv_t(0, 1) * dy;
+      ws->gy[k] = jac_inv_t(1, 0) * dx + jac_inv_t(1, 1) * dy;
+      h00 += ws->gx[k] * ws->gx[k];
+      h01 += ws->gx[k] * ws->gy[k];
+      h11 += ws->gy[k] * ws->gy[k];
+    }
+  }
+  mean_t /= n;
+  double var_t = 0;
+  for (int k = 0; k < n; ++k) {
+    ws->t[k] -= static_cast<float>(mean_t);
+    var_t += ws->t[k] * ws->t[k];
+  }
+  const double det = h00 * h11 - h01 * h01;
+  if (check_conditioning) {
+    const double tr = 0.5 * (h00 + h11);
+    const double min_eig = (tr - std::sqrt(std::max(0.0, tr * tr - det))) / n;
+    if (min_eig < o.min_eigenvalue) return false;
+  }
+  if (det <= 1e-9 || var_t <= 1e-6 * n) return false;
+  const double i00 = h11 / det, i01 = -h01 / det, i11 = h00 / det;
+  const double std_t = std::sqrt(var_t / n);
+  bool converged = false;
+  for (int it = 0;; ++it) {
+    if (!Inside(b, *qx, *qy)) return false;
+    double mean_w = 0;
+    for (int v = 0; v < side; ++v) {
+      const float dv = static_cast<float>(v - half);
+      float x = *qx - jac(0, 0) * half + jac(0, 1) * dv;
+      float y = *qy - jac(1, 0) * half + jac(1, 1) * dv;
+      for (int u = 0; u < side; ++u, x += jac(0, 0), y += jac(1, 0)) {
+        const float s = Sample(b, x, y);
+        ws->w[v * side + u] = s;
+        mean_w += s;
+      }
+    }
+    mean_w /= n;
+    double var_w = 0, cross = 0;
+    for (int k = 0; k < n; ++k) {
+      const double wk = ws->w[k] - mean_w;
+      var_w += wk * wk;
+      cross += wk * ws->t[k];
+    }
+    if (var_w <= 1e-6 * n) return false;
+    *ncc = static_cast<float>(cross / std::sqrt(var_w * var_t));
+    // The correlation is always that of the position returned.
+    if (converged || it == o.max_iterations) break;
+    const double alpha = std_t / std::sqrt(var_w / n);
+    double b0 = 0, b1 = 0;
+    for (int k = 0; k < n; ++k) {
+      const double r = alpha * (ws->w[k] - mean_w) - ws->t[k];
+      b0 += ws->gx[k] * r;
+      b1 += ws->gy[k] * r;
+    }
+    const double dx = -(i00 * b0 + i01 * b1), dy = -(i01 * b0 + i11 * b1);
+    *qx += static_cast<float>(dx);
+    *qy += static_cast<float>(dy);
+    converged = dx * dx + dy * dy < o.epsilon * o.epsilon;
+  }
+  return true;
+}
+
+// Coarse to fine for one point. Conditioning is checked at level 0.
+RefinedPoint RefineOne(const RefinementImage& a, const RefinementImage& b, const cv::Point2f& p,
+                       const cv::Point2f& q0, const cv::Matx22f& jac, int levels, const RefinementOptions& o,
+                       Workspace* ws) {
+  RefinedPoint out;
+  const float det = jac(0, 0) * jac(1, 1) - jac(0, 1) * jac(1, 0);
+  if (!(std::fabs(det) > 1e-3f) || !std::isfinite(det)) return out;
+  const cv::Matx22f inv = jac.inv();
+  const cv::Matx22f inv_t = inv.t();
+  levels = std::min({levels, a.levels(), b.levels()});
+  float qx = ToLevel(q0.x, levels - 1), qy = ToLevel(q0.y, levels - 1);
+  float ncc = 0;
+  for (int l = levels - 1; l >= 0; --l) {
+    if (!SolveLevel(a.level(l), b.level(l), ToLevel(p.x, l), ToLevel(p.y, l), &qx, &qy, jac, inv_t, o, l == 0, &ncc,
+                    ws)) {
+      return out;
+    }
+    if (l > 0) {
+      qx = ToLevel(FromLevel(qx, l), l - 1);
+      qy = ToLevel(FromLevel(qy, l), l - 1);
+    }
+  }
+  out.x = qx;
+  out.y = qy;
+  out.ncc = ncc;
+  out.ok = std::isfinite(qx) && std::isfinite(qy);
+  return out;
+}
+
+}  // namespace
+
+bool RefinementOptions::Check() const {
+  return window >= 3 && window % 2 == 1 && levels >= 1 && levels <= 6 && max_iterations >= 1 && epsilon > 0 &&
+         max_fb_error > 0 && min_ncc >= -1 && min_ncc <= 1 && min_eigenvalue >= 0 && max_shift > 0 &&
+         unrefined_score_factor > 0 && unrefined_score_factor <= 1;
+}
+
+RefinementImage::RefinementImage(const cv::Mat& pixels, int levels) {
+  RGM_CHECK(levels >= 1) << "refinement needs at least one level";
+  cv::Mat grey;
+  cv::cvtColor(ToRgb8(pixels), grey, cv::COLOR_RGB2GRAY);
+  cv::Mat f;
+  grey.convertTo(f, CV_32F);
+  pyramid_.push_back(f);
+  for (int l = 1; l < levels && std::min(pyramid_.back().cols, pyramid_.back().rows) >= 32; ++l) {
+    cv::Mat down;
+    cv::pyrDown(pyramid_.back(), down);
+    pyramid_.push_back(down);
+  }
+}
+
+size_t RefinementImage::bytes() const {
+  size_t total = 0;
+  for (const cv::Mat& m : pyramid_) total += m.total() * m.elemSize();
+  return total;
+}
+
+cv::Matx22f FlowJacobian(const cv::Mat& flow, float x, float y, float step) {
+  const auto at = [&](float px, float py) {
+    const int ix = std::min(std::max(static_cast<int>(std::lround(px)), 0), flow.cols - 1);
+    const int iy = std::min(std::max(static_cast<int>(std::lround(py)), 0), flow.rows - 1);
+    return std::make_pair(flow.at<cv::Vec2f>(iy, ix), cv::Point2f(static_cast<float>(ix), static_cast<float>(iy)));
+  };
+  const auto [fl, pl] = at(x - step, y);
+  const auto [fr, pr] = at(x + step, y);
+  const auto [fu, pu] = at(x, y - step);
+  const auto [fd, pd] = at(x, y + step);
+  cv::Matx22f j = cv::Matx22f::eye();
+  if (pr.x > pl.x) {
+    j(0, 0) += (fr[0] - fl[0]) / (pr.x - pl.x);
+    j(1, 0) += (fr[1] - fl[1]) / (pr.x - pl.x);
+  }
+  if (pd.y > pu.y) {
+    j(0, 1) += (fd[0] - fu[0]) / (pd.y - pu.y);
+    j(1, 1) += (fd[1] - fu[1]) / (pd.y - pu.y);
+  }
+  return j;
+}
+
+std::vector<RefinedPoint> RefinePoints(const RefinementImage& a, const RefinementImage& b,
+                                       const std::vector<cv::Point2f>& p, const std::vector<cv::Point2f>& q0,
+                                       const std::vector<cv::Matx22f>& jacobians, const RefinementOptions& o) {
+  RGM_CHECK(p.size() == q0.size() && (jacobians.empty() || jacobians.size() == p.size())) << "refinement inputs differ in size";
+  std::vector<RefinedPoint> out(p.size());
+  const int64_t n = static_cast<int64_t>(p.size());
+  const int64_t chunk = 256;
+  cv::parallel_for_(cv::Range(0, static_cast<int>((n + chunk - 1) / chunk)), [&](const cv::Range& range) {
+    Workspace ws;
+    for (int c = range.start; c < range.end; ++c) {
+      for (int64_t i = c * chunk; i < std::min(n, (c + 1) * chunk); ++i) {
+        const cv::Matx22f jac = jacobians.empty() ? cv::Matx22f::eye() : jacobians[i];
+        RefinedPoint r = RefineOne(a, b, p[i], q0[i], jac, o.levels, o, &ws);
+        if (r.ok) {
+          const float shift = std::hypot(r.x - q0[i].x, r.y - q0[i].y);
+          r.ok = shift <= o.max_shift && r.ncc >= o.min_ncc;
+        }
+        if (r.ok) {
+          // Backward: B's window at the refined point matched in A from p;
+          // one level, since a consistent match starts at the answer.
+          const RefinedPoint back = RefineOne(b, a, {r.x, r.y}, p[i], jac.inv(), 1, o, &ws);
+          r.ok = back.ok && std::hypot(back.x - p[i].x, back.y - p[i].y) <= o.max_fb_error;
+        }
+        out[i] = r;
+      }
+    }
+  });
+  return out;
+}
+
+void RefinementStats::Add(const RefinementStats& o) {
+  const int64_t total = refined + o.refined;
+  mean_shift = total > 0 ? (mean_shift * refined + o.mean_shift * o.refined) / total : 0.0;
+  input += o.input;
+  refined += o.refined;
+  unrefined += o.unrefined;
+}
+
+RefinementStats RefineCorrespondences(const RefinementImage& a, const RefinementImage& b, const cv::Mat& flow_ab,
+                                      const RefinementOptions& o, std::vector<Correspondence>* matches) {
+  RefinementStats stats;
+  stats.input = static_cast<int64_t>(matches->size());
+  std::vector<cv::Point2f> p, q0;
+  std::vector<cv::Matx22f> jac;
+  for (const Correspondence& c : *matches) {
+    p.emplace_back(FromColmapPixel(c.x1), FromColmapPixel(c.y1));
+    q0.emplace_back(FromColmapPixel(c.x2), FromColmapPixel(c.y2));
+    if (o.affine) jac.push_back(FlowJacobian(flow_ab, p.back().x, p.back().y, static_cast<float>(o.window / 2)));
+  }
+  const std::vector<RefinedPoint> refined = RefinePoints(a, b, p, q0, jac, o);
+  std::vector<Correspondence> kept;
+  kept.reserve(matches->size());
+  double shift = 0;
+  for (size_t i = 0; i < matches->size(); ++i) {
+    Correspondence c = (*matches)[i];
+    if (refined[i].ok) {
+      shift += std::hypot(refined[i].x - q0[i].x, refined[i].y - q0[i].y);
+      c.x2 = ToColmapPixel(refined[i].x);
+      c.y2 = ToColmapPixel(refined[i].y);
+      c.score *= std::max(refined[i].ncc, 1e-3f);
+      ++stats.refined;
+      kept.push_back(c);
+    } else if (o.keep_unrefined) {
+      c.score *= static_cast<float>(o.unrefined_score_factor);
+      ++stats.unrefined;
+      kept.push_back(c);
+    }
+  }
+  stats.mean_shift = stats.refined > 0 ? shift / stats.refined : 0.0;
+  *matches = std::move(kept);
+  return stats;
+}
+
+}  // namespace rgm

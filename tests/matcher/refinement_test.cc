@@ -1,0 +1,228 @@
+#include "matcher/refinement.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "matcher/anchors.h"
+#include "sfm/tracks.h"
+#include "synth/scene.h"
+#include "tests/support/ground_truth_matcher.h"
+#include "tests/support/test_util.h"
+#include "util/image_io.h"
+
+namespace rgm {
+namespace {
+
+// A texture known everywhere: a sum of many random sinusoids (periods 5-30
+// px, so no window repeats nearby), and a shifted or warped copy is exact,
+// not interpolated.
+struct Texture {
+  explicit Texture(uint32_t seed) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> angle(0, 2 * M_PI), period(5, 30), amplitude(3, 7);
+    for (int k = 0; k < 96; ++k) {
+      const double t = angle(rng), w = 2 * M_PI / period(rng);
+      waves.push_back({w * std::cos(t), w * std::sin(t), angle(rng), amplitude(rng)});
+    }
+  }
+  double operator()(double x, double y) const {
+    double v = 128;
+    for (const auto& w : waves) v += w[3] * std::sin(w[0] * x + w[1] * y + w[2]);
+    return v;
+  }
+  // 8-bit image whose pixel (i, j) holds the texture at warp(j, i).
+  template <typename Warp>
+  cv::Mat Render(int width, int height, Warp warp) const {
+    cv::Mat out(height, width, CV_8UC1);
+    for (int i = 0; i < height; ++i) {
+      for (int j = 0; j < width; ++j) {
+        const cv::Point2d s = warp(cv::Point2d(j, i));
+        out.at<uint8_t>(i, j) = cv::saturate_cast<uint8_t>((*this)(s.x, s.y));
+      }
+    }
+    return out;
+  }
+  std::vector<std::array<double, 4>> waves;
+};
+
+// Points on a grid inside the image, away from its border.
+std::vector<cv::Point2f> GridPoints(int width, int height, int margin, int step) {
+  std::vector<cv::Point2f> p;
+  for (int y = margin; y < height - margin; y += step) {
+    for (int x = margin; x < width - margin; x += step) p.emplace_back(x + 0.3f, y + 0.6f);
+  }
+  return p;
+}
+
+TEST(Refinement, RecoversAKnownSubPixelShift) {
+  const Texture texture(3);
+  const cv::Point2d shift(3.37, -1.61);  // B(p + shift) = A(p)
+  const RefinementImage a(texture.Render(320, 240, [](cv::Point2d p) { return p; }), 2);
+  const RefinementImage b(texture.Render(320, 240, [&](cv::Point2d p) { return p - shift; }), 2);
+  const auto p = GridPoints(320, 240, 40, 20);
+  std::vector<cv::Point2f> q0;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> noise(-2.5f, 2.5f);
+  for (const auto& x : p) q0.emplace_back(x.x + shift.x + noise(rng), x.y + shift.y + noise(rng));
+  const auto r = RefinePoints(a, b, p, q0, {}, RefinementOptions());
+  double worst = 0;
+  int ok = 0;
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (!r[i].ok) continue;
+    ++ok;
+    worst = std::max(worst, std::hypot(r[i].x - (p[i].x + shift.x), r[i].y - (p[i].y + shift.y)));
+  }
+  EXPECT_EQ(ok, static_cast<int>(p.size()));
+  EXPECT_LT(worst, 0.05);
+}
+
+TEST(Refinement, AffineWindowsFollowZoomAndRotation) {
+  // B is A zoomed 1.6x and rotated 35 degrees about a point: square windows
+  // do not match, windows warped by the known Jacobian do.
+  const Texture texture(4);
+  const double s = 1.6, t = 35 * M_PI / 180;
+  const cv::Matx22d m(s * std::cos(t), -s * std::sin(t), s * std::sin(t), s * std::cos(t));
+  const cv::Point2d c(160, 120);
+  const auto to_b = [&](cv::Point2f p) {
+    const cv::Vec2d v = m * cv::Vec2d(p.x - c.x, p.y - c.y);
+    return cv::Point2f(static_cast<float>(c.x + v[0]), static_cast<float>(c.y + v[1]));
+  };
+  const cv::Matx22d mi = m.inv();
+  const RefinementImage a(texture.Render(320, 240, [](cv::Point2d p) { return p; }), 2);
+  const RefinementImage b(texture.Render(320, 240, [&](cv::Point2d p) {
+    const cv::Vec2d v = mi * cv::Vec2d(p.x - c.x, p.y - c.y);
+    return cv::Point2d(c.x + v[0], c.y + v[1]);
+  }), 2);
+  std::vector<cv::Point2f> p, q0;
+  for (const auto& x : GridPoints(320, 240, 90, 12)) {
+    p.push_back(x);
+    q0.push_back(to_b(x) + cv::Point2f(1.5f, -1.0f));
+  }
+  const std::vector<cv::Matx22f> jac(p.size(), cv::Matx22f(m(0, 0), m(0, 1), m(1, 0), m(1, 1)));
+  const auto warped = RefinePoints(a, b, p, q0, jac, RefinementOptions());
+  const auto square = RefinePoints(a, b, p, q0, {}, RefinementOptions());
+  int ok = 0, ok_square = 0;
+  double worst = 0;
+  for (size_t i = 0; i < p.size(); ++i) {
+    ok_square += square[i].ok;
+    if (!warped[i].ok) continue;
+    ++ok;
+    const cv::Point2f truth = to_b(p[i]);
+    worst = std::max(worst, static_cast<double>(std::hypot(warped[i].x - truth.x, warped[i].y - truth.y)));
+  }
+  EXPECT_GE(ok, static_cast<int>(0.9 * p.size()));
+  // In B's pixels, 1.6x A's: 0.1 px here is 0.06 px of A.
+  EXPECT_LT(worst, 0.1);
+  EXPECT_LT(ok_square, ok / 4) << "square windows should fail their checks under this warp";
+}
+
+TEST(Refinement, RejectsASeedThirtyPixelsOff) {
+  const Texture texture(6);
+  const RefinementImage a(texture.Render(320, 240, [](cv::Point2d p) { return p; }), 2);
+  const RefinementImage b(texture.Render(320, 240, [](cv::Point2d p) { return p; }), 2);
+  const auto p = GridPoints(320, 240, 60, 25);
+  std::vector<cv::Point2f> q0;
+  for (const auto& x : p) q0.emplace_back(x.x + 30.0f, x.y);
+  const auto r = RefinePoints(a, b, p, q0, {}, RefinementOptions());
+  int accepted = 0;
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (r[i].ok) {
+      ++accepted;
+      ADD_FAILURE() << "accepted at (" << r[i].x << ", " << r[i].y << ") for (" << p[i].x << ", " << p[i].y << ")";
+    }
+  }
+  EXPECT_EQ(accepted, 0);
+}
+
+TEST(Refinement, FlatWindowsAreRejected) {
+  const cv::Mat flat(120, 160, CV_8UC1, cv::Scalar(90));
+  const RefinementImage a(flat, 2), b(flat, 2);
+  const auto r = RefinePoints(a, b, {{80.f, 60.f}}, {{81.f, 60.f}}, {}, RefinementOptions());
+  EXPECT_FALSE(r[0].ok);
+}
+
+TEST(Refinement, CorrespondencesKeepOrDropFailures) {
+  const Texture texture(8);
+  const RefinementImage a(texture.Render(200, 160, [](cv::Point2d p) { return p; }), 2);
+  const RefinementImage b(texture.Render(200, 160, [](cv::Point2d p) { return p - cv::Point2d(2, 0); }), 2);
+  const cv::Mat flow(160, 200, CV_32FC2, cv::Scalar(2, 0));
+  // One good seed (1 px off), one hopeless (40 px off).
+  const std::vector<Correspondence> input = {{100.5f, 80.5f, 103.5f, 80.5f, 0.9f}, {60.5f, 60.5f, 102.5f, 60.5f, 0.8f}};
+  RefinementOptions o;
+  auto dropped = input;
+  const RefinementStats s = RefineCorrespondences(a, b, flow, o, &dropped);
+  EXPECT_EQ(s.input, 2);
+  EXPECT_EQ(s.refined, 1);
+  ASSERT_EQ(dropped.size(), 1u);
+  EXPECT_NEAR(dropped[0].x2, 102.5f, 0.05f);
+  EXPECT_GT(dropped[0].score, 0.8f);
+  o.keep_unrefined = true;
+  auto kept = input;
+  RefineCorrespondences(a, b, flow, o, &kept);
+  ASSERT_EQ(kept.size(), 2u);
+  EXPECT_FLOAT_EQ(kept[1].x2, 102.5f);
+  EXPECT_FLOAT_EQ(kept[1].score, 0.8f * static_cast<float>(o.unrefined_score_factor));
+}
+
+TEST(Refinement, FlowJacobianOfAnAffineFlow) {
+  cv::Mat flow(100, 120, CV_32FC2);
+  for (int i = 0; i < 100; ++i) {
+    for (int j = 0; j < 120; ++j) flow.at<cv::Vec2f>(i, j) = cv::Vec2f(0.2f * j - 0.1f * i + 3, 0.05f * j + 0.3f * i);
+  }
+  const cv::Matx22f jac = FlowJacobian(flow, 60, 50, 10);
+  EXPECT_NEAR(jac(0, 0), 1.2f, 1e-4);
+  EXPECT_NEAR(jac(0, 1), -0.1f, 1e-4);
+  EXPECT_NEAR(jac(1, 0), 0.05f, 1e-4);
+  EXPECT_NEAR(jac(1, 1), 1.3f, 1e-4);
+}
+
+// Three rendered views, exact flows: each physical point seen in all three
+// must end as one keypoint per image, the same in every pair (a closed
+// triangle of matches), and the tracks are long.
+TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
+  testing::TempDir dir;
+  const auto cameras = ArcCameras(3, 480, 360, 5.0, 20.0, 1.0);
+  const testing::SyntheticDataset data = testing::RenderDataset(TestScene(7), cameras, dir.File("images"));
+  testing::GroundTruthMatcher matcher(&data);
+  std::vector<RefinementImage> images;
+  std::vector<AnchorPoints> anchors;
+  for (const std::string& name : data.names) {
+    images.emplace_back(ReadImage(dir.File("images/" + name)), 2);
+    anchors.push_back(DetectAnchors(images.back(), AnchorOptions()));
+    EXPECT_GT(anchors.back().size(), 300u);
+  }
+  std::vector<PairCorrespondences> pairs;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = i + 1; j < 3; ++j) {
+      const DenseMatch dense = matcher.Match({data.names[i], ReadImage(dir.File("images/" + data.names[i]))},
+                                             {data.names[j], ReadImage(dir.File("images/" + data.names[j]))});
+      AnchorMatchStats stats;
+      pairs.push_back({i, j, MatchAnchors(dense, anchors[i], anchors[j], images[i], images[j], AnchorOptions(),
+                                          RefinementOptions(), &stats)});
+      EXPECT_GT(pairs.back().matches.size(), 100u);
+    }
+  }
+  const MergedMatches merged = MergeCorrespondences(3, pairs, TrackOptions(), &anchors);
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(merged.keypoints[i], anchors[i]) << "anchors are the keypoints";
+  // Keypoint of image 0 -> image 1 -> image 2 closes on 0 -> 2.
+  std::map<uint32_t, uint32_t> m01, m12, m02;
+  for (const auto& m : merged.pairs[0].matches) m01[m[0]] = m[1];
+  for (const auto& m : merged.pairs[1].matches) m02[m[0]] = m[1];
+  for (const auto& m : merged.pairs[2].matches) m12[m[0]] = m[1];
+  int closed = 0, open = 0;
+  for (const auto& [k0, k1] : m01) {
+    const auto a = m12.find(k1), b = m02.find(k0);
+    if (a == m12.end() || b == m02.end()) continue;
+    (a->second == b->second ? closed : open)++;
+  }
+  std::printf("triangles: %d closed, %d open\n", closed, open);
+  EXPECT_GT(closed, 100);
+  EXPECT_LT(open, closed / 20 + 1);
+  const TrackStats tracks = ComputeTrackStats(merged.keypoints, merged.pairs);
+  EXPECT_GT(tracks.mean_length, 2.5);
+}
+
+}  // namespace
+}  // namespace rgm
