@@ -27,7 +27,7 @@ struct AnchorOptions {
   double min_distance = 3.0;     // px between corners
   int block_size = 3;            // Shi-Tomasi window
   bool subpixel = true;          // cv::cornerSubPix on the corners
-  double snap_radius = 2.0;      // px: a refined end snaps to an anchor this close
+  double snap_radius = 2.0;      // px: a refined end snaps to an anchor this close (docs/ACCURACY.md)
   double min_certainty = 0.5;    // anchors whose flow is less certain are not looked up
   // Refined ends with no anchor within snap_radius: dropped (false), or kept
   // as extra keypoints of that image, merged across pairs in cells (true).

@@ -18,7 +18,10 @@
 // the Correspondence API is in COLMAP pixels (util/correspondence.h).
 #pragma once
 
+#include <cstdint>
 #include <opencv2/core.hpp>
+#include <unordered_map>
+#include <utility>
 #include <vector>
 
 #include "util/correspondence.h"
@@ -69,6 +72,24 @@ struct RefinedPoint {
 // by central differences over +-step pixels (clipped at the borders),
 // row-major [a b; c d].
 cv::Matx22f FlowJacobian(const cv::Mat& flow, float x, float y, float step);
+
+// Local affine maps between two images fitted to known point pairs (A -> B,
+// any consistent pixel convention): at a point of A, the least-squares
+// affine map of the pairs within a radius. For windows where no dense flow
+// is at hand (matches chained through other images, tracks).
+class LocalAffineField {
+ public:
+  LocalAffineField(std::vector<std::pair<cv::Point2f, cv::Point2f>> pairs, double radius);
+  // The linear part at (x, y) from at least min_neighbours pairs; false when
+  // there are fewer or the fit is degenerate (or flips / scales beyond 20x).
+  bool At(float x, float y, int min_neighbours, cv::Matx22f* jacobian) const;
+
+ private:
+  int64_t Key(int64_t cx, int64_t cy) const { return (cy << 32) ^ (cx & 0xffffffff); }
+  std::vector<std::pair<cv::Point2f, cv::Point2f>> pairs_;
+  double radius_;
+  std::unordered_map<int64_t, std::vector<int>> grid_;
+};
 
 // Refines q0 for each p: A's window at p matched in B. `jacobians` (one per
 // point, or empty for the identity) map A's window offsets to B's. Threads

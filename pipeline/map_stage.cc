@@ -57,6 +57,28 @@ MapStats RunMapStage(const std::string& database_path, const std::string& image_
     RunColmap(o.colmap, "bundle_adjuster", ba);
     stats.seconds_bundle_adjuster = timer.ElapsedSeconds();
   }
+  if (o.retriangulation_max_error > 0) {
+    // Second pass: tracks merged, completed and filtered at a tighter
+    // threshold on the finished model, then adjusted again.
+    timer.Restart();
+    const fs::path second = sparse / "second_pass";
+    fs::remove_all(second, ec);
+    fs::create_directories(second);
+    const std::string e = std::to_string(o.retriangulation_max_error);
+    LOG_INFO << "second pass: colmap point_triangulator and bundle_adjuster at " << e << " px";
+    RunColmap(o.colmap, "point_triangulator",
+              {"--database_path", database_path, "--image_path", image_path, "--input_path", zero.string(),
+               "--output_path", second.string(), "--clear_points", "0", "--Mapper.tri_merge_max_reproj_error", e,
+               "--Mapper.tri_complete_max_reproj_error", e, "--Mapper.filter_max_reproj_error", e});
+    RunColmap(o.colmap, "bundle_adjuster", {"--input_path", second.string(), "--output_path", second.string()});
+    // Swapped in only once complete.
+    const fs::path first = sparse / "first_pass";
+    fs::remove_all(first, ec);
+    fs::rename(zero, first);
+    fs::rename(second, zero);
+    fs::remove_all(first, ec);
+    stats.seconds_bundle_adjuster += timer.ElapsedSeconds();
+  }
   stats.summary = Summarise(ReadModel(zero.string()));
   LOG_INFO << "model 0: " << stats.summary.num_images << " images, " << stats.summary.num_points << " points, mean track "
            << stats.summary.mean_track_length << ", mean reprojection error " << stats.summary.mean_reprojection_error

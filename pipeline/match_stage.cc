@@ -1,4 +1,5 @@
 #include <filesystem>
+#include <functional>
 #include <iomanip>
 #include <map>
 #include <memory>
@@ -41,19 +42,26 @@ std::string AnchorFingerprint(const AnchorOptions& a) {
   return out.str();
 }
 
+std::string GuidedFingerprint(const GuidedOptions& g) {
+  std::ostringstream out;
+  out << "guided=" << g.enabled << " rounds=" << g.rounds << " nb=" << g.min_neighbours << " r=" << g.neighbour_radius;
+  return out.str();
+}
+
 // Full-resolution grey pyramids for refinement, least recently used dropped
 // beyond a byte budget (exhaustive matching revisits each image often).
 class RefinementImageCache {
  public:
   RefinementImageCache(int levels, int64_t budget_bytes) : levels_(levels), budget_(budget_bytes) {}
-  std::shared_ptr<const RefinementImage> Get(int index, const cv::Mat& pixels) {
+  // The prepared image `index`, made from load() when not kept.
+  std::shared_ptr<const RefinementImage> Get(int index, const std::function<cv::Mat()>& load) {
     ++clock_;
     auto it = entries_.find(index);
     if (it != entries_.end()) {
       it->second.used = clock_;
       return it->second.image;
     }
-    auto image = std::make_shared<const RefinementImage>(pixels, levels_);
+    auto image = std::make_shared<const RefinementImage>(load(), levels_);
     bytes_ += static_cast<int64_t>(image->bytes());
     entries_[index] = {image, clock_};
     while (bytes_ > budget_ && entries_.size() > 2) {
@@ -97,6 +105,8 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   if (images.empty()) RGM_USER_ERROR << db.path() << ": the database holds no images (run rgm database_creator first)";
   if (!o.refinement.Check()) RGM_USER_ERROR << "invalid --Refinement.* options";
   if (o.keypoints == KeypointSource::kAnchored && !o.anchors.Check()) RGM_USER_ERROR << "invalid --Anchors.* options";
+  if (!o.guided.Check()) RGM_USER_ERROR << "invalid --Guided.* options";
+  if (!o.adjustment.Check()) RGM_USER_ERROR << "invalid --KeypointAdjustment.* options";
   std::vector<std::string> names;
   for (const Image& im : images) names.push_back(im.name);
   const auto pairs = MakePairs(names, o.pairing);
@@ -110,7 +120,8 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
                                RefinementFingerprint(o.refinement);
   MatchCache cache(cache_path, settings);
   std::ostringstream fp;
-  fp << settings << " | pairs=" << pairs.size() << " cell=" << o.tracks.cell_size << " max=" << o.tracks.max_keypoints;
+  fp << settings << " | " << GuidedFingerprint(o.guided) << " | adjust=" << o.adjustment.enabled << "/"
+     << o.adjustment.max_move << "/" << o.adjustment.min_neighbours << "/" << o.adjustment.neighbour_radius << " | pairs=" << pairs.size() << " cell=" << o.tracks.cell_size << " max=" << o.tracks.max_keypoints;
   const std::string fingerprint = fp.str();
 
   int64_t images_with_keypoints = 0;
@@ -154,7 +165,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
     anchors.resize(images.size());
     int64_t total = 0;
     for (size_t i = 0; i < images.size(); ++i) {
-      anchors[i] = DetectAnchors(*prepared.Get(static_cast<int>(i), read(static_cast<int>(i))), o.anchors);
+      anchors[i] = DetectAnchors(*prepared.Get(static_cast<int>(i), [&] { return read(static_cast<int>(i)); }), o.anchors);
       total += static_cast<int64_t>(anchors[i].size());
       anchor_bar.Advance(1, names[i] + ": " + std::to_string(anchors[i].size()) + " anchors");
     }
@@ -178,15 +189,17 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
     const ImageView view_b{names[j], read(j)};
     const DenseMatch dense = matcher.Match(view_a, view_b);
     if (anchored) {
-      raw[k].matches = MatchAnchors(dense, anchors[i], anchors[j], *prepared.Get(i, view_a.pixels),
-                                    *prepared.Get(j, view_b.pixels), o.anchors, o.refinement, &anchor_stats);
+      raw[k].matches = MatchAnchors(dense, anchors[i], anchors[j], *prepared.Get(i, [&] { return view_a.pixels; }),
+                                    *prepared.Get(j, [&] { return view_b.pixels; }), o.anchors, o.refinement,
+                                    &anchor_stats);
     } else {
       SamplingOptions sampling = o.sampling;
       sampling.seed = o.sampling.seed + static_cast<int>(k);
       raw[k].matches = SampleMatches(dense, sampling);
       if (o.refinement.enabled) {
-        refinement_stats.Add(RefineCorrespondences(*prepared.Get(i, view_a.pixels), *prepared.Get(j, view_b.pixels),
-                                                   dense.flow_ab, o.refinement, &raw[k].matches));
+        refinement_stats.Add(RefineCorrespondences(*prepared.Get(i, [&] { return view_a.pixels; }),
+                                                   *prepared.Get(j, [&] { return view_b.pixels; }), dense.flow_ab,
+                                                   o.refinement, &raw[k].matches));
       }
     }
     cache.Write(names[i], names[j], raw[k].matches);
@@ -211,9 +224,56 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
              << (anchored ? "" : ", mean shift " + std::to_string(refinement_stats.mean_shift) + " px");
   }
 
+  // Guided pass: matches proposed through third images, verified in each
+  // pair; each round chains through the matches of the rounds before.
+  if (anchored && o.guided.enabled && o.refinement.enabled) {
+    Timer guided_timer;
+    GuidedStats guided;
+    for (int round = 1; round <= o.guided.rounds; ++round) {
+      std::vector<std::vector<Correspondence>> current(raw.size());
+      for (size_t k = 0; k < raw.size(); ++k) current[k] = raw[k].matches;
+      const auto proposals = ProposeThroughTracks(pairs, current, o.guided);
+      GuidedStats this_round;
+      ProgressBar guided_bar("guided matching, round " + std::to_string(round), static_cast<int64_t>(pairs.size()),
+                             "pairs");
+      for (size_t k = 0; k < pairs.size(); ++k) {
+        const auto [i, j] = pairs[k];
+        if (!proposals[k].empty()) {
+          const auto verified = VerifyProposals(proposals[k], current[k], *prepared.Get(i, [&] { return read(i); }),
+                                                *prepared.Get(j, [&] { return read(j); }), o.anchors, o.refinement,
+                                                o.guided, &this_round);
+          raw[k].matches.insert(raw[k].matches.end(), verified.begin(), verified.end());
+        }
+        guided_bar.Advance(1, names[i] + " - " + names[j]);
+      }
+      guided_bar.Finish();
+      guided.Add(this_round);
+      LOG_INFO << "guided matching, round " << round << ": " << this_round.verified << " of " << this_round.proposed
+               << " proposed matches verified";
+      if (this_round.verified == 0) break;
+    }
+    stats.guided_proposed = guided.proposed;
+    stats.guided_verified = guided.verified;
+    LOG_INFO << "guided matching: " << guided.verified << " of " << guided.proposed
+             << " matches proposed through third images verified, in "
+             << FormatDuration(guided_timer.ElapsedSeconds());
+  }
+
   // Shared keypoints and per-pair matches, written in one transaction.
-  const MergedMatches merged =
+  MergedMatches merged =
       MergeCorrespondences(static_cast<int>(images.size()), raw, o.tracks, anchored ? &anchors : nullptr);
+  if (o.adjustment.enabled && o.refinement.enabled) {
+    Timer adjust_timer;
+    std::vector<KeypointPairMatches> keypoint_pairs;
+    for (const auto& p : merged.pairs) keypoint_pairs.push_back({p.image1, p.image2, p.matches});
+    const KeypointAdjustmentStats a = AdjustKeypoints(
+        keypoint_pairs, [&](int i) { return prepared.Get(i, [&] { return read(i); }); }, o.refinement, o.adjustment,
+        &merged.keypoints);
+    stats.keypoints_moved = a.moved;
+    LOG_INFO << "keypoint adjustment: " << a.moved << " of " << a.observations << " observations in " << a.tracks
+             << " tracks moved onto their track's reference (mean " << std::setprecision(3) << a.mean_move << " px) in "
+             << FormatDuration(adjust_timer.ElapsedSeconds());
+  }
   const TrackStats tracks = ComputeTrackStats(merged.keypoints, merged.pairs);
   DatabaseTransaction transaction(&db);
   if (o.overwrite_keypoints) {

@@ -14,6 +14,8 @@
 #include "db/database.h"
 #include "matcher/anchors.h"
 #include "matcher/dense_matcher.h"
+#include "matcher/guided.h"
+#include "matcher/keypoint_adjustment.h"
 #include "matcher/refinement.h"
 #include "matcher/sampling.h"
 #include "sfm/colmap_runner.h"
@@ -65,6 +67,8 @@ struct MatchStageOptions {
   SamplingOptions sampling;        // kSampled
   AnchorOptions anchors;           // kAnchored
   RefinementOptions refinement;    // both
+  GuidedOptions guided;            // kAnchored: the second pass through third images
+  KeypointAdjustmentOptions adjustment;  // tracks' keypoints refined against one reference view
   TrackOptions tracks;             // cell merging of sampled (and unsnapped) locations
   int image_cache_mb = 1024;       // MiB of prepared full-resolution images kept for refinement
   bool overwrite_keypoints = false;  // replace keypoints/matches that are already in the database
@@ -81,6 +85,9 @@ struct MatchStats {
   int64_t refinement_input = 0;
   int64_t refinement_kept = 0;
   int64_t snapped = 0;
+  int64_t guided_proposed = 0;
+  int64_t guided_verified = 0;
+  int64_t keypoints_moved = 0;
   int64_t keypoints = 0;
   int64_t matches = 0;
   double mean_track_length = 0;
@@ -117,6 +124,10 @@ struct MapStageOptions {
   std::map<std::string, std::string> mapper_options;  // --Mapper.* passed through
   std::map<std::string, std::string> ba_options;      // --BundleAdjustment.* passed through
   bool bundle_adjust = true;                          // run colmap bundle_adjuster on the largest model
+  // > 0: a second pass on the largest model, colmap point_triangulator (merge,
+  // complete, filter at this many px) + bundle_adjuster. Measured to bring
+  // little on the development scenes (docs/ACCURACY.md), so off.
+  double retriangulation_max_error = 0;
 };
 
 struct MapStats {

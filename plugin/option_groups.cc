@@ -54,6 +54,14 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o, std::string* sour
   p.Add("Anchors.min_certainty", &a.min_certainty, "corners whose flow is less certain are not matched");
   p.Add("Anchors.keep_unsnapped", &a.keep_unsnapped,
         "keep refined matches that found no corner as extra keypoints (merged in --Tracks.cell_size cells)");
+  p.Add("Guided.enabled", &o->guided.enabled,
+        "second pass: matches proposed through third images (anchor chains), verified by refinement in each pair");
+  p.Add("Guided.rounds", &o->guided.rounds, "rounds of the guided pass (each chains through the ones before)");
+  p.Add("Guided.min_neighbours", &o->guided.min_neighbours, "proposals around a point needed to fit its affine window");
+  p.Add("Guided.neighbour_radius", &o->guided.neighbour_radius, "pixels: radius of that neighbourhood");
+  p.Add("KeypointAdjustment.enabled", &o->adjustment.enabled,
+        "move each track's keypoints onto its reference view's point by refinement (multi-view, after merging)");
+  p.Add("KeypointAdjustment.max_move", &o->adjustment.max_move, "pixels a keypoint may move");
   RefinementOptions& r = o->refinement;
   p.Add("Refinement.enabled", &r.enabled, "refine every match by Lucas-Kanade at the original resolution");
   p.Add("Refinement.window", &r.window, "window side in pixels (odd)");
@@ -106,6 +114,9 @@ void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o) {
 void AddMapOptions(OptionParser& p, MapStageOptions* o) {
   p.Add("colmap_path", &o->colmap.binary, "the colmap binary (a name on PATH or a path)");
   p.Add("bundle_adjust", &o->bundle_adjust, "run colmap bundle_adjuster on the largest model");
+  p.Add("Retriangulation.max_error", &o->retriangulation_max_error,
+        "pixels; > 0: second pass of colmap point_triangulator (merge/complete/filter at this error) and "
+        "bundle_adjuster on the model (0: off)");
   p.Add("Mapper.type", &o->type,
         "incremental (colmap mapper) or global (rotation and position averaging, then colmap point_triangulator "
         "and bundle_adjuster)");

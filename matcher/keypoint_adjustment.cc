@@ -1,0 +1,123 @@
+#include "matcher/keypoint_adjustment.h"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <numeric>
+
+#include "util/logging.h"
+
+namespace rgm {
+namespace {
+
+struct Observation {
+  int image;
+  uint32_t keypoint;
+};
+
+}  // namespace
+
+bool KeypointAdjustmentOptions::Check() const { return max_move > 0 && min_neighbours >= 3 && neighbour_radius > 0; }
+
+KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& pairs,
+                                        const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
+                                        const RefinementOptions& refinement, const KeypointAdjustmentOptions& o,
+                                        std::vector<AnchorPoints>* keypoints) {
+  RGM_CHECK(o.Check() && refinement.Check()) << "bad keypoint adjustment options";
+  KeypointAdjustmentStats stats;
+  const int num_images = static_cast<int>(keypoints->size());
+  // Union-find over (image, keypoint); degree = matches of each keypoint.
+  std::vector<int64_t> offset(num_images + 1, 0);
+  for (int i = 0; i < num_images; ++i) offset[i + 1] = offset[i] + static_cast<int64_t>((*keypoints)[i].size());
+  std::vector<int64_t> parent(offset.back());
+  std::iota(parent.begin(), parent.end(), 0);
+  std::vector<int> degree(offset.back(), 0);
+  const auto find = [&](int64_t x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  for (const auto& p : pairs) {
+    for (const auto& m : p.matches) {
+      const int64_t a = offset[p.image1] + m[0], b = offset[p.image2] + m[1];
+      ++degree[a];
+      ++degree[b];
+      parent[find(a)] = find(b);
+    }
+  }
+  std::map<int64_t, std::vector<Observation>> tracks;
+  for (int i = 0; i < num_images; ++i) {
+    for (int64_t k = offset[i]; k < offset[i + 1]; ++k) {
+      if (degree[k] > 0) tracks[find(k)].push_back({i, static_cast<uint32_t>(k - offset[i])});
+    }
+  }
+  // Reference of every consistent track; work grouped by (reference image, other image).
+  struct Job {
+    uint32_t reference, keypoint;
+  };
+  std::map<std::pair<int, int>, std::vector<Job>> jobs;
+  std::map<std::pair<int, int>, std::vector<std::pair<cv::Point2f, cv::Point2f>>> known;
+  for (const auto& [root, obs] : tracks) {
+    if (obs.size() < 2) continue;
+    bool consistent = true;
+    for (size_t n = 1; n < obs.size(); ++n) consistent &= obs[n].image != obs[n - 1].image;  // sorted by image
+    if (!consistent) continue;
+    ++stats.tracks;
+    const Observation* ref = &obs[0];
+    for (const Observation& ob : obs) {
+      if (degree[offset[ob.image] + ob.keypoint] > degree[offset[ref->image] + ref->keypoint]) ref = &ob;
+    }
+    for (const Observation& ob : obs) {
+      if (&ob == ref) continue;
+      jobs[{ref->image, ob.image}].push_back({ref->keypoint, ob.keypoint});
+      ++stats.observations;
+    }
+    // Every two observations of the track are a known point pair of their images.
+    for (const Observation& u : obs) {
+      for (const Observation& v : obs) {
+        if (u.image == v.image) continue;
+        const auto& a = (*keypoints)[u.image][u.keypoint];
+        const auto& b = (*keypoints)[v.image][v.keypoint];
+        known[{u.image, v.image}].push_back({{a[0], a[1]}, {b[0], b[1]}});
+      }
+    }
+  }
+  // Refinement per image pair; moves are applied after all are computed, so
+  // every refinement sees the detected positions.
+  std::vector<std::pair<Observation, std::array<float, 2>>> moves;
+  double moved_sum = 0;
+  for (const auto& [images, list] : jobs) {
+    const auto [r, t] = images;
+    const LocalAffineField field(known[images], o.neighbour_radius);
+    std::vector<cv::Point2f> p, q0;
+    std::vector<cv::Matx22f> jac;
+    std::vector<uint32_t> which;
+    for (const Job& job : list) {
+      const auto& a = (*keypoints)[r][job.reference];
+      const auto& b = (*keypoints)[t][job.keypoint];
+      cv::Matx22f m;
+      if (!field.At(a[0], a[1], o.min_neighbours, &m)) continue;
+      p.emplace_back(FromColmapPixel(a[0]), FromColmapPixel(a[1]));
+      q0.emplace_back(FromColmapPixel(b[0]), FromColmapPixel(b[1]));
+      jac.push_back(refinement.affine ? m : cv::Matx22f::eye());
+      which.push_back(job.keypoint);
+    }
+    if (p.empty()) continue;
+    const auto ref_image = image(r), other_image = image(t);
+    RefinementOptions one_level = refinement;
+    one_level.levels = 1;  // seeds are within a snap radius
+    const std::vector<RefinedPoint> refined = RefinePoints(*ref_image, *other_image, p, q0, jac, one_level);
+    for (size_t k = 0; k < refined.size(); ++k) {
+      if (!refined[k].ok) continue;
+      const double move = std::hypot(refined[k].x - q0[k].x, refined[k].y - q0[k].y);
+      if (move > o.max_move) continue;
+      moves.push_back({{t, which[k]}, {ToColmapPixel(refined[k].x), ToColmapPixel(refined[k].y)}});
+      moved_sum += move;
+    }
+  }
+  for (const auto& [ob, position] : moves) (*keypoints)[ob.image][ob.keypoint] = position;
+  stats.moved = static_cast<int64_t>(moves.size());
+  stats.mean_move = moves.empty() ? 0.0 : moved_sum / moves.size();
+  return stats;
+}
+
+}  // namespace rgm

@@ -1,0 +1,55 @@
+// Multi-view keypoint adjustment (the idea of Pixel-Perfect SfM and
+// Detector-Free SfM, done with the same full-resolution refinement):
+// anchored keypoints are corners detected in each image on its own, so the
+// same physical point sits up to a snap radius apart in two views, and every
+// pair match carries that error. Here each track of matched keypoints (a
+// connected component with at most one keypoint per image) gets one reference
+// observation (the keypoint with the most matches); every other observation
+// is refined against the reference's window (matcher/refinement.h, window
+// warped by the local affine map fitted to the neighbouring tracks of the
+// same two images) and moved to where it lands. Observations whose
+// refinement fails keep their position. All keypoints of a track then show
+// the reference's physical point, in every pair at once.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <vector>
+
+#include "matcher/anchors.h"
+#include "matcher/refinement.h"
+
+namespace rgm {
+
+struct KeypointAdjustmentOptions {
+  bool enabled = true;
+  double max_move = 2.0;         // px: an observation moves at most this far (else it keeps its place)
+  int min_neighbours = 6;        // tracks of the same two images around a point, to fit its affine window
+  double neighbour_radius = 48;  // px in the reference image
+
+  bool Check() const;
+};
+
+struct KeypointAdjustmentStats {
+  int64_t tracks = 0;        // consistent tracks of two or more observations
+  int64_t observations = 0;  // non-reference observations
+  int64_t moved = 0;         // refined and moved
+  double mean_move = 0;      // px, over the moved ones
+};
+
+struct KeypointPairMatches {
+  int image1 = 0, image2 = 0;
+  std::vector<std::array<uint32_t, 2>> matches;  // keypoint indices
+};
+
+// Adjusts `keypoints` (per image, COLMAP pixels) in place. `image(i)` gives
+// the prepared full-resolution image i (called once per image pair needed).
+KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& pairs,
+                                        const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
+                                        const RefinementOptions& refinement,
+                                        const KeypointAdjustmentOptions& options,
+                                        std::vector<AnchorPoints>* keypoints);
+
+}  // namespace rgm
