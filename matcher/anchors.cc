@@ -103,7 +103,7 @@ void LookUp(const cv::Mat& flow, const cv::Mat& certainty, const AnchorPoints& s
     RefinedPoint q = refined[k];
     float score = cert[k];
     if (q.ok) {
-      ++stats->refined;
+      if (r.enabled) ++stats->refined;
       score *= std::max(q.ncc, 1e-3f);
     } else if (r.keep_unrefined) {
       q = {q0[k].x, q0[k].y, 0.0f, true};

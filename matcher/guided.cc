@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstring>
 #include <map>
 #include <opencv2/core.hpp>
 #include <unordered_map>
@@ -11,13 +10,6 @@
 
 namespace rgm {
 namespace {
-
-inline uint64_t PointKey(float x, float y) {
-  uint32_t bx, by;
-  std::memcpy(&bx, &x, 4);
-  std::memcpy(&by, &y, 4);
-  return (static_cast<uint64_t>(by) << 32) | bx;
-}
 
 struct End {
   float x, y, score;
@@ -36,8 +28,7 @@ void GuidedStats::Add(const GuidedStats& o) {
 }
 
 std::vector<std::vector<Correspondence>> ProposeThroughTracks(const std::vector<std::pair<int, int>>& pairs,
-                                                              const std::vector<std::vector<Correspondence>>& matches,
-                                                              const GuidedOptions& options) {
+                                                              const std::vector<std::vector<Correspondence>>& matches) {
   RGM_CHECK(pairs.size() == matches.size()) << "one match list per pair";
   // maps[p][0]: ends in image1 -> end in image2; maps[p][1]: the reverse.
   std::vector<std::array<EndMap, 2>> maps(pairs.size());
@@ -45,19 +36,19 @@ std::vector<std::vector<Correspondence>> ProposeThroughTracks(const std::vector<
   for (size_t p = 0; p < pairs.size(); ++p) {
     index[pairs[p]] = p;
     for (const Correspondence& c : matches[p]) {
-      maps[p][0][PointKey(c.x1, c.y1)] = {c.x2, c.y2, c.score};
-      maps[p][1][PointKey(c.x2, c.y2)] = {c.x1, c.y1, c.score};
+      maps[p][0][ExactPointKey(c.x1, c.y1)] = {c.x2, c.y2, c.score};
+      maps[p][1][ExactPointKey(c.x2, c.y2)] = {c.x1, c.y1, c.score};
     }
   }
-  // The pair (u, v) as stored, and whether it is stored as (v, u).
-  const auto find = [&](int u, int v, bool* flipped) -> const std::array<EndMap, 2>* {
+  // The index of pair (u, v) as stored, and whether it is stored as (v, u).
+  const auto find = [&](int u, int v, bool* flipped) -> int64_t {
     auto it = index.find({u, v});
     *flipped = false;
     if (it == index.end()) {
       it = index.find({v, u});
       *flipped = true;
     }
-    return it == index.end() ? nullptr : &maps[it->second];
+    return it == index.end() ? -1 : static_cast<int64_t>(it->second);
   };
   int num_images = 0;
   for (const auto& [i, j] : pairs) num_images = std::max({num_images, i + 1, j + 1});
@@ -68,22 +59,18 @@ std::vector<std::vector<Correspondence>> ProposeThroughTracks(const std::vector<
     for (int k = 0; k < num_images; ++k) {
       if (k == i || k == j) continue;
       bool flip_ik = false, flip_kj = false;
-      const auto* ik = find(i, k, &flip_ik);
-      const auto* kj = find(k, j, &flip_kj);
-      if (!ik || !kj) continue;
-      // Ends in i -> k: map [0] of (i, k), or map [1] of (k, i).
-      const EndMap& from_i = (*ik)[flip_ik ? 1 : 0];
-      const EndMap& from_k = (*kj)[flip_kj ? 1 : 0];
-      for (const auto& [key_i, in_k] : from_i) {
-        const auto it = from_k.find(PointKey(in_k.x, in_k.y));
+      const int64_t ik = find(i, k, &flip_ik), kj = find(k, j, &flip_kj);
+      if (ik < 0 || kj < 0) continue;
+      // Ends in k -> end in j: map [0] of (k, j), or map [1] of (j, k).
+      const EndMap& from_k = maps[kj][flip_kj ? 1 : 0];
+      for (const Correspondence& c : matches[ik]) {
+        const float xi = flip_ik ? c.x2 : c.x1, yi = flip_ik ? c.y2 : c.y1;
+        const float xk = flip_ik ? c.x1 : c.x2, yk = flip_ik ? c.y1 : c.y2;
+        const auto it = from_k.find(ExactPointKey(xk, yk));
         if (it == from_k.end()) continue;
         const End& in_j = it->second;
-        float xi, yi;
-        std::memcpy(&xi, &key_i, 4);
-        const uint32_t hi = static_cast<uint32_t>(key_i >> 32);
-        std::memcpy(&yi, &hi, 4);
-        const float score = in_k.score * in_j.score;
-        auto& slot = best[key_i];
+        const float score = c.score * in_j.score;
+        auto& slot = best[ExactPointKey(xi, yi)];
         if (score > slot.score) slot = {xi, yi, in_j.x, in_j.y, score};
       }
     }
@@ -95,7 +82,6 @@ std::vector<std::vector<Correspondence>> ProposeThroughTracks(const std::vector<
       return a.y1 != b.y1 ? a.y1 < b.y1 : a.x1 < b.x1;
     });
   }
-  (void)options;
   return out;
 }
 

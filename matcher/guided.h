@@ -50,7 +50,6 @@ std::vector<Correspondence> VerifyProposals(const std::vector<Correspondence>& p
 // Score of a proposal: the best product of its two links' scores over the
 // third images; one proposal per end in image1.
 std::vector<std::vector<Correspondence>> ProposeThroughTracks(const std::vector<std::pair<int, int>>& pairs,
-                                                              const std::vector<std::vector<Correspondence>>& matches,
-                                                              const GuidedOptions& options);
+                                                              const std::vector<std::vector<Correspondence>>& matches);
 
 }  // namespace rgm

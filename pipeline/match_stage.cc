@@ -217,7 +217,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
     stats.refinement_input = refinement_stats.input;
     stats.refinement_kept = refinement_stats.refined;
   }
-  if (stats.refinement_input > 0) {
+  if (stats.refinement_input > 0 && o.refinement.enabled) {
     LOG_INFO << "refinement kept " << stats.refinement_kept << " of " << stats.refinement_input << " ("
              << std::fixed << std::setprecision(1) << 100.0 * stats.refinement_kept / stats.refinement_input << " %)"
              << (anchored ? ", " + std::to_string(stats.snapped) + " snapped to an anchor" : std::string())
@@ -232,7 +232,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
     for (int round = 1; round <= o.guided.rounds; ++round) {
       std::vector<std::vector<Correspondence>> current(raw.size());
       for (size_t k = 0; k < raw.size(); ++k) current[k] = raw[k].matches;
-      const auto proposals = ProposeThroughTracks(pairs, current, o.guided);
+      const auto proposals = ProposeThroughTracks(pairs, current);
       GuidedStats this_round;
       ProgressBar guided_bar("guided matching, round " + std::to_string(round), static_cast<int64_t>(pairs.size()),
                              "pairs");

@@ -17,13 +17,6 @@ struct Cell {
   int32_t id = -1;
 };
 
-inline uint64_t PointKey(float x, float y) {
-  uint32_t bx, by;
-  std::memcpy(&bx, &x, 4);
-  std::memcpy(&by, &y, 4);
-  return (static_cast<uint64_t>(by) << 32) | bx;
-}
-
 inline int64_t CellKey(float x, float y, double cell) {
   const int64_t cx = static_cast<int64_t>(std::floor(x / cell));
   const int64_t cy = static_cast<int64_t>(std::floor(y / cell));
@@ -41,13 +34,13 @@ MergedMatches MergeCorrespondences(int num_images, const std::vector<PairCorresp
   if (fixed) {
     for (int i = 0; i < num_images; ++i) {
       for (size_t k = 0; k < (*fixed)[i].size(); ++k) {
-        fixed_ids[i].emplace(PointKey((*fixed)[i][k][0], (*fixed)[i][k][1]), static_cast<int32_t>(k));
+        fixed_ids[i].emplace(ExactPointKey((*fixed)[i][k][0], (*fixed)[i][k][1]), static_cast<int32_t>(k));
       }
     }
   }
   const auto fixed_id = [&](int image, float x, float y) {
     if (fixed_ids[image].empty()) return -1;
-    const auto it = fixed_ids[image].find(PointKey(x, y));
+    const auto it = fixed_ids[image].find(ExactPointKey(x, y));
     return it == fixed_ids[image].end() ? -1 : it->second;
   };
   std::vector<std::unordered_map<int64_t, Cell>> cells(num_images);

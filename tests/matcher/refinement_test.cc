@@ -6,6 +6,8 @@
 #include <random>
 
 #include "matcher/anchors.h"
+#include "matcher/guided.h"
+#include "matcher/keypoint_adjustment.h"
 #include "sfm/tracks.h"
 #include "synth/scene.h"
 #include "tests/support/ground_truth_matcher.h"
@@ -224,6 +226,62 @@ TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
   // only make tracks of 2).
   const TrackStats tracks = ComputeTrackStats(merged.keypoints, merged.pairs);
   EXPECT_GT(tracks.mean_length, 2.3);
+
+  // Keypoint adjustment moves the keypoints of every track onto one
+  // physical point: the matches then agree with the exact flows better than
+  // the corners detected in each image do.
+  const auto median_error = [&](const std::vector<AnchorPoints>& keypoints) {
+    std::vector<double> errors;
+    for (size_t p = 0; p < merged.pairs.size(); ++p) {
+      const int i = merged.pairs[p].image1, j = merged.pairs[p].image2;
+      const DenseMatch dense = matcher.Match({data.names[i], ReadImage(dir.File("images/" + data.names[i]))},
+                                             {data.names[j], ReadImage(dir.File("images/" + data.names[j]))});
+      for (const auto& m : merged.pairs[p].matches) {
+        const auto& a = keypoints[i][m[0]];
+        const auto& b = keypoints[j][m[1]];
+        const int x = static_cast<int>(std::lround(a[0] - 0.5f)), y = static_cast<int>(std::lround(a[1] - 0.5f));
+        const cv::Vec2f f = dense.flow_ab.at<cv::Vec2f>(y, x);
+        // The flow at the nearest pixel, carried to the sub-pixel position (locally constant).
+        errors.push_back(std::hypot(a[0] + f[0] - b[0], a[1] + f[1] - b[1]));
+      }
+    }
+    std::nth_element(errors.begin(), errors.begin() + errors.size() / 2, errors.end());
+    return errors[errors.size() / 2];
+  };
+  std::vector<KeypointPairMatches> keypoint_pairs;
+  for (const auto& p : merged.pairs) keypoint_pairs.push_back({p.image1, p.image2, p.matches});
+  std::vector<AnchorPoints> adjusted = merged.keypoints;
+  const KeypointAdjustmentStats adjustment = AdjustKeypoints(
+      keypoint_pairs, [&](int i) { return std::make_shared<const RefinementImage>(images[i]); }, RefinementOptions(),
+      KeypointAdjustmentOptions(), &adjusted);
+  const double before = median_error(merged.keypoints), after = median_error(adjusted);
+  std::printf("adjustment: %lld of %lld observations moved; median error to the exact flow %.3f -> %.3f px\n",
+              static_cast<long long>(adjustment.moved), static_cast<long long>(adjustment.observations), before, after);
+  EXPECT_GT(adjustment.moved, adjustment.observations / 2);
+  EXPECT_LT(after, 0.6 * before);
+}
+
+// Chains through third images propose what a pair's own matches miss, in
+// whichever order the pairs are stored; a pair's own matches are not
+// proposed again.
+TEST(Guided, ProposalsFollowChainsThroughThirdImages) {
+  // Image 0's point (10, 10) is (20, 20) in image 1 and (30, 30) in image 2.
+  const std::vector<std::pair<int, int>> pairs = {{0, 1}, {2, 1}, {0, 2}};
+  std::vector<std::vector<Correspondence>> matches(3);
+  matches[0] = {{10.5f, 10.5f, 20.5f, 20.5f, 0.9f}, {40.5f, 40.5f, 50.5f, 50.5f, 0.8f}};
+  matches[1] = {{30.5f, 30.5f, 20.5f, 20.5f, 0.5f}, {60.5f, 60.5f, 50.5f, 50.5f, 0.7f}};
+  matches[2] = {{40.5f, 40.5f, 60.5f, 60.5f, 1.0f}};  // (40, 40) already matched directly
+  const auto proposals = ProposeThroughTracks(pairs, matches);
+  ASSERT_EQ(proposals.size(), 3u);
+  ASSERT_EQ(proposals[2].size(), 1u);
+  EXPECT_FLOAT_EQ(proposals[2][0].x1, 10.5f);
+  EXPECT_FLOAT_EQ(proposals[2][0].x2, 30.5f);
+  EXPECT_FLOAT_EQ(proposals[2][0].score, 0.9f * 0.5f);
+  // (2, 1) through 0: image 2's (30, 30) -> 0's (10, 10) -> 1's (20, 20) is
+  // already matched; (60, 60) -> (40, 40) -> (50, 50) too.
+  EXPECT_TRUE(proposals[1].empty());
+  // (0, 1) through 2: both of image 0's points already matched.
+  EXPECT_TRUE(proposals[0].empty());
 }
 
 }  // namespace
