@@ -95,6 +95,10 @@ struct MatchStats {
   double seconds_matching = 0;
 };
 
+// Throws UserError naming the first bad --Refinement.*, --Anchors.*,
+// --Guided.* or --KeypointAdjustment.* flag and its value.
+void CheckMatchStageOptions(const MatchStageOptions& options);
+
 MatchStats RunMatchStage(Database& database, const std::string& image_path, DenseMatcherInterface& matcher,
                          const MatchStageOptions& options);
 

@@ -81,6 +81,7 @@ int RunMatch(int argc, char** argv) {
   if (!p.Parse(argc, argv)) return 0;
   ResolvePairing(match_type, &o.pairing);
   o.keypoints = ParseKeypointSource(keypoint_source);
+  CheckMatchStageOptions(o);
   RequireFolder(image_path, "image_path");
   if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist (run rgm database_creator)";
   Database db(database_path);
@@ -180,6 +181,7 @@ int RunReconstruct(int argc, char** argv) {
   if (!p.Parse(argc, argv)) return 0;
   ResolvePairing(match_type, &match.pairing);
   match.keypoints = ParseKeypointSource(keypoint_source);
+  CheckMatchStageOptions(match);
   RequireFolder(image_path, "image_path");
   fs::create_directories(workspace_path);
   if (database_path.empty()) database_path = (fs::path(workspace_path) / "database.db").string();

@@ -36,6 +36,15 @@ class CliErrors : public ::testing::Test {
   std::string images_, db_;
 };
 
+// Bad matching options fail right after parsing, naming the flag, before
+// any model is loaded (the weights path here does not exist).
+TEST_F(CliErrors, BadMatchingOptionsNameTheirFlag) {
+  const std::string base = "match --database_path " + db_ + " --image_path " + images_ + " --Matcher.weights_path nothere ";
+  ExpectOneError(testing::RunRgm(base + "--Refinement.window 4"), "--Refinement.window 4: must be odd");
+  ExpectOneError(testing::RunRgm(base + "--Anchors.snap_radius 0"), "--Anchors.snap_radius 0");
+  ExpectOneError(testing::RunRgm(base + "--Keypoints.source corners"), "--Keypoints.source must be anchored or sampled");
+}
+
 TEST_F(CliErrors, MissingImage) {
   const auto r = testing::RunRgm("pair --image1 " + images_ + "/nothere.png --image2 " + images_ +
                                  "/im0.png --output_path " + dir_.File("out") + " --Matcher.weights_path x");
