@@ -234,6 +234,10 @@ int RunReconstruct(int argc, char** argv) {
          << ",\n  \"mean_reprojection_error\": " << map_stats.summary.mean_reprojection_error
          << ",\n  \"models\": " << map_stats.num_models << ",\n  \"matched_pairs\": " << db.NumMatchedPairs()
          << ",\n  \"verified_pairs\": " << db.NumVerifiedPairs() << ",\n  \"keypoints\": " << match_stats.keypoints
+         << ",\n  \"refinement_input\": " << match_stats.refinement_input
+         << ",\n  \"refinement_kept\": " << match_stats.refinement_kept
+         << ",\n  \"guided_matches\": " << match_stats.guided_verified
+         << ",\n  \"keypoints_adjusted\": " << match_stats.keypoints_moved
          << ",\n  \"stage_seconds\": {";
   for (size_t i = 0; i < times.size(); ++i) report << (i ? ", " : "") << "\"" << times[i].first << "\": " << times[i].second;
   report << "},\n  \"total_seconds\": " << total.ElapsedSeconds() << "\n}\n";
