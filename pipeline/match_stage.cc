@@ -147,7 +147,8 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   MatchCache cache(cache_path, settings);
   std::ostringstream fp;
   fp << settings << " | " << GuidedFingerprint(o.guided) << " | adjust=" << o.adjustment.enabled << "/"
-     << o.adjustment.max_move << "/" << o.adjustment.min_neighbours << "/" << o.adjustment.neighbour_radius << " | pairs=" << pairs.size() << " cell=" << o.tracks.cell_size << " max=" << o.tracks.max_keypoints;
+     << o.adjustment.max_move << "/" << o.adjustment.min_neighbours << "/" << o.adjustment.neighbour_radius
+     << " | pairs=" << pairs.size() << " cell=" << o.tracks.cell_size << " max=" << o.tracks.max_keypoints;
   const std::string fingerprint = fp.str();
 
   int64_t images_with_keypoints = 0;
