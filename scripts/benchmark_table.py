@@ -59,6 +59,10 @@ rows.append(("total (s)", [total(sift_matching, t("sift_mapper"), t("sift_bundle
                            total(sift_matching, t("sift_global")),
                            total(total(rgm_stage.get("database_creator"), rgm_stage.get("match"),
                                        rgm_stage.get("verify")), t("rgm_global"))]))
+# Wall time of each rgm column against SIFT's incremental pipeline (the speed target is <= 1.5x).
+sift_total = rows[-1][1][0]
+rows.append(("wall time ratio to COLMAP SIFT (incremental)",
+             [None] + [f"{v / sift_total:.2f}x" if v is not None and sift_total else None for v in rows[-1][1][1:]]))
 rows.append(("peak memory (MiB; global columns: the global step alone)", [mem("sift_feature_extractor", "sift_exhaustive_matcher", "sift_mapper",
                                        "sift_bundle_adjuster"), mem("rgm_reconstruct"), mem("sift_global"),
                                    mem("rgm_global")]))
