@@ -48,17 +48,6 @@ class AnchorGrid {
   std::unordered_map<int64_t, std::vector<int>> cells_;
 };
 
-inline cv::Vec2f SampleFlow(const cv::Mat& flow, float x, float y) {
-  x = std::min(std::max(x, 0.0f), static_cast<float>(flow.cols - 1));
-  y = std::min(std::max(y, 0.0f), static_cast<float>(flow.rows - 1));
-  const int x0 = std::min(static_cast<int>(x), std::max(flow.cols - 2, 0));
-  const int y0 = std::min(static_cast<int>(y), std::max(flow.rows - 2, 0));
-  const int x1 = std::min(x0 + 1, flow.cols - 1), y1 = std::min(y0 + 1, flow.rows - 1);
-  const float fx = x - x0, fy = y - y0;
-  return (1 - fy) * ((1 - fx) * flow.at<cv::Vec2f>(y0, x0) + fx * flow.at<cv::Vec2f>(y0, x1)) +
-         fy * ((1 - fx) * flow.at<cv::Vec2f>(y1, x0) + fx * flow.at<cv::Vec2f>(y1, x1));
-}
-
 // One candidate link between an anchor of A and one of B (or an unsnapped end).
 struct Link {
   int a, b;          // anchor indices, -1 where the end did not snap
@@ -82,7 +71,7 @@ void LookUp(const cv::Mat& flow, const cv::Mat& certainty, const AnchorPoints& s
     const int iy = std::min(std::max(static_cast<int>(std::lround(y)), 0), certainty.rows - 1);
     const float c = certainty.at<float>(iy, ix);
     if (c < o.min_certainty) continue;
-    const cv::Vec2f f = SampleFlow(flow, x, y);
+    const cv::Vec2f f = SampleBilinear<cv::Vec2f>(flow, x, y);
     const float qx = x + f[0], qy = y + f[1];
     if (qx < 0 || qy < 0 || qx > image_dst.size().width - 1 || qy > image_dst.size().height - 1) continue;
     index.push_back(static_cast<int>(i));

@@ -11,19 +11,6 @@
 namespace rgm {
 namespace {
 
-// Bilinear sample of a CV_32F image, coordinates clamped to the image.
-inline float Sample(const cv::Mat& im, float x, float y) {
-  x = std::min(std::max(x, 0.0f), static_cast<float>(im.cols - 1));
-  y = std::min(std::max(y, 0.0f), static_cast<float>(im.rows - 1));
-  const int x0 = std::min(static_cast<int>(x), im.cols - 2 < 0 ? 0 : im.cols - 2);
-  const int y0 = std::min(static_cast<int>(y), im.rows - 2 < 0 ? 0 : im.rows - 2);
-  const float fx = x - x0, fy = y - y0;
-  const float* r0 = im.ptr<float>(y0);
-  const float* r1 = im.ptr<float>(std::min(y0 + 1, im.rows - 1));
-  const int x1 = std::min(x0 + 1, im.cols - 1);
-  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
-}
-
 inline bool Inside(const cv::Mat& im, float x, float y) {
   return x >= 0 && y >= 0 && x <= im.cols - 1 && y <= im.rows - 1;
 }
@@ -54,7 +41,7 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
   ws->wide.resize(wide * wide);
   // Template with a border for central differences.
   for (int v = 0; v < wide; ++v) {
-    for (int u = 0; u < wide; ++u) ws->wide[v * wide + u] = Sample(a, px + (u - half - 1), py + (v - half - 1));
+    for (int u = 0; u < wide; ++u) ws->wide[v * wide + u] = SampleBilinear<float>(a, px + (u - half - 1), py + (v - half - 1));
   }
   double mean_t = 0;
   double h00 = 0, h01 = 0, h11 = 0;
@@ -97,7 +84,7 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
       float x = *qx - jac(0, 0) * half + jac(0, 1) * dv;
       float y = *qy - jac(1, 0) * half + jac(1, 1) * dv;
       for (int u = 0; u < side; ++u, x += jac(0, 0), y += jac(1, 0)) {
-        const float s = Sample(b, x, y);
+        const float s = SampleBilinear<float>(b, x, y);
         ws->w[v * side + u] = s;
         mean_w += s;
       }

@@ -18,6 +18,7 @@
 // the Correspondence API is in COLMAP pixels (util/correspondence.h).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <opencv2/core.hpp>
 #include <unordered_map>
@@ -46,6 +47,21 @@ struct RefinementOptions {
 
   bool Check() const;
 };
+
+// Bilinear sample of a float image (T = float for CV_32F, cv::Vec2f for
+// CV_32FC2) at network pixel (x, y), coordinates clamped to the image.
+template <typename T>
+inline T SampleBilinear(const cv::Mat& im, float x, float y) {
+  x = std::min(std::max(x, 0.0f), static_cast<float>(im.cols - 1));
+  y = std::min(std::max(y, 0.0f), static_cast<float>(im.rows - 1));
+  const int x0 = std::min(static_cast<int>(x), std::max(im.cols - 2, 0));
+  const int y0 = std::min(static_cast<int>(y), std::max(im.rows - 2, 0));
+  const int x1 = std::min(x0 + 1, im.cols - 1), y1 = std::min(y0 + 1, im.rows - 1);
+  const float fx = x - x0, fy = y - y0;
+  const T* r0 = im.ptr<T>(y0);
+  const T* r1 = im.ptr<T>(y1);
+  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
+}
 
 // One image prepared for refinement: a grey float pyramid (level 0 = the
 // original resolution). Built once per image and shared by all its pairs.
