@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <functional>
 #include <cmath>
-#include <cstring>
 #include <numeric>
 #include <unordered_map>
 
