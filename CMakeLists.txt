@@ -20,7 +20,7 @@ add_compile_options(-Wall -Wno-sign-compare)
 # Layers, lowest first: util -> synth -> matcher -> db -> sfm -> posegraph, train -> pipeline -> plugin.
 add_library(rgm_util STATIC
   util/logging.cc util/progress.cc util/image_io.cc util/options.cc util/timer.cc util/threads.cc
-  util/plot.cc)
+  util/plot.cc util/profile.cc)
 target_include_directories(rgm_util PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rgm_util PUBLIC ${OpenCV_LIBS} Eigen3::Eigen Threads::Threads ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
 
@@ -30,7 +30,7 @@ target_link_libraries(rgm_synth PUBLIC rgm_util)
 
 add_library(rgm_matcher STATIC
   matcher/options.cc matcher/geometry.cc matcher/extractor.cc matcher/transformer.cc
-  matcher/corr.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
+  matcher/corr.cc matcher/precision.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
   matcher/dense_matcher.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/flow_io.cc matcher/flops.cc)
 target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})
 

@@ -13,6 +13,7 @@
 #include "matcher/dense_matcher.h"
 #include "matcher/flops.h"
 #include "matcher/weights.h"
+#include "util/profile.h"
 #include "util/threads.h"
 #include "util/timer.h"
 
@@ -46,7 +47,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (argc < 4) {
-    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS [ITERATIONS [CERTAINTY head|fb]]] | --matmul\n");
+    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS [ITERATIONS [CERTAINTY head|fb [PRECISION float32|bfloat16]]]] | --matmul\n");
     return 1;
   }
   const std::string preset = argv[1];
@@ -62,6 +63,7 @@ int main(int argc, char** argv) {
   o.weights_path = weights;
   o.max_image_size = std::max(width, height);
   o.certainty = argc > 6 ? argv[6] : "head";
+  if (argc > 7) o.precision = argv[7];
   if (argc > 5) o.iterations = argv[5];
   RGMDenseMatcher matcher(o);
   cv::Mat a(height, width, CV_8UC3), b(height, width, CV_8UC3);
@@ -72,8 +74,11 @@ int main(int argc, char** argv) {
     torch::autograd::profiler::RecordProfile guard(getenv("RGM_PROFILE"));
     matcher.Match(a, b);
   }
+  matcher.SetFullResolution(false);  // as rgm reconstruct (anchored keypoints) runs it
+  Profile::Global().Reset();
   Timer t;
   for (int i = 0; i < repeats; ++i) matcher.Match(a, b);
+  if (getenv("RGM_SECTIONS")) std::printf("%s", Profile::Global().Table(t.ElapsedSeconds()).c_str());
   const double ms = 1000.0 * t.ElapsedSeconds() / repeats;
   const RGMOptions& opt = matcher.net()->options();
   const int m = opt.SizeMultiple();
@@ -82,9 +87,10 @@ int main(int argc, char** argv) {
   FlopCount count = CountMacs(opt, ph, pw, iters, true);
   if (o.certainty != "head") count.uncertainty = 0;  // the forward-backward check instead
   const double gflops = 2.0 * count.Total() / 1e9;
-  std::printf("%-6s %4dx%-4d  %8.0f ms/pair  peak %6.0f MiB  %7.1f GFLOP/pair  %6.1f GFLOP/s  (%d threads, iters %d,%d,%d, certainty %s)\n",
+  std::printf("%-6s %4dx%-4d  %8.0f ms/pair  peak %6.0f MiB  %7.1f GFLOP/pair  %6.1f GFLOP/s  (%d threads, iters %d,%d,%d, certainty %s, %s)\n",
               preset.c_str(), width, height, ms, PeakMemoryMiB(), gflops, gflops / (ms / 1000.0), threads,
-              iters[0], iters[1], iters[2], o.certainty.c_str());
+              iters[0], iters[1], iters[2], o.certainty.c_str(),
+              matcher.net()->matcher->bfloat16() ? "bfloat16" : "float32");
   std::printf("       GFLOP: pyramid %.1f, transformers %.1f, correlation %.1f, refinement %.1f, uncertainty %.1f; "
               "%.2fM matcher parameters\n",
               2e-9 * count.pyramid, 2e-9 * count.transformers, 2e-9 * count.correlation, 2e-9 * count.refinement,

@@ -58,7 +58,7 @@ struct Link {
 
 // Anchors of `src` looked up in `flow`, refined in `dst` and snapped to its
 // anchors. Links are (src index, dst index).
-void LookUp(const cv::Mat& flow, const cv::Mat& certainty, const AnchorPoints& src, const AnchorPoints& dst,
+void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& dst,
             const AnchorGrid& dst_grid, const RefinementImage& image_src, const RefinementImage& image_dst,
             const AnchorOptions& o, const RefinementOptions& r, std::vector<Link>* links, AnchorMatchStats* stats) {
   std::vector<int> index;
@@ -67,18 +67,16 @@ void LookUp(const cv::Mat& flow, const cv::Mat& certainty, const AnchorPoints& s
   std::vector<float> cert;
   for (size_t i = 0; i < src.size(); ++i) {
     const float x = FromColmapPixel(src[i][0]), y = FromColmapPixel(src[i][1]);
-    const int ix = std::min(std::max(static_cast<int>(std::lround(x)), 0), certainty.cols - 1);
-    const int iy = std::min(std::max(static_cast<int>(std::lround(y)), 0), certainty.rows - 1);
-    const float c = certainty.at<float>(iy, ix);
+    const float c = flow.Certainty(x, y);
     if (c < o.min_certainty) continue;
-    const cv::Vec2f f = SampleBilinear<cv::Vec2f>(flow, x, y);
+    const cv::Vec2f f = flow.Flow(x, y);
     const float qx = x + f[0], qy = y + f[1];
     if (qx < 0 || qy < 0 || qx > image_dst.size().width - 1 || qy > image_dst.size().height - 1) continue;
     index.push_back(static_cast<int>(i));
     p.emplace_back(x, y);
     q0.emplace_back(qx, qy);
     cert.push_back(c);
-    if (r.affine) jac.push_back(FlowJacobian(flow, x, y, static_cast<float>(r.window / 2)));
+    if (r.affine) jac.push_back(flow.Jacobian(x, y, static_cast<float>(r.window / 2)));
   }
   stats->looked_up += static_cast<int64_t>(index.size());
   std::vector<RefinedPoint> refined;
@@ -151,8 +149,8 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
   AnchorMatchStats local;
   const AnchorGrid grid_a(anchors_a, o.snap_radius), grid_b(anchors_b, o.snap_radius);
   std::vector<Link> ab, ba;
-  LookUp(dense.flow_ab, dense.certainty_ab, anchors_a, anchors_b, grid_b, image_a, image_b, o, r, &ab, &local);
-  LookUp(dense.flow_ba, dense.certainty_ba, anchors_b, anchors_a, grid_a, image_b, image_a, o, r, &ba, &local);
+  LookUp(dense.ab(), anchors_a, anchors_b, grid_b, image_a, image_b, o, r, &ab, &local);
+  LookUp(dense.ba(), anchors_b, anchors_a, grid_a, image_b, image_a, o, r, &ba, &local);
   // Both directions as (anchor of A, anchor of B); closest snaps first.
   struct Candidate {
     int a, b;

@@ -49,6 +49,7 @@ DenseMatch StoredDenseMatcher::Match(const ImageView& a, const ImageView& b) {
     }
   }
   DenseMatch m = inner_->Match(a, b);
+  m.MakeFullResolution();  // the stored form
   const fs::path tmp = path.string() + ".tmp";
   {
     std::ofstream out(tmp, std::ios::binary);

@@ -2,13 +2,18 @@
 
 #include <malloc.h>
 
+#include <optional>
+
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
 #include "matcher/geometry.h"
+#include "matcher/precision.h"
+#include "matcher/refinement.h"
 #include "util/image_io.h"
 #include "util/logging.h"
 #include "util/options.h"
+#include "util/profile.h"
 #include "util/threads.h"
 
 namespace rgm {
@@ -78,6 +83,73 @@ void FlowToOriginal(const torch::Tensor& flow_work, const torch::Tensor& certain
   *certainty = TensorToMat(sampled[2].to(torch::kFloat32), CV_32F);
 }
 
+FlowField::FlowField(cv::Mat flow, cv::Mat certainty)
+    : flow_(std::move(flow)), certainty_(std::move(certainty)), size_ref_(flow_.size()) {}
+
+FlowField::FlowField(cv::Mat work_flow, cv::Mat work_certainty, cv::Size size_ref, cv::Size work_ref,
+                     cv::Size size_tgt, cv::Size work_tgt)
+    : flow_(std::move(work_flow)),
+      certainty_(std::move(work_certainty)),
+      working_(true),
+      size_ref_(size_ref),
+      sx_ref_(static_cast<double>(work_ref.width) / size_ref.width),
+      sy_ref_(static_cast<double>(work_ref.height) / size_ref.height),
+      sx_tgt_(static_cast<double>(work_tgt.width) / size_tgt.width),
+      sy_tgt_(static_cast<double>(work_tgt.height) / size_tgt.height),
+      work_ref_(work_ref) {}
+
+cv::Vec2f FlowField::Flow(float x, float y) const {
+  if (!working_) return SampleBilinear<cv::Vec2f>(flow_, x, y);
+  // As FlowToOriginal: p_w = (p + 0.5) s_a - 0.5, q = (p_w + f(p_w) + 0.5) / s_b - 0.5.
+  const double wx = std::clamp((x + 0.5) * sx_ref_ - 0.5, 0.0, work_ref_.width - 1.0);
+  const double wy = std::clamp((y + 0.5) * sy_ref_ - 0.5, 0.0, work_ref_.height - 1.0);
+  const cv::Vec2f f = SampleBilinear<cv::Vec2f>(flow_, static_cast<float>(wx), static_cast<float>(wy));
+  return {static_cast<float>((wx + f[0] + 0.5) / sx_tgt_ - 0.5 - x), static_cast<float>((wy + f[1] + 0.5) / sy_tgt_ - 0.5 - y)};
+}
+
+float FlowField::Certainty(float x, float y) const {
+  const int ix = std::clamp(static_cast<int>(std::lround(x)), 0, size_ref_.width - 1);
+  const int iy = std::clamp(static_cast<int>(std::lround(y)), 0, size_ref_.height - 1);
+  if (!working_) return certainty_.at<float>(iy, ix);
+  const double wx = std::clamp((ix + 0.5) * sx_ref_ - 0.5, 0.0, work_ref_.width - 1.0);
+  const double wy = std::clamp((iy + 0.5) * sy_ref_ - 0.5, 0.0, work_ref_.height - 1.0);
+  return SampleBilinear<float>(certainty_, static_cast<float>(wx), static_cast<float>(wy));
+}
+
+cv::Matx22f FlowField::Jacobian(float x, float y, float step) const {
+  if (!working_) return FlowJacobian(flow_, x, y, step);
+  return FlowJacobianAt([&](int ix, int iy) { return Flow(static_cast<float>(ix), static_cast<float>(iy)); },
+                        size_ref_.width, size_ref_.height, x, y, step);
+}
+
+FlowField DenseMatch::ab() const {
+  if (!flow_ab.empty()) return {flow_ab, certainty_ab};
+  return {work_flow_ab, work_certainty_ab, size_a, work_a, size_b, work_b};
+}
+
+FlowField DenseMatch::ba() const {
+  if (!flow_ba.empty()) return {flow_ba, certainty_ba};
+  return {work_flow_ba, work_certainty_ba, size_b, work_b, size_a, work_a};
+}
+
+void DenseMatch::MakeFullResolution() {
+  const auto fill = [](const FlowField& field, cv::Mat* flow, cv::Mat* certainty) {
+    const cv::Size size = field.size();
+    flow->create(size, CV_32FC2);
+    certainty->create(size, CV_32F);
+    for (int y = 0; y < size.height; ++y) {
+      auto* f = flow->ptr<cv::Vec2f>(y);
+      auto* c = certainty->ptr<float>(y);
+      for (int x = 0; x < size.width; ++x) {
+        f[x] = field.Flow(static_cast<float>(x), static_cast<float>(y));
+        c[x] = field.Certainty(static_cast<float>(x), static_cast<float>(y));
+      }
+    }
+  };
+  if (flow_ab.empty() && !work_flow_ab.empty()) fill(ab(), &flow_ab, &certainty_ab);
+  if (flow_ba.empty() && !work_flow_ba.empty()) fill(ba(), &flow_ba, &certainty_ba);
+}
+
 RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(options) {
   if (options_.weights_path.empty()) {
     RGM_USER_ERROR << "no matcher weights given (--Matcher.weights_path); the shipped model is models/rgm_small.rgmw";
@@ -102,12 +174,18 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(
   if (use_head_ && !head_trained) {
     LOG_WARN << options_.weights_path << ": the uncertainty head of this model was never trained";
   }
+  const std::string& precision = options_.precision;
+  if (precision != "float32" && precision != "bfloat16" && precision != "auto") {
+    RGM_USER_ERROR << "--Matcher.precision must be float32, bfloat16 or auto, got '" << precision << "'";
+  }
+  const bool bfloat16 = !device_.is_cuda() && (precision == "bfloat16" || (precision == "auto" && CpuHasNativeBfloat16()));
+  net_->matcher->set_bfloat16(bfloat16);
   if (options_.max_image_size < 64) RGM_USER_ERROR << "--Matcher.max_image_size must be at least 64";
   std::ostringstream d;
   d << "RGM " << net_->options().preset << " (" << options_.weights_path;
   if (meta.count("train.step")) d << ", " << meta["train.stage"] << " step " << meta["train.step"];
   d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
-    << ", certainty " << certainty << ", "
+    << ", certainty " << certainty << (bfloat16 ? ", bfloat16" : "") << ", "
     << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
   description_ = d.str();
 }
@@ -120,6 +198,8 @@ DenseMatch RGMDenseMatcher::Match(const ImageView& view_a, const ImageView& view
 
 std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs) {
   torch::NoGradGuard no_grad;
+  std::optional<ProfileScope> section;
+  section.emplace("match/dense/1 prepare images");
   struct Prepared {
     cv::Mat a, b;
     cv::Size work_a, work_b, padded;
@@ -154,11 +234,13 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     }
     const int64_t n = static_cast<int64_t>(group.size());
     auto ta = torch::stack(as, 0).to(device_), tb = torch::stack(bs, 0).to(device_);
+    section.emplace("match/dense/2 network");
     RGMOutput out = net_->matcher->forward(ta, tb, iters_, false, true);  // batch: [a->b x n, b->a x n]
     auto flow = out.flow;                                                 // [2n, 2, Hp, Wp]
 
     // Certainty: the head, forward-backward consistency or their product; zero outside the
     // real (unpadded) image area of either side.
+    section.emplace("match/dense/3 certainty");
     torch::Tensor cert;  // [2n, Hp, Wp]
     if (use_head_) {
       cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,
@@ -188,12 +270,28 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     }
     cert = (cert * torch::stack(masks, 0)).to(torch::kCPU);
     flow = flow.to(torch::kCPU);
+    section.emplace("match/dense/4 to original resolution");
     for (int64_t i = 0; i < n; ++i) {
       const Prepared& p = prep[group[i]];
       DenseMatch& m = results[group[i]];
-      FlowToOriginal(flow[i], cert[i], p.a.size(), p.work_a, p.b.size(), p.work_b, &m.flow_ab, &m.certainty_ab);
-      FlowToOriginal(flow[n + i], cert[n + i], p.b.size(), p.work_b, p.a.size(), p.work_a, &m.flow_ba,
-                     &m.certainty_ba);
+      m.size_a = p.a.size();
+      m.size_b = p.b.size();
+      m.work_a = p.work_a;
+      m.work_b = p.work_b;
+      if (options_.full_resolution) {
+        FlowToOriginal(flow[i], cert[i], p.a.size(), p.work_a, p.b.size(), p.work_b, &m.flow_ab, &m.certainty_ab);
+        FlowToOriginal(flow[n + i], cert[n + i], p.b.size(), p.work_b, p.a.size(), p.work_a, &m.flow_ba,
+                       &m.certainty_ba);
+      } else {
+        const auto hw2 = [](const torch::Tensor& f) {  // [2, H, W] -> CV_32FC2
+          auto t = f.permute({1, 2, 0}).contiguous();
+          return TensorToMat(t.view({t.size(0), t.size(1) * 2}), CV_32F).reshape(2, static_cast<int>(t.size(0)));
+        };
+        m.work_flow_ab = hw2(flow[i]);
+        m.work_flow_ba = hw2(flow[n + i]);
+        m.work_certainty_ab = TensorToMat(cert[i], CV_32F);
+        m.work_certainty_ba = TensorToMat(cert[n + i], CV_32F);
+      }
       m.scale_a = static_cast<double>(p.work_a.width) / p.a.cols;
       m.scale_b = static_cast<double>(p.work_b.width) / p.b.cols;
     }

@@ -18,13 +18,57 @@
 
 namespace rgm {
 
+// One direction of a dense match, queried at points of its reference image
+// (original pixels, the convention above): either full-resolution maps, or
+// the network's working-resolution maps mapped to original pixels on the fly
+// -- what anchored keypoints need (a few thousand look-ups a pair instead of
+// 1.5 M pixels a direction). Both give the same values as FlowToOriginal.
+class FlowField {
+ public:
+  FlowField() = default;
+  // Maps at the reference image's original resolution.
+  FlowField(cv::Mat flow, cv::Mat certainty);
+  // Maps at the working resolution (working pixels; the padded canvas may be
+  // larger than `work_ref`), of an image of `size_ref` resized to `work_ref`,
+  // towards one of `size_tgt` resized to `work_tgt`.
+  FlowField(cv::Mat work_flow, cv::Mat work_certainty, cv::Size size_ref, cv::Size work_ref, cv::Size size_tgt,
+            cv::Size work_tgt);
+  bool empty() const { return flow_.empty(); }
+  cv::Size size() const { return size_ref_; }  // of the reference image, original pixels
+  // Flow q - p at p = (x, y), bilinear.
+  cv::Vec2f Flow(float x, float y) const;
+  // Certainty at the pixel nearest to (x, y).
+  float Certainty(float x, float y) const;
+  // The flow's local affine map at p: J = I + d flow / d p by central
+  // differences between the pixels nearest to p -+ step (clipped at the borders).
+  cv::Matx22f Jacobian(float x, float y, float step) const;
+
+ private:
+  cv::Mat flow_, certainty_;
+  bool working_ = false;
+  cv::Size size_ref_;
+  double sx_ref_ = 1, sy_ref_ = 1, sx_tgt_ = 1, sy_tgt_ = 1;  // working / original
+  cv::Size work_ref_;
+};
+
 struct DenseMatch {
+  // Full-resolution maps (empty when the matcher made only the working ones,
+  // DenseMatcherOptions::full_resolution; MakeFullResolution() fills them).
   cv::Mat flow_ab;       // CV_32FC2, size of A
   cv::Mat certainty_ab;  // CV_32F in [0, 1], size of A
   cv::Mat flow_ba;       // CV_32FC2, size of B
   cv::Mat certainty_ba;  // CV_32F, size of B
   double scale_a = 1.0;  // working / original resolution of A and B
   double scale_b = 1.0;
+  // The network's working-resolution maps (working pixels, padded canvas),
+  // when it made no full-resolution ones; with the sizes that map them back.
+  cv::Mat work_flow_ab, work_certainty_ab, work_flow_ba, work_certainty_ba;
+  cv::Size size_a, size_b, work_a, work_b;
+
+  FlowField ab() const;  // A -> B at A's pixels, whichever maps are there
+  FlowField ba() const;
+  // Fills the full-resolution maps from the working ones (no-op when present).
+  void MakeFullResolution();
 };
 
 // An image handed to a matcher: its name in the database and its pixels as
@@ -41,6 +85,10 @@ class DenseMatcherInterface {
   virtual ~DenseMatcherInterface() = default;
   virtual DenseMatch Match(const ImageView& a, const ImageView& b) = 0;
   virtual std::string Describe() const = 0;
+  // Whether Match must fill the full-resolution maps (true) or may return
+  // only what DenseMatch::ab()/ba() need (false: cheaper for look-ups at
+  // points). Matchers without a cheaper form ignore it.
+  virtual void SetFullResolution(bool /*full*/) {}
 };
 
 struct DenseMatcherOptions {
@@ -54,12 +102,17 @@ struct DenseMatcherOptions {
   int threads = 0;                   // 0: all cores
   int max_corr_mb = 256;             // larger 1/8 correlation volumes are replaced by on-the-fly lookups
   bool use_cuda = true;              // when LibTorch has CUDA
+  // float32 | bfloat16 | auto (bfloat16 where the CPU has it natively); CPU only.
+  std::string precision = "float32";
   // From this many padded working megapixels per pair on, buffers of 4 MiB
   // and more are returned to the system as soon as they are freed (glibc's
   // mmap threshold): at 1024x768 the heap otherwise keeps ~700 MB of freed
   // attention scores resident. It costs speed, so small images keep the
   // default allocator. 0: never.
   double low_memory_mpx = 0.5;
+  // Fill DenseMatch's full-resolution maps (false: only the working ones,
+  // for callers that look the flow up at points).
+  bool full_resolution = true;
 };
 
 class RGMDenseMatcher : public DenseMatcherInterface {
@@ -72,6 +125,7 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   // identical to matching each pair alone.
   std::vector<DenseMatch> MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs);
   std::string Describe() const override;
+  void SetFullResolution(bool full) override { options_.full_resolution = full; }
   const MatcherNet& net() const { return net_; }
   const std::array<int, 3>& iterations() const { return iters_; }
 

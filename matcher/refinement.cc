@@ -173,25 +173,7 @@ size_t RefinementImage::bytes() const {
 }
 
 cv::Matx22f FlowJacobian(const cv::Mat& flow, float x, float y, float step) {
-  const auto at = [&](float px, float py) {
-    const int ix = std::min(std::max(static_cast<int>(std::lround(px)), 0), flow.cols - 1);
-    const int iy = std::min(std::max(static_cast<int>(std::lround(py)), 0), flow.rows - 1);
-    return std::make_pair(flow.at<cv::Vec2f>(iy, ix), cv::Point2f(static_cast<float>(ix), static_cast<float>(iy)));
-  };
-  const auto [fl, pl] = at(x - step, y);
-  const auto [fr, pr] = at(x + step, y);
-  const auto [fu, pu] = at(x, y - step);
-  const auto [fd, pd] = at(x, y + step);
-  cv::Matx22f j = cv::Matx22f::eye();
-  if (pr.x > pl.x) {
-    j(0, 0) += (fr[0] - fl[0]) / (pr.x - pl.x);
-    j(1, 0) += (fr[1] - fl[1]) / (pr.x - pl.x);
-  }
-  if (pd.y > pu.y) {
-    j(0, 1) += (fd[0] - fu[0]) / (pd.y - pu.y);
-    j(1, 1) += (fd[1] - fu[1]) / (pd.y - pu.y);
-  }
-  return j;
+  return FlowJacobianAt([&](int ix, int iy) { return flow.at<cv::Vec2f>(iy, ix); }, flow.cols, flow.rows, x, y, step);
 }
 
 LocalAffineField::LocalAffineField(std::vector<std::pair<cv::Point2f, cv::Point2f>> pairs, double radius)

@@ -19,6 +19,7 @@
 #pragma once
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <opencv2/core.hpp>
 #include <unordered_map>
@@ -88,6 +89,27 @@ struct RefinedPoint {
 // by central differences over +-step pixels (clipped at the borders),
 // row-major [a b; c d].
 cv::Matx22f FlowJacobian(const cv::Mat& flow, float x, float y, float step);
+
+// The same for a flow given by its value at integer pixels, flow_at(ix, iy),
+// on a cols x rows image.
+template <typename FlowAt>
+cv::Matx22f FlowJacobianAt(const FlowAt& flow_at, int cols, int rows, float x, float y, float step) {
+  const auto pixel = [&](float v, int n) { return std::min(std::max(static_cast<int>(std::lround(v)), 0), n - 1); };
+  const int xl = pixel(x - step, cols), xr = pixel(x + step, cols), yc = pixel(y, rows);
+  const int yu = pixel(y - step, rows), yd = pixel(y + step, rows), xc = pixel(x, cols);
+  cv::Matx22f j = cv::Matx22f::eye();
+  if (xr > xl) {
+    const cv::Vec2f fl = flow_at(xl, yc), fr = flow_at(xr, yc);
+    j(0, 0) += (fr[0] - fl[0]) / static_cast<float>(xr - xl);
+    j(1, 0) += (fr[1] - fl[1]) / static_cast<float>(xr - xl);
+  }
+  if (yd > yu) {
+    const cv::Vec2f fu = flow_at(xc, yu), fd = flow_at(xc, yd);
+    j(0, 1) += (fd[0] - fu[0]) / static_cast<float>(yd - yu);
+    j(1, 1) += (fd[1] - fu[1]) / static_cast<float>(yd - yu);
+  }
+  return j;
+}
 
 // Local affine maps between two images fitted to known point pairs (A -> B,
 // any consistent pixel convention): at a point of A, the least-squares

@@ -1,8 +1,11 @@
 #include "matcher/rgm.h"
 
 #include <optional>
+#include <tuple>
 
 #include "matcher/geometry.h"
+#include "matcher/precision.h"
+#include "util/profile.h"
 
 namespace nn = torch::nn;
 
@@ -51,12 +54,42 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
               "x", W);
 
   // Feature pyramid of both images in one batch.
+  // bfloat16 for the convolutions, linear layers and attention (inference on
+  // CPUs that have it); flows, coordinates and correlations stay float32.
+  const bool low = bfloat16_ && !image0.is_cuda() && !torch::GradMode::is_enabled();
+  const auto f32 = [](const torch::Tensor& t) { return t.scalar_type() == torch::kFloat32 ? t : t.to(torch::kFloat32); };
+  std::optional<ProfileScope> section;
+  section.emplace("match/dense/2 network/1 pyramid");
   auto images = (torch::cat({image0, image1}, 0) - mean_) / std_;
-  FeaturePyramidOutput feats = pyramid_(images);
-  auto [f8_0, f8_1] = transformer8_(feats.f8.slice(0, 0, b), feats.f8.slice(0, b));  // [B, D8, H/8, W/8]
-  auto f4 = feats.f4 + fuse84_(ResizeBilinear(torch::cat({f8_0, f8_1}, 0), H / 4, W / 4));
-  auto [f4_0, f4_1] = transformer4_(f4.slice(0, 0, b), f4.slice(0, b));  // [B, D4, H/4, W/4]
-  auto f2_0 = feats.f2.slice(0, 0, b), f2_1 = feats.f2.slice(0, b);      // [B, D2, H/2, W/2]
+  torch::Tensor f8_0, f8_1, f4_0, f4_1, f2_0, f2_1;
+  {
+    CpuBfloat16Scope scope(low);
+    FeaturePyramidOutput feats = pyramid_(low ? images.contiguous(torch::MemoryFormat::ChannelsLast) : images);
+    section.emplace("match/dense/2 network/2 transformer 1-8");
+    std::tie(f8_0, f8_1) = transformer8_(feats.f8.slice(0, 0, b), feats.f8.slice(0, b));  // [B, D8, H/8, W/8]
+    section.emplace("match/dense/2 network/3 transformer 1-4");
+    auto f4 = feats.f4 + fuse84_(ResizeBilinear(torch::cat({f8_0, f8_1}, 0), H / 4, W / 4));
+    std::tie(f4_0, f4_1) = transformer4_(f4.slice(0, 0, b), f4.slice(0, b));  // [B, D4, H/4, W/4]
+    f2_0 = feats.f2.slice(0, 0, b);                                            // [B, D2, H/2, W/2]
+    f2_1 = feats.f2.slice(0, b);
+  }
+  f8_0 = f32(f8_0), f8_1 = f32(f8_1), f4_0 = f32(f4_0), f4_1 = f32(f4_1), f2_0 = f32(f2_0), f2_1 = f32(f2_1);
+  // One refinement step of `block` under the network's precision; the flow
+  // update and the upsampling mask come back as float32.
+  const auto update = [&](UpdateBlock& block, const torch::Tensor& h, const torch::Tensor& c,
+                          const torch::Tensor& corr, const torch::Tensor& f) {
+    CpuBfloat16Scope scope(low);
+    // oneDNN's bfloat16 convolutions are several times faster channels-last.
+    const auto cl = [&](const torch::Tensor& t) { return low ? t.contiguous(torch::MemoryFormat::ChannelsLast) : t; };
+    auto step = block(cl(h), cl(c), cl(corr), cl(f));
+    step.delta = f32(step.delta);
+    if (step.mask.defined()) step.mask = f32(step.mask);
+    return step;
+  };
+  const auto conv = [&](torch::nn::Conv2d& layer, const torch::Tensor& x) {
+    CpuBfloat16Scope scope(low);
+    return layer(x);
+  };
 
   // Reference and target per direction.
   auto pick = [&](const torch::Tensor& a, const torch::Tensor& c, bool ref) {
@@ -75,6 +108,7 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   };
 
   // 1/8: all-pairs correlation pyramid (a volume, or on the fly when large).
+  section.emplace("match/dense/2 network/4 correlation and global matching 1-8");
   const int64_t h8 = H / 8, w8 = W / 8;
   const bool on_the_fly = !torch::GradMode::is_enabled() && !ref8.is_cuda() &&
                           ref8.scalar_type() == torch::kFloat32 && CorrPyramidBytes(bb, h8, w8) > max_corr_bytes_;
@@ -87,8 +121,8 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   }
   auto lookup = [&](const torch::Tensor& coords) { return fly ? fly->Lookup(coords) : volume->Lookup(coords); };
   auto grid8 = CoordsGrid(bb, h8, w8, ref8.options());
-  auto hidden = torch::tanh(hidden_init_(ref8));    // [B', Hd0, H/8, W/8]
-  auto context = torch::relu(context8_(ref8));      // [B', Cd0, H/8, W/8]
+  auto hidden = torch::tanh(conv(hidden_init_, ref8));  // [B', Hd0, H/8, W/8]
+  auto context = torch::relu(conv(context8_, ref8));     // [B', Cd0, H/8, W/8]
   torch::Tensor flow;                               // [B', 2, H/8, W/8]
   if (options_.global_init) {
     flow = fly ? GlobalMatchingFlowFromFeatures(ref8, tgt8) : GlobalMatchingFlow(volume->Full(), h8, w8);
@@ -96,42 +130,50 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   } else {
     flow = torch::zeros({bb, 2, h8, w8}, ref8.options());
   }
+  section.emplace("match/dense/2 network/5 refinement 1-8");
   for (int i = 0; i < iters[0]; ++i) {
     flow = flow.detach();
-    auto step = update8_(hidden, context, lookup(grid8 + flow), flow);
+    auto step = update(update8_, hidden, context, lookup(grid8 + flow), flow);
     hidden = step.hidden;
     flow = flow + step.delta;
     if (all_predictions) record(ResizeFlow(flow, H, W), 0);
   }
 
   // 1/4: local correlation, hidden state upsampled from 1/8.
+  section.emplace("match/dense/2 network/6 refinement 1-4");
   const int64_t h4 = H / 4, w4 = W / 4;
   flow = ResizeFlow(flow.detach(), h4, w4);
-  hidden = ResizeBilinear(hidden, h4, w4);
-  if (hidden84_) hidden = torch::tanh(hidden84_(hidden));
-  context = torch::relu(context4_(ref4));
+  hidden = ResizeBilinear(f32(hidden), h4, w4);
+  if (hidden84_) hidden = torch::tanh(conv(hidden84_, hidden));
+  context = torch::relu(conv(context4_, ref4));
   auto grid4 = CoordsGrid(bb, h4, w4, ref4.options());
   for (int i = 0; i < iters[1]; ++i) {
     flow = flow.detach();
-    auto step = update4_(hidden, context, LocalCorrelation(ref4, tgt4, grid4 + flow, options_.radii[1]), flow);
+    auto step = update(update4_, hidden, context, LocalCorrelation(ref4, tgt4, grid4 + flow, options_.radii[1]), flow);
     hidden = step.hidden;
     flow = flow + step.delta;
     if (all_predictions) record(ResizeFlow(flow, H, W), 1);
   }
 
   // 1/2: local correlation, then convex upsampling to full resolution.
+  section.emplace("match/dense/2 network/7 refinement 1-2");
   const int64_t h2 = H / 2, w2 = W / 2;
   flow = ResizeFlow(flow.detach(), h2, w2);
-  hidden = ResizeBilinear(hidden, h2, w2);
-  if (hidden42_) hidden = torch::tanh(hidden42_(hidden));
-  context = torch::relu(context2_(ref2));
+  hidden = ResizeBilinear(f32(hidden), h2, w2);
+  if (hidden42_) hidden = torch::tanh(conv(hidden42_, hidden));
+  context = torch::relu(conv(context2_, ref2));
   auto grid2 = CoordsGrid(bb, h2, w2, ref2.options());
   torch::Tensor full;
   for (int i = 0; i < iters[2]; ++i) {
     flow = flow.detach();
-    auto step = update2_(hidden, context, LocalCorrelation(ref2, tgt2, grid2 + flow, options_.radii[2]), flow);
+    std::optional<ProfileScope> part;
+    part.emplace("match/dense/2 network/7 refinement 1-2/local correlation");
+    auto corr = LocalCorrelation(ref2, tgt2, grid2 + flow, options_.radii[2]);
+    part.emplace("match/dense/2 network/7 refinement 1-2/update");
+    auto step = update(update2_, hidden, context, corr, flow);
     hidden = step.hidden;
     flow = flow + step.delta;
+    part.emplace("match/dense/2 network/7 refinement 1-2/upsampling");
     full = ConvexUpsample2(flow, step.mask);
     if (all_predictions) record(full, 2);
   }

@@ -48,10 +48,15 @@ class RGMImpl : public torch::nn::Module {
   // built: the 1/8 lookups and global matching run on the fly instead
   // (same values, O(HW) memory). Not a trained option: a run-time one.
   void set_max_corr_bytes(int64_t bytes) { max_corr_bytes_ = bytes; }
+  // Without gradients on CPU: convolutions, linear layers and attention in
+  // bfloat16 (matcher/precision.h). Also a run-time option.
+  void set_bfloat16(bool on) { bfloat16_ = on; }
+  bool bfloat16() const { return bfloat16_; }
 
  private:
   RGMOptions options_;
   int64_t max_corr_bytes_ = int64_t{256} << 20;
+  bool bfloat16_ = false;
   torch::Tensor mean_, std_;
   FeaturePyramid pyramid_{nullptr};
   FeatureTransformer transformer8_{nullptr}, transformer4_{nullptr};

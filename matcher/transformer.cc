@@ -115,9 +115,14 @@ TransformerLayerImpl::TransformerLayerImpl(int dim, int ffn_expansion, bool with
 
 torch::Tensor TransformerLayerImpl::forward(const torch::Tensor& source, const torch::Tensor& target,
                                             int64_t h, int64_t w, int64_t splits, bool shift) {
+  // LibTorch 1.13's layer norm on CPU takes no bfloat16 input with float32
+  // weights (autocast, matcher/precision.h): normalise in float32.
+  const auto norm = [](nn::LayerNorm& layer, const torch::Tensor& x) {
+    return x.scalar_type() == torch::kBFloat16 ? layer(x.to(torch::kFloat32)).to(torch::kBFloat16) : layer(x);
+  };
   auto message = WindowAttention(q_(source), k_(target), v_(target), h, w, splits, shift);
-  message = norm1_(merge_(message));
-  if (mlp_) message = norm2_(mlp_->forward(torch::cat({source, message}, -1)));
+  message = norm(norm1_, merge_(message));
+  if (mlp_) message = norm(norm2_, mlp_->forward(torch::cat({source, message.to(source.scalar_type())}, -1)));
   return source + message;
 }
 

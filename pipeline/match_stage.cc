@@ -3,12 +3,14 @@
 #include <iomanip>
 #include <map>
 #include <memory>
+#include <optional>
 #include <sstream>
 
 #include "pipeline/match_cache.h"
 #include "pipeline/stages.h"
 #include "util/image_io.h"
 #include "util/logging.h"
+#include "util/profile.h"
 #include "util/progress.h"
 #include "util/timer.h"
 
@@ -181,7 +183,10 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   if (stats.pairs_cached > 0) LOG_INFO << "resuming: " << stats.pairs_cached << " of " << pairs.size() << " pairs already matched";
   LOG_INFO << "matcher: " << matcher.Describe();
   LOG_INFO << "keypoints: " << KeypointSourceName(o.keypoints) << "; refinement: " << RefinementFingerprint(o.refinement);
-  const auto read = [&](int index) { return ReadImage((fs::path(image_path) / names[index]).string()); };
+  const auto read = [&](int index) {
+    ProfileScope scope("match/0 read images");
+    return ReadImage((fs::path(image_path) / names[index]).string());
+  };
   RefinementImageCache prepared(o.refinement.levels, static_cast<int64_t>(o.image_cache_mb) << 20);
 
   // Anchors of every image, made once (deterministic: a rerun finds the same).
@@ -192,7 +197,9 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
     anchors.resize(images.size());
     int64_t total = 0;
     for (size_t i = 0; i < images.size(); ++i) {
-      anchors[i] = DetectAnchors(*prepared.Get(static_cast<int>(i), [&] { return read(static_cast<int>(i)); }), o.anchors);
+      const auto image = prepared.Get(static_cast<int>(i), [&] { return read(static_cast<int>(i)); });
+      ProfileScope scope("match/1 anchors");
+      anchors[i] = DetectAnchors(*image, o.anchors);
       total += static_cast<int64_t>(anchors[i].size());
       anchor_bar.Advance(1, names[i] + ": " + std::to_string(anchors[i].size()) + " anchors");
     }
@@ -201,6 +208,8 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
              << " per image) in " << FormatDuration(anchor_timer.ElapsedSeconds());
   }
 
+  // Anchored keypoints look the flow up at points: no full-resolution maps.
+  matcher.SetFullResolution(!anchored);
   Timer timer;
   ProgressBar bar("matching", static_cast<int64_t>(todo.size()), "pairs");
   int cached_index = -1;
@@ -214,22 +223,28 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
       cached_index = i;
     }
     const ImageView view_b{names[j], read(j)};
-    const DenseMatch dense = matcher.Match(view_a, view_b);
+    std::optional<ProfileScope> section;
+    section.emplace("match/dense");
+    DenseMatch dense = matcher.Match(view_a, view_b);
+    section.emplace("match/grey pyramids");
+    const auto grey_a = prepared.Get(i, [&] { return view_a.pixels; });
+    const auto grey_b = prepared.Get(j, [&] { return view_b.pixels; });
+    section.emplace("match/look-up and refinement");
     if (anchored) {
-      raw[k].matches = MatchAnchors(dense, anchors[i], anchors[j], *prepared.Get(i, [&] { return view_a.pixels; }),
-                                    *prepared.Get(j, [&] { return view_b.pixels; }), o.anchors, o.refinement,
+      raw[k].matches = MatchAnchors(dense, anchors[i], anchors[j], *grey_a, *grey_b, o.anchors, o.refinement,
                                     &anchor_stats);
     } else {
+      dense.MakeFullResolution();
       SamplingOptions sampling = o.sampling;
       sampling.seed = o.sampling.seed + static_cast<int>(k);
       raw[k].matches = SampleMatches(dense, sampling);
       if (o.refinement.enabled) {
-        refinement_stats.Add(RefineCorrespondences(*prepared.Get(i, [&] { return view_a.pixels; }),
-                                                   *prepared.Get(j, [&] { return view_b.pixels; }), dense.flow_ab,
-                                                   o.refinement, &raw[k].matches));
+        refinement_stats.Add(RefineCorrespondences(*grey_a, *grey_b, dense.flow_ab, o.refinement, &raw[k].matches));
       }
     }
+    section.emplace("match/cache write");
     cache.Write(names[i], names[j], raw[k].matches);
+    section.reset();
     ++stats.pairs_matched;
     bar.Advance(1, names[i] + " - " + names[j] + ": " + std::to_string(raw[k].matches.size()) + " matches");
   }
@@ -254,6 +269,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   // Guided pass: matches proposed through third images, verified in each
   // pair; each round chains through the matches of the rounds before.
   if (anchored && o.guided.enabled && o.refinement.enabled) {
+    ProfileScope scope("match/guided matching");
     Timer guided_timer;
     GuidedStats guided;
     for (int round = 1; round <= o.guided.rounds; ++round) {
@@ -287,9 +303,12 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   }
 
   // Shared keypoints and per-pair matches, written in one transaction.
+  std::optional<ProfileScope> section;
+  section.emplace("match/merge into shared keypoints");
   MergedMatches merged =
       MergeCorrespondences(static_cast<int>(images.size()), raw, o.tracks, anchored ? &anchors : nullptr);
   if (o.adjustment.enabled && o.refinement.enabled) {
+    section.emplace("match/keypoint adjustment");
     Timer adjust_timer;
     std::vector<KeypointPairMatches> keypoint_pairs;
     for (const auto& p : merged.pairs) keypoint_pairs.push_back({p.image1, p.image2, p.matches});
@@ -301,6 +320,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
              << " tracks moved onto their track's reference (mean " << std::setprecision(3) << a.mean_move << " px) in "
              << FormatDuration(adjust_timer.ElapsedSeconds());
   }
+  section.emplace("match/database write");
   const TrackStats tracks = ComputeTrackStats(merged.keypoints, merged.pairs);
   DatabaseTransaction transaction(&db);
   if (o.overwrite_keypoints) {
@@ -320,6 +340,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   }
   transaction.Commit();
   cache.WriteState("merged", fingerprint);
+  section.reset();
   stats.mean_track_length = tracks.mean_length;
   stats.mean_snap_distance = merged.mean_snap_distance;
   LOG_INFO << "keypoints: " << stats.keypoints << " in " << images.size() << " images; matches: " << stats.matches

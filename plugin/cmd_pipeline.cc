@@ -7,6 +7,7 @@
 #include "plugin/commands.h"
 #include "plugin/option_groups.h"
 #include "util/logging.h"
+#include "util/profile.h"
 #include "util/timer.h"
 
 namespace fs = std::filesystem;
@@ -88,6 +89,7 @@ int RunMatch(int argc, char** argv) {
   std::vector<std::string> names;
   for (const Image& im : db.ReadAllImages()) names.push_back(im.name);
   MakePairs(names, o.pairing);  // bad pair lists fail before the model loads
+  Timer total;
   auto matcher = MakeMatcher(matcher_options);
   if (!dense_store.empty()) {
     StoredDenseMatcher stored(matcher.get(), dense_store);
@@ -96,6 +98,7 @@ int RunMatch(int argc, char** argv) {
   } else {
     RunMatchStage(db, image_path, *matcher, o);
   }
+  LOG_INFO << "where the time went:\n" << Profile::Global().Table(total.ElapsedSeconds());
   return 0;
 }
 
@@ -225,6 +228,7 @@ int RunReconstruct(int argc, char** argv) {
     times.emplace_back("mapper", map_stats.seconds_mapper);
     times.emplace_back("bundle_adjuster", map_stats.seconds_bundle_adjuster);
   }
+  for (const auto& [stage, seconds] : times) Profile::Global().Add(stage, seconds);  // the parents of the sections
   const std::string report_path = (fs::path(workspace_path) / "report.json").string();
   std::ofstream report(report_path);
   report << std::setprecision(6) << "{\n  \"image_path\": \"" << JsonEscape(image_path) << "\",\n  \"images\": "
@@ -240,7 +244,9 @@ int RunReconstruct(int argc, char** argv) {
          << ",\n  \"keypoints_adjusted\": " << match_stats.keypoints_moved
          << ",\n  \"stage_seconds\": {";
   for (size_t i = 0; i < times.size(); ++i) report << (i ? ", " : "") << "\"" << times[i].first << "\": " << times[i].second;
-  report << "},\n  \"total_seconds\": " << total.ElapsedSeconds() << "\n}\n";
+  report << "},\n  \"profile\": " << Profile::Global().Json();
+  report << ",\n  \"total_seconds\": " << total.ElapsedSeconds() << "\n}\n";
+  LOG_INFO << "where the time went:\n" << Profile::Global().Table(total.ElapsedSeconds());
   LOG_INFO << "done in " << FormatDuration(total.ElapsedSeconds()) << ": " << map_stats.summary.num_images << "/"
            << db.NumImages() << " images registered, " << map_stats.summary.num_points << " points; report "
            << report_path;

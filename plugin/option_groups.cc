@@ -31,6 +31,9 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.low_memory_mpx", &o->low_memory_mpx,
         "from this many working megapixels on, free large buffers at once (lower peak memory, a little slower; 0: never)");
   p.Add("Matcher.use_cuda", &o->use_cuda, "use CUDA when LibTorch has it");
+  p.Add("Matcher.precision", &o->precision,
+        "float32 | bfloat16 | auto: the network's convolutions, linear layers and attention in bfloat16 on CPU "
+        "(flows and correlations stay float32); auto: bfloat16 where the CPU has it natively (avx512_bf16 / amx)");
 }
 
 void AddSamplingOptions(OptionParser& p, SamplingOptions* o) {

@@ -89,6 +89,48 @@ TEST(DenseMatcher, BatchOfPairsEqualsPairsOneByOne) {
   }
 }
 
+// Without full-resolution maps (what anchored keypoints use), the flow and
+// certainty looked up at points are those of the full-resolution maps, and
+// MakeFullResolution() rebuilds those maps.
+TEST(DenseMatcher, WorkingResolutionLookUpsEqualTheFullResolutionMaps) {
+  testing::TempDir dir;
+  torch::manual_seed(3);
+  MatcherNet net(PresetOptions("tiny"));
+  SaveMatcherNet(net, dir.File("tiny.rgmw"));
+  DenseMatcherOptions o;
+  o.weights_path = dir.File("tiny.rgmw");
+  o.max_image_size = 96;
+  RGMDenseMatcher matcher(o);
+  cv::Mat a(150, 200, CV_8UC3), b(130, 190, CV_8UC3);
+  cv::randu(a, 0, 255);
+  cv::randu(b, 0, 255);
+  const DenseMatch full = matcher.Match({"a", a}, {"b", b});
+  matcher.SetFullResolution(false);
+  DenseMatch sparse = matcher.Match({"a", a}, {"b", b});
+  ASSERT_TRUE(sparse.flow_ab.empty());
+  ASSERT_FALSE(sparse.work_flow_ab.empty());
+  const FlowField fa = full.ab(), sa = sparse.ab(), fb = full.ba(), sb = sparse.ba();
+  EXPECT_EQ(sa.size(), a.size());
+  EXPECT_EQ(sb.size(), b.size());
+  double worst_flow = 0, worst_certainty = 0, worst_jacobian = 0;
+  for (int y = 0; y < a.rows; y += 7) {
+    for (int x = 0; x < a.cols; x += 5) {
+      const float px = static_cast<float>(x), py = static_cast<float>(y);
+      worst_flow = std::max(worst_flow, cv::norm(fa.Flow(px, py) - sa.Flow(px, py), cv::NORM_INF));
+      worst_certainty = std::max(worst_certainty, static_cast<double>(std::abs(fa.Certainty(px, py) - sa.Certainty(px, py))));
+      worst_jacobian = std::max(worst_jacobian, cv::norm(fa.Jacobian(px, py, 10) - sa.Jacobian(px, py, 10), cv::NORM_INF));
+    }
+  }
+  EXPECT_LT(worst_flow, 1e-3);
+  EXPECT_LT(worst_certainty, 1e-5);
+  EXPECT_LT(worst_jacobian, 1e-4);
+  EXPECT_LT(cv::norm(fb.Flow(33.f, 41.f) - sb.Flow(33.f, 41.f), cv::NORM_INF), 1e-3);
+  sparse.MakeFullResolution();
+  EXPECT_LT(cv::norm(sparse.flow_ab, full.flow_ab, cv::NORM_INF), 1e-3);
+  EXPECT_LT(cv::norm(sparse.flow_ba, full.flow_ba, cv::NORM_INF), 1e-3);
+  EXPECT_LT(cv::norm(sparse.certainty_ba, full.certainty_ba, cv::NORM_INF), 1e-5);
+}
+
 // Uniform noise, 8-bit colour.
 cv::Mat RandomImage(int rows, int cols) {
   cv::Mat m(rows, cols, CV_8UC3);

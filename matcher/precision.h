@@ -1,0 +1,29 @@
+// Reduced-precision inference on CPU: bfloat16 where the processor computes
+// it natively (AVX512-BF16, AMX), through LibTorch's CPU autocast, for the
+// parts of the network that are convolutions, linear layers and attention.
+// Flows, coordinates and correlation stay float32.
+#pragma once
+
+#include <string>
+
+namespace rgm {
+
+// Whether this CPU multiplies bfloat16 natively (avx512_bf16 or amx_bf16 in
+// /proc/cpuinfo). Elsewhere bfloat16 is emulated and slower than float32.
+bool CpuHasNativeBfloat16();
+
+// Autocast to bfloat16 on CPU for the lifetime of the scope (when `enabled`);
+// the previous state is restored after.
+class CpuBfloat16Scope {
+ public:
+  explicit CpuBfloat16Scope(bool enabled);
+  ~CpuBfloat16Scope();
+  CpuBfloat16Scope(const CpuBfloat16Scope&) = delete;
+  CpuBfloat16Scope& operator=(const CpuBfloat16Scope&) = delete;
+
+ private:
+  bool enabled_;
+  bool previous_ = false;
+};
+
+}  // namespace rgm
