@@ -150,7 +150,14 @@ void DenseMatch::MakeFullResolution() {
   if (flow_ba.empty() && !work_flow_ba.empty()) fill(ba(), &flow_ba, &certainty_ba);
 }
 
-RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(options) {
+namespace {
+int64_t FeatureBytes(const FeaturePyramidOutput& f) {
+  return static_cast<int64_t>(f.f8.nbytes() + f.f4.nbytes() + f.f2.nbytes());
+}
+}  // namespace
+
+RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
+    : options_(options), feature_cache_(static_cast<int64_t>(std::max(options.feature_cache_mb, 0)) << 20, FeatureBytes) {
   if (options_.weights_path.empty()) {
     RGM_USER_ERROR << "no matcher weights given (--Matcher.weights_path); the shipped model is models/rgm_small.rgmw";
   }
@@ -180,6 +187,7 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(
   }
   const bool bfloat16 = !device_.is_cuda() && (precision == "bfloat16" || (precision == "auto" && CpuHasNativeBfloat16()));
   net_->matcher->set_bfloat16(bfloat16);
+  if (options_.feature_cache_mb < 0) RGM_USER_ERROR << "--Matcher.feature_cache_mb must not be negative";
   if (options_.max_image_size < 64) RGM_USER_ERROR << "--Matcher.max_image_size must be at least 64";
   std::ostringstream d;
   d << "RGM " << net_->options().preset << " (" << options_.weights_path;
@@ -190,7 +198,40 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options) : options_(
   description_ = d.str();
 }
 
+cv::Mat DenseMatcherInterface::LocalFeatures(const ImageView& image) {
+  RGM_USER_ERROR << Describe() << " gives no features for retrieval pairing (" << image.name
+                 << "); use another --match_type";
+}
+
 std::string RGMDenseMatcher::Describe() const { return description_; }
+
+cv::Mat RGMDenseMatcher::LocalFeatures(const ImageView& view) {
+  torch::NoGradGuard no_grad;
+  const cv::Mat rgb = ToRgb8(view.pixels);
+  const cv::Size work = WorkingSize(rgb.size(), options_.max_image_size);
+  const cv::Size padded = PaddedSize(work, work, net_->options().SizeMultiple());
+  const std::string key = FeatureKey(view.name, work, padded);
+  std::shared_ptr<const FeaturePyramidOutput> feats = key.empty() ? nullptr : feature_cache_.Find(key);
+  if (!feats) {
+    FeaturePyramidOutput computed = net_->matcher->Features(Canvas(rgb, work, padded).unsqueeze(0).to(device_));
+    feats = key.empty() ? std::make_shared<const FeaturePyramidOutput>(std::move(computed))
+                        : feature_cache_.Put(key, std::move(computed));
+  }
+  // The locations inside the image (not the padding), [h * w, D].
+  const int64_t h = std::max<int64_t>(1, work.height / 8), w = std::max<int64_t>(1, work.width / 8);
+  auto f = feats->f8[0].slice(1, 0, h).slice(2, 0, w).to(torch::kCPU, torch::kFloat32);
+  f = f.flatten(1).t().contiguous();
+  cv::Mat out(static_cast<int>(f.size(0)), static_cast<int>(f.size(1)), CV_32F);
+  std::memcpy(out.data, f.data_ptr<float>(), f.numel() * sizeof(float));
+  return out;
+}
+
+std::string RGMDenseMatcher::FeatureKey(const std::string& name, const cv::Size& work, const cv::Size& padded) const {
+  if (name.empty() || options_.feature_cache_mb <= 0) return "";
+  std::ostringstream key;
+  key << name << '\n' << work.width << 'x' << work.height << '\n' << padded.width << 'x' << padded.height;
+  return key.str();
+}
 
 DenseMatch RGMDenseMatcher::Match(const ImageView& view_a, const ImageView& view_b) {
   return MatchBatch({{view_a, view_b}}).front();
@@ -235,7 +276,36 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     const int64_t n = static_cast<int64_t>(group.size());
     auto ta = torch::stack(as, 0).to(device_), tb = torch::stack(bs, 0).to(device_);
     section.emplace("match/dense/2 network");
-    RGMOutput out = net_->matcher->forward(ta, tb, iters_, false, true);  // batch: [a->b x n, b->a x n]
+    // Feature pyramids: kept per image (by name, at this canvas) across its
+    // pairs, the missing ones computed in one batch.
+    std::vector<std::string> keys;
+    for (size_t k : group) keys.push_back(FeatureKey(pairs[k].first.name, prep[k].work_a, padded));
+    for (size_t k : group) keys.push_back(FeatureKey(pairs[k].second.name, prep[k].work_b, padded));
+    std::vector<std::shared_ptr<const FeaturePyramidOutput>> per_image(keys.size());
+    std::vector<int64_t> missing;
+    for (size_t i = 0; i < keys.size(); ++i) {
+      if (!keys[i].empty()) per_image[i] = feature_cache_.Find(keys[i]);
+      if (!per_image[i]) missing.push_back(static_cast<int64_t>(i));
+    }
+    if (!missing.empty()) {
+      auto all = torch::cat({ta, tb}, 0);
+      auto index = torch::tensor(missing, torch::TensorOptions().dtype(torch::kLong).device(device_));
+      const FeaturePyramidOutput computed = net_->matcher->Features(all.index_select(0, index));
+      for (size_t m = 0; m < missing.size(); ++m) {
+        const int64_t i = missing[m];
+        FeaturePyramidOutput one{computed.f8.narrow(0, m, 1).clone(), computed.f4.narrow(0, m, 1).clone(),
+                                 computed.f2.narrow(0, m, 1).clone()};
+        per_image[i] = keys[i].empty() ? std::make_shared<const FeaturePyramidOutput>(std::move(one))
+                                       : feature_cache_.Put(keys[i], std::move(one));
+      }
+    }
+    FeaturePyramidOutput feats;
+    {
+      std::vector<torch::Tensor> f8, f4, f2;
+      for (const auto& f : per_image) f8.push_back(f->f8), f4.push_back(f->f4), f2.push_back(f->f2);
+      feats = {torch::cat(f8, 0), torch::cat(f4, 0), torch::cat(f2, 0)};
+    }
+    RGMOutput out = net_->matcher->forward(ta, tb, feats, iters_, false, true);  // batch: [a->b x n, b->a x n]
     auto flow = out.flow;                                                 // [2n, 2, Hp, Wp]
 
     // Certainty: the head, forward-backward consistency or their product; zero outside the

@@ -15,6 +15,7 @@
 
 #include "matcher/options.h"
 #include "matcher/weights.h"
+#include "util/lru_cache.h"
 
 namespace rgm {
 
@@ -89,6 +90,9 @@ class DenseMatcherInterface {
   // only what DenseMatch::ab()/ba() need (false: cheaper for look-ups at
   // points). Matchers without a cheaper form ignore it.
   virtual void SetFullResolution(bool /*full*/) {}
+  // Local features of one image for retrieval (sfm/retrieval.h): one CV_32F
+  // row per location. Matchers without features raise a user error.
+  virtual cv::Mat LocalFeatures(const ImageView& image);
 };
 
 struct DenseMatcherOptions {
@@ -103,7 +107,7 @@ struct DenseMatcherOptions {
   int max_corr_mb = 256;             // larger 1/8 correlation volumes are replaced by on-the-fly lookups
   bool use_cuda = true;              // when LibTorch has CUDA
   // float32 | bfloat16 | auto (bfloat16 where the CPU has it natively); CPU only.
-  std::string precision = "float32";
+  std::string precision = "auto";
   // From this many padded working megapixels per pair on, buffers of 4 MiB
   // and more are returned to the system as soon as they are freed (glibc's
   // mmap threshold): at 1024x768 the heap otherwise keeps ~700 MB of freed
@@ -113,6 +117,9 @@ struct DenseMatcherOptions {
   // Fill DenseMatch's full-resolution maps (false: only the working ones,
   // for callers that look the flow up at points).
   bool full_resolution = true;
+  // Feature pyramids kept per image (by name) across its pairs, up to this
+  // many MiB (least recently used dropped first); 0: none kept.
+  int feature_cache_mb = 512;
 };
 
 class RGMDenseMatcher : public DenseMatcherInterface {
@@ -126,11 +133,21 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   std::vector<DenseMatch> MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs);
   std::string Describe() const override;
   void SetFullResolution(bool full) override { options_.full_resolution = full; }
+  // The image's 1/8-scale pyramid features (the network's coarsest, before
+  // attention), one row per location; the pyramid is kept in the feature
+  // cache for the image's pairs.
+  cv::Mat LocalFeatures(const ImageView& image) override;
+  // Feature pyramids reused from the per-image cache so far.
+  int64_t feature_cache_hits() const { return feature_cache_.hits(); }
   const MatcherNet& net() const { return net_; }
   const std::array<int, 3>& iterations() const { return iters_; }
 
  private:
+  // The feature cache's key of an image ("" when it is not cached).
+  std::string FeatureKey(const std::string& name, const cv::Size& work, const cv::Size& padded) const;
+
   DenseMatcherOptions options_;
+  LruCache<std::string, FeaturePyramidOutput> feature_cache_;
   MatcherNet net_{nullptr};
   std::array<int, 3> iters_;
   // The certainty in use, resolved once from --Matcher.certainty ("auto":

@@ -48,23 +48,38 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
                            const std::array<int, 3>& iters, bool all_predictions, bool bidirectional) {
   TORCH_CHECK(image0.dim() == 4 && image0.size(1) == 3 && image0.sizes() == image1.sizes(),
               "RGM: expected two [B,3,H,W] images of one size, got ", image0.sizes(), " and ", image1.sizes());
-  const int64_t multiple = options_.SizeMultiple();
-  const int64_t b = image0.size(0), H = image0.size(2), W = image0.size(3);
+  const int64_t multiple = options_.SizeMultiple(), H = image0.size(2), W = image0.size(3);
   TORCH_CHECK(H % multiple == 0 && W % multiple == 0, "RGM: H and W must be multiples of ", multiple, ", got ", H,
               "x", W);
-
   // Feature pyramid of both images in one batch.
+  return forward(image0, image1, Features(torch::cat({image0, image1}, 0)), iters, all_predictions, bidirectional);
+}
+
+bool RGMImpl::LowPrecision(const torch::Tensor& like) const {
+  return bfloat16_ && !like.is_cuda() && !torch::GradMode::is_enabled();
+}
+
+FeaturePyramidOutput RGMImpl::Features(const torch::Tensor& images) {
+  ProfileScope section("match/dense/2 network/1 pyramid");
+  const bool low = LowPrecision(images);
+  CpuBfloat16Scope scope(low);
+  auto x = (images - mean_) / std_;
+  return pyramid_(low ? x.contiguous(torch::MemoryFormat::ChannelsLast) : x);
+}
+
+RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& image1, const FeaturePyramidOutput& feats,
+                           const std::array<int, 3>& iters, bool all_predictions, bool bidirectional) {
+  const int64_t b = image0.size(0), H = image0.size(2), W = image0.size(3);
+  TORCH_CHECK(feats.f8.size(0) == 2 * b && feats.f8.size(2) * 8 == H && feats.f8.size(3) * 8 == W,
+              "RGM: the feature pyramid does not belong to these images");
   // bfloat16 for the convolutions, linear layers and attention (inference on
   // CPUs that have it); flows, coordinates and correlations stay float32.
-  const bool low = bfloat16_ && !image0.is_cuda() && !torch::GradMode::is_enabled();
+  const bool low = LowPrecision(image0);
   const auto f32 = [](const torch::Tensor& t) { return t.scalar_type() == torch::kFloat32 ? t : t.to(torch::kFloat32); };
   std::optional<ProfileScope> section;
-  section.emplace("match/dense/2 network/1 pyramid");
-  auto images = (torch::cat({image0, image1}, 0) - mean_) / std_;
   torch::Tensor f8_0, f8_1, f4_0, f4_1, f2_0, f2_1;
   {
     CpuBfloat16Scope scope(low);
-    FeaturePyramidOutput feats = pyramid_(low ? images.contiguous(torch::MemoryFormat::ChannelsLast) : images);
     section.emplace("match/dense/2 network/2 transformer 1-8");
     std::tie(f8_0, f8_1) = transformer8_(feats.f8.slice(0, 0, b), feats.f8.slice(0, b));  // [B, D8, H/8, W/8]
     section.emplace("match/dense/2 network/3 transformer 1-4");

@@ -43,6 +43,15 @@ class RGMImpl : public torch::nn::Module {
   RGMOutput forward(const torch::Tensor& image0, const torch::Tensor& image1,
                     const std::array<int, 3>& iters, bool all_predictions, bool bidirectional = false);
 
+  // The same from feature pyramids computed beforehand by Features() (the
+  // per-image part, reusable across pairs): feats holds image0's batch, then
+  // image1's.
+  RGMOutput forward(const torch::Tensor& image0, const torch::Tensor& image1, const FeaturePyramidOutput& feats,
+                    const std::array<int, 3>& iters, bool all_predictions, bool bidirectional = false);
+  // The feature pyramid of images [B, 3, H, W] (RGB in [0, 1]): what depends
+  // on one image alone. bfloat16 when the network runs in it.
+  FeaturePyramidOutput Features(const torch::Tensor& images);
+
   const RGMOptions& options() const { return options_; }
   // Without gradients on CPU, an all-pairs volume larger than this is not
   // built: the 1/8 lookups and global matching run on the fly instead
@@ -57,6 +66,7 @@ class RGMImpl : public torch::nn::Module {
   RGMOptions options_;
   int64_t max_corr_bytes_ = int64_t{256} << 20;
   bool bfloat16_ = false;
+  bool LowPrecision(const torch::Tensor& like) const;
   torch::Tensor mean_, std_;
   FeaturePyramid pyramid_{nullptr};
   FeatureTransformer transformer8_{nullptr}, transformer4_{nullptr};

@@ -1,4 +1,5 @@
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <iomanip>
 #include <map>
@@ -10,6 +11,7 @@
 #include "pipeline/stages.h"
 #include "util/image_io.h"
 #include "util/logging.h"
+#include "util/lru_cache.h"
 #include "util/profile.h"
 #include "util/progress.h"
 #include "util/timer.h"
@@ -54,39 +56,16 @@ std::string GuidedFingerprint(const GuidedOptions& g) {
 // beyond a byte budget (exhaustive matching revisits each image often).
 class RefinementImageCache {
  public:
-  RefinementImageCache(int levels, int64_t budget_bytes) : levels_(levels), budget_(budget_bytes) {}
+  RefinementImageCache(int levels, int64_t budget_bytes)
+      : levels_(levels), cache_(budget_bytes, [](const RefinementImage& image) { return static_cast<int64_t>(image.bytes()); }) {}
   // The prepared image `index`, made from load() when not kept.
   std::shared_ptr<const RefinementImage> Get(int index, const std::function<cv::Mat()>& load) {
-    ++clock_;
-    auto it = entries_.find(index);
-    if (it != entries_.end()) {
-      it->second.used = clock_;
-      return it->second.image;
-    }
-    auto image = std::make_shared<const RefinementImage>(load(), levels_);
-    bytes_ += static_cast<int64_t>(image->bytes());
-    entries_[index] = {image, clock_};
-    while (bytes_ > budget_ && entries_.size() > 2) {
-      auto oldest = entries_.begin();
-      for (auto e = entries_.begin(); e != entries_.end(); ++e) {
-        if (e->second.used < oldest->second.used) oldest = e;
-      }
-      bytes_ -= static_cast<int64_t>(oldest->second.image->bytes());
-      entries_.erase(oldest);
-    }
-    return image;
+    return cache_.Get(index, [&] { return RefinementImage(load(), levels_); });
   }
 
  private:
-  struct Entry {
-    std::shared_ptr<const RefinementImage> image;
-    int64_t used = 0;
-  };
   int levels_;
-  int64_t budget_;
-  int64_t bytes_ = 0;
-  int64_t clock_ = 0;
-  std::map<int, Entry> entries_;
+  LruCache<int, RefinementImage> cache_;
 };
 
 }  // namespace
@@ -137,7 +116,41 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   CheckMatchStageOptions(o);
   std::vector<std::string> names;
   for (const Image& im : images) names.push_back(im.name);
-  const auto pairs = MakePairs(names, o.pairing);
+  const auto read = [&](int index) {
+    ProfileScope scope("match/0 read images");
+    return ReadImage((fs::path(image_path) / names[index]).string());
+  };
+  // Retrieval: a global descriptor per image from the matcher's own features.
+  cv::Mat descriptors;
+  if (o.pairing.mode == "retrieval") {
+    ProfileScope scope("match/retrieval descriptors");
+    Timer retrieval_timer;
+    ProgressBar retrieval_bar("retrieval features", static_cast<int64_t>(names.size()), "images");
+    std::vector<cv::Mat> local(names.size());
+    for (size_t i = 0; i < names.size(); ++i) {
+      local[i] = matcher.LocalFeatures({names[i], read(static_cast<int>(i))});
+      retrieval_bar.Advance(1, names[i]);
+    }
+    retrieval_bar.Finish();
+    descriptors = GlobalDescriptors(local, o.pairing.retrieval);
+    LOG_INFO << "retrieval: global descriptors of " << names.size() << " images in "
+             << FormatDuration(retrieval_timer.ElapsedSeconds());
+  }
+  const auto pairs = MakePairs(names, o.pairing, descriptors.empty() ? nullptr : &descriptors);
+  if (o.pairing.mode == "retrieval") {
+    // The list in COLMAP's match-list format, for inspection or reuse (--match_type pairs).
+    const std::string list_path = db.path() + ".retrieval-pairs.txt";
+    {
+      std::ofstream list(list_path + ".tmp");
+      for (const auto& [i, j] : pairs) list << names[i] << " " << names[j] << "\n";
+      if (!list) RGM_USER_ERROR << list_path << ".tmp: cannot write the retrieval pairs";
+    }
+    fs::rename(list_path + ".tmp", list_path);
+    LOG_INFO << "retrieval: pairs written to " << list_path;
+    LOG_INFO << "retrieval: " << pairs.size() << " pairs (" << o.pairing.retrieval.num_neighbors
+             << " most similar images each, " << o.pairing.retrieval.sequential_neighbors << " sequential) of "
+             << names.size() * (names.size() - 1) / 2 << " exhaustive";
+  }
   MatchStats stats;
   stats.pairs_total = static_cast<int>(pairs.size());
   const bool anchored = o.keypoints == KeypointSource::kAnchored;
@@ -183,10 +196,6 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   if (stats.pairs_cached > 0) LOG_INFO << "resuming: " << stats.pairs_cached << " of " << pairs.size() << " pairs already matched";
   LOG_INFO << "matcher: " << matcher.Describe();
   LOG_INFO << "keypoints: " << KeypointSourceName(o.keypoints) << "; refinement: " << RefinementFingerprint(o.refinement);
-  const auto read = [&](int index) {
-    ProfileScope scope("match/0 read images");
-    return ReadImage((fs::path(image_path) / names[index]).string());
-  };
   RefinementImageCache prepared(o.refinement.levels, static_cast<int64_t>(o.image_cache_mb) << 20);
 
   // Anchors of every image, made once (deterministic: a rerun finds the same).

@@ -88,7 +88,7 @@ int RunMatch(int argc, char** argv) {
   Database db(database_path);
   std::vector<std::string> names;
   for (const Image& im : db.ReadAllImages()) names.push_back(im.name);
-  MakePairs(names, o.pairing);  // bad pair lists fail before the model loads
+  if (o.pairing.mode != "retrieval") MakePairs(names, o.pairing);  // bad pair lists fail before the model loads
   Timer total;
   auto matcher = MakeMatcher(matcher_options);
   if (!dense_store.empty()) {

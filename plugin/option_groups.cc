@@ -31,6 +31,8 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.low_memory_mpx", &o->low_memory_mpx,
         "from this many working megapixels on, free large buffers at once (lower peak memory, a little slower; 0: never)");
   p.Add("Matcher.use_cuda", &o->use_cuda, "use CUDA when LibTorch has it");
+  p.Add("Matcher.feature_cache_mb", &o->feature_cache_mb,
+        "MiB of per-image feature pyramids kept for the image's other pairs (0: recompute for every pair)");
   p.Add("Matcher.precision", &o->precision,
         "float32 | bfloat16 | auto: the network's convolutions, linear layers and attention in bfloat16 on CPU "
         "(flows and correlations stay float32); auto: bfloat16 where the CPU has it natively (avx512_bf16 / amx)");
@@ -82,20 +84,40 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o, std::string* sour
 }
 
 void AddPairingOptions(OptionParser& p, PairingOptions* o, std::string* match_type) {
-  p.Add("match_type", match_type, "exhaustive | sequential | pairs (pairs: --match_list_path)");
+  p.Add("match_type", match_type,
+        "exhaustive | sequential | pairs | retrieval (pairs: --match_list_path; retrieval: --Retrieval.*)");
   p.Add("match_list_path", &o->pairs_path, "file of image-name pairs, one 'name1 name2' per line (COLMAP's format)");
   p.Add("SequentialMatching.overlap", &o->overlap, "sequential: images matched after each image");
   p.Add("SequentialMatching.quadratic_overlap", &o->quadratic_overlap, "sequential: also match images 2^k apart");
+  RetrievalOptions& r = o->retrieval;
+  p.Add("Retrieval.num_neighbors", &r.num_neighbors, "retrieval: most similar images matched with each image");
+  p.Add("Retrieval.sequential_neighbors", &r.sequential_neighbors,
+        "retrieval: also match each image with the next this many in name order");
+  p.Add("Retrieval.vocabulary_size", &r.vocabulary_size,
+        "retrieval: VLAD clusters of the global descriptor (clustered from the images themselves)");
+  p.Add("Retrieval.features_per_image", &r.features_per_image, "retrieval: local features per image used to cluster");
 }
 
 void ResolvePairing(const std::string& match_type, PairingOptions* o) {
   if (match_type == "exhaustive" || match_type == "sequential") {
     o->mode = match_type;
+  } else if (match_type == "retrieval") {
+    o->mode = match_type;
+    const RetrievalOptions& r = o->retrieval;
+    if (r.num_neighbors < 0) RGM_USER_ERROR << "--Retrieval.num_neighbors must not be negative, got " << r.num_neighbors;
+    if (r.sequential_neighbors < 0) {
+      RGM_USER_ERROR << "--Retrieval.sequential_neighbors must not be negative, got " << r.sequential_neighbors;
+    }
+    if (r.num_neighbors + r.sequential_neighbors == 0) {
+      RGM_USER_ERROR << "--match_type retrieval needs --Retrieval.num_neighbors or --Retrieval.sequential_neighbors > 0";
+    }
+    if (r.vocabulary_size < 1) RGM_USER_ERROR << "--Retrieval.vocabulary_size must be at least 1";
+    if (r.features_per_image < 1) RGM_USER_ERROR << "--Retrieval.features_per_image must be at least 1";
   } else if (match_type == "pairs") {
     o->mode = "file";
     if (o->pairs_path.empty()) RGM_USER_ERROR << "--match_type pairs needs --match_list_path";
   } else {
-    RGM_USER_ERROR << "--match_type must be exhaustive, sequential or pairs, got '" << match_type << "'";
+    RGM_USER_ERROR << "--match_type must be exhaustive, sequential, pairs or retrieval, got '" << match_type << "'";
   }
 }
 

@@ -71,14 +71,22 @@ std::vector<std::pair<int, int>> FromFile(const std::vector<std::string>& names,
 
 }  // namespace
 
-std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names, const PairingOptions& o) {
+std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names, const PairingOptions& o,
+                                           const cv::Mat* descriptors) {
   if (o.mode == "exhaustive") return Exhaustive(static_cast<int>(names.size()));
+  if (o.mode == "retrieval") {
+    RGM_CHECK(descriptors && descriptors->rows == static_cast<int>(names.size())) << "retrieval pairing needs descriptors";
+    std::vector<int> order(names.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
+    std::sort(order.begin(), order.end(), [&](int a, int b) { return names[a] < names[b]; });
+    return RetrievalPairs(*descriptors, o.retrieval, order);
+  }
   if (o.mode == "sequential") return Sequential(names, o);
   if (o.mode == "file") {
     if (o.pairs_path.empty()) RGM_USER_ERROR << "pairing mode 'file' needs --pairs_path";
     return FromFile(names, o.pairs_path);
   }
-  RGM_USER_ERROR << "unknown pairing mode '" << o.mode << "' (exhaustive, sequential, file)";
+  RGM_USER_ERROR << "unknown pairing mode '" << o.mode << "' (exhaustive, sequential, file, retrieval)";
 }
 
 }  // namespace rgm

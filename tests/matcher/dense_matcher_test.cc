@@ -131,6 +131,35 @@ TEST(DenseMatcher, WorkingResolutionLookUpsEqualTheFullResolutionMaps) {
   EXPECT_LT(cv::norm(sparse.certainty_ba, full.certainty_ba, cv::NORM_INF), 1e-5);
 }
 
+// The per-image feature cache: an image's pyramid computed once and reused
+// in its other pairs gives the flows of computing it every time.
+TEST(DenseMatcher, FeatureCacheGivesTheFlowOfNoCache) {
+  testing::TempDir dir;
+  torch::manual_seed(4);
+  MatcherNet net(PresetOptions("tiny"));
+  SaveMatcherNet(net, dir.File("tiny.rgmw"));
+  DenseMatcherOptions o;
+  o.weights_path = dir.File("tiny.rgmw");
+  o.max_image_size = 96;
+  RGMDenseMatcher cached(o);
+  o.feature_cache_mb = 0;
+  RGMDenseMatcher uncached(o);
+  std::vector<ImageView> views;
+  for (const char* name : {"a", "b", "c"}) {
+    cv::Mat m(64, 96, CV_8UC3);
+    cv::randu(m, 0, 255);
+    views.push_back({name, m});
+  }
+  for (auto [i, j] : std::vector<std::pair<int, int>>{{0, 1}, {0, 2}, {1, 2}, {2, 0}}) {
+    const DenseMatch x = cached.Match(views[i], views[j]), y = uncached.Match(views[i], views[j]);
+    EXPECT_LT(cv::norm(x.flow_ab, y.flow_ab, cv::NORM_INF), 1e-3) << i << "-" << j;
+    EXPECT_LT(cv::norm(x.flow_ba, y.flow_ba, cv::NORM_INF), 1e-3) << i << "-" << j;
+    EXPECT_LT(cv::norm(x.certainty_ab, y.certainty_ab, cv::NORM_INF), 1e-4) << i << "-" << j;
+  }
+  EXPECT_EQ(cached.feature_cache_hits(), 5);  // every image after its first pair
+  EXPECT_EQ(uncached.feature_cache_hits(), 0);
+}
+
 // Uniform noise, 8-bit colour.
 cv::Mat RandomImage(int rows, int cols) {
   cv::Mat m(rows, cols, CV_8UC3);

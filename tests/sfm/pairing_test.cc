@@ -66,3 +66,63 @@ TEST(Pairing, FromFileAndUnknownNames) {
 
 }  // namespace
 }  // namespace rgm
+
+namespace rgm {
+namespace {
+
+// Local features of an image of one of two "places": unit vectors around
+// that place's directions, with noise.
+cv::Mat PlaceFeatures(int place, int image, int rows = 300, int dims = 16) {
+  cv::RNG rng(1000 * place + image);
+  cv::Mat f(rows, dims, CV_32F);
+  for (int r = 0; r < rows; ++r) {
+    const int word = (r * 7 + image) % 4;  // four "visual words" per place
+    for (int d = 0; d < dims; ++d) {
+      const float base = d == place * 8 + word ? 1.0f : (d == place * 8 + 4 + word ? 0.5f : 0.0f);
+      f.at<float>(r, d) = base + static_cast<float>(rng.gaussian(0.05));
+    }
+  }
+  return f;
+}
+
+TEST(Retrieval, PairsAreDeterministicWithoutSelfOrDuplicatePairs) {
+  std::vector<cv::Mat> local;
+  for (int i = 0; i < 9; ++i) local.push_back(PlaceFeatures(i % 2, i));
+  RetrievalOptions o;
+  o.num_neighbors = 3;
+  o.sequential_neighbors = 1;
+  o.vocabulary_size = 8;
+  const cv::Mat d1 = GlobalDescriptors(local, o), d2 = GlobalDescriptors(local, o);
+  ASSERT_EQ(d1.rows, 9);
+  EXPECT_EQ(cv::norm(d1, d2, cv::NORM_INF), 0.0);
+  const auto p1 = RetrievalPairs(d1, o), p2 = RetrievalPairs(d2, o);
+  EXPECT_EQ(p1, p2);
+  std::set<std::pair<int, int>> seen;
+  for (auto [a, b] : p1) {
+    EXPECT_LT(a, b);  // never an image with itself, one order only
+    EXPECT_TRUE(seen.insert({a, b}).second) << "pair " << a << "-" << b << " twice";
+  }
+  EXPECT_LE(p1.size(), 9u * 4u);
+  // Every image has its sequential successor.
+  for (int i = 0; i + 1 < 9; ++i) EXPECT_TRUE(seen.count({i, i + 1})) << i;
+}
+
+TEST(Retrieval, NeighboursComeFromTheSamePlace) {
+  std::vector<cv::Mat> local;
+  for (int i = 0; i < 10; ++i) local.push_back(PlaceFeatures(i < 5 ? 0 : 1, i));
+  RetrievalOptions o;
+  o.num_neighbors = 3;
+  o.vocabulary_size = 8;
+  const auto pairs = RetrievalPairs(GlobalDescriptors(local, o), o);
+  ASSERT_FALSE(pairs.empty());
+  for (auto [a, b] : pairs) EXPECT_EQ(a < 5, b < 5) << "pair " << a << "-" << b << " joins the two places";
+  // Through MakePairs, in name order for the sequential part.
+  PairingOptions po;
+  po.mode = "retrieval";
+  po.retrieval = o;
+  const cv::Mat d = GlobalDescriptors(local, o);
+  EXPECT_EQ(MakePairs(Names(10), po, &d), pairs);
+}
+
+}  // namespace
+}  // namespace rgm
