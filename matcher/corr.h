@@ -22,6 +22,8 @@ class CorrPyramid {
 
   // Level-0 correlation [B, H*W, H*W].
   const torch::Tensor& Full() const { return full_; }
+  // Level l of the pyramid, [B*H*W, 1, h_l, w_l].
+  const torch::Tensor& Level(int l) const { return pyramid_.at(l); }
 
  private:
   int levels_;

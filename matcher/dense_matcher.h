@@ -97,7 +97,7 @@ class DenseMatcherInterface {
 
 struct DenseMatcherOptions {
   std::string weights_path;          // an RGM weights file
-  int max_image_size = 640;          // longer side at the working resolution
+  int max_image_size = 576;          // longer side at the working resolution (BENCHMARKS.md: as accurate as 640, 1.5x faster)
   std::string iterations;            // "12,12,2"; empty: the model's eval iterations
   // head | fb | both (head x forward-backward mask) | auto (head once trained, else fb)
   std::string certainty = "auto";

@@ -1,5 +1,5 @@
 // Full-resolution refinement of coarse correspondences (the network matches at
-// ~640 px; one of its pixels is 2-3 original pixels).
+// ~576 px; one of its pixels is 2-3 original pixels).
 //
 // Each correspondence p (image A) -> q0 (image B) is refined by Lucas-Kanade
 // at the original resolution: the window around p in A is compared with B

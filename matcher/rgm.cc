@@ -140,6 +140,7 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   auto context = torch::relu(conv(context8_, ref8));     // [B', Cd0, H/8, W/8]
   torch::Tensor flow;                               // [B', 2, H/8, W/8]
   if (options_.global_init) {
+    ProfileScope part("match/dense/2 network/4 correlation and global matching 1-8/global matching");
     flow = fly ? GlobalMatchingFlowFromFeatures(ref8, tgt8) : GlobalMatchingFlow(volume->Full(), h8, w8);
     if (all_predictions) record(ResizeFlow(flow, H, W), 0);
   } else {

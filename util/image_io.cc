@@ -102,11 +102,15 @@ std::vector<std::string> ListImages(const std::string& root) {
   std::error_code ec;
   if (!fs::is_directory(root, ec)) RGM_USER_ERROR << root << ": image folder does not exist";
   std::vector<std::string> names;
+  // Names relative to the folder as listed (a symbolic link keeps its own
+  // name, as in COLMAP; fs::relative would resolve it to its target).
+  fs::path base = fs::path(root).lexically_normal();
+  while (base.has_relative_path() && base.filename().empty()) base = base.parent_path();
   for (auto it = fs::recursive_directory_iterator(root, ec); it != fs::recursive_directory_iterator();
        it.increment(ec)) {
     if (ec) break;
     if (it->is_regular_file() && HasImageExtension(it->path().string())) {
-      names.push_back(fs::relative(it->path(), root).generic_string());
+      names.push_back(it->path().lexically_normal().lexically_relative(base).generic_string());
     }
   }
   std::sort(names.begin(), names.end());

@@ -169,6 +169,21 @@ TEST(Network, OnTheFlyCorrelationEqualsTheVolume) {
   EXPECT_LT((g1 - g2).abs().max().item<float>(), 1e-3);
 }
 
+// RAFT's definition: each level average-pools the previous one over the
+// target's pixels (CorrPyramid correlates with pooled features instead).
+TEST(Network, CorrelationLevelsArePooledVolumes) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(7);
+  auto fa = torch::randn({2, 16, 13, 17}), fb = torch::randn({2, 16, 13, 17});
+  CorrPyramid corr(fa, fb, 4, 3);
+  auto level = corr.Full().reshape({2 * 13 * 17, 1, 13, 17});
+  for (int l = 1; l < 4; ++l) {
+    level = torch::avg_pool2d(level, 2, 2);
+    ASSERT_EQ(corr.Level(l).sizes(), level.sizes()) << "level " << l;
+    EXPECT_LT((corr.Level(l) - level).abs().max().item<float>(), 1e-4) << "level " << l;
+  }
+}
+
 TEST(Network, OnTheFlyCorrelationGivesTheSameFlow) {
   torch::NoGradGuard no_grad;
   torch::manual_seed(8);

@@ -2,10 +2,13 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <fstream>
 #include <set>
+#include <opencv2/imgcodecs.hpp>
 
 #include "tests/support/test_util.h"
+#include "util/image_io.h"
 #include "util/logging.h"
 
 namespace rgm {
@@ -122,6 +125,26 @@ TEST(Retrieval, NeighboursComeFromTheSamePlace) {
   po.retrieval = o;
   const cv::Mat d = GlobalDescriptors(local, o);
   EXPECT_EQ(MakePairs(Names(10), po, &d), pairs);
+}
+
+}  // namespace
+}  // namespace rgm
+
+namespace rgm {
+namespace {
+
+// Image names are paths relative to the folder as listed: a symbolic link
+// keeps its own name (two scenes linked into one folder under prefixes).
+TEST(ListImages, SymbolicLinksKeepTheirNames) {
+  testing::TempDir dir;
+  std::filesystem::create_directories(dir.File("elsewhere"));
+  std::filesystem::create_directories(dir.File("images/sub"));
+  cv::imwrite(dir.File("elsewhere/0000.png"), cv::Mat(4, 4, CV_8UC1, cv::Scalar(9)));
+  std::filesystem::create_symlink(dir.File("elsewhere/0000.png"), dir.File("images/a_0000.png"));
+  cv::imwrite(dir.File("images/sub/b.png"), cv::Mat(4, 4, CV_8UC1, cv::Scalar(9)));
+  const std::vector<std::string> expected = {"a_0000.png", "sub/b.png"};
+  EXPECT_EQ(ListImages(dir.File("images")), expected);
+  EXPECT_EQ(ListImages(dir.File("images") + "/"), expected);
 }
 
 }  // namespace
