@@ -43,6 +43,10 @@ TEST_F(CliErrors, BadMatchingOptionsNameTheirFlag) {
   ExpectOneError(testing::RunRgm(base + "--Refinement.window 4"), "--Refinement.window 4: must be odd");
   ExpectOneError(testing::RunRgm(base + "--Anchors.snap_radius 0"), "--Anchors.snap_radius 0");
   ExpectOneError(testing::RunRgm(base + "--Keypoints.source corners"), "--Keypoints.source must be anchored or sampled");
+  ExpectOneError(testing::RunRgm(base + "--match_type retrieval --Retrieval.num_neighbors -2"),
+                 "--Retrieval.num_neighbors must not be negative");
+  ExpectOneError(testing::RunRgm(base + "--match_type retrieval --Retrieval.num_neighbors 0"),
+                 "--match_type retrieval needs --Retrieval.num_neighbors or --Retrieval.sequential_neighbors");
 }
 
 TEST_F(CliErrors, MissingImage) {
