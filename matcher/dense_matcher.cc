@@ -187,13 +187,18 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   }
   const bool bfloat16 = !device_.is_cuda() && (precision == "bfloat16" || (precision == "auto" && CpuHasNativeBfloat16()));
   net_->matcher->set_bfloat16(bfloat16);
+  if (options_.min_overlap < 0 || options_.min_overlap >= 1) {
+    RGM_USER_ERROR << "--Matcher.min_overlap must be in [0, 1), got " << options_.min_overlap;
+  }
+  net_->matcher->set_min_overlap(options_.min_overlap);
   if (options_.feature_cache_mb < 0) RGM_USER_ERROR << "--Matcher.feature_cache_mb must not be negative";
   if (options_.max_image_size < 64) RGM_USER_ERROR << "--Matcher.max_image_size must be at least 64";
   std::ostringstream d;
   d << "RGM " << net_->options().preset << " (" << options_.weights_path;
   if (meta.count("train.step")) d << ", " << meta["train.stage"] << " step " << meta["train.step"];
   d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
-    << ", certainty " << certainty << (bfloat16 ? ", bfloat16" : "") << ", "
+    << ", certainty " << certainty << (bfloat16 ? ", bfloat16" : "")
+    << (options_.min_overlap > 0 ? ", overlap check " + std::to_string(options_.min_overlap) : std::string()) << ", "
     << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
   description_ = d.str();
 }
@@ -339,6 +344,7 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
       masks[n + i] = inside(p.work_b, p.work_a, n + i);
     }
     cert = (cert * torch::stack(masks, 0)).to(torch::kCPU);
+    if (out.stopped_early) cert.zero_();  // no overlap: no matches
     flow = flow.to(torch::kCPU);
     section.emplace("match/dense/4 to original resolution");
     for (int64_t i = 0; i < n; ++i) {

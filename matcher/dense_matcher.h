@@ -120,6 +120,10 @@ struct DenseMatcherOptions {
   // Feature pyramids kept per image (by name) across its pairs, up to this
   // many MiB (least recently used dropped first); 0: none kept.
   int feature_cache_mb = 512;
+  // Overlap check: a pair stops after the 1/8 scale (no matches) when fewer
+  // than this fraction of its 1/8 pixels pass the forward-backward check in
+  // both directions. 0: off.
+  double min_overlap = 0;
 };
 
 class RGMDenseMatcher : public DenseMatcherInterface {

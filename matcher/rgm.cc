@@ -155,6 +155,24 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
     if (all_predictions) record(ResizeFlow(flow, H, W), 0);
   }
 
+  // Overlap check (inference, both directions): when too few 1/8 pixels of
+  // every pair pass the forward-backward check, the pair stops here.
+  if (min_overlap_ > 0 && bidirectional && !torch::GradMode::is_enabled()) {
+    auto ab = flow.slice(0, 0, b), ba = flow.slice(0, b);
+    auto consistent = torch::cat({ForwardBackwardMask(ab, ba, 0.05, 0.5), ForwardBackwardMask(ba, ab, 0.05, 0.5)}, 0);
+    const double best = consistent.to(torch::kFloat32).flatten(1).mean(1).max().item<double>();
+    if (best < min_overlap_) {
+      ProfileScope part("match/dense/2 network/stopped at 1-8 (no overlap)");
+      out.flow = ResizeFlow(flow, H, W);
+      out.stopped_early = true;
+      out.feat_half_ref = ref2;
+      out.feat_half_tgt = tgt2;
+      out.image_ref = pick(image0, image1, true);
+      out.image_tgt = pick(image0, image1, false);
+      return out;
+    }
+  }
+
   // 1/4: local correlation, hidden state upsampled from 1/8.
   section.emplace("match/dense/2 network/6 refinement 1-4");
   const int64_t h4 = H / 4, w4 = W / 4;

@@ -30,6 +30,9 @@ struct RGMOutput {
   torch::Tensor feat_half_tgt;  // [B', D2, H/2, W/2] and of the target
   torch::Tensor image_ref;      // [B', 3, H, W] the inputs, per direction (0..1)
   torch::Tensor image_tgt;
+  // The overlap check stopped the pairs after 1/8 (flow: the 1/8 flow
+  // upsampled; a matcher should report no matches).
+  bool stopped_early = false;
 };
 
 class RGMImpl : public torch::nn::Module {
@@ -61,11 +64,16 @@ class RGMImpl : public torch::nn::Module {
   // bfloat16 (matcher/precision.h). Also a run-time option.
   void set_bfloat16(bool on) { bfloat16_ = on; }
   bool bfloat16() const { return bfloat16_; }
+  // Inference with both directions: stop after the 1/8 scale when, in every
+  // pair, fewer than this fraction of 1/8 pixels pass the forward-backward
+  // check (images that do not overlap). 0: never. A run-time option.
+  void set_min_overlap(double fraction) { min_overlap_ = fraction; }
 
  private:
   RGMOptions options_;
   int64_t max_corr_bytes_ = int64_t{256} << 20;
   bool bfloat16_ = false;
+  double min_overlap_ = 0;
   bool LowPrecision(const torch::Tensor& like) const;
   torch::Tensor mean_, std_;
   FeaturePyramid pyramid_{nullptr};

@@ -33,6 +33,9 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.use_cuda", &o->use_cuda, "use CUDA when LibTorch has it");
   p.Add("Matcher.feature_cache_mb", &o->feature_cache_mb,
         "MiB of per-image feature pyramids kept for the image's other pairs (0: recompute for every pair)");
+  p.Add("Matcher.min_overlap", &o->min_overlap,
+        "overlap check: stop a pair after the coarsest scale, with no matches, when fewer than this fraction "
+        "of its pixels pass the forward-backward check there (0: off)");
   p.Add("Matcher.precision", &o->precision,
         "float32 | bfloat16 | auto: the network's convolutions, linear layers and attention in bfloat16 on CPU "
         "(flows and correlations stay float32); auto: bfloat16 where the CPU has it natively (avx512_bf16 / amx)");

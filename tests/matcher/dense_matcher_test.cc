@@ -10,6 +10,7 @@
 #include "matcher/sampling.h"
 #include "matcher/weights.h"
 #include "tests/support/test_util.h"
+#include "util/logging.h"
 
 namespace fs = std::filesystem;
 
@@ -158,6 +159,33 @@ TEST(DenseMatcher, FeatureCacheGivesTheFlowOfNoCache) {
   }
   EXPECT_EQ(cached.feature_cache_hits(), 5);  // every image after its first pair
   EXPECT_EQ(uncached.feature_cache_hits(), 0);
+}
+
+// The overlap check: a pair whose coarse flows are not consistent enough
+// stops after 1/8 with zero certainty everywhere; with the check off the same
+// pair gets certain pixels.
+TEST(DenseMatcher, OverlapCheckStopsInconsistentPairsWithNoCertainty) {
+  testing::TempDir dir;
+  torch::manual_seed(5);
+  MatcherNet net(PresetOptions("tiny"));
+  SaveMatcherNet(net, dir.File("tiny.rgmw"));
+  DenseMatcherOptions o;
+  o.weights_path = dir.File("tiny.rgmw");
+  o.max_image_size = 96;
+  o.precision = "float32";  // the same numbers on every CPU
+  cv::Mat a(64, 96, CV_8UC3);
+  cv::randu(a, 0, 255);
+  RGMDenseMatcher off(o);
+  const DenseMatch same = off.Match({"a", a}, {"a2", a});  // an image with itself: consistent flows
+  EXPECT_GT(cv::countNonZero(same.certainty_ab > 0), 0);
+  o.min_overlap = 0.999;  // no pair of a random network is this consistent
+  RGMDenseMatcher strict(o);
+  const DenseMatch stopped = strict.Match({"a", a}, {"a2", a});
+  EXPECT_EQ(cv::countNonZero(stopped.certainty_ab > 0), 0);
+  EXPECT_EQ(cv::countNonZero(stopped.certainty_ba > 0), 0);
+  EXPECT_EQ(stopped.flow_ab.size(), a.size());
+  o.min_overlap = 1.5;
+  EXPECT_THROW({ RGMDenseMatcher bad(o); }, UserError);
 }
 
 // Uniform noise, 8-bit colour.
