@@ -117,6 +117,15 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   const int64_t bb = ref8.size(0);
 
   RGMOutput out;
+  // The output with its final full-resolution flow.
+  const auto finish = [&](const torch::Tensor& full_flow) {
+    out.flow = full_flow;
+    out.feat_half_ref = ref2;
+    out.feat_half_tgt = tgt2;
+    out.image_ref = pick(image0, image1, true);
+    out.image_tgt = pick(image0, image1, false);
+    return out;
+  };
   auto record = [&](const torch::Tensor& full, int scale) {
     out.flow_preds.push_back(full);
     out.pred_scales.push_back(scale);
@@ -163,13 +172,8 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
     const double best = consistent.to(torch::kFloat32).flatten(1).mean(1).max().item<double>();
     if (best < min_overlap_) {
       ProfileScope part("match/dense/2 network/stopped at 1-8 (no overlap)");
-      out.flow = ResizeFlow(flow, H, W);
       out.stopped_early = true;
-      out.feat_half_ref = ref2;
-      out.feat_half_tgt = tgt2;
-      out.image_ref = pick(image0, image1, true);
-      out.image_tgt = pick(image0, image1, false);
-      return out;
+      return finish(ResizeFlow(flow, H, W));
     }
   }
 
@@ -211,14 +215,7 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
     full = ConvexUpsample2(flow, step.mask);
     if (all_predictions) record(full, 2);
   }
-  if (!full.defined()) full = ResizeFlow(flow, H, W);
-
-  out.flow = full;
-  out.feat_half_ref = ref2;
-  out.feat_half_tgt = tgt2;
-  out.image_ref = pick(image0, image1, true);
-  out.image_tgt = pick(image0, image1, false);
-  return out;
+  return finish(full.defined() ? full : ResizeFlow(flow, H, W));
 }
 
 }  // namespace rgm

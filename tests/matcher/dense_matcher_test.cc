@@ -90,17 +90,23 @@ TEST(DenseMatcher, BatchOfPairsEqualsPairsOneByOne) {
   }
 }
 
-// Without full-resolution maps (what anchored keypoints use), the flow and
-// certainty looked up at points are those of the full-resolution maps, and
-// MakeFullResolution() rebuilds those maps.
-TEST(DenseMatcher, WorkingResolutionLookUpsEqualTheFullResolutionMaps) {
-  testing::TempDir dir;
-  torch::manual_seed(3);
+// Options of a matcher on a randomly initialised tiny network saved in `dir`.
+DenseMatcherOptions TinyMatcherOptions(testing::TempDir& dir, int seed) {
+  torch::manual_seed(seed);
   MatcherNet net(PresetOptions("tiny"));
   SaveMatcherNet(net, dir.File("tiny.rgmw"));
   DenseMatcherOptions o;
   o.weights_path = dir.File("tiny.rgmw");
   o.max_image_size = 96;
+  return o;
+}
+
+// Without full-resolution maps (what anchored keypoints use), the flow and
+// certainty looked up at points are those of the full-resolution maps, and
+// MakeFullResolution() rebuilds those maps.
+TEST(DenseMatcher, WorkingResolutionLookUpsEqualTheFullResolutionMaps) {
+  testing::TempDir dir;
+  DenseMatcherOptions o = TinyMatcherOptions(dir, 3);
   RGMDenseMatcher matcher(o);
   cv::Mat a(150, 200, CV_8UC3), b(130, 190, CV_8UC3);
   cv::randu(a, 0, 255);
@@ -136,12 +142,7 @@ TEST(DenseMatcher, WorkingResolutionLookUpsEqualTheFullResolutionMaps) {
 // in its other pairs gives the flows of computing it every time.
 TEST(DenseMatcher, FeatureCacheGivesTheFlowOfNoCache) {
   testing::TempDir dir;
-  torch::manual_seed(4);
-  MatcherNet net(PresetOptions("tiny"));
-  SaveMatcherNet(net, dir.File("tiny.rgmw"));
-  DenseMatcherOptions o;
-  o.weights_path = dir.File("tiny.rgmw");
-  o.max_image_size = 96;
+  DenseMatcherOptions o = TinyMatcherOptions(dir, 4);
   RGMDenseMatcher cached(o);
   o.feature_cache_mb = 0;
   RGMDenseMatcher uncached(o);
@@ -166,12 +167,7 @@ TEST(DenseMatcher, FeatureCacheGivesTheFlowOfNoCache) {
 // pair gets certain pixels.
 TEST(DenseMatcher, OverlapCheckStopsInconsistentPairsWithNoCertainty) {
   testing::TempDir dir;
-  torch::manual_seed(5);
-  MatcherNet net(PresetOptions("tiny"));
-  SaveMatcherNet(net, dir.File("tiny.rgmw"));
-  DenseMatcherOptions o;
-  o.weights_path = dir.File("tiny.rgmw");
-  o.max_image_size = 96;
+  DenseMatcherOptions o = TinyMatcherOptions(dir, 5);
   o.precision = "float32";  // the same numbers on every CPU
   cv::Mat a(64, 96, CV_8UC3);
   cv::randu(a, 0, 255);
