@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.18)
-project(rgm_colmap LANGUAGES CXX)
+project(rgm_colmap VERSION 0.6.0 LANGUAGES CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -62,6 +62,7 @@ target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_posegraph rgm_train)
 target_compile_definitions(rgm_plugin PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 add_executable(rgm plugin/main.cc)
+target_compile_definitions(rgm PRIVATE RGM_VERSION="${PROJECT_VERSION}")
 target_link_libraries(rgm PRIVATE rgm_plugin)
 
 add_executable(rgm_bench_matcher bench/bench_matcher.cc)

@@ -6,6 +6,9 @@
 #include <string>
 #include <vector>
 
+#include <opencv2/core/version.hpp>
+
+#include "matcher/precision.h"
 #include "plugin/commands.h"
 #include "util/logging.h"
 
@@ -39,9 +42,20 @@ void PrintUsage() {
   for (const Command& c : Commands()) std::printf("  %-18s %s\n", c.name, c.help);
 }
 
+void PrintVersion() {
+  std::cout << "rgm " << RGM_VERSION << " (RGM for COLMAP)\n"
+            << "LibTorch " << TORCH_VERSION << (torch::cuda::is_available() ? ", CUDA available" : ", CPU") << "; OpenCV "
+            << CV_VERSION << "; bfloat16 on this CPU: " << (rgm::CpuHasNativeBfloat16() ? "native" : "emulated") << "\n"
+            << "databases: COLMAP 3.8 schema; mapping: the colmap binary on PATH (or --colmap_path)\n";
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (argc >= 2 && (!std::strcmp(argv[1], "--version") || !std::strcmp(argv[1], "version"))) {
+    PrintVersion();
+    return 0;
+  }
   if (argc < 2 || !std::strcmp(argv[1], "-h") || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "help")) {
     PrintUsage();
     return argc < 2 ? 1 : 0;

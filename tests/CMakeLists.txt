@@ -22,6 +22,7 @@ add_executable(rgm_tests
   plugin/cli_errors_test.cc)
 target_link_libraries(rgm_tests PRIVATE rgm_plugin GTest::gtest GTest::gtest_main)
 target_include_directories(rgm_tests PRIVATE ${CMAKE_SOURCE_DIR})
-target_compile_definitions(rgm_tests PRIVATE RGM_BINARY="$<TARGET_FILE:rgm>" RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+target_compile_definitions(rgm_tests PRIVATE RGM_BINARY="$<TARGET_FILE:rgm>" RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+                           RGM_TEST_VERSION="${PROJECT_VERSION}")
 add_dependencies(rgm_tests rgm)
 gtest_discover_tests(rgm_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 1200)

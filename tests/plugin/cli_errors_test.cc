@@ -126,3 +126,18 @@ TEST_F(CliErrors, UnknownOptionAndMissingRequiredOption) {
 
 }  // namespace
 }  // namespace rgm
+
+namespace rgm {
+namespace {
+
+// `rgm --version`: the program's version and what it runs on, exit 0.
+TEST(Cli, VersionNamesTheProgramAndItsLibraries) {
+  const auto r = testing::RunRgm("--version");
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("rgm " RGM_TEST_VERSION), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("LibTorch "), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("OpenCV "), std::string::npos) << r.output;
+}
+
+}  // namespace
+}  // namespace rgm
