@@ -210,6 +210,12 @@ cv::Mat DenseMatcherInterface::LocalFeatures(const ImageView& image) {
 
 std::string RGMDenseMatcher::Describe() const { return description_; }
 
+std::shared_ptr<const FeaturePyramidOutput> RGMDenseMatcher::KeepFeatures(const std::string& key,
+                                                                         FeaturePyramidOutput features) {
+  if (key.empty()) return std::make_shared<const FeaturePyramidOutput>(std::move(features));
+  return feature_cache_.Put(key, std::move(features));
+}
+
 cv::Mat RGMDenseMatcher::LocalFeatures(const ImageView& view) {
   torch::NoGradGuard no_grad;
   const cv::Mat rgb = ToRgb8(view.pixels);
@@ -219,8 +225,7 @@ cv::Mat RGMDenseMatcher::LocalFeatures(const ImageView& view) {
   std::shared_ptr<const FeaturePyramidOutput> feats = key.empty() ? nullptr : feature_cache_.Find(key);
   if (!feats) {
     FeaturePyramidOutput computed = net_->matcher->Features(Canvas(rgb, work, padded).unsqueeze(0).to(device_));
-    feats = key.empty() ? std::make_shared<const FeaturePyramidOutput>(std::move(computed))
-                        : feature_cache_.Put(key, std::move(computed));
+    feats = KeepFeatures(key, std::move(computed));
   }
   // The locations inside the image (not the padding), [h * w, D].
   const int64_t h = std::max<int64_t>(1, work.height / 8), w = std::max<int64_t>(1, work.width / 8);
@@ -300,8 +305,7 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
         const int64_t i = missing[m];
         FeaturePyramidOutput one{computed.f8.narrow(0, m, 1).clone(), computed.f4.narrow(0, m, 1).clone(),
                                  computed.f2.narrow(0, m, 1).clone()};
-        per_image[i] = keys[i].empty() ? std::make_shared<const FeaturePyramidOutput>(std::move(one))
-                                       : feature_cache_.Put(keys[i], std::move(one));
+        per_image[i] = KeepFeatures(keys[i], std::move(one));
       }
     }
     FeaturePyramidOutput feats;

@@ -18,11 +18,17 @@ std::vector<std::pair<int, int>> Exhaustive(int n) {
   return pairs;
 }
 
-std::vector<std::pair<int, int>> Sequential(const std::vector<std::string>& names, const PairingOptions& o) {
-  if (o.overlap < 1) RGM_USER_ERROR << "--SequentialMatching.overlap must be at least 1";
+// Image indices in name order (COLMAP's order for sequential matching).
+std::vector<int> NameOrder(const std::vector<std::string>& names) {
   std::vector<int> order(names.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
   std::sort(order.begin(), order.end(), [&](int a, int b) { return names[a] < names[b]; });
+  return order;
+}
+
+std::vector<std::pair<int, int>> Sequential(const std::vector<std::string>& names, const PairingOptions& o) {
+  if (o.overlap < 1) RGM_USER_ERROR << "--SequentialMatching.overlap must be at least 1";
+  const std::vector<int> order = NameOrder(names);
   std::set<std::pair<int, int>> seen;
   std::vector<std::pair<int, int>> pairs;
   auto add = [&](int a, int b) {
@@ -76,10 +82,7 @@ std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names
   if (o.mode == "exhaustive") return Exhaustive(static_cast<int>(names.size()));
   if (o.mode == "retrieval") {
     RGM_CHECK(descriptors && descriptors->rows == static_cast<int>(names.size())) << "retrieval pairing needs descriptors";
-    std::vector<int> order(names.size());
-    for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
-    std::sort(order.begin(), order.end(), [&](int a, int b) { return names[a] < names[b]; });
-    return RetrievalPairs(*descriptors, o.retrieval, order);
+    return RetrievalPairs(*descriptors, o.retrieval, NameOrder(names));
   }
   if (o.mode == "sequential") return Sequential(names, o);
   if (o.mode == "file") {
