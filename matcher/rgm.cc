@@ -56,7 +56,7 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
 }
 
 bool RGMImpl::LowPrecision(const torch::Tensor& like) const {
-  return bfloat16_ && !like.is_cuda() && !torch::GradMode::is_enabled();
+  return bfloat16_ && !like.is_cuda();
 }
 
 FeaturePyramidOutput RGMImpl::Features(const torch::Tensor& images) {

@@ -60,8 +60,9 @@ class RGMImpl : public torch::nn::Module {
   // built: the 1/8 lookups and global matching run on the fly instead
   // (same values, O(HW) memory). Not a trained option: a run-time one.
   void set_max_corr_bytes(int64_t bytes) { max_corr_bytes_ = bytes; }
-  // Without gradients on CPU: convolutions, linear layers and attention in
-  // bfloat16 (matcher/precision.h). Also a run-time option.
+  // On CPU: convolutions, linear layers and attention in bfloat16
+  // (matcher/precision.h), for inference and for training (autocast casts
+  // the gradients back to the float32 weights). A run-time option.
   void set_bfloat16(bool on) { bfloat16_ = on; }
   bool bfloat16() const { return bfloat16_; }
   // Inference with both directions: stop after the 1/8 scale when, in every

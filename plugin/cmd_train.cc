@@ -33,7 +33,10 @@ int RunTrain(int argc, char** argv) {
   p.Add("validate_every", &o.validate_every, "steps between validations on held-out pairs (0: never)");
   p.Add("validation_pairs", &o.validation_pairs, "held-out pairs in the validation set");
   p.Add("seed", &o.seed, "random seed");
-  p.Add("threads", &o.threads, "CPU threads (0: all cores)");
+  p.Add("threads", &o.threads, "CPU threads of the network (0: all cores)");
+  p.Add("precision", &o.precision,
+        "float32, bfloat16 (CPU autocast for forward and backward) or auto (bfloat16 where the CPU has it natively)");
+  p.Add("prefetch", &o.prefetch, "make the next batch on its own thread while the step runs");
   p.Add("data", &o.data,
         "training sources with weights: homography, layers, scenes (synthetic, made here) and real datasets as "
         "KIND:PATH (chairs, things, sintel, kitti, tartanair, megadepth; layouts in train/readers.h), e.g. "

@@ -4,9 +4,11 @@
 #include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
+#include "matcher/precision.h"
 #include "matcher/weights.h"
 #include "synth/homography_pairs.h"
 #include "train/loss.h"
@@ -136,6 +138,9 @@ int RunTraining(const TrainOptions& o) {
   if (o.stage != "matching" && o.stage != "uncertainty") {
     RGM_USER_ERROR << "--stage must be 'matching' or 'uncertainty', got '" << o.stage << "'";
   }
+  if (o.precision != "float32" && o.precision != "bfloat16" && o.precision != "auto") {
+    RGM_USER_ERROR << "--precision must be float32, bfloat16 or auto, got '" << o.precision << "'";
+  }
   SetThreads(o.threads);
   const torch::Device device = torch::cuda::is_available() ? torch::kCUDA : torch::kCPU;
   fs::create_directories(o.output_path);
@@ -168,6 +173,8 @@ int RunTraining(const TrainOptions& o) {
   }
   net->to(device);
   const RGMOptions& net_options = net->options();
+  const bool bfloat16 = !device.is_cuda() && (o.precision == "bfloat16" || (o.precision == "auto" && CpuHasNativeBfloat16()));
+  net->matcher->set_bfloat16(bfloat16);
 
   // Parameters trained in this stage; the others are frozen.
   NamedParams trained;
@@ -190,7 +197,8 @@ int RunTraining(const TrainOptions& o) {
   TrainingData data = MakeTrainingData(o);
   LOG_INFO << "stage " << o.stage << ", preset " << net_options.preset << ", " << count
            << " trained parameters, device " << (device.is_cuda() ? "CUDA" : "CPU") << ", "
-           << torch::get_num_threads() << " threads";
+           << torch::get_num_threads() << " threads, " << (bfloat16 ? "bfloat16" : "float32")
+           << (o.prefetch ? ", batches made ahead on their own thread" : "");
   LOG_INFO << "data: " << data.train->Name() << "; " << data.validation.size() << " validation batches";
 
   std::ofstream log(log_path, std::ios::app);
@@ -202,6 +210,26 @@ int RunTraining(const TrainOptions& o) {
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
 
+  // Batches: made from `rng` in order, the next one on its own thread while
+  // a step runs (--prefetch). A checkpoint stores the random state from which
+  // the next step's batch is made, so a resumed run sees the same batches.
+  std::mt19937 next_batch_rng = rng;
+  const auto make_batch = [&data, &o](std::mt19937* r) {
+    std::vector<FlowSample> samples;
+    for (int i = 0; i < o.batch_size; ++i) samples.push_back(data.train->Sample(*r));
+    return ToBatch(samples);
+  };
+  std::future<FlowBatch> pending;
+  const auto start_batch = [&]() {
+    next_batch_rng = rng;
+    if (o.prefetch) pending = std::async(std::launch::async, make_batch, &rng);
+  };
+  const auto take_batch = [&]() {
+    if (!o.prefetch) return make_batch(&rng);
+    return pending.get();
+  };
+  double data_wait_seconds = 0;
+
   auto save = [&](const std::string& reason) {
     WeightsFile file;
     WriteOptionsMeta(net_options, &file.meta);
@@ -210,7 +238,7 @@ int RunTraining(const TrainOptions& o) {
     file.meta["train.max_steps"] = std::to_string(o.max_steps);
     file.meta["train.data"] = data.train->Name();
     std::ostringstream r;
-    r << rng;
+    r << next_batch_rng;
     file.meta["train.rng"] = r.str();
     file.tensors = StateOf(*net);
     SaveOptimizerState(optimizer, trained, file);
@@ -277,10 +305,13 @@ int RunTraining(const TrainOptions& o) {
   net->train();
   Timer window;
   int window_steps = 0;
+  start_batch();
   while (step < end_step && !g_stop_requested) {
-    std::vector<FlowSample> samples;
-    for (int i = 0; i < o.batch_size; ++i) samples.push_back(data.train->Sample(rng));
-    FlowBatch batch = ToBatch(samples);
+    Timer wait;
+    FlowBatch batch = take_batch();
+    data_wait_seconds += wait.ElapsedSeconds();
+    if (step + 1 < end_step) start_batch();
+    else next_batch_rng = rng;  // no batch in flight: the state is the next batch's
     auto i0 = batch.image0.to(device), i1 = batch.image1.to(device);
     auto gt = batch.flow.to(device), valid = batch.valid.to(device), visible = batch.visible.to(device);
     const double lr = ScheduledLearningRate(o, step);
@@ -346,6 +377,8 @@ int RunTraining(const TrainOptions& o) {
     if (step % o.checkpoint_every == 0) save("interval");
   }
   bar.Finish();
+  if (pending.valid()) pending.wait();
+  LOG_INFO << "waited " << data_wait_seconds << " s for training batches in this run";
   save(g_stop_requested ? "signal" : "end");
   return 0;
 }

@@ -40,6 +40,11 @@ struct TrainOptions {
   int validation_pairs = 16;
   int seed = 1234;
   int threads = 0;                     // 0: all cores
+  // "float32", "bfloat16" (CPU autocast for forward and backward: the
+  // convolutions, linear layers and attention; matcher/precision.h) or "auto"
+  // (bfloat16 where the CPU computes it natively).
+  std::string precision = "float32";
+  bool prefetch = true;                // make the next batch on its own thread during the step
   // Data: comma-separated source=weight list, e.g. "homography=1,scenes=1".
   std::string data = "homography=1";
   std::vector<std::string> photo_folders;  // empty: the installed defaults

@@ -135,6 +135,58 @@ TEST(Training, ResumeContinuesExactlyWhereItStopped) {
   EXPECT_TRUE(std::filesystem::exists(dir.File("split/loss.png")));
 }
 
+TEST(Training, BatchesMadeAheadAreTheBatchesMadeInTurn) {
+  testing::TempDir dir;
+  WritePhotos(dir.File("photos"), 3);
+  TrainOptions ahead = TinyRun(dir.path());
+  ahead.max_steps = 3;
+  ahead.output_path = dir.File("ahead");
+  ahead.prefetch = true;
+  TrainOptions in_turn = ahead;
+  in_turn.output_path = dir.File("in_turn");
+  in_turn.prefetch = false;
+  ASSERT_EQ(RunTraining(ahead), 0);
+  ASSERT_EQ(RunTraining(in_turn), 0);
+  const auto a = Weights(dir.File("ahead/checkpoint.rgmw")), b = Weights(dir.File("in_turn/checkpoint.rgmw"));
+  ASSERT_EQ(a.size(), b.size());
+  for (const auto& [name, t] : a) EXPECT_LT((t - b.at(name)).abs().max().item<double>(), 1e-6) << name;
+  EXPECT_EQ(ReadWeightsFile(dir.File("ahead/checkpoint.rgmw")).meta.at("train.rng"),
+            ReadWeightsFile(dir.File("in_turn/checkpoint.rgmw")).meta.at("train.rng"));
+}
+
+TEST(Training, Bfloat16GradientsPointWhereFloat32GradientsDo) {
+  torch::manual_seed(0);
+  std::mt19937 rng(3);
+  PhotoBank bank(std::vector<cv::Mat>{ProceduralTexture(rng, 400)});
+  HomographyPairOptions hp;
+  hp.height = 64;
+  hp.width = 96;
+  HomographyPairGenerator gen(&bank, hp);
+  const FlowBatch batch = ToBatch({gen.Sample(rng), gen.Sample(rng)});
+  MatcherNet net(PresetOptions("tiny"));
+  const auto gradient = [&](bool bfloat16) {
+    net->matcher->set_bfloat16(bfloat16);
+    net->matcher->zero_grad();
+    const RGMOutput out = net->matcher->forward(batch.image0, batch.image1, {2, 2, 1}, true);
+    const auto loss = SequenceLoss(out.flow_preds, batch.flow, batch.valid);
+    loss.backward();
+    std::vector<torch::Tensor> g;
+    for (const auto& p : net->matcher->parameters()) {
+      if (p.grad().defined()) g.push_back(p.grad().flatten().clone());
+    }
+    EXPECT_EQ(out.flow.scalar_type(), torch::kFloat32);
+    return std::make_pair(loss.item<double>(), torch::cat(g));
+  };
+  const auto [loss32, g32] = gradient(false);
+  const auto [loss16, g16] = gradient(true);
+  EXPECT_NE(loss16, loss32) << "the bfloat16 path did not run";
+  EXPECT_NEAR(loss16, loss32, 0.02 * loss32);
+  const double cosine = (g32 * g16).sum().item<double>() / (g32.norm() * g16.norm()).item<double>();
+  EXPECT_GT(cosine, 0.98);
+  // The weights stay float32: autocast casts copies, the gradients land on the originals.
+  for (const auto& p : net->matcher->parameters()) EXPECT_EQ(p.scalar_type(), torch::kFloat32);
+}
+
 TEST(Training, UncertaintyStageLeavesTheMatcherUnchanged) {
   testing::TempDir dir;
   WritePhotos(dir.File("photos"), 3);
