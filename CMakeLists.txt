@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.18)
-project(rgm_colmap VERSION 0.6.0 LANGUAGES CXX)
+project(rgm_colmap VERSION 0.7.0 LANGUAGES CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -61,7 +61,14 @@ add_library(rgm_plugin STATIC
 target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_posegraph rgm_train)
 target_compile_definitions(rgm_plugin PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
+# The git revision of the build, for `rgm --version` (refreshed at every build).
+add_custom_target(rgm_git_revision
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_BINARY_DIR}/generated/git_revision.h
+          -P ${CMAKE_SOURCE_DIR}/cmake/git_revision.cmake
+  BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/git_revision.h)
 add_executable(rgm plugin/main.cc)
+add_dependencies(rgm rgm_git_revision)
+target_include_directories(rgm PRIVATE ${CMAKE_BINARY_DIR}/generated)
 target_compile_definitions(rgm PRIVATE RGM_VERSION="${PROJECT_VERSION}")
 target_link_libraries(rgm PRIVATE rgm_plugin)
 

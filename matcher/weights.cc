@@ -12,22 +12,35 @@
 namespace rgm {
 namespace {
 
-constexpr uint32_t kVersion = 1;
+constexpr uint32_t kVersion = 2;  // 1: no checksum
+constexpr uint64_t kFnvOffset = 1469598103934665603ull, kFnvPrime = 1099511628211ull;
+
+// FNV-1a over a byte range, continued from `h`.
+uint64_t Fnv1a(uint64_t h, const void* data, size_t n) {
+  const auto* p = static_cast<const unsigned char*>(data);
+  for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * kFnvPrime;
+  return h;
+}
 const std::string kOptionPrefix = "option.";
 
 class Writer {
  public:
   explicit Writer(std::ofstream& out) : out_(out) {}
-  void U32(uint32_t v) { out_.write(reinterpret_cast<const char*>(&v), 4); }
-  void I64(int64_t v) { out_.write(reinterpret_cast<const char*>(&v), 8); }
+  void U32(uint32_t v) { Bytes(&v, 4); }
+  void I64(int64_t v) { Bytes(&v, 8); }
   void Str(const std::string& s) {
     U32(static_cast<uint32_t>(s.size()));
-    out_.write(s.data(), s.size());
+    Bytes(s.data(), s.size());
   }
-  void Bytes(const void* data, size_t n) { out_.write(static_cast<const char*>(data), n); }
+  void Bytes(const void* data, size_t n) {
+    out_.write(static_cast<const char*>(data), n);
+    hash_ = Fnv1a(hash_, data, n);
+  }
+  uint64_t hash() const { return hash_; }
 
  private:
   std::ofstream& out_;
+  uint64_t hash_ = kFnvOffset;
 };
 
 class Reader {
@@ -36,7 +49,9 @@ class Reader {
   void Bytes(void* data, size_t n) {
     in_.read(static_cast<char*>(data), n);
     if (!in_ || static_cast<size_t>(in_.gcount()) != n) RGM_USER_ERROR << path_ << ": weights file is truncated";
+    hash_ = Fnv1a(hash_, data, n);
   }
+  uint64_t hash() const { return hash_; }
   uint32_t U32() {
     uint32_t v;
     Bytes(&v, 4);
@@ -58,6 +73,7 @@ class Reader {
  private:
   std::ifstream& in_;
   const std::string& path_;
+  uint64_t hash_ = kFnvOffset;
 };
 
 }  // namespace
@@ -95,12 +111,22 @@ void WriteWeightsFile(const std::string& path, const WeightsFile& file, bool hal
       w.Bytes(t.data_ptr(), t.numel() * t.element_size());
     }
     w.Bytes("END!", 4);
+    const uint64_t checksum = w.hash();
+    out.write(reinterpret_cast<const char*>(&checksum), 8);
     if (!out) RGM_USER_ERROR << path << ": error while writing weights file (disk full?)";
   }
   std::filesystem::rename(tmp, path);
 }
 
+std::string ChecksumHex(uint64_t checksum) {
+  char s[17];
+  std::snprintf(s, sizeof(s), "%016llx", static_cast<unsigned long long>(checksum));
+  return s;
+}
+
 WeightsFile ReadWeightsFile(const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) RGM_USER_ERROR << path << ": is a folder, not a weights file";
   std::ifstream in(path, std::ios::binary);
   if (!in) RGM_USER_ERROR << path << ": weights file does not exist or cannot be read";
   Reader r(in, path);
@@ -108,7 +134,10 @@ WeightsFile ReadWeightsFile(const std::string& path) {
   r.Bytes(magic, 4);
   if (std::memcmp(magic, "RGMW", 4) != 0) RGM_USER_ERROR << path << ": not an RGM weights file";
   const uint32_t version = r.U32();
-  if (version != kVersion) RGM_USER_ERROR << path << ": weights file version " << version << " is not supported";
+  if (version != 1 && version != kVersion) {
+    RGM_USER_ERROR << path << ": weights file version " << version << " is not supported (this rgm reads 1 and " << kVersion
+                   << ")";
+  }
   WeightsFile file;
   const uint32_t n_meta = r.U32();
   for (uint32_t i = 0; i < n_meta; ++i) {
@@ -132,6 +161,19 @@ WeightsFile ReadWeightsFile(const std::string& path) {
   char end[4];
   r.Bytes(end, 4);
   if (std::memcmp(end, "END!", 4) != 0) RGM_USER_ERROR << path << ": weights file is corrupt (bad end marker)";
+  if (version == 1) {
+    LOG_WARN << path << ": weights file without a checksum (version 1); rewrite it with rgm export to add one";
+    return file;
+  }
+  const uint64_t computed = r.hash();
+  uint64_t stored = 0;
+  in.read(reinterpret_cast<char*>(&stored), 8);
+  if (!in || in.gcount() != 8) RGM_USER_ERROR << path << ": weights file is truncated (no checksum)";
+  if (stored != computed) {
+    RGM_USER_ERROR << path << ": weights file is corrupt: checksum " << ChecksumHex(computed) << " does not match the "
+                   << ChecksumHex(stored) << " it was written with (a damaged copy? copy or export it again)";
+  }
+  file.checksum = stored;
   return file;
 }
 

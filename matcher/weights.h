@@ -3,8 +3,10 @@
 // File format (little-endian): "RGMW", u32 version, u32 n_meta, n_meta x
 // (string key, string value), u32 n_tensors, n_tensors x (string name, u8
 // dtype [0 = f32, 1 = f16, 2 = i64], u32 ndim, ndim x i64 size, raw data),
-// "END!". Strings are u32 length + bytes. The metadata holds the RGMOptions
-// (so loading rebuilds the right network) and free-form training facts.
+// "END!", then (version 2) u64 checksum: FNV-1a of every byte before it.
+// Strings are u32 length + bytes. The metadata holds the RGMOptions (so
+// loading rebuilds the right network) and free-form training facts. Reading
+// verifies the checksum; version 1 files (no checksum) load with a warning.
 // Writes go to a temporary file renamed into place.
 #pragma once
 
@@ -37,7 +39,11 @@ using NamedTensors = std::vector<std::pair<std::string, torch::Tensor>>;
 struct WeightsFile {
   std::map<std::string, std::string> meta;
   NamedTensors tensors;
+  uint64_t checksum = 0;  // as read (0: a version 1 file, which has none)
 };
+
+// The checksum as users see it: 16 hex digits.
+std::string ChecksumHex(uint64_t checksum);
 
 // Writes tensors (moved to CPU; floating ones as f16 when `half`).
 void WriteWeightsFile(const std::string& path, const WeightsFile& file, bool half = false);

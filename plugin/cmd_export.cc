@@ -42,7 +42,7 @@ int RunExport(int argc, char** argv) {
     }
     WriteOptionsMeta(o, &out.meta);
   }
-  out.meta["export.source"] = input_path;
+  if (!out.meta.count("export.source")) out.meta["export.source"] = input_path;  // a re-export keeps the first
   out.meta["export.half"] = half ? "1" : "0";
   WriteWeightsFile(output_path, out, half);
   std::map<std::string, std::string> meta;

@@ -8,8 +8,11 @@
 
 #include <opencv2/core/version.hpp>
 
+#include "git_revision.h"
 #include "matcher/precision.h"
+#include "matcher/weights.h"
 #include "plugin/commands.h"
+#include "plugin/option_groups.h"
 #include "util/logging.h"
 
 namespace {
@@ -42,10 +45,25 @@ void PrintUsage() {
   for (const Command& c : Commands()) std::printf("  %-18s %s\n", c.name, c.help);
 }
 
+// The default model: its path, training step and checksum.
+std::string ModelLine() {
+  try {
+    const std::string path = rgm::DefaultWeightsPath();
+    const rgm::WeightsFile f = rgm::ReadWeightsFile(path);
+    const auto step = f.meta.find("train.step");
+    return path + " (preset " + (f.meta.count("option.preset") ? f.meta.at("option.preset") : "?") + ", step " +
+           (step == f.meta.end() ? "?" : step->second) + ", checksum " +
+           (f.checksum ? rgm::ChecksumHex(f.checksum) : "none") + ")";
+  } catch (const std::exception& e) {
+    return std::string("not usable: ") + e.what();
+  }
+}
+
 void PrintVersion() {
-  std::cout << "rgm " << RGM_VERSION << " (RGM for COLMAP)\n"
+  std::cout << "rgm " << RGM_VERSION << " (RGM for COLMAP), built from " << RGM_GIT_REVISION << "\n"
             << "LibTorch " << TORCH_VERSION << (torch::cuda::is_available() ? ", CUDA available" : ", CPU") << "; OpenCV "
             << CV_VERSION << "; bfloat16 on this CPU: " << (rgm::CpuHasNativeBfloat16() ? "native" : "emulated") << "\n"
+            << "model: " << ModelLine() << "\n"
             << "databases: COLMAP 3.8 schema; mapping: the colmap binary on PATH (or --colmap_path)\n";
 }
 

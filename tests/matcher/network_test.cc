@@ -2,6 +2,8 @@
 // by benchmarks, not tests).
 #include <gtest/gtest.h>
 
+#include <fstream>
+
 #include <filesystem>
 
 #include "matcher/corr.h"
@@ -246,6 +248,42 @@ TEST(Weights, MismatchedWeightsFailWithAClearError) {
   // A truncated file names the file and the problem.
   std::filesystem::resize_file(dir.File("bad.rgmw"), 100);
   EXPECT_THROW(LoadMatcherNet(dir.File("bad.rgmw")), UserError);
+}
+
+// 64 bytes overwritten in the middle of the tensors: refused, naming the
+// file and the checksum, never loaded as a silently different network.
+TEST(Weights, ADamagedBodyIsRefusedByItsChecksum) {
+  testing::TempDir dir;
+  MatcherNet net(Tiny());
+  SaveMatcherNet(net, dir.File("w.rgmw"));
+  const WeightsFile good = ReadWeightsFile(dir.File("w.rgmw"));
+  EXPECT_NE(good.checksum, 0u);
+  EXPECT_EQ(ChecksumHex(good.checksum).size(), 16u);
+  {
+    std::fstream f(dir.File("w.rgmw"), std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(static_cast<std::streamoff>(std::filesystem::file_size(dir.File("w.rgmw")) / 2));
+    const std::string zeros(64, '\0');
+    f.write(zeros.data(), zeros.size());
+  }
+  try {
+    LoadMatcherNet(dir.File("w.rgmw"));
+    FAIL() << "a damaged file loaded";
+  } catch (const UserError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("w.rgmw: weights file is corrupt: checksum"), std::string::npos) << m;
+  }
+  // A folder given as the weights path says so.
+  try {
+    ReadWeightsFile(dir.path());
+    FAIL() << "a folder read as weights";
+  } catch (const UserError& e) {
+    EXPECT_NE(std::string(e.what()).find("is a folder, not a weights file"), std::string::npos) << e.what();
+  }
+}
+
+// The shipped model carries its checksum.
+TEST(Weights, TheShippedModelHasAChecksum) {
+  EXPECT_NE(ReadWeightsFile(std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw").checksum, 0u);
 }
 
 }  // namespace

@@ -137,6 +137,9 @@ TEST(Cli, VersionNamesTheProgramAndItsLibraries) {
   EXPECT_NE(r.output.find("rgm " RGM_TEST_VERSION), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("LibTorch "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("OpenCV "), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("built from "), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("rgm_small.rgmw (preset small, step "), std::string::npos) << r.output;
+  EXPECT_EQ(r.output.find("checksum none"), std::string::npos) << r.output;
 }
 
 }  // namespace
