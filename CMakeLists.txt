@@ -20,7 +20,7 @@ add_compile_options(-Wall -Wno-sign-compare)
 # Layers, lowest first: util -> synth -> matcher -> db -> sfm -> posegraph, train -> pipeline -> plugin.
 add_library(rgm_util STATIC
   util/logging.cc util/progress.cc util/image_io.cc util/options.cc util/timer.cc util/threads.cc
-  util/plot.cc util/profile.cc)
+  util/plot.cc util/profile.cc util/files.cc)
 target_include_directories(rgm_util PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rgm_util PUBLIC ${OpenCV_LIBS} Eigen3::Eigen Threads::Threads ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
 
@@ -39,7 +39,7 @@ target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
 
 add_library(rgm_sfm STATIC
   sfm/pairing.cc sfm/retrieval.cc sfm/tracks.cc sfm/relative_pose.cc sfm/pose_eval.cc sfm/two_view_geometry.cc sfm/colmap_runner.cc sfm/model_io.cc
-  sfm/metrics.cc)
+  sfm/metrics.cc sfm/staged_folder.cc)
 target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util Ceres::ceres)
 
 add_library(rgm_posegraph STATIC

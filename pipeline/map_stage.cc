@@ -1,6 +1,7 @@
 #include <filesystem>
 
 #include "pipeline/stages.h"
+#include "sfm/staged_folder.h"
 #include "util/logging.h"
 #include "util/timer.h"
 
@@ -14,15 +15,11 @@ MapStats RunMapStage(const std::string& database_path, const std::string& image_
   std::error_code ec;
   if (!fs::exists(database_path, ec)) RGM_USER_ERROR << database_path << ": database does not exist";
   if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
-  const fs::path sparse = fs::path(workspace_path) / "sparse";
-  // A fresh mapper output: earlier models are moved aside, not mixed in.
-  if (fs::exists(sparse)) {
-    const fs::path old = fs::path(workspace_path) / "sparse.previous";
-    fs::remove_all(old, ec);
-    fs::rename(sparse, old, ec);
-  }
-  fs::create_directories(sparse);
   FindColmapBinary(o.colmap.binary);
+  // A fresh mapper output, built beside WS/sparse and swapped in only when
+  // complete: a failed run leaves the model in use as it was.
+  StagedFolder staged((fs::path(workspace_path) / "sparse").string());
+  const fs::path sparse = staged.path();
 
   Timer timer;
   std::vector<std::string> args = {"--database_path", database_path, "--image_path", image_path, "--output_path",
@@ -80,6 +77,7 @@ MapStats RunMapStage(const std::string& database_path, const std::string& image_
     stats.seconds_bundle_adjuster += timer.ElapsedSeconds();
   }
   stats.summary = Summarise(ReadModel(zero.string()));
+  staged.Commit();
   LOG_INFO << "model 0: " << stats.summary.num_images << " images, " << stats.summary.num_points << " points, mean track "
            << stats.summary.mean_track_length << ", mean reprojection error " << stats.summary.mean_reprojection_error
            << " px (" << stats.num_models << " model(s))";

@@ -2,10 +2,12 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <sstream>
 
 #include "matcher/dense_match_store.h"
 #include "plugin/commands.h"
 #include "plugin/option_groups.h"
+#include "util/files.h"
 #include "util/logging.h"
 #include "util/profile.h"
 #include "util/timer.h"
@@ -140,12 +142,13 @@ int RunMap(int argc, char** argv) {
   fs::create_directories(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
   const MapStats s = RunMapping(database_path, image_path, workspace_path, o, pg);
-  std::ofstream report(fs::path(workspace_path) / "report.json");
+  std::ostringstream report;
   report << std::setprecision(6) << "{\n  \"registered_images\": " << s.summary.num_images
          << ",\n  \"points\": " << s.summary.num_points << ",\n  \"mean_track_length\": " << s.summary.mean_track_length
          << ",\n  \"mean_reprojection_error\": " << s.summary.mean_reprojection_error
          << ",\n  \"stage_seconds\": {\"mapper\": " << s.seconds_mapper
          << ", \"bundle_adjuster\": " << s.seconds_bundle_adjuster << "}\n}\n";
+  WriteFileAtomically((fs::path(workspace_path) / "report.json").string(), report.str());
   return 0;
 }
 
@@ -230,7 +233,7 @@ int RunReconstruct(int argc, char** argv) {
   }
   for (const auto& [stage, seconds] : times) Profile::Global().Add(stage, seconds);  // the parents of the sections
   const std::string report_path = (fs::path(workspace_path) / "report.json").string();
-  std::ofstream report(report_path);
+  std::ostringstream report;
   report << std::setprecision(6) << "{\n  \"image_path\": \"" << JsonEscape(image_path) << "\",\n  \"images\": "
          << db.NumImages() << ",\n  \"registered_images\": " << map_stats.summary.num_images
          << ",\n  \"points\": " << map_stats.summary.num_points
@@ -246,6 +249,7 @@ int RunReconstruct(int argc, char** argv) {
   for (size_t i = 0; i < times.size(); ++i) report << (i ? ", " : "") << "\"" << times[i].first << "\": " << times[i].second;
   report << "},\n  \"profile\": " << Profile::Global().Json();
   report << ",\n  \"total_seconds\": " << total.ElapsedSeconds() << "\n}\n";
+  WriteFileAtomically(report_path, report.str());
   LOG_INFO << "where the time went:\n" << Profile::Global().Table(total.ElapsedSeconds());
   LOG_INFO << "done in " << FormatDuration(total.ElapsedSeconds()) << ": " << map_stats.summary.num_images << "/"
            << db.NumImages() << " images registered, " << map_stats.summary.num_points << " points; report "

@@ -2,9 +2,11 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <sstream>
 
 #include "plugin/commands.h"
 #include "plugin/option_groups.h"
+#include "util/files.h"
 #include "util/logging.h"
 
 namespace fs = std::filesystem;
@@ -39,7 +41,7 @@ int RunPoseGraphCommand(int argc, char** argv) {
   const PoseGraphResult r = RunPoseGraph(database_path, image_path, output_path, o);
 
   const std::string report_path = (fs::path(output_path) / "report.json").string();
-  std::ofstream report(report_path);
+  std::ostringstream report;
   const ViewGraphReport& v = r.view_graph;
   report << std::setprecision(6) << "{\n  \"images\": " << r.images_in_database
          << ",\n  \"posed_images\": " << r.initial.images.size() << ",\n  \"verified_pairs\": " << v.pairs_read
@@ -56,6 +58,7 @@ int RunPoseGraphCommand(int argc, char** argv) {
            << ",\n  \"seconds_bundle_adjustment\": " << r.seconds_bundle_adjustment;
   }
   report << "\n}\n";
+  WriteFileAtomically(report_path, report.str());
   LOG_INFO << r.initial.images.size() << "/" << r.images_in_database << " images posed; report " << report_path;
   return 0;
 }

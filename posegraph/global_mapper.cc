@@ -4,6 +4,7 @@
 #include <filesystem>
 
 #include "posegraph/g2o_io.h"
+#include "sfm/staged_folder.h"
 #include "util/logging.h"
 #include "util/timer.h"
 
@@ -135,13 +136,10 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
   LOG_INFO << "wrote " << (fs::path(output_path) / "posegraph.g2o").string() << " and the model " << initial.string();
   if (!o.triangulate) return res;
 
-  // A fresh output: an earlier model is moved aside, not mixed in.
-  if (fs::exists(fs::path(output_path) / "sparse")) {
-    const fs::path old = fs::path(output_path) / "sparse.previous";
-    fs::remove_all(old, ec);
-    fs::rename(fs::path(output_path) / "sparse", old, ec);
-  }
-  const fs::path sparse = fs::path(output_path) / "sparse" / "0";
+  // A fresh output, built beside OUTPUT/sparse and swapped in only when
+  // complete: a failed run leaves the model in use as it was.
+  StagedFolder staged((fs::path(output_path) / "sparse").string());
+  const fs::path sparse = fs::path(staged.path()) / "0";
   fs::create_directories(sparse);
   fs::path input = initial;
   for (int round = 1; round <= o.triangulation_rounds; ++round) {
@@ -176,6 +174,7 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
   }
   fs::remove_all(fs::path(output_path) / "adjusted_poses", ec);
   res.summary = Summarise(ReadModel(sparse.string()));
+  staged.Commit();
   return res;
 }
 

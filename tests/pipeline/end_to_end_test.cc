@@ -13,6 +13,7 @@
 #include "sfm/pose_eval.h"
 #include "tests/support/ground_truth_matcher.h"
 #include "tests/support/test_util.h"
+#include "util/logging.h"
 
 namespace rgm {
 namespace {
@@ -79,6 +80,31 @@ TEST_F(EndToEnd, IncrementalMapperRegistersEveryImageAccurately) {
   EXPECT_GT(mapped.summary.mean_track_length, 3.0);
   EXPECT_LT(mapped.summary.mean_reprojection_error, 1.0);
   ExpectTrueCameras(ws + "/sparse/0", 0.5);
+}
+
+// A rerun that fails (here a mistyped mapper option) leaves the model in use
+// as it was, however often it fails; a successful one keeps the replaced
+// model as sparse.previous.
+TEST_F(EndToEnd, FailedRerunsKeepThePreviousModel) {
+  const std::string ws = dir_->File("reruns");
+  MapStageOptions map;
+  map.colmap.log_path = dir_->File("colmap_reruns.log");
+  map.bundle_adjust = false;
+  ASSERT_EQ(RunMapStage(database_, images_, ws, map).summary.num_images, 12);
+  const auto first_images = std::filesystem::last_write_time(ws + "/sparse/0/images.bin");
+  MapStageOptions bad = map;
+  bad.mapper_options["Mapper.no_such_option"] = "1";
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    EXPECT_THROW(RunMapStage(database_, images_, ws, bad), UserError);
+    ASSERT_TRUE(std::filesystem::exists(ws + "/sparse/0/images.bin"));
+    EXPECT_EQ(ReadModel(ws + "/sparse/0").images.size(), 12u);
+    EXPECT_FALSE(std::filesystem::exists(ws + "/sparse.previous"));
+  }
+  EXPECT_EQ(std::filesystem::last_write_time(ws + "/sparse/0/images.bin"), first_images);
+  ASSERT_EQ(RunMapStage(database_, images_, ws, map).summary.num_images, 12);
+  EXPECT_EQ(std::filesystem::last_write_time(ws + "/sparse.previous/0/images.bin"), first_images);
+  EXPECT_FALSE(std::filesystem::exists(ws + "/sparse.partial"));
+  EXPECT_EQ(ReadModel(ws + "/sparse/0").images.size(), 12u);
 }
 
 TEST_F(EndToEnd, GlobalPathRegistersEveryImageAccurately) {
