@@ -49,6 +49,7 @@ int RunDatabaseCreator(int argc, char** argv) {
   AddImageReaderOptions(p, &reader);
   p.Require("database_path");
   if (!p.Parse(argc, argv)) return 0;
+  const FileLock lock = LockDatabase(database_path);
   Database db(database_path);
   if (!image_path.empty()) {
     const ImportStats s = ImportImages(db, image_path, reader);
@@ -87,6 +88,7 @@ int RunMatch(int argc, char** argv) {
   CheckMatchStageOptions(o);
   RequireFolder(image_path, "image_path");
   if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist (run rgm database_creator)";
+  const FileLock lock = LockDatabase(database_path);
   Database db(database_path);
   std::vector<std::string> names;
   for (const Image& im : db.ReadAllImages()) names.push_back(im.name);
@@ -117,6 +119,7 @@ int RunVerify(int argc, char** argv) {
   p.Require("database_path");
   if (!p.Parse(argc, argv)) return 0;
   if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist";
+  const FileLock lock = LockDatabase(database_path);
   Database db(database_path);
   RunVerifyStage(db, o);
   return 0;
@@ -140,6 +143,7 @@ int RunMap(int argc, char** argv) {
   p.Require("workspace_path");
   if (!p.Parse(argc, argv)) return 0;
   fs::create_directories(workspace_path);
+  const FileLock lock = LockWorkspace(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
   const MapStats s = RunMapping(database_path, image_path, workspace_path, o, pg);
   std::ostringstream report;
@@ -197,6 +201,8 @@ int RunReconstruct(int argc, char** argv) {
     RGM_USER_ERROR << "--Mapper.type must be incremental or global, not '" << map.type << "'";
   }
 
+  const FileLock workspace_lock = LockWorkspace(workspace_path);
+  const FileLock database_lock = LockDatabase(database_path);
   std::vector<std::pair<std::string, double>> times;
   Timer total;
   Database db(database_path);

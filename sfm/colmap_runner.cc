@@ -1,7 +1,8 @@
 #include "sfm/colmap_runner.h"
 
 #include <fcntl.h>
-#include <spawn.h>
+#include <signal.h>
+#include <sys/prctl.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -16,6 +17,26 @@
 extern char** environ;
 
 namespace rgm {
+namespace {
+
+// Kills and reaps a child that an exception leaves behind (rgm's own error
+// while waiting); released once the child has been waited for.
+class ChildGuard {
+ public:
+  explicit ChildGuard(pid_t pid) : pid_(pid) {}
+  ~ChildGuard() {
+    if (pid_ <= 0) return;
+    kill(pid_, SIGKILL);
+    int status;
+    waitpid(pid_, &status, 0);
+  }
+  void Release() { pid_ = -1; }
+
+ private:
+  pid_t pid_;
+};
+
+}  // namespace
 
 std::string FindColmapBinary(const std::string& binary) {
   auto executable = [](const std::string& p) {
@@ -49,13 +70,8 @@ void RunColmap(const ColmapOptions& o, const std::string& command, const std::ve
     for (const auto& a : argv_s) log << " " << a;
     log << "\n";
   }
-  const int fd = open(o.log_path.c_str(), O_WRONLY | O_APPEND | O_CREAT, 0644);
+  const int fd = open(o.log_path.c_str(), O_WRONLY | O_APPEND | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) RGM_USER_ERROR << o.log_path << ": cannot write the colmap log";
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_adddup2(&actions, fd, STDOUT_FILENO);
-  posix_spawn_file_actions_adddup2(&actions, fd, STDERR_FILENO);
-  posix_spawn_file_actions_addopen(&actions, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
   std::vector<char*> argv;
   for (auto& a : argv_s) argv.push_back(a.data());
   argv.push_back(nullptr);
@@ -68,14 +84,34 @@ void RunColmap(const ColmapOptions& o, const std::string& command, const std::ve
   std::vector<char*> envp;
   for (auto& e : env_s) envp.push_back(e.data());
   envp.push_back(nullptr);
-  pid_t pid;
-  const int rc = posix_spawn(&pid, binary.c_str(), &actions, nullptr, argv.data(), envp.data());
-  posix_spawn_file_actions_destroy(&actions);
+  // fork + exec rather than posix_spawn: the child asks the kernel for
+  // SIGKILL when rgm dies (PR_SET_PDEATHSIG), so no colmap outlives a killed
+  // or interrupted rgm and goes on writing the workspace (the signal follows
+  // the forking thread: stages call this from the main thread). Between fork
+  // and exec only async-signal-safe calls.
+  const pid_t parent = getpid();
+  const pid_t pid = fork();
+  if (pid < 0) {
+    close(fd);
+    RGM_USER_ERROR << "cannot start " << binary << ": " << std::strerror(errno);
+  }
+  if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGKILL);
+    if (getppid() != parent) _exit(127);  // rgm died before the request took
+    const int null = open("/dev/null", O_RDONLY);
+    if (null < 0 || dup2(null, STDIN_FILENO) < 0 || dup2(fd, STDOUT_FILENO) < 0 || dup2(fd, STDERR_FILENO) < 0) _exit(127);
+    execve(binary.c_str(), argv.data(), envp.data());
+    _exit(127);
+  }
   close(fd);
-  if (rc != 0) RGM_USER_ERROR << "cannot start " << binary << ": " << std::strerror(rc);
+  ChildGuard guard(pid);
   int status = 0;
   while (waitpid(pid, &status, 0) < 0) {
     if (errno != EINTR) RGM_USER_ERROR << "waiting for colmap " << command << " failed";
+  }
+  guard.Release();
+  if (WIFEXITED(status) && WEXITSTATUS(status) == 127) {
+    RGM_USER_ERROR << "cannot start " << binary << " (exit status 127; log: " << o.log_path << ")";
   }
   if (WIFSIGNALED(status)) {
     RGM_USER_ERROR << "colmap " << command << " was killed by signal " << WTERMSIG(status) << " (log: " << o.log_path

@@ -65,4 +65,12 @@ FileLock::~FileLock() {
   close(fd_);
 }
 
+FileLock LockDatabase(const std::string& database_path) {
+  return FileLock(database_path + ".lock", "database " + database_path);
+}
+
+FileLock LockWorkspace(const std::string& workspace_path) {
+  return FileLock((std::filesystem::path(workspace_path) / ".rgm.lock").string(), "workspace " + workspace_path);
+}
+
 }  // namespace rgm

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <string>
+#include <utility>
 
 namespace rgm {
 
@@ -18,6 +19,7 @@ class FileLock {
  public:
   FileLock(const std::string& path, const std::string& what);
   ~FileLock();
+  FileLock(FileLock&& other) noexcept : path_(std::move(other.path_)), fd_(other.fd_) { other.fd_ = -1; }
   FileLock(const FileLock&) = delete;
   FileLock& operator=(const FileLock&) = delete;
 
@@ -25,5 +27,10 @@ class FileLock {
   std::string path_;
   int fd_ = -1;
 };
+
+// The locks of rgm's commands: DATABASE.lock for those that write a
+// database, WORKSPACE/.rgm.lock for those that write a workspace.
+FileLock LockDatabase(const std::string& database_path);
+FileLock LockWorkspace(const std::string& workspace_path);
 
 }  // namespace rgm

@@ -6,9 +6,17 @@
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
 
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <thread>
+
 #include "db/database.h"
 #include "synth/scene.h"
 #include "tests/support/test_util.h"
+#include "util/files.h"
 
 namespace fs = std::filesystem;
 
@@ -117,6 +125,71 @@ TEST_F(CliErrors, MissingColmapBinary) {
                                  dir_.File("ws") + " --colmap_path /nonexistent/colmap");
   ExpectOneError(r, "colmap binary '/nonexistent/colmap' does not exist");
   EXPECT_EQ(NumImages(), 3);
+}
+
+// A second rgm on a database in use is refused, naming the holder's pid;
+// once the holder is gone the database is free again.
+TEST_F(CliErrors, ASecondRgmOnADatabaseInUseIsRefused) {
+  {
+    const FileLock held = LockDatabase(db_);
+    ExpectOneError(testing::RunRgm("verify --database_path " + db_),
+                   "is in use by another rgm (pid " + std::to_string(getpid()) + ", lock file " + db_ + ".lock)");
+  }
+  const auto r = testing::RunRgm("database_creator --database_path " + db_);
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+}
+
+// Whether a process is running (a zombie that nobody reaps is not).
+bool Running(pid_t pid) {
+  std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
+  std::string line;
+  if (!std::getline(stat, line)) return false;
+  const auto close = line.rfind(')');
+  return close != std::string::npos && close + 2 < line.size() && line[close + 2] != 'Z' && line[close + 2] != 'X';
+}
+
+// rgm killed (SIGKILL, or SIGTERM) while colmap runs: colmap dies with it
+// instead of writing on into the workspace. A stand-in colmap that records
+// its pid and sleeps.
+TEST_F(CliErrors, NoColmapOutlivesAKilledRgm) {
+  const std::string fake = dir_.File("fake_colmap.sh"), pid_file = dir_.File("colmap.pid");
+  {
+    std::ofstream f(fake);
+    f << "#!/bin/sh\necho $$ > " << pid_file << "\nexec sleep 60\n";
+  }
+  fs::permissions(fake, fs::perms::owner_all);
+  for (const int signal : {SIGKILL, SIGTERM}) {
+    fs::remove(pid_file);
+    const std::string ws = dir_.File("ws" + std::to_string(signal));
+    const pid_t rgm = fork();
+    ASSERT_GE(rgm, 0);
+    if (rgm == 0) {
+      const std::string log = dir_.File("rgm" + std::to_string(signal) + ".log");
+      freopen(log.c_str(), "w", stdout);
+      freopen(log.c_str(), "a", stderr);
+      execl(RGM_BINARY, RGM_BINARY, "map", "--database_path", db_.c_str(), "--image_path", images_.c_str(),
+            "--workspace_path", ws.c_str(), "--colmap_path", fake.c_str(), static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    pid_t colmap = 0;
+    for (int i = 0; i < 200 && colmap == 0; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      std::ifstream f(pid_file);
+      if (!(f >> colmap)) colmap = 0;
+    }
+    ASSERT_GT(colmap, 0) << "the stand-in colmap never started";
+    ASSERT_TRUE(Running(colmap));
+    kill(rgm, signal);
+    int status;
+    waitpid(rgm, &status, 0);
+    bool gone = false;
+    for (int i = 0; i < 60 && !gone; ++i) {
+      gone = !Running(colmap);
+      if (!gone) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    EXPECT_TRUE(gone) << "colmap (pid " << colmap << ") outlived rgm killed by signal " << signal;
+    if (!gone) kill(colmap, SIGKILL);
+  }
 }
 
 TEST_F(CliErrors, UnknownOptionAndMissingRequiredOption) {
