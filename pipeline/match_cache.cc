@@ -17,7 +17,9 @@ MatchCache::MatchCache(const std::string& path, std::string settings) : path_(pa
   if (sqlite3_exec(db_,
                    "CREATE TABLE IF NOT EXISTS pair_matches (name1 TEXT NOT NULL, name2 TEXT NOT NULL, settings TEXT "
                    "NOT NULL, data BLOB, PRIMARY KEY(name1, name2));"
-                   "CREATE TABLE IF NOT EXISTS state (key TEXT PRIMARY KEY NOT NULL, value TEXT);",
+                   "CREATE TABLE IF NOT EXISTS state (key TEXT PRIMARY KEY NOT NULL, value TEXT);"
+                   "CREATE TABLE IF NOT EXISTS images (name TEXT PRIMARY KEY NOT NULL, fingerprint TEXT NOT NULL, "
+                   "width INTEGER, height INTEGER);",
                    nullptr, nullptr, &error) != SQLITE_OK) {
     const std::string message = error ? error : "";
     sqlite3_free(error);
@@ -59,6 +61,62 @@ void MatchCache::Write(const std::string& a, const std::string& b, const std::ve
   const int rc = sqlite3_step(s);
   sqlite3_finalize(s);
   if (rc != SQLITE_DONE) RGM_USER_ERROR << path_ << ": cannot write the match cache: " << sqlite3_errmsg(db_);
+}
+
+std::optional<MatchCache::ImageRecord> MatchCache::ReadImageRecord(const std::string& name) const {
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db_, "SELECT fingerprint, width, height FROM images WHERE name=?;", -1, &s, nullptr);
+  sqlite3_bind_text(s, 1, name.c_str(), -1, SQLITE_TRANSIENT);
+  std::optional<ImageRecord> out;
+  if (sqlite3_step(s) == SQLITE_ROW) {
+    out = ImageRecord{reinterpret_cast<const char*>(sqlite3_column_text(s, 0)), sqlite3_column_int(s, 1),
+                      sqlite3_column_int(s, 2)};
+  }
+  sqlite3_finalize(s);
+  return out;
+}
+
+int MatchCache::UpdateImageRecord(const std::string& name, const ImageRecord& record) {
+  const auto old = ReadImageRecord(name);
+  if (old && old->fingerprint == record.fingerprint && old->width == record.width && old->height == record.height) {
+    return 0;
+  }
+  const auto exec = [&](const char* sql) {
+    char* error = nullptr;
+    if (sqlite3_exec(db_, sql, nullptr, nullptr, &error) != SQLITE_OK) {
+      const std::string m = error ? error : "";
+      sqlite3_free(error);
+      RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
+    }
+  };
+  exec("BEGIN;");
+  int deleted = 0;
+  bool ok = true;
+  if (old && old->fingerprint != record.fingerprint) {
+    sqlite3_stmt* s = nullptr;
+    sqlite3_prepare_v2(db_, "DELETE FROM pair_matches WHERE name1=? OR name2=?;", -1, &s, nullptr);
+    sqlite3_bind_text(s, 1, name.c_str(), -1, SQLITE_TRANSIENT);
+    sqlite3_bind_text(s, 2, name.c_str(), -1, SQLITE_TRANSIENT);
+    ok = sqlite3_step(s) == SQLITE_DONE;
+    sqlite3_finalize(s);
+    deleted = sqlite3_changes(db_);
+  }
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db_, "INSERT OR REPLACE INTO images(name, fingerprint, width, height) VALUES(?, ?, ?, ?);", -1, &s,
+                     nullptr);
+  sqlite3_bind_text(s, 1, name.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_text(s, 2, record.fingerprint.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_int(s, 3, record.width);
+  sqlite3_bind_int(s, 4, record.height);
+  ok = ok && sqlite3_step(s) == SQLITE_DONE;
+  sqlite3_finalize(s);
+  if (!ok) {
+    const std::string m = sqlite3_errmsg(db_);
+    exec("ROLLBACK;");
+    RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
+  }
+  exec("COMMIT;");
+  return deleted;
 }
 
 std::string MatchCache::ReadState(const std::string& key) const {

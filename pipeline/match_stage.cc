@@ -21,6 +21,74 @@ namespace fs = std::filesystem;
 namespace rgm {
 namespace {
 
+uint64_t Fnv1a(uint64_t h, const std::string& s) {
+  for (unsigned char c : s) h = (h ^ c) * 1099511628211ull;
+  return (h ^ 0xff) * 1099511628211ull;  // a separator between strings
+}
+
+// Every image of the database checked before any matching: readable, of the
+// size its camera says, and its content as the cache last saw it. A changed
+// image's cached pairs are forgotten (MatchCache); when its size changed, its
+// own camera is made again for the new size (a camera shared with other
+// images is an error). Returns a digest of all fingerprints, in order.
+std::string CheckImages(Database& db, const std::vector<Image>& images, const std::string& image_path,
+                        MatchCache& cache) {
+  ProfileScope scope("match/0 check images");
+  std::map<int64_t, int> camera_users;
+  for (const Image& im : images) ++camera_users[im.camera_id];
+  uint64_t digest = 1469598103934665603ull;
+  int changed = 0, dropped = 0, decoded = 0;
+  ProgressBar bar("checking images", static_cast<int64_t>(images.size()), "images");
+  for (const Image& im : images) {
+    const std::string path = (fs::path(image_path) / im.name).string();
+    std::error_code ec;
+    if (!fs::exists(path, ec)) {
+      RGM_USER_ERROR << path << ": image file does not exist, but the database " << db.path() << " holds '" << im.name
+                     << "' (removed, renamed, or the wrong --image_path?)";
+    }
+    const std::string fingerprint = FileFingerprint(path);
+    digest = Fnv1a(Fnv1a(digest, im.name), fingerprint);
+    const auto seen = cache.ReadImageRecord(im.name);
+    if (seen && seen->fingerprint == fingerprint) {
+      bar.Advance();
+      continue;
+    }
+    // New to the cache, or changed: decoded in full (a damaged file fails here, before any matching).
+    const cv::Size size = ReadImageSize(path);
+    ++decoded;
+    Camera camera = db.ReadCamera(im.camera_id);
+    if (camera.width != size.width || camera.height != size.height) {
+      if (camera_users[im.camera_id] > 1) {
+        RGM_USER_ERROR << path << ": is " << size.width << "x" << size.height << " but its camera " << im.camera_id
+                       << ", shared with " << camera_users[im.camera_id] - 1 << " other images, is " << camera.width
+                       << "x" << camera.height << " (a replaced file?); images of one camera must have one size";
+      }
+      // The focal length scaled with the image, the principal point at its centre.
+      const double focal = camera.MeanFocalLength() * std::max(size.width, size.height) /
+                           std::max<int64_t>(1, std::max(camera.width, camera.height));
+      Camera updated = MakeCamera(camera.model_id, size.width, size.height, focal);
+      updated.camera_id = camera.camera_id;
+      updated.prior_focal_length = false;
+      db.UpdateCamera(updated);
+      LOG_WARN << path << ": is now " << size.width << "x" << size.height << " (its camera was " << camera.width << "x"
+               << camera.height << "): camera " << camera.camera_id << " made again for the new size";
+    }
+    const int deleted = cache.UpdateImageRecord(im.name, {fingerprint, size.width, size.height});
+    if (seen) {
+      ++changed;
+      dropped += deleted;
+      LOG_INFO << im.name << ": the file changed since it was matched; its " << deleted << " cached pairs are matched again";
+    }
+    bar.Advance();
+  }
+  bar.Finish();
+  if (changed > 0) LOG_INFO << changed << " images changed since the last run (" << dropped << " cached pairs dropped)";
+  if (decoded > 0) LOG_INFO << decoded << " images read in full for the first time or after a change";
+  char hex[17];
+  std::snprintf(hex, sizeof(hex), "%016llx", static_cast<unsigned long long>(digest));
+  return hex;
+}
+
 std::string SamplingFingerprint(const SamplingOptions& s) {
   std::ostringstream out;
   out << "n=" << s.num_matches << " minc=" << s.min_certainty << " sat=" << s.certainty_saturation
@@ -116,6 +184,13 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   CheckMatchStageOptions(o);
   std::vector<std::string> names;
   for (const Image& im : images) names.push_back(im.name);
+  const bool anchored = o.keypoints == KeypointSource::kAnchored;
+  const std::string cache_path = o.cache_path.empty() ? db.path() + ".rgm-cache" : o.cache_path;
+  const std::string settings = matcher.Describe() + " | " +
+                               (anchored ? AnchorFingerprint(o.anchors) : SamplingFingerprint(o.sampling)) + " | " +
+                               RefinementFingerprint(o.refinement);
+  MatchCache cache(cache_path, settings);
+  const std::string images_digest = CheckImages(db, images, image_path, cache);
   const auto read = [&](int index) {
     ProfileScope scope("match/0 read images");
     return ReadImage((fs::path(image_path) / names[index]).string());
@@ -153,21 +228,23 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   }
   MatchStats stats;
   stats.pairs_total = static_cast<int>(pairs.size());
-  const bool anchored = o.keypoints == KeypointSource::kAnchored;
 
-  const std::string cache_path = o.cache_path.empty() ? db.path() + ".rgm-cache" : o.cache_path;
-  const std::string settings = matcher.Describe() + " | " +
-                               (anchored ? AnchorFingerprint(o.anchors) : SamplingFingerprint(o.sampling)) + " | " +
-                               RefinementFingerprint(o.refinement);
-  MatchCache cache(cache_path, settings);
+  // What the keypoints in the database were made with: the settings, then
+  // the images and pairs. Same settings with images added or changed: the
+  // new pairs are matched and the keypoints and matches made again.
   std::ostringstream fp;
   fp << settings << " | " << GuidedFingerprint(o.guided) << " | adjust=" << o.adjustment.enabled << "/"
      << o.adjustment.max_move << "/" << o.adjustment.min_neighbours << "/" << o.adjustment.neighbour_radius
-     << " | pairs=" << pairs.size() << " cell=" << o.tracks.cell_size << " max=" << o.tracks.max_keypoints;
+     << " | cell=" << o.tracks.cell_size << " max=" << o.tracks.max_keypoints;
+  const std::string settings_state = fp.str();
+  uint64_t pair_digest = 1469598103934665603ull;
+  for (const auto& [i, j] : pairs) pair_digest = Fnv1a(Fnv1a(pair_digest, names[i]), names[j]);
+  fp << " | pairs=" << pairs.size() << "/" << std::hex << pair_digest << std::dec << " images=" << images_digest;
   const std::string fingerprint = fp.str();
 
   int64_t images_with_keypoints = 0;
   for (const Image& im : images) images_with_keypoints += db.ExistsKeypoints(im.image_id) ? 1 : 0;
+  bool replace = o.overwrite_keypoints;
   if (images_with_keypoints > 0 && !o.overwrite_keypoints) {
     if (cache.ReadState("merged") == fingerprint) {
       LOG_INFO << "matching already complete for these settings (" << db.NumMatchedPairs()
@@ -175,9 +252,22 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
       stats.pairs_cached = stats.pairs_total;
       return stats;
     }
-    RGM_USER_ERROR << db.path() << ": " << images_with_keypoints
-                   << " images already have keypoints (e.g. from colmap feature_extractor or an earlier run with other "
-                      "settings); pass --overwrite_keypoints 1 to replace them and their matches";
+    // "merging" is written just before the database commit: a run killed
+    // around the commit left the database either way, and is merged again.
+    if (cache.ReadState("merged_settings") == settings_state || cache.ReadState("merging").rfind(settings_state, 0) == 0) {
+      LOG_INFO << "images or pairs differ from the last run with these settings: the new pairs are matched, then the "
+                  "keypoints and matches of every image written again (two-view geometries are recomputed)";
+      replace = true;
+    } else if (cache.ReadState("merged").empty()) {
+      RGM_USER_ERROR << db.path() << ": " << images_with_keypoints
+                     << " images have keypoints that rgm did not write (colmap feature_extractor?) or whose match "
+                        "cache " << cache_path << " is gone; pass --overwrite_keypoints 1 to replace them and their "
+                        "matches";
+    } else {
+      RGM_USER_ERROR << db.path() << ": the keypoints of " << images_with_keypoints
+                     << " images were written by an earlier rgm run with other matching settings; pass "
+                        "--overwrite_keypoints 1 to replace them and their matches (or use another database)";
+    }
   }
 
   // Dense matching of every pair not in the cache.
@@ -332,7 +422,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   section.emplace("match/database write");
   const TrackStats tracks = ComputeTrackStats(merged.keypoints, merged.pairs);
   DatabaseTransaction transaction(&db);
-  if (o.overwrite_keypoints) {
+  if (replace) {
     db.Execute("DELETE FROM keypoints;");
     db.Execute("DELETE FROM descriptors;");
     db.ClearMatches();
@@ -347,8 +437,10 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
     db.WriteMatches(images[p.image1].image_id, images[p.image2].image_id, p.matches);
     stats.matches += static_cast<int64_t>(p.matches.size());
   }
+  cache.WriteState("merging", fingerprint);
   transaction.Commit();
   cache.WriteState("merged", fingerprint);
+  cache.WriteState("merged_settings", settings_state);
   section.reset();
   stats.mean_track_length = tracks.mean_length;
   stats.mean_snap_distance = merged.mean_snap_distance;

@@ -98,6 +98,29 @@ void WriteImage(const std::string& path, const cv::Mat& image) {
 
 cv::Size ReadImageSize(const std::string& path) { return ReadImage(path).size(); }
 
+std::string FileFingerprint(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::error_code ec;
+  const auto bytes = fs::file_size(path, ec);
+  if (!in || ec) RGM_USER_ERROR << path << ": image file does not exist or cannot be read";
+  constexpr std::uintmax_t kPart = 64 << 10;
+  std::string head(static_cast<size_t>(std::min(bytes, kPart)), '\0'), tail;
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  if (bytes > kPart) {
+    tail.resize(static_cast<size_t>(std::min(bytes - kPart, kPart)));
+    in.seekg(static_cast<std::streamoff>(bytes - tail.size()));
+    in.read(tail.data(), static_cast<std::streamsize>(tail.size()));
+  }
+  if (!in) RGM_USER_ERROR << path << ": image file cannot be read";
+  uint64_t h = 1469598103934665603ull;
+  for (const std::string* part : {&head, &tail}) {
+    for (unsigned char c : *part) h = (h ^ c) * 1099511628211ull;
+  }
+  char hex[17];
+  std::snprintf(hex, sizeof(hex), "%016llx", static_cast<unsigned long long>(h));
+  return std::to_string(bytes) + "-" + hex;
+}
+
 std::vector<std::string> ListImages(const std::string& root) {
   std::error_code ec;
   if (!fs::is_directory(root, ec)) RGM_USER_ERROR << root << ": image folder does not exist";

@@ -21,6 +21,12 @@ void WriteImage(const std::string& path, const cv::Mat& image);
 // Reads only the width and height (decoding the image).
 cv::Size ReadImageSize(const std::string& path);
 
+// A content fingerprint of a file without reading all of it: its size in
+// bytes and an FNV-1a hash of its first and last 64 KiB ("BYTES-HASH"). A
+// replaced photograph changes it; a copy or a touched file does not. Throws
+// UserError naming the file when it cannot be read.
+std::string FileFingerprint(const std::string& path);
+
 // Whether the extension is one of the image types we read.
 bool HasImageExtension(const std::string& path);
 

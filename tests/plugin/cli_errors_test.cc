@@ -139,6 +139,58 @@ TEST_F(CliErrors, ASecondRgmOnADatabaseInUseIsRefused) {
   EXPECT_EQ(r.exit_code, 0) << r.output;
 }
 
+// A workspace grows and changes: a replaced photograph (of another size) is
+// matched again with its camera made anew; an added one is matched against
+// the rest; pairs between unchanged images are never matched twice.
+TEST_F(CliErrors, ReplacedAndAddedImagesAreMatchedAgainstTheRest) {
+  // Overlapping views: shifted crops of one texture.
+  const std::string images = dir_.File("overlap"), db = dir_.File("overlap.db");
+  fs::create_directories(images);
+  std::mt19937 rng(9);
+  const cv::Mat texture = ProceduralTexture(rng, 256);
+  const auto crop = [&](int x, int size) { return texture(cv::Rect(x, 20, size, size)).clone(); };
+  for (int i = 0; i < 3; ++i) cv::imwrite(images + "/im" + std::to_string(i) + ".png", crop(10 * i, 128));
+  ASSERT_EQ(testing::RunRgm("database_creator --database_path " + db + " --image_path " + images).exit_code, 0);
+  const std::string match = "match --database_path " + db + " --image_path " + images + " --Matcher.weights_path " +
+                            std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw --Matcher.max_image_size 128";
+  auto r = testing::RunRgm(match);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output.find("resuming"), std::string::npos) << r.output;
+  r = testing::RunRgm(match);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("matching already complete"), std::string::npos) << r.output;
+  r = testing::RunRgm("verify --database_path " + db);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const size_t verified = Database(db).ReadTwoViewGeometryPairs().size();
+  EXPECT_EQ(verified, 3u);
+
+  cv::imwrite(images + "/im1.png", crop(15, 160));  // 160x160 where it was 128x128
+  r = testing::RunRgm(match);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("im1.png: the file changed since it was matched; its 2 cached pairs are matched again"),
+            std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("camera 2 made again for the new size"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("resuming: 1 of 3 pairs already matched"), std::string::npos) << r.output;
+  {
+    Database d(db);
+    const Camera camera = d.ReadCamera(d.ReadImageWithName("im1.png")->camera_id);
+    EXPECT_EQ(camera.width, 160);
+    EXPECT_EQ(camera.height, 160);
+    // Keypoints were written again: the old geometries are gone (verify makes them anew).
+    EXPECT_EQ(d.ReadTwoViewGeometryPairs().size(), 0u);
+  }
+
+  cv::imwrite(images + "/im3.png", crop(40, 128));
+  ASSERT_EQ(testing::RunRgm("database_creator --database_path " + db + " --image_path " + images).exit_code, 0);
+  r = testing::RunRgm(match);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("resuming: 3 of 6 pairs already matched"), std::string::npos) << r.output;
+  EXPECT_EQ(Database(db).NumMatchedPairs(), 6);
+  // A photograph removed from the folder is named, before any matching.
+  fs::remove(images + "/im3.png");
+  ExpectOneError(testing::RunRgm(match), "im3.png: image file does not exist, but the database");
+}
+
 // Whether a process is running (a zombie that nobody reaps is not).
 bool Running(pid_t pid) {
   std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
