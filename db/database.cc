@@ -113,6 +113,12 @@ Database::Database(const std::string& path) : path_(path) {
     RGM_USER_ERROR << path << ": cannot open database: " << message;
   }
   sqlite3_busy_timeout(db_, 10000);
+  if (sqlite3_db_readonly(db_, "main") == 1) {
+    sqlite3_close(db_);
+    db_ = nullptr;
+    RGM_USER_ERROR << path << ": cannot write the database (a read-only file, folder or file system); rgm writes "
+                   << "cameras, images, keypoints, matches and geometries into it";
+  }
   // A file that is not SQLite fails on its first read.
   char* error = nullptr;
   if (sqlite3_exec(db_, "PRAGMA quick_check;", nullptr, nullptr, &error) != SQLITE_OK) {
@@ -120,6 +126,10 @@ Database::Database(const std::string& path) : path_(path) {
     sqlite3_free(error);
     sqlite3_close(db_);
     db_ = nullptr;
+    if (message.find("readonly") != std::string::npos || message.find("unable to open") != std::string::npos) {
+      RGM_USER_ERROR << path << ": cannot open the database for writing (" << message
+                     << "; is its folder read-only?)";
+    }
     RGM_USER_ERROR << path << ": not a valid COLMAP database (" << message << ")";
   }
   Execute("PRAGMA foreign_keys = ON;");

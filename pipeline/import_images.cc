@@ -11,6 +11,13 @@ namespace fs = std::filesystem;
 
 namespace rgm {
 
+void RequireMatchableSize(const std::string& path, const cv::Size& size) {
+  if (size.width < kMinImageSide || size.height < kMinImageSide) {
+    RGM_USER_ERROR << path << ": is " << size.width << "x" << size.height << " pixels, too small to match (at least "
+                   << kMinImageSide << " pixels a side)";
+  }
+}
+
 ImportStats ImportImages(Database& db, const std::string& image_path, const ImageReaderOptions& o) {
   const int model_id = static_cast<int>(CameraModelByName(o.camera_model).id);
   if (o.single_camera + o.single_camera_per_folder > 1) {
@@ -35,6 +42,7 @@ ImportStats ImportImages(Database& db, const std::string& image_path, const Imag
     }
     const std::string path = (fs::path(image_path) / name).string();
     const cv::Size size = ReadImageSize(path);
+    RequireMatchableSize(path, size);
     const std::string key = o.single_camera ? "" : fs::path(name).parent_path().string();
     const bool share = o.single_camera || o.single_camera_per_folder;
     int64_t camera_id = -1;

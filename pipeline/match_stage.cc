@@ -55,6 +55,7 @@ std::string CheckImages(Database& db, const std::vector<Image>& images, const st
     }
     // New to the cache, or changed: decoded in full (a damaged file fails here, before any matching).
     const cv::Size size = ReadImageSize(path);
+    RequireMatchableSize(path, size);
     ++decoded;
     Camera camera = db.ReadCamera(im.camera_id);
     if (camera.width != size.width || camera.height != size.height) {

@@ -44,6 +44,11 @@ struct ImportStats {
   int exif_focal = 0;  // images whose focal length came from EXIF
 };
 
+// Images smaller than this on a side are refused (UserError naming the file):
+// too small for the network's coarsest scale and for refinement windows.
+constexpr int kMinImageSide = 32;
+void RequireMatchableSize(const std::string& path, const cv::Size& size);
+
 // Adds every image of the folder (recursively, sorted by name) that the
 // database does not hold yet, with its camera; all in one transaction.
 // Images already in the database (e.g. from colmap feature_extractor) are

@@ -10,11 +10,17 @@
 namespace rgm {
 
 VerifyStats RunVerifyStage(Database& db, const VerifyStageOptions& o) {
-  if (!o.geometry.Check()) RGM_USER_ERROR << "invalid two-view geometry options";
+  RGM_CHECK(o.geometry.Check()) << "two-view geometry options (commands check the --SiftMatching.* flags first)";
   VerifyStats stats;
   const auto pairs = db.ReadMatchedPairs();
   stats.pairs_total = static_cast<int>(pairs.size());
-  if (pairs.empty()) RGM_USER_ERROR << db.path() << ": the database holds no matches (run rgm match first)";
+  if (pairs.empty()) {
+    if (db.NumKeypointRows() > 0) {
+      RGM_USER_ERROR << db.path() << ": matching found no correspondences in any pair of its " << db.NumImages()
+                     << " images (do they overlap? the match log says how many each pair kept)";
+    }
+    RGM_USER_ERROR << db.path() << ": the database holds no keypoints or matches yet (run rgm match first)";
+  }
   std::vector<std::pair<int64_t, int64_t>> todo;
   for (const auto& p : pairs) {
     if (!o.overwrite && db.ExistsTwoViewGeometry(p.first, p.second)) {

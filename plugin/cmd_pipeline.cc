@@ -49,6 +49,7 @@ int RunDatabaseCreator(int argc, char** argv) {
   AddImageReaderOptions(p, &reader);
   p.Require("database_path");
   if (!p.Parse(argc, argv)) return 0;
+  CheckImageReaderOptions(reader);
   const FileLock lock = LockDatabase(database_path);
   Database db(database_path);
   if (!image_path.empty()) {
@@ -85,6 +86,9 @@ int RunMatch(int argc, char** argv) {
   if (!p.Parse(argc, argv)) return 0;
   ResolvePairing(match_type, &o.pairing);
   o.keypoints = ParseKeypointSource(keypoint_source);
+  CheckMatcherOptions(matcher_options);
+  CheckSamplingOptions(o.sampling);
+  CheckTrackOptions(o.tracks);
   CheckMatchStageOptions(o);
   RequireFolder(image_path, "image_path");
   if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist (run rgm database_creator)";
@@ -118,6 +122,7 @@ int RunVerify(int argc, char** argv) {
   AddVerifyOptions(p, &o);
   p.Require("database_path");
   if (!p.Parse(argc, argv)) return 0;
+  CheckVerifyOptions(o);
   if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist";
   const FileLock lock = LockDatabase(database_path);
   Database db(database_path);
@@ -142,7 +147,10 @@ int RunMap(int argc, char** argv) {
   p.Require("image_path");
   p.Require("workspace_path");
   if (!p.Parse(argc, argv)) return 0;
-  fs::create_directories(workspace_path);
+  FindColmapBinary(o.colmap.binary);
+  CheckMapOptions(o);
+  if (o.type == "global") CheckPoseGraphOptions(pg);
+  RequireWorkspace(workspace_path, "workspace_path");
   const FileLock lock = LockWorkspace(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
   const MapStats s = RunMapping(database_path, image_path, workspace_path, o, pg);
@@ -189,17 +197,24 @@ int RunReconstruct(int argc, char** argv) {
   p.Require("image_path");
   p.Require("workspace_path");
   if (!p.Parse(argc, argv)) return 0;
+  // Every option checked before anything is loaded or written.
   ResolvePairing(match_type, &match.pairing);
   match.keypoints = ParseKeypointSource(keypoint_source);
+  CheckImageReaderOptions(reader);
+  CheckMatcherOptions(matcher_options);
+  CheckSamplingOptions(match.sampling);
+  CheckTrackOptions(match.tracks);
   CheckMatchStageOptions(match);
+  CheckVerifyOptions(verify);
+  if (!skip_map) {
+    FindColmapBinary(map.colmap.binary);  // fail before hours of matching
+    CheckMapOptions(map);
+    if (map.type == "global") CheckPoseGraphOptions(posegraph);
+  }
   RequireFolder(image_path, "image_path");
-  fs::create_directories(workspace_path);
+  RequireWorkspace(workspace_path, "workspace_path");
   if (database_path.empty()) database_path = (fs::path(workspace_path) / "database.db").string();
   map.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
-  if (!skip_map) FindColmapBinary(map.colmap.binary);  // fail before hours of matching
-  if (map.type != "incremental" && map.type != "global") {
-    RGM_USER_ERROR << "--Mapper.type must be incremental or global, not '" << map.type << "'";
-  }
 
   const FileLock workspace_lock = LockWorkspace(workspace_path);
   const FileLock database_lock = LockDatabase(database_path);

@@ -35,8 +35,9 @@ int RunPoseGraphCommand(int argc, char** argv) {
   p.Require("output_path");
   if (!p.Parse(argc, argv)) return 0;
   if (o.triangulate && image_path.empty()) RGM_USER_ERROR << "--triangulate needs --image_path";
-  if (!o.Check()) RGM_USER_ERROR << "invalid --PoseGraph.* values (see rgm posegraph --help)";
-  fs::create_directories(output_path);
+  CheckPoseGraphOptions(o);
+  if (o.triangulate) FindColmapBinary(o.colmap.binary);
+  RequireWorkspace(output_path, "output_path");
   const FileLock lock = LockWorkspace(output_path);
   o.colmap.log_path = (fs::path(output_path) / "colmap.log").string();
   const PoseGraphResult r = RunPoseGraph(database_path, image_path, output_path, o);

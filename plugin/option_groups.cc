@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <set>
 
 #include "util/logging.h"
 
@@ -152,6 +153,128 @@ void AddMapOptions(OptionParser& p, MapStageOptions* o) {
   p.PassThrough("BundleAdjustment.", &o->ba_options);
 }
 
+namespace {
+
+// "--FLAG VALUE: REQUIREMENT" when `ok` is false.
+template <typename T>
+void CheckOption(bool ok, const char* flag, const T& value, const char* requirement) {
+  if (!ok) RGM_USER_ERROR << "--" << flag << " " << value << ": " << requirement;
+}
+
+template <typename T>
+void CheckChoice(const T& value, std::initializer_list<const char*> choices, const char* flag) {
+  for (const char* c : choices) {
+    if (value == c) return;
+  }
+  std::string list;
+  for (const char* c : choices) list += std::string(list.empty() ? "" : ", ") + c;
+  RGM_USER_ERROR << "--" << flag << " must be one of " << list << ", got '" << value << "'";
+}
+
+}  // namespace
+
+void CheckImageReaderOptions(const ImageReaderOptions& o) {
+  const int model_id = static_cast<int>(CameraModelByName(o.camera_model).id);  // names the known models
+  if (o.single_camera && o.single_camera_per_folder) {
+    RGM_USER_ERROR << "--ImageReader.single_camera and --ImageReader.single_camera_per_folder exclude each other";
+  }
+  if (!o.camera_params.empty()) ParseCameraParams(o.camera_params, model_id);
+  CheckOption(o.default_focal_length_factor > 0, "ImageReader.default_focal_length_factor",
+              o.default_focal_length_factor, "must be positive");
+}
+
+void CheckMatcherOptions(const DenseMatcherOptions& o) {
+  std::error_code ec;
+  if (!o.weights_path.empty() && fs::is_directory(o.weights_path, ec)) {
+    RGM_USER_ERROR << "--Matcher.weights_path " << o.weights_path << ": is a folder, not a weights file";
+  }
+  CheckOption(o.max_image_size >= 64, "Matcher.max_image_size", o.max_image_size, "must be at least 64");
+  if (!o.iterations.empty()) ParseIterations(o.iterations, "Matcher.iterations");
+  CheckChoice(o.certainty, {"head", "fb", "both", "auto"}, "Matcher.certainty");
+  CheckChoice(o.precision, {"float32", "bfloat16", "auto"}, "Matcher.precision");
+  CheckOption(o.threads >= 0, "Matcher.threads", o.threads, "must not be negative (0: all cores)");
+  CheckOption(o.max_corr_mb > 0, "Matcher.max_corr_mb", o.max_corr_mb, "must be positive");
+  CheckOption(o.low_memory_mpx >= 0, "Matcher.low_memory_mpx", o.low_memory_mpx, "must not be negative");
+  CheckOption(o.feature_cache_mb >= 0, "Matcher.feature_cache_mb", o.feature_cache_mb, "must not be negative");
+  CheckOption(o.min_overlap >= 0 && o.min_overlap < 1, "Matcher.min_overlap", o.min_overlap, "must be in [0, 1)");
+}
+
+void CheckSamplingOptions(const SamplingOptions& o) {
+  CheckOption(o.num_matches > 0, "Sampling.num_matches", o.num_matches, "must be positive");
+  CheckOption(o.min_certainty >= 0 && o.min_certainty <= 1, "Sampling.min_certainty", o.min_certainty,
+              "must be in [0, 1]");
+  CheckOption(o.certainty_saturation > 0 && o.certainty_saturation <= 1, "Sampling.certainty_saturation",
+              o.certainty_saturation, "must be in (0, 1]");
+  CheckOption(o.kde_bandwidth > 0, "Sampling.kde_bandwidth", o.kde_bandwidth, "must be positive");
+  CheckOption(o.lattice_step >= 0, "Sampling.lattice_step", o.lattice_step, "must not be negative");
+  RGM_CHECK(o.Check()) << "sampling options";  // the rest are not flags
+}
+
+void CheckTrackOptions(const TrackOptions& o) {
+  CheckOption(o.cell_size > 0, "Tracks.cell_size", o.cell_size, "must be positive");
+  CheckOption(o.max_keypoints > 0, "Tracks.max_keypoints", o.max_keypoints, "must be positive");
+}
+
+void CheckVerifyOptions(const VerifyStageOptions& o) {
+  const TwoViewGeometryOptions& g = o.geometry;
+  CheckOption(g.max_error > 0, "SiftMatching.max_error", g.max_error, "must be positive (pixels)");
+  CheckOption(g.confidence > 0 && g.confidence < 1, "SiftMatching.confidence", g.confidence, "must be in (0, 1)");
+  CheckOption(g.max_num_trials > 0, "SiftMatching.max_num_trials", g.max_num_trials, "must be positive");
+  CheckOption(g.min_inlier_ratio > 0 && g.min_inlier_ratio <= 1, "SiftMatching.min_inlier_ratio", g.min_inlier_ratio,
+              "must be in (0, 1]");
+  CheckOption(g.min_num_inliers >= 0, "SiftMatching.min_num_inliers", g.min_num_inliers, "must not be negative");
+  CheckOption(o.threads >= 0, "threads", o.threads, "must not be negative (0: all cores)");
+  RGM_CHECK(g.Check()) << "two-view geometry options";  // the rest are not flags
+}
+
+void CheckMapOptions(const MapStageOptions& o) {
+  CheckChoice(o.type, {"incremental", "global"}, "Mapper.type");
+  CheckOption(o.retriangulation_max_error >= 0, "Retriangulation.max_error", o.retriangulation_max_error,
+              "must not be negative (0: off)");
+  // Names colmap does not know fail now, not after hours of matching. The
+  // global path passes --Mapper.* to point_triangulator, which takes the same.
+  const auto check_names = [&](const std::map<std::string, std::string>& given, const char* command) {
+    if (given.empty()) return;
+    const std::set<std::string> known = ColmapOptionNames(o.colmap, command);
+    for (const auto& [name, value] : given) {
+      if (!known.count(name)) {
+        RGM_USER_ERROR << "--" << name << ": colmap " << command << " has no such option (colmap " << command
+                       << " -h lists them)";
+      }
+    }
+  };
+  check_names(o.mapper_options, o.type == "global" ? "point_triangulator" : "mapper");
+  check_names(o.ba_options, "bundle_adjuster");
+}
+
+void CheckPoseGraphOptions(const PoseGraphOptions& o) {
+  CheckOption(o.view_graph.min_num_inliers >= 5, "PoseGraph.min_num_inliers", o.view_graph.min_num_inliers,
+              "must be at least 5 (an essential matrix needs 5)");
+  CheckOption(o.view_graph.max_cycle_error_deg > 0, "PoseGraph.max_cycle_error_deg", o.view_graph.max_cycle_error_deg,
+              "must be positive");
+  CheckOption(o.max_edge_rotation_error_deg > 0, "PoseGraph.max_edge_rotation_error_deg", o.max_edge_rotation_error_deg,
+              "must be positive");
+  CheckOption(o.rotation.loss_scale_deg > 0, "PoseGraph.rotation_loss_scale_deg", o.rotation.loss_scale_deg,
+              "must be positive");
+  CheckOption(o.translation.loss_scale > 0, "PoseGraph.position_loss_scale", o.translation.loss_scale,
+              "must be positive");
+  CheckOption(o.translation.max_direction_error_deg > 0, "PoseGraph.max_direction_error_deg",
+              o.translation.max_direction_error_deg, "must be positive");
+  CheckOption(o.triangulation_rounds >= 1, "PoseGraph.triangulation_rounds", o.triangulation_rounds,
+              "must be at least 1");
+  RGM_CHECK(o.Check()) << "pose graph options";  // the rest are not flags
+}
+
+void RequireWorkspace(const std::string& path, const char* option) {
+  std::error_code ec;
+  if (path.empty()) RGM_USER_ERROR << "missing --" << option;
+  if (fs::exists(path, ec) && !fs::is_directory(path, ec)) {
+    RGM_USER_ERROR << path << ": --" << option << " names a file, not a folder";
+  }
+  fs::create_directories(path, ec);
+  if (ec) RGM_USER_ERROR << path << ": cannot create the folder given by --" << option << " (" << ec.message() << ")";
+}
+
 void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o) {
   p.Add("PoseGraph.min_num_inliers", &o->view_graph.min_num_inliers, "edges need this many verified inliers");
   p.Add("PoseGraph.self_calibrate", &o->view_graph.self_calibrate,
@@ -208,6 +331,7 @@ std::string DefaultWeightsPath() {
 }
 
 std::unique_ptr<RGMDenseMatcher> MakeMatcher(DenseMatcherOptions o) {
+  CheckMatcherOptions(o);
   if (o.weights_path.empty()) o.weights_path = DefaultWeightsPath();
   if (o.weights_path.empty()) {
     RGM_USER_ERROR << "no trained model found (models/rgm_small.rgmw next to the program); pass --Matcher.weights_path";

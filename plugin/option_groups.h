@@ -25,6 +25,22 @@ void AddMapOptions(OptionParser& p, MapStageOptions* o);
 // --PoseGraph.*: view graph filters and averaging (not the colmap parts).
 void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o);
 
+// Checks of every group, run by each command right after parsing, before a
+// model is loaded or a database touched: a UserError names the first bad
+// flag and its value.
+void CheckImageReaderOptions(const ImageReaderOptions& o);
+void CheckMatcherOptions(const DenseMatcherOptions& o);
+void CheckSamplingOptions(const SamplingOptions& o);
+void CheckTrackOptions(const TrackOptions& o);
+void CheckVerifyOptions(const VerifyStageOptions& o);
+// Also asks colmap for its own option lists (`colmap mapper -h`,
+// `colmap bundle_adjuster -h`) so a mistyped --Mapper.* or
+// --BundleAdjustment.* fails before any matching.
+void CheckMapOptions(const MapStageOptions& o);
+void CheckPoseGraphOptions(const PoseGraphOptions& o);
+// A workspace folder: created when missing; a file there is an error.
+void RequireWorkspace(const std::string& path, const char* option);
+
 // The map stage of either type: colmap mapper (incremental) or the pose
 // graph with triangulation (global, written to WS/sparse/0 as well).
 MapStats RunMapping(const std::string& database_path, const std::string& image_path, const std::string& workspace_path,

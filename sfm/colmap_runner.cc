@@ -36,6 +36,43 @@ class ChildGuard {
   pid_t pid_;
 };
 
+// Starts `argv` with stdout and stderr on `out_fd`, stdin on /dev/null, Qt
+// headless. fork + exec rather than posix_spawn: the child asks the kernel
+// for SIGKILL when rgm dies (PR_SET_PDEATHSIG), so no colmap outlives a
+// killed or interrupted rgm and goes on writing the workspace (the signal
+// follows the forking thread: stages call this from the main thread).
+// Between fork and exec only async-signal-safe calls.
+pid_t SpawnColmap(const std::string& binary, std::vector<std::string> argv_s, int out_fd) {
+  std::vector<char*> argv;
+  for (auto& a : argv_s) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  std::vector<std::string> env_s;
+  for (char** e = environ; *e; ++e) {
+    if (std::strncmp(*e, "QT_QPA_PLATFORM=", 16) != 0) env_s.emplace_back(*e);
+  }
+  env_s.emplace_back("QT_QPA_PLATFORM=offscreen");
+  std::vector<char*> envp;
+  for (auto& e : env_s) envp.push_back(e.data());
+  envp.push_back(nullptr);
+  const pid_t parent = getpid();
+  const pid_t pid = fork();
+  if (pid < 0) {
+    close(out_fd);
+    RGM_USER_ERROR << "cannot start " << binary << ": " << std::strerror(errno);
+  }
+  if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGKILL);
+    if (getppid() != parent) _exit(127);  // rgm died before the request took
+    const int null = open("/dev/null", O_RDONLY);
+    if (null < 0 || dup2(null, STDIN_FILENO) < 0 || dup2(out_fd, STDOUT_FILENO) < 0 || dup2(out_fd, STDERR_FILENO) < 0) {
+      _exit(127);
+    }
+    execve(binary.c_str(), argv.data(), envp.data());
+    _exit(127);
+  }
+  return pid;
+}
+
 }  // namespace
 
 std::string FindColmapBinary(const std::string& binary) {
@@ -72,37 +109,7 @@ void RunColmap(const ColmapOptions& o, const std::string& command, const std::ve
   }
   const int fd = open(o.log_path.c_str(), O_WRONLY | O_APPEND | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) RGM_USER_ERROR << o.log_path << ": cannot write the colmap log";
-  std::vector<char*> argv;
-  for (auto& a : argv_s) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  // Headless: no display for Qt.
-  std::vector<std::string> env_s;
-  for (char** e = environ; *e; ++e) {
-    if (std::strncmp(*e, "QT_QPA_PLATFORM=", 16) != 0) env_s.emplace_back(*e);
-  }
-  env_s.emplace_back("QT_QPA_PLATFORM=offscreen");
-  std::vector<char*> envp;
-  for (auto& e : env_s) envp.push_back(e.data());
-  envp.push_back(nullptr);
-  // fork + exec rather than posix_spawn: the child asks the kernel for
-  // SIGKILL when rgm dies (PR_SET_PDEATHSIG), so no colmap outlives a killed
-  // or interrupted rgm and goes on writing the workspace (the signal follows
-  // the forking thread: stages call this from the main thread). Between fork
-  // and exec only async-signal-safe calls.
-  const pid_t parent = getpid();
-  const pid_t pid = fork();
-  if (pid < 0) {
-    close(fd);
-    RGM_USER_ERROR << "cannot start " << binary << ": " << std::strerror(errno);
-  }
-  if (pid == 0) {
-    prctl(PR_SET_PDEATHSIG, SIGKILL);
-    if (getppid() != parent) _exit(127);  // rgm died before the request took
-    const int null = open("/dev/null", O_RDONLY);
-    if (null < 0 || dup2(null, STDIN_FILENO) < 0 || dup2(fd, STDOUT_FILENO) < 0 || dup2(fd, STDERR_FILENO) < 0) _exit(127);
-    execve(binary.c_str(), argv.data(), envp.data());
-    _exit(127);
-  }
+  const pid_t pid = SpawnColmap(binary, argv_s, fd);
   close(fd);
   ChildGuard guard(pid);
   int status = 0;
@@ -127,6 +134,41 @@ void RunColmap(const ColmapOptions& o, const std::string& command, const std::ve
     RGM_USER_ERROR << "colmap " << command << " failed with exit status " << WEXITSTATUS(status)
                    << (reason.empty() ? "" : ": " + reason) << " (log: " << o.log_path << ")";
   }
+}
+
+std::set<std::string> ColmapOptionNames(const ColmapOptions& o, const std::string& command) {
+  const std::string binary = FindColmapBinary(o.binary);
+  int fds[2];
+  if (pipe2(fds, O_CLOEXEC) != 0) RGM_USER_ERROR << "cannot ask " << binary << " for its options: " << std::strerror(errno);
+  const pid_t pid = SpawnColmap(binary, {binary, command, "-h"}, fds[1]);
+  close(fds[1]);
+  ChildGuard guard(pid);
+  std::string text;
+  char buf[4096];
+  ssize_t n;
+  while ((n = read(fds[0], buf, sizeof(buf))) != 0) {
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) break;
+    text.append(buf, static_cast<size_t>(n));
+  }
+  close(fds[0]);
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  guard.Release();
+  std::set<std::string> names;
+  std::istringstream lines(text);
+  std::string line;
+  while (std::getline(lines, line)) {
+    const auto start = line.find("--");
+    if (start == std::string::npos || line.find_first_not_of(' ') != start) continue;
+    const auto end = line.find_first_of(" \t", start);
+    names.insert(line.substr(start + 2, end == std::string::npos ? std::string::npos : end - start - 2));
+  }
+  if (names.size() < 3) {
+    RGM_USER_ERROR << binary << " " << command << " -h listed no options (not COLMAP 3.8?): " << text.substr(0, 200);
+  }
+  return names;
 }
 
 std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& options) {

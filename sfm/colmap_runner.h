@@ -3,6 +3,7 @@
 #pragma once
 
 #include <map>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -19,6 +20,10 @@ std::string FindColmapBinary(const std::string& binary);
 // Runs `colmap command args...`; throws UserError naming the command, the
 // exit status and the log file when it fails.
 void RunColmap(const ColmapOptions& options, const std::string& command, const std::vector<std::string>& args);
+
+// The option names `colmap command -h` lists, without the leading "--"
+// (e.g. "Mapper.min_model_size"); throws UserError when colmap cannot say.
+std::set<std::string> ColmapOptionNames(const ColmapOptions& options, const std::string& command);
 
 // "--Mapper.x value" pairs as arguments.
 std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& options);

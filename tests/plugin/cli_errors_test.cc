@@ -57,6 +57,51 @@ TEST_F(CliErrors, BadMatchingOptionsNameTheirFlag) {
                  "--match_type retrieval needs --Retrieval.num_neighbors or --Retrieval.sequential_neighbors");
 }
 
+// The same through reconstruct, for every group: exit 1 naming the flag,
+// before the model is loaded (its path here does not exist) and before the
+// workspace's database is created.
+TEST_F(CliErrors, BadOptionsOfEveryStageFailBeforeAnythingIsLoadedOrWritten) {
+  const std::string ws = dir_.File("ws_options");
+  const std::string base = "reconstruct --image_path " + images_ + " --workspace_path " + ws +
+                           " --Matcher.weights_path nothere ";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"--Sampling.num_matches 0", "--Sampling.num_matches 0: must be positive"},
+      {"--SiftMatching.max_error -1", "--SiftMatching.max_error -1: must be positive"},
+      {"--Matcher.max_image_size 10", "--Matcher.max_image_size 10: must be at least 64"},
+      {"--Matcher.certainty nonsense", "--Matcher.certainty must be one of head, fb, both, auto, got 'nonsense'"},
+      {"--Matcher.threads -3", "--Matcher.threads -3: must not be negative"},
+      {"--PoseGraph.min_num_inliers 4 --Mapper.type global", "--PoseGraph.min_num_inliers 4: must be at least 5"},
+      {"--Mapper.type sideways", "--Mapper.type must be one of incremental, global, got 'sideways'"},
+      {"--Mapper.min_modle_size 3", "--Mapper.min_modle_size: colmap mapper has no such option"},
+      {"--BundleAdjustment.refine_focal 0", "--BundleAdjustment.refine_focal: colmap bundle_adjuster has no such option"},
+      {"--ImageReader.camera_model FISHEYE9", "unknown camera model 'FISHEYE9'"},
+  };
+  for (const auto& [flags, message] : cases) {
+    const auto start = std::chrono::steady_clock::now();
+    ExpectOneError(testing::RunRgm(base + flags), message);
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    std::printf("%-55s failed in %.2f s\n", flags.c_str(), seconds);
+    EXPECT_FALSE(fs::exists(ws + "/database.db")) << flags;
+  }
+  // A workspace path that is a file.
+  { std::ofstream(dir_.File("a_file")) << "x"; }
+  ExpectOneError(testing::RunRgm("reconstruct --image_path " + images_ + " --workspace_path " + dir_.File("a_file")),
+                 "a_file: --workspace_path names a file, not a folder");
+}
+
+// Images too small to match are refused at import, naming the file.
+TEST_F(CliErrors, DegenerateImagesAreRefused) {
+  cv::imwrite(images_ + "/tiny.png", cv::Mat(1, 1, CV_8UC3, cv::Scalar(1, 2, 3)));
+  ExpectOneError(testing::RunRgm("database_creator --database_path " + db_ + " --image_path " + images_),
+                 "tiny.png: is 1x1 pixels, too small to match (at least 32 pixels a side)");
+  EXPECT_EQ(NumImages(), 3);
+}
+
+// Verify on a database that was never matched says so.
+TEST_F(CliErrors, VerifyBeforeMatchingSaysWhatIsMissing) {
+  ExpectOneError(testing::RunRgm("verify --database_path " + db_), "holds no keypoints or matches yet (run rgm match first)");
+}
+
 TEST_F(CliErrors, MissingImage) {
   const auto r = testing::RunRgm("pair --image1 " + images_ + "/nothere.png --image2 " + images_ +
                                  "/im0.png --output_path " + dir_.File("out") + " --Matcher.weights_path x");
