@@ -28,7 +28,9 @@ struct AnchorOptions {
   int block_size = 3;            // Shi-Tomasi window
   bool subpixel = true;          // cv::cornerSubPix on the corners
   double snap_radius = 2.0;      // px: a refined end snaps to an anchor this close (docs/ACCURACY.md)
-  double min_certainty = 0.5;    // anchors whose flow is less certain are not looked up
+  // Anchors whose flow is less certain are not looked up; < 0: the matcher's
+  // threshold (DenseMatcherInterface::CertaintyThreshold).
+  double min_certainty = -1;
   // Refined ends with no anchor within snap_radius: dropped (false), or kept
   // as extra keypoints of that image, merged across pairs in cells (true).
   bool keep_unsnapped = false;

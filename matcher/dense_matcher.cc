@@ -181,6 +181,10 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   if (use_head_ && !head_trained) {
     LOG_WARN << options_.weights_path << ": the uncertainty head of this model was never trained";
   }
+  // The head's calibrated threshold (the forward-backward check's is 0.5).
+  if (certainty == "head" && meta.count("certainty.threshold")) {
+    certainty_threshold_ = std::stod(meta.at("certainty.threshold"));
+  }
   const std::string& precision = options_.precision;
   if (precision != "float32" && precision != "bfloat16" && precision != "auto") {
     RGM_USER_ERROR << "--Matcher.precision must be float32, bfloat16 or auto, got '" << precision << "'";
@@ -197,7 +201,7 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   d << "RGM " << net_->options().preset << " (" << options_.weights_path;
   if (meta.count("train.step")) d << ", " << meta["train.stage"] << " step " << meta["train.step"];
   d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
-    << ", certainty " << certainty << (bfloat16 ? ", bfloat16" : "")
+    << ", certainty " << certainty << " (certain from " << certainty_threshold_ << ")" << (bfloat16 ? ", bfloat16" : "")
     << (options_.min_overlap > 0 ? ", overlap check " + std::to_string(options_.min_overlap) : std::string()) << ", "
     << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
   description_ = d.str();

@@ -93,6 +93,11 @@ class DenseMatcherInterface {
   // Local features of one image for retrieval (sfm/retrieval.h): one CV_32F
   // row per location. Matchers without features raise a user error.
   virtual cv::Mat LocalFeatures(const ImageView& image);
+  // The certainty from which a match counts as certain: 0.5 for the
+  // forward-backward check; for a trained head, the threshold calibrated on
+  // held-out pairs and stored in the model file ("certainty.threshold").
+  // What --Anchors.min_certainty and --Sampling.min_certainty default to.
+  virtual double CertaintyThreshold() const { return 0.5; }
 };
 
 struct DenseMatcherOptions {
@@ -136,6 +141,7 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   // identical to matching each pair alone.
   std::vector<DenseMatch> MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs);
   std::string Describe() const override;
+  double CertaintyThreshold() const override { return certainty_threshold_; }
   void SetFullResolution(bool full) override { options_.full_resolution = full; }
   // The image's 1/8-scale pyramid features (the network's coarsest, before
   // attention), one row per location; the pyramid is kept in the feature
@@ -158,6 +164,7 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   std::array<int, 3> iters_;
   // The certainty in use, resolved once from --Matcher.certainty ("auto":
   // the head once trained, else the forward-backward mask; "both": their product).
+  double certainty_threshold_ = 0.5;
   bool use_head_ = false;
   bool use_fb_ = true;
   torch::Device device_ = torch::kCPU;

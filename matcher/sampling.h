@@ -15,7 +15,9 @@ namespace rgm {
 
 struct SamplingOptions {
   int num_matches = 8000;              // per pair, both directions together
-  double min_certainty = 0.5;          // never draw below this certainty
+  // Never draw below this certainty; < 0: the matcher's threshold
+  // (DenseMatcherInterface::CertaintyThreshold).
+  double min_certainty = -1;
   double certainty_saturation = 0.9;   // DKM's sample_thresh: above counts as 1
   bool balanced = true;                // KDE balancing (else: certainty-weighted draw only)
   double kde_bandwidth = 0.1;          // in normalised [-1, 1] coordinates

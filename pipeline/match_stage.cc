@@ -168,18 +168,25 @@ void CheckMatchStageOptions(const MatchStageOptions& o) {
   require(a.quality_level > 0 && a.quality_level < 1, "Anchors.quality_level", a.quality_level, "must be in (0, 1)");
   require(a.min_distance >= 0, "Anchors.min_distance", a.min_distance, "must not be negative");
   require(a.snap_radius > 0, "Anchors.snap_radius", a.snap_radius, "must be positive");
-  require(a.min_certainty >= 0 && a.min_certainty <= 1, "Anchors.min_certainty", a.min_certainty, "must be in [0, 1]");
+  require(a.min_certainty == -1 || (a.min_certainty >= 0 && a.min_certainty <= 1), "Anchors.min_certainty",
+          a.min_certainty, "must be in [0, 1] (or -1: the model's threshold)");
   require(o.guided.rounds >= 1, "Guided.rounds", o.guided.rounds, "must be at least 1");
   require(o.guided.min_neighbours >= 3, "Guided.min_neighbours", o.guided.min_neighbours, "must be at least 3");
   require(o.guided.neighbour_radius > 0, "Guided.neighbour_radius", o.guided.neighbour_radius, "must be positive");
   require(o.adjustment.max_move > 0, "KeypointAdjustment.max_move", o.adjustment.max_move, "must be positive");
   require(o.image_cache_mb >= 0, "Refinement.image_cache_mb", o.image_cache_mb, "must not be negative");
   // What the structs' own checks cover beyond these (a programmer's error if reached).
-  RGM_CHECK(r.Check() && a.Check() && o.guided.Check() && o.adjustment.Check()) << "match stage options";
+  AnchorOptions resolved = a;
+  if (resolved.min_certainty < 0) resolved.min_certainty = 0.5;
+  RGM_CHECK(r.Check() && resolved.Check() && o.guided.Check() && o.adjustment.Check()) << "match stage options";
 }
 
 MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatcherInterface& matcher,
-                         const MatchStageOptions& o) {
+                         const MatchStageOptions& given) {
+  // Thresholds left to the matcher (-1) take its calibrated one.
+  MatchStageOptions o = given;
+  if (o.anchors.min_certainty < 0) o.anchors.min_certainty = matcher.CertaintyThreshold();
+  if (o.sampling.min_certainty < 0) o.sampling.min_certainty = matcher.CertaintyThreshold();
   const std::vector<Image> images = db.ReadAllImages();
   if (images.empty()) RGM_USER_ERROR << db.path() << ": the database holds no images (run rgm database_creator first)";
   CheckMatchStageOptions(o);

@@ -36,6 +36,8 @@ int RunPair(int argc, char** argv) {
   p.Require("image2");
   p.Require("output_path");
   if (!p.Parse(argc, argv)) return 0;
+  CheckMatcherOptions(matcher_options);
+  CheckSamplingOptions(sampling);
   const cv::Mat a = ReadImage(image1), b = ReadImage(image2);
   auto matcher_ptr = MakeMatcher(matcher_options);
   RGMDenseMatcher& matcher = *matcher_ptr;
@@ -44,6 +46,7 @@ int RunPair(int argc, char** argv) {
   Timer timer;
   const DenseMatch m = matcher.Match({image1, a}, {image2, b});
   const double match_seconds = timer.ElapsedSeconds();
+  if (sampling.min_certainty < 0) sampling.min_certainty = matcher.CertaintyThreshold();
   const auto matches = SampleMatches(m, sampling);
   const fs::path out(output_path);
   WriteFlo((out / "flow_1to2.flo").string(), m.flow_ab);

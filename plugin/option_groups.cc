@@ -44,7 +44,9 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
 
 void AddSamplingOptions(OptionParser& p, SamplingOptions* o) {
   p.Add("Sampling.num_matches", &o->num_matches, "matches drawn per pair (both directions)");
-  p.Add("Sampling.min_certainty", &o->min_certainty, "certainty threshold: pixels below are never drawn");
+  p.Add("Sampling.min_certainty", &o->min_certainty,
+        "certainty threshold: pixels below are never drawn (-1: the model's calibrated threshold, 0.5 for the "
+        "forward-backward check)");
   p.Add("Sampling.certainty_saturation", &o->certainty_saturation, "certainties above count as 1 (DKM's sample_thresh)");
   p.Add("Sampling.balanced", &o->balanced, "DKM balanced sampling (KDE in the 4-D match space)");
   p.Add("Sampling.kde_bandwidth", &o->kde_bandwidth, "KDE bandwidth in normalised coordinates");
@@ -60,7 +62,9 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o, std::string* sour
   p.Add("Anchors.quality_level", &a.quality_level, "Shi-Tomasi quality, a fraction of the strongest corner");
   p.Add("Anchors.min_distance", &a.min_distance, "pixels between corners");
   p.Add("Anchors.snap_radius", &a.snap_radius, "pixels: a refined match snaps to the other image's corner this close");
-  p.Add("Anchors.min_certainty", &a.min_certainty, "corners whose flow is less certain are not matched");
+  p.Add("Anchors.min_certainty", &a.min_certainty,
+        "corners whose flow is less certain are not matched (-1: the model's calibrated threshold, 0.5 for the "
+        "forward-backward check)");
   p.Add("Anchors.keep_unsnapped", &a.keep_unsnapped,
         "keep refined matches that found no corner as extra keypoints (merged in --Tracks.cell_size cells)");
   p.Add("Guided.enabled", &o->guided.enabled,
@@ -201,13 +205,15 @@ void CheckMatcherOptions(const DenseMatcherOptions& o) {
 
 void CheckSamplingOptions(const SamplingOptions& o) {
   CheckOption(o.num_matches > 0, "Sampling.num_matches", o.num_matches, "must be positive");
-  CheckOption(o.min_certainty >= 0 && o.min_certainty <= 1, "Sampling.min_certainty", o.min_certainty,
-              "must be in [0, 1]");
+  CheckOption(o.min_certainty == -1 || (o.min_certainty >= 0 && o.min_certainty <= 1), "Sampling.min_certainty",
+              o.min_certainty, "must be in [0, 1] (or -1: the model's threshold)");
   CheckOption(o.certainty_saturation > 0 && o.certainty_saturation <= 1, "Sampling.certainty_saturation",
               o.certainty_saturation, "must be in (0, 1]");
   CheckOption(o.kde_bandwidth > 0, "Sampling.kde_bandwidth", o.kde_bandwidth, "must be positive");
   CheckOption(o.lattice_step >= 0, "Sampling.lattice_step", o.lattice_step, "must not be negative");
-  RGM_CHECK(o.Check()) << "sampling options";  // the rest are not flags
+  SamplingOptions resolved = o;
+  if (resolved.min_certainty < 0) resolved.min_certainty = 0.5;
+  RGM_CHECK(resolved.Check()) << "sampling options";  // the rest are not flags
 }
 
 void CheckTrackOptions(const TrackOptions& o) {

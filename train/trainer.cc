@@ -230,34 +230,13 @@ int RunTraining(const TrainOptions& o) {
   };
   double data_wait_seconds = 0;
 
-  auto save = [&](const std::string& reason) {
-    WeightsFile file;
-    WriteOptionsMeta(net_options, &file.meta);
-    file.meta["train.stage"] = o.stage;
-    file.meta["train.step"] = std::to_string(step);
-    file.meta["train.max_steps"] = std::to_string(o.max_steps);
-    file.meta["train.data"] = data.train->Name();
-    std::ostringstream r;
-    r << next_batch_rng;
-    file.meta["train.rng"] = r.str();
-    file.tensors = StateOf(*net);
-    SaveOptimizerState(optimizer, trained, file);
-    WriteWeightsFile(checkpoint_path, file);
-    SaveMatcherNet(net, (fs::path(o.output_path) / "model.rgmw").string(), false,
-                   {{"train.stage", o.stage}, {"train.step", std::to_string(step)}, {"train.data", data.train->Name()}});
-    log.flush();
-    PlotCurves(ReadLog(log_path), (fs::path(o.output_path) / "loss.png").string(),
-               "RGM " + net_options.preset + " " + o.stage + " training",
-               o.stage == "matching" ? "validation EPE (px)" : "validation BCE");
-    LOG_INFO << "checkpoint at step " << step << " (" << reason << ") -> " << checkpoint_path;
-  };
-
   // Validation on the held-out batches. The uncertainty stage also scores
   // the head: binary cross-entropy against its training target, and how
   // accurate the flow is where it says "certain" (> 0.5).
   struct Validation {
     FlowMetrics flow;
     double bce = 0, certain_fraction = 0, certain_epe = 0, certain_pck3 = 0;
+    double threshold = 0.5, threshold_f1 = 0;  // certainty with the best F1 against the target
   };
   auto validate = [&]() {
     torch::NoGradGuard no_grad;
@@ -265,6 +244,7 @@ int RunTraining(const TrainOptions& o) {
     Validation v;
     FlowMetrics& total = v.flow;
     double certain = 0, certain_err = 0, certain_ok = 0, pixels = 0;
+    std::vector<torch::Tensor> certainties, targets;
     for (const FlowBatch& b : data.validation) {
       auto out = net->matcher->forward(b.image0.to(device), b.image1.to(device), net_options.eval_iters, false);
       // On the visible pixels (P): the figure stays comparable across sources
@@ -281,6 +261,9 @@ int RunTraining(const TrainOptions& o) {
         const auto err = (out.flow.cpu() - b.flow).pow(2).sum(1).sqrt();
         const auto target = CertaintyTarget(b.visible, err, o.certainty_max_epe);
         v.bce += torch::binary_cross_entropy_with_logits(logits, target).item<double>() / data.validation.size();
+        const auto seen = b.visible > 0.5;
+        certainties.push_back(torch::sigmoid(logits).masked_select(seen));
+        targets.push_back(target.masked_select(seen));
         const auto sure = (logits > 0).logical_and(b.visible > 0.5);
         pixels += (b.visible > 0.5).sum().item<double>();
         certain += sure.sum().item<double>();
@@ -296,8 +279,52 @@ int RunTraining(const TrainOptions& o) {
       total.pck5 /= total.count;
     }
     if (pixels > 0) v.certain_fraction = certain / pixels;
+    if (!certainties.empty()) {
+      // Calibration: the certainty from which pixels count as certain, chosen
+      // by F1 against the target on these held-out pairs.
+      const auto c = torch::cat(certainties), t = torch::cat(targets) > 0.5;
+      const double positives = t.sum().item<double>();
+      for (int k = 5; k <= 95; ++k) {
+        const auto sure = c >= k / 100.0;
+        const double tp = sure.logical_and(t).sum().item<double>(), called = sure.sum().item<double>();
+        const double f1 = called + positives > 0 ? 2 * tp / (called + positives) : 0;
+        if (f1 > v.threshold_f1) v.threshold_f1 = f1, v.threshold = k / 100.0;
+      }
+    }
     if (certain > 0) v.certain_epe = certain_err / certain, v.certain_pck3 = certain_ok / certain;
     return v;
+  };
+
+  auto save = [&](const std::string& reason) {
+    WeightsFile file;
+    WriteOptionsMeta(net_options, &file.meta);
+    file.meta["train.stage"] = o.stage;
+    file.meta["train.step"] = std::to_string(step);
+    file.meta["train.max_steps"] = std::to_string(o.max_steps);
+    file.meta["train.data"] = data.train->Name();
+    std::ostringstream r;
+    r << next_batch_rng;
+    file.meta["train.rng"] = r.str();
+    file.tensors = StateOf(*net);
+    SaveOptimizerState(optimizer, trained, file);
+    WriteWeightsFile(checkpoint_path, file);
+    std::map<std::string, std::string> facts = {
+        {"train.stage", o.stage}, {"train.step", std::to_string(step)}, {"train.data", data.train->Name()}};
+    if (o.stage == "uncertainty") {
+      // The head's threshold travels with it (--Anchors/--Sampling.min_certainty default to it).
+      const Validation v = validate();
+      facts["certainty.threshold"] = std::to_string(v.threshold);
+      facts["certainty.max_epe"] = std::to_string(o.certainty_max_epe);
+      LOG_INFO << "certainty calibrated on the held-out pairs: certain from " << v.threshold << " (F1 "
+               << v.threshold_f1 << " against 'visible" << (o.certainty_max_epe > 0 ? " and flow error under " +
+                  std::to_string(o.certainty_max_epe) + " px" : std::string()) << "')";
+    }
+    SaveMatcherNet(net, (fs::path(o.output_path) / "model.rgmw").string(), false, facts);
+    log.flush();
+    PlotCurves(ReadLog(log_path), (fs::path(o.output_path) / "loss.png").string(),
+               "RGM " + net_options.preset + " " + o.stage + " training",
+               o.stage == "matching" ? "validation EPE (px)" : "validation BCE");
+    LOG_INFO << "checkpoint at step " << step << " (" << reason << ") -> " << checkpoint_path;
   };
 
   const int end_step = o.stop_after > 0 ? std::min(o.max_steps, step + o.stop_after) : o.max_steps;

@@ -300,6 +300,7 @@ TEST(Sampling, DrawsFromCertainPixelsInColmapCoordinates) {
   m.certainty_ba = cv::Mat::zeros(40, 60, CV_32F);
   m.certainty_ab(cv::Rect(10, 10, 20, 20)).setTo(1.0f);  // only this block is certain
   SamplingOptions o;
+  o.min_certainty = 0.5;  // callers resolve -1 (the matcher's threshold) first
   o.num_matches = 200;
   const auto matches = SampleMatches(m, o);
   ASSERT_GT(matches.size(), 100u);

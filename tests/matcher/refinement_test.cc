@@ -184,6 +184,8 @@ TEST(Refinement, FlowJacobianOfAnAffineFlow) {
 // must end as one keypoint per image, the same in every pair (a closed
 // triangle of matches), and the tracks are long.
 TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
+  AnchorOptions anchor_options;
+  anchor_options.min_certainty = 0.5;  // callers resolve -1 (the matcher's threshold) first
   testing::TempDir dir;
   const auto cameras = ArcCameras(3, 480, 360, 5.0, 20.0, 1.0);
   const testing::SyntheticDataset data = testing::RenderDataset(TestScene(7), cameras, dir.File("images"));
@@ -192,7 +194,7 @@ TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
   std::vector<AnchorPoints> anchors;
   for (const std::string& name : data.names) {
     images.emplace_back(ReadImage(dir.File("images/" + name)), 2);
-    anchors.push_back(DetectAnchors(images.back(), AnchorOptions()));
+    anchors.push_back(DetectAnchors(images.back(), anchor_options));
     EXPECT_GT(anchors.back().size(), 300u);
   }
   std::vector<PairCorrespondences> pairs;
@@ -201,7 +203,7 @@ TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
       const DenseMatch dense = matcher.Match({data.names[i], ReadImage(dir.File("images/" + data.names[i]))},
                                              {data.names[j], ReadImage(dir.File("images/" + data.names[j]))});
       AnchorMatchStats stats;
-      pairs.push_back({i, j, MatchAnchors(dense, anchors[i], anchors[j], images[i], images[j], AnchorOptions(),
+      pairs.push_back({i, j, MatchAnchors(dense, anchors[i], anchors[j], images[i], images[j], anchor_options,
                                           RefinementOptions(), &stats)});
       EXPECT_GT(pairs.back().matches.size(), 100u);
     }

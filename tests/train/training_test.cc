@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <opencv2/imgproc.hpp>
 
+#include "matcher/dense_matcher.h"
 #include "matcher/weights.h"
 #include "synth/homography_pairs.h"
 #include "synth/scene.h"
@@ -210,6 +211,20 @@ TEST(Training, UncertaintyStageLeavesTheMatcherUnchanged) {
     }
   }
   EXPECT_GT(changed_head, 0);
+  // The head's calibrated threshold travels in the model file, and the
+  // matcher's default thresholds follow it once it uses the head.
+  const WeightsFile model = ReadWeightsFile(dir.File("unc/model.rgmw"));
+  ASSERT_TRUE(model.meta.count("certainty.threshold"));
+  const double threshold = std::stod(model.meta.at("certainty.threshold"));
+  EXPECT_GE(threshold, 0.05);
+  EXPECT_LE(threshold, 0.95);
+  DenseMatcherOptions mo;
+  mo.weights_path = dir.File("unc/model.rgmw");
+  mo.threads = 1;
+  mo.max_image_size = 64;
+  EXPECT_DOUBLE_EQ(RGMDenseMatcher(mo).CertaintyThreshold(), threshold);
+  mo.certainty = "fb";
+  EXPECT_DOUBLE_EQ(RGMDenseMatcher(mo).CertaintyThreshold(), 0.5);
 }
 
 }  // namespace
