@@ -74,6 +74,8 @@ target_link_libraries(rgm PRIVATE rgm_plugin)
 
 add_executable(rgm_bench_matcher bench/bench_matcher.cc)
 target_link_libraries(rgm_bench_matcher PRIVATE rgm_matcher)
+add_executable(rgm_bench_wide bench/bench_wide.cc)
+target_link_libraries(rgm_bench_wide PRIVATE rgm_matcher)
 add_executable(rgm_bench_refinement bench/bench_refinement.cc)
 target_link_libraries(rgm_bench_refinement PRIVATE rgm_matcher)
 

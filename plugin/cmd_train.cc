@@ -38,7 +38,8 @@ int RunTrain(int argc, char** argv) {
         "float32, bfloat16 (CPU autocast for forward and backward) or auto (bfloat16 where the CPU has it natively)");
   p.Add("prefetch", &o.prefetch, "make the next batch on its own thread while the step runs");
   p.Add("data", &o.data,
-        "training sources with weights: homography, layers, scenes (synthetic, made here) and real datasets as "
+        "training sources with weights: homography, homography_wide (scale to 4x, any rotation), layers, scenes "
+        "(synthetic, made here) and real datasets as "
         "KIND:PATH (chairs, things, sintel, kitti, tartanair, megadepth; layouts in train/readers.h), e.g. "
         "homography=1,scenes=1,tartanair:/data/tartanair=2");
   p.Add("photo_folders", &photo_folders, "comma-separated folders of photos (default: the installed wallpapers)");

@@ -131,6 +131,19 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
     if (name == "homography") {
       data.train->Add(std::make_shared<HomographySource>("homography", train_bank, hp, true), weight);
       validation.Add(std::make_shared<HomographySource>("homography", val_bank, hp, false), weight);
+    } else if (name == "homography_wide") {
+      // Wide baselines: scale changes up to 4x either way, any in-plane
+      // rotation, strong perspective. Training only: the validation set
+      // stays that of the other sources (comparable across runs); the
+      // per-bin table of rgm_bench_wide measures this regime.
+      HomographyPairOptions wide = hp;
+      wide.max_rotation_deg = 180;
+      wide.large_rotation_prob = 0;
+      wide.min_scale = 0.25;
+      wide.max_scale = 4.0;
+      wide.max_perspective = 0.3;
+      wide.mild_prob = 0.1;
+      data.train->Add(std::make_shared<HomographySource>("homography_wide", train_bank, wide, true), weight);
     } else if (name == "layers") {
       LayerPairOptions lp;
       lp.height = o.height;
@@ -149,7 +162,7 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
       data.train->Add(MakeDatasetReader(kind, path, spatial, true), weight);
     } else {
       RGM_USER_ERROR << "--data: unknown source '" << name
-                     << "' (homography, layers, scenes, or KIND:PATH with KIND chairs, things, sintel, kitti, tartanair, "
+                     << "' (homography, homography_wide, layers, scenes, or KIND:PATH with KIND chairs, things, sintel, kitti, tartanair, "
                         "megadepth)";
     }
   }
