@@ -4,10 +4,13 @@
 // estimated by RANSAC from the matcher's certain matches; a pair succeeds
 // when the mean error of the image's four corners is under 10 px (and under
 // 3 px, the second figure), at the pair's resolution.
-//   rgm_bench_wide MODEL PAIRS_PER_BIN IMAGE [IMAGE ...]
+//   rgm_bench_wide MODEL|sift PAIRS_PER_BIN IMAGE [IMAGE ...]
+// ("sift": OpenCV's SIFT with Lowe's ratio test, the reference.)
 #include <cstdio>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <memory>
 #include <random>
 
 #include "matcher/dense_matcher.h"
@@ -47,10 +50,13 @@ int main(int argc, char** argv) {
     return 1;
   }
   rgm::SetThreads(0);
+  const bool sift = std::string(argv[1]) == "sift";
   rgm::DenseMatcherOptions mo;
-  mo.weights_path = argv[1];
+  mo.weights_path = sift ? "" : argv[1];
   mo.feature_cache_mb = 0;  // every pair has new images under the same names
-  rgm::RGMDenseMatcher matcher(mo);
+  std::unique_ptr<rgm::RGMDenseMatcher> matcher_ptr;
+  if (!sift) matcher_ptr = std::make_unique<rgm::RGMDenseMatcher>(mo);
+  const auto detector = cv::SIFT::create(4000);
   const int per_bin = std::atoi(argv[2]);
   std::vector<cv::Mat> photos;
   for (int i = 3; i < argc; ++i) {
@@ -60,7 +66,7 @@ int main(int argc, char** argv) {
   }
   const std::vector<std::pair<double, double>> scales = {{1.0, 1.4}, {1.4, 2.0}, {2.0, 3.0}, {3.0, 4.5}};
   const std::vector<std::pair<double, double>> rotations = {{0, 30}, {30, 60}, {60, 120}, {120, 180}};
-  std::printf("model %s: %s\n", argv[1], matcher.Describe().c_str());
+  std::printf("model %s: %s\n", argv[1], sift ? "OpenCV SIFT, ratio 0.8" : matcher_ptr->Describe().c_str());
   std::printf("| scale \\\\ rotation | 0-30 deg | 30-60 deg | 60-120 deg | 120-180 deg |\n|---|---|---|---|---|\n");
   std::mt19937 rng(7);
   int all_ok = 0, all_fine = 0, all = 0;
@@ -78,18 +84,36 @@ int main(int argc, char** argv) {
         const cv::Matx33d H = MakeHomography(zoom_in ? s : 1 / s, r, rng);
         cv::Mat tgt;
         cv::warpPerspective(src, tgt, cv::Mat(H), src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
-        rgm::DenseMatch m = matcher.Match({"a", src}, {"b", tgt});
-        m.MakeFullResolution();
         std::vector<cv::Point2f> p, q;
-        for (int y = 2; y < kH; y += 4) {
+        rgm::DenseMatch m;
+        if (sift) {
+          std::vector<cv::KeyPoint> ka, kb;
+          cv::Mat da, db, ga, gb;
+          cv::cvtColor(src, ga, cv::COLOR_RGB2GRAY);
+          cv::cvtColor(tgt, gb, cv::COLOR_RGB2GRAY);
+          detector->detectAndCompute(ga, cv::noArray(), ka, da);
+          detector->detectAndCompute(gb, cv::noArray(), kb, db);
+          std::vector<std::vector<cv::DMatch>> knn;
+          if (!da.empty() && !db.empty()) cv::BFMatcher(cv::NORM_L2).knnMatch(da, db, knn, 2);
+          for (const auto& k2 : knn) {
+            if (k2.size() == 2 && k2[0].distance < 0.8f * k2[1].distance) {
+              p.push_back(ka[k2[0].queryIdx].pt);
+              q.push_back(kb[k2[0].trainIdx].pt);
+            }
+          }
+        } else {
+          m = matcher_ptr->Match({"a", src}, {"b", tgt});
+          m.MakeFullResolution();
+        }
+        for (int y = 2; !sift && y < kH; y += 4) {
           for (int x = 2; x < kW; x += 4) {
-            if (m.certainty_ab.at<float>(y, x) < matcher.CertaintyThreshold()) continue;
+            if (m.certainty_ab.at<float>(y, x) < matcher_ptr->CertaintyThreshold()) continue;
             const cv::Vec2f f = m.flow_ab.at<cv::Vec2f>(y, x);
             p.emplace_back(x, y);
             q.emplace_back(x + f[0], y + f[1]);
           }
         }
-        if (std::getenv("RGM_BENCH_VERBOSE")) {
+        if (!sift && std::getenv("RGM_BENCH_VERBOSE")) {
           double mean_c = cv::mean(m.certainty_ab)[0];
           const cv::Vec2f f0 = m.flow_ab.at<cv::Vec2f>(kH / 2, kW / 2);
           const cv::Vec3d t = H * cv::Vec3d(kW / 2, kH / 2, 1);
