@@ -6,6 +6,11 @@
 // 3 px, the second figure), at the pair's resolution.
 //   rgm_bench_wide MODEL|sift PAIRS_PER_BIN IMAGE [IMAGE ...]
 // ("sift": OpenCV's SIFT with Lowe's ratio test, the reference.)
+// RGM_BENCH_ROTATIONS=1: test-time rotations, the second image matched as
+// it is and turned by 90, 180 and 270 degrees, the turn with the most
+// certain pixels kept (4x the matching time) -- an experiment.
+// RGM_BENCH_SCALES=1: test-time scales, also one image or the other halved
+// (3x the time), the hypothesis with the most certain pixels kept.
 #include <cstdio>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
@@ -102,15 +107,66 @@ int main(int argc, char** argv) {
             }
           }
         } else {
-          m = matcher_ptr->Match({"a", src}, {"b", tgt});
-          m.MakeFullResolution();
-        }
-        for (int y = 2; !sift && y < kH; y += 4) {
-          for (int x = 2; x < kW; x += 4) {
-            if (m.certainty_ab.at<float>(y, x) < matcher_ptr->CertaintyThreshold()) continue;
-            const cv::Vec2f f = m.flow_ab.at<cv::Vec2f>(y, x);
-            p.emplace_back(x, y);
-            q.emplace_back(x + f[0], y + f[1]);
+          const int turns = std::getenv("RGM_BENCH_ROTATIONS") ? 4 : 1;
+          const int scalings = std::getenv("RGM_BENCH_SCALES") ? 3 : 1;
+          double best = -1;
+          for (int hypothesis = 0; hypothesis < turns * scalings; ++hypothesis) {
+            const int turn = hypothesis % turns, scaling = hypothesis / turns;
+            cv::Mat turned = tgt;
+            if (turn > 0) cv::rotate(tgt, turned, turn == 1 ? cv::ROTATE_90_CLOCKWISE : turn == 2 ? cv::ROTATE_180
+                                                                                       : cv::ROTATE_90_COUNTERCLOCKWISE);
+            // scaling 1: the first image halved; 2: the second.
+            const double sa = scaling == 1 ? 0.5 : 1.0, sb = scaling == 2 ? 0.5 : 1.0;
+            cv::Mat a_in = src, b_in = turned;
+            // Halved, on a canvas of the original size (the matcher brings every image to its working
+            // size, so a smaller image alone would be scaled back up).
+            const auto halve = [](const cv::Mat& im) {
+              cv::Mat small, canvas(im.size(), im.type(), cv::Scalar::all(0));
+              cv::resize(im, small, cv::Size(), 0.5, 0.5, cv::INTER_AREA);
+              small.copyTo(canvas(cv::Rect(0, 0, small.cols, small.rows)));
+              return canvas;
+            };
+            if (sa != 1.0) a_in = halve(src);
+            if (sb != 1.0) b_in = halve(turned);
+            rgm::DenseMatch candidate = matcher_ptr->Match({"a", a_in}, {"b", b_in});
+            candidate.MakeFullResolution();
+            const double certain = cv::countNonZero(candidate.certainty_ab >= matcher_ptr->CertaintyThreshold()) /
+                                   static_cast<double>(candidate.certainty_ab.total());
+            if (std::getenv("RGM_BENCH_VERBOSE")) {
+              std::vector<cv::Point2f> hp, hq;
+              for (int y = 2; y < candidate.flow_ab.rows; y += 4) {
+                for (int x = 2; x < candidate.flow_ab.cols; x += 4) {
+                  if (candidate.certainty_ab.at<float>(y, x) < matcher_ptr->CertaintyThreshold()) continue;
+                  const cv::Vec2f f = candidate.flow_ab.at<cv::Vec2f>(y, x);
+                  hp.emplace_back(x / sa, y / sa);
+                  hq.emplace_back((x + f[0]) / sb, (y + f[1]) / sb);
+                }
+              }
+              cv::Mat he;
+              if (hp.size() >= 8 && turn == 0) he = cv::findHomography(hp, hq, cv::RANSAC, 3.0);
+              std::fprintf(stderr, "  hypothesis turn %d scaling %d: certain %.3f, corner error %.1f\n", turn, scaling,
+                           certain, turn == 0 ? CornerError(H, he) : -1.0);
+            }
+            if (certain <= best) continue;
+            best = certain;
+            m = candidate;
+            p.clear();
+            q.clear();
+            // Back from the turned image's pixels to the target's (W x H).
+            const auto unturn = [&](float x, float y) {
+              if (turn == 1) return cv::Point2f(y, kH - 1 - x);
+              if (turn == 2) return cv::Point2f(kW - 1 - x, kH - 1 - y);
+              if (turn == 3) return cv::Point2f(kW - 1 - y, x);
+              return cv::Point2f(x, y);
+            };
+            for (int y = 2; y < m.flow_ab.rows; y += 4) {
+              for (int x = 2; x < m.flow_ab.cols; x += 4) {
+                if (m.certainty_ab.at<float>(y, x) < matcher_ptr->CertaintyThreshold()) continue;
+                const cv::Vec2f f = m.flow_ab.at<cv::Vec2f>(y, x);
+                p.emplace_back(x / sa, y / sa);
+                q.push_back(unturn((x + f[0]) / sb, (y + f[1]) / sb));
+              }
+            }
           }
         }
         if (!sift && std::getenv("RGM_BENCH_VERBOSE")) {
