@@ -252,6 +252,12 @@ int RunReconstruct(int argc, char** argv) {
     times.emplace_back("mapper", map_stats.seconds_mapper);
     times.emplace_back("bundle_adjuster", map_stats.seconds_bundle_adjuster);
   }
+  // Without the map stage the report describes the model already there, if any.
+  const fs::path existing = fs::path(workspace_path) / "sparse" / "0";
+  if (skip_map && fs::is_directory(existing)) {
+    map_stats.summary = Summarise(ReadModel(existing.string()));
+    for (const auto& entry : fs::directory_iterator(existing.parent_path())) map_stats.num_models += entry.is_directory();
+  }
   for (const auto& [stage, seconds] : times) Profile::Global().Add(stage, seconds);  // the parents of the sections
   const std::string report_path = (fs::path(workspace_path) / "report.json").string();
   std::ostringstream report;
@@ -260,6 +266,7 @@ int RunReconstruct(int argc, char** argv) {
          << ",\n  \"points\": " << map_stats.summary.num_points
          << ",\n  \"mean_track_length\": " << map_stats.summary.mean_track_length
          << ",\n  \"mean_reprojection_error\": " << map_stats.summary.mean_reprojection_error
+         << ",\n  \"map_skipped\": " << (skip_map ? "true" : "false")
          << ",\n  \"models\": " << map_stats.num_models << ",\n  \"matched_pairs\": " << db.NumMatchedPairs()
          << ",\n  \"verified_pairs\": " << db.NumVerifiedPairs() << ",\n  \"keypoints\": " << match_stats.keypoints
          << ",\n  \"refinement_input\": " << match_stats.refinement_input
