@@ -127,10 +127,13 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
   TrainingData data;
   data.train = std::make_shared<MixedSource>();
   MixedSource validation;
+  int validation_sources = 0;
+  std::shared_ptr<HomographySource> wide_validation;
   for (const auto& [name, weight] : ParseDataList(o.data)) {
     if (name == "homography") {
       data.train->Add(std::make_shared<HomographySource>("homography", train_bank, hp, true), weight);
       validation.Add(std::make_shared<HomographySource>("homography", val_bank, hp, false), weight);
+      ++validation_sources;
     } else if (name == "homography_wide") {
       // Wide baselines: scale changes up to 4x either way, any in-plane
       // rotation, strong perspective. Training only: the validation set
@@ -144,15 +147,18 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
       wide.max_perspective = 0.3;
       wide.mild_prob = 0.1;
       data.train->Add(std::make_shared<HomographySource>("homography_wide", train_bank, wide, true), weight);
+      wide_validation = std::make_shared<HomographySource>("homography_wide", val_bank, wide, false);
     } else if (name == "layers") {
       LayerPairOptions lp;
       lp.height = o.height;
       lp.width = o.width;
       data.train->Add(std::make_shared<LayerSource>("layers", train_bank, lp, true), weight);
       validation.Add(std::make_shared<LayerSource>("layers", val_bank, lp, false), weight);
+      ++validation_sources;
     } else if (name == "scenes") {
       data.train->Add(std::make_shared<SceneSource>(train_bank, o.height, o.width, true), weight);
       validation.Add(std::make_shared<SceneSource>(val_bank, o.height, o.width, false), weight);
+      ++validation_sources;
     } else if (name.find(':') != std::string::npos) {
       // A real dataset: KIND:PATH (validation stays on the held-out synthetic pairs).
       SpatialAugmentOptions spatial;
@@ -165,6 +171,12 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
                      << "' (homography, homography_wide, layers, scenes, or KIND:PATH with KIND chairs, things, sintel, kitti, tartanair, "
                         "megadepth)";
     }
+  }
+  // Wide baselines alone (or with real datasets only): validated on their own held-out pairs.
+  if (validation_sources == 0 && wide_validation) validation.Add(wide_validation, 1.0), ++validation_sources;
+  if (validation_sources == 0 && o.validation_pairs > 0) {
+    RGM_USER_ERROR << "--data " << o.data << ": validation needs a synthetic source (homography, homography_wide, "
+                                             "layers or scenes) beside the datasets";
   }
   std::mt19937 val_rng(20261212);
   std::vector<FlowSample> samples;

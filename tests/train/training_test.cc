@@ -10,6 +10,7 @@
 #include "tests/support/test_util.h"
 #include "train/datasets.h"
 #include "train/loss.h"
+#include "train/sources.h"
 #include "train/trainer.h"
 #include "util/image_io.h"
 
@@ -134,6 +135,44 @@ TEST(Training, ResumeContinuesExactlyWhereItStopped) {
   EXPECT_GT(optim, 0);
   EXPECT_TRUE(std::filesystem::exists(dir.File("split/log.csv")));
   EXPECT_TRUE(std::filesystem::exists(dir.File("split/loss.png")));
+}
+
+// The wide-baseline source: in-plane rotations past 90 degrees and scale
+// changes past 2x, read from the flow itself (the affine map fitted to it).
+TEST(Training, WideHomographiesTurnAndZoomFarther) {
+  testing::TempDir dir;
+  WritePhotos(dir.File("photos"), 3);
+  TrainOptions o = TinyRun(dir.path());
+  o.height = 128;
+  o.width = 160;
+  o.data = "homography_wide=1";
+  const TrainingData data = MakeTrainingData(o);
+  std::mt19937 rng(4);
+  int turned = 0, zoomed = 0;
+  for (int k = 0; k < 24; ++k) {
+    const FlowSample sample = data.train->Sample(rng);
+    // Least-squares affine map p -> p + flow(p) over the known pixels.
+    cv::Mat A, B;
+    for (int y = 0; y < sample.flow.rows; y += 8) {
+      for (int x = 0; x < sample.flow.cols; x += 8) {
+        if (!sample.valid.at<uint8_t>(y, x)) continue;
+        const cv::Vec2f f = sample.flow.at<cv::Vec2f>(y, x);
+        A.push_back(cv::Mat(cv::Matx13d(x, y, 1)));
+        B.push_back(cv::Mat(cv::Matx12d(x + f[0], y + f[1])));
+      }
+    }
+    if (A.rows < 10) continue;
+    cv::Mat M;
+    cv::solve(A.reshape(1, A.rows), B.reshape(1, B.rows), M, cv::DECOMP_SVD);  // 3x2
+    const double a = M.at<double>(0, 0), c = M.at<double>(0, 1);
+    const double angle = std::abs(std::atan2(c, a)) * 180 / M_PI, scale = std::sqrt(std::abs(cv::determinant(M.rowRange(0, 2))));
+    turned += angle > 90;
+    zoomed += scale > 2 || scale < 0.5;
+  }
+  EXPECT_GE(turned, 3);
+  EXPECT_GE(zoomed, 3);
+  // Alone, the source validates on its own held-out photos.
+  EXPECT_FALSE(data.validation.empty());
 }
 
 TEST(Training, BatchesMadeAheadAreTheBatchesMadeInTurn) {
