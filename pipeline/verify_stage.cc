@@ -44,6 +44,13 @@ VerifyStats RunVerifyStage(Database& db, const VerifyStageOptions& o) {
   ProgressBar bar("verifying", static_cast<int64_t>(todo.size()), "pairs");
   const size_t batch = 64;
   const int threads = o.threads > 0 ? o.threads : std::max(1u, std::thread::hardware_concurrency());
+  // --threads is the size of OpenCV's pool for this stage (restored after);
+  // every pair is its own stripe, so uneven pairs balance.
+  struct PoolSize {
+    int previous = cv::getNumThreads();
+    explicit PoolSize(int n) { cv::setNumThreads(n); }
+    ~PoolSize() { cv::setNumThreads(previous); }
+  } pool(threads);
   for (size_t start = 0; start < todo.size(); start += batch) {
     const size_t end = std::min(todo.size(), start + batch);
     struct Job {
@@ -71,7 +78,7 @@ VerifyStats RunVerifyStage(Database& db, const VerifyStageOptions& o) {
         Job& j = jobs[i];
         j.result = EstimateTwoViewGeometry(*j.c1, *j.k1, *j.c2, *j.k2, j.matches, o.geometry);
       }
-    }, threads);
+    }, static_cast<double>(jobs.size()));
     DatabaseTransaction transaction(&db);
     for (size_t k = start; k < end; ++k) {
       const Job& j = jobs[k - start];
