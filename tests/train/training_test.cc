@@ -28,6 +28,19 @@ void WritePhotos(const std::string& folder, int count) {
   }
 }
 
+// Two 64x96 homography pairs cut from `photos` procedural textures.
+FlowBatch TwoHomographyPairs(uint32_t seed, int photos) {
+  std::mt19937 rng(seed);
+  std::vector<cv::Mat> textures;
+  for (int i = 0; i < photos; ++i) textures.push_back(ProceduralTexture(rng, 400));
+  PhotoBank bank(textures);
+  HomographyPairOptions hp;
+  hp.height = 64;
+  hp.width = 96;
+  HomographyPairGenerator gen(&bank, hp);
+  return ToBatch({gen.Sample(rng), gen.Sample(rng)});
+}
+
 TrainOptions TinyRun(const std::string& dir) {
   TrainOptions o;
   o.preset = "tiny";
@@ -53,15 +66,7 @@ std::map<std::string, torch::Tensor> Weights(const std::string& path) {
 
 TEST(Training, StepsOnAFixedBatchReduceTheLoss) {
   torch::manual_seed(0);
-  std::mt19937 rng(1);
-  std::vector<cv::Mat> photos;
-  for (int i = 0; i < 2; ++i) photos.push_back(ProceduralTexture(rng, 400));
-  PhotoBank bank(photos);
-  HomographyPairOptions hp;
-  hp.height = 64;
-  hp.width = 96;
-  HomographyPairGenerator gen(&bank, hp);
-  const FlowBatch batch = ToBatch({gen.Sample(rng), gen.Sample(rng)});
+  const FlowBatch batch = TwoHomographyPairs(1, 2);
   MatcherNet net(PresetOptions("tiny"));
   torch::optim::AdamW opt(net->matcher->parameters(), torch::optim::AdamWOptions(1e-3));
   double first = 0, last = 0;
@@ -196,13 +201,7 @@ TEST(Training, BatchesMadeAheadAreTheBatchesMadeInTurn) {
 
 TEST(Training, Bfloat16GradientsPointWhereFloat32GradientsDo) {
   torch::manual_seed(0);
-  std::mt19937 rng(3);
-  PhotoBank bank(std::vector<cv::Mat>{ProceduralTexture(rng, 400)});
-  HomographyPairOptions hp;
-  hp.height = 64;
-  hp.width = 96;
-  HomographyPairGenerator gen(&bank, hp);
-  const FlowBatch batch = ToBatch({gen.Sample(rng), gen.Sample(rng)});
+  const FlowBatch batch = TwoHomographyPairs(3, 1);
   MatcherNet net(PresetOptions("tiny"));
   const auto gradient = [&](bool bfloat16) {
     net->matcher->set_bfloat16(bfloat16);
