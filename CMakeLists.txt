@@ -43,7 +43,7 @@ add_library(rgm_sfm STATIC
 target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util Ceres::ceres)
 
 add_library(rgm_posegraph STATIC
-  posegraph/view_graph.cc posegraph/rotation_averaging.cc posegraph/translation_averaging.cc posegraph/g2o_io.cc
+  posegraph/view_graph.cc posegraph/view_graph_calibration.cc posegraph/global_positioning.cc posegraph/rotation_averaging.cc posegraph/translation_averaging.cc posegraph/g2o_io.cc
   posegraph/global_mapper.cc)
 target_link_libraries(rgm_posegraph PUBLIC rgm_sfm)
 

@@ -256,6 +256,8 @@ void CheckMapOptions(const MapStageOptions& o) {
 void CheckPoseGraphOptions(const PoseGraphOptions& o) {
   CheckOption(o.view_graph.min_num_inliers >= 5, "PoseGraph.min_num_inliers", o.view_graph.min_num_inliers,
               "must be at least 5 (an essential matrix needs 5)");
+  CheckOption(o.view_graph.calibration.max_pair_error_px > 0, "PoseGraph.calibration_max_pair_error_px",
+              o.view_graph.calibration.max_pair_error_px, "must be positive");
   CheckOption(o.view_graph.max_cycle_error_deg > 0, "PoseGraph.max_cycle_error_deg", o.view_graph.max_cycle_error_deg,
               "must be positive");
   CheckOption(o.max_edge_rotation_error_deg > 0, "PoseGraph.max_edge_rotation_error_deg", o.max_edge_rotation_error_deg,
@@ -285,11 +287,17 @@ void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o) {
   p.Add("PoseGraph.min_num_inliers", &o->view_graph.min_num_inliers, "edges need this many verified inliers");
   p.Add("PoseGraph.self_calibrate", &o->view_graph.self_calibrate,
         "estimate the focal length of cameras without a prior from the fundamental matrices");
+  p.Add("PoseGraph.refine_calibration", &o->view_graph.refine_calibration,
+        "then refine those focal lengths jointly from every pair's inliers (Sampson distances)");
+  p.Add("PoseGraph.calibration_max_pair_error_px", &o->view_graph.calibration.max_pair_error_px,
+        "pairs whose median Sampson distance after calibration is above this are dropped");
   p.Add("PoseGraph.max_cycle_error_deg", &o->view_graph.max_cycle_error_deg,
         "rotation triangles composing to more than this are inconsistent");
   p.Add("PoseGraph.max_edge_rotation_error_deg", &o->max_edge_rotation_error_deg,
         "edges this far from the averaged rotations are dropped");
   p.Add("PoseGraph.rotation_loss_scale_deg", &o->rotation.loss_scale_deg, "Cauchy scale of rotation averaging");
+  p.Add("PoseGraph.positioning", &o->positioning, PositioningChoices(),
+        "cameras and points together from the tracks, or camera centres alone from the edges");
   p.Add("PoseGraph.position_loss_scale", &o->translation.loss_scale, "pseudo-Huber scale of position averaging");
   p.Add("PoseGraph.max_direction_error_deg", &o->translation.max_direction_error_deg,
         "edges whose direction the positions contradict by more are dropped, then positions are solved again");

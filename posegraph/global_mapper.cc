@@ -50,9 +50,14 @@ std::map<std::string, std::string> PermissiveTriangulation(std::map<std::string,
 
 }  // namespace
 
+const ChoiceTable<Positioning>& PositioningChoices() {
+  static const ChoiceTable<Positioning> table = {{"joint", Positioning::kJoint}, {"centres", Positioning::kCentres}};
+  return table;
+}
+
 bool PoseGraphOptions::Check() const {
-  return view_graph.Check() && rotation.Check() && translation.Check() && max_edge_rotation_error_deg > 0 &&
-         triangulation_rounds >= 1;
+  return view_graph.Check() && rotation.Check() && translation.Check() && global_positioning.Check() &&
+         max_edge_rotation_error_deg > 0 && triangulation_rounds >= 1;
 }
 
 Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& R,
@@ -95,8 +100,16 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
            << graph.edges.size() << " edges with a pose (" << vr.edges_few_inliers << " under "
            << o.view_graph.min_num_inliers << " inliers, " << vr.edges_no_pose << " without a pose)";
   for (const auto& [camera_id, f] : vr.self_calibrated) {
-    LOG_INFO << "camera " << camera_id << " has no prior focal length: self-calibrated f = " << f.second
-             << " px from its fundamental matrices (database: " << f.first << " px)";
+    LOG_INFO << "camera " << camera_id << " has no prior focal length: calibrated f = " << f.second
+             << " px from the view graph (database: " << f.first << " px)";
+  }
+  if (vr.calibration.pairs_used > 0) {
+    LOG_INFO << "view-graph calibration: " << vr.calibration.pairs_used << " pairs, median Sampson distance "
+             << vr.calibration.median_pair_error_px << " px, " << vr.edges_calibration << " pairs disagreeing (> "
+             << o.view_graph.calibration.max_pair_error_px << " px) dropped, " << vr.calibration.seconds << " s";
+  }
+  for (int64_t camera_id : vr.calibration.cameras_not_accepted) {
+    LOG_WARN << "camera " << camera_id << ": the calibrated focal length left the accepted range; kept the start value";
   }
   res.view_graph.edges_cycles = FilterByTriangles(&graph, o.view_graph.max_cycle_error_deg);
   res.view_graph.images_outside = KeepLargestComponent(&graph, false);
@@ -121,12 +134,26 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
   for (auto it = rotations.begin(); it != rotations.end();) {
     it = graph.images.count(it->first) ? std::next(it) : rotations.erase(it);
   }
-  const auto centres = AveragePositions(graph, rotations, o.translation, &res.translation);
-  res.edges_used = res.translation.edges_used;
+  std::map<int64_t, Eigen::Vector3d> centres;
+  if (o.positioning == Positioning::kCentres) {
+    centres = AveragePositions(graph, rotations, o.translation, &res.translation);
+    res.edges_used = res.translation.edges_used;
+    LOG_INFO << "positions averaged over " << res.translation.edges_used << " edges ("
+             << res.translation.edges_rejected << " rejected; " << res.translation.images_unconstrained
+             << " images with under 2 translation edges left out)";
+  } else {
+    Database db(database_path);
+    centres = PositionCamerasAndPoints(db, graph, rotations, o.global_positioning, &res.global_positioning);
+    res.edges_used = static_cast<int>(graph.edges.size());
+    const GlobalPositioningReport& g = res.global_positioning;
+    LOG_INFO << "cameras and points positioned together: " << g.tracks_used << " of " << g.tracks_built
+             << " tracks (" << g.observations << " observations), " << g.iterations << " iterations, "
+             << g.seconds << " s; " << g.images_unconstrained << " images seen by under 2 tracks left out";
+  }
+  res.images_posed = static_cast<int>(centres.size());
   res.seconds_averaging = timer.ElapsedSeconds();
-  LOG_INFO << "positions averaged over " << res.translation.edges_used << " edges (" << res.translation.edges_rejected
-           << " rejected; " << res.translation.images_unconstrained << " images with under 2 translation edges left out); " << centres.size() << " of " << res.images_in_database << " images posed in "
-           << res.seconds_averaging << " s";
+  LOG_INFO << centres.size() << " of " << res.images_in_database << " images posed in " << res.seconds_averaging
+           << " s";
 
   fs::create_directories(output_path);
   res.initial = PosesToModel(graph, rotations, centres);

@@ -6,18 +6,29 @@
 #include <map>
 #include <string>
 
+#include "posegraph/global_positioning.h"
 #include "posegraph/rotation_averaging.h"
 #include "posegraph/translation_averaging.h"
 #include "posegraph/view_graph.h"
 #include "sfm/colmap_runner.h"
 #include "sfm/model_io.h"
+#include "util/options.h"
 
 namespace rgm {
+
+// How the camera centres are found once the rotations are known.
+enum class Positioning {
+  kJoint,    // cameras and points together from the tracks (global_positioning.h)
+  kCentres,  // camera centres alone from the edges' directions (translation_averaging.h)
+};
+const ChoiceTable<Positioning>& PositioningChoices();
 
 struct PoseGraphOptions {
   ViewGraphOptions view_graph;
   RotationAveragingOptions rotation;
-  TranslationAveragingOptions translation;
+  Positioning positioning = Positioning::kJoint;
+  TranslationAveragingOptions translation;  // kCentres
+  GlobalPositioningOptions global_positioning;  // kJoint
   double max_edge_rotation_error_deg = 5.0;  // edges this far from the averaged rotations are dropped
   bool triangulate = false;                  // point_triangulator + bundle_adjuster on the initial poses
   int triangulation_rounds = 2;              // rounds of triangulate + adjust; all but the last are permissive
@@ -32,7 +43,9 @@ struct PoseGraphResult {
   int images_in_database = 0;
   int edges_used = 0;               // edges after every filter
   int edges_rotation_outliers = 0;  // dropped after rotation averaging
-  TranslationAveragingReport translation;
+  TranslationAveragingReport translation;    // kCentres
+  GlobalPositioningReport global_positioning;  // kJoint
+  int images_posed = 0;
   Model initial;                    // the initial poses, no points
   ModelSummary summary;             // after triangulation (when asked)
   double seconds_averaging = 0, seconds_triangulation = 0, seconds_bundle_adjustment = 0;

@@ -98,11 +98,21 @@ ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraph
     pairs.push_back({id1, id2, std::move(g)});
   }
 
-  // Cameras without a prior focal length: f from the fundamental matrices of
-  // the pairs that see it on both sides.
+  std::map<int64_t, Keypoints> keypoints;
+  auto kp = [&](int64_t id) -> const Keypoints& {
+    auto it = keypoints.find(id);
+    if (it == keypoints.end()) it = keypoints.emplace(id, db.ReadKeypoints(id)).first;
+    return it->second;
+  };
+
+  // Cameras without a prior focal length: a start from the fundamental
+  // matrices of the pairs that see the camera on both sides, then the joint
+  // refinement from every pair's inliers.
   if (o.self_calibrate) {
+    std::map<int64_t, double> database_focal;
     for (auto& [camera_id, camera] : graph.cameras) {
       if (camera.prior_focal_length) continue;
+      database_focal[camera_id] = camera.MeanFocalLength();
       std::vector<Eigen::Matrix3d> Fs;
       std::vector<double> w;
       for (const Pair& p : pairs) {
@@ -114,19 +124,44 @@ ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraph
       const Eigen::Matrix3d K = camera.CalibrationMatrix();
       const double size = std::max(camera.width, camera.height);
       const double f = SelfCalibrateFocal(Fs, w, K(0, 2), K(1, 2), 0.3 * size, 5.0 * size);
-      if (f > 0) {
-        rep.self_calibrated[camera_id] = {camera.MeanFocalLength(), f};
-        camera.SetFocalLength(f);
+      if (f > 0) camera.SetFocalLength(f);
+    }
+    if (o.refine_calibration && !database_focal.empty()) {
+      std::vector<CalibrationPair> calibration_pairs;
+      std::vector<size_t> used;
+      for (size_t k = 0; k < pairs.size(); ++k) {
+        const Pair& p = pairs[k];
+        if (p.geometry.config != kUncalibrated && p.geometry.config != kCalibrated) continue;
+        CalibrationPair c;
+        c.camera_id1 = graph.images.at(p.id1).camera_id;
+        c.camera_id2 = graph.images.at(p.id2).camera_id;
+        const Keypoints& k1 = kp(p.id1);
+        const Keypoints& k2 = kp(p.id2);
+        for (const auto& m : p.geometry.inlier_matches) {
+          c.points1.emplace_back(k1[m[0]][0], k1[m[0]][1]);
+          c.points2.emplace_back(k2[m[1]][0], k2[m[1]][1]);
+        }
+        calibration_pairs.push_back(std::move(c));
+        used.push_back(k);
       }
+      rep.calibration = CalibrateViewGraph(calibration_pairs, &graph.cameras, o.calibration);
+      std::vector<Pair> kept;
+      std::set<size_t> rejected;
+      for (size_t q = 0; q < used.size(); ++q) {
+        if (!rep.calibration.pair_ok[q]) rejected.insert(used[q]);
+      }
+      for (size_t k = 0; k < pairs.size(); ++k) {
+        if (!rejected.count(k)) kept.push_back(std::move(pairs[k]));
+      }
+      rep.edges_calibration = static_cast<int>(rejected.size());
+      pairs = std::move(kept);
+    }
+    for (const auto& [camera_id, f] : database_focal) {
+      const double now = graph.cameras.at(camera_id).MeanFocalLength();
+      if (now != f) rep.self_calibrated[camera_id] = {f, now};
     }
   }
 
-  std::map<int64_t, Keypoints> keypoints;
-  auto kp = [&](int64_t id) -> const Keypoints& {
-    auto it = keypoints.find(id);
-    if (it == keypoints.end()) it = keypoints.emplace(id, db.ReadKeypoints(id)).first;
-    return it->second;
-  };
   for (const Pair& p : pairs) {
     const Camera& c1 = graph.cameras.at(graph.images.at(p.id1).camera_id);
     const Camera& c2 = graph.cameras.at(graph.images.at(p.id2).camera_id);
@@ -150,6 +185,7 @@ ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraph
     e.t = pose.config == kPanoramic ? Eigen::Vector3d::Zero() : pose.t;
     e.num_inliers = static_cast<int>(p.geometry.inlier_matches.size());
     e.config = pose.config;
+    e.inliers = p.geometry.inlier_matches;
     graph.edges.push_back(e);
   }
   return graph;

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "db/database.h"
+#include "posegraph/view_graph_calibration.h"
 
 namespace rgm {
 
@@ -19,6 +20,7 @@ struct ViewGraphEdge {
   Eigen::Vector3d t = Eigen::Vector3d::Zero();      // unit direction of cam2_from_cam1; zero when unknown
   int num_inliers = 0;                              // verified inlier matches
   int config = kUndefined;                          // TwoViewConfig of the geometry
+  FeatureMatches inliers;                           // the verified inlier matches (keypoint indices)
   bool HasTranslation() const { return t.squaredNorm() > 0.5; }
 };
 
@@ -31,23 +33,30 @@ struct ViewGraph {
 struct ViewGraphOptions {
   int min_num_inliers = 30;            // edges with fewer verified inliers are not used
   bool self_calibrate = true;          // estimate f of cameras without a prior focal length from the F matrices
+  bool refine_calibration = true;      // then refine them jointly from the inliers (view_graph_calibration.h)
+  ViewGraphCalibrationOptions calibration;
   double max_cycle_error_deg = 5.0;    // a triangle whose rotations compose to more than this is inconsistent
   bool reestimate_essential = true;    // E again from the inliers (5-point, LO-RANSAC) with the final intrinsics
   double essential_max_error = 1.0;    // its threshold, pixels
-  bool Check() const { return min_num_inliers >= 5 && max_cycle_error_deg > 0; }
+  bool Check() const { return min_num_inliers >= 5 && max_cycle_error_deg > 0 && calibration.Check(); }
 };
 
 struct ViewGraphReport {
   int pairs_read = 0;          // two-view geometries with inliers
   int edges_few_inliers = 0;   // below min_num_inliers
   int edges_no_pose = 0;       // degenerate, watermark, or no pose by cheirality
+  int edges_calibration = 0;   // inliers disagree with the calibrated cameras
   int edges_cycles = 0;        // dropped by the triangle check
   int images_outside = 0;      // images not in the largest connected component
-  std::map<int64_t, std::pair<double, double>> self_calibrated;  // camera_id -> (old f, new f)
+  std::map<int64_t, std::pair<double, double>> self_calibrated;  // camera_id -> (database f, new f)
+  ViewGraphCalibrationReport calibration;                        // when refined
 };
 
-// Reads the graph: every two-view geometry with inliers, its relative pose
-// recomputed with the (possibly self-calibrated) cameras: by default E again
+// Reads the graph: every two-view geometry with inliers, the focal lengths
+// of cameras without a prior calibrated from them (a robust F-based start,
+// then the joint refinement of view_graph_calibration.h, which also drops
+// the pairs that disagree), and each pair's relative pose recomputed with
+// those cameras: by default E again
 // from the inliers (more accurate than E = K^T F K from a 4 px F), else, or
 // when that fails, from the stored E, F or H.
 ViewGraph ReadViewGraph(const Database& database, const ViewGraphOptions& options, ViewGraphReport* report);

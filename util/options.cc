@@ -39,6 +39,12 @@ bool ParseBool(const std::string& name, const std::string& text) {
 
 void OptionParser::AddEntry(Entry entry) { entries_.push_back(std::move(entry)); }
 
+void ThrowUnknownChoice(const std::string& option_name, const std::string& text, const std::vector<std::string>& names) {
+  std::string list;
+  for (size_t k = 0; k < names.size(); ++k) list += (k == 0 ? "" : k + 1 == names.size() ? " or " : ", ") + names[k];
+  RGM_USER_ERROR << "--" << option_name << " must be " << list << ", not '" << text << "'";
+}
+
 void OptionParser::Add(const std::string& name, std::string* value, const std::string& help) {
   AddEntry({name, help, *value, false, [value](const std::string& v) { *value = v; }});
 }

@@ -18,6 +18,10 @@ class OptionParser {
   void Add(const std::string& name, int* value, const std::string& help);
   void Add(const std::string& name, double* value, const std::string& help);
   void Add(const std::string& name, bool* value, const std::string& help);
+  // A closed choice: the value is one of the table's names (see ChoiceTable).
+  template <typename E>
+  void Add(const std::string& name, E* value, const std::vector<std::pair<std::string, E>>& table,
+           const std::string& help);
   // A required option: Parse fails with a clear message when it is absent.
   void Require(const std::string& name);
   // Options whose name starts with `prefix` (e.g. "Mapper.") and that are not
@@ -44,6 +48,41 @@ class OptionParser {
   std::vector<std::string> required_;
   std::vector<std::pair<std::string, std::map<std::string, std::string>*>> pass_through_;
 };
+
+// A closed choice's names and values, e.g. {{"joint", Positioning::kJoint}, ...}.
+template <typename E>
+using ChoiceTable = std::vector<std::pair<std::string, E>>;
+
+[[noreturn]] void ThrowUnknownChoice(const std::string& option_name, const std::string& text,
+                                     const std::vector<std::string>& names);
+
+// The value named `text`; a UserError naming --option_name and the names otherwise.
+template <typename E>
+E ParseChoice(const ChoiceTable<E>& table, const std::string& text, const std::string& option_name) {
+  std::vector<std::string> names;
+  for (const auto& [name, value] : table) {
+    if (name == text) return value;
+    names.push_back(name);
+  }
+  ThrowUnknownChoice(option_name, text, names);
+}
+
+// The name of `value` in `table` ("?" when absent).
+template <typename E>
+std::string ChoiceName(const ChoiceTable<E>& table, E value) {
+  for (const auto& [name, v] : table) {
+    if (v == value) return name;
+  }
+  return "?";
+}
+
+template <typename E>
+void OptionParser::Add(const std::string& name, E* value, const ChoiceTable<E>& table, const std::string& help) {
+  std::string names;
+  for (const auto& entry : table) names += (names.empty() ? "" : " | ") + entry.first;
+  AddEntry({name, help + " (" + names + ")", ChoiceName(table, *value), false,
+            [name, value, table](const std::string& v) { *value = ParseChoice(table, v, name); }});
+}
 
 // Parses comma-separated integers, e.g. "12,12,2".
 std::vector<int> ParseIntList(const std::string& text, const std::string& option_name);

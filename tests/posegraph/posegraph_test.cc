@@ -1,5 +1,6 @@
 // Rotation and position averaging on synthetic view graphs with noise and
-// outlier edges, the triangle filter, self-calibration and the g2o format.
+// outlier edges, the triangle filter, self-calibration, view-graph
+// calibration, joint positioning of cameras and points, and the g2o format.
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
@@ -9,6 +10,7 @@
 
 #include "posegraph/g2o_io.h"
 #include "posegraph/global_mapper.h"
+#include "posegraph/view_graph_calibration.h"
 #include "sfm/metrics.h"
 #include "tests/support/test_util.h"
 #include "util/logging.h"
@@ -173,6 +175,181 @@ TEST(ViewGraph, SelfCalibrationRecoversTheFocalLength) {
   const double est = SelfCalibrateFocal(Fs, w, cx, cy, 200, 3000);
   EXPECT_NEAR(est, f, 0.01 * f);
   EXPECT_EQ(SelfCalibrateFocal({Fs[0], Fs[1]}, {1, 1}, cx, cy, 200, 3000), 0.0);
+}
+
+// A scene seen as Strecha's are: cameras on an arc around a block of
+// points that fills their images, every one aimed at the block's centre (the
+// configuration where a single pair's fundamental matrix says least about
+// the focal length), with a little jitter in height and aim.
+struct SyntheticScene {
+  std::vector<Eigen::Matrix3d> R;  // cam_from_world
+  std::vector<Eigen::Vector3d> C;
+  std::vector<Eigen::Vector3d> X;
+};
+
+SyntheticScene MakeScene(int cameras, int points, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-1, 1);
+  SyntheticScene s;
+  for (int k = 0; k < points; ++k) s.X.emplace_back(4 * u(rng), 3 * u(rng), 3 * u(rng));
+  for (int i = 0; i < cameras; ++i) {
+    const double a = -0.6 + 1.2 * i / std::max(1, cameras - 1);
+    const Eigen::Vector3d c(10 * std::sin(a), 0.5 * u(rng), -10 * std::cos(a));
+    const Eigen::Vector3d target(0.3 * u(rng), 0.3 * u(rng), 0.3 * u(rng));
+    const Eigen::Vector3d z = (target - c).normalized();
+    const Eigen::Vector3d x = Eigen::Vector3d::UnitY().cross(z).normalized();
+    Eigen::Matrix3d R;
+    R.row(0) = x;
+    R.row(1) = z.cross(x);
+    R.row(2) = z;
+    s.R.push_back(R);
+    s.C.push_back(c);
+  }
+  return s;
+}
+
+// Pixel observations of every point in cameras i and j with `noise_px`
+// Gaussian noise; a share `outliers` of them replaced by random pixels.
+CalibrationPair Observe(const SyntheticScene& s, int i, int j, const Camera& ci, const Camera& cj, double noise_px,
+                        double outliers, std::mt19937& rng) {
+  std::normal_distribution<double> n(0, noise_px);
+  std::uniform_real_distribution<double> p(0, 1);
+  CalibrationPair pair;
+  pair.camera_id1 = ci.camera_id;
+  pair.camera_id2 = cj.camera_id;
+  for (const Eigen::Vector3d& X : s.X) {
+    const Eigen::Vector3d a = s.R[i] * (X - s.C[i]), b = s.R[j] * (X - s.C[j]);
+    Eigen::Vector2d xa = ci.WorldToImage(a.head<2>() / a.z()) + Eigen::Vector2d(n(rng), n(rng));
+    Eigen::Vector2d xb = cj.WorldToImage(b.head<2>() / b.z()) + Eigen::Vector2d(n(rng), n(rng));
+    if (p(rng) < outliers) xb = Eigen::Vector2d(p(rng) * cj.width, p(rng) * cj.height);
+    pair.points1.push_back(xa);
+    pair.points2.push_back(xb);
+  }
+  return pair;
+}
+
+TEST(ViewGraphCalibration, RecoversTheFocalLengthFromNoisyInliersAndDropsWrongPairs) {
+  const SyntheticScene s = MakeScene(8, 300, 29);
+  Camera truth = MakeCamera(static_cast<int>(CameraModelId::kSimpleRadial), 1024, 768, 1000.0);
+  truth.camera_id = 1;
+  std::mt19937 rng(31);
+  std::vector<CalibrationPair> pairs;
+  for (int i = 0; i < 8; ++i) {
+    for (int j = i + 1; j < 8; ++j) pairs.push_back(Observe(s, i, j, truth, truth, 0.5, 0.1, rng));
+  }
+  // Two pairs whose "inliers" are another scene's: their geometry is wrong.
+  const SyntheticScene other = MakeScene(8, 300, 37);
+  for (int k : {0, 1}) {
+    CalibrationPair wrong = Observe(s, k, k + 5, truth, truth, 0.7, 0.0, rng);
+    wrong.points2 = Observe(other, k, k + 5, truth, truth, 0.7, 0.0, rng).points2;
+    pairs.push_back(wrong);
+  }
+  // Pixel noise 0.5 px, 10 % wrong matches in every pair. (Across seeds of
+  // this scene f lands 0.7 % at most from the truth; with neighbours only,
+  // the fixating arc leaves it 1-2 % off, as pairs alone can.)
+  // The start: COLMAP's default for an image without EXIF, 1.2 x 1024.
+  std::map<int64_t, Camera> cameras = {{1, truth}};
+  cameras.at(1).SetFocalLength(1.2 * 1024);
+  const ViewGraphCalibrationReport r = CalibrateViewGraph(pairs, &cameras, ViewGraphCalibrationOptions());
+  const double f = cameras.at(1).MeanFocalLength();
+  std::printf("calibrated f = %.2f (true 1000), %d pairs, %d rejected, median Sampson %.3f px, %.3f s\n", f,
+              r.pairs_used, r.pairs_rejected, r.median_pair_error_px, r.seconds);
+  EXPECT_NEAR(f, 1000.0, 10.0);
+  ASSERT_EQ(r.pair_ok.size(), pairs.size());
+  for (size_t k = 0; k + 2 < pairs.size(); ++k) EXPECT_TRUE(r.pair_ok[k]) << "pair " << k;
+  EXPECT_FALSE(r.pair_ok[pairs.size() - 2]);
+  EXPECT_FALSE(r.pair_ok[pairs.size() - 1]);
+  ASSERT_TRUE(r.focal.count(1));
+  EXPECT_DOUBLE_EQ(r.focal.at(1).first, 1.2 * 1024);
+}
+
+TEST(ViewGraphCalibration, OneCameraPerImageAndAPriorThatStaysFixed) {
+  const SyntheticScene s = MakeScene(6, 250, 41);
+  std::map<int64_t, Camera> truth, cameras;
+  for (int i = 0; i < 6; ++i) {
+    Camera c = MakeCamera(static_cast<int>(CameraModelId::kSimplePinhole), 800, 600, 700.0 + 60.0 * i);
+    c.camera_id = i + 1;
+    truth[c.camera_id] = c;
+    c.SetFocalLength(1.2 * 800);
+    cameras[c.camera_id] = c;
+  }
+  // Camera 1 knows its focal length: it is never moved.
+  cameras.at(1).prior_focal_length = true;
+  cameras.at(1).SetFocalLength(700.0);
+  std::mt19937 rng(43);
+  std::vector<CalibrationPair> pairs;
+  for (int i = 0; i < 6; ++i) {
+    for (int j = i + 1; j < 6; ++j) pairs.push_back(Observe(s, i, j, truth.at(i + 1), truth.at(j + 1), 0.5, 0.05, rng));
+  }
+  const ViewGraphCalibrationReport r = CalibrateViewGraph(pairs, &cameras, ViewGraphCalibrationOptions());
+  EXPECT_EQ(r.pairs_rejected, 0);
+  EXPECT_DOUBLE_EQ(cameras.at(1).MeanFocalLength(), 700.0);
+  EXPECT_FALSE(r.focal.count(1));
+  for (int id = 2; id <= 6; ++id) {
+    const double f = cameras.at(id).MeanFocalLength(), t = truth.at(id).MeanFocalLength();
+    std::printf("camera %d: f = %.2f (true %.0f)\n", id, f, t);
+    EXPECT_NEAR(f, t, 0.01 * t) << "camera " << id;
+  }
+}
+
+TEST(GlobalPositioning, TracksJoinMatchesAndDropPointsSeenTwiceInOneImage) {
+  ViewGraph g;
+  for (int i = 1; i <= 3; ++i) g.images[i] = Image{i, "im" + std::to_string(i), 1};
+  ViewGraphEdge a, b, c;
+  a.image_id1 = 1, a.image_id2 = 2, a.inliers = {{0, 5}, {1, 6}, {2, 7}};
+  b.image_id1 = 2, b.image_id2 = 3, b.inliers = {{5, 9}, {6, 10}};
+  // Keypoints 2 and 3 of image 1 meet through image 3: that "track" sees image 1 twice.
+  c.image_id1 = 1, c.image_id2 = 3, c.inliers = {{0, 9}, {3, 11}};
+  g.edges = {a, b, c};
+  b.inliers.push_back({7, 11});
+  g.edges[1] = b;
+  const std::vector<GraphTrack> tracks = BuildTracks(g, 2);
+  std::set<GraphTrack> got(tracks.begin(), tracks.end());
+  EXPECT_TRUE(got.count(GraphTrack{{1, 0}, {2, 5}, {3, 9}}));
+  EXPECT_TRUE(got.count(GraphTrack{{1, 1}, {2, 6}, {3, 10}}));
+  EXPECT_EQ(got.size(), 2u) << "the track through (1,2), (2,7), (3,11), (1,3) must be dropped";
+  EXPECT_EQ(BuildTracks(g, 4).size(), 0u);
+}
+
+TEST(GlobalPositioning, RecoversCamerasAndPointsUpToASimilarity) {
+  // Cameras anywhere in a box, random orientations; points in a bigger box;
+  // rays with 0.1 degree noise, 5 % of the observations wrong.
+  std::mt19937 rng(47);
+  std::uniform_real_distribution<double> u(-1, 1), p(0, 1);
+  std::map<int64_t, Eigen::Matrix3d> R;
+  std::map<int64_t, Eigen::Vector3d> C;
+  for (int i = 1; i <= 15; ++i) R[i] = RandomRotation(rng, M_PI), C[i] = Eigen::Vector3d(3 * u(rng), 3 * u(rng), 3 * u(rng));
+  std::vector<Eigen::Vector3d> X;
+  std::vector<std::vector<RayObservation>> tracks;
+  for (int k = 0; k < 600; ++k) {
+    X.emplace_back(8 * u(rng), 8 * u(rng), 8 * u(rng));
+    std::vector<RayObservation> t;
+    for (int i = 1; i <= 15; ++i) {
+      if (p(rng) > 0.3) continue;
+      Eigen::Vector3d ray = Noise(rng, 0.1) * (R[i] * (X.back() - C[i])).normalized();
+      if (p(rng) < 0.05) ray = Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized();
+      t.push_back({i, ray});
+    }
+    tracks.push_back(t);
+  }
+  GlobalPositioningReport report;
+  std::vector<Eigen::Vector3d> points;
+  const auto est = PositionFromRays(R, tracks, GlobalPositioningOptions(), &points, &report);
+  ASSERT_EQ(est.size(), 15u);
+  std::vector<Eigen::Vector3d> e, g;
+  for (const auto& [id, c] : est) e.push_back(c), g.push_back(C.at(id));
+  const Similarity sim = AlignPoints(e, g);
+  std::vector<double> errors, point_errors;
+  for (size_t k = 0; k < e.size(); ++k) errors.push_back((sim.Apply(e[k]) - g[k]).norm());
+  for (size_t k = 0; k < X.size(); ++k) {
+    if (tracks[k].size() >= 2) point_errors.push_back((sim.Apply(points[k]) - X[k]).norm());
+  }
+  std::printf("centres: median error %.4f, max %.4f (box side 6); points: median %.4f; %d tracks, %d iterations, %.3f s\n",
+              Median(errors), *std::max_element(errors.begin(), errors.end()), Median(point_errors), report.tracks_used,
+              report.iterations, report.seconds);
+  EXPECT_LT(Median(errors), 0.03);
+  EXPECT_LT(*std::max_element(errors.begin(), errors.end()), 0.1);
+  EXPECT_LT(Median(point_errors), 0.1);
 }
 
 TEST(ViewGraph, LargestComponentIsKept) {

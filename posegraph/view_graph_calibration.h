@@ -1,0 +1,62 @@
+// View-graph calibration: the focal lengths of cameras without a prior,
+// refined jointly from every verified pair that sees them.
+//
+// The fundamental matrices COLMAP stores are fitted at a 4 px threshold and
+// each one alone pins the focal length badly (on fountain-P11's SIFT
+// database single pairs give anything from 400 to 3900 px for the true 1380).
+// So the refinement goes back to the inlier correspondences: one Ceres
+// problem whose unknowns are the free focal lengths and one relative pose per
+// pair, whose residuals are the Sampson distances in pixels of every inlier
+// (a subsample per pair) under F = K2^-T [t]x R K1^-1, with a Cauchy loss.
+// That is the maximum-likelihood version of "the focal length that makes the
+// pairs' geometry essential"; it starts from the robust F-based estimate
+// (SelfCalibrateFocal) or the database's value. Pairs whose inliers disagree
+// with the calibrated cameras (median Sampson distance above a threshold)
+// are reported so that the view graph drops them.
+#pragma once
+
+#include <Eigen/Core>
+#include <map>
+#include <vector>
+
+#include "db/camera_models.h"
+
+namespace rgm {
+
+struct ViewGraphCalibrationOptions {
+  int max_correspondences_per_pair = 300;  // inliers per pair in the problem (evenly subsampled)
+  double loss_scale_px = 1.0;              // Cauchy scale on the Sampson distance
+  double max_pair_error_px = 2.0;          // pairs whose median Sampson distance ends above are rejected
+  double min_focal_ratio = 0.1, max_focal_ratio = 10.0;  // accepted f / max(width, height)
+  int max_num_iterations = 100;
+  bool Check() const {
+    return max_correspondences_per_pair >= 8 && loss_scale_px > 0 && max_pair_error_px > 0 && min_focal_ratio > 0 &&
+           max_focal_ratio > min_focal_ratio && max_num_iterations > 0;
+  }
+};
+
+// One verified pair: its cameras and its inlier correspondences in pixels
+// (COLMAP's convention, as the database's keypoints).
+struct CalibrationPair {
+  int64_t camera_id1 = -1, camera_id2 = -1;
+  std::vector<Eigen::Vector2d> points1, points2;
+};
+
+struct ViewGraphCalibrationReport {
+  int pairs_used = 0;                              // pairs in the problem
+  std::vector<bool> pair_ok;                       // per input pair: consistent with the calibrated cameras
+  int pairs_rejected = 0;                          // used, but off by more than max_pair_error_px
+  std::map<int64_t, std::pair<double, double>> focal;  // camera_id -> (start, calibrated) for the free cameras
+  std::vector<int64_t> cameras_not_accepted;       // converged outside the focal bounds: kept at the start value
+  double median_pair_error_px = 0;                 // over the pairs kept, after calibration
+  double seconds = 0;
+};
+
+// Refines in `cameras` the focal length of every camera without a prior
+// focal length that appears in `pairs` (start: the camera's current value).
+// Cameras with a prior stay fixed but constrain the others.
+ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>& pairs,
+                                              std::map<int64_t, Camera>* cameras,
+                                              const ViewGraphCalibrationOptions& options);
+
+}  // namespace rgm
