@@ -21,6 +21,8 @@
 #include "train/loss.h"
 #include "train/sources.h"
 #include "util/image_io.h"
+#include "util/files.h"
+#include "util/json.h"
 #include "util/logging.h"
 
 namespace fs = std::filesystem;
@@ -249,13 +251,15 @@ void PrintPoseSummary(const std::string& what, const std::vector<PairPoseError>&
               what.c_str(), pairs.size(), failures, auc[0], auc[1], auc[2], finite.empty() ? NAN : Median(finite));
 }
 
-void WritePoseJson(std::ostream& out, const std::vector<PairPoseError>& pairs) {
+// The pair-pose summary every eval report starts with.
+JsonObject PoseJson(const std::vector<PairPoseError>& pairs) {
   const auto errors = Errors(pairs);
   const auto auc = PoseAuc(errors, kAucThresholds);
   int failures = 0;
   for (double e : errors) failures += std::isinf(e) ? 1 : 0;
-  out << "\"pairs\": " << pairs.size() << ", \"failed_pairs\": " << failures << ", \"auc5\": " << auc[0]
-      << ", \"auc10\": " << auc[1] << ", \"auc20\": " << auc[2];
+  JsonObject json;
+  json.Add("pairs", pairs.size()).Add("failed_pairs", failures).Add("auc5", auc[0]).Add("auc10", auc[1]).Add("auc20", auc[2]);
+  return json;
 }
 
 Model ReadGroundTruth(const std::string& path) {
@@ -292,11 +296,7 @@ int RunEvalPose(int argc, char** argv) {
   PrintPoseSummary(database_path, pairs);
   if (!errors_path.empty()) WritePairErrors(pairs, errors_path);
   if (!report_path.empty()) {
-    std::ofstream out(report_path);
-    out << "{";
-    WritePoseJson(out, pairs);
-    out << "}\n";
-    if (!out) RGM_USER_ERROR << report_path << ": cannot write";
+    WriteFileAtomically(report_path, PoseJson(pairs).Inline() + "\n");
   }
   return 0;
 }
@@ -337,19 +337,21 @@ int RunEvalSfm(int argc, char** argv) {
   }
   if (!errors_path.empty()) WritePairErrors(pairs, errors_path);
   if (!report_path.empty()) {
-    std::ofstream out(report_path);
     const ModelSummary summary = Summarise(model);
-    out << std::setprecision(6) << "{\"registered_images\": " << abs.registered << ", \"images\": " << abs.total
-        << ", \"points\": " << summary.num_points << ", \"mean_track_length\": " << summary.mean_track_length
-        << ", \"mean_reprojection_error\": " << summary.mean_reprojection_error << ", ";
-    WritePoseJson(out, pairs);
-    auto num = [](double v) { return std::isfinite(v) ? std::to_string(v) : std::string("null"); };
-    out << ", \"rotation_error_median_deg\": " << num(stat(abs.rotation_deg, false))
-        << ", \"rotation_error_max_deg\": " << num(stat(abs.rotation_deg, true))
-        << ", \"centre_error_median\": " << num(stat(abs.centre_error, false))
-        << ", \"centre_error_max\": " << num(stat(abs.centre_error, true))
-        << ", \"scene_extent\": " << num(abs.scene_size) << "}\n";
-    if (!out) RGM_USER_ERROR << report_path << ": cannot write";
+    JsonObject json;
+    json.Add("registered_images", abs.registered)
+        .Add("images", abs.total)
+        .Add("points", summary.num_points)
+        .Add("mean_track_length", summary.mean_track_length)
+        .Add("mean_reprojection_error", summary.mean_reprojection_error);
+    const JsonObject pose = PoseJson(pairs);
+    json.Merge(pose);
+    json.Add("rotation_error_median_deg", stat(abs.rotation_deg, false))
+        .Add("rotation_error_max_deg", stat(abs.rotation_deg, true))
+        .Add("centre_error_median", stat(abs.centre_error, false))
+        .Add("centre_error_max", stat(abs.centre_error, true))
+        .Add("scene_extent", abs.scene_size);
+    WriteFileAtomically(report_path, json.Inline() + "\n");
   }
   return 0;
 }

@@ -8,6 +8,7 @@
 #include "plugin/commands.h"
 #include "plugin/option_groups.h"
 #include "util/files.h"
+#include "util/json.h"
 #include "util/logging.h"
 #include "util/profile.h"
 #include "util/timer.h"
@@ -25,15 +26,6 @@ void RequireFolder(const std::string& path, const char* option) {
   std::error_code ec;
   if (path.empty()) RGM_USER_ERROR << "missing --" << option;
   if (!fs::is_directory(path, ec)) RGM_USER_ERROR << path << ": folder given by --" << option << " does not exist";
-}
-
-std::string JsonEscape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    if (c == '"' || c == '\\') out += '\\';
-    out += c;
-  }
-  return out;
 }
 
 }  // namespace
@@ -154,13 +146,14 @@ int RunMap(int argc, char** argv) {
   const FileLock lock = LockWorkspace(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
   const MapStats s = RunMapping(database_path, image_path, workspace_path, o, pg);
-  std::ostringstream report;
-  report << std::setprecision(6) << "{\n  \"registered_images\": " << s.summary.num_images
-         << ",\n  \"points\": " << s.summary.num_points << ",\n  \"mean_track_length\": " << s.summary.mean_track_length
-         << ",\n  \"mean_reprojection_error\": " << s.summary.mean_reprojection_error
-         << ",\n  \"stage_seconds\": {\"mapper\": " << s.seconds_mapper
-         << ", \"bundle_adjuster\": " << s.seconds_bundle_adjuster << "}\n}\n";
-  WriteFileAtomically((fs::path(workspace_path) / "report.json").string(), report.str());
+  JsonObject report;
+  report.Add("registered_images", s.summary.num_images)
+      .Add("points", s.summary.num_points)
+      .Add("mean_track_length", s.summary.mean_track_length)
+      .Add("mean_reprojection_error", s.summary.mean_reprojection_error)
+      .Add("stage_seconds",
+           JsonObject().Add("mapper", s.seconds_mapper).Add("bundle_adjuster", s.seconds_bundle_adjuster));
+  WriteFileAtomically((fs::path(workspace_path) / "report.json").string(), report.Document());
   return 0;
 }
 
@@ -260,24 +253,28 @@ int RunReconstruct(int argc, char** argv) {
   }
   for (const auto& [stage, seconds] : times) Profile::Global().Add(stage, seconds);  // the parents of the sections
   const std::string report_path = (fs::path(workspace_path) / "report.json").string();
-  std::ostringstream report;
-  report << std::setprecision(6) << "{\n  \"image_path\": \"" << JsonEscape(image_path) << "\",\n  \"images\": "
-         << db.NumImages() << ",\n  \"registered_images\": " << map_stats.summary.num_images
-         << ",\n  \"points\": " << map_stats.summary.num_points
-         << ",\n  \"mean_track_length\": " << map_stats.summary.mean_track_length
-         << ",\n  \"mean_reprojection_error\": " << map_stats.summary.mean_reprojection_error
-         << ",\n  \"map_skipped\": " << (skip_map ? "true" : "false")
-         << ",\n  \"models\": " << map_stats.num_models << ",\n  \"matched_pairs\": " << db.NumMatchedPairs()
-         << ",\n  \"verified_pairs\": " << db.NumVerifiedPairs() << ",\n  \"keypoints\": " << match_stats.keypoints
-         << ",\n  \"refinement_input\": " << match_stats.refinement_input
-         << ",\n  \"refinement_kept\": " << match_stats.refinement_kept
-         << ",\n  \"guided_matches\": " << match_stats.guided_verified
-         << ",\n  \"keypoints_adjusted\": " << match_stats.keypoints_moved
-         << ",\n  \"stage_seconds\": {";
-  for (size_t i = 0; i < times.size(); ++i) report << (i ? ", " : "") << "\"" << times[i].first << "\": " << times[i].second;
-  report << "},\n  \"profile\": " << Profile::Global().Json();
-  report << ",\n  \"total_seconds\": " << total.ElapsedSeconds() << "\n}\n";
-  WriteFileAtomically(report_path, report.str());
+  JsonObject stage_seconds;
+  for (const auto& [stage, seconds] : times) stage_seconds.Add(stage, seconds);
+  JsonObject report;
+  report.Add("image_path", image_path)
+      .Add("images", static_cast<int64_t>(db.NumImages()))
+      .Add("registered_images", map_stats.summary.num_images)
+      .Add("points", map_stats.summary.num_points)
+      .Add("mean_track_length", map_stats.summary.mean_track_length)
+      .Add("mean_reprojection_error", map_stats.summary.mean_reprojection_error)
+      .Add("map_skipped", skip_map)
+      .Add("models", map_stats.num_models)
+      .Add("matched_pairs", static_cast<int64_t>(db.NumMatchedPairs()))
+      .Add("verified_pairs", static_cast<int64_t>(db.NumVerifiedPairs()))
+      .Add("keypoints", match_stats.keypoints)
+      .Add("refinement_input", match_stats.refinement_input)
+      .Add("refinement_kept", match_stats.refinement_kept)
+      .Add("guided_matches", match_stats.guided_verified)
+      .Add("keypoints_adjusted", match_stats.keypoints_moved)
+      .Add("stage_seconds", stage_seconds)
+      .AddJson("profile", Profile::Global().Json())
+      .Add("total_seconds", total.ElapsedSeconds());
+  WriteFileAtomically(report_path, report.Document());
   LOG_INFO << "where the time went:\n" << Profile::Global().Table(total.ElapsedSeconds());
   LOG_INFO << "done in " << FormatDuration(total.ElapsedSeconds()) << ": " << map_stats.summary.num_images << "/"
            << db.NumImages() << " images registered, " << map_stats.summary.num_points << " points; report "

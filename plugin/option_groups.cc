@@ -302,7 +302,8 @@ void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o) {
   p.Add("PoseGraph.max_direction_error_deg", &o->translation.max_direction_error_deg,
         "edges whose direction the positions contradict by more are dropped, then positions are solved again");
   p.Add("PoseGraph.triangulation_rounds", &o->triangulation_rounds,
-        "rounds of point_triangulator + bundle_adjuster (all but the last permissive)");
+        "at most this many rounds of point_triangulator + bundle_adjuster (the first permissive); they stop "
+        "earlier when the poses stop changing");
 }
 
 MapStats RunMapping(const std::string& database_path, const std::string& image_path, const std::string& workspace_path,

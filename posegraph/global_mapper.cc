@@ -4,6 +4,7 @@
 #include <filesystem>
 
 #include "posegraph/g2o_io.h"
+#include "sfm/metrics.h"
 #include "sfm/staged_folder.h"
 #include "util/logging.h"
 #include "util/timer.h"
@@ -169,8 +170,9 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
   const fs::path sparse = fs::path(staged.path()) / "0";
   fs::create_directories(sparse);
   fs::path input = initial;
+  Model previous = res.initial;
   for (int round = 1; round <= o.triangulation_rounds; ++round) {
-    const bool last = round == o.triangulation_rounds;
+    const bool permissive = round == 1 && o.triangulation_rounds > 1;
     if (round > 1) {
       // Re-triangulate from the adjusted poses, without the old points.
       Model poses = ReadModel(sparse.string());
@@ -182,23 +184,39 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
     timer.Restart();
     std::vector<std::string> args = {"--database_path", database_path, "--image_path",  image_path,
                                      "--input_path",    input.string(), "--output_path", sparse.string()};
-    const auto extra = OptionArgs(last ? o.mapper_options : PermissiveTriangulation(o.mapper_options));
+    const auto extra = OptionArgs(permissive ? PermissiveTriangulation(o.mapper_options) : o.mapper_options);
     args.insert(args.end(), extra.begin(), extra.end());
-    LOG_INFO << "round " << round << "/" << o.triangulation_rounds << ": colmap point_triangulator"
-             << (last ? "" : " (permissive thresholds)") << " (log: " << o.colmap.log_path << ")";
+    LOG_INFO << "round " << round << ": colmap point_triangulator" << (permissive ? " (permissive thresholds)" : "")
+             << " (log: " << o.colmap.log_path << ")";
     RunColmap(o.colmap, "point_triangulator", args);
     res.seconds_triangulation += timer.ElapsedSeconds();
     timer.Restart();
     std::vector<std::string> ba = {"--input_path", sparse.string(), "--output_path", sparse.string()};
     const auto extra_ba = OptionArgs(o.ba_options);
     ba.insert(ba.end(), extra_ba.begin(), extra_ba.end());
-    LOG_INFO << "round " << round << "/" << o.triangulation_rounds << ": colmap bundle_adjuster";
+    LOG_INFO << "round " << round << ": colmap bundle_adjuster";
     RunColmap(o.colmap, "bundle_adjuster", ba);
     res.seconds_bundle_adjustment += timer.ElapsedSeconds();
-    const ModelSummary s = Summarise(ReadModel(sparse.string()));
+    res.rounds = round;
+    const Model now = ReadModel(sparse.string());
+    const ModelSummary s = Summarise(now);
+    // How far this round moved the poses (the previous round's as "truth").
+    const AbsoluteErrors change = CompareToGroundTruth(now, previous);
+    const double rotation = change.rotation_deg.empty() ? 0.0 : Median(change.rotation_deg);
+    const double centre = change.centre_error.empty() || change.scene_size <= 0
+                              ? 0.0 : Median(change.centre_error) / change.scene_size;
     LOG_INFO << "  " << s.num_images << " images, " << s.num_points << " points, mean track " << s.mean_track_length
-             << ", mean reprojection error " << s.mean_reprojection_error << " px";
+             << ", mean reprojection error " << s.mean_reprojection_error << " px; poses moved by " << rotation
+             << " deg and " << 100 * centre << " % of the scene (median)";
+    if (!permissive && round > 1 && change.registered == static_cast<int>(previous.images.size()) &&
+        rotation < o.converged_rotation_deg && centre < o.converged_centre_share) {
+      res.converged = true;
+      break;
+    }
+    previous = now;
   }
+  LOG_INFO << (res.converged ? "the poses stopped changing after " : "stopped at the round limit after ")
+           << res.rounds << " rounds";
   fs::remove_all(fs::path(output_path) / "adjusted_poses", ec);
   res.summary = Summarise(ReadModel(sparse.string()));
   staged.Commit();

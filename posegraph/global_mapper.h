@@ -31,7 +31,14 @@ struct PoseGraphOptions {
   GlobalPositioningOptions global_positioning;  // kJoint
   double max_edge_rotation_error_deg = 5.0;  // edges this far from the averaged rotations are dropped
   bool triangulate = false;                  // point_triangulator + bundle_adjuster on the initial poses
-  int triangulation_rounds = 2;              // rounds of triangulate + adjust; all but the last are permissive
+  // Rounds of re-triangulation (from the adjusted poses, old points dropped,
+  // COLMAP's filtering) + bundle adjustment: the first with permissive
+  // thresholds, then strict ones until the poses stop changing (median
+  // rotation change and centre change, as a share of the scene, under the
+  // tolerances) or this many rounds have run.
+  int triangulation_rounds = 4;
+  double converged_rotation_deg = 0.01;
+  double converged_centre_share = 1e-4;
   ColmapOptions colmap;
   std::map<std::string, std::string> mapper_options;  // --Mapper.* for point_triangulator (last round)
   std::map<std::string, std::string> ba_options;      // --BundleAdjustment.* for bundle_adjuster
@@ -48,6 +55,8 @@ struct PoseGraphResult {
   int images_posed = 0;
   Model initial;                    // the initial poses, no points
   ModelSummary summary;             // after triangulation (when asked)
+  int rounds = 0;                   // triangulation rounds run
+  bool converged = false;           // stopped because the poses stopped changing
   double seconds_averaging = 0, seconds_triangulation = 0, seconds_bundle_adjustment = 0;
 };
 
