@@ -31,8 +31,10 @@ target_link_libraries(rgm_synth PUBLIC rgm_util)
 add_library(rgm_matcher STATIC
   matcher/options.cc matcher/geometry.cc matcher/extractor.cc matcher/transformer.cc
   matcher/corr.cc matcher/precision.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
-  matcher/dense_matcher.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/flow_io.cc matcher/flops.cc)
+  matcher/dense_matcher.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/flow_io.cc matcher/flops.cc
+  matcher/factory.cc)
 target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})
+target_compile_definitions(rgm_matcher PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")  # where DefaultWeightsPath looks last
 
 add_library(rgm_db STATIC db/database.cc db/camera_models.cc db/exif.cc)
 target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
@@ -53,13 +55,12 @@ target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth rgm_sfm)
 add_library(rgm_pipeline STATIC
   pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/verify_stage.cc
   pipeline/map_stage.cc)
-target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db)
+target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db rgm_posegraph)
 
 add_library(rgm_plugin STATIC
   plugin/option_groups.cc plugin/cmd_pipeline.cc plugin/cmd_pair.cc plugin/cmd_train.cc plugin/cmd_eval.cc plugin/cmd_export.cc
   plugin/cmd_posegraph.cc plugin/match_drawing.cc)
 target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_posegraph rgm_train)
-target_compile_definitions(rgm_plugin PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # The git revision of the build, for `rgm --version` (refreshed at every build).
 add_custom_target(rgm_git_revision

@@ -62,8 +62,8 @@ int main(int argc, char** argv) {
   DenseMatcherOptions o;
   o.weights_path = weights;
   o.max_image_size = std::max(width, height);
-  o.certainty = argc > 6 ? argv[6] : "head";
-  if (argc > 7) o.precision = argv[7];
+  o.certainty = ParseChoice(CertaintySourceChoices(), argc > 6 ? argv[6] : "head", "certainty");
+  if (argc > 7) o.precision = ParseChoice(PrecisionChoices(), argv[7], "precision");
   if (argc > 5) o.iterations = argv[5];
   RGMDenseMatcher matcher(o);
   cv::Mat a(height, width, CV_8UC3), b(height, width, CV_8UC3);
@@ -85,11 +85,11 @@ int main(int argc, char** argv) {
   const int ph = (height + m - 1) / m * m, pw = (width + m - 1) / m * m;
   const std::array<int, 3> iters = matcher.iterations();
   FlopCount count = CountMacs(opt, ph, pw, iters, true);
-  if (o.certainty != "head") count.uncertainty = 0;  // the forward-backward check instead
+  if (o.certainty != CertaintySource::kHead) count.uncertainty = 0;  // the forward-backward check instead
   const double gflops = 2.0 * count.Total() / 1e9;
   std::printf("%-6s %4dx%-4d  %8.0f ms/pair  peak %6.0f MiB  %7.1f GFLOP/pair  %6.1f GFLOP/s  (%d threads, iters %d,%d,%d, certainty %s, %s)\n",
               preset.c_str(), width, height, ms, PeakMemoryMiB(), gflops, gflops / (ms / 1000.0), threads,
-              iters[0], iters[1], iters[2], o.certainty.c_str(),
+              iters[0], iters[1], iters[2], ChoiceName(CertaintySourceChoices(), o.certainty).c_str(),
               matcher.net()->matcher->bfloat16() ? "bfloat16" : "float32");
   std::printf("       GFLOP: pyramid %.1f, transformers %.1f, correlation %.1f, refinement %.1f, uncertainty %.1f; "
               "%.2fM matcher parameters\n",

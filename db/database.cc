@@ -89,6 +89,15 @@ TwoViewGeometry TwoViewGeometry::Inverted() const {
   return g;
 }
 
+void RequireDatabase(const std::string& path) {
+  std::error_code ec;
+  if (path.empty()) RGM_USER_ERROR << "no --database_path given";
+  if (std::filesystem::is_directory(path, ec)) RGM_USER_ERROR << path << ": is a folder, not a database file";
+  if (!std::filesystem::exists(path, ec)) {
+    RGM_USER_ERROR << path << ": database does not exist (make it with rgm database_creator or rgm reconstruct)";
+  }
+}
+
 int64_t ImagePairToPairId(int64_t image_id1, int64_t image_id2) {
   if (image_id1 > image_id2) std::swap(image_id1, image_id2);
   return kMaxNumImages * image_id1 + image_id2;

@@ -64,6 +64,11 @@ struct TwoViewGeometry {
   TwoViewGeometry Inverted() const;
 };
 
+// For commands that read a database an earlier step made: a UserError
+// naming `path` when it does not exist or is not a file (Database's
+// constructor would create an empty one).
+void RequireDatabase(const std::string& path);
+
 int64_t ImagePairToPairId(int64_t image_id1, int64_t image_id2);
 std::pair<int64_t, int64_t> PairIdToImagePair(int64_t pair_id);
 

@@ -17,6 +17,14 @@
 #include "util/threads.h"
 
 namespace rgm {
+
+const ChoiceTable<CertaintySource>& CertaintySourceChoices() {
+  static const ChoiceTable<CertaintySource> table = {{"auto", CertaintySource::kAuto},
+                                                     {"head", CertaintySource::kHead},
+                                                     {"fb", CertaintySource::kForwardBackward},
+                                                     {"both", CertaintySource::kBoth}};
+  return table;
+}
 namespace {
 
 // glibc keeps freed blocks below its (adaptive, up to 32 MiB) mmap threshold
@@ -171,25 +179,20 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   iters_ = net_->options().eval_iters;
   if (!options_.iterations.empty()) iters_ = ParseIterations(options_.iterations, "Matcher.iterations");
   const bool head_trained = meta.count("train.stage") && meta.at("train.stage") == "uncertainty";
-  const std::string& c = options_.certainty;
-  if (c != "head" && c != "fb" && c != "both" && c != "auto") {
-    RGM_USER_ERROR << "--Matcher.certainty must be head, fb, both or auto, got '" << c << "'";
+  CertaintySource certainty = options_.certainty;
+  if (certainty == CertaintySource::kAuto) {
+    certainty = head_trained ? CertaintySource::kHead : CertaintySource::kForwardBackward;
   }
-  const std::string certainty = c == "auto" ? (head_trained ? "head" : "fb") : c;
-  use_head_ = certainty != "fb";
-  use_fb_ = certainty != "head";
+  use_head_ = certainty != CertaintySource::kForwardBackward;
+  use_fb_ = certainty != CertaintySource::kHead;
   if (use_head_ && !head_trained) {
     LOG_WARN << options_.weights_path << ": the uncertainty head of this model was never trained";
   }
   // The head's calibrated threshold (the forward-backward check's is 0.5).
-  if (certainty == "head" && meta.count("certainty.threshold")) {
+  if (certainty == CertaintySource::kHead && meta.count("certainty.threshold")) {
     certainty_threshold_ = std::stod(meta.at("certainty.threshold"));
   }
-  const std::string& precision = options_.precision;
-  if (precision != "float32" && precision != "bfloat16" && precision != "auto") {
-    RGM_USER_ERROR << "--Matcher.precision must be float32, bfloat16 or auto, got '" << precision << "'";
-  }
-  const bool bfloat16 = !device_.is_cuda() && (precision == "bfloat16" || (precision == "auto" && CpuHasNativeBfloat16()));
+  const bool bfloat16 = UseBfloat16(options_.precision, device_.is_cuda());
   net_->matcher->set_bfloat16(bfloat16);
   if (options_.min_overlap < 0 || options_.min_overlap >= 1) {
     RGM_USER_ERROR << "--Matcher.min_overlap must be in [0, 1), got " << options_.min_overlap;
@@ -201,7 +204,7 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   d << "RGM " << net_->options().preset << " (" << options_.weights_path;
   if (meta.count("train.step")) d << ", " << meta["train.stage"] << " step " << meta["train.step"];
   d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
-    << ", certainty " << certainty << " (certain from " << certainty_threshold_ << ")" << (bfloat16 ? ", bfloat16" : "")
+    << ", certainty " << ChoiceName(CertaintySourceChoices(), certainty) << " (certain from " << certainty_threshold_ << ")" << (bfloat16 ? ", bfloat16" : "")
     << (options_.min_overlap > 0 ? ", overlap check " + std::to_string(options_.min_overlap) : std::string()) << ", "
     << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
   description_ = d.str();

@@ -15,7 +15,9 @@
 
 #include "matcher/options.h"
 #include "matcher/weights.h"
+#include "matcher/precision.h"
 #include "util/lru_cache.h"
+#include "util/options.h"
 
 namespace rgm {
 
@@ -100,19 +102,27 @@ class DenseMatcherInterface {
   virtual double CertaintyThreshold() const { return 0.5; }
 };
 
+// Where a match's certainty comes from (--Matcher.certainty).
+enum class CertaintySource {
+  kAuto,             // the head once trained, else the forward-backward check
+  kHead,             // the uncertainty head
+  kForwardBackward,  // the forward-backward check ("fb")
+  kBoth,             // the head times the forward-backward mask
+};
+const ChoiceTable<CertaintySource>& CertaintySourceChoices();
+
 struct DenseMatcherOptions {
   std::string weights_path;          // an RGM weights file
   int max_image_size = 576;          // longer side at the working resolution (BENCHMARKS.md: as accurate as 640, 1.5x faster)
   std::string iterations;            // "12,12,2"; empty: the model's eval iterations
-  // head | fb | both (head x forward-backward mask) | auto (head once trained, else fb)
-  std::string certainty = "auto";
+  CertaintySource certainty = CertaintySource::kAuto;
   double fb_alpha1 = 0.05;           // forward-backward check (working pixels)
   double fb_alpha2 = 0.5;
   int threads = 0;                   // 0: all cores
   int max_corr_mb = 256;             // larger 1/8 correlation volumes are replaced by on-the-fly lookups
   bool use_cuda = true;              // when LibTorch has CUDA
-  // float32 | bfloat16 | auto (bfloat16 where the CPU has it natively); CPU only.
-  std::string precision = "auto";
+  Precision precision = Precision::kAuto;  // CPU only
+
   // From this many padded working megapixels per pair on, buffers of 4 MiB
   // and more are returned to the system as soon as they are freed (glibc's
   // mmap threshold): at 1024x768 the heap otherwise keeps ~700 MB of freed

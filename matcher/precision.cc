@@ -7,6 +7,17 @@
 
 namespace rgm {
 
+const ChoiceTable<Precision>& PrecisionChoices() {
+  static const ChoiceTable<Precision> table = {
+      {"float32", Precision::kFloat32}, {"bfloat16", Precision::kBfloat16}, {"auto", Precision::kAuto}};
+  return table;
+}
+
+bool UseBfloat16(Precision precision, bool on_gpu) {
+  if (on_gpu) return false;
+  return precision == Precision::kBfloat16 || (precision == Precision::kAuto && CpuHasNativeBfloat16());
+}
+
 bool CpuHasNativeBfloat16() {
   static const bool has = [] {
     std::ifstream in("/proc/cpuinfo");

@@ -6,7 +6,19 @@
 
 #include <string>
 
+#include "util/options.h"
+
 namespace rgm {
+
+// --Matcher.precision and rgm train --precision.
+enum class Precision {
+  kFloat32,
+  kBfloat16,  // CPU autocast for the convolutions, linear layers and attention
+  kAuto,      // bfloat16 where the CPU computes it natively, else float32
+};
+const ChoiceTable<Precision>& PrecisionChoices();
+// Whether `precision` means bfloat16 on this CPU (never on a GPU device).
+bool UseBfloat16(Precision precision, bool on_gpu);
 
 // Whether this CPU multiplies bfloat16 natively (avx512_bf16 or amx_bf16 in
 // /proc/cpuinfo). Elsewhere bfloat16 is emulated and slower than float32.

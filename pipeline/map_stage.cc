@@ -1,6 +1,7 @@
 #include <filesystem>
 
 #include "pipeline/stages.h"
+#include "posegraph/global_mapper.h"
 #include "sfm/staged_folder.h"
 #include "util/logging.h"
 #include "util/timer.h"
@@ -9,11 +10,19 @@ namespace fs = std::filesystem;
 
 namespace rgm {
 
-MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
+const ChoiceTable<MapperType>& MapperTypeChoices() {
+  static const ChoiceTable<MapperType> table = {{"incremental", MapperType::kIncremental},
+                                                {"global", MapperType::kGlobal}};
+  return table;
+}
+
+namespace {
+
+MapStats RunIncremental(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& o) {
   MapStats stats;
   std::error_code ec;
-  if (!fs::exists(database_path, ec)) RGM_USER_ERROR << database_path << ": database does not exist";
+  RequireDatabase(database_path);
   if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
   FindColmapBinary(o.colmap.binary);
   // A fresh mapper output, built beside WS/sparse and swapped in only when
@@ -81,6 +90,26 @@ MapStats RunMapStage(const std::string& database_path, const std::string& image_
   LOG_INFO << "model 0: " << stats.summary.num_images << " images, " << stats.summary.num_points << " points, mean track "
            << stats.summary.mean_track_length << ", mean reprojection error " << stats.summary.mean_reprojection_error
            << " px (" << stats.num_models << " model(s))";
+  return stats;
+}
+
+}  // namespace
+
+MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
+                     const std::string& workspace_path, const MapStageOptions& map, PoseGraphOptions pg) {
+  if (map.type == MapperType::kIncremental) return RunIncremental(database_path, image_path, workspace_path, map);
+  pg.triangulate = true;
+  pg.colmap = map.colmap;
+  pg.mapper_options = map.mapper_options;
+  pg.ba_options = map.ba_options;
+  const PoseGraphResult r = RunPoseGraph(database_path, image_path, workspace_path, pg);
+  MapStats stats;
+  stats.num_models = 1;
+  stats.summary = r.summary;
+  stats.seconds_mapper = r.seconds_averaging + r.seconds_triangulation;
+  stats.seconds_bundle_adjuster = r.seconds_bundle_adjustment;
+  LOG_INFO << "global model: " << r.summary.num_images << " images, " << r.summary.num_points << " points, mean track "
+           << r.summary.mean_track_length << ", mean reprojection error " << r.summary.mean_reprojection_error << " px";
   return stats;
 }
 

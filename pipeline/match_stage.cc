@@ -139,14 +139,10 @@ class RefinementImageCache {
 
 }  // namespace
 
-KeypointSource ParseKeypointSource(const std::string& value) {
-  if (value == "anchored") return KeypointSource::kAnchored;
-  if (value != "sampled") RGM_USER_ERROR << "--Keypoints.source must be anchored or sampled, not '" << value << "'";
-  return KeypointSource::kSampled;
-}
-
-const char* KeypointSourceName(KeypointSource source) {
-  return source == KeypointSource::kAnchored ? "anchored" : "sampled";
+const ChoiceTable<KeypointSource>& KeypointSourceChoices() {
+  static const ChoiceTable<KeypointSource> table = {{"anchored", KeypointSource::kAnchored},
+                                                    {"sampled", KeypointSource::kSampled}};
+  return table;
 }
 
 void CheckMatchStageOptions(const MatchStageOptions& o) {
@@ -205,7 +201,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   };
   // Retrieval: a global descriptor per image from the matcher's own features.
   cv::Mat descriptors;
-  if (o.pairing.mode == "retrieval") {
+  if (o.pairing.mode == PairingMode::kRetrieval) {
     ProfileScope scope("match/retrieval descriptors");
     Timer retrieval_timer;
     ProgressBar retrieval_bar("retrieval features", static_cast<int64_t>(names.size()), "images");
@@ -220,7 +216,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
              << FormatDuration(retrieval_timer.ElapsedSeconds());
   }
   const auto pairs = MakePairs(names, o.pairing, descriptors.empty() ? nullptr : &descriptors);
-  if (o.pairing.mode == "retrieval") {
+  if (o.pairing.mode == PairingMode::kRetrieval) {
     // The list in COLMAP's match-list format, for inspection or reuse (--match_type pairs).
     const std::string list_path = db.path() + ".retrieval-pairs.txt";
     {
@@ -293,7 +289,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   }
   if (stats.pairs_cached > 0) LOG_INFO << "resuming: " << stats.pairs_cached << " of " << pairs.size() << " pairs already matched";
   LOG_INFO << "matcher: " << matcher.Describe();
-  LOG_INFO << "keypoints: " << KeypointSourceName(o.keypoints) << "; refinement: " << RefinementFingerprint(o.refinement);
+  LOG_INFO << "keypoints: " << ChoiceName(KeypointSourceChoices(), o.keypoints) << "; refinement: " << RefinementFingerprint(o.refinement);
   RefinementImageCache prepared(o.refinement.levels, static_cast<int64_t>(o.image_cache_mb) << 20);
 
   // Anchors of every image, made once (deterministic: a rerun finds the same).

@@ -1,9 +1,12 @@
 // The stages of `rgm reconstruct`, each usable alone (GLOMAP's layout: a
-// named stage, its options, a banner, a timer):
+// named stage with its options; the commands in plugin/cmd_pipeline.cc
+// print each stage's banner and time it):
 //   ImportImages   image folder -> cameras and images in the database
 //   RunMatchStage  dense matches -> shared keypoints and matches
 //   RunVerifyStage matches -> two-view geometries
-//   RunMapStage    colmap mapper + bundle_adjuster -> WS/sparse/0
+//   RunMapStage    incremental: colmap mapper + bundle_adjuster; global: the
+//                  pose graph (posegraph/global_mapper.h) + point_triangulator
+//                  + bundle_adjuster rounds -> WS/sparse/0
 // Data flows one way; a stage only reads what earlier stages wrote.
 #pragma once
 
@@ -12,6 +15,7 @@
 #include <vector>
 
 #include "db/database.h"
+#include "posegraph/global_mapper.h"
 #include "matcher/anchors.h"
 #include "matcher/dense_matcher.h"
 #include "matcher/guided.h"
@@ -62,9 +66,7 @@ enum class KeypointSource {
   kAnchored,  // fixed corners per image; the flow looked up there, refined, snapped to the other image's corners
   kSampled,   // DKM-balanced samples of each pair, refined, merged into cell keypoints
 };
-// "anchored" | "sampled"; throws UserError naming --Keypoints.source otherwise.
-KeypointSource ParseKeypointSource(const std::string& value);
-const char* KeypointSourceName(KeypointSource source);
+const ChoiceTable<KeypointSource>& KeypointSourceChoices();  // "anchored", "sampled"
 
 struct MatchStageOptions {
   PairingOptions pairing;
@@ -127,8 +129,14 @@ VerifyStats RunVerifyStage(Database& database, const VerifyStageOptions& options
 
 // ---- mapping ----
 
+enum class MapperType {
+  kIncremental,  // colmap mapper + bundle_adjuster
+  kGlobal,       // the pose graph (posegraph/global_mapper.h) + point_triangulator + bundle_adjuster
+};
+const ChoiceTable<MapperType>& MapperTypeChoices();
+
 struct MapStageOptions {
-  std::string type = "incremental";  // incremental (colmap mapper) or global (rgm posegraph + triangulation)
+  MapperType type = MapperType::kIncremental;
   ColmapOptions colmap;
   std::map<std::string, std::string> mapper_options;  // --Mapper.* passed through
   std::map<std::string, std::string> ba_options;      // --BundleAdjustment.* passed through
@@ -146,9 +154,12 @@ struct MapStats {
   double seconds_bundle_adjuster = 0;
 };
 
-// colmap mapper into WS/sparse, the largest model renamed to WS/sparse/0,
-// then colmap bundle_adjuster on it in place.
+// Incremental: colmap mapper into WS/sparse, the largest model renamed to
+// WS/sparse/0, then colmap bundle_adjuster on it in place. Global: the pose
+// graph with `posegraph`'s options and triangulation into WS/sparse/0. Either
+// way the model in use is replaced only by a complete one.
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
-                     const std::string& workspace_path, const MapStageOptions& options);
+                     const std::string& workspace_path, const MapStageOptions& options,
+                     PoseGraphOptions posegraph = PoseGraphOptions());
 
 }  // namespace rgm

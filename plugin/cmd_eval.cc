@@ -278,18 +278,17 @@ int RunEvalPose(int argc, char** argv) {
                  "pair of the ground-truth images (a COLMAP model folder): E by RANSAC with the true intrinsics\n"
                  "at 0.5 px / mean focal, error = max(rotation, translation-direction angle); pairs without\n"
                  "matches are failures (LoFTR / DKM protocol).");
-  p.Add("database_path", &database_path, "the database file");
+  AddDatabasePath(p, &database_path);
   p.Add("gt_path", &gt_path, "ground-truth model folder (cameras, images; text or binary)");
   p.Add("errors_path", &errors_path, "write the per-pair errors as CSV");
   p.Add("report_path", &report_path, "write the summary as JSON");
   p.Add("ransac_threshold", &o.ransac_threshold, "RANSAC threshold in pixels");
   p.Add("verified", &o.verified, "use the verified inliers (false: the raw matches)");
-  p.Require("database_path");
   p.Require("gt_path");
   if (!p.Parse(argc, argv, 3)) return 0;
   if (!o.Check()) RGM_USER_ERROR << "invalid options (--ransac_threshold must be > 0)";
   std::error_code ec;
-  if (!fs::exists(database_path, ec)) RGM_USER_ERROR << database_path << ": database does not exist";
+  RequireDatabase(database_path);
   const Model gt = ReadGroundTruth(gt_path);
   Database db(database_path);
   const auto pairs = EvaluateDatabasePoses(db, gt, o);

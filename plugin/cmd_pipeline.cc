@@ -36,10 +36,9 @@ int RunDatabaseCreator(int argc, char** argv) {
   OptionParser p("rgm database_creator --database_path DB [--image_path IMAGES]\n\n"
                  "Creates a COLMAP 3.8 database (the same schema as colmap database_creator). With --image_path,\n"
                  "also adds the images and their cameras.");
-  p.Add("database_path", &database_path, "the database file");
-  p.Add("image_path", &image_path, "folder of images to add (optional)");
+  AddDatabasePath(p, &database_path);
+  AddImagePath(p, &image_path, false, "folder of images to add (optional)");
   AddImageReaderOptions(p, &reader);
-  p.Require("database_path");
   if (!p.Parse(argc, argv)) return 0;
   CheckImageReaderOptions(reader);
   const FileLock lock = LockDatabase(database_path);
@@ -54,41 +53,37 @@ int RunDatabaseCreator(int argc, char** argv) {
 }
 
 int RunMatch(int argc, char** argv) {
-  std::string database_path, image_path, match_type = "exhaustive";
+  std::string database_path, image_path;
   DenseMatcherOptions matcher_options;
   MatchStageOptions o;
   OptionParser p("rgm match --database_path DB --image_path IMAGES [options]\n\n"
                  "Dense RGM matching of the image pairs, sparsified, merged into shared keypoints per image and\n"
                  "written as COLMAP keypoints and matches. Resumes from the pairs matched by an earlier run.");
-  p.Add("database_path", &database_path, "the database file");
-  p.Add("image_path", &image_path, "the image folder");
+  AddDatabasePath(p, &database_path);
+  AddImagePath(p, &image_path);
   p.Add("overwrite_keypoints", &o.overwrite_keypoints, "replace keypoints and matches already in the database");
   p.Add("cache_path", &o.cache_path, "file of raw per-pair matches (default: DB.rgm-cache)");
   std::string dense_store;
   p.Add("dense_store_path", &dense_store,
         "folder keeping every pair's dense match (~40 MB a pair at 1.5 Mpx) for reuse: tuning what follows the network");
-  AddPairingOptions(p, &o.pairing, &match_type);
+  AddPairingOptions(p, &o.pairing);
   AddMatcherOptions(p, &matcher_options);
   AddSamplingOptions(p, &o.sampling);
   AddTrackOptions(p, &o.tracks);
-  std::string keypoint_source = KeypointSourceName(o.keypoints);
-  AddKeypointOptions(p, &o, &keypoint_source);
-  p.Require("database_path");
-  p.Require("image_path");
+  AddKeypointOptions(p, &o);
   if (!p.Parse(argc, argv)) return 0;
-  ResolvePairing(match_type, &o.pairing);
-  o.keypoints = ParseKeypointSource(keypoint_source);
+  CheckPairingOptions(o.pairing);
   CheckMatcherOptions(matcher_options);
   CheckSamplingOptions(o.sampling);
   CheckTrackOptions(o.tracks);
   CheckMatchStageOptions(o);
   RequireFolder(image_path, "image_path");
-  if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist (run rgm database_creator)";
+  RequireDatabase(database_path);
   const FileLock lock = LockDatabase(database_path);
   Database db(database_path);
   std::vector<std::string> names;
   for (const Image& im : db.ReadAllImages()) names.push_back(im.name);
-  if (o.pairing.mode != "retrieval") MakePairs(names, o.pairing);  // bad pair lists fail before the model loads
+  if (o.pairing.mode != PairingMode::kRetrieval) MakePairs(names, o.pairing);  // bad pair lists fail before the model loads
   Timer total;
   auto matcher = MakeMatcher(matcher_options);
   if (!dense_store.empty()) {
@@ -108,14 +103,13 @@ int RunVerify(int argc, char** argv) {
   OptionParser p("rgm verify --database_path DB [options]\n\n"
                  "Geometric verification of every matched pair as COLMAP 3.8 does it (E with prior focal lengths,\n"
                  "else F; H for planar/panoramic scenes); writes two_view_geometries. Resumes.");
-  p.Add("database_path", &database_path, "the database file");
+  AddDatabasePath(p, &database_path);
   p.Add("overwrite", &o.overwrite, "re-verify pairs that already have a two-view geometry");
   p.Add("threads", &o.threads, "threads (0: all cores)");
   AddVerifyOptions(p, &o);
-  p.Require("database_path");
   if (!p.Parse(argc, argv)) return 0;
   CheckVerifyOptions(o);
-  if (!fs::exists(database_path)) RGM_USER_ERROR << database_path << ": database does not exist";
+  RequireDatabase(database_path);
   const FileLock lock = LockDatabase(database_path);
   Database db(database_path);
   RunVerifyStage(db, o);
@@ -130,22 +124,19 @@ int RunMap(int argc, char** argv) {
                  "Runs colmap mapper and colmap bundle_adjuster (or, with --Mapper.type global, the pose graph\n"
                  "and colmap point_triangulator + bundle_adjuster); writes WS/sparse/0 (the largest model) and\n"
                  "WS/report.json.");
-  p.Add("database_path", &database_path, "the database file");
-  p.Add("image_path", &image_path, "the image folder");
-  p.Add("workspace_path", &workspace_path, "output folder");
+  AddDatabasePath(p, &database_path);
+  AddImagePath(p, &image_path);
+  AddWorkspacePath(p, &workspace_path);
   AddMapOptions(p, &o);
   AddPoseGraphOptions(p, &pg);
-  p.Require("database_path");
-  p.Require("image_path");
-  p.Require("workspace_path");
   if (!p.Parse(argc, argv)) return 0;
   FindColmapBinary(o.colmap.binary);
   CheckMapOptions(o);
-  if (o.type == "global") CheckPoseGraphOptions(pg);
+  if (o.type == MapperType::kGlobal) CheckPoseGraphOptions(pg);
   RequireWorkspace(workspace_path, "workspace_path");
   const FileLock lock = LockWorkspace(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
-  const MapStats s = RunMapping(database_path, image_path, workspace_path, o, pg);
+  const MapStats s = RunMapStage(database_path, image_path, workspace_path, o, pg);
   JsonObject report;
   report.Add("registered_images", s.summary.num_images)
       .Add("points", s.summary.num_points)
@@ -158,7 +149,7 @@ int RunMap(int argc, char** argv) {
 }
 
 int RunReconstruct(int argc, char** argv) {
-  std::string image_path, workspace_path, database_path, match_type = "exhaustive";
+  std::string image_path, workspace_path, database_path;
   ImageReaderOptions reader;
   DenseMatcherOptions matcher_options;
   MatchStageOptions match;
@@ -169,30 +160,26 @@ int RunReconstruct(int argc, char** argv) {
   OptionParser p("rgm reconstruct --image_path IMAGES --workspace_path WS [options]\n\n"
                  "The whole pipeline: database_creator -> match (RGM) -> verify -> map (colmap mapper +\n"
                  "bundle_adjuster). Writes WS/database.db, WS/sparse/0 and WS/report.json. Rerunning resumes.");
-  p.Add("image_path", &image_path, "the image folder");
-  p.Add("workspace_path", &workspace_path, "output folder");
-  p.Add("database_path", &database_path, "the database (default: WS/database.db)");
+  AddImagePath(p, &image_path);
+  AddWorkspacePath(p, &workspace_path);
+  AddDatabasePath(p, &database_path, false, "the database (default: WS/database.db)");
   p.Add("skip_database_creator", &skip_database, "skip the database_creator stage");
   p.Add("skip_match", &skip_match, "skip the match stage");
   p.Add("skip_verify", &skip_verify, "skip the verify stage");
   p.Add("skip_map", &skip_map, "skip the map stage");
   p.Add("overwrite_keypoints", &match.overwrite_keypoints, "replace keypoints and matches already in the database");
   AddImageReaderOptions(p, &reader);
-  AddPairingOptions(p, &match.pairing, &match_type);
+  AddPairingOptions(p, &match.pairing);
   AddMatcherOptions(p, &matcher_options);
   AddSamplingOptions(p, &match.sampling);
   AddTrackOptions(p, &match.tracks);
-  std::string keypoint_source = KeypointSourceName(match.keypoints);
-  AddKeypointOptions(p, &match, &keypoint_source);
+  AddKeypointOptions(p, &match);
   AddVerifyOptions(p, &verify);
   AddMapOptions(p, &map);
   AddPoseGraphOptions(p, &posegraph);
-  p.Require("image_path");
-  p.Require("workspace_path");
   if (!p.Parse(argc, argv)) return 0;
   // Every option checked before anything is loaded or written.
-  ResolvePairing(match_type, &match.pairing);
-  match.keypoints = ParseKeypointSource(keypoint_source);
+  CheckPairingOptions(match.pairing);
   CheckImageReaderOptions(reader);
   CheckMatcherOptions(matcher_options);
   CheckSamplingOptions(match.sampling);
@@ -202,7 +189,7 @@ int RunReconstruct(int argc, char** argv) {
   if (!skip_map) {
     FindColmapBinary(map.colmap.binary);  // fail before hours of matching
     CheckMapOptions(map);
-    if (map.type == "global") CheckPoseGraphOptions(posegraph);
+    if (map.type == MapperType::kGlobal) CheckPoseGraphOptions(posegraph);
   }
   RequireFolder(image_path, "image_path");
   RequireWorkspace(workspace_path, "workspace_path");
@@ -241,7 +228,7 @@ int RunReconstruct(int argc, char** argv) {
   if (!skip_map) {
     Banner(4, 4, "map");
     t.Restart();
-    map_stats = RunMapping(database_path, image_path, workspace_path, map, posegraph);
+    map_stats = RunMapStage(database_path, image_path, workspace_path, map, posegraph);
     times.emplace_back("mapper", map_stats.seconds_mapper);
     times.emplace_back("bundle_adjuster", map_stats.seconds_bundle_adjuster);
   }

@@ -24,15 +24,14 @@ int RunPoseGraphCommand(int argc, char** argv) {
       "filtering, rotation averaging (chordal + robust Ceres), position averaging (LUD, Ceres). Writes\n"
       "OUT/posegraph.g2o, OUT/initial/ (COLMAP text model) and OUT/report.json; with --triangulate also\n"
       "OUT/sparse/0 from colmap point_triangulator + bundle_adjuster.");
-  p.Add("database_path", &database_path, "the database file");
+  AddDatabasePath(p, &database_path);
   p.Add("output_path", &output_path, "output folder");
-  p.Add("image_path", &image_path, "the image folder (needed by --triangulate)");
+  AddImagePath(p, &image_path, false, "the image folder (needed by --triangulate)");
   p.Add("triangulate", &o.triangulate, "triangulate and bundle-adjust the initial poses with colmap");
-  p.Add("colmap_path", &o.colmap.binary, "the colmap binary (a name on PATH or a path)");
+  AddColmapPath(p, &o.colmap);
   AddPoseGraphOptions(p, &o);
   p.PassThrough("Mapper.", &o.mapper_options);
   p.PassThrough("BundleAdjustment.", &o.ba_options);
-  p.Require("database_path");
   p.Require("output_path");
   if (!p.Parse(argc, argv)) return 0;
   if (o.triangulate && image_path.empty()) RGM_USER_ERROR << "--triangulate needs --image_path";

@@ -13,7 +13,7 @@ int RunTrain(int argc, char** argv) {
                  "Trains RGM in two decoupled stages: --stage matching (the matching network, multi-scale L1\n"
                  "loss), then --stage uncertainty --init_weights MODEL (the uncertainty head, matcher frozen).\n"
                  "Writes OUTPUT/checkpoint.rgmw, OUTPUT/model.rgmw, OUTPUT/log.csv and OUTPUT/loss.png.");
-  p.Add("stage", &o.stage, "matching or uncertainty");
+  p.Add("stage", &o.stage, TrainingStageChoices(), "the network, or its uncertainty head with the network frozen");
   p.Add("preset", &o.preset, "network preset of a new run: small, paper, tiny");
   p.Add("output_path", &o.output_path, "output folder");
   p.Add("init_weights", &o.init_weights, "start from these weights");
@@ -34,7 +34,7 @@ int RunTrain(int argc, char** argv) {
   p.Add("validation_pairs", &o.validation_pairs, "held-out pairs in the validation set");
   p.Add("seed", &o.seed, "random seed");
   p.Add("threads", &o.threads, "CPU threads of the network (0: all cores)");
-  p.Add("precision", &o.precision,
+  p.Add("precision", &o.precision, PrecisionChoices(),
         "float32, bfloat16 (CPU autocast for forward and backward) or auto (bfloat16 where the CPU has it natively)");
   p.Add("prefetch", &o.prefetch, "make the next batch on its own thread while the step runs");
   p.Add("data", &o.data,

@@ -11,6 +11,25 @@ namespace fs = std::filesystem;
 
 namespace rgm {
 
+void AddDatabasePath(OptionParser& p, std::string* path, bool required, const std::string& help) {
+  p.Add("database_path", path, help);
+  if (required) p.Require("database_path");
+}
+
+void AddImagePath(OptionParser& p, std::string* path, bool required, const std::string& help) {
+  p.Add("image_path", path, help);
+  if (required) p.Require("image_path");
+}
+
+void AddWorkspacePath(OptionParser& p, std::string* path, const std::string& help) {
+  p.Add("workspace_path", path, help);
+  p.Require("workspace_path");
+}
+
+void AddColmapPath(OptionParser& p, ColmapOptions* o) {
+  p.Add("colmap_path", &o->binary, "the colmap binary (a name on PATH or a path)");
+}
+
 void AddImageReaderOptions(OptionParser& p, ImageReaderOptions* o) {
   p.Add("ImageReader.camera_model", &o->camera_model, "COLMAP camera model (SIMPLE_RADIAL, PINHOLE, OPENCV, ...)");
   p.Add("ImageReader.single_camera", &o->single_camera, "one camera shared by all images");
@@ -25,7 +44,9 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.weights_path", &o->weights_path, "RGM weights file (default: the shipped model)");
   p.Add("Matcher.max_image_size", &o->max_image_size, "longer image side at which the network matches");
   p.Add("Matcher.iterations", &o->iterations, "refinement iterations at 1/8,1/4,1/2 (default: the model's)");
-  p.Add("Matcher.certainty", &o->certainty, "head | fb | both | auto: certainty from the uncertainty head, the forward-backward check, their product; auto: head once trained, else fb");
+  p.Add("Matcher.certainty", &o->certainty, CertaintySourceChoices(),
+        "certainty from the uncertainty head, the forward-backward check, their product; auto: head once trained, "
+        "else fb");
   p.Add("Matcher.threads", &o->threads, "CPU threads (0: all cores)");
   p.Add("Matcher.max_corr_mb", &o->max_corr_mb,
         "largest 1/8 all-pairs correlation volume kept in memory; larger ones are looked up on the fly");
@@ -37,8 +58,8 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.min_overlap", &o->min_overlap,
         "overlap check: stop a pair after the coarsest scale, with no matches, when fewer than this fraction "
         "of its pixels pass the forward-backward check there (0: off)");
-  p.Add("Matcher.precision", &o->precision,
-        "float32 | bfloat16 | auto: the network's convolutions, linear layers and attention in bfloat16 on CPU "
+  p.Add("Matcher.precision", &o->precision, PrecisionChoices(),
+        "the network's convolutions, linear layers and attention in bfloat16 on CPU "
         "(flows and correlations stay float32); auto: bfloat16 where the CPU has it natively (avx512_bf16 / amx)");
 }
 
@@ -53,10 +74,10 @@ void AddSamplingOptions(OptionParser& p, SamplingOptions* o) {
   p.Add("Sampling.lattice_step", &o->lattice_step, "draw only pixels on a lattice of this step (0: any pixel)");
 }
 
-void AddKeypointOptions(OptionParser& p, MatchStageOptions* o, std::string* source) {
-  p.Add("Keypoints.source", source,
-        "anchored (corners fixed per image, the flow looked up and refined there) | sampled (DKM samples per pair, "
-        "merged in cells)");
+void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
+  p.Add("Keypoints.source", &o->keypoints, KeypointSourceChoices(),
+        "anchored: corners fixed per image, the flow looked up and refined there; sampled: DKM samples per pair, "
+        "merged in cells");
   AnchorOptions& a = o->anchors;
   p.Add("Anchors.max_keypoints", &a.max_keypoints, "corners per image");
   p.Add("Anchors.quality_level", &a.quality_level, "Shi-Tomasi quality, a fraction of the strongest corner");
@@ -91,10 +112,9 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o, std::string* sour
   p.Add("Refinement.image_cache_mb", &o->image_cache_mb, "MiB of prepared full-resolution images kept in memory");
 }
 
-void AddPairingOptions(OptionParser& p, PairingOptions* o, std::string* match_type) {
-  p.Add("match_type", match_type,
-        "exhaustive | sequential | pairs | retrieval (pairs: --match_list_path; retrieval: --Retrieval.*)");
-  p.Add("match_list_path", &o->pairs_path, "file of image-name pairs, one 'name1 name2' per line (COLMAP's format)");
+void AddPairingOptions(OptionParser& p, PairingOptions* o) {
+  p.Add("match_type", &o->mode, PairingModeChoices(), "which pairs (pairs: --match_list_path; retrieval: --Retrieval.*)");
+  p.Add("match_list_path", &o->match_list_path, "file of image-name pairs, one 'name1 name2' per line (COLMAP's format)");
   p.Add("SequentialMatching.overlap", &o->overlap, "sequential: images matched after each image");
   p.Add("SequentialMatching.quadratic_overlap", &o->quadratic_overlap, "sequential: also match images 2^k apart");
   RetrievalOptions& r = o->retrieval;
@@ -106,12 +126,9 @@ void AddPairingOptions(OptionParser& p, PairingOptions* o, std::string* match_ty
   p.Add("Retrieval.features_per_image", &r.features_per_image, "retrieval: local features per image used to cluster");
 }
 
-void ResolvePairing(const std::string& match_type, PairingOptions* o) {
-  if (match_type == "exhaustive" || match_type == "sequential") {
-    o->mode = match_type;
-  } else if (match_type == "retrieval") {
-    o->mode = match_type;
-    const RetrievalOptions& r = o->retrieval;
+void CheckPairingOptions(const PairingOptions& o) {
+  if (o.mode == PairingMode::kRetrieval) {
+    const RetrievalOptions& r = o.retrieval;
     if (r.num_neighbors < 0) RGM_USER_ERROR << "--Retrieval.num_neighbors must not be negative, got " << r.num_neighbors;
     if (r.sequential_neighbors < 0) {
       RGM_USER_ERROR << "--Retrieval.sequential_neighbors must not be negative, got " << r.sequential_neighbors;
@@ -121,11 +138,9 @@ void ResolvePairing(const std::string& match_type, PairingOptions* o) {
     }
     if (r.vocabulary_size < 1) RGM_USER_ERROR << "--Retrieval.vocabulary_size must be at least 1";
     if (r.features_per_image < 1) RGM_USER_ERROR << "--Retrieval.features_per_image must be at least 1";
-  } else if (match_type == "pairs") {
-    o->mode = "file";
-    if (o->pairs_path.empty()) RGM_USER_ERROR << "--match_type pairs needs --match_list_path";
-  } else {
-    RGM_USER_ERROR << "--match_type must be exhaustive, sequential, pairs or retrieval, got '" << match_type << "'";
+  }
+  if (o.mode == PairingMode::kPairs && o.match_list_path.empty()) {
+    RGM_USER_ERROR << "--match_type pairs needs --match_list_path";
   }
 }
 
@@ -145,37 +160,17 @@ void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o) {
 }
 
 void AddMapOptions(OptionParser& p, MapStageOptions* o) {
-  p.Add("colmap_path", &o->colmap.binary, "the colmap binary (a name on PATH or a path)");
+  AddColmapPath(p, &o->colmap);
   p.Add("bundle_adjust", &o->bundle_adjust, "run colmap bundle_adjuster on the largest model");
   p.Add("Retriangulation.max_error", &o->retriangulation_max_error,
         "pixels; > 0: second pass of colmap point_triangulator (merge/complete/filter at this error) and "
         "bundle_adjuster on the model (0: off)");
-  p.Add("Mapper.type", &o->type,
+  p.Add("Mapper.type", &o->type, MapperTypeChoices(),
         "incremental (colmap mapper) or global (rotation and position averaging, then colmap point_triangulator "
         "and bundle_adjuster)");
   p.PassThrough("Mapper.", &o->mapper_options);
   p.PassThrough("BundleAdjustment.", &o->ba_options);
 }
-
-namespace {
-
-// "--FLAG VALUE: REQUIREMENT" when `ok` is false.
-template <typename T>
-void CheckOption(bool ok, const char* flag, const T& value, const char* requirement) {
-  if (!ok) RGM_USER_ERROR << "--" << flag << " " << value << ": " << requirement;
-}
-
-template <typename T>
-void CheckChoice(const T& value, std::initializer_list<const char*> choices, const char* flag) {
-  for (const char* c : choices) {
-    if (value == c) return;
-  }
-  std::string list;
-  for (const char* c : choices) list += std::string(list.empty() ? "" : ", ") + c;
-  RGM_USER_ERROR << "--" << flag << " must be one of " << list << ", got '" << value << "'";
-}
-
-}  // namespace
 
 void CheckImageReaderOptions(const ImageReaderOptions& o) {
   const int model_id = static_cast<int>(CameraModelByName(o.camera_model).id);  // names the known models
@@ -185,22 +180,6 @@ void CheckImageReaderOptions(const ImageReaderOptions& o) {
   if (!o.camera_params.empty()) ParseCameraParams(o.camera_params, model_id);
   CheckOption(o.default_focal_length_factor > 0, "ImageReader.default_focal_length_factor",
               o.default_focal_length_factor, "must be positive");
-}
-
-void CheckMatcherOptions(const DenseMatcherOptions& o) {
-  std::error_code ec;
-  if (!o.weights_path.empty() && fs::is_directory(o.weights_path, ec)) {
-    RGM_USER_ERROR << "--Matcher.weights_path " << o.weights_path << ": is a folder, not a weights file";
-  }
-  CheckOption(o.max_image_size >= 64, "Matcher.max_image_size", o.max_image_size, "must be at least 64");
-  if (!o.iterations.empty()) ParseIterations(o.iterations, "Matcher.iterations");
-  CheckChoice(o.certainty, {"head", "fb", "both", "auto"}, "Matcher.certainty");
-  CheckChoice(o.precision, {"float32", "bfloat16", "auto"}, "Matcher.precision");
-  CheckOption(o.threads >= 0, "Matcher.threads", o.threads, "must not be negative (0: all cores)");
-  CheckOption(o.max_corr_mb > 0, "Matcher.max_corr_mb", o.max_corr_mb, "must be positive");
-  CheckOption(o.low_memory_mpx >= 0, "Matcher.low_memory_mpx", o.low_memory_mpx, "must not be negative");
-  CheckOption(o.feature_cache_mb >= 0, "Matcher.feature_cache_mb", o.feature_cache_mb, "must not be negative");
-  CheckOption(o.min_overlap >= 0 && o.min_overlap < 1, "Matcher.min_overlap", o.min_overlap, "must be in [0, 1)");
 }
 
 void CheckSamplingOptions(const SamplingOptions& o) {
@@ -234,7 +213,6 @@ void CheckVerifyOptions(const VerifyStageOptions& o) {
 }
 
 void CheckMapOptions(const MapStageOptions& o) {
-  CheckChoice(o.type, {"incremental", "global"}, "Mapper.type");
   CheckOption(o.retriangulation_max_error >= 0, "Retriangulation.max_error", o.retriangulation_max_error,
               "must not be negative (0: off)");
   // Names colmap does not know fail now, not after hours of matching. The
@@ -249,7 +227,7 @@ void CheckMapOptions(const MapStageOptions& o) {
       }
     }
   };
-  check_names(o.mapper_options, o.type == "global" ? "point_triangulator" : "mapper");
+  check_names(o.mapper_options, o.type == MapperType::kGlobal ? "point_triangulator" : "mapper");
   check_names(o.ba_options, "bundle_adjuster");
 }
 
@@ -304,54 +282,6 @@ void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o) {
   p.Add("PoseGraph.triangulation_rounds", &o->triangulation_rounds,
         "at most this many rounds of point_triangulator + bundle_adjuster (the first permissive); they stop "
         "earlier when the poses stop changing");
-}
-
-MapStats RunMapping(const std::string& database_path, const std::string& image_path, const std::string& workspace_path,
-                    const MapStageOptions& map, PoseGraphOptions pg) {
-  if (map.type == "incremental") return RunMapStage(database_path, image_path, workspace_path, map);
-  if (map.type != "global") RGM_USER_ERROR << "--Mapper.type must be incremental or global, not '" << map.type << "'";
-  pg.triangulate = true;
-  pg.colmap = map.colmap;
-  pg.mapper_options = map.mapper_options;
-  pg.ba_options = map.ba_options;
-  const PoseGraphResult r = RunPoseGraph(database_path, image_path, workspace_path, pg);
-  MapStats stats;
-  stats.num_models = 1;
-  stats.summary = r.summary;
-  stats.seconds_mapper = r.seconds_averaging + r.seconds_triangulation;
-  stats.seconds_bundle_adjuster = r.seconds_bundle_adjustment;
-  LOG_INFO << "global model: " << r.summary.num_images << " images, " << r.summary.num_points << " points, mean track "
-           << r.summary.mean_track_length << ", mean reprojection error " << r.summary.mean_reprojection_error << " px";
-  return stats;
-}
-
-std::string DefaultWeightsPath() {
-  const std::string file = "models/rgm_small.rgmw";
-  std::vector<fs::path> roots;
-  char buf[4096];
-  const ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
-  if (n > 0) {
-    buf[n] = '\0';
-    const fs::path exe_dir = fs::path(buf).parent_path();
-    roots = {exe_dir, exe_dir.parent_path(), exe_dir.parent_path().parent_path(), exe_dir.parent_path() / "share/rgm"};
-  }
-#ifdef RGM_SOURCE_DIR
-  roots.emplace_back(RGM_SOURCE_DIR);
-#endif
-  for (const auto& r : roots) {
-    std::error_code ec;
-    if (fs::exists(r / file, ec)) return (r / file).string();
-  }
-  return "";
-}
-
-std::unique_ptr<RGMDenseMatcher> MakeMatcher(DenseMatcherOptions o) {
-  CheckMatcherOptions(o);
-  if (o.weights_path.empty()) o.weights_path = DefaultWeightsPath();
-  if (o.weights_path.empty()) {
-    RGM_USER_ERROR << "no trained model found (models/rgm_small.rgmw next to the program); pass --Matcher.weights_path";
-  }
-  return std::make_unique<RGMDenseMatcher>(o);
 }
 
 }  // namespace rgm

@@ -83,7 +83,7 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
                              const std::string& output_path, const PoseGraphOptions& o) {
   RGM_CHECK(o.Check()) << "invalid pose graph options";
   std::error_code ec;
-  if (!fs::exists(database_path, ec)) RGM_USER_ERROR << database_path << ": database does not exist";
+  RequireDatabase(database_path);
   if (o.triangulate) {
     if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
     FindColmapBinary(o.colmap.binary);

@@ -77,19 +77,31 @@ std::vector<std::pair<int, int>> FromFile(const std::vector<std::string>& names,
 
 }  // namespace
 
+const ChoiceTable<PairingMode>& PairingModeChoices() {
+  static const ChoiceTable<PairingMode> table = {{"exhaustive", PairingMode::kExhaustive},
+                                                 {"sequential", PairingMode::kSequential},
+                                                 {"pairs", PairingMode::kPairs},
+                                                 {"retrieval", PairingMode::kRetrieval}};
+  return table;
+}
+
 std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names, const PairingOptions& o,
                                            const cv::Mat* descriptors) {
-  if (o.mode == "exhaustive") return Exhaustive(static_cast<int>(names.size()));
-  if (o.mode == "retrieval") {
-    RGM_CHECK(descriptors && descriptors->rows == static_cast<int>(names.size())) << "retrieval pairing needs descriptors";
-    return RetrievalPairs(*descriptors, o.retrieval, NameOrder(names));
+  switch (o.mode) {
+    case PairingMode::kExhaustive:
+      return Exhaustive(static_cast<int>(names.size()));
+    case PairingMode::kRetrieval:
+      RGM_CHECK(descriptors && descriptors->rows == static_cast<int>(names.size()))
+          << "retrieval pairing needs descriptors";
+      return RetrievalPairs(*descriptors, o.retrieval, NameOrder(names));
+    case PairingMode::kSequential:
+      return Sequential(names, o);
+    case PairingMode::kPairs:
+      if (o.match_list_path.empty()) RGM_USER_ERROR << "--match_type pairs needs --match_list_path";
+      return FromFile(names, o.match_list_path);
   }
-  if (o.mode == "sequential") return Sequential(names, o);
-  if (o.mode == "file") {
-    if (o.pairs_path.empty()) RGM_USER_ERROR << "pairing mode 'file' needs --pairs_path";
-    return FromFile(names, o.pairs_path);
-  }
-  RGM_USER_ERROR << "unknown pairing mode '" << o.mode << "' (exhaustive, sequential, file, retrieval)";
+  RGM_CHECK(false) << "unknown pairing mode";
+  return {};
 }
 
 }  // namespace rgm

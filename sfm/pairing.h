@@ -9,14 +9,24 @@
 #include <vector>
 
 #include "sfm/retrieval.h"
+#include "util/options.h"
 
 namespace rgm {
 
+// --match_type: which pairs are matched.
+enum class PairingMode {
+  kExhaustive,  // every pair
+  kSequential,  // each image with the next --SequentialMatching.overlap (and 2^k apart)
+  kPairs,       // the pairs of --match_list_path
+  kRetrieval,   // each image with its most similar ones (sfm/retrieval.h)
+};
+const ChoiceTable<PairingMode>& PairingModeChoices();
+
 struct PairingOptions {
-  std::string mode = "exhaustive";  // exhaustive | sequential | file | retrieval
+  PairingMode mode = PairingMode::kExhaustive;
   int overlap = 10;                 // sequential: neighbours after each image
   bool quadratic_overlap = true;    // sequential: also neighbours at 2^k
-  std::string pairs_path;           // file: "name1 name2" per line
+  std::string match_list_path;      // kPairs: "name1 name2" per line
   RetrievalOptions retrieval;       // retrieval
 };
 

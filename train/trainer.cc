@@ -134,13 +134,15 @@ double ScheduledLearningRate(const TrainOptions& o, int step) {
   return lo + 0.5 * (o.lr - lo) * (1.0 + std::cos(M_PI * t));
 }
 
+const ChoiceTable<TrainingStage>& TrainingStageChoices() {
+  static const ChoiceTable<TrainingStage> table = {{"matching", TrainingStage::kMatching},
+                                                   {"uncertainty", TrainingStage::kUncertainty}};
+  return table;
+}
+
 int RunTraining(const TrainOptions& o) {
-  if (o.stage != "matching" && o.stage != "uncertainty") {
-    RGM_USER_ERROR << "--stage must be 'matching' or 'uncertainty', got '" << o.stage << "'";
-  }
-  if (o.precision != "float32" && o.precision != "bfloat16" && o.precision != "auto") {
-    RGM_USER_ERROR << "--precision must be float32, bfloat16 or auto, got '" << o.precision << "'";
-  }
+  const std::string stage_name = ChoiceName(TrainingStageChoices(), o.stage);
+  const bool matching = o.stage == TrainingStage::kMatching;
   SetThreads(o.threads);
   const torch::Device device = torch::cuda::is_available() ? torch::kCUDA : torch::kCPU;
   fs::create_directories(o.output_path);
@@ -155,32 +157,32 @@ int RunTraining(const TrainOptions& o) {
   int step = 0;
   if (o.resume && fs::exists(checkpoint_path)) {
     checkpoint = ReadWeightsFile(checkpoint_path);
-    if (checkpoint.meta["train.stage"] != o.stage) {
+    if (checkpoint.meta["train.stage"] != stage_name) {
       RGM_USER_ERROR << checkpoint_path << ": checkpoint is of stage '" << checkpoint.meta["train.stage"]
-                     << "', not '" << o.stage << "'";
+                     << "', not '" << stage_name << "'";
     }
     net = MatcherNetFromFile(checkpoint, checkpoint_path, "optim.");
     step = std::stoi(checkpoint.meta["train.step"]);
     std::istringstream(checkpoint.meta["train.rng"]) >> rng;
     torch::manual_seed(o.seed + step);
-    LOG_INFO << "resuming " << o.stage << " training at step " << step << " from " << checkpoint_path;
+    LOG_INFO << "resuming " << stage_name << " training at step " << step << " from " << checkpoint_path;
   } else if (!o.init_weights.empty()) {
     net = LoadMatcherNet(o.init_weights);
     LOG_INFO << "starting from " << o.init_weights;
   } else {
-    if (o.stage == "uncertainty") RGM_USER_ERROR << "the uncertainty stage needs --init_weights (a trained matcher)";
+    if (!matching) RGM_USER_ERROR << "the uncertainty stage needs --init_weights (a trained matcher)";
     net = MatcherNet(PresetOptions(o.preset));
   }
   net->to(device);
   const RGMOptions& net_options = net->options();
-  const bool bfloat16 = !device.is_cuda() && (o.precision == "bfloat16" || (o.precision == "auto" && CpuHasNativeBfloat16()));
+  const bool bfloat16 = UseBfloat16(o.precision, device.is_cuda());
   net->matcher->set_bfloat16(bfloat16);
 
   // Parameters trained in this stage; the others are frozen.
   NamedParams trained;
   for (auto& p : net->named_parameters(true)) {
     const bool is_matcher = p.key().rfind("matcher.", 0) == 0;
-    const bool train_it = o.stage == "matching" ? is_matcher : !is_matcher;
+    const bool train_it = matching ? is_matcher : !is_matcher;
     p.value().set_requires_grad(train_it);
     if (train_it) trained.emplace_back(p.key(), p.value());
   }
@@ -195,7 +197,7 @@ int RunTraining(const TrainOptions& o) {
 
   // Data: photos split into training and held-out validation photos.
   TrainingData data = MakeTrainingData(o);
-  LOG_INFO << "stage " << o.stage << ", preset " << net_options.preset << ", " << count
+  LOG_INFO << "stage " << stage_name << ", preset " << net_options.preset << ", " << count
            << " trained parameters, device " << (device.is_cuda() ? "CUDA" : "CPU") << ", "
            << torch::get_num_threads() << " threads, " << (bfloat16 ? "bfloat16" : "float32")
            << (o.prefetch ? ", batches made ahead on their own thread" : "");
@@ -203,7 +205,7 @@ int RunTraining(const TrainOptions& o) {
 
   std::ofstream log(log_path, std::ios::app);
   if (fs::file_size(log_path) == 0) {
-    log << (o.stage == "matching" ? "step,lr,loss,epe,val_epe,val_pck1,val_pck3,val_pck5,sec_per_step\n"
+    log << (matching ? "step,lr,loss,epe,val_epe,val_pck1,val_pck3,val_pck5,sec_per_step\n"
                                   : "step,lr,loss,epe,val_bce,val_certain_fraction,val_certain_epe,val_certain_pck3,"
                                     "sec_per_step\n");
   }
@@ -255,7 +257,7 @@ int RunTraining(const TrainOptions& o) {
       total.pck3 += m.pck3 * m.count;
       total.pck5 += m.pck5 * m.count;
       total.count += m.count;
-      if (o.stage == "uncertainty") {
+      if (!matching) {
         auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt, out.flow)
                           .squeeze(1).cpu();
         const auto err = (out.flow.cpu() - b.flow).pow(2).sum(1).sqrt();
@@ -298,7 +300,7 @@ int RunTraining(const TrainOptions& o) {
   auto save = [&](const std::string& reason) {
     WeightsFile file;
     WriteOptionsMeta(net_options, &file.meta);
-    file.meta["train.stage"] = o.stage;
+    file.meta["train.stage"] = stage_name;
     file.meta["train.step"] = std::to_string(step);
     file.meta["train.max_steps"] = std::to_string(o.max_steps);
     file.meta["train.data"] = data.train->Name();
@@ -309,8 +311,8 @@ int RunTraining(const TrainOptions& o) {
     SaveOptimizerState(optimizer, trained, file);
     WriteWeightsFile(checkpoint_path, file);
     std::map<std::string, std::string> facts = {
-        {"train.stage", o.stage}, {"train.step", std::to_string(step)}, {"train.data", data.train->Name()}};
-    if (o.stage == "uncertainty") {
+        {"train.stage", stage_name}, {"train.step", std::to_string(step)}, {"train.data", data.train->Name()}};
+    if (!matching) {
       // The head's threshold travels with it (--Anchors/--Sampling.min_certainty default to it).
       const Validation v = validate();
       facts["certainty.threshold"] = std::to_string(v.threshold);
@@ -322,13 +324,13 @@ int RunTraining(const TrainOptions& o) {
     SaveMatcherNet(net, (fs::path(o.output_path) / "model.rgmw").string(), false, facts);
     log.flush();
     PlotCurves(ReadLog(log_path), (fs::path(o.output_path) / "loss.png").string(),
-               "RGM " + net_options.preset + " " + o.stage + " training",
-               o.stage == "matching" ? "validation EPE (px)" : "validation BCE");
+               "RGM " + net_options.preset + " " + stage_name + " training",
+               matching ? "validation EPE (px)" : "validation BCE");
     LOG_INFO << "checkpoint at step " << step << " (" << reason << ") -> " << checkpoint_path;
   };
 
   const int end_step = o.stop_after > 0 ? std::min(o.max_steps, step + o.stop_after) : o.max_steps;
-  ProgressBar bar(o.stage + " training", o.max_steps, "steps", step);
+  ProgressBar bar(stage_name + " training", o.max_steps, "steps", step);
   net->train();
   Timer window;
   int window_steps = 0;
@@ -345,7 +347,7 @@ int RunTraining(const TrainOptions& o) {
     for (auto& group : optimizer.param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
 
     torch::Tensor loss, final_flow;
-    if (o.stage == "matching") {
+    if (matching) {
       auto out = net->matcher->forward(i0, i1, net_options.train_iters, true);
       loss = SequenceLoss(out.flow_preds, gt, valid, o.gamma);
       final_flow = out.flow;
@@ -383,7 +385,7 @@ int RunTraining(const TrainOptions& o) {
     const double sec = window.ElapsedSeconds() / window_steps;
     log << step << "," << lr << "," << loss_value << "," << m.epe << ",";
     if (!do_val) log << ",,,";
-    else if (o.stage == "matching") log << v.epe << "," << v.pck1 << "," << v.pck3 << "," << v.pck5;
+    else if (matching) log << v.epe << "," << v.pck1 << "," << v.pck3 << "," << v.pck5;
     else log << val.bce << "," << val.certain_fraction << "," << val.certain_epe << "," << val.certain_pck3;
     log << "," << sec << "\n";
     if (step % 20 == 0) {
@@ -393,7 +395,7 @@ int RunTraining(const TrainOptions& o) {
     char status[160];
     std::snprintf(status, sizeof(status), "loss %.3f epe %.2f lr %.1e", loss_value, m.epe, lr);
     bar.Advance(1, status);
-    if (do_val && o.stage == "matching") {
+    if (do_val && matching) {
       LOG_INFO << "step " << step << ": validation EPE " << v.epe << " px, PCK-1/3/5 " << 100 * v.pck1 << "/"
                << 100 * v.pck3 << "/" << 100 * v.pck5 << " %";
     } else if (do_val) {

@@ -10,13 +10,20 @@
 #include <string>
 #include <vector>
 
+#include "matcher/precision.h"
+#include "util/options.h"
 #include "matcher/options.h"
 #include "train/datasets.h"
 
 namespace rgm {
 
+// The two decoupled stages: the matching network, then the uncertainty
+// head with the matcher frozen.
+enum class TrainingStage { kMatching, kUncertainty };
+const ChoiceTable<TrainingStage>& TrainingStageChoices();
+
 struct TrainOptions {
-  std::string stage = "matching";      // "matching" or "uncertainty"
+  TrainingStage stage = TrainingStage::kMatching;
   std::string preset = "small";        // network preset for a new run
   std::string output_path = "train_out";  // folder: checkpoint, log.csv, loss.png, model.rgmw
   std::string init_weights;            // start from these weights (e.g. the matching stage's)
@@ -40,10 +47,9 @@ struct TrainOptions {
   int validation_pairs = 16;
   int seed = 1234;
   int threads = 0;                     // 0: all cores
-  // "float32", "bfloat16" (CPU autocast for forward and backward: the
-  // convolutions, linear layers and attention; matcher/precision.h) or "auto"
-  // (bfloat16 where the CPU computes it natively).
-  std::string precision = "float32";
+  // bfloat16: CPU autocast for forward and backward (the convolutions,
+  // linear layers and attention; matcher/precision.h).
+  Precision precision = Precision::kFloat32;
   bool prefetch = true;                // make the next batch on its own thread during the step
   // Data: comma-separated source=weight list, e.g. "homography=1,scenes=1".
   std::string data = "homography=1";

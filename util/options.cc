@@ -39,10 +39,14 @@ bool ParseBool(const std::string& name, const std::string& text) {
 
 void OptionParser::AddEntry(Entry entry) { entries_.push_back(std::move(entry)); }
 
+void ThrowBadOption(const char* flag, const std::string& value, const char* requirement) {
+  RGM_USER_ERROR << "--" << flag << " " << value << ": " << requirement;
+}
+
 void ThrowUnknownChoice(const std::string& option_name, const std::string& text, const std::vector<std::string>& names) {
   std::string list;
-  for (size_t k = 0; k < names.size(); ++k) list += (k == 0 ? "" : k + 1 == names.size() ? " or " : ", ") + names[k];
-  RGM_USER_ERROR << "--" << option_name << " must be " << list << ", not '" << text << "'";
+  for (size_t k = 0; k < names.size(); ++k) list += (k == 0 ? "" : ", ") + names[k];
+  RGM_USER_ERROR << "--" << option_name << " must be one of " << list << ", got '" << text << "'";
 }
 
 void OptionParser::Add(const std::string& name, std::string* value, const std::string& help) {

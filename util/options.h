@@ -5,6 +5,7 @@
 
 #include <functional>
 #include <map>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -53,6 +54,16 @@ class OptionParser {
 template <typename E>
 using ChoiceTable = std::vector<std::pair<std::string, E>>;
 
+[[noreturn]] void ThrowBadOption(const char* flag, const std::string& value, const char* requirement);
+inline std::string ToText(const std::string& v) { return v; }
+inline std::string ToText(const char* v) { return v; }
+template <typename T>
+std::string ToText(const T& v) {
+  std::ostringstream out;
+  out << v;
+  return out.str();
+}
+
 [[noreturn]] void ThrowUnknownChoice(const std::string& option_name, const std::string& text,
                                      const std::vector<std::string>& names);
 
@@ -82,6 +93,13 @@ void OptionParser::Add(const std::string& name, E* value, const ChoiceTable<E>& 
   for (const auto& entry : table) names += (names.empty() ? "" : " | ") + entry.first;
   AddEntry({name, help + " (" + names + ")", ChoiceName(table, *value), false,
             [name, value, table](const std::string& v) { *value = ParseChoice(table, v, name); }});
+}
+
+// The check of one option's value: a UserError "--FLAG VALUE: REQUIREMENT"
+// when `ok` is false. Every options check is written with it.
+template <typename T>
+void CheckOption(bool ok, const char* flag, const T& value, const char* requirement) {
+  if (!ok) ThrowBadOption(flag, ToText(value), requirement);
 }
 
 // Parses comma-separated integers, e.g. "12,12,2".

@@ -66,7 +66,7 @@ TEST(DenseMatcher, BatchOfPairsEqualsPairsOneByOne) {
   o.weights_path = dir.File("tiny.rgmw");
   o.max_image_size = 96;
   for (const char* certainty : {"fb", "head"}) {
-    o.certainty = certainty;
+    o.certainty = ParseChoice(CertaintySourceChoices(), certainty, "Matcher.certainty");
     RGMDenseMatcher matcher(o);
     // Two pairs of one padded size and one of another, grey and colour.
     std::vector<cv::Mat> images;
@@ -168,7 +168,7 @@ TEST(DenseMatcher, FeatureCacheGivesTheFlowOfNoCache) {
 TEST(DenseMatcher, OverlapCheckStopsInconsistentPairsWithNoCertainty) {
   testing::TempDir dir;
   DenseMatcherOptions o = TinyMatcherOptions(dir, 5);
-  o.precision = "float32";  // the same numbers on every CPU
+  o.precision = Precision::kFloat32;  // the same numbers on every CPU
   cv::Mat a(64, 96, CV_8UC3);
   cv::randu(a, 0, 255);
   RGMDenseMatcher off(o);
@@ -212,7 +212,7 @@ TEST(DenseMatcher, BothCertaintiesIsTheHeadTimesTheForwardBackwardMask) {
     DenseMatcherOptions o;
     o.weights_path = dir.File("tiny.rgmw");
     o.max_image_size = 96;
-    o.certainty = certainty;
+    o.certainty = ParseChoice(CertaintySourceChoices(), certainty, "Matcher.certainty");
     m[certainty] = RGMDenseMatcher(o).Match(a, b);
   }
   const cv::Mat fb = m["fb"].certainty_ab;
@@ -243,7 +243,7 @@ TEST(DenseMatcher, ExportedModelKeepsTheNetworkAndTakesNewIterations) {
 
   DenseMatcherOptions o;
   o.max_image_size = 96;
-  o.certainty = "fb";
+  o.certainty = CertaintySource::kForwardBackward;
   o.weights_path = dir.File("half.rgmw");
   RGMDenseMatcher exported(o);
   EXPECT_EQ(exported.iterations(), (std::array<int, 3>{3, 1, 0}));

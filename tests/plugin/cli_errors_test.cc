@@ -50,7 +50,8 @@ TEST_F(CliErrors, BadMatchingOptionsNameTheirFlag) {
   const std::string base = "match --database_path " + db_ + " --image_path " + images_ + " --Matcher.weights_path nothere ";
   ExpectOneError(testing::RunRgm(base + "--Refinement.window 4"), "--Refinement.window 4: must be odd");
   ExpectOneError(testing::RunRgm(base + "--Anchors.snap_radius 0"), "--Anchors.snap_radius 0");
-  ExpectOneError(testing::RunRgm(base + "--Keypoints.source corners"), "--Keypoints.source must be anchored or sampled");
+  ExpectOneError(testing::RunRgm(base + "--Keypoints.source corners"),
+                 "--Keypoints.source must be one of anchored, sampled, got 'corners'");
   ExpectOneError(testing::RunRgm(base + "--match_type retrieval --Retrieval.num_neighbors -2"),
                  "--Retrieval.num_neighbors must not be negative");
   ExpectOneError(testing::RunRgm(base + "--match_type retrieval --Retrieval.num_neighbors 0"),
@@ -68,7 +69,7 @@ TEST_F(CliErrors, BadOptionsOfEveryStageFailBeforeAnythingIsLoadedOrWritten) {
       {"--Sampling.num_matches 0", "--Sampling.num_matches 0: must be positive"},
       {"--SiftMatching.max_error -1", "--SiftMatching.max_error -1: must be positive"},
       {"--Matcher.max_image_size 10", "--Matcher.max_image_size 10: must be at least 64"},
-      {"--Matcher.certainty nonsense", "--Matcher.certainty must be one of head, fb, both, auto, got 'nonsense'"},
+      {"--Matcher.certainty nonsense", "--Matcher.certainty must be one of auto, head, fb, both, got 'nonsense'"},
       {"--Matcher.threads -3", "--Matcher.threads -3: must not be negative"},
       {"--PoseGraph.min_num_inliers 4 --Mapper.type global", "--PoseGraph.min_num_inliers 4: must be at least 5"},
       {"--Mapper.type sideways", "--Mapper.type must be one of incremental, global, got 'sideways'"},

@@ -29,7 +29,7 @@ TEST(Pairing, ExhaustiveHasEveryPairOnce) {
 
 TEST(Pairing, SequentialWithQuadraticOverlap) {
   PairingOptions o;
-  o.mode = "sequential";
+  o.mode = PairingMode::kSequential;
   o.overlap = 2;
   o.quadratic_overlap = false;
   EXPECT_EQ(MakePairs(Names(5), o).size(), 4u + 3u);
@@ -50,14 +50,14 @@ TEST(Pairing, FromFileAndUnknownNames) {
     f << "img100.jpg img101.jpg\n# comment\n\nimg101.jpg img100.jpg\nimg102.jpg img104.jpg\n";
   }
   PairingOptions o;
-  o.mode = "file";
-  o.pairs_path = dir.File("pairs.txt");
+  o.mode = PairingMode::kPairs;
+  o.match_list_path = dir.File("pairs.txt");
   EXPECT_EQ(MakePairs(Names(5), o).size(), 2u);  // the duplicate is dropped
   {
     std::ofstream f(dir.File("bad.txt"));
     f << "img100.jpg nothere.jpg\n";
   }
-  o.pairs_path = dir.File("bad.txt");
+  o.match_list_path = dir.File("bad.txt");
   try {
     MakePairs(Names(5), o);
     FAIL() << "unknown image accepted";
@@ -121,7 +121,7 @@ TEST(Retrieval, NeighboursComeFromTheSamePlace) {
   for (auto [a, b] : pairs) EXPECT_EQ(a < 5, b < 5) << "pair " << a << "-" << b << " joins the two places";
   // Through MakePairs, in name order for the sequential part.
   PairingOptions po;
-  po.mode = "retrieval";
+  po.mode = PairingMode::kRetrieval;
   po.retrieval = o;
   const cv::Mat d = GlobalDescriptors(local, o);
   EXPECT_EQ(MakePairs(Names(10), po, &d), pairs);

@@ -233,7 +233,7 @@ TEST(Training, UncertaintyStageLeavesTheMatcherUnchanged) {
   matching.max_steps = 2;
   ASSERT_EQ(RunTraining(matching), 0);
   TrainOptions uncertainty = TinyRun(dir.path());
-  uncertainty.stage = "uncertainty";
+  uncertainty.stage = TrainingStage::kUncertainty;
   uncertainty.init_weights = dir.File("run/model.rgmw");
   uncertainty.output_path = dir.File("unc");
   uncertainty.max_steps = 3;
@@ -261,7 +261,7 @@ TEST(Training, UncertaintyStageLeavesTheMatcherUnchanged) {
   mo.threads = 1;
   mo.max_image_size = 64;
   EXPECT_DOUBLE_EQ(RGMDenseMatcher(mo).CertaintyThreshold(), threshold);
-  mo.certainty = "fb";
+  mo.certainty = CertaintySource::kForwardBackward;
   EXPECT_DOUBLE_EQ(RGMDenseMatcher(mo).CertaintyThreshold(), 0.5);
 }
 
