@@ -49,7 +49,8 @@ add_library(rgm_posegraph STATIC
   posegraph/global_mapper.cc)
 target_link_libraries(rgm_posegraph PUBLIC rgm_sfm)
 
-add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc)
+add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc
+  train/flow_eval.cc)
 target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth rgm_sfm)
 
 add_library(rgm_pipeline STATIC

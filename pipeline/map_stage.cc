@@ -56,11 +56,8 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   }
   if (o.bundle_adjust) {
     timer.Restart();
-    std::vector<std::string> ba = {"--input_path", zero.string(), "--output_path", zero.string()};
-    const auto extra_ba = OptionArgs(o.ba_options);
-    ba.insert(ba.end(), extra_ba.begin(), extra_ba.end());
     LOG_INFO << "running colmap bundle_adjuster on the largest model";
-    RunColmap(o.colmap, "bundle_adjuster", ba);
+    RunBundleAdjuster(o.colmap, zero.string(), o.ba_options);
     stats.seconds_bundle_adjuster = timer.ElapsedSeconds();
   }
   if (o.retriangulation_max_error > 0) {
@@ -76,7 +73,7 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
               {"--database_path", database_path, "--image_path", image_path, "--input_path", zero.string(),
                "--output_path", second.string(), "--clear_points", "0", "--Mapper.tri_merge_max_reproj_error", e,
                "--Mapper.tri_complete_max_reproj_error", e, "--Mapper.filter_max_reproj_error", e});
-    RunColmap(o.colmap, "bundle_adjuster", {"--input_path", second.string(), "--output_path", second.string()});
+    RunBundleAdjuster(o.colmap, second.string(), o.ba_options);
     // Swapped in only once complete.
     const fs::path first = sparse / "first_pass";
     fs::remove_all(first, ec);

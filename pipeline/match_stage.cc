@@ -146,31 +146,28 @@ const ChoiceTable<KeypointSource>& KeypointSourceChoices() {
 }
 
 void CheckMatchStageOptions(const MatchStageOptions& o) {
-  const auto require = [](bool ok, const char* flag, double value, const char* what) {
-    if (!ok) RGM_USER_ERROR << "--" << flag << " " << value << ": " << what;
-  };
   const RefinementOptions& r = o.refinement;
-  require(r.window >= 3 && r.window % 2 == 1, "Refinement.window", r.window, "must be odd and at least 3");
-  require(r.levels >= 1 && r.levels <= 6, "Refinement.levels", r.levels, "must be 1 to 6");
-  require(r.max_iterations >= 1, "Refinement.max_iterations", r.max_iterations, "must be at least 1");
-  require(r.max_fb_error > 0, "Refinement.max_fb_error", r.max_fb_error, "must be positive");
-  require(r.min_ncc >= -1 && r.min_ncc <= 1, "Refinement.min_ncc", r.min_ncc, "must be in [-1, 1]");
-  require(r.min_eigenvalue >= 0, "Refinement.min_eigenvalue", r.min_eigenvalue, "must not be negative");
-  require(r.max_shift > 0, "Refinement.max_shift", r.max_shift, "must be positive");
-  require(r.unrefined_score_factor > 0 && r.unrefined_score_factor <= 1, "Refinement.unrefined_score_factor",
+  CheckOption(r.window >= 3 && r.window % 2 == 1, "Refinement.window", r.window, "must be odd and at least 3");
+  CheckOption(r.levels >= 1 && r.levels <= 6, "Refinement.levels", r.levels, "must be 1 to 6");
+  CheckOption(r.max_iterations >= 1, "Refinement.max_iterations", r.max_iterations, "must be at least 1");
+  CheckOption(r.max_fb_error > 0, "Refinement.max_fb_error", r.max_fb_error, "must be positive");
+  CheckOption(r.min_ncc >= -1 && r.min_ncc <= 1, "Refinement.min_ncc", r.min_ncc, "must be in [-1, 1]");
+  CheckOption(r.min_eigenvalue >= 0, "Refinement.min_eigenvalue", r.min_eigenvalue, "must not be negative");
+  CheckOption(r.max_shift > 0, "Refinement.max_shift", r.max_shift, "must be positive");
+  CheckOption(r.unrefined_score_factor > 0 && r.unrefined_score_factor <= 1, "Refinement.unrefined_score_factor",
           r.unrefined_score_factor, "must be in (0, 1]");
   const AnchorOptions& a = o.anchors;
-  require(a.max_keypoints > 0, "Anchors.max_keypoints", a.max_keypoints, "must be positive");
-  require(a.quality_level > 0 && a.quality_level < 1, "Anchors.quality_level", a.quality_level, "must be in (0, 1)");
-  require(a.min_distance >= 0, "Anchors.min_distance", a.min_distance, "must not be negative");
-  require(a.snap_radius > 0, "Anchors.snap_radius", a.snap_radius, "must be positive");
-  require(a.min_certainty == -1 || (a.min_certainty >= 0 && a.min_certainty <= 1), "Anchors.min_certainty",
+  CheckOption(a.max_keypoints > 0, "Anchors.max_keypoints", a.max_keypoints, "must be positive");
+  CheckOption(a.quality_level > 0 && a.quality_level < 1, "Anchors.quality_level", a.quality_level, "must be in (0, 1)");
+  CheckOption(a.min_distance >= 0, "Anchors.min_distance", a.min_distance, "must not be negative");
+  CheckOption(a.snap_radius > 0, "Anchors.snap_radius", a.snap_radius, "must be positive");
+  CheckOption(a.min_certainty == -1 || (a.min_certainty >= 0 && a.min_certainty <= 1), "Anchors.min_certainty",
           a.min_certainty, "must be in [0, 1] (or -1: the model's threshold)");
-  require(o.guided.rounds >= 1, "Guided.rounds", o.guided.rounds, "must be at least 1");
-  require(o.guided.min_neighbours >= 3, "Guided.min_neighbours", o.guided.min_neighbours, "must be at least 3");
-  require(o.guided.neighbour_radius > 0, "Guided.neighbour_radius", o.guided.neighbour_radius, "must be positive");
-  require(o.adjustment.max_move > 0, "KeypointAdjustment.max_move", o.adjustment.max_move, "must be positive");
-  require(o.image_cache_mb >= 0, "Refinement.image_cache_mb", o.image_cache_mb, "must not be negative");
+  CheckOption(o.guided.rounds >= 1, "Guided.rounds", o.guided.rounds, "must be at least 1");
+  CheckOption(o.guided.min_neighbours >= 3, "Guided.min_neighbours", o.guided.min_neighbours, "must be at least 3");
+  CheckOption(o.guided.neighbour_radius > 0, "Guided.neighbour_radius", o.guided.neighbour_radius, "must be positive");
+  CheckOption(o.adjustment.max_move > 0, "KeypointAdjustment.max_move", o.adjustment.max_move, "must be positive");
+  CheckOption(o.image_cache_mb >= 0, "Refinement.image_cache_mb", o.image_cache_mb, "must not be negative");
   // What the structs' own checks cover beyond these (a programmer's error if reached).
   AnchorOptions resolved = a;
   if (resolved.min_certainty < 0) resolved.min_certainty = 0.5;

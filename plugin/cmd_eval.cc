@@ -18,6 +18,7 @@
 #include "plugin/option_groups.h"
 #include "synth/photo_bank.h"
 #include "train/datasets.h"
+#include "train/flow_eval.h"
 #include "train/loss.h"
 #include "train/sources.h"
 #include "util/image_io.h"
@@ -30,50 +31,6 @@ namespace fs = std::filesystem;
 namespace rgm {
 namespace {
 
-torch::Tensor FlowTensor(const cv::Mat& flow) {
-  cv::Mat c = flow.isContinuous() ? flow : flow.clone();
-  return torch::from_blob(c.data, {c.rows, c.cols, 2}, torch::kFloat32).clone().permute({2, 0, 1}).unsqueeze(0);
-}
-
-torch::Tensor MaskTensor(const cv::Mat& valid) {
-  cv::Mat c = valid.isContinuous() ? valid : valid.clone();
-  return torch::from_blob(c.data, {1, c.rows, c.cols}, torch::kUInt8).clone().to(torch::kFloat32);
-}
-
-// Ground truth from a homography mapping image-1 pixels to image-2 pixels;
-// valid where the target lies inside image 2.
-cv::Mat FlowFromHomography(const cv::Mat& H, const cv::Size& size1, const cv::Size& size2, cv::Mat* valid) {
-  cv::Mat flow(size1, CV_32FC2);
-  *valid = cv::Mat::zeros(size1, CV_8U);
-  const cv::Matx33d h(H);
-  for (int y = 0; y < size1.height; ++y) {
-    for (int x = 0; x < size1.width; ++x) {
-      const cv::Vec3d q = h * cv::Vec3d(x, y, 1);
-      const double qx = q[0] / q[2], qy = q[1] / q[2];
-      flow.at<cv::Vec2f>(y, x) = cv::Vec2f(static_cast<float>(qx - x), static_cast<float>(qy - y));
-      if (qx >= 0 && qy >= 0 && qx <= size2.width - 1 && qy <= size2.height - 1) valid->at<uint8_t>(y, x) = 1;
-    }
-  }
-  return flow;
-}
-
-cv::Mat ReadHomography(const std::string& path) {
-  cv::FileStorage fs;
-  try {
-    fs.open(path, cv::FileStorage::READ);
-  } catch (const cv::Exception&) {
-  }
-  if (!fs.isOpened()) RGM_USER_ERROR << path << ": cannot read the homography (OpenCV FileStorage XML/YAML)";
-  cv::Mat H;
-  for (auto it = fs.root().begin(); it != fs.root().end(); ++it) {
-    (*it) >> H;
-    if (!H.empty()) break;
-  }
-  if (H.rows != 3 || H.cols != 3) RGM_USER_ERROR << path << ": holds no 3x3 matrix";
-  H.convertTo(H, CV_64F);
-  return H;
-}
-
 void PrintRow(const std::string& name, const FlowMetrics& m, const FlowMetrics& zero) {
   std::cout << std::fixed << std::setprecision(2) << name << "  AEPE " << m.epe << " px  PCK-1/3/5 " << 100 * m.pck1
             << " / " << 100 * m.pck3 << " / " << 100 * m.pck5 << " %   (zero flow: AEPE " << zero.epe << ", PCK-5 "
@@ -81,75 +38,12 @@ void PrintRow(const std::string& name, const FlowMetrics& m, const FlowMetrics& 
 }
 
 
-// The end-point error |flow - gt| per pixel, CV_32F.
-cv::Mat EndPointError(const cv::Mat& flow, const cv::Mat& gt) {
-  cv::Mat epe(flow.size(), CV_32F);
-  for (int y = 0; y < flow.rows; ++y) {
-    for (int x = 0; x < flow.cols; ++x) {
-      const cv::Vec2f d = flow.at<cv::Vec2f>(y, x) - gt.at<cv::Vec2f>(y, x);
-      epe.at<float>(y, x) = std::hypot(d[0], d[1]);
-    }
-  }
-  return epe;
-}
-
 // How well the certainty ranks the flow: the valid pixels it calls certain
 // (>= 0.5) and their error, and the error of the most certain quarter.
-void PrintCertaintyRow(const cv::Mat& epe, const cv::Mat& valid, const cv::Mat& certainty) {
-  std::vector<std::pair<float, float>> px;  // (certainty, error)
-  for (int y = 0; y < epe.rows; ++y) {
-    for (int x = 0; x < epe.cols; ++x) {
-      if (valid.at<uint8_t>(y, x)) px.emplace_back(certainty.at<float>(y, x), epe.at<float>(y, x));
-    }
-  }
-  if (px.empty()) return;
-  const CertaintyRanking r = RankByCertainty(std::move(px));
+void PrintCertaintyRow(const CertaintyRanking& r) {
   std::cout << std::fixed << std::setprecision(2) << "  certainty: " << 100 * r.certain_fraction
             << " % of valid px >= 0.5, their AEPE " << r.certain_epe << " px; most certain quarter: AEPE "
             << r.top_quarter_epe << " px, PCK-3 " << 100 * r.top_quarter_pck3 << " %" << std::endl;
-}
-
-// The end-point error per pixel as a heat map (black 0 px, white >= max_epe),
-// invalid ground truth in blue. BGR.
-cv::Mat ErrorImage(const cv::Mat& epe, const cv::Mat& valid, double max_epe) {
-  cv::Mat gray;
-  epe.convertTo(gray, CV_8U, 255.0 / max_epe);  // saturating
-  cv::Mat out;
-  cv::applyColorMap(gray, out, cv::COLORMAP_INFERNO);
-  out.setTo(cv::Scalar(160, 60, 0), valid == 0);
-  return out;
-}
-
-// Writes NAME.flo (the prediction) and NAME.png: image 1 | ground truth |
-// prediction (one colour scale) over image 2 | error map (0-10 px).
-void WriteEvalPictures(const std::string& dir, const std::string& name, const cv::Mat& a, const cv::Mat& b,
-                       const cv::Mat& flow, const cv::Mat& gt, const cv::Mat& valid, const cv::Mat& epe) {
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) RGM_USER_ERROR << dir << ": cannot create the output folder (" << ec.message() << ")";
-  WriteFlo((fs::path(dir) / (name + ".flo")).string(), flow);
-  double max_flow = 1.0;
-  for (int y = 0; y < gt.rows; ++y) {
-    for (int x = 0; x < gt.cols; ++x) {
-      const cv::Vec2f f = gt.at<cv::Vec2f>(y, x);
-      if (valid.at<uint8_t>(y, x)) max_flow = std::max<double>(max_flow, std::hypot(f[0], f[1]));
-    }
-  }
-  cv::Mat gt_shown = FlowToColor(gt, max_flow);
-  gt_shown.setTo(cv::Scalar(0, 0, 0), valid == 0);
-  auto bgr = [&](const cv::Mat& m) {
-    cv::Mat c = ToRgb8(m), out;
-    cv::cvtColor(c, out, cv::COLOR_RGB2BGR);
-    if (out.size() != a.size()) cv::resize(out, out, a.size(), 0, 0, cv::INTER_AREA);
-    return out;
-  };
-  cv::Mat top, bottom, panel, blank = cv::Mat::zeros(a.size(), CV_8UC3);
-  cv::hconcat(std::vector<cv::Mat>{bgr(a), gt_shown, FlowToColor(flow, max_flow)}, top);
-  cv::hconcat(std::vector<cv::Mat>{bgr(b), blank, ErrorImage(epe, valid, 10.0)}, bottom);
-  cv::vconcat(top, bottom, panel);
-  const std::string path = (fs::path(dir) / (name + ".png")).string();
-  WriteImage(path, panel);
-  LOG_INFO << "wrote " << path << " (image 1 | ground truth | prediction / image 2 | - | error 0-10 px)";
 }
 
 int RunEvalFlow(int argc, char** argv) {
@@ -175,37 +69,8 @@ int RunEvalFlow(int argc, char** argv) {
   LOG_INFO << "matcher: " << matcher.Describe();
 
   if (synthetic > 0) {
-    TrainOptions t;
-    t.validation_pairs = synthetic;
-    const TrainingData data = MakeTrainingData(t);
-    FlowMetrics total, zero_total;
-    auto add = [](FlowMetrics& acc, const FlowMetrics& m) {
-      acc.epe += m.epe * m.count;
-      acc.pck1 += m.pck1 * m.count;
-      acc.pck3 += m.pck3 * m.count;
-      acc.pck5 += m.pck5 * m.count;
-      acc.count += m.count;
-    };
-    for (const FlowBatch& b : data.validation) {
-      for (int64_t i = 0; i < b.image0.size(0); ++i) {
-        const cv::Mat a = TensorToImage(b.image0[i]), c = TensorToImage(b.image1[i]);
-        cv::Mat abgr, cbgr;
-        cv::cvtColor(a, abgr, cv::COLOR_RGB2BGR);
-        cv::cvtColor(c, cbgr, cv::COLOR_RGB2BGR);
-        const DenseMatch m = matcher.Match({"a", abgr}, {"b", cbgr});
-        add(total, ComputeFlowMetrics(FlowTensor(m.flow_ab), b.flow.slice(0, i, i + 1), b.visible.slice(0, i, i + 1)));
-        add(zero_total, ComputeFlowMetrics(torch::zeros_like(b.flow.slice(0, i, i + 1)), b.flow.slice(0, i, i + 1),
-                                           b.visible.slice(0, i, i + 1)));
-      }
-    }
-    for (FlowMetrics* m : {&total, &zero_total}) {
-      if (m->count == 0) continue;
-      m->epe /= m->count;
-      m->pck1 /= m->count;
-      m->pck3 /= m->count;
-      m->pck5 /= m->count;
-    }
-    PrintRow("synthetic (" + std::to_string(synthetic) + " held-out pairs)", total, zero_total);
+    const FlowEvaluation e = EvaluateSyntheticFlow(matcher, synthetic);
+    PrintRow("synthetic (" + std::to_string(synthetic) + " held-out pairs)", e.metrics, e.zero);
     return 0;
   }
 
@@ -227,14 +92,19 @@ int RunEvalFlow(int argc, char** argv) {
                    << a.rows;
   }
   const DenseMatch m = matcher.Match({image1, a}, {image2, b});
-  const auto gt_t = FlowTensor(gt), valid_t = MaskTensor(valid);
+  const FlowEvaluation e = EvaluateFlowPair(m, gt, valid);
   // The certainty line first: scripts read the summary row as the last line.
-  const cv::Mat epe = EndPointError(m.flow_ab, gt);
-  PrintCertaintyRow(epe, valid, m.certainty_ab);
-  PrintRow(fs::path(image1).filename().string(), ComputeFlowMetrics(FlowTensor(m.flow_ab), gt_t, valid_t),
-           ComputeFlowMetrics(torch::zeros_like(gt_t), gt_t, valid_t));
+  if (e.metrics.count > 0) PrintCertaintyRow(e.ranking);
+  PrintRow(fs::path(image1).filename().string(), e.metrics, e.zero);
   if (!output_path.empty()) {
-    WriteEvalPictures(output_path, fs::path(image1).stem().string(), a, b, m.flow_ab, gt, valid, epe);
+    std::error_code ec;
+    fs::create_directories(output_path, ec);
+    if (ec) RGM_USER_ERROR << output_path << ": cannot create the output folder (" << ec.message() << ")";
+    const std::string name = fs::path(image1).stem().string();
+    WriteFlo((fs::path(output_path) / (name + ".flo")).string(), m.flow_ab);
+    const std::string picture = (fs::path(output_path) / (name + ".png")).string();
+    WriteImage(picture, FlowEvaluationPicture(a, b, m.flow_ab, gt, valid, e.epe));
+    LOG_INFO << "wrote " << picture << " (image 1 | ground truth | prediction / image 2 | - | error 0-10 px)";
   }
   return 0;
 }

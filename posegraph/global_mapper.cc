@@ -191,11 +191,8 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
     RunColmap(o.colmap, "point_triangulator", args);
     res.seconds_triangulation += timer.ElapsedSeconds();
     timer.Restart();
-    std::vector<std::string> ba = {"--input_path", sparse.string(), "--output_path", sparse.string()};
-    const auto extra_ba = OptionArgs(o.ba_options);
-    ba.insert(ba.end(), extra_ba.begin(), extra_ba.end());
     LOG_INFO << "round " << round << ": colmap bundle_adjuster";
-    RunColmap(o.colmap, "bundle_adjuster", ba);
+    RunBundleAdjuster(o.colmap, sparse.string(), o.ba_options);
     res.seconds_bundle_adjustment += timer.ElapsedSeconds();
     res.rounds = round;
     const Model now = ReadModel(sparse.string());

@@ -180,4 +180,12 @@ std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& op
   return args;
 }
 
+void RunBundleAdjuster(const ColmapOptions& options, const std::string& model_path,
+                       const std::map<std::string, std::string>& ba_options) {
+  std::vector<std::string> args = {"--input_path", model_path, "--output_path", model_path};
+  const auto extra = OptionArgs(ba_options);
+  args.insert(args.end(), extra.begin(), extra.end());
+  RunColmap(options, "bundle_adjuster", args);
+}
+
 }  // namespace rgm

@@ -28,4 +28,9 @@ std::set<std::string> ColmapOptionNames(const ColmapOptions& options, const std:
 // "--Mapper.x value" pairs as arguments.
 std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& options);
 
+// colmap bundle_adjuster on the model at `model_path`, in place, with the
+// user's --BundleAdjustment.* options.
+void RunBundleAdjuster(const ColmapOptions& options, const std::string& model_path,
+                       const std::map<std::string, std::string>& ba_options);
+
 }  // namespace rgm
