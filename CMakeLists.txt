@@ -30,7 +30,7 @@ target_link_libraries(rgm_synth PUBLIC rgm_util)
 
 add_library(rgm_matcher STATIC
   matcher/options.cc matcher/geometry.cc matcher/extractor.cc matcher/transformer.cc
-  matcher/corr.cc matcher/precision.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
+  matcher/corr.cc matcher/corr_kernels.cc matcher/precision.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
   matcher/dense_matcher.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/flow_io.cc matcher/flops.cc
   matcher/factory.cc)
 target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <map>
 
+#include "matcher/corr_kernels.h"
 #include "matcher/geometry.h"
 
 namespace F = torch::nn::functional;
@@ -40,92 +41,6 @@ CorrPyramid::CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt,
   }
 }
 
-namespace {
-
-// Bilinear lookup of a (2r+1)^2 window in one correlation map per query:
-// map [N, h, w], centre [N, 2] (x, y) -> [N, (2r+1)^2], ordered (dy, dx)
-// row-major, zero outside the map (grid_sample's zeros padding).
-class WindowLookupFunction : public torch::autograd::Function<WindowLookupFunction> {
- public:
-  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& map,
-                               const torch::Tensor& centre, int64_t radius) {
-    auto m = map.contiguous();
-    auto c = centre.detach().contiguous();
-    const int64_t n = m.size(0), h = m.size(1), w = m.size(2), r = radius, side = 2 * r + 1;
-    auto out = torch::empty({n, side * side}, m.options());
-    const float* pm = m.data_ptr<float>();
-    const float* pc = c.data_ptr<float>();
-    float* po = out.data_ptr<float>();
-    at::parallel_for(0, n, 256, [&](int64_t begin, int64_t end) {
-      std::vector<float> v((side + 1) * (side + 1));
-      for (int64_t q = begin; q < end; ++q) {
-        const float cx = pc[2 * q], cy = pc[2 * q + 1];
-        const float fx = std::floor(cx), fy = std::floor(cy);
-        const float ax = cx - fx, ay = cy - fy;
-        const int64_t x0 = static_cast<int64_t>(fx) - r, y0 = static_cast<int64_t>(fy) - r;
-        const float* row = pm + q * h * w;
-        for (int64_t j = 0; j <= side; ++j) {
-          const int64_t y = y0 + j;
-          for (int64_t i = 0; i <= side; ++i) {
-            const int64_t x = x0 + i;
-            v[j * (side + 1) + i] = (x >= 0 && y >= 0 && x < w && y < h) ? row[y * w + x] : 0.f;
-          }
-        }
-        const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
-        float* o = po + q * side * side;
-        for (int64_t j = 0; j < side; ++j) {
-          for (int64_t i = 0; i < side; ++i) {
-            const float* p = v.data() + j * (side + 1) + i;
-            o[j * side + i] = w00 * p[0] + w10 * p[1] + w01 * p[side + 1] + w11 * p[side + 2];
-          }
-        }
-      }
-    });
-    ctx->save_for_backward({c});
-    ctx->saved_data["radius"] = radius;
-    ctx->saved_data["h"] = h;
-    ctx->saved_data["w"] = w;
-    return out;
-  }
-
-  static torch::autograd::tensor_list backward(torch::autograd::AutogradContext* ctx,
-                                               torch::autograd::tensor_list grads) {
-    auto c = ctx->get_saved_variables()[0];
-    const int64_t r = ctx->saved_data["radius"].toInt(), h = ctx->saved_data["h"].toInt(),
-                  w = ctx->saved_data["w"].toInt(), side = 2 * r + 1;
-    auto g = grads[0].contiguous();
-    const int64_t n = g.size(0);
-    auto gm = torch::zeros({n, h, w}, g.options());
-    const float* pg = g.data_ptr<float>();
-    const float* pc = c.data_ptr<float>();
-    float* pm = gm.data_ptr<float>();
-    // Every query owns its map: no two tasks write the same element.
-    at::parallel_for(0, n, 256, [&](int64_t begin, int64_t end) {
-      for (int64_t q = begin; q < end; ++q) {
-        const float cx = pc[2 * q], cy = pc[2 * q + 1];
-        const float fx = std::floor(cx), fy = std::floor(cy);
-        const float ax = cx - fx, ay = cy - fy;
-        const int64_t x0 = static_cast<int64_t>(fx) - r, y0 = static_cast<int64_t>(fy) - r;
-        const float wts[4] = {(1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay};
-        float* row = pm + q * h * w;
-        const float* gq = pg + q * side * side;
-        for (int64_t j = 0; j < side; ++j) {
-          for (int64_t i = 0; i < side; ++i) {
-            const float gv = gq[j * side + i];
-            if (gv == 0.f) continue;
-            for (int k = 0; k < 4; ++k) {
-              const int64_t x = x0 + i + (k & 1), y = y0 + j + (k >> 1);
-              if (x >= 0 && y >= 0 && x < w && y < h) row[y * w + x] += gv * wts[k];
-            }
-          }
-        }
-      }
-    });
-    return {gm, torch::Tensor(), torch::Tensor()};
-  }
-};
-
-}  // namespace
 
 torch::Tensor CorrPyramid::Lookup(const torch::Tensor& coords) const {
   const int r = radius_;
@@ -146,7 +61,7 @@ torch::Tensor CorrPyramid::Lookup(const torch::Tensor& coords) const {
       // of pooled pixel j is at 2j + 0.5 in level-0 pixels.
       auto c = (centre + 0.5) / std::pow(2.0, l) - 0.5;
       if (kernel) {
-        values = WindowLookupFunction::apply(pyramid_[l].squeeze(1), c, static_cast<int64_t>(r));
+        values = WindowLookupCpu(pyramid_[l].squeeze(1), c, static_cast<int64_t>(r));
       } else {
         values = BilinearSample(pyramid_[l], c.view({n, 2, 1, 1}) + delta).view({n, -1});
       }
@@ -278,157 +193,6 @@ torch::Tensor L1BallOffsets(int radius) {
   return torch::tensor(values).view({-1, 2});
 }
 
-namespace {
-
-// Relative integer positions (dx, dy) in [-r, r+1]^2 touched by the bilinear
-// corners of the L1-ball offsets, and for every offset the indices of its four
-// corners in that list.
-struct BallCorners {
-  std::vector<int> dx, dy;             // needed integer positions
-  std::vector<std::array<int, 4>> at;  // per offset: (0,0), (1,0), (0,1), (1,1)
-};
-
-const BallCorners& CornersOf(int radius) {
-  static thread_local std::map<int, BallCorners> cache;
-  auto it = cache.find(radius);
-  if (it != cache.end()) return it->second;
-  BallCorners c;
-  const int side = 2 * radius + 2;
-  std::vector<int> index(side * side, -1);
-  auto id = [&](int x, int y) {
-    int& slot = index[(y + radius) * side + (x + radius)];
-    if (slot < 0) {
-      slot = static_cast<int>(c.dx.size());
-      c.dx.push_back(x);
-      c.dy.push_back(y);
-    }
-    return slot;
-  };
-  for (int oy = -radius; oy <= radius; ++oy) {
-    for (int ox = -radius; ox <= radius; ++ox) {
-      if (std::abs(ox) + std::abs(oy) > radius) continue;
-      c.at.push_back({id(ox, oy), id(ox + 1, oy), id(ox, oy + 1), id(ox + 1, oy + 1)});
-    }
-  }
-  return cache.emplace(radius, std::move(c)).first->second;
-}
-
-// fr, ft: [B, H, W, C] contiguous; coords: [B, 2, H, W]; out: [B, K, H, W].
-void LocalCorrForwardCpu(const torch::Tensor& fr, const torch::Tensor& ft, const torch::Tensor& coords, int radius,
-                         torch::Tensor& out) {
-  const int64_t b = fr.size(0), h = fr.size(1), w = fr.size(2), c = fr.size(3);
-  const BallCorners& bc = CornersOf(radius);
-  const int64_t k = static_cast<int64_t>(bc.at.size()), np = static_cast<int64_t>(bc.dx.size());
-  const float scale = 1.0f / std::sqrt(static_cast<float>(c));
-  const float* pr = fr.data_ptr<float>();
-  const float* pt = ft.data_ptr<float>();
-  const float* pc = coords.data_ptr<float>();
-  float* po = out.data_ptr<float>();
-  at::parallel_for(0, b * h, 1, [&](int64_t begin, int64_t end) {
-    std::vector<float> dots(np);
-    for (int64_t row = begin; row < end; ++row) {
-      const int64_t bi = row / h, y = row % h;
-      for (int64_t x = 0; x < w; ++x) {
-        const float cx = pc[((bi * 2 + 0) * h + y) * w + x], cy = pc[((bi * 2 + 1) * h + y) * w + x];
-        const float fx = std::floor(cx), fy = std::floor(cy);
-        const float ax = cx - fx, ay = cy - fy;
-        const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy);
-        const float* ref = pr + ((bi * h + y) * w + x) * c;
-        for (int64_t p = 0; p < np; ++p) {
-          const int64_t tx = x0 + bc.dx[p], ty = y0 + bc.dy[p];
-          dots[p] = (tx >= 0 && ty >= 0 && tx < w && ty < h) ? Dot(ref, pt + ((bi * h + ty) * w + tx) * c, c) : 0.f;
-        }
-        const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
-        for (int64_t i = 0; i < k; ++i) {
-          const auto& a = bc.at[i];
-          po[((bi * k + i) * h + y) * w + x] =
-              scale * (w00 * dots[a[0]] + w10 * dots[a[1]] + w01 * dots[a[2]] + w11 * dots[a[3]]);
-        }
-      }
-    }
-  });
-}
-
-// Gradients of the above with respect to fr and ft (channel-last).
-void LocalCorrBackwardCpu(const torch::Tensor& fr, const torch::Tensor& ft, const torch::Tensor& coords, int radius,
-                          const torch::Tensor& grad, torch::Tensor& gr, torch::Tensor& gt) {
-  const int64_t b = fr.size(0), h = fr.size(1), w = fr.size(2), c = fr.size(3);
-  const BallCorners& bc = CornersOf(radius);
-  const int64_t k = static_cast<int64_t>(bc.at.size()), np = static_cast<int64_t>(bc.dx.size());
-  const float scale = 1.0f / std::sqrt(static_cast<float>(c));
-  const float* pr = fr.data_ptr<float>();
-  const float* pt = ft.data_ptr<float>();
-  const float* pc = coords.data_ptr<float>();
-  const float* pg = grad.data_ptr<float>();
-  float* pgr = gr.data_ptr<float>();
-  float* pgt = gt.data_ptr<float>();
-  // One batch item per task: the target gradients of different items never overlap.
-  at::parallel_for(0, b, 1, [&](int64_t begin, int64_t end) {
-    std::vector<float> g(np);
-    for (int64_t bi = begin; bi < end; ++bi) {
-      for (int64_t y = 0; y < h; ++y) {
-        for (int64_t x = 0; x < w; ++x) {
-          const float cx = pc[((bi * 2 + 0) * h + y) * w + x], cy = pc[((bi * 2 + 1) * h + y) * w + x];
-          const float fx = std::floor(cx), fy = std::floor(cy);
-          const float ax = cx - fx, ay = cy - fy;
-          const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy);
-          const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
-          std::fill(g.begin(), g.end(), 0.f);
-          for (int64_t i = 0; i < k; ++i) {
-            const float gi = scale * pg[((bi * k + i) * h + y) * w + x];
-            const auto& a = bc.at[i];
-            g[a[0]] += gi * w00;
-            g[a[1]] += gi * w10;
-            g[a[2]] += gi * w01;
-            g[a[3]] += gi * w11;
-          }
-          const float* ref = pr + ((bi * h + y) * w + x) * c;
-          float* gref = pgr + ((bi * h + y) * w + x) * c;
-          for (int64_t p = 0; p < np; ++p) {
-            const int64_t tx = x0 + bc.dx[p], ty = y0 + bc.dy[p];
-            if (g[p] == 0.f || tx < 0 || ty < 0 || tx >= w || ty >= h) continue;
-            const int64_t off = ((bi * h + ty) * w + tx) * c;
-            const float* tgt = pt + off;
-            float* gtgt = pgt + off;
-            const float gp = g[p];
-            for (int64_t j = 0; j < c; ++j) {
-              gref[j] += gp * tgt[j];
-              gtgt[j] += gp * ref[j];
-            }
-          }
-        }
-      }
-    }
-  });
-}
-
-class LocalCorrFunction : public torch::autograd::Function<LocalCorrFunction> {
- public:
-  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& f_ref,
-                               const torch::Tensor& f_tgt, const torch::Tensor& coords, int64_t radius) {
-    auto fr = f_ref.permute({0, 2, 3, 1}).contiguous();
-    auto ft = f_tgt.permute({0, 2, 3, 1}).contiguous();
-    auto co = coords.detach().contiguous();
-    const int64_t k = L1BallSize(static_cast<int>(radius));
-    auto out = torch::empty({f_ref.size(0), k, f_ref.size(2), f_ref.size(3)}, f_ref.options());
-    LocalCorrForwardCpu(fr, ft, co, static_cast<int>(radius), out);
-    ctx->save_for_backward({fr, ft, co});
-    ctx->saved_data["radius"] = radius;
-    return out;
-  }
-
-  static torch::autograd::tensor_list backward(torch::autograd::AutogradContext* ctx,
-                                               torch::autograd::tensor_list grads) {
-    auto saved = ctx->get_saved_variables();
-    const int radius = static_cast<int>(ctx->saved_data["radius"].toInt());
-    auto grad = grads[0].contiguous();
-    auto gr = torch::zeros_like(saved[0]), gt = torch::zeros_like(saved[1]);
-    LocalCorrBackwardCpu(saved[0], saved[1], saved[2], radius, grad, gr, gt);
-    return {gr.permute({0, 3, 1, 2}), gt.permute({0, 3, 1, 2}), torch::Tensor(), torch::Tensor()};
-  }
-};
-
-}  // namespace
 
 torch::Tensor LocalCorrelationReference(const torch::Tensor& f_ref, const torch::Tensor& f_tgt,
                                         const torch::Tensor& coords, int radius) {
@@ -453,7 +217,7 @@ torch::Tensor LocalCorrelation(const torch::Tensor& f_ref, const torch::Tensor& 
   if (f_ref.is_cuda() || f_ref.scalar_type() != torch::kFloat32) {
     return LocalCorrelationReference(f_ref, f_tgt, coords, radius);
   }
-  return LocalCorrFunction::apply(f_ref, f_tgt, coords.to(torch::kFloat32), static_cast<int64_t>(radius));
+  return LocalCorrelationCpu(f_ref, f_tgt, coords.to(torch::kFloat32), radius);
 }
 
 }  // namespace rgm
