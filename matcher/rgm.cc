@@ -144,10 +144,39 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
     volume.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
   }
   auto lookup = [&](const torch::Tensor& coords) { return fly ? fly->Lookup(coords) : volume->Lookup(coords); };
-  auto grid8 = CoordsGrid(bb, h8, w8, ref8.options());
   auto hidden = torch::tanh(conv(hidden_init_, ref8));  // [B', Hd0, H/8, W/8]
   auto context = torch::relu(conv(context8_, ref8));     // [B', Cd0, H/8, W/8]
   torch::Tensor flow;                               // [B', 2, H/8, W/8]
+
+  // One scale of the cascade: `iterations` updates of `block`, each on the
+  // correlation `correlate(coords)` at the current flow (detached before
+  // every update, as RAFT). Each prediction at full resolution (bilinear, or
+  // convex upsampling at 1/2 with the step's mask) is recorded for the loss
+  // when asked; the last one is returned at 1/2, where matching needs it.
+  // `profile` (three section names: correlation, update, upsampling) times
+  // the parts of each update at 1/2, where most of the time goes.
+  const auto refine_scale = [&](UpdateBlock& block, int iterations, int scale, const auto& correlate,
+                                const std::array<const char*, 3>* profile) {
+    const int64_t h = flow.size(2), w = flow.size(3);
+    const auto grid = CoordsGrid(bb, h, w, flow.options());
+    torch::Tensor full;
+    for (int i = 0; i < iterations; ++i) {
+      flow = flow.detach();
+      std::optional<ProfileScope> part;
+      if (profile) part.emplace((*profile)[0]);
+      const auto corr = correlate(grid + flow);
+      if (profile) part.emplace((*profile)[1]);
+      auto step = update(block, hidden, context, corr, flow);
+      hidden = step.hidden;
+      flow = flow + step.delta;
+      if (!all_predictions && !(scale == 2 && i + 1 == iterations)) continue;
+      if (profile) part.emplace((*profile)[2]);
+      full = scale == 2 ? ConvexUpsample2(flow, step.mask) : ResizeFlow(flow, H, W);
+      if (all_predictions) record(full, scale);
+    }
+    return full;
+  };
+
   if (options_.global_init) {
     ProfileScope part("match/dense/2 network/4 correlation and global matching 1-8/global matching");
     flow = fly ? GlobalMatchingFlowFromFeatures(ref8, tgt8) : GlobalMatchingFlow(volume->Full(), h8, w8);
@@ -156,13 +185,7 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
     flow = torch::zeros({bb, 2, h8, w8}, ref8.options());
   }
   section.emplace("match/dense/2 network/5 refinement 1-8");
-  for (int i = 0; i < iters[0]; ++i) {
-    flow = flow.detach();
-    auto step = update(update8_, hidden, context, lookup(grid8 + flow), flow);
-    hidden = step.hidden;
-    flow = flow + step.delta;
-    if (all_predictions) record(ResizeFlow(flow, H, W), 0);
-  }
+  refine_scale(update8_, iters[0], 0, lookup, nullptr);
 
   // Overlap check (inference, both directions): when too few 1/8 pixels of
   // every pair pass the forward-backward check, the pair stops here.
@@ -184,14 +207,9 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   hidden = ResizeBilinear(f32(hidden), h4, w4);
   if (hidden84_) hidden = torch::tanh(conv(hidden84_, hidden));
   context = torch::relu(conv(context4_, ref4));
-  auto grid4 = CoordsGrid(bb, h4, w4, ref4.options());
-  for (int i = 0; i < iters[1]; ++i) {
-    flow = flow.detach();
-    auto step = update(update4_, hidden, context, LocalCorrelation(ref4, tgt4, grid4 + flow, options_.radii[1]), flow);
-    hidden = step.hidden;
-    flow = flow + step.delta;
-    if (all_predictions) record(ResizeFlow(flow, H, W), 1);
-  }
+  refine_scale(update4_, iters[1], 1,
+               [&](const torch::Tensor& coords) { return LocalCorrelation(ref4, tgt4, coords, options_.radii[1]); },
+               nullptr);
 
   // 1/2: local correlation, then convex upsampling to full resolution.
   section.emplace("match/dense/2 network/7 refinement 1-2");
@@ -200,21 +218,13 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   hidden = ResizeBilinear(f32(hidden), h2, w2);
   if (hidden42_) hidden = torch::tanh(conv(hidden42_, hidden));
   context = torch::relu(conv(context2_, ref2));
-  auto grid2 = CoordsGrid(bb, h2, w2, ref2.options());
-  torch::Tensor full;
-  for (int i = 0; i < iters[2]; ++i) {
-    flow = flow.detach();
-    std::optional<ProfileScope> part;
-    part.emplace("match/dense/2 network/7 refinement 1-2/local correlation");
-    auto corr = LocalCorrelation(ref2, tgt2, grid2 + flow, options_.radii[2]);
-    part.emplace("match/dense/2 network/7 refinement 1-2/update");
-    auto step = update(update2_, hidden, context, corr, flow);
-    hidden = step.hidden;
-    flow = flow + step.delta;
-    part.emplace("match/dense/2 network/7 refinement 1-2/upsampling");
-    full = ConvexUpsample2(flow, step.mask);
-    if (all_predictions) record(full, 2);
-  }
+  static const std::array<const char*, 3> kHalfScaleParts = {
+      "match/dense/2 network/7 refinement 1-2/local correlation", "match/dense/2 network/7 refinement 1-2/update",
+      "match/dense/2 network/7 refinement 1-2/upsampling"};
+  const torch::Tensor full = refine_scale(
+      update2_, iters[2], 2,
+      [&](const torch::Tensor& coords) { return LocalCorrelation(ref2, tgt2, coords, options_.radii[2]); },
+      &kHalfScaleParts);
   return finish(full.defined() ? full : ResizeFlow(flow, H, W));
 }
 
