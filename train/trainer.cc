@@ -140,275 +140,340 @@ const ChoiceTable<TrainingStage>& TrainingStageChoices() {
   return table;
 }
 
-int RunTraining(const TrainOptions& o) {
-  const std::string stage_name = ChoiceName(TrainingStageChoices(), o.stage);
-  const bool matching = o.stage == TrainingStage::kMatching;
+namespace {
+
+// What a validation pass measures. The uncertainty stage also scores the
+// head: binary cross-entropy against its training target, and how accurate
+// the flow is where it says "certain" (certainty >= 0.5).
+struct Validation {
+  FlowMetrics flow;
+  double bce = 0, certain_fraction = 0, certain_epe = 0, certain_pck3 = 0;
+  double threshold = 0.5, threshold_f1 = 0;  // certainty with the best F1 against the target
+};
+
+// One training run of one stage: the network (from a checkpoint, given
+// weights, or new), its optimizer over the stage's parameters, the data, the
+// log. Run() steps to the end, validating and checkpointing on schedule.
+class Trainer {
+ public:
+  explicit Trainer(const TrainOptions& o);
+  void Run();
+
+ private:
+  void LoadNetwork();
+  void SetUpParameters();
+  void OpenLog();
+  // The stage's loss on one batch and the flow it came with. Chosen once:
+  // the matching loss over every prediction, or the head's cross-entropy
+  // with the matcher frozen.
+  std::pair<torch::Tensor, torch::Tensor> MatchingLoss(const FlowBatch& batch);
+  std::pair<torch::Tensor, torch::Tensor> UncertaintyLoss(const FlowBatch& batch);
+  Validation Validate();
+  void Save(const std::string& reason);
+  void WriteLogRow(double lr, double loss, const FlowMetrics& train, const Validation* val, double sec_per_step);
+
+  const TrainOptions& o_;
+  const std::string stage_name_;
+  const bool matching_;
+  const torch::Device device_;
+  const std::string checkpoint_path_, log_path_;
+  std::mt19937 rng_;             // the next batch is made from it
+  std::mt19937 next_batch_rng_;  // the state the next step's batch is made from (stored in checkpoints)
+  MatcherNet net_{nullptr};
+  WeightsFile checkpoint_;       // when resuming
+  int step_ = 0;
+  bool bfloat16_ = false;
+  NamedParams trained_;
+  std::vector<torch::Tensor> params_;
+  int64_t trained_count_ = 0;
+  std::unique_ptr<torch::optim::AdamW> optimizer_;
+  TrainingData data_;
+  std::ofstream log_;
+};
+
+Trainer::Trainer(const TrainOptions& o)
+    : o_(o),
+      stage_name_(ChoiceName(TrainingStageChoices(), o.stage)),
+      matching_(o.stage == TrainingStage::kMatching),
+      device_(torch::cuda::is_available() ? torch::kCUDA : torch::kCPU),
+      checkpoint_path_((fs::path(o.output_path) / "checkpoint.rgmw").string()),
+      log_path_((fs::path(o.output_path) / "log.csv").string()),
+      rng_(o.seed) {
   SetThreads(o.threads);
-  const torch::Device device = torch::cuda::is_available() ? torch::kCUDA : torch::kCPU;
   fs::create_directories(o.output_path);
-  const std::string checkpoint_path = (fs::path(o.output_path) / "checkpoint.rgmw").string();
-  const std::string log_path = (fs::path(o.output_path) / "log.csv").string();
   torch::manual_seed(o.seed);
-  std::mt19937 rng(o.seed);
-
-  // The network: from the checkpoint, from given weights, or new.
-  MatcherNet net{nullptr};
-  WeightsFile checkpoint;
-  int step = 0;
-  if (o.resume && fs::exists(checkpoint_path)) {
-    checkpoint = ReadWeightsFile(checkpoint_path);
-    if (checkpoint.meta["train.stage"] != stage_name) {
-      RGM_USER_ERROR << checkpoint_path << ": checkpoint is of stage '" << checkpoint.meta["train.stage"]
-                     << "', not '" << stage_name << "'";
-    }
-    net = MatcherNetFromFile(checkpoint, checkpoint_path, "optim.");
-    step = std::stoi(checkpoint.meta["train.step"]);
-    std::istringstream(checkpoint.meta["train.rng"]) >> rng;
-    torch::manual_seed(o.seed + step);
-    LOG_INFO << "resuming " << stage_name << " training at step " << step << " from " << checkpoint_path;
-  } else if (!o.init_weights.empty()) {
-    net = LoadMatcherNet(o.init_weights);
-    LOG_INFO << "starting from " << o.init_weights;
-  } else {
-    if (!matching) RGM_USER_ERROR << "the uncertainty stage needs --init_weights (a trained matcher)";
-    net = MatcherNet(PresetOptions(o.preset));
-  }
-  net->to(device);
-  const RGMOptions& net_options = net->options();
-  const bool bfloat16 = UseBfloat16(o.precision, device.is_cuda());
-  net->matcher->set_bfloat16(bfloat16);
-
-  // Parameters trained in this stage; the others are frozen.
-  NamedParams trained;
-  for (auto& p : net->named_parameters(true)) {
-    const bool is_matcher = p.key().rfind("matcher.", 0) == 0;
-    const bool train_it = matching ? is_matcher : !is_matcher;
-    p.value().set_requires_grad(train_it);
-    if (train_it) trained.emplace_back(p.key(), p.value());
-  }
-  std::vector<torch::Tensor> params;
-  int64_t count = 0;
-  for (auto& [n, p] : trained) {
-    params.push_back(p);
-    count += p.numel();
-  }
-  torch::optim::AdamW optimizer(params, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
-  if (!checkpoint.tensors.empty()) LoadOptimizerState(optimizer, trained, checkpoint);
-
-  // Data: photos split into training and held-out validation photos.
-  TrainingData data = MakeTrainingData(o);
-  LOG_INFO << "stage " << stage_name << ", preset " << net_options.preset << ", " << count
-           << " trained parameters, device " << (device.is_cuda() ? "CUDA" : "CPU") << ", "
-           << torch::get_num_threads() << " threads, " << (bfloat16 ? "bfloat16" : "float32")
+  LoadNetwork();
+  SetUpParameters();
+  data_ = MakeTrainingData(o);
+  LOG_INFO << "stage " << stage_name_ << ", preset " << net_->options().preset << ", " << trained_count_
+           << " trained parameters, device " << (device_.is_cuda() ? "CUDA" : "CPU") << ", "
+           << torch::get_num_threads() << " threads, " << (bfloat16_ ? "bfloat16" : "float32")
            << (o.prefetch ? ", batches made ahead on their own thread" : "");
-  LOG_INFO << "data: " << data.train->Name() << "; " << data.validation.size() << " validation batches";
+  LOG_INFO << "data: " << data_.train->Name() << "; " << data_.validation.size() << " validation batches";
+  OpenLog();
+}
 
-  std::ofstream log(log_path, std::ios::app);
-  if (fs::file_size(log_path) == 0) {
-    log << (matching ? "step,lr,loss,epe,val_epe,val_pck1,val_pck3,val_pck5,sec_per_step\n"
-                                  : "step,lr,loss,epe,val_bce,val_certain_fraction,val_certain_epe,val_certain_pck3,"
-                                    "sec_per_step\n");
+void Trainer::LoadNetwork() {
+  if (o_.resume && fs::exists(checkpoint_path_)) {
+    checkpoint_ = ReadWeightsFile(checkpoint_path_);
+    if (checkpoint_.meta["train.stage"] != stage_name_) {
+      RGM_USER_ERROR << checkpoint_path_ << ": checkpoint is of stage '" << checkpoint_.meta["train.stage"]
+                     << "', not '" << stage_name_ << "'";
+    }
+    net_ = MatcherNetFromFile(checkpoint_, checkpoint_path_, "optim.");
+    step_ = std::stoi(checkpoint_.meta["train.step"]);
+    std::istringstream(checkpoint_.meta["train.rng"]) >> rng_;
+    torch::manual_seed(o_.seed + step_);
+    LOG_INFO << "resuming " << stage_name_ << " training at step " << step_ << " from " << checkpoint_path_;
+  } else if (!o_.init_weights.empty()) {
+    net_ = LoadMatcherNet(o_.init_weights);
+    LOG_INFO << "starting from " << o_.init_weights;
+  } else {
+    if (!matching_) RGM_USER_ERROR << "the uncertainty stage needs --init_weights (a trained matcher)";
+    net_ = MatcherNet(PresetOptions(o_.preset));
   }
+  net_->to(device_);
+  bfloat16_ = UseBfloat16(o_.precision, device_.is_cuda());
+  net_->matcher->set_bfloat16(bfloat16_);
+}
+
+void Trainer::SetUpParameters() {
+  // Parameters trained in this stage; the others are frozen.
+  for (auto& p : net_->named_parameters(true)) {
+    const bool is_matcher = p.key().rfind("matcher.", 0) == 0;
+    const bool train_it = matching_ ? is_matcher : !is_matcher;
+    p.value().set_requires_grad(train_it);
+    if (train_it) trained_.emplace_back(p.key(), p.value());
+  }
+  for (auto& [n, p] : trained_) {
+    params_.push_back(p);
+    trained_count_ += p.numel();
+  }
+  optimizer_ = std::make_unique<torch::optim::AdamW>(params_,
+                                                     torch::optim::AdamWOptions(o_.lr).weight_decay(o_.weight_decay));
+  if (!checkpoint_.tensors.empty()) LoadOptimizerState(*optimizer_, trained_, checkpoint_);
+}
+
+void Trainer::OpenLog() {
+  log_.open(log_path_, std::ios::app);
+  if (fs::file_size(log_path_) == 0) {
+    log_ << (matching_ ? "step,lr,loss,epe,val_epe,val_pck1,val_pck3,val_pck5,sec_per_step\n"
+                       : "step,lr,loss,epe,val_bce,val_certain_fraction,val_certain_epe,val_certain_pck3,"
+                         "sec_per_step\n");
+  }
+}
+
+std::pair<torch::Tensor, torch::Tensor> Trainer::MatchingLoss(const FlowBatch& batch) {
+  auto out = net_->matcher->forward(batch.image0.to(device_), batch.image1.to(device_), net_->options().train_iters,
+                                    true);
+  return {SequenceLoss(out.flow_preds, batch.flow.to(device_), batch.valid.to(device_), o_.gamma), out.flow};
+}
+
+std::pair<torch::Tensor, torch::Tensor> Trainer::UncertaintyLoss(const FlowBatch& batch) {
+  RGMOutput out;
+  {
+    torch::NoGradGuard no_grad;
+    // The iterations matching will use: the head learns the errors of those flows.
+    out = net_->matcher->forward(batch.image0.to(device_), batch.image1.to(device_), net_->options().eval_iters,
+                                 false);
+  }
+  auto logits = net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt, out.flow)
+                    .squeeze(1);
+  // Certain = seen in the target (P) and accurate.
+  const auto target = CertaintyTarget(batch.visible.to(device_), (out.flow - batch.flow.to(device_)).pow(2).sum(1).sqrt(),
+                                      o_.certainty_max_epe);
+  return {torch::binary_cross_entropy_with_logits(logits, target), out.flow};
+}
+
+Validation Trainer::Validate() {
+  torch::NoGradGuard no_grad;
+  net_->eval();
+  Validation v;
+  FlowMetrics& total = v.flow;
+  double certain = 0, certain_err = 0, certain_ok = 0, pixels = 0;
+  std::vector<torch::Tensor> certainties, targets;
+  for (const FlowBatch& b : data_.validation) {
+    auto out = net_->matcher->forward(b.image0.to(device_), b.image1.to(device_), net_->options().eval_iters, false);
+    // On the visible pixels (P): the figure stays comparable across sources
+    // whose loss masks differ.
+    FlowMetrics m = ComputeFlowMetrics(out.flow.cpu(), b.flow, b.visible);
+    total.epe += m.epe * m.count;
+    total.pck1 += m.pck1 * m.count;
+    total.pck3 += m.pck3 * m.count;
+    total.pck5 += m.pck5 * m.count;
+    total.count += m.count;
+    if (!matching_) {
+      auto logits = net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt,
+                                               out.flow).squeeze(1).cpu();
+      const auto certainty = torch::sigmoid(logits);
+      const auto err = (out.flow.cpu() - b.flow).pow(2).sum(1).sqrt();
+      const auto target = CertaintyTarget(b.visible, err, o_.certainty_max_epe);
+      v.bce += torch::binary_cross_entropy_with_logits(logits, target).item<double>() / data_.validation.size();
+      const auto seen = b.visible > 0.5;
+      certainties.push_back(certainty.masked_select(seen));
+      targets.push_back(target.masked_select(seen));
+      const auto sure = (certainty >= 0.5).logical_and(seen);
+      pixels += seen.sum().item<double>();
+      certain += sure.sum().item<double>();
+      certain_err += err.masked_select(sure).sum().item<double>();
+      certain_ok += err.lt(3.0).logical_and(sure).sum().item<double>();
+    }
+  }
+  net_->train();
+  if (total.count > 0) {
+    total.epe /= total.count;
+    total.pck1 /= total.count;
+    total.pck3 /= total.count;
+    total.pck5 /= total.count;
+  }
+  if (pixels > 0) v.certain_fraction = certain / pixels;
+  if (!certainties.empty()) {
+    // Calibration: the certainty from which pixels count as certain, chosen
+    // by F1 against the target on these held-out pairs.
+    const auto c = torch::cat(certainties), t = torch::cat(targets) > 0.5;
+    const double positives = t.sum().item<double>();
+    for (int k = 5; k <= 95; ++k) {
+      const auto sure = c >= k / 100.0;
+      const double tp = sure.logical_and(t).sum().item<double>(), called = sure.sum().item<double>();
+      const double f1 = called + positives > 0 ? 2 * tp / (called + positives) : 0;
+      if (f1 > v.threshold_f1) v.threshold_f1 = f1, v.threshold = k / 100.0;
+    }
+  }
+  if (certain > 0) v.certain_epe = certain_err / certain, v.certain_pck3 = certain_ok / certain;
+  return v;
+}
+
+void Trainer::Save(const std::string& reason) {
+  const RGMOptions& net_options = net_->options();
+  WeightsFile file;
+  WriteOptionsMeta(net_options, &file.meta);
+  file.meta["train.stage"] = stage_name_;
+  file.meta["train.step"] = std::to_string(step_);
+  file.meta["train.max_steps"] = std::to_string(o_.max_steps);
+  file.meta["train.data"] = data_.train->Name();
+  std::ostringstream r;
+  r << next_batch_rng_;
+  file.meta["train.rng"] = r.str();
+  file.tensors = StateOf(*net_);
+  SaveOptimizerState(*optimizer_, trained_, file);
+  WriteWeightsFile(checkpoint_path_, file);
+  std::map<std::string, std::string> facts = {
+      {"train.stage", stage_name_}, {"train.step", std::to_string(step_)}, {"train.data", data_.train->Name()}};
+  if (!matching_) {
+    // The head's threshold travels with it (--Anchors/--Sampling.min_certainty default to it).
+    const Validation v = Validate();
+    facts["certainty.threshold"] = std::to_string(v.threshold);
+    facts["certainty.max_epe"] = std::to_string(o_.certainty_max_epe);
+    LOG_INFO << "certainty calibrated on the held-out pairs: certain from " << v.threshold << " (F1 "
+             << v.threshold_f1 << " against 'visible"
+             << (o_.certainty_max_epe > 0 ? " and flow error under " + std::to_string(o_.certainty_max_epe) + " px"
+                                          : std::string())
+             << "')";
+  }
+  SaveMatcherNet(net_, (fs::path(o_.output_path) / "model.rgmw").string(), false, facts);
+  log_.flush();
+  PlotCurves(ReadLog(log_path_), (fs::path(o_.output_path) / "loss.png").string(),
+             "RGM " + net_options.preset + " " + stage_name_ + " training",
+             matching_ ? "validation EPE (px)" : "validation BCE");
+  LOG_INFO << "checkpoint at step " << step_ << " (" << reason << ") -> " << checkpoint_path_;
+}
+
+void Trainer::WriteLogRow(double lr, double loss, const FlowMetrics& m, const Validation* val, double sec) {
+  log_ << step_ << "," << lr << "," << loss << "," << m.epe << ",";
+  if (!val) log_ << ",,,";
+  else if (matching_) log_ << val->flow.epe << "," << val->flow.pck1 << "," << val->flow.pck3 << "," << val->flow.pck5;
+  else log_ << val->bce << "," << val->certain_fraction << "," << val->certain_epe << "," << val->certain_pck3;
+  log_ << "," << sec << "\n";
+  if (!val) return;
+  const FlowMetrics& v = val->flow;
+  if (matching_) {
+    LOG_INFO << "step " << step_ << ": validation EPE " << v.epe << " px, PCK-1/3/5 " << 100 * v.pck1 << "/"
+             << 100 * v.pck3 << "/" << 100 * v.pck5 << " %";
+  } else {
+    LOG_INFO << "step " << step_ << ": validation BCE " << val->bce << ", certain (>= 0.5) "
+             << 100 * val->certain_fraction << " % of valid pixels, their EPE " << val->certain_epe << " px and PCK-3 "
+             << 100 * val->certain_pck3 << " % (all valid pixels: EPE " << v.epe << " px, PCK-3 " << 100 * v.pck3
+             << " %)";
+  }
+}
+
+void Trainer::Run() {
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
+  const auto loss_of = matching_ ? &Trainer::MatchingLoss : &Trainer::UncertaintyLoss;
 
-  // Batches: made from `rng` in order, the next one on its own thread while
+  // Batches: made from rng_ in order, the next one on its own thread while
   // a step runs (--prefetch). A checkpoint stores the random state from which
   // the next step's batch is made, so a resumed run sees the same batches.
-  std::mt19937 next_batch_rng = rng;
-  const auto make_batch = [&data, &o](std::mt19937* r) {
+  next_batch_rng_ = rng_;
+  const auto make_batch = [this](std::mt19937* r) {
     std::vector<FlowSample> samples;
-    for (int i = 0; i < o.batch_size; ++i) samples.push_back(data.train->Sample(*r));
+    for (int i = 0; i < o_.batch_size; ++i) samples.push_back(data_.train->Sample(*r));
     return ToBatch(samples);
   };
   std::future<FlowBatch> pending;
   const auto start_batch = [&]() {
-    next_batch_rng = rng;
-    if (o.prefetch) pending = std::async(std::launch::async, make_batch, &rng);
+    next_batch_rng_ = rng_;
+    if (o_.prefetch) pending = std::async(std::launch::async, make_batch, &rng_);
   };
   const auto take_batch = [&]() {
-    if (!o.prefetch) return make_batch(&rng);
+    if (!o_.prefetch) return make_batch(&rng_);
     return pending.get();
   };
   double data_wait_seconds = 0;
 
-  // Validation on the held-out batches. The uncertainty stage also scores
-  // the head: binary cross-entropy against its training target, and how
-  // accurate the flow is where it says "certain" (> 0.5).
-  struct Validation {
-    FlowMetrics flow;
-    double bce = 0, certain_fraction = 0, certain_epe = 0, certain_pck3 = 0;
-    double threshold = 0.5, threshold_f1 = 0;  // certainty with the best F1 against the target
-  };
-  auto validate = [&]() {
-    torch::NoGradGuard no_grad;
-    net->eval();
-    Validation v;
-    FlowMetrics& total = v.flow;
-    double certain = 0, certain_err = 0, certain_ok = 0, pixels = 0;
-    std::vector<torch::Tensor> certainties, targets;
-    for (const FlowBatch& b : data.validation) {
-      auto out = net->matcher->forward(b.image0.to(device), b.image1.to(device), net_options.eval_iters, false);
-      // On the visible pixels (P): the figure stays comparable across sources
-      // whose loss masks differ.
-      FlowMetrics m = ComputeFlowMetrics(out.flow.cpu(), b.flow, b.visible);
-      total.epe += m.epe * m.count;
-      total.pck1 += m.pck1 * m.count;
-      total.pck3 += m.pck3 * m.count;
-      total.pck5 += m.pck5 * m.count;
-      total.count += m.count;
-      if (!matching) {
-        auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt, out.flow)
-                          .squeeze(1).cpu();
-        const auto err = (out.flow.cpu() - b.flow).pow(2).sum(1).sqrt();
-        const auto target = CertaintyTarget(b.visible, err, o.certainty_max_epe);
-        v.bce += torch::binary_cross_entropy_with_logits(logits, target).item<double>() / data.validation.size();
-        const auto seen = b.visible > 0.5;
-        certainties.push_back(torch::sigmoid(logits).masked_select(seen));
-        targets.push_back(target.masked_select(seen));
-        const auto sure = (logits > 0).logical_and(b.visible > 0.5);
-        pixels += (b.visible > 0.5).sum().item<double>();
-        certain += sure.sum().item<double>();
-        certain_err += err.masked_select(sure).sum().item<double>();
-        certain_ok += err.lt(3.0).logical_and(sure).sum().item<double>();
-      }
-    }
-    net->train();
-    if (total.count > 0) {
-      total.epe /= total.count;
-      total.pck1 /= total.count;
-      total.pck3 /= total.count;
-      total.pck5 /= total.count;
-    }
-    if (pixels > 0) v.certain_fraction = certain / pixels;
-    if (!certainties.empty()) {
-      // Calibration: the certainty from which pixels count as certain, chosen
-      // by F1 against the target on these held-out pairs.
-      const auto c = torch::cat(certainties), t = torch::cat(targets) > 0.5;
-      const double positives = t.sum().item<double>();
-      for (int k = 5; k <= 95; ++k) {
-        const auto sure = c >= k / 100.0;
-        const double tp = sure.logical_and(t).sum().item<double>(), called = sure.sum().item<double>();
-        const double f1 = called + positives > 0 ? 2 * tp / (called + positives) : 0;
-        if (f1 > v.threshold_f1) v.threshold_f1 = f1, v.threshold = k / 100.0;
-      }
-    }
-    if (certain > 0) v.certain_epe = certain_err / certain, v.certain_pck3 = certain_ok / certain;
-    return v;
-  };
-
-  auto save = [&](const std::string& reason) {
-    WeightsFile file;
-    WriteOptionsMeta(net_options, &file.meta);
-    file.meta["train.stage"] = stage_name;
-    file.meta["train.step"] = std::to_string(step);
-    file.meta["train.max_steps"] = std::to_string(o.max_steps);
-    file.meta["train.data"] = data.train->Name();
-    std::ostringstream r;
-    r << next_batch_rng;
-    file.meta["train.rng"] = r.str();
-    file.tensors = StateOf(*net);
-    SaveOptimizerState(optimizer, trained, file);
-    WriteWeightsFile(checkpoint_path, file);
-    std::map<std::string, std::string> facts = {
-        {"train.stage", stage_name}, {"train.step", std::to_string(step)}, {"train.data", data.train->Name()}};
-    if (!matching) {
-      // The head's threshold travels with it (--Anchors/--Sampling.min_certainty default to it).
-      const Validation v = validate();
-      facts["certainty.threshold"] = std::to_string(v.threshold);
-      facts["certainty.max_epe"] = std::to_string(o.certainty_max_epe);
-      LOG_INFO << "certainty calibrated on the held-out pairs: certain from " << v.threshold << " (F1 "
-               << v.threshold_f1 << " against 'visible" << (o.certainty_max_epe > 0 ? " and flow error under " +
-                  std::to_string(o.certainty_max_epe) + " px" : std::string()) << "')";
-    }
-    SaveMatcherNet(net, (fs::path(o.output_path) / "model.rgmw").string(), false, facts);
-    log.flush();
-    PlotCurves(ReadLog(log_path), (fs::path(o.output_path) / "loss.png").string(),
-               "RGM " + net_options.preset + " " + stage_name + " training",
-               matching ? "validation EPE (px)" : "validation BCE");
-    LOG_INFO << "checkpoint at step " << step << " (" << reason << ") -> " << checkpoint_path;
-  };
-
-  const int end_step = o.stop_after > 0 ? std::min(o.max_steps, step + o.stop_after) : o.max_steps;
-  ProgressBar bar(stage_name + " training", o.max_steps, "steps", step);
-  net->train();
+  const int end_step = o_.stop_after > 0 ? std::min(o_.max_steps, step_ + o_.stop_after) : o_.max_steps;
+  ProgressBar bar(stage_name_ + " training", o_.max_steps, "steps", step_);
+  net_->train();
   Timer window;
   int window_steps = 0;
   start_batch();
-  while (step < end_step && !g_stop_requested) {
+  while (step_ < end_step && !g_stop_requested) {
     Timer wait;
     FlowBatch batch = take_batch();
     data_wait_seconds += wait.ElapsedSeconds();
-    if (step + 1 < end_step) start_batch();
-    else next_batch_rng = rng;  // no batch in flight: the state is the next batch's
-    auto i0 = batch.image0.to(device), i1 = batch.image1.to(device);
-    auto gt = batch.flow.to(device), valid = batch.valid.to(device), visible = batch.visible.to(device);
-    const double lr = ScheduledLearningRate(o, step);
-    for (auto& group : optimizer.param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
+    if (step_ + 1 < end_step) start_batch();
+    else next_batch_rng_ = rng_;  // no batch in flight: the state is the next batch's
+    const double lr = ScheduledLearningRate(o_, step_);
+    for (auto& group : optimizer_->param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
 
-    torch::Tensor loss, final_flow;
-    if (matching) {
-      auto out = net->matcher->forward(i0, i1, net_options.train_iters, true);
-      loss = SequenceLoss(out.flow_preds, gt, valid, o.gamma);
-      final_flow = out.flow;
-    } else {
-      RGMOutput out;
-      {
-        torch::NoGradGuard no_grad;
-        // The iterations matching will use: the head learns the errors of those flows.
-        out = net->matcher->forward(i0, i1, net_options.eval_iters, false);
-      }
-      auto logits = net->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt,
-                                              out.flow).squeeze(1);
-      // Certain = seen in the target (P) and accurate.
-      const auto target = CertaintyTarget(visible, (out.flow - gt).pow(2).sum(1).sqrt(), o.certainty_max_epe);
-      loss = torch::binary_cross_entropy_with_logits(logits, target);
-      final_flow = out.flow;
-    }
-    optimizer.zero_grad();
+    const auto [loss, final_flow] = (this->*loss_of)(batch);
+    optimizer_->zero_grad();
     loss.backward();
-    torch::nn::utils::clip_grad_norm_(params, o.clip_grad);
-    optimizer.step();
-    ++step;
+    torch::nn::utils::clip_grad_norm_(params_, o_.clip_grad);
+    optimizer_->step();
+    ++step_;
     ++window_steps;
 
     const double loss_value = loss.item<double>();
     if (!std::isfinite(loss_value)) {
-      RGM_USER_ERROR << "training diverged at step " << step << " (loss " << loss_value
+      RGM_USER_ERROR << "training diverged at step " << step_ << " (loss " << loss_value
                      << "); resume from the last checkpoint with a lower --lr";
     }
     const FlowMetrics m = ComputeFlowMetrics(final_flow.detach().cpu(), batch.flow, batch.visible);
+    const bool do_val = o_.validate_every > 0 && (step_ % o_.validate_every == 0 || step_ == end_step);
     Validation val;
-    const FlowMetrics& v = val.flow;
-    const bool do_val = o.validate_every > 0 && (step % o.validate_every == 0 || step == end_step);
-    if (do_val) val = validate();
-    const double sec = window.ElapsedSeconds() / window_steps;
-    log << step << "," << lr << "," << loss_value << "," << m.epe << ",";
-    if (!do_val) log << ",,,";
-    else if (matching) log << v.epe << "," << v.pck1 << "," << v.pck3 << "," << v.pck5;
-    else log << val.bce << "," << val.certain_fraction << "," << val.certain_epe << "," << val.certain_pck3;
-    log << "," << sec << "\n";
-    if (step % 20 == 0) {
+    if (do_val) val = Validate();
+    WriteLogRow(lr, loss_value, m, do_val ? &val : nullptr, window.ElapsedSeconds() / window_steps);
+    if (step_ % 20 == 0) {
       window.Restart();
       window_steps = 0;
     }
     char status[160];
     std::snprintf(status, sizeof(status), "loss %.3f epe %.2f lr %.1e", loss_value, m.epe, lr);
     bar.Advance(1, status);
-    if (do_val && matching) {
-      LOG_INFO << "step " << step << ": validation EPE " << v.epe << " px, PCK-1/3/5 " << 100 * v.pck1 << "/"
-               << 100 * v.pck3 << "/" << 100 * v.pck5 << " %";
-    } else if (do_val) {
-      LOG_INFO << "step " << step << ": validation BCE " << val.bce << ", certain (> 0.5) " << 100 * val.certain_fraction
-               << " % of valid pixels, their EPE " << val.certain_epe << " px and PCK-3 " << 100 * val.certain_pck3
-               << " % (all valid pixels: EPE " << v.epe << " px, PCK-3 " << 100 * v.pck3 << " %)";
-    }
-    if (step % o.checkpoint_every == 0) save("interval");
+    if (step_ % o_.checkpoint_every == 0) Save("interval");
   }
   bar.Finish();
   if (pending.valid()) pending.wait();
   LOG_INFO << "waited " << data_wait_seconds << " s for training batches in this run";
-  save(g_stop_requested ? "signal" : "end");
+  Save(g_stop_requested ? "signal" : "end");
+}
+
+}  // namespace
+
+int RunTraining(const TrainOptions& o) {
+  Trainer(o).Run();
   return 0;
 }
 
