@@ -40,7 +40,7 @@ add_library(rgm_db STATIC db/database.cc db/camera_models.cc db/exif.cc)
 target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
 
 add_library(rgm_sfm STATIC
-  sfm/pairing.cc sfm/retrieval.cc sfm/tracks.cc sfm/relative_pose.cc sfm/pose_eval.cc sfm/two_view_geometry.cc sfm/colmap_runner.cc sfm/model_io.cc
+  sfm/pairing.cc sfm/retrieval.cc sfm/keypoint_merging.cc sfm/relative_pose.cc sfm/pose_eval.cc sfm/two_view_geometry.cc sfm/colmap_runner.cc sfm/model_io.cc
   sfm/metrics.cc sfm/staged_folder.cc)
 target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util Ceres::ceres)
 

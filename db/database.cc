@@ -215,10 +215,6 @@ void Database::UpdateCamera(const Camera& camera) {
   Step(db_, s, path_);
 }
 
-bool Database::ExistsCamera(int64_t camera_id) const {
-  return CountRows("SELECT COUNT(*) FROM cameras WHERE camera_id=" + std::to_string(camera_id) + ";") > 0;
-}
-
 namespace {
 Camera CameraFromRow(sqlite3_stmt* s) {
   Camera c;
@@ -271,14 +267,6 @@ std::optional<Image> Database::ReadImageWithName(const std::string& name) const 
                sqlite3_column_int64(s, 2)};
 }
 
-Image Database::ReadImage(int64_t image_id) const {
-  Statement s(Prepare("SELECT image_id, name, camera_id FROM images WHERE image_id=?;"));
-  sqlite3_bind_int64(s, 1, image_id);
-  if (sqlite3_step(s) != SQLITE_ROW) RGM_USER_ERROR << path_ << ": no image with id " << image_id;
-  return Image{sqlite3_column_int64(s, 0), reinterpret_cast<const char*>(sqlite3_column_text(s, 1)),
-               sqlite3_column_int64(s, 2)};
-}
-
 std::vector<Image> Database::ReadAllImages() const {
   Statement s(Prepare("SELECT image_id, name, camera_id FROM images ORDER BY image_id;"));
   std::vector<Image> images;
@@ -322,11 +310,6 @@ Keypoints Database::ReadKeypoints(int64_t image_id) const {
 
 int64_t Database::NumKeypointRows() const { return CountRows("SELECT COUNT(*) FROM keypoints;"); }
 
-void Database::DeleteKeypoints(int64_t image_id) {
-  Execute("DELETE FROM keypoints WHERE image_id=" + std::to_string(image_id) + ";");
-  Execute("DELETE FROM descriptors WHERE image_id=" + std::to_string(image_id) + ";");
-}
-
 // ---- matches ----
 
 void Database::WriteMatches(int64_t image_id1, int64_t image_id2, const FeatureMatches& matches) {
@@ -367,10 +350,6 @@ std::vector<std::pair<int64_t, int64_t>> Database::ReadMatchedPairs() const {
 }
 
 int64_t Database::NumMatchedPairs() const { return CountRows("SELECT COUNT(*) FROM matches WHERE rows > 0;"); }
-
-void Database::DeleteMatches(int64_t image_id1, int64_t image_id2) {
-  Execute("DELETE FROM matches WHERE pair_id=" + std::to_string(ImagePairToPairId(image_id1, image_id2)) + ";");
-}
 
 void Database::ClearMatches() { Execute("DELETE FROM matches;"); }
 

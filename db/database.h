@@ -86,7 +86,6 @@ class Database {
   // Cameras.
   int64_t WriteCamera(const Camera& camera);  // returns the new camera_id
   void UpdateCamera(const Camera& camera);
-  bool ExistsCamera(int64_t camera_id) const;
   Camera ReadCamera(int64_t camera_id) const;
   std::vector<Camera> ReadAllCameras() const;
   int64_t NumCameras() const;
@@ -95,7 +94,6 @@ class Database {
   int64_t WriteImage(const Image& image);  // returns the new image_id
   bool ExistsImageWithName(const std::string& name) const;
   std::optional<Image> ReadImageWithName(const std::string& name) const;
-  Image ReadImage(int64_t image_id) const;
   std::vector<Image> ReadAllImages() const;
   int64_t NumImages() const;
 
@@ -104,7 +102,6 @@ class Database {
   bool ExistsKeypoints(int64_t image_id) const;
   Keypoints ReadKeypoints(int64_t image_id) const;
   int64_t NumKeypointRows() const;  // images with keypoints
-  void DeleteKeypoints(int64_t image_id);
 
   // Matches.
   void WriteMatches(int64_t image_id1, int64_t image_id2, const FeatureMatches& matches);
@@ -112,7 +109,6 @@ class Database {
   FeatureMatches ReadMatches(int64_t image_id1, int64_t image_id2) const;
   std::vector<std::pair<int64_t, int64_t>> ReadMatchedPairs() const;  // (id1 < id2)
   int64_t NumMatchedPairs() const;
-  void DeleteMatches(int64_t image_id1, int64_t image_id2);
   void ClearMatches();
 
   // Two-view geometries.

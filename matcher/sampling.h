@@ -26,7 +26,7 @@ struct SamplingOptions {
   int kde_reference_points = 4096;     // density estimated against at most this many candidates
   // Draw only pixels on a lattice of this step (original pixels; 0: any
   // pixel). Matches of different pairs then share their source locations
-  // exactly, which lets tracks form (sfm/tracks.h).
+  // exactly, which lets tracks form (sfm/keypoint_merging.h).
   int lattice_step = 0;
   int seed = 0;
 

@@ -236,7 +236,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   std::ostringstream fp;
   fp << settings << " | " << GuidedFingerprint(o.guided) << " | adjust=" << o.adjustment.enabled << "/"
      << o.adjustment.max_move << "/" << o.adjustment.min_neighbours << "/" << o.adjustment.neighbour_radius
-     << " | cell=" << o.tracks.cell_size << " max=" << o.tracks.max_keypoints;
+     << " | cell=" << o.merge.cell_size << " max=" << o.merge.max_keypoints;
   const std::string settings_state = fp.str();
   uint64_t pair_digest = 1469598103934665603ull;
   for (const auto& [i, j] : pairs) pair_digest = Fnv1a(Fnv1a(pair_digest, names[i]), names[j]);
@@ -406,7 +406,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   std::optional<ProfileScope> section;
   section.emplace("match/merge into shared keypoints");
   MergedMatches merged =
-      MergeCorrespondences(static_cast<int>(images.size()), raw, o.tracks, anchored ? &anchors : nullptr);
+      MergeCorrespondences(static_cast<int>(images.size()), raw, o.merge, anchored ? &anchors : nullptr);
   if (o.adjustment.enabled && o.refinement.enabled) {
     section.emplace("match/keypoint adjustment");
     Timer adjust_timer;

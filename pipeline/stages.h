@@ -25,7 +25,7 @@
 #include "sfm/colmap_runner.h"
 #include "sfm/model_io.h"
 #include "sfm/pairing.h"
-#include "sfm/tracks.h"
+#include "sfm/keypoint_merging.h"
 #include "sfm/two_view_geometry.h"
 
 namespace rgm {
@@ -36,7 +36,8 @@ struct ImageReaderOptions {
   std::string camera_model = "SIMPLE_RADIAL";  // a COLMAP camera model name
   bool single_camera = false;                  // one camera for all images
   bool single_camera_per_folder = false;       // one camera per sub-folder
-  bool single_camera_per_image = false;        // (default) one camera per image
+  bool single_camera_per_image = false;        // one camera per image: the default anyway (COLMAP's flag, checked
+                                               // against the other two)
   std::string camera_params;                   // "f,cx,cy,k": fixed parameters (then prior_focal_length = 1)
   double default_focal_length_factor = 1.2;    // f = factor * max(w, h) without EXIF
 };
@@ -76,7 +77,7 @@ struct MatchStageOptions {
   RefinementOptions refinement;    // both
   GuidedOptions guided;            // kAnchored: the second pass through third images
   KeypointAdjustmentOptions adjustment;  // tracks' keypoints refined against one reference view
-  TrackOptions tracks;             // cell merging of sampled (and unsnapped) locations
+  KeypointMergeOptions merge;              // cell merging of sampled (and unsnapped) locations
   int image_cache_mb = 1024;       // MiB of prepared full-resolution images kept for refinement
   bool overwrite_keypoints = false;  // replace keypoints/matches that are already in the database
   std::string cache_path;            // raw per-pair matches (default: DATABASE.rgm-cache)

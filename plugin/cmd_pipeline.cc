@@ -69,13 +69,13 @@ int RunMatch(int argc, char** argv) {
   AddPairingOptions(p, &o.pairing);
   AddMatcherOptions(p, &matcher_options);
   AddSamplingOptions(p, &o.sampling);
-  AddTrackOptions(p, &o.tracks);
+  AddKeypointMergeOptions(p, &o.merge);
   AddKeypointOptions(p, &o);
   if (!p.Parse(argc, argv)) return 0;
   CheckPairingOptions(o.pairing);
   CheckMatcherOptions(matcher_options);
   CheckSamplingOptions(o.sampling);
-  CheckTrackOptions(o.tracks);
+  CheckKeypointMergeOptions(o.merge);
   CheckMatchStageOptions(o);
   RequireFolder(image_path, "image_path");
   RequireDatabase(database_path);
@@ -172,7 +172,7 @@ int RunReconstruct(int argc, char** argv) {
   AddPairingOptions(p, &match.pairing);
   AddMatcherOptions(p, &matcher_options);
   AddSamplingOptions(p, &match.sampling);
-  AddTrackOptions(p, &match.tracks);
+  AddKeypointMergeOptions(p, &match.merge);
   AddKeypointOptions(p, &match);
   AddVerifyOptions(p, &verify);
   AddMapOptions(p, &map);
@@ -183,7 +183,7 @@ int RunReconstruct(int argc, char** argv) {
   CheckImageReaderOptions(reader);
   CheckMatcherOptions(matcher_options);
   CheckSamplingOptions(match.sampling);
-  CheckTrackOptions(match.tracks);
+  CheckKeypointMergeOptions(match.merge);
   CheckMatchStageOptions(match);
   CheckVerifyOptions(verify);
   if (!skip_map) {

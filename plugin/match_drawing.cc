@@ -16,7 +16,9 @@ cv::Mat DrawMatches(const cv::Mat& a, const cv::Mat& b, const std::vector<Corres
     const Correspondence& c = matches[i];
     // Red (low score) to green (high).
     const cv::Scalar colour(0, 255 * c.score, 255 * (1 - c.score));
-    const cv::Point2f p(c.x1 - 0.5f, c.y1 - 0.5f), q(c.x2 - 0.5f + a.cols, c.y2 - 0.5f);
+    // OpenCV draws with pixel centres at integers, as the network counts.
+    const cv::Point2f p(FromColmapPixel(c.x1), FromColmapPixel(c.y1));
+    const cv::Point2f q(FromColmapPixel(c.x2) + a.cols, FromColmapPixel(c.y2));
     cv::line(canvas, p, q, colour, thickness, cv::LINE_AA);
     cv::circle(canvas, p, 2 * thickness, colour, cv::FILLED, cv::LINE_AA);
     cv::circle(canvas, q, 2 * thickness, colour, cv::FILLED, cv::LINE_AA);

@@ -144,7 +144,8 @@ void CheckPairingOptions(const PairingOptions& o) {
   }
 }
 
-void AddTrackOptions(OptionParser& p, TrackOptions* o) {
+// The section keeps the name users already have (--Tracks.*).
+void AddKeypointMergeOptions(OptionParser& p, KeypointMergeOptions* o) {
   p.Add("Tracks.cell_size", &o->cell_size, "pixels: locations closer than this merge into one keypoint");
   p.Add("Tracks.max_keypoints", &o->max_keypoints, "keypoints kept per image (the best supported)");
 }
@@ -174,8 +175,9 @@ void AddMapOptions(OptionParser& p, MapStageOptions* o) {
 
 void CheckImageReaderOptions(const ImageReaderOptions& o) {
   const int model_id = static_cast<int>(CameraModelByName(o.camera_model).id);  // names the known models
-  if (o.single_camera && o.single_camera_per_folder) {
-    RGM_USER_ERROR << "--ImageReader.single_camera and --ImageReader.single_camera_per_folder exclude each other";
+  if (o.single_camera + o.single_camera_per_folder + o.single_camera_per_image > 1) {
+    RGM_USER_ERROR << "--ImageReader.single_camera, --ImageReader.single_camera_per_folder and "
+                      "--ImageReader.single_camera_per_image exclude each other";
   }
   if (!o.camera_params.empty()) ParseCameraParams(o.camera_params, model_id);
   CheckOption(o.default_focal_length_factor > 0, "ImageReader.default_focal_length_factor",
@@ -195,7 +197,7 @@ void CheckSamplingOptions(const SamplingOptions& o) {
   RGM_CHECK(resolved.Check()) << "sampling options";  // the rest are not flags
 }
 
-void CheckTrackOptions(const TrackOptions& o) {
+void CheckKeypointMergeOptions(const KeypointMergeOptions& o) {
   CheckOption(o.cell_size > 0, "Tracks.cell_size", o.cell_size, "must be positive");
   CheckOption(o.max_keypoints > 0, "Tracks.max_keypoints", o.max_keypoints, "must be positive");
 }

@@ -27,7 +27,7 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o);
 void AddSamplingOptions(OptionParser& p, SamplingOptions* o);
 // --match_type exhaustive|sequential|pairs, --match_list_path, --SequentialMatching.*
 void AddPairingOptions(OptionParser& p, PairingOptions* o);
-void AddTrackOptions(OptionParser& p, TrackOptions* o);
+void AddKeypointMergeOptions(OptionParser& p, KeypointMergeOptions* o);
 // --Keypoints.source, --Anchors.*, --Refinement.*, --Guided.*, --KeypointAdjustment.*
 void AddKeypointOptions(OptionParser& p, MatchStageOptions* o);
 void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o);
@@ -40,7 +40,7 @@ void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o);
 // flag and its value.
 void CheckImageReaderOptions(const ImageReaderOptions& o);
 void CheckSamplingOptions(const SamplingOptions& o);
-void CheckTrackOptions(const TrackOptions& o);
+void CheckKeypointMergeOptions(const KeypointMergeOptions& o);
 void CheckVerifyOptions(const VerifyStageOptions& o);
 // Also asks colmap for its own option lists (`colmap mapper -h`,
 // `colmap bundle_adjuster -h`) so a mistyped --Mapper.* or

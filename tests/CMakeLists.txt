@@ -7,7 +7,7 @@ add_executable(rgm_tests
   db/database_test.cc
   db/camera_models_test.cc
   sfm/pairing_test.cc
-  sfm/tracks_test.cc
+  sfm/keypoint_merging_test.cc
   sfm/two_view_geometry_test.cc
   sfm/metrics_test.cc
   matcher/network_test.cc

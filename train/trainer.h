@@ -54,7 +54,6 @@ struct TrainOptions {
   // Data: comma-separated source=weight list, e.g. "homography=1,scenes=1".
   std::string data = "homography=1";
   std::vector<std::string> photo_folders;  // empty: the installed defaults
-  std::string chairs_path, things_path, sintel_path, kitti_path, tartanair_path, megadepth_path;
 };
 
 // Runs training; returns the process exit code.

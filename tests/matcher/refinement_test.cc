@@ -8,7 +8,7 @@
 #include "matcher/anchors.h"
 #include "matcher/guided.h"
 #include "matcher/keypoint_adjustment.h"
-#include "sfm/tracks.h"
+#include "sfm/keypoint_merging.h"
 #include "synth/scene.h"
 #include "tests/support/ground_truth_matcher.h"
 #include "tests/support/test_util.h"
@@ -208,7 +208,7 @@ TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
       EXPECT_GT(pairs.back().matches.size(), 100u);
     }
   }
-  const MergedMatches merged = MergeCorrespondences(3, pairs, TrackOptions(), &anchors);
+  const MergedMatches merged = MergeCorrespondences(3, pairs, KeypointMergeOptions(), &anchors);
   for (int i = 0; i < 3; ++i) EXPECT_EQ(merged.keypoints[i], anchors[i]) << "anchors are the keypoints";
   // Keypoint of image 0 -> image 1 -> image 2 closes on 0 -> 2.
   std::map<uint32_t, uint32_t> m01, m12, m02;

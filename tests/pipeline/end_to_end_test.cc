@@ -40,7 +40,7 @@ class EndToEnd : public ::testing::Test {
     match.sampling.num_matches = 6000;
     const MatchStats ms = RunMatchStage(db, images_, matcher, match);
     EXPECT_EQ(ms.pairs_matched, 66);
-    std::printf("cell %.1f: mean snap %.3f px, consistent tracks %.2f\n", match.tracks.cell_size, ms.mean_snap_distance,
+    std::printf("cell %.1f: mean snap %.3f px, consistent tracks %.2f\n", match.merge.cell_size, ms.mean_snap_distance,
                 ms.mean_track_length);
 
     const VerifyStats vs = RunVerifyStage(db, VerifyStageOptions());

@@ -1,4 +1,4 @@
-#include "sfm/tracks.h"
+#include "sfm/keypoint_merging.h"
 
 #include <algorithm>
 #include <functional>
@@ -25,7 +25,7 @@ inline int64_t CellKey(float x, float y, double cell) {
 }  // namespace
 
 MergedMatches MergeCorrespondences(int num_images, const std::vector<PairCorrespondences>& pairs,
-                                   const TrackOptions& o, const std::vector<Keypoints>* fixed) {
+                                   const KeypointMergeOptions& o, const std::vector<Keypoints>* fixed) {
   RGM_CHECK(o.cell_size > 0) << "cell size must be positive";
   RGM_CHECK(!fixed || static_cast<int>(fixed->size()) == num_images) << "fixed keypoints of every image needed";
   // Fixed keypoints by their exact coordinates.

@@ -1,4 +1,4 @@
-#include "sfm/tracks.h"
+#include "sfm/keypoint_merging.h"
 
 #include <gtest/gtest.h>
 
@@ -26,7 +26,7 @@ TEST(Tracks, MergesPairLocationsIntoSharedKeypoints) {
       pairs.push_back(p);
     }
   }
-  TrackOptions o;
+  KeypointMergeOptions o;
   o.cell_size = 4.0;
   const MergedMatches m = MergeCorrespondences(3, pairs, o);
   for (int i = 0; i < 3; ++i) EXPECT_EQ(m.keypoints[i].size(), 3u) << "image " << i;
@@ -42,7 +42,7 @@ TEST(Tracks, AtMostOneMatchPerKeypointPerPairKeepingTheBest) {
   PairCorrespondences p{0, 1, {}};
   p.matches.push_back({5.f, 5.f, 50.f, 50.f, 0.9f});
   p.matches.push_back({5.5f, 5.2f, 80.f, 80.f, 0.3f});
-  const MergedMatches m = MergeCorrespondences(2, {p}, TrackOptions{});
+  const MergedMatches m = MergeCorrespondences(2, {p}, KeypointMergeOptions{});
   ASSERT_EQ(m.keypoints[0].size(), 1u);
   ASSERT_EQ(m.pairs[0].matches.size(), 1u);
   const auto& kp = m.keypoints[1][m.pairs[0].matches[0][1]];
@@ -55,7 +55,7 @@ TEST(Tracks, CapKeepsTheBestSupportedKeypoints) {
     const float score = i < 10 ? 1.0f : 0.01f;
     p.matches.push_back({10.f * i + 1, 1.f, 10.f * i + 1, 1.f, score});
   }
-  TrackOptions o;
+  KeypointMergeOptions o;
   o.max_keypoints = 10;
   const MergedMatches m = MergeCorrespondences(2, {p}, o);
   EXPECT_EQ(m.keypoints[0].size(), 10u);

@@ -26,7 +26,7 @@ struct PairCorrespondences {
   std::vector<Correspondence> matches;
 };
 
-struct TrackOptions {
+struct KeypointMergeOptions {
   double cell_size = 2.0;       // pixels of the original image (measured: docs/TRACKS.md)
   int max_keypoints = 65536;    // per image (dense matchers give many)
 };
@@ -47,7 +47,7 @@ struct MergedMatches {
 // fixed keypoints keep their ids (0, 1, ...) and come first, cell keypoints
 // of the other locations follow them.
 MergedMatches MergeCorrespondences(int num_images, const std::vector<PairCorrespondences>& pairs,
-                                   const TrackOptions& options, const std::vector<Keypoints>* fixed = nullptr);
+                                   const KeypointMergeOptions& options, const std::vector<Keypoints>* fixed = nullptr);
 
 // Mean length of the tracks the matches imply (connected components of
 // matched keypoints that hold no two keypoints of one image), and their count.
