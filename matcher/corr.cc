@@ -11,13 +11,6 @@
 namespace F = torch::nn::functional;
 
 namespace rgm {
-namespace {
-inline float Dot(const float* a, const float* b, int64_t n) {
-  float s = 0.f;
-  for (int64_t i = 0; i < n; ++i) s += a[i] * b[i];
-  return s;
-}
-}  // namespace
 
 CorrPyramid::CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels, int radius)
     : levels_(levels), radius_(radius) {

@@ -10,12 +10,6 @@
 namespace rgm {
 namespace {
 
-inline float Dot(const float* a, const float* b, int64_t n) {
-  float s = 0.f;
-  for (int64_t i = 0; i < n; ++i) s += a[i] * b[i];
-  return s;
-}
-
 // Bilinear lookup of a (2r+1)^2 window in one correlation map per query:
 // map [N, h, w], centre [N, 2] (x, y) -> [N, (2r+1)^2], ordered (dy, dx)
 // row-major, zero outside the map (grid_sample's zeros padding).

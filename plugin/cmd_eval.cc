@@ -111,6 +111,13 @@ int RunEvalFlow(int argc, char** argv) {
 
 const std::vector<double> kAucThresholds = {5, 10, 20};
 
+// --gt_path (required), --errors_path, --report_path of eval pose and sfm.
+void AddGroundTruthOptions(OptionParser& p, std::string* gt_path, std::string* errors_path, std::string* report_path) {
+  p.AddRequired("gt_path", gt_path, "ground-truth model folder (cameras, images; text or binary)");
+  p.Add("errors_path", errors_path, "write the per-pair errors as CSV");
+  p.Add("report_path", report_path, "write the summary as JSON");
+}
+
 void PrintPoseSummary(const std::string& what, const std::vector<PairPoseError>& pairs) {
   const auto errors = Errors(pairs);
   const auto auc = PoseAuc(errors, kAucThresholds);
@@ -149,14 +156,11 @@ int RunEvalPose(int argc, char** argv) {
                  "at 0.5 px / mean focal, error = max(rotation, translation-direction angle); pairs without\n"
                  "matches are failures (LoFTR / DKM protocol).");
   AddDatabasePath(p, &database_path);
-  p.Add("gt_path", &gt_path, "ground-truth model folder (cameras, images; text or binary)");
-  p.Add("errors_path", &errors_path, "write the per-pair errors as CSV");
-  p.Add("report_path", &report_path, "write the summary as JSON");
+  AddGroundTruthOptions(p, &gt_path, &errors_path, &report_path);
   p.Add("ransac_threshold", &o.ransac_threshold, "RANSAC threshold in pixels");
   p.Add("verified", &o.verified, "use the verified inliers (false: the raw matches)");
-  p.Require("gt_path");
   if (!p.Parse(argc, argv, 3)) return 0;
-  if (!o.Check()) RGM_USER_ERROR << "invalid options (--ransac_threshold must be > 0)";
+  CheckOption(o.ransac_threshold > 0, "ransac_threshold", o.ransac_threshold, "must be positive");
   std::error_code ec;
   RequireDatabase(database_path);
   const Model gt = ReadGroundTruth(gt_path);
@@ -176,12 +180,8 @@ int RunEvalSfm(int argc, char** argv) {
                  "A reconstruction against ground-truth cameras (matched by image name): registered images, the\n"
                  "pair-wise relative-pose AUC@5/10/20 (unregistered images make failed pairs), and rotation and\n"
                  "camera-centre errors after a similarity alignment of the centres.");
-  p.Add("model_path", &model_path, "the model folder (text or binary)");
-  p.Add("gt_path", &gt_path, "ground-truth model folder");
-  p.Add("errors_path", &errors_path, "write the per-pair errors as CSV");
-  p.Add("report_path", &report_path, "write the summary as JSON");
-  p.Require("model_path");
-  p.Require("gt_path");
+  p.AddRequired("model_path", &model_path, "the model folder (text or binary)");
+  AddGroundTruthOptions(p, &gt_path, &errors_path, &report_path);
   if (!p.Parse(argc, argv, 3)) return 0;
   std::error_code ec;
   if (!fs::is_directory(model_path, ec)) RGM_USER_ERROR << model_path << ": model folder does not exist";
@@ -231,13 +231,11 @@ int RunEvalRecallPlot(int argc, char** argv) {
   OptionParser p("rgm eval recall_plot --input_paths A.csv,B.csv --labels A,B --output_path recall.png\n\n"
                  "Recall curves (share of pairs with error below a threshold) of per-pair error files written by\n"
                  "rgm eval pose / sfm --errors_path, in one PNG.");
-  p.Add("input_paths", &inputs, "comma-separated error CSV files");
+  p.AddRequired("input_paths", &inputs, "comma-separated error CSV files");
   p.Add("labels", &labels, "comma-separated legend labels (default: the file names)");
-  p.Add("output_path", &output_path, "the PNG to write");
+  p.AddRequired("output_path", &output_path, "the PNG to write");
   p.Add("title", &title, "plot title");
   p.Add("max_error", &max_error, "largest threshold on the x axis, degrees");
-  p.Require("input_paths");
-  p.Require("output_path");
   if (!p.Parse(argc, argv, 3)) return 0;
   auto split = [](const std::string& s) {
     std::vector<std::string> out;

@@ -14,12 +14,10 @@ int RunExport(int argc, char** argv) {
                  "Writes a model file for matching from a training output (model.rgmw or checkpoint.rgmw):\n"
                  "the network and its uncertainty head with the options and training facts they were made with,\n"
                  "without optimizer state. The file is checked by loading it back.");
-  p.Add("input_path", &input_path, "weights or checkpoint written by rgm train");
-  p.Add("output_path", &output_path, "model file to write");
+  p.AddRequired("input_path", &input_path, "weights or checkpoint written by rgm train");
+  p.AddRequired("output_path", &output_path, "model file to write");
   p.Add("eval_iterations", &eval_iterations, "refinement iterations at 1/8,1/4,1/2 that matching uses by default");
   p.Add("half", &half, "store floating-point tensors as 16-bit floats (half the size)");
-  p.Require("input_path");
-  p.Require("output_path");
   if (!p.Parse(argc, argv)) return 0;
 
   WeightsFile file = ReadWeightsFile(input_path);

@@ -26,15 +26,12 @@ int RunPair(int argc, char** argv) {
                  "Matches two images and writes flow_1to2.flo, flow_2to1.flo (each the size of its source image),\n"
                  "certainty_1.png, certainty_2.png, matches.txt (x1 y1 x2 y2 score, COLMAP pixel convention:\n"
                  "the first pixel's centre at 0.5), matches.png, warped_2to1.png and flow colour pictures.");
-  p.Add("image1", &image1, "first image");
-  p.Add("image2", &image2, "second image");
-  p.Add("output_path", &output_path, "output folder");
+  p.AddRequired("image1", &image1, "first image");
+  p.AddRequired("image2", &image2, "second image");
+  p.AddRequired("output_path", &output_path, "output folder");
   p.Add("draw_matches", &draw, "matches drawn in matches.png");
   AddMatcherOptions(p, &matcher_options);
   AddSamplingOptions(p, &sampling);
-  p.Require("image1");
-  p.Require("image2");
-  p.Require("output_path");
   if (!p.Parse(argc, argv)) return 0;
   CheckMatcherOptions(matcher_options);
   CheckSamplingOptions(sampling);

@@ -25,14 +25,13 @@ int RunPoseGraphCommand(int argc, char** argv) {
       "OUT/posegraph.g2o, OUT/initial/ (COLMAP text model) and OUT/report.json; with --triangulate also\n"
       "OUT/sparse/0 from colmap point_triangulator + bundle_adjuster.");
   AddDatabasePath(p, &database_path);
-  p.Add("output_path", &output_path, "output folder");
+  p.AddRequired("output_path", &output_path, "output folder");
   AddImagePath(p, &image_path, false, "the image folder (needed by --triangulate)");
   p.Add("triangulate", &o.triangulate, "triangulate and bundle-adjust the initial poses with colmap");
   AddColmapPath(p, &o.colmap);
   AddPoseGraphOptions(p, &o);
   p.PassThrough("Mapper.", &o.mapper_options);
   p.PassThrough("BundleAdjustment.", &o.ba_options);
-  p.Require("output_path");
   if (!p.Parse(argc, argv)) return 0;
   if (o.triangulate && image_path.empty()) RGM_USER_ERROR << "--triangulate needs --image_path";
   CheckPoseGraphOptions(o);

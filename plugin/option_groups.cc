@@ -22,8 +22,7 @@ void AddImagePath(OptionParser& p, std::string* path, bool required, const std::
 }
 
 void AddWorkspacePath(OptionParser& p, std::string* path, const std::string& help) {
-  p.Add("workspace_path", path, help);
-  p.Require("workspace_path");
+  p.AddRequired("workspace_path", path, help);
 }
 
 void AddColmapPath(OptionParser& p, ColmapOptions* o) {

@@ -25,6 +25,12 @@ class OptionParser {
            const std::string& help);
   // A required option: Parse fails with a clear message when it is absent.
   void Require(const std::string& name);
+  // Add and Require in one.
+  template <typename T>
+  void AddRequired(const std::string& name, T* value, const std::string& help) {
+    Add(name, value, help);
+    Require(name);
+  }
   // Options whose name starts with `prefix` (e.g. "Mapper.") and that are not
   // registered are collected into `sink` instead of being refused.
   void PassThrough(const std::string& prefix, std::map<std::string, std::string>* sink);
