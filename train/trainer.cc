@@ -232,6 +232,9 @@ void Trainer::LoadNetwork() {
     if (!matching_) RGM_USER_ERROR << "the uncertainty stage needs --init_weights (a trained matcher)";
     net_ = MatcherNet(PresetOptions(o_.preset));
   }
+  const int multiple = net_->options().SizeMultiple();
+  CheckOption(o_.height % multiple == 0, "height", o_.height, "must be a multiple of the network's size multiple");
+  CheckOption(o_.width % multiple == 0, "width", o_.width, "must be a multiple of the network's size multiple");
   net_->to(device_);
   bfloat16_ = UseBfloat16(o_.precision, device_.is_cuda());
   net_->matcher->set_bfloat16(bfloat16_);
@@ -472,7 +475,27 @@ void Trainer::Run() {
 
 }  // namespace
 
+void CheckTrainOptions(const TrainOptions& o) {
+  CheckOption(o.max_steps >= 1, "max_steps", o.max_steps, "must be at least 1");
+  CheckOption(o.stop_after >= 0, "stop_after", o.stop_after, "must not be negative (0: run to max_steps)");
+  CheckOption(o.batch_size >= 1, "batch_size", o.batch_size, "must be at least 1");
+  CheckOption(o.height >= 64 && o.height % 8 == 0, "height", o.height, "must be a multiple of 8, at least 64");
+  CheckOption(o.width >= 64 && o.width % 8 == 0, "width", o.width, "must be a multiple of 8, at least 64");
+  CheckOption(o.lr > 0, "lr", o.lr, "must be positive");
+  CheckOption(o.weight_decay >= 0, "weight_decay", o.weight_decay, "must not be negative");
+  CheckOption(o.warmup_fraction >= 0 && o.warmup_fraction < 1, "warmup_fraction", o.warmup_fraction,
+              "must be in [0, 1)");
+  CheckOption(o.gamma > 0 && o.gamma <= 1, "gamma", o.gamma, "must be in (0, 1]");
+  CheckOption(o.certainty_max_epe >= 0, "certainty_max_epe", o.certainty_max_epe, "must not be negative (0: P only)");
+  CheckOption(o.checkpoint_every >= 1, "checkpoint_every", o.checkpoint_every, "must be at least 1");
+  CheckOption(o.validate_every >= 0, "validate_every", o.validate_every, "must not be negative (0: never)");
+  CheckOption(o.validation_pairs >= 1, "validation_pairs", o.validation_pairs, "must be at least 1");
+  CheckOption(o.threads >= 0, "threads", o.threads, "must not be negative (0: all cores)");
+  if (o.output_path.empty()) RGM_USER_ERROR << "--output_path must not be empty";
+}
+
 int RunTraining(const TrainOptions& o) {
+  CheckTrainOptions(o);
   Trainer(o).Run();
   return 0;
 }

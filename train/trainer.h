@@ -57,6 +57,10 @@ struct TrainOptions {
 };
 
 // Runs training; returns the process exit code.
+// The values a user can get wrong, each naming its flag (a UserError);
+// `rgm train` runs it right after parsing, RunTraining again.
+void CheckTrainOptions(const TrainOptions& options);
+
 int RunTraining(const TrainOptions& options);
 
 // The learning rate at `step` of the schedule (linear warm-up, cosine decay).

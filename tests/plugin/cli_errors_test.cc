@@ -91,6 +91,16 @@ TEST_F(CliErrors, BadOptionsOfEveryStageFailBeforeAnythingIsLoadedOrWritten) {
 }
 
 // Images too small to match are refused at import, naming the file.
+TEST_F(CliErrors, BadTrainingOptionsNameTheirFlagBeforeAnythingIsWritten) {
+  const std::string out = dir_.File("train_out");
+  const std::string base = "train --output_path " + out + " ";
+  ExpectOneError(testing::RunRgm(base + "--batch_size 0"), "--batch_size 0: must be at least 1");
+  ExpectOneError(testing::RunRgm(base + "--height 100"), "--height 100: must be a multiple of 8");
+  ExpectOneError(testing::RunRgm(base + "--stage both"), "--stage must be one of matching, uncertainty, got 'both'");
+  ExpectOneError(testing::RunRgm(base + "--precision half"), "--precision must be one of float32, bfloat16, auto");
+  EXPECT_FALSE(fs::exists(out));
+}
+
 TEST_F(CliErrors, DegenerateImagesAreRefused) {
   cv::imwrite(images_ + "/tiny.png", cv::Mat(1, 1, CV_8UC3, cv::Scalar(1, 2, 3)));
   ExpectOneError(testing::RunRgm("database_creator --database_path " + db_ + " --image_path " + images_),
