@@ -10,6 +10,7 @@
 #include "matcher/geometry.h"
 #include "matcher/precision.h"
 #include "matcher/refinement.h"
+#include "util/hash.h"
 #include "util/image_io.h"
 #include "util/logging.h"
 #include "util/options.h"
@@ -228,7 +229,7 @@ cv::Mat RGMDenseMatcher::LocalFeatures(const ImageView& view) {
   const cv::Mat rgb = ToRgb8(view.pixels);
   const cv::Size work = WorkingSize(rgb.size(), options_.max_image_size);
   const cv::Size padded = PaddedSize(work, work, net_->options().SizeMultiple());
-  const std::string key = FeatureKey(view.name, work, padded);
+  const std::string key = FeatureKey(view, work, padded);
   std::shared_ptr<const FeaturePyramidOutput> feats = key.empty() ? nullptr : feature_cache_.Find(key);
   if (!feats) {
     FeaturePyramidOutput computed = net_->matcher->Features(Canvas(rgb, work, padded).unsqueeze(0).to(device_));
@@ -243,10 +244,23 @@ cv::Mat RGMDenseMatcher::LocalFeatures(const ImageView& view) {
   return out;
 }
 
-std::string RGMDenseMatcher::FeatureKey(const std::string& name, const cv::Size& work, const cv::Size& padded) const {
-  if (name.empty() || options_.feature_cache_mb <= 0) return "";
+std::string RGMDenseMatcher::FeatureKey(const ImageView& view, const cv::Size& work, const cv::Size& padded) const {
+  if (view.name.empty() || options_.feature_cache_mb <= 0) return "";
+  // The name, and a sample of the pixels (64 bytes of each of 64 rows): a
+  // caller handing different pixels under one name gets no stale features.
+  const cv::Mat& px = view.pixels;
+  uint64_t h = Fnv1a(kFnvOffset, &px.rows, sizeof(px.rows));
+  h = Fnv1a(h, &px.cols, sizeof(px.cols));
+  const int type = px.type();
+  h = Fnv1a(h, &type, sizeof(type));
+  const size_t row_bytes = px.cols * px.elemSize();
+  for (int k = 0; k < 64 && px.rows > 0 && row_bytes > 0; ++k) {
+    const uchar* row = px.ptr(static_cast<int>(static_cast<int64_t>(k) * px.rows / 64));
+    for (size_t b = 0; b < 64; ++b) h = Fnv1a(h, row + b * row_bytes / 64, 1);
+  }
   std::ostringstream key;
-  key << name << '\n' << work.width << 'x' << work.height << '\n' << padded.width << 'x' << padded.height;
+  key << view.name << '\n' << Hex16(h) << '\n' << work.width << 'x' << work.height << '\n' << padded.width << 'x'
+      << padded.height;
   return key.str();
 }
 
@@ -296,8 +310,8 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     // Feature pyramids: kept per image (by name, at this canvas) across its
     // pairs, the missing ones computed in one batch.
     std::vector<std::string> keys;
-    for (size_t k : group) keys.push_back(FeatureKey(pairs[k].first.name, prep[k].work_a, padded));
-    for (size_t k : group) keys.push_back(FeatureKey(pairs[k].second.name, prep[k].work_b, padded));
+    for (size_t k : group) keys.push_back(FeatureKey(pairs[k].first, prep[k].work_a, padded));
+    for (size_t k : group) keys.push_back(FeatureKey(pairs[k].second, prep[k].work_b, padded));
     std::vector<std::shared_ptr<const FeaturePyramidOutput>> per_image(keys.size());
     std::vector<int64_t> missing;
     for (size_t i = 0; i < keys.size(); ++i) {

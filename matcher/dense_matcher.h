@@ -164,7 +164,7 @@ class RGMDenseMatcher : public DenseMatcherInterface {
 
  private:
   // The feature cache's key of an image ("" when it is not cached).
-  std::string FeatureKey(const std::string& name, const cv::Size& work, const cv::Size& padded) const;
+  std::string FeatureKey(const ImageView& view, const cv::Size& work, const cv::Size& padded) const;
   // Computed features, kept in the cache under `key` (not kept when it is "").
   std::shared_ptr<const FeaturePyramidOutput> KeepFeatures(const std::string& key, FeaturePyramidOutput features);
 

@@ -7,20 +7,13 @@
 #include <set>
 #include <sstream>
 
+#include "util/hash.h"
 #include "util/logging.h"
 
 namespace rgm {
 namespace {
 
 constexpr uint32_t kVersion = 2;  // 1: no checksum
-constexpr uint64_t kFnvOffset = 1469598103934665603ull, kFnvPrime = 1099511628211ull;
-
-// FNV-1a over a byte range, continued from `h`.
-uint64_t Fnv1a(uint64_t h, const void* data, size_t n) {
-  const auto* p = static_cast<const unsigned char*>(data);
-  for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * kFnvPrime;
-  return h;
-}
 const std::string kOptionPrefix = "option.";
 
 class Writer {
@@ -118,11 +111,7 @@ void WriteWeightsFile(const std::string& path, const WeightsFile& file, bool hal
   std::filesystem::rename(tmp, path);
 }
 
-std::string ChecksumHex(uint64_t checksum) {
-  char s[17];
-  std::snprintf(s, sizeof(s), "%016llx", static_cast<unsigned long long>(checksum));
-  return s;
-}
+std::string ChecksumHex(uint64_t checksum) { return Hex16(checksum); }
 
 WeightsFile ReadWeightsFile(const std::string& path) {
   std::error_code ec;

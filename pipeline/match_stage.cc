@@ -9,6 +9,7 @@
 
 #include "pipeline/match_cache.h"
 #include "pipeline/stages.h"
+#include "util/hash.h"
 #include "util/image_io.h"
 #include "util/logging.h"
 #include "util/lru_cache.h"
@@ -21,11 +22,6 @@ namespace fs = std::filesystem;
 namespace rgm {
 namespace {
 
-uint64_t Fnv1a(uint64_t h, const std::string& s) {
-  for (unsigned char c : s) h = (h ^ c) * 1099511628211ull;
-  return (h ^ 0xff) * 1099511628211ull;  // a separator between strings
-}
-
 // Every image of the database checked before any matching: readable, of the
 // size its camera says, and its content as the cache last saw it. A changed
 // image's cached pairs are forgotten (MatchCache); when its size changed, its
@@ -36,7 +32,7 @@ std::string CheckImages(Database& db, const std::vector<Image>& images, const st
   ProfileScope scope("match/0 check images");
   std::map<int64_t, int> camera_users;
   for (const Image& im : images) ++camera_users[im.camera_id];
-  uint64_t digest = 1469598103934665603ull;
+  uint64_t digest = kFnvOffset;
   int changed = 0, dropped = 0, decoded = 0;
   ProgressBar bar("checking images", static_cast<int64_t>(images.size()), "images");
   for (const Image& im : images) {
@@ -47,7 +43,7 @@ std::string CheckImages(Database& db, const std::vector<Image>& images, const st
                      << "' (removed, renamed, or the wrong --image_path?)";
     }
     const std::string fingerprint = FileFingerprint(path);
-    digest = Fnv1a(Fnv1a(digest, im.name), fingerprint);
+    digest = Fnv1aField(Fnv1aField(digest, im.name), fingerprint);
     const auto seen = cache.ReadImageRecord(im.name);
     if (seen && seen->fingerprint == fingerprint) {
       bar.Advance();
@@ -85,9 +81,7 @@ std::string CheckImages(Database& db, const std::vector<Image>& images, const st
   bar.Finish();
   if (changed > 0) LOG_INFO << changed << " images changed since the last run (" << dropped << " cached pairs dropped)";
   if (decoded > 0) LOG_INFO << decoded << " images read in full for the first time or after a change";
-  char hex[17];
-  std::snprintf(hex, sizeof(hex), "%016llx", static_cast<unsigned long long>(digest));
-  return hex;
+  return Hex16(digest);
 }
 
 std::string SamplingFingerprint(const SamplingOptions& s) {
@@ -238,8 +232,8 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
      << o.adjustment.max_move << "/" << o.adjustment.min_neighbours << "/" << o.adjustment.neighbour_radius
      << " | cell=" << o.merge.cell_size << " max=" << o.merge.max_keypoints;
   const std::string settings_state = fp.str();
-  uint64_t pair_digest = 1469598103934665603ull;
-  for (const auto& [i, j] : pairs) pair_digest = Fnv1a(Fnv1a(pair_digest, names[i]), names[j]);
+  uint64_t pair_digest = kFnvOffset;
+  for (const auto& [i, j] : pairs) pair_digest = Fnv1aField(Fnv1aField(pair_digest, names[i]), names[j]);
   fp << " | pairs=" << pairs.size() << "/" << std::hex << pair_digest << std::dec << " images=" << images_digest;
   const std::string fingerprint = fp.str();
 

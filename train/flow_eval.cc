@@ -117,13 +117,16 @@ FlowEvaluation EvaluateSyntheticFlow(DenseMatcherInterface& matcher, int pairs) 
   t.validation_pairs = pairs;
   const TrainingData data = MakeTrainingData(t);
   FlowEvaluation e;
+  int index = 0;
   for (const FlowBatch& b : data.validation) {
-    for (int64_t i = 0; i < b.image0.size(0); ++i) {
+    for (int64_t i = 0; i < b.image0.size(0); ++i, ++index) {
       const cv::Mat a = TensorToImage(b.image0[i]), c = TensorToImage(b.image1[i]);
       cv::Mat abgr, cbgr;
       cv::cvtColor(a, abgr, cv::COLOR_RGB2BGR);
       cv::cvtColor(c, cbgr, cv::COLOR_RGB2BGR);
-      const DenseMatch m = matcher.Match({"a", abgr}, {"b", cbgr});
+      // Names unique per pair: the matcher keeps features per image name.
+      const std::string name = "synthetic/" + std::to_string(index);
+      const DenseMatch m = matcher.Match({name + "/a", abgr}, {name + "/b", cbgr});
       const torch::Tensor gt = b.flow.slice(0, i, i + 1), visible = b.visible.slice(0, i, i + 1);
       Accumulate(&e.metrics, ComputeFlowMetrics(FlowTensor(m.flow_ab), gt, visible));
       Accumulate(&e.zero, ComputeFlowMetrics(torch::zeros_like(gt), gt, visible));

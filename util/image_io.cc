@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "util/hash.h"
 #include "util/logging.h"
 
 namespace fs = std::filesystem;
@@ -112,13 +113,9 @@ std::string FileFingerprint(const std::string& path) {
     in.read(tail.data(), static_cast<std::streamsize>(tail.size()));
   }
   if (!in) RGM_USER_ERROR << path << ": image file cannot be read";
-  uint64_t h = 1469598103934665603ull;
-  for (const std::string* part : {&head, &tail}) {
-    for (unsigned char c : *part) h = (h ^ c) * 1099511628211ull;
-  }
-  char hex[17];
-  std::snprintf(hex, sizeof(hex), "%016llx", static_cast<unsigned long long>(h));
-  return std::to_string(bytes) + "-" + hex;
+  uint64_t h = kFnvOffset;
+  for (const std::string* part : {&head, &tail}) h = Fnv1a(h, part->data(), part->size());
+  return std::to_string(bytes) + "-" + Hex16(h);
 }
 
 std::vector<std::string> ListImages(const std::string& root) {

@@ -162,6 +162,24 @@ TEST(DenseMatcher, FeatureCacheGivesTheFlowOfNoCache) {
   EXPECT_EQ(uncached.feature_cache_hits(), 0);
 }
 
+// Other pixels under a name the cache has seen are matched afresh (callers
+// such as `rgm eval flow --synthetic` name every pair "a", "b").
+TEST(DenseMatcher, FeatureCacheDoesNotServeOtherPixelsUnderTheSameName) {
+  testing::TempDir dir;
+  DenseMatcherOptions o = TinyMatcherOptions(dir, 4);
+  RGMDenseMatcher cached(o);
+  o.feature_cache_mb = 0;
+  RGMDenseMatcher uncached(o);
+  cv::Mat a(64, 96, CV_8UC3), b(64, 96, CV_8UC3), c(64, 96, CV_8UC3);
+  cv::randu(a, 0, 255);
+  cv::randu(b, 0, 255);
+  cv::randu(c, 0, 255);
+  cached.Match({"a", a}, {"b", b});
+  const DenseMatch x = cached.Match({"a", c}, {"b", b}), y = uncached.Match({"a", c}, {"b", b});
+  EXPECT_LT(cv::norm(x.flow_ab, y.flow_ab, cv::NORM_INF), 1e-3);
+  EXPECT_EQ(cached.feature_cache_hits(), 1);  // b only
+}
+
 // The overlap check: a pair whose coarse flows are not consistent enough
 // stops after 1/8 with zero certainty everywhere; with the check off the same
 // pair gets certain pixels.
