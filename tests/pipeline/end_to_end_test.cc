@@ -118,12 +118,11 @@ TEST_F(EndToEnd, GlobalPathRegistersEveryImageAccurately) {
   const AbsoluteErrors initial = CompareToGroundTruth(ReadModel(ws + "/initial"), data_->ground_truth);
   std::printf("initial poses: rotation median %.3f deg, centre median %.4f of extent %.3f\n",
               Median(initial.rotation_deg), Median(initial.centre_error), initial.scene_size);
-  // With anchored keypoints the focal length self-calibrated from the
-  // fundamental matrices is 407 px against the true 432 (sampled matches:
-  // 431), which turns the initial rotations 1.25 deg off (sampled: 0.08);
-  // triangulation and bundle adjustment bring every image under 0.5 deg
-  // below. View-graph calibration is the global-path issue's work.
-  EXPECT_LT(Median(initial.rotation_deg), 1.5);
+  // The F-based focal length alone was 407 px against the true 432, which
+  // turned the initial rotations 1.25 deg off; view-graph calibration from
+  // the inliers gives 425 px and 0.32 deg. Triangulation and bundle
+  // adjustment bring every image under 0.5 deg below.
+  EXPECT_LT(Median(initial.rotation_deg), 0.5);
   EXPECT_LT(Median(initial.centre_error), 0.03 * initial.scene_size);
   EXPECT_TRUE(std::filesystem::exists(ws + "/posegraph.g2o"));
   ASSERT_EQ(r.summary.num_images, 12);
