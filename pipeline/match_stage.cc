@@ -5,6 +5,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <cstdio>
 #include <sstream>
 
 #include "pipeline/match_cache.h"
@@ -28,7 +29,7 @@ namespace {
 // own camera is made again for the new size (a camera shared with other
 // images is an error). Returns a digest of all fingerprints, in order.
 std::string CheckImages(Database& db, const std::vector<Image>& images, const std::string& image_path,
-                        MatchCache& cache) {
+                        MatchCache& cache, bool read_only) {
   ProfileScope scope("match/0 check images");
   std::map<int64_t, int> camera_users;
   for (const Image& im : images) ++camera_users[im.camera_id];
@@ -55,6 +56,11 @@ std::string CheckImages(Database& db, const std::vector<Image>& images, const st
     ++decoded;
     Camera camera = db.ReadCamera(im.camera_id);
     if (camera.width != size.width || camera.height != size.height) {
+      if (read_only) {
+        RGM_USER_ERROR << path << ": is " << size.width << "x" << size.height << " but its camera " << im.camera_id
+                       << " is " << camera.width << "x" << camera.height << "; shards and merges only read the "
+                       << "database: run rgm match (or database_creator) on it first";
+      }
       if (camera_users[im.camera_id] > 1) {
         RGM_USER_ERROR << path << ": is " << size.width << "x" << size.height << " but its camera " << im.camera_id
                        << ", shared with " << camera_users[im.camera_id] - 1 << " other images, is " << camera.width
@@ -131,7 +137,70 @@ class RefinementImageCache {
   LruCache<int, RefinementImage> cache_;
 };
 
+// What a shard file records beside its pairs, checked by the merge.
+constexpr const char* kShardKey = "shard";           // "I/N"
+constexpr const char* kShardSettingsKey = "shard_settings";
+constexpr const char* kShardPairsKey = "shard_pair_list";  // count/digest of the whole pair list
+constexpr const char* kShardCompleteKey = "shard_complete";
+
+// Every shard checked against this run before anything is copied; then their
+// pairs read into `cache`. Returns the number of pairs copied.
+int MergeShards(const std::vector<std::string>& paths, const std::string& settings, const std::string& pair_list,
+                const std::vector<std::pair<int, int>>& pairs, const std::vector<std::string>& names,
+                MatchCache& cache) {
+  const int n = static_cast<int>(paths.size());
+  std::vector<std::unique_ptr<MatchCache>> shards(n);
+  std::vector<std::string> by_index(n);
+  for (const std::string& path : paths) {
+    std::error_code ec;
+    if (!fs::is_regular_file(path, ec)) RGM_USER_ERROR << path << ": shard file does not exist";
+    auto shard = std::make_unique<MatchCache>(path, settings);
+    const std::string id = shard->ReadState(kShardKey);
+    int index = -1, count = -1;
+    if (std::sscanf(id.c_str(), "%d/%d", &index, &count) != 2) {
+      RGM_USER_ERROR << path << ": not a shard file of rgm match --Shard.index/--Shard.count";
+    }
+    if (count != n) {
+      RGM_USER_ERROR << path << ": is shard " << index << " of " << count << ", but " << n << " shard files were given";
+    }
+    if (!by_index[index].empty()) {
+      RGM_USER_ERROR << path << ": is shard " << index << " of " << count << " again (also " << by_index[index] << ")";
+    }
+    if (shard->ReadState(kShardSettingsKey) != settings) {
+      RGM_USER_ERROR << path << ": was matched with other settings than this merge:\n  shard: "
+                     << shard->ReadState(kShardSettingsKey) << "\n  merge: " << settings;
+    }
+    if (shard->ReadState(kShardPairsKey) != pair_list) {
+      RGM_USER_ERROR << path << ": was made for another pair list (" << shard->ReadState(kShardPairsKey)
+                     << ", this merge: " << pair_list << "): other images or --match_type";
+    }
+    if (shard->ReadState(kShardCompleteKey) != "1") {
+      RGM_USER_ERROR << path << ": shard " << index << " of " << count << " is not complete (killed? run it again)";
+    }
+    by_index[index] = path;
+    shards[index] = std::move(shard);
+  }
+  // Every pair in its shard, read before anything is written.
+  std::vector<std::vector<Correspondence>> matches(pairs.size());
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    const int index = static_cast<int>(k % n);
+    auto m = shards[index]->Read(names[pairs[k].first], names[pairs[k].second]);
+    if (!m) {
+      RGM_USER_ERROR << by_index[index] << ": lacks the pair " << names[pairs[k].first] << " - "
+                     << names[pairs[k].second] << " of its share";
+    }
+    matches[k] = std::move(*m);
+  }
+  for (size_t k = 0; k < pairs.size(); ++k) cache.Write(names[pairs[k].first], names[pairs[k].second], matches[k]);
+  LOG_INFO << "merged " << pairs.size() << " pairs from " << n << " shards";
+  return static_cast<int>(pairs.size());
+}
+
 }  // namespace
+
+std::string DefaultShardPath(const std::string& database_path, int shard_index, int shard_count) {
+  return database_path + ".shard-" + std::to_string(shard_index) + "-of-" + std::to_string(shard_count);
+}
 
 const ChoiceTable<KeypointSource>& KeypointSourceChoices() {
   static const ChoiceTable<KeypointSource> table = {{"anchored", KeypointSource::kAnchored},
@@ -180,12 +249,17 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   std::vector<std::string> names;
   for (const Image& im : images) names.push_back(im.name);
   const bool anchored = o.keypoints == KeypointSource::kAnchored;
-  const std::string cache_path = o.cache_path.empty() ? db.path() + ".rgm-cache" : o.cache_path;
+  const bool sharded = o.shard_count > 1, merging_shards = !o.merge_shard_paths.empty();
+  const std::string shard_path =
+      o.shard_path.empty() ? DefaultShardPath(db.path(), o.shard_index, o.shard_count) : o.shard_path;
+  // A shard keeps its pairs in its own file, in the cache's format.
+  const std::string cache_path =
+      sharded ? shard_path : o.cache_path.empty() ? db.path() + ".rgm-cache" : o.cache_path;
   const std::string settings = matcher.Describe() + " | " +
                                (anchored ? AnchorFingerprint(o.anchors) : SamplingFingerprint(o.sampling)) + " | " +
                                RefinementFingerprint(o.refinement);
   MatchCache cache(cache_path, settings);
-  const std::string images_digest = CheckImages(db, images, image_path, cache);
+  const std::string images_digest = CheckImages(db, images, image_path, cache, sharded || merging_shards);
   const auto read = [&](int index) {
     ProfileScope scope("match/0 read images");
     return ReadImage((fs::path(image_path) / names[index]).string());
@@ -234,13 +308,22 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   const std::string settings_state = fp.str();
   uint64_t pair_digest = kFnvOffset;
   for (const auto& [i, j] : pairs) pair_digest = Fnv1aField(Fnv1aField(pair_digest, names[i]), names[j]);
+  std::ostringstream pair_list;
+  pair_list << pairs.size() << "/" << Hex16(pair_digest);
   fp << " | pairs=" << pairs.size() << "/" << std::hex << pair_digest << std::dec << " images=" << images_digest;
   const std::string fingerprint = fp.str();
+  if (sharded) {
+    cache.WriteState(kShardKey, std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count));
+    cache.WriteState(kShardSettingsKey, settings);
+    cache.WriteState(kShardPairsKey, pair_list.str());
+  }
+  // The shards checked and read in before the database is looked at.
+  if (merging_shards) MergeShards(o.merge_shard_paths, settings, pair_list.str(), pairs, names, cache);
 
   int64_t images_with_keypoints = 0;
   for (const Image& im : images) images_with_keypoints += db.ExistsKeypoints(im.image_id) ? 1 : 0;
   bool replace = o.overwrite_keypoints;
-  if (images_with_keypoints > 0 && !o.overwrite_keypoints) {
+  if (images_with_keypoints > 0 && !o.overwrite_keypoints && !sharded) {
     if (cache.ReadState("merged") == fingerprint) {
       LOG_INFO << "matching already complete for these settings (" << db.NumMatchedPairs()
                << " matched pairs in the database); nothing to do";
@@ -271,6 +354,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   for (size_t k = 0; k < pairs.size(); ++k) {
     raw[k].image1 = pairs[k].first;
     raw[k].image2 = pairs[k].second;
+    if (sharded && static_cast<int>(k % o.shard_count) != o.shard_index) continue;  // another shard's
     if (auto cached = cache.Read(names[pairs[k].first], names[pairs[k].second])) {
       raw[k].matches = std::move(*cached);
       ++stats.pairs_cached;
@@ -278,7 +362,13 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
       todo.push_back(k);
     }
   }
-  if (stats.pairs_cached > 0) LOG_INFO << "resuming: " << stats.pairs_cached << " of " << pairs.size() << " pairs already matched";
+  const size_t share = sharded ? todo.size() + stats.pairs_cached : pairs.size();
+  if (sharded) {
+    LOG_INFO << "shard " << o.shard_index << " of " << o.shard_count << ": " << share << " of " << pairs.size()
+             << " pairs, into " << shard_path;
+    stats.pairs_total = static_cast<int>(share);
+  }
+  if (stats.pairs_cached > 0) LOG_INFO << "resuming: " << stats.pairs_cached << " of " << share << " pairs already matched";
   LOG_INFO << "matcher: " << matcher.Describe();
   LOG_INFO << "keypoints: " << ChoiceName(KeypointSourceChoices(), o.keypoints) << "; refinement: " << RefinementFingerprint(o.refinement);
   RefinementImageCache prepared(o.refinement.levels, static_cast<int64_t>(o.image_cache_mb) << 20);
@@ -344,6 +434,12 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   }
   bar.Finish();
   stats.seconds_matching = timer.ElapsedSeconds();
+  if (sharded) {
+    // The rest of the stage runs once, on the merged shards.
+    cache.WriteState(kShardCompleteKey, "1");
+    LOG_INFO << "shard " << o.shard_index << " of " << o.shard_count << " complete: " << shard_path;
+    return stats;
+  }
   for (const auto& p : raw) stats.raw_matches += static_cast<int64_t>(p.matches.size());
   if (anchored) {
     stats.refinement_input = anchor_stats.looked_up;

@@ -81,12 +81,26 @@ struct MatchStageOptions {
   int image_cache_mb = 1024;       // MiB of prepared full-resolution images kept for refinement
   bool overwrite_keypoints = false;  // replace keypoints/matches that are already in the database
   std::string cache_path;            // raw per-pair matches (default: DATABASE.rgm-cache)
+  // A shard of a batch run (shard_count > 1): only the pairs k of the pair
+  // list with k % shard_count == shard_index are matched, into the shard
+  // file (the match cache's format; resumes like it); the database is only
+  // read, and nothing else of the stage runs.
+  int shard_index = 0, shard_count = 1;
+  std::string shard_path;  // default: DATABASE.shard-I-of-N
+  // Merging: the files of every shard, checked (same settings, same pair
+  // list, each index once, complete) and read into the match cache before
+  // the rest of the stage, which then matches nothing and writes keypoints
+  // and matches in one transaction as a single-machine run does.
+  std::vector<std::string> merge_shard_paths;
 };
+
+// DATABASE.shard-I-of-N
+std::string DefaultShardPath(const std::string& database_path, int shard_index, int shard_count);
 
 struct MatchStats {
   int pairs_total = 0;
   int pairs_matched = 0;   // matched in this run
-  int pairs_cached = 0;    // found in the cache from an earlier run
+  int pairs_cached = 0;    // found in the cache from an earlier run (or in the merged shards)
   int64_t raw_matches = 0;
   // Of the correspondences refined in this run: looked up (or sampled),
   // passing the refinement's checks, snapped to an anchor.

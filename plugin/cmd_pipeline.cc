@@ -1,4 +1,5 @@
 // database_creator, match, verify, map and reconstruct.
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -52,20 +53,39 @@ int RunDatabaseCreator(int argc, char** argv) {
   return 0;
 }
 
-int RunMatch(int argc, char** argv) {
-  std::string database_path, image_path;
+namespace {
+
+// rgm match and rgm merge_shards: the same options, the same stage.
+int MatchCommand(int argc, char** argv, bool merge) {
+  std::string database_path, image_path, shard_paths;
   DenseMatcherOptions matcher_options;
   MatchStageOptions o;
-  OptionParser p("rgm match --database_path DB --image_path IMAGES [options]\n\n"
-                 "Dense RGM matching of the image pairs, sparsified, merged into shared keypoints per image and\n"
-                 "written as COLMAP keypoints and matches. Resumes from the pairs matched by an earlier run.");
+  OptionParser p(merge ? "rgm merge_shards --database_path DB --image_path IMAGES --shard_paths S0,S1,...|FOLDER "
+                         "[the shards' matching options]\n\n"
+                         "Checks that the shard files of `rgm match --Shard.index I --Shard.count N` share this run's\n"
+                         "settings and pair list and cover it exactly once, then writes keypoints and matches in one\n"
+                         "transaction: the database a single `rgm match` with the same options makes. The database\n"
+                         "is left untouched when a shard is missing, doubled, incomplete or of other settings."
+                       : "rgm match --database_path DB --image_path IMAGES [options]\n\n"
+                         "Dense RGM matching of the image pairs, sparsified, merged into shared keypoints per image and\n"
+                         "written as COLMAP keypoints and matches. Resumes from the pairs matched by an earlier run.\n"
+                         "With --Shard.count N > 1 only shard --Shard.index of the pairs is matched, into its own file\n"
+                         "(the database is only read); rgm merge_shards joins the shards.");
   AddDatabasePath(p, &database_path);
   AddImagePath(p, &image_path);
   p.Add("overwrite_keypoints", &o.overwrite_keypoints, "replace keypoints and matches already in the database");
   p.Add("cache_path", &o.cache_path, "file of raw per-pair matches (default: DB.rgm-cache)");
   std::string dense_store;
-  p.Add("dense_store_path", &dense_store,
-        "folder keeping every pair's dense match (~40 MB a pair at 1.5 Mpx) for reuse: tuning what follows the network");
+  if (merge) {
+    p.AddRequired("shard_paths", &shard_paths, "comma-separated shard files, or a folder holding them (*.shard-*-of-*)");
+  } else {
+    p.Add("dense_store_path", &dense_store,
+          "folder keeping every pair's dense match (~40 MB a pair at 1.5 Mpx) for reuse: tuning what follows the "
+          "network");
+    p.Add("Shard.index", &o.shard_index, "this shard's index, 0 to --Shard.count - 1");
+    p.Add("Shard.count", &o.shard_count, "shards the pair list is split into (1: no sharding)");
+    p.Add("Shard.path", &o.shard_path, "the shard file (default: DB.shard-I-of-N)");
+  }
   AddPairingOptions(p, &o.pairing);
   AddMatcherOptions(p, &matcher_options);
   AddSamplingOptions(p, &o.sampling);
@@ -77,9 +97,36 @@ int RunMatch(int argc, char** argv) {
   CheckSamplingOptions(o.sampling);
   CheckKeypointMergeOptions(o.merge);
   CheckMatchStageOptions(o);
+  CheckOption(o.shard_count >= 1, "Shard.count", o.shard_count, "must be at least 1");
+  CheckOption(o.shard_index >= 0 && o.shard_index < o.shard_count, "Shard.index", o.shard_index,
+              "must be in [0, --Shard.count)");
   RequireFolder(image_path, "image_path");
   RequireDatabase(database_path);
-  const FileLock lock = LockDatabase(database_path);
+  if (merge) {
+    std::error_code ec;
+    if (fs::is_directory(shard_paths, ec)) {
+      for (const auto& entry : fs::directory_iterator(shard_paths)) {
+        const std::string name = entry.path().filename().string();
+        if (entry.is_regular_file() && name.find(".shard-") != std::string::npos && name.find("-of-") != std::string::npos &&
+            name.find(".lock") == std::string::npos) {
+          o.merge_shard_paths.push_back(entry.path().string());
+        }
+      }
+      std::sort(o.merge_shard_paths.begin(), o.merge_shard_paths.end());
+      if (o.merge_shard_paths.empty()) RGM_USER_ERROR << shard_paths << ": holds no shard files (*.shard-*-of-*)";
+    } else {
+      std::stringstream list(shard_paths);
+      for (std::string item; std::getline(list, item, ',');) {
+        if (!item.empty()) o.merge_shard_paths.push_back(item);
+      }
+    }
+  }
+  // Shards only read the database (several run at once); each locks its file.
+  const bool sharded = o.shard_count > 1;
+  const std::string shard_file =
+      o.shard_path.empty() ? DefaultShardPath(database_path, o.shard_index, o.shard_count) : o.shard_path;
+  const FileLock lock = sharded ? FileLock(shard_file + ".lock", "the shard file " + shard_file)
+                                : LockDatabase(database_path);
   Database db(database_path);
   std::vector<std::string> names;
   for (const Image& im : db.ReadAllImages()) names.push_back(im.name);
@@ -96,6 +143,12 @@ int RunMatch(int argc, char** argv) {
   LOG_INFO << "where the time went:\n" << Profile::Global().Table(total.ElapsedSeconds());
   return 0;
 }
+
+}  // namespace
+
+int RunMatch(int argc, char** argv) { return MatchCommand(argc, argv, false); }
+
+int RunMergeShards(int argc, char** argv) { return MatchCommand(argc, argv, true); }
 
 int RunVerify(int argc, char** argv) {
   std::string database_path;

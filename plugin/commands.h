@@ -6,6 +6,7 @@ namespace rgm {
 
 int RunDatabaseCreator(int argc, char** argv);
 int RunMatch(int argc, char** argv);
+int RunMergeShards(int argc, char** argv);
 int RunVerify(int argc, char** argv);
 int RunMap(int argc, char** argv);
 int RunReconstruct(int argc, char** argv);

@@ -26,7 +26,8 @@ struct Command {
 const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
       {"database_creator", rgm::RunDatabaseCreator, "create a COLMAP 3.8 database (and add images)"},
-      {"match", rgm::RunMatch, "dense RGM matching into keypoints and matches"},
+      {"match", rgm::RunMatch, "dense RGM matching into keypoints and matches (or one shard of the pairs)"},
+      {"merge_shards", rgm::RunMergeShards, "the shards of rgm match --Shard.* into the database's keypoints and matches"},
       {"verify", rgm::RunVerify, "geometric verification into two_view_geometries"},
       {"map", rgm::RunMap, "colmap mapper + bundle_adjuster"},
       {"reconstruct", rgm::RunReconstruct, "all of the above, from an image folder"},

@@ -25,35 +25,6 @@ namespace fs = std::filesystem;
 namespace rgm {
 namespace {
 
-// Every row of every table, in primary-key order, blobs as hex.
-std::string DumpDatabase(const std::string& path) {
-  sqlite3* db = nullptr;
-  EXPECT_EQ(sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK) << path;
-  std::ostringstream out;
-  for (const char* table : {"cameras", "images", "keypoints", "descriptors", "matches", "two_view_geometries"}) {
-    out << "# " << table << "\n";
-    sqlite3_stmt* s = nullptr;
-    const std::string sql = std::string("SELECT * FROM ") + table + " ORDER BY 1;";
-    EXPECT_EQ(sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr), SQLITE_OK) << sql;
-    while (sqlite3_step(s) == SQLITE_ROW) {
-      for (int c = 0; c < sqlite3_column_count(s); ++c) {
-        if (sqlite3_column_type(s, c) == SQLITE_BLOB) {
-          const auto* b = static_cast<const unsigned char*>(sqlite3_column_blob(s, c));
-          static const char* hex = "0123456789abcdef";
-          for (int i = 0; i < sqlite3_column_bytes(s, c); ++i) out << hex[b[i] >> 4] << hex[b[i] & 15];
-        } else if (const auto* t = sqlite3_column_text(s, c)) {
-          out << t;
-        }
-        out << "|";
-      }
-      out << "\n";
-    }
-    sqlite3_finalize(s);
-  }
-  sqlite3_close(db);
-  return out.str();
-}
-
 std::string IntegrityCheck(const std::string& path) {
   sqlite3* db = nullptr;
   if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return "cannot open";
@@ -154,7 +125,7 @@ TEST(Reliability, KilledAtRandomMomentsTheRerunsEndWithTheUninterruptedDatabase)
   for (const auto& [stage, count] : stages) std::printf("%d runs ended in %s\n", count, stage.c_str());
   const auto last = testing::RunRgm(command_line(ws));
   ASSERT_EQ(last.exit_code, 0) << last.output;
-  EXPECT_EQ(DumpDatabase(ws + "/database.db"), DumpDatabase(dir.File("straight/database.db")));
+  EXPECT_EQ(testing::DumpDatabase(ws + "/database.db"), testing::DumpDatabase(dir.File("straight/database.db")));
   EXPECT_EQ(ReadModel(ws + "/sparse/0").images.size(), straight_model.images.size());
   EXPECT_FALSE(fs::exists(ws + "/sparse.partial/0/cameras.bin") && !fs::exists(ws + "/sparse/0/cameras.bin"));
   EXPECT_GE(kills, 10);

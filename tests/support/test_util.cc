@@ -1,5 +1,10 @@
 #include "tests/support/test_util.h"
 
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+
+#include <sstream>
+
 #include <array>
 #include <cstdio>
 #include <filesystem>
@@ -42,6 +47,35 @@ int CountErrorLines(const std::string& output) {
     if (line.find("error:") != std::string::npos) ++n;
   }
   return n;
+}
+
+// Every row of every table, in primary-key order, blobs as hex.
+std::string DumpDatabase(const std::string& path) {
+  sqlite3* db = nullptr;
+  EXPECT_EQ(sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK) << path;
+  std::ostringstream out;
+  for (const char* table : {"cameras", "images", "keypoints", "descriptors", "matches", "two_view_geometries"}) {
+    out << "# " << table << "\n";
+    sqlite3_stmt* s = nullptr;
+    const std::string sql = std::string("SELECT * FROM ") + table + " ORDER BY 1;";
+    EXPECT_EQ(sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr), SQLITE_OK) << sql;
+    while (sqlite3_step(s) == SQLITE_ROW) {
+      for (int c = 0; c < sqlite3_column_count(s); ++c) {
+        if (sqlite3_column_type(s, c) == SQLITE_BLOB) {
+          const auto* b = static_cast<const unsigned char*>(sqlite3_column_blob(s, c));
+          static const char* hex = "0123456789abcdef";
+          for (int i = 0; i < sqlite3_column_bytes(s, c); ++i) out << hex[b[i] >> 4] << hex[b[i] & 15];
+        } else if (const auto* t = sqlite3_column_text(s, c)) {
+          out << t;
+        }
+        out << "|";
+      }
+      out << "\n";
+    }
+    sqlite3_finalize(s);
+  }
+  sqlite3_close(db);
+  return out.str();
 }
 
 }  // namespace rgm::testing

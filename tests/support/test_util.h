@@ -27,6 +27,10 @@ CommandResult RunCommand(const std::string& command_line);
 // Runs the rgm binary under test with the given arguments.
 CommandResult RunRgm(const std::string& arguments);
 
+// Every row of every table of a COLMAP database, in primary-key order,
+// blobs as hex: two databases are equal when their dumps are.
+std::string DumpDatabase(const std::string& path);
+
 // Lines of the output that are not progress or log lines (start with "[").
 int CountErrorLines(const std::string& output);
 

@@ -1,0 +1,203 @@
+// Sharded matching for batch runs: `rgm match --Shard.index I --Shard.count
+// N` matches its share of the pairs into its own file, `rgm merge_shards`
+// checks and joins them. The merged database equals a single `rgm match`
+// row for row; a shard killed mid-way resumes; bad merges touch nothing.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sqlite3.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <thread>
+
+#include "synth/scene.h"
+#include "tests/support/ground_truth_matcher.h"
+#include "tests/support/test_util.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+namespace {
+
+int64_t RowsIn(const std::string& path, const char* table) {
+  sqlite3* db = nullptr;
+  int64_t n = -1;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) == SQLITE_OK) {
+    sqlite3_busy_timeout(db, 1000);
+    sqlite3_stmt* s = nullptr;
+    const std::string sql = std::string("SELECT COUNT(*) FROM ") + table + ";";
+    if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK && sqlite3_step(s) == SQLITE_ROW) {
+      n = sqlite3_column_int64(s, 0);
+    }
+    sqlite3_finalize(s);
+  }
+  sqlite3_close(db);
+  return n;
+}
+
+class Shards : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new testing::TempDir;
+    images_ = dir_->File("images");
+    // 6 views: 15 pairs, 5 per shard with 3 shards.
+    testing::RenderDataset(TestScene(5), ArcCameras(6, 256, 192, 5.0, 50.0, 1.0), images_);
+  }
+  static void TearDownTestSuite() { delete dir_; }
+
+  // A database with the images and nothing else.
+  static std::string NewDatabase(const std::string& name) {
+    const std::string db = dir_->File(name);
+    const auto r = testing::RunRgm("database_creator --database_path " + db + " --image_path " + images_);
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    return db;
+  }
+  static std::string Matching(const std::string& db, const std::string& extra = "") {
+    return " --database_path " + db + " --image_path " + images_ + " --Matcher.weights_path " +
+           std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw --Matcher.max_image_size 128 --Matcher.threads 1 " +
+           extra;
+  }
+  static std::string ShardPaths(const std::string& db, int n) {
+    std::string paths;
+    for (int i = 0; i < n; ++i) paths += (i ? "," : "") + db + ".shard-" + std::to_string(i) + "-of-" + std::to_string(n);
+    return paths;
+  }
+
+  static testing::TempDir* dir_;
+  static std::string images_;
+};
+testing::TempDir* Shards::dir_ = nullptr;
+std::string Shards::images_;
+
+TEST_F(Shards, ThreeShardsMergedGiveTheDatabaseOfOneRun) {
+  const std::string single = NewDatabase("single.db");
+  auto r = testing::RunRgm("match" + Matching(single));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  ASSERT_EQ(testing::RunRgm("verify --database_path " + single).exit_code, 0);
+
+  const std::string sharded = NewDatabase("sharded.db");
+  const std::string before = testing::DumpDatabase(sharded);
+  for (int i = 0; i < 3; ++i) {
+    r = testing::RunRgm("match" + Matching(sharded, "--Shard.index " + std::to_string(i) + " --Shard.count 3"));
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    EXPECT_NE(r.output.find("shard " + std::to_string(i) + " of 3: 5 of 15 pairs"), std::string::npos) << r.output;
+  }
+  // The shards wrote only their files.
+  EXPECT_EQ(testing::DumpDatabase(sharded), before);
+  // A folder of shards works as a list does.
+  const std::string folder = dir_->File("shard_folder");
+  fs::create_directories(folder);
+  for (int i = 0; i < 3; ++i) {
+    const std::string name = "sharded.db.shard-" + std::to_string(i) + "-of-3";
+    fs::copy_file(dir_->File(name), folder + "/" + name);
+  }
+  r = testing::RunRgm("merge_shards" + Matching(sharded, "--shard_paths " + folder));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("merged 15 pairs from 3 shards"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("resuming: 15 of 15 pairs already matched"), std::string::npos)
+      << "the merge must not match: " << r.output;
+  ASSERT_EQ(testing::RunRgm("verify --database_path " + sharded).exit_code, 0);
+  const std::string a = testing::DumpDatabase(sharded), b = testing::DumpDatabase(single);
+  if (a != b) {
+    // Which table differs (the dumps are long).
+    for (const char* table : {"# keypoints", "# matches", "# two_view_geometries"}) {
+      const auto section = [&](const std::string& d) {
+        const size_t at = d.find(table), end = d.find("\n# ", at + 1);
+        return d.substr(at, end == std::string::npos ? std::string::npos : end - at);
+      };
+      EXPECT_EQ(section(a) == section(b), true) << table << " differ from the single run";
+    }
+  }
+  EXPECT_TRUE(a == b) << "the merged database differs from the single run's";
+}
+
+TEST_F(Shards, BadMergesFailClearlyAndLeaveTheDatabaseUntouched) {
+  const std::string db = NewDatabase("bad.db");
+  for (int i = 0; i < 3; ++i) {
+    ASSERT_EQ(testing::RunRgm("match" + Matching(db, "--Shard.index " + std::to_string(i) + " --Shard.count 3")).exit_code, 0);
+  }
+  // Shard 1 again, with other settings, under another name.
+  const std::string other = dir_->File("other-settings.shard-1-of-3");
+  ASSERT_EQ(testing::RunRgm("match" + Matching(db, "--Shard.index 1 --Shard.count 3 --Anchors.max_keypoints 500 "
+                                                   "--Shard.path " + other))
+                .exit_code,
+            0);
+  const std::string before = testing::DumpDatabase(db);
+  const std::string s0 = db + ".shard-0-of-3", s1 = db + ".shard-1-of-3", s2 = db + ".shard-2-of-3";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {s0 + "," + s1, "is shard 0 of 3, but 2 shard files were given"},
+      {s0 + "," + s0 + "," + s2, "is shard 0 of 3 again"},
+      {s0 + "," + other + "," + s2, "was matched with other settings than this merge"},
+      {s0 + "," + s1 + "," + dir_->File("nothere.shard-2-of-3"), "shard file does not exist"},
+  };
+  for (const auto& [paths, message] : cases) {
+    const auto r = testing::RunRgm("merge_shards" + Matching(db, "--shard_paths " + paths));
+    EXPECT_NE(r.exit_code, 0) << r.output;
+    EXPECT_NE(r.output.find(message), std::string::npos) << "expected '" << message << "' in: " << r.output;
+    EXPECT_EQ(testing::DumpDatabase(db), before) << paths;
+  }
+  // The merge's own settings must be the shards' too.
+  const auto r = testing::RunRgm("merge_shards" + Matching(db, "--Anchors.max_keypoints 500 --shard_paths " +
+                                                                   ShardPaths(db, 3)));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("was matched with other settings"), std::string::npos) << r.output;
+  EXPECT_EQ(testing::DumpDatabase(db), before);
+}
+
+TEST_F(Shards, AShardKilledMidwayResumesAndTheMergeIsUnchanged) {
+  const std::string single = NewDatabase("single_k.db");
+  ASSERT_EQ(testing::RunRgm("match" + Matching(single)).exit_code, 0);
+  const std::string db = NewDatabase("killed.db");
+  ASSERT_EQ(testing::RunRgm("match" + Matching(db, "--Shard.index 0 --Shard.count 2")).exit_code, 0);
+  // Shard 1 (7 of the 15 pairs) killed with SIGKILL once its first pair is in its file.
+  const std::string shard1 = db + ".shard-1-of-2";
+  std::vector<std::string> args = {RGM_BINARY, "match", "--database_path", db, "--image_path", images_,
+                                   "--Matcher.weights_path", std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw",
+                                   "--Matcher.max_image_size", "128", "--Matcher.threads", "1", "--Shard.index", "1",
+                                   "--Shard.count", "2"};
+  const std::string log = dir_->File("killed_shard.log");
+  std::fflush(stdout);
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    freopen(log.c_str(), "w", stdout);
+    dup2(fileno(stdout), fileno(stderr));
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    execv(RGM_BINARY, argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  bool finished = false;
+  const auto start = std::chrono::steady_clock::now();
+  while (!finished && RowsIn(shard1, "pair_matches") < 1 &&
+         std::chrono::steady_clock::now() - start < std::chrono::seconds(120)) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    finished = waitpid(pid, &status, WNOHANG) == pid;
+  }
+  ASSERT_FALSE(finished) << "the shard ended before it could be killed";
+  kill(pid, SIGKILL);
+  waitpid(pid, &status, 0);
+  const int64_t kept = RowsIn(shard1, "pair_matches");
+  ASSERT_GE(kept, 1);
+  ASSERT_LT(kept, 7) << "killed too late to test resuming";
+  const std::string before = testing::DumpDatabase(db);
+  auto r = testing::RunRgm("merge_shards" + Matching(db, "--shard_paths " + ShardPaths(db, 2)));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("is not complete"), std::string::npos) << r.output;
+  EXPECT_EQ(testing::DumpDatabase(db), before);
+  // Resubmitted, it resumes from what it kept.
+  r = testing::RunRgm("match" + Matching(db, "--Shard.index 1 --Shard.count 2"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("resuming: " + std::to_string(kept) + " of 7 pairs already matched"), std::string::npos)
+      << r.output;
+  r = testing::RunRgm("merge_shards" + Matching(db, "--shard_paths " + ShardPaths(db, 2)));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(testing::DumpDatabase(db), testing::DumpDatabase(single));
+}
+
+}  // namespace
+}  // namespace rgm
