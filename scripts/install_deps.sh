@@ -11,6 +11,7 @@ PACKAGES=(
   libceres-dev libopencv-dev libeigen3-dev libsqlite3-dev libexif-dev
   libgtest-dev libgmock-dev
   time python3            # scripts/benchmark.sh: peak memory and its table
+  slurm-wlm munge         # tests/slurm: a single-node Slurm for the cluster scripts' test
 )
 
 missing=()

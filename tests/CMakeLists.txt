@@ -21,6 +21,7 @@ add_executable(rgm_tests
   pipeline/end_to_end_test.cc
   pipeline/reliability_test.cc
   pipeline/shard_test.cc
+  pipeline/slurm_test.cc
   plugin/cli_errors_test.cc)
 target_link_libraries(rgm_tests PRIVATE rgm_plugin GTest::gtest GTest::gtest_main)
 target_include_directories(rgm_tests PRIVATE ${CMAKE_SOURCE_DIR})
