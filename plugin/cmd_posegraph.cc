@@ -20,10 +20,12 @@ int RunPoseGraphCommand(int argc, char** argv) {
   OptionParser p(
       "rgm posegraph --database_path DB --output_path OUT [--triangulate --image_path IMAGES] [options]\n\n"
       "Pose-graph initialisation from the verified two-view geometries of any COLMAP 3.8 database (rgm's\n"
-      "or COLMAP's SIFT pipeline): relative poses from E (or F, H with the intrinsics), triangle-cycle\n"
-      "filtering, rotation averaging (chordal + robust Ceres), position averaging (LUD, Ceres). Writes\n"
-      "OUT/posegraph.g2o, OUT/initial/ (COLMAP text model) and OUT/report.json; with --triangulate also\n"
-      "OUT/sparse/0 from colmap point_triangulator + bundle_adjuster.");
+      "or COLMAP's SIFT pipeline): focal lengths without a prior calibrated from every pair's inliers,\n"
+      "relative poses from E (or F, H with the intrinsics), triangle-cycle filtering, rotation averaging\n"
+      "(chordal + robust Ceres), cameras and points positioned together from the tracks (or camera centres\n"
+      "alone, LUD). Writes OUT/posegraph.g2o, OUT/initial/ (COLMAP text model) and OUT/report.json; with\n"
+      "--triangulate also OUT/sparse/0 from rounds of colmap point_triangulator + bundle_adjuster until the\n"
+      "poses stop changing.");
   AddDatabasePath(p, &database_path);
   p.AddRequired("output_path", &output_path, "output folder");
   AddImagePath(p, &image_path, false, "the image folder (needed by --triangulate)");

@@ -1,6 +1,8 @@
-// The global reconstruction path: view graph -> rotation averaging ->
-// position averaging -> initial poses (g2o pose graph and COLMAP text model)
-// -> optionally colmap point_triangulator and colmap bundle_adjuster.
+// The global reconstruction path (GLOMAP's order): view graph with the
+// focal lengths calibrated from it -> rotation averaging -> cameras and
+// points positioned together (or centres alone) -> initial poses (g2o pose
+// graph and COLMAP text model) -> optionally rounds of colmap
+// point_triangulator + bundle_adjuster until the poses stop changing.
 #pragma once
 
 #include <map>
