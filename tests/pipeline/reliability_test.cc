@@ -81,22 +81,11 @@ TEST(Reliability, KilledAtRandomMomentsTheRerunsEndWithTheUninterruptedDatabase)
   for (size_t k = 0; k < targets.size(); ++k) {
     const auto& [target, window] = targets[k];
     const std::string log = dir.File("run" + std::to_string(k) + ".log");
-    std::fflush(stdout);
-    const pid_t pid = fork();
+    std::vector<std::string> run_args = args;
+    run_args.push_back("--workspace_path");
+    run_args.push_back(ws);
+    const pid_t pid = testing::SpawnRgm(run_args, log);
     ASSERT_GE(pid, 0);
-    if (pid == 0) {
-      freopen(log.c_str(), "w", stdout);
-      dup2(fileno(stdout), fileno(stderr));
-      std::vector<std::string> argv_s = {RGM_BINARY};
-      argv_s.insert(argv_s.end(), args.begin(), args.end());
-      argv_s.push_back("--workspace_path");
-      argv_s.push_back(ws);
-      std::vector<char*> argv;
-      for (auto& a : argv_s) argv.push_back(a.data());
-      argv.push_back(nullptr);
-      execv(RGM_BINARY, argv.data());
-      _exit(127);
-    }
     int status = 0;
     bool finished = false;
     const auto poll = [&] {

@@ -153,23 +153,13 @@ TEST_F(Shards, AShardKilledMidwayResumesAndTheMergeIsUnchanged) {
   ASSERT_EQ(testing::RunRgm("match" + Matching(db, "--Shard.index 0 --Shard.count 2")).exit_code, 0);
   // Shard 1 (7 of the 15 pairs) killed with SIGKILL once its first pair is in its file.
   const std::string shard1 = db + ".shard-1-of-2";
-  std::vector<std::string> args = {RGM_BINARY, "match", "--database_path", db, "--image_path", images_,
+  const std::vector<std::string> args = {"match", "--database_path", db, "--image_path", images_,
                                    "--Matcher.weights_path", std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw",
                                    "--Matcher.max_image_size", "128", "--Matcher.threads", "1", "--Shard.index", "1",
                                    "--Shard.count", "2"};
   const std::string log = dir_->File("killed_shard.log");
-  std::fflush(stdout);
-  const pid_t pid = fork();
+  const pid_t pid = testing::SpawnRgm(args, log);
   ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    freopen(log.c_str(), "w", stdout);
-    dup2(fileno(stdout), fileno(stderr));
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    execv(RGM_BINARY, argv.data());
-    _exit(127);
-  }
   int status = 0;
   bool finished = false;
   const auto start = std::chrono::steady_clock::now();

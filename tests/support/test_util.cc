@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 #include <sqlite3.h>
+#include <unistd.h>
 
 #include <sstream>
 
@@ -76,6 +77,22 @@ std::string DumpDatabase(const std::string& path) {
   }
   sqlite3_close(db);
   return out.str();
+}
+
+int SpawnRgm(const std::vector<std::string>& arguments, const std::string& log_path) {
+  std::fflush(stdout);
+  std::fflush(stderr);
+  const pid_t pid = fork();
+  if (pid != 0) return pid;
+  if (!freopen(log_path.c_str(), "w", stdout)) _exit(126);
+  dup2(fileno(stdout), fileno(stderr));
+  std::vector<std::string> argv_s = {RGM_BINARY};
+  argv_s.insert(argv_s.end(), arguments.begin(), arguments.end());
+  std::vector<char*> argv;
+  for (auto& a : argv_s) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  execv(RGM_BINARY, argv.data());
+  _exit(127);
 }
 
 }  // namespace rgm::testing

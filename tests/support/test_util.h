@@ -2,6 +2,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 namespace rgm::testing {
 
@@ -26,6 +27,10 @@ struct CommandResult {
 CommandResult RunCommand(const std::string& command_line);
 // Runs the rgm binary under test with the given arguments.
 CommandResult RunRgm(const std::string& arguments);
+
+// Starts the rgm binary with `arguments` in the background, its stdout and
+// stderr into `log_path`; returns its pid (for waitpid / kill), or -1.
+int SpawnRgm(const std::vector<std::string>& arguments, const std::string& log_path);
 
 // Every row of every table of a COLMAP database, in primary-key order,
 // blobs as hex: two databases are equal when their dumps are.
