@@ -54,8 +54,7 @@ int RunEvalFlow(int argc, char** argv) {
                  "AEPE and PCK-1/3/5 of the matcher's flow A->B at the original resolution against a .flo file,\n"
                  "a KITTI 16-bit flow PNG or a homography (OpenCV XML); or on N held-out synthetic pairs (photos\n"
                  "and seeds that training never sees). Zero flow is printed beside as the baseline.");
-  p.Add("image1", &image1, "first image");
-  p.Add("image2", &image2, "second image");
+  AddImagePairPaths(p, &image1, &image2, false);
   p.Add("flo", &flo, "ground truth: Middlebury .flo");
   p.Add("kitti_flow", &kitti, "ground truth: KITTI flow PNG");
   p.Add("homography", &homography, "ground truth: homography image1 -> image2 (OpenCV FileStorage)");

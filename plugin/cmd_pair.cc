@@ -26,8 +26,7 @@ int RunPair(int argc, char** argv) {
                  "Matches two images and writes flow_1to2.flo, flow_2to1.flo (each the size of its source image),\n"
                  "certainty_1.png, certainty_2.png, matches.txt (x1 y1 x2 y2 score, COLMAP pixel convention:\n"
                  "the first pixel's centre at 0.5), matches.png, warped_2to1.png and flow colour pictures.");
-  p.AddRequired("image1", &image1, "first image");
-  p.AddRequired("image2", &image2, "second image");
+  AddImagePairPaths(p, &image1, &image2, true);
   p.AddRequired("output_path", &output_path, "output folder");
   p.Add("draw_matches", &draw, "matches drawn in matches.png");
   AddMatcherOptions(p, &matcher_options);

@@ -25,6 +25,15 @@ void AddWorkspacePath(OptionParser& p, std::string* path, const std::string& hel
   p.AddRequired("workspace_path", path, help);
 }
 
+void AddImagePairPaths(OptionParser& p, std::string* image1, std::string* image2, bool required) {
+  p.Add("image1", image1, "first image");
+  p.Add("image2", image2, "second image");
+  if (required) {
+    p.Require("image1");
+    p.Require("image2");
+  }
+}
+
 void AddColmapPath(OptionParser& p, ColmapOptions* o) {
   p.Add("colmap_path", &o->binary, "the colmap binary (a name on PATH or a path)");
 }

@@ -19,6 +19,8 @@ void AddDatabasePath(OptionParser& p, std::string* path, bool required = true,
                      const std::string& help = "the database file");
 void AddImagePath(OptionParser& p, std::string* path, bool required = true, const std::string& help = "the image folder");
 void AddWorkspacePath(OptionParser& p, std::string* path, const std::string& help = "output folder");
+// --image1, --image2: the two images of a pair.
+void AddImagePairPaths(OptionParser& p, std::string* image1, std::string* image2, bool required);
 // --colmap_path
 void AddColmapPath(OptionParser& p, ColmapOptions* o);
 
