@@ -172,7 +172,11 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
   fs::path input = initial;
   Model previous = res.initial;
   for (int round = 1; round <= o.triangulation_rounds; ++round) {
-    const bool permissive = round == 1 && o.triangulation_rounds > 1;
+    // Permissive thresholds first only after centre-only averaging: from
+    // jointly positioned poses strict ones keep as much (measured on both
+    // Strecha scenes, SIFT's and rgm's databases: the same AUC, and one round
+    // fewer on Herz-Jesus).
+    const bool permissive = round == 1 && o.triangulation_rounds > 1 && o.positioning == Positioning::kCentres;
     if (round > 1) {
       // Re-triangulate from the adjusted poses, without the old points.
       Model poses = ReadModel(sparse.string());

@@ -34,8 +34,8 @@ struct PoseGraphOptions {
   double max_edge_rotation_error_deg = 5.0;  // edges this far from the averaged rotations are dropped
   bool triangulate = false;                  // point_triangulator + bundle_adjuster on the initial poses
   // Rounds of re-triangulation (from the adjusted poses, old points dropped,
-  // COLMAP's filtering) + bundle adjustment: the first with permissive
-  // thresholds, then strict ones until the poses stop changing (median
+  // COLMAP's filtering) + bundle adjustment (after centre-only positioning
+  // the first with permissive thresholds), until the poses stop changing (median
   // rotation change and centre change, as a share of the scene, under the
   // tolerances) or this many rounds have run.
   int triangulation_rounds = 4;
