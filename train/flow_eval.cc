@@ -23,23 +23,6 @@ torch::Tensor MaskTensor(const cv::Mat& valid) {
   return torch::from_blob(c.data, {1, c.rows, c.cols}, torch::kUInt8).clone().to(torch::kFloat32);
 }
 
-// Sums of metrics weighted by their valid pixels, and the mean of them.
-void Accumulate(FlowMetrics* total, const FlowMetrics& m) {
-  total->epe += m.epe * m.count;
-  total->pck1 += m.pck1 * m.count;
-  total->pck3 += m.pck3 * m.count;
-  total->pck5 += m.pck5 * m.count;
-  total->count += m.count;
-}
-
-void Normalise(FlowMetrics* m) {
-  if (m->count == 0) return;
-  m->epe /= m->count;
-  m->pck1 /= m->count;
-  m->pck3 /= m->count;
-  m->pck5 /= m->count;
-}
-
 // The end-point error as a heat map (black 0 px, white >= max_epe), invalid
 // ground truth in blue. BGR.
 cv::Mat ErrorImage(const cv::Mat& epe, const cv::Mat& valid, double max_epe) {

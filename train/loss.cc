@@ -20,6 +20,22 @@ torch::Tensor SequenceLoss(const std::vector<torch::Tensor>& preds, const torch:
   return loss;
 }
 
+void Accumulate(FlowMetrics* total, const FlowMetrics& m) {
+  total->epe += m.epe * m.count;
+  total->pck1 += m.pck1 * m.count;
+  total->pck3 += m.pck3 * m.count;
+  total->pck5 += m.pck5 * m.count;
+  total->count += m.count;
+}
+
+void Normalise(FlowMetrics* m) {
+  if (m->count == 0) return;
+  m->epe /= m->count;
+  m->pck1 /= m->count;
+  m->pck3 /= m->count;
+  m->pck5 /= m->count;
+}
+
 FlowMetrics ComputeFlowMetrics(const torch::Tensor& pred, const torch::Tensor& gt, const torch::Tensor& valid) {
   torch::NoGradGuard no_grad;
   auto err = (pred - gt).pow(2).sum(1).sqrt();  // [B, H, W]

@@ -24,6 +24,11 @@ torch::Tensor SequenceLoss(const std::vector<torch::Tensor>& preds, const torch:
 
 FlowMetrics ComputeFlowMetrics(const torch::Tensor& pred, const torch::Tensor& gt, const torch::Tensor& valid);
 
+// Metrics over several pairs weighted by their valid pixels: Accumulate
+// each pair's into a zeroed total, then Normalise the total once.
+void Accumulate(FlowMetrics* total, const FlowMetrics& m);
+void Normalise(FlowMetrics* total);
+
 // How well a certainty ranks the flow, from (certainty, end-point error) per
 // valid pixel: the share it calls certain (>= 0.5) and their mean error, and
 // the mean error and PCK-3 of the most certain quarter. Pixels tied at the

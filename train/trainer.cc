@@ -299,12 +299,7 @@ Validation Trainer::Validate() {
     auto out = net_->matcher->forward(b.image0.to(device_), b.image1.to(device_), net_->options().eval_iters, false);
     // On the visible pixels (P): the figure stays comparable across sources
     // whose loss masks differ.
-    FlowMetrics m = ComputeFlowMetrics(out.flow.cpu(), b.flow, b.visible);
-    total.epe += m.epe * m.count;
-    total.pck1 += m.pck1 * m.count;
-    total.pck3 += m.pck3 * m.count;
-    total.pck5 += m.pck5 * m.count;
-    total.count += m.count;
+    Accumulate(&total, ComputeFlowMetrics(out.flow.cpu(), b.flow, b.visible));
     if (!matching_) {
       auto logits = net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref, out.feat_half_tgt,
                                                out.flow).squeeze(1).cpu();
@@ -323,12 +318,7 @@ Validation Trainer::Validate() {
     }
   }
   net_->train();
-  if (total.count > 0) {
-    total.epe /= total.count;
-    total.pck1 /= total.count;
-    total.pck3 /= total.count;
-    total.pck5 /= total.count;
-  }
+  Normalise(&total);
   if (pixels > 0) v.certain_fraction = certain / pixels;
   if (!certainties.empty()) {
     // Calibration: the certainty from which pixels count as certain, chosen
