@@ -124,6 +124,17 @@ RGMOptions PresetOptions(const std::string& name) {
     // {12, 12, 2}: measured as accurate on this model (MODEL.md) and the
     // difference between 1.9 s and 0.9 s per 512x384 pair (BENCHMARKS.md).
     o.eval_iters = {4, 2, 1};
+  } else if (name == "medium") {
+    // The capacity probe of MODEL.md: small with wider 1/8 features, a third
+    // transformer block at 1/8 and a wider 1/8 GRU (about 2x the parameters).
+    o.preset = "medium";
+    o.cnn_dims = {24, 48, 96};
+    o.feature_dims = {96, 48, 32};
+    o.attn_layers = {3, 1};
+    o.hidden_dims = {64, 32, 16};
+    o.context_dims = {48, 24, 16};
+    o.motion_dims = {64, 32, 16};
+    o.eval_iters = {4, 2, 1};
   } else if (name == "paper") {
     o.preset = "paper";
     o.cnn_dims = {64, 96, 128};
@@ -152,7 +163,7 @@ RGMOptions PresetOptions(const std::string& name) {
     o.eval_iters = {2, 2, 1};
     o.uncertainty_dims = 8;
   } else {
-    throw std::invalid_argument("unknown RGM preset '" + name + "' (small, paper, tiny)");
+    throw std::invalid_argument("unknown RGM preset '" + name + "' (small, medium, paper, tiny)");
   }
   return o;
 }

@@ -63,7 +63,8 @@ struct RGMOptions {
   static RGMOptions FromMap(const std::map<std::string, std::string>& map);
 };
 
-// "small": sized to train on 2 CPU cores. "paper": the widths of GMFlow and
+// "small": sized to train on 2 CPU cores. "medium": small with wider 1/8
+// features, GRU and a third 1/8 transformer block (the capacity probe). "paper": the widths of GMFlow and
 // RAFT (128-d features, 6 transformer blocks at 1/8, 128-d GRUs).
 RGMOptions PresetOptions(const std::string& name);
 

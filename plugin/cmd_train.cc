@@ -14,7 +14,7 @@ int RunTrain(int argc, char** argv) {
                  "loss), then --stage uncertainty --init_weights MODEL (the uncertainty head, matcher frozen).\n"
                  "Writes OUTPUT/checkpoint.rgmw, OUTPUT/model.rgmw, OUTPUT/log.csv and OUTPUT/loss.png.");
   p.Add("stage", &o.stage, TrainingStageChoices(), "the network, or its uncertainty head with the network frozen");
-  p.Add("preset", &o.preset, "network preset of a new run: small, paper, tiny");
+  p.Add("preset", &o.preset, "network preset of a new run: small, medium, paper, tiny");
   p.Add("output_path", &o.output_path, "output folder");
   p.Add("init_weights", &o.init_weights, "start from these weights");
   p.Add("resume", &o.resume, "continue from OUTPUT/checkpoint.rgmw when it exists");

@@ -143,8 +143,7 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
              << res.translation.edges_rejected << " rejected; " << res.translation.images_unconstrained
              << " images with under 2 translation edges left out)";
   } else {
-    Database db(database_path);
-    centres = PositionCamerasAndPoints(db, graph, rotations, o.global_positioning, &res.global_positioning);
+    centres = PositionCamerasAndPoints(graph, rotations, o.global_positioning, &res.global_positioning);
     res.edges_used = static_cast<int>(graph.edges.size());
     const GlobalPositioningReport& g = res.global_positioning;
     LOG_INFO << "cameras and points positioned together: " << g.tracks_used << " of " << g.tracks_built

@@ -168,7 +168,7 @@ std::map<int64_t, Eigen::Vector3d> PositionFromRays(const std::map<int64_t, Eige
   return centres;
 }
 
-std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const Database& db, const ViewGraph& graph,
+std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const ViewGraph& graph,
                                                             const std::map<int64_t, Eigen::Matrix3d>& rotations,
                                                             const GlobalPositioningOptions& o,
                                                             GlobalPositioningReport* report) {
@@ -182,7 +182,6 @@ std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const Database& db, 
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return tracks[a].size() > tracks[b].size(); });
   std::map<int64_t, int> per_image;
-  std::map<int64_t, Keypoints> keypoints;
   std::vector<std::vector<RayObservation>> rays;
   for (size_t k : order) {
     const GraphTrack& track = tracks[k];
@@ -193,8 +192,8 @@ std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const Database& db, 
     for (const auto& [image_id, point] : track) {
       if (!rotations.count(image_id)) continue;
       per_image[image_id]++;
-      auto it = keypoints.find(image_id);
-      if (it == keypoints.end()) it = keypoints.emplace(image_id, db.ReadKeypoints(image_id)).first;
+      const auto it = graph.keypoints.find(image_id);
+      RGM_CHECK(it != graph.keypoints.end()) << "view graph without the keypoints of image " << image_id;
       RGM_CHECK(point < static_cast<int>(it->second.size())) << "keypoint index out of range";
       const Camera& camera = graph.cameras.at(graph.images.at(image_id).camera_id);
       const Eigen::Vector2d x = camera.ImageToWorld(Eigen::Vector2d(it->second[point][0], it->second[point][1]));

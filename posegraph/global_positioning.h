@@ -65,8 +65,9 @@ std::map<int64_t, Eigen::Vector3d> PositionFromRays(const std::map<int64_t, Eige
                                                     GlobalPositioningReport* report = nullptr);
 
 // The same from a view graph whose edges carry their inliers: tracks built,
-// subsampled and turned into rays with the graph's cameras.
-std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const Database& database, const ViewGraph& graph,
+// subsampled and turned into rays with the graph's cameras and keypoints
+// (ViewGraph::keypoints; nothing is read again).
+std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const ViewGraph& graph,
                                                             const std::map<int64_t, Eigen::Matrix3d>& rotations,
                                                             const GlobalPositioningOptions& options,
                                                             GlobalPositioningReport* report = nullptr);

@@ -162,7 +162,7 @@ ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraph
     }
   }
 
-  for (const Pair& p : pairs) {
+  for (Pair& p : pairs) {
     const Camera& c1 = graph.cameras.at(graph.images.at(p.id1).camera_id);
     const Camera& c2 = graph.cameras.at(graph.images.at(p.id2).camera_id);
     std::vector<Eigen::Vector2d> x1, x2;
@@ -185,9 +185,10 @@ ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraph
     e.t = pose.config == kPanoramic ? Eigen::Vector3d::Zero() : pose.t;
     e.num_inliers = static_cast<int>(p.geometry.inlier_matches.size());
     e.config = pose.config;
-    e.inliers = p.geometry.inlier_matches;
-    graph.edges.push_back(e);
+    e.inliers = std::move(p.geometry.inlier_matches);
+    graph.edges.push_back(std::move(e));
   }
+  graph.keypoints = std::move(keypoints);
   return graph;
 }
 

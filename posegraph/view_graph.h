@@ -28,6 +28,7 @@ struct ViewGraph {
   std::map<int64_t, Image> images;    // image_id -> image
   std::map<int64_t, Camera> cameras;  // the intrinsics the edges were computed with
   std::vector<ViewGraphEdge> edges;
+  std::map<int64_t, Keypoints> keypoints;  // of every image with an edge, as read once from the database
 };
 
 struct ViewGraphOptions {
