@@ -39,10 +39,11 @@ void PrintRow(const std::string& name, const FlowMetrics& m, const FlowMetrics& 
 
 
 // How well the certainty ranks the flow: the valid pixels it calls certain
-// (>= 0.5) and their error, and the error of the most certain quarter.
+// (from the model's threshold) and their error, and the error of the most
+// certain quarter.
 void PrintCertaintyRow(const CertaintyRanking& r) {
   std::cout << std::fixed << std::setprecision(2) << "  certainty: " << 100 * r.certain_fraction
-            << " % of valid px >= 0.5, their AEPE " << r.certain_epe << " px; most certain quarter: AEPE "
+            << " % of valid px >= " << r.threshold << ", their AEPE " << r.certain_epe << " px; most certain quarter: AEPE "
             << r.top_quarter_epe << " px, PCK-3 " << 100 * r.top_quarter_pck3 << " %" << std::endl;
 }
 
@@ -91,7 +92,7 @@ int RunEvalFlow(int argc, char** argv) {
                    << a.rows;
   }
   const DenseMatch m = matcher.Match({image1, a}, {image2, b});
-  const FlowEvaluation e = EvaluateFlowPair(m, gt, valid);
+  const FlowEvaluation e = EvaluateFlowPair(m, gt, valid, matcher.CertaintyThreshold());
   // The certainty line first: scripts read the summary row as the last line.
   if (e.metrics.count > 0) PrintCertaintyRow(e.ranking);
   PrintRow(fs::path(image1).filename().string(), e.metrics, e.zero);

@@ -79,7 +79,7 @@ cv::Mat EndPointError(const cv::Mat& flow, const cv::Mat& gt) {
   return epe;
 }
 
-FlowEvaluation EvaluateFlowPair(const DenseMatch& match, const cv::Mat& gt, const cv::Mat& valid) {
+FlowEvaluation EvaluateFlowPair(const DenseMatch& match, const cv::Mat& gt, const cv::Mat& valid, double certain_from) {
   FlowEvaluation e;
   const auto gt_t = FlowTensor(gt), valid_t = MaskTensor(valid);
   e.metrics = ComputeFlowMetrics(FlowTensor(match.flow_ab), gt_t, valid_t);
@@ -91,7 +91,7 @@ FlowEvaluation EvaluateFlowPair(const DenseMatch& match, const cv::Mat& gt, cons
       if (valid.at<uint8_t>(y, x)) px.emplace_back(match.certainty_ab.at<float>(y, x), e.epe.at<float>(y, x));
     }
   }
-  if (!px.empty()) e.ranking = RankByCertainty(std::move(px));
+  if (!px.empty()) e.ranking = RankByCertainty(std::move(px), certain_from);
   return e;
 }
 

@@ -30,8 +30,9 @@ struct FlowEvaluation {
 };
 
 // One pair's match, image 1 -> image 2, against `gt` (CV_32FC2, image 1's size) where
-// `valid` (CV_8U) is set.
-FlowEvaluation EvaluateFlowPair(const DenseMatch& match, const cv::Mat& gt, const cv::Mat& valid);
+// `valid` (CV_8U) is set; pixels are certain from `certain_from` (the
+// matcher's CertaintyThreshold()).
+FlowEvaluation EvaluateFlowPair(const DenseMatch& match, const cv::Mat& gt, const cv::Mat& valid, double certain_from);
 
 // `pairs` held-out synthetic pairs (the training validation set's photos and
 // seeds), metrics weighted by each pair's valid pixels.

@@ -51,13 +51,14 @@ FlowMetrics ComputeFlowMetrics(const torch::Tensor& pred, const torch::Tensor& g
   return m;
 }
 
-CertaintyRanking RankByCertainty(std::vector<std::pair<float, float>> px) {
+CertaintyRanking RankByCertainty(std::vector<std::pair<float, float>> px, double threshold) {
   CertaintyRanking r;
+  r.threshold = threshold;
   if (px.empty()) return r;
   std::sort(px.begin(), px.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
   double certain = 0, certain_err = 0;
   for (const auto& [c, e] : px) {
-    if (c >= 0.5f) certain += 1, certain_err += e;
+    if (c >= threshold) certain += 1, certain_err += e;
   }
   r.certain_fraction = certain / px.size();
   r.certain_epe = certain > 0 ? certain_err / certain : std::nan("");

@@ -30,16 +30,18 @@ void Accumulate(FlowMetrics* total, const FlowMetrics& m);
 void Normalise(FlowMetrics* total);
 
 // How well a certainty ranks the flow, from (certainty, end-point error) per
-// valid pixel: the share it calls certain (>= 0.5) and their mean error, and
+// valid pixel: the share it calls certain (>= `threshold`: 0.5, or the
+// model's calibrated threshold) and their mean error, and
 // the mean error and PCK-3 of the most certain quarter. Pixels tied at the
 // quarter's boundary (a binary mask is all ties) count with their group's
 // mean, the expectation of a random pick among them.
 struct CertaintyRanking {
+  double threshold = 0.5;  // certain from
   double certain_fraction = 0;
   double certain_epe = 0;  // NaN when no pixel is certain
   double top_quarter_epe = 0;
   double top_quarter_pck3 = 0;
 };
-CertaintyRanking RankByCertainty(std::vector<std::pair<float, float>> certainty_error);
+CertaintyRanking RankByCertainty(std::vector<std::pair<float, float>> certainty_error, double threshold = 0.5);
 
 }  // namespace rgm

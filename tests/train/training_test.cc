@@ -98,6 +98,12 @@ TEST(Training, CertaintyRankingCountsTiesAtTheirMean) {
   EXPECT_DOUBLE_EQ(graded.top_quarter_epe, 1.5);
   EXPECT_DOUBLE_EQ(graded.top_quarter_pck3, 1.0);
   EXPECT_TRUE(std::isnan(RankByCertainty({{0.1f, 1.f}}).certain_epe));
+  // A calibrated threshold (the model's, not 0.5) decides what is certain; the quarter does not move.
+  const CertaintyRanking calibrated =
+      RankByCertainty({{0.9f, 1.f}, {0.1f, 9.f}, {0.4f, 5.f}, {0.2f, 9.f}, {0.8f, 2.f}, {0.3f, 9.f}, {0.45f, 5.f}, {0.f, 9.f}}, 0.3);
+  EXPECT_DOUBLE_EQ(calibrated.certain_fraction, 0.625);
+  EXPECT_DOUBLE_EQ(calibrated.certain_epe, 4.4);
+  EXPECT_DOUBLE_EQ(calibrated.top_quarter_epe, 1.5);
 }
 
 TEST(Training, ScheduleWarmsUpThenDecays) {
