@@ -25,13 +25,23 @@ namespace fs = std::filesystem;
 namespace rgm {
 namespace {
 
+// Opened read-write as any next user opens it: a transaction cut off by the
+// kill leaves a hot journal, which SQLite rolls back on that first open (a
+// read-only connection cannot, and answers SQLITE_BUSY). The busy timeout
+// covers a colmap child that is still dying of its PR_SET_PDEATHSIG.
 std::string IntegrityCheck(const std::string& path) {
   sqlite3* db = nullptr;
-  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return "cannot open";
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE, nullptr) != SQLITE_OK) {
+    sqlite3_close(db);
+    return "cannot open";
+  }
+  sqlite3_busy_timeout(db, 5000);
   sqlite3_stmt* s = nullptr;
-  std::string result = "no answer";
+  std::string result;
   if (sqlite3_prepare_v2(db, "PRAGMA integrity_check;", -1, &s, nullptr) == SQLITE_OK && sqlite3_step(s) == SQLITE_ROW) {
     result = reinterpret_cast<const char*>(sqlite3_column_text(s, 0));
+  } else {
+    result = std::string("no answer: ") + sqlite3_errmsg(db);
   }
   sqlite3_finalize(s);
   sqlite3_close(db);
