@@ -64,8 +64,9 @@ struct RGMOptions {
 };
 
 // "small": sized to train on 2 CPU cores. "medium": small with wider 1/8
-// features, GRU and a third 1/8 transformer block (the capacity probe). "paper": the widths of GMFlow and
-// RAFT (128-d features, 6 transformer blocks at 1/8, 128-d GRUs).
+// features and GRU and a third 1/8 transformer block (the capacity probe).
+// "paper": the widths of GMFlow and RAFT (128-d features, 6 transformer
+// blocks at 1/8, 128-d GRUs).
 RGMOptions PresetOptions(const std::string& name);
 
 // Parses a command-line list of refinement iterations per scale ("4,2,1":

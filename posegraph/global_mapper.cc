@@ -120,14 +120,9 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
   if (graph.images.size() < 2) RGM_USER_ERROR << database_path << ": the view graph has fewer than 2 connected images";
 
   auto rotations = AverageRotations(graph, o.rotation);
-  {
-    std::vector<ViewGraphEdge> kept;
-    for (const auto& e : graph.edges) {
-      if (EdgeRotationErrorDeg(e, rotations) <= o.max_edge_rotation_error_deg) kept.push_back(e);
-    }
-    res.edges_rotation_outliers = static_cast<int>(graph.edges.size() - kept.size());
-    graph.edges = std::move(kept);
-  }
+  res.edges_rotation_outliers = KeepEdges(&graph.edges, [&](size_t k) {
+    return EdgeRotationErrorDeg(graph.edges[k], rotations) <= o.max_edge_rotation_error_deg;
+  });
   const int outside = KeepLargestComponent(&graph, true);
   LOG_INFO << "rotations averaged over " << graph.edges.size() << " edges; " << res.edges_rotation_outliers
            << " edges off by more than " << o.max_edge_rotation_error_deg << " deg dropped; " << outside

@@ -237,12 +237,19 @@ int FilterByTriangles(ViewGraph* graph, double max_error_deg) {
       if (!any) break;
     }
   }
-  std::vector<ViewGraphEdge> kept;
-  for (size_t k = 0; k < edges.size(); ++k) {
-    if (!removed[k]) kept.push_back(edges[k]);
+  return KeepEdges(&edges, [&](size_t k) { return !removed[k]; });
+}
+
+int KeepEdges(std::vector<ViewGraphEdge>* edges, const std::function<bool(size_t k)>& keep) {
+  // Edge k is read before anything moves onto it: moves only go to places below k.
+  size_t out = 0;
+  for (size_t k = 0; k < edges->size(); ++k) {
+    if (!keep(k)) continue;
+    if (out != k) (*edges)[out] = std::move((*edges)[k]);
+    ++out;
   }
-  const int dropped = static_cast<int>(edges.size() - kept.size());
-  edges = std::move(kept);
+  const int dropped = static_cast<int>(edges->size() - out);
+  edges->resize(out);
   return dropped;
 }
 
@@ -268,11 +275,10 @@ int KeepLargestComponent(ViewGraph* graph, bool translation_only) {
   for (auto it = graph->images.begin(); it != graph->images.end();) {
     it = find(it->first) == root ? std::next(it) : graph->images.erase(it);
   }
-  std::vector<ViewGraphEdge> kept;
-  for (const auto& e : graph->edges) {
-    if (graph->images.count(e.image_id1) && graph->images.count(e.image_id2)) kept.push_back(e);
-  }
-  graph->edges = std::move(kept);
+  KeepEdges(&graph->edges, [&](size_t k) {
+    const ViewGraphEdge& e = graph->edges[k];
+    return graph->images.count(e.image_id1) && graph->images.count(e.image_id2);
+  });
   return before - static_cast<int>(graph->images.size());
 }
 

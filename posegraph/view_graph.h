@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 #include <map>
 #include <string>
 #include <vector>
@@ -67,6 +68,10 @@ ViewGraph ReadViewGraph(const Database& database, const ViewGraphOptions& option
 // Returns 0 when fewer than 3 F's are given.
 double SelfCalibrateFocal(const std::vector<Eigen::Matrix3d>& fundamentals, const std::vector<double>& weights,
                           double cx, double cy, double min_focal, double max_focal);
+
+// Keeps, in order, the edges k for which keep(k) holds, moving rather than
+// copying them (each carries its inlier matches); returns how many were dropped.
+int KeepEdges(std::vector<ViewGraphEdge>* edges, const std::function<bool(size_t k)>& keep);
 
 // Drops edges that are inconsistent in most of their rotation triangles;
 // returns how many were dropped. Edges in no triangle are kept.
