@@ -8,7 +8,7 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 
 find_package(Torch REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(Ceres REQUIRED)
 find_package(SQLite3 REQUIRED)
@@ -31,7 +31,7 @@ target_link_libraries(rgm_synth PUBLIC rgm_util)
 add_library(rgm_matcher STATIC
   matcher/options.cc matcher/geometry.cc matcher/extractor.cc matcher/transformer.cc
   matcher/corr.cc matcher/corr_kernels.cc matcher/precision.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
-  matcher/dense_matcher.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/flow_io.cc matcher/flops.cc
+  matcher/dense_matcher.cc matcher/alignment.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/flow_io.cc matcher/flops.cc
   matcher/factory.cc)
 target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})
 target_compile_definitions(rgm_matcher PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")  # where DefaultWeightsPath looks last

@@ -1,24 +1,28 @@
 // Wide-baseline robustness of a model: success rate per bin of scale change x
 // in-plane rotation on synthetic planar pairs (a photograph and its warp by an
 // exact homography: scale, rotation, some perspective). The homography is
-// estimated by RANSAC from the matcher's certain matches; a pair succeeds
+// estimated by RANSAC from the matcher's refined matches; a pair succeeds
 // when the mean error of the image's four corners is under 10 px (and under
 // 3 px, the second figure), at the pair's resolution.
 //   rgm_bench_wide MODEL|sift PAIRS_PER_BIN IMAGE [IMAGE ...]
 // ("sift": OpenCV's SIFT with Lowe's ratio test, the reference.)
-// RGM_BENCH_ROTATIONS=1: test-time rotations, the second image matched as
-// it is and turned by 90, 180 and 270 degrees, the turn with the most
-// certain pixels kept (4x the matching time) -- an experiment.
-// RGM_BENCH_SCALES=1: test-time scales, also one image or the other halved
-// (3x the time), the hypothesis with the most certain pixels kept.
+// The network's pairs go through what rgm match does to each pair: anchors
+// looked up and refined at full resolution; where the first pass is weak, the
+// pair aligned and matched again (matcher/alignment.h); the homography is
+// then fitted to the refined matches. RGM_BENCH_ALIGN=0: the first pass alone;
+// RGM_BENCH_FEATURES=none|sift|orb|akaze: the feature hypothesis.
 #include <cstdio>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <memory>
+#include <algorithm>
 #include <random>
 
+#include "matcher/alignment.h"
+#include "matcher/anchors.h"
 #include "matcher/dense_matcher.h"
+#include "util/options.h"
 #include "util/image_io.h"
 #include "util/threads.h"
 
@@ -60,8 +64,20 @@ int main(int argc, char** argv) {
   mo.weights_path = sift ? "" : argv[1];
   mo.feature_cache_mb = 0;  // every pair has new images under the same names
   std::unique_ptr<rgm::RGMDenseMatcher> matcher_ptr;
-  if (!sift) matcher_ptr = std::make_unique<rgm::RGMDenseMatcher>(mo);
+  rgm::AnchorOptions anchor_options;  // rgm match's defaults
+  const rgm::RefinementOptions refinement;
+  mo.full_resolution = false;  // anchors look the flow up at points
+  if (!sift) {
+    matcher_ptr = std::make_unique<rgm::RGMDenseMatcher>(mo);
+    anchor_options.min_certainty = matcher_ptr->CertaintyThreshold();
+  }
   const auto detector = cv::SIFT::create(4000);
+  rgm::AlignmentOptions align;
+  if (const char* e = std::getenv("RGM_BENCH_ALIGN")) align.enabled = std::string(e) != "0";
+  if (const char* e = std::getenv("RGM_BENCH_FEATURES")) {
+    align.features = rgm::ParseChoice(rgm::AlignmentFeaturesChoices(), e, "RGM_BENCH_FEATURES");
+  }
+  rgm::PairAligner aligner(align);
   const int per_bin = std::atoi(argv[2]);
   std::vector<cv::Mat> photos;
   for (int i = 3; i < argc; ++i) {
@@ -71,7 +87,8 @@ int main(int argc, char** argv) {
   }
   const std::vector<std::pair<double, double>> scales = {{1.0, 1.4}, {1.4, 2.0}, {2.0, 3.0}, {3.0, 4.5}};
   const std::vector<std::pair<double, double>> rotations = {{0, 30}, {30, 60}, {60, 120}, {120, 180}};
-  std::printf("model %s: %s\n", argv[1], sift ? "OpenCV SIFT, ratio 0.8" : matcher_ptr->Describe().c_str());
+  std::printf("model %s: %s%s\n", argv[1], sift ? "OpenCV SIFT, ratio 0.8" : matcher_ptr->Describe().c_str(),
+              sift ? "" : (", " + aligner.Fingerprint()).c_str());
   std::printf("| scale \\\\ rotation | 0-30 deg | 30-60 deg | 60-120 deg | 120-180 deg |\n|---|---|---|---|---|\n");
   std::mt19937 rng(7);
   int all_ok = 0, all_fine = 0, all = 0;
@@ -107,75 +124,37 @@ int main(int argc, char** argv) {
             }
           }
         } else {
-          const int turns = std::getenv("RGM_BENCH_ROTATIONS") ? 4 : 1;
-          const int scalings = std::getenv("RGM_BENCH_SCALES") ? 3 : 1;
-          double best = -1;
-          for (int hypothesis = 0; hypothesis < turns * scalings; ++hypothesis) {
-            const int turn = hypothesis % turns, scaling = hypothesis / turns;
-            cv::Mat turned = tgt;
-            if (turn > 0) cv::rotate(tgt, turned, turn == 1 ? cv::ROTATE_90_CLOCKWISE : turn == 2 ? cv::ROTATE_180
-                                                                                       : cv::ROTATE_90_COUNTERCLOCKWISE);
-            // scaling 1: the first image halved; 2: the second.
-            const double sa = scaling == 1 ? 0.5 : 1.0, sb = scaling == 2 ? 0.5 : 1.0;
-            cv::Mat a_in = src, b_in = turned;
-            // Halved, on a canvas of the original size (the matcher brings every image to its working
-            // size, so a smaller image alone would be scaled back up).
-            const auto halve = [](const cv::Mat& im) {
-              cv::Mat small, canvas(im.size(), im.type(), cv::Scalar::all(0));
-              cv::resize(im, small, cv::Size(), 0.5, 0.5, cv::INTER_AREA);
-              small.copyTo(canvas(cv::Rect(0, 0, small.cols, small.rows)));
-              return canvas;
-            };
-            if (sa != 1.0) a_in = halve(src);
-            if (sb != 1.0) b_in = halve(turned);
-            rgm::DenseMatch candidate = matcher_ptr->Match({"a", a_in}, {"b", b_in});
-            candidate.MakeFullResolution();
-            const double certain = cv::countNonZero(candidate.certainty_ab >= matcher_ptr->CertaintyThreshold()) /
-                                   static_cast<double>(candidate.certainty_ab.total());
-            if (std::getenv("RGM_BENCH_VERBOSE")) {
-              std::vector<cv::Point2f> hp, hq;
-              for (int y = 2; y < candidate.flow_ab.rows; y += 4) {
-                for (int x = 2; x < candidate.flow_ab.cols; x += 4) {
-                  if (candidate.certainty_ab.at<float>(y, x) < matcher_ptr->CertaintyThreshold()) continue;
-                  const cv::Vec2f f = candidate.flow_ab.at<cv::Vec2f>(y, x);
-                  hp.emplace_back(x / sa, y / sa);
-                  hq.emplace_back((x + f[0]) / sb, (y + f[1]) / sb);
-                }
-              }
-              cv::Mat he;
-              if (hp.size() >= 8 && turn == 0) he = cv::findHomography(hp, hq, cv::RANSAC, 3.0);
-              std::fprintf(stderr, "  hypothesis turn %d scaling %d: certain %.3f, corner error %.1f\n", turn, scaling,
-                           certain, turn == 0 ? CornerError(H, he) : -1.0);
-            }
-            if (certain <= best) continue;
-            best = certain;
-            m = candidate;
-            p.clear();
-            q.clear();
-            // Back from the turned image's pixels to the target's (W x H).
-            const auto unturn = [&](float x, float y) {
-              if (turn == 1) return cv::Point2f(y, kH - 1 - x);
-              if (turn == 2) return cv::Point2f(kW - 1 - x, kH - 1 - y);
-              if (turn == 3) return cv::Point2f(kW - 1 - y, x);
-              return cv::Point2f(x, y);
-            };
-            for (int y = 2; y < m.flow_ab.rows; y += 4) {
-              for (int x = 2; x < m.flow_ab.cols; x += 4) {
-                if (m.certainty_ab.at<float>(y, x) < matcher_ptr->CertaintyThreshold()) continue;
-                const cv::Vec2f f = m.flow_ab.at<cv::Vec2f>(y, x);
-                p.emplace_back(x / sa, y / sa);
-                q.push_back(unturn((x + f[0]) / sb, (y + f[1]) / sb));
-              }
-            }
+          // What rgm match does to a pair: anchors fixed per image, the first pass looked up and refined
+          // there; where its support is weak, the pair aligned by the best hypothesis and matched again
+          // (matcher/alignment.h; rgm match does it after the guided rounds, which need third images). Named per pair: the aligner keeps each image's features by name.
+          const rgm::ImageView va{"a" + std::to_string(pair_index), src}, vb{"b" + std::to_string(pair_index), tgt};
+          const rgm::RefinementImage ga(src, refinement.levels), gb(tgt, refinement.levels);
+          const rgm::AnchorPoints aa = rgm::DetectAnchors(ga, anchor_options), ab = rgm::DetectAnchors(gb, anchor_options);
+          m = matcher_ptr->Match(va, vb);
+          auto first = rgm::MatchAnchors(m, aa, ab, ga, gb, anchor_options, refinement, nullptr);
+          rgm::AlignedPairResult r;
+          if (align.enabled) {
+            r = rgm::AlignWeakPair(*matcher_ptr, aligner, va, vb, std::move(first), aa, ab, ga, gb, anchor_options,
+                                   refinement);
+          } else {
+            r.matches = std::move(first);
           }
-        }
-        if (!sift && std::getenv("RGM_BENCH_VERBOSE")) {
-          double mean_c = cv::mean(m.certainty_ab)[0];
-          const cv::Vec2f f0 = m.flow_ab.at<cv::Vec2f>(kH / 2, kW / 2);
-          const cv::Vec3d t = H * cv::Vec3d(kW / 2, kH / 2, 1);
-          std::fprintf(stderr, "mean certainty %.3f; centre flow %.1f,%.1f, true %.1f,%.1f; A %dx%d B %dx%d\n", mean_c,
-                       f0[0], f0[1], t[0] / t[2] - kW / 2, t[1] / t[2] - kH / 2, m.flow_ab.cols, m.flow_ab.rows,
-                       m.flow_ba.cols, m.flow_ba.rows);
+          for (const rgm::Correspondence& c : r.matches) {
+            p.emplace_back(rgm::FromColmapPixel(c.x1), rgm::FromColmapPixel(c.y1));
+            q.emplace_back(rgm::FromColmapPixel(c.x2), rgm::FromColmapPixel(c.y2));
+          }
+          if (std::getenv("RGM_BENCH_VERBOSE")) {
+            std::vector<double> errors;  // of the matches against the true homography
+            for (size_t n = 0; n < p.size(); ++n) {
+              const cv::Vec3d t = H * cv::Vec3d(p[n].x, p[n].y, 1);
+              errors.push_back(std::hypot(t[0] / t[2] - q[n].x, t[1] / t[2] - q[n].y));
+            }
+            std::sort(errors.begin(), errors.end());
+            const auto at = [&](double f) { return errors.empty() ? -1.0 : errors[static_cast<size_t>(f * (errors.size() - 1))]; };
+            std::fprintf(stderr, "  support %d%s -> %d (%s, %d inliers); match error median %.2f, 90 %% %.2f px\n",
+                         r.first_support, r.weak ? " (weak)" : "", r.support,
+                         r.aligned_by.empty() ? "first pass" : r.aligned_by.c_str(), r.aligned_inliers, at(0.5), at(0.9));
+          }
         }
         cv::Mat E;
         if (p.size() >= 8) E = cv::findHomography(p, q, cv::RANSAC, 3.0);

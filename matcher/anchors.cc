@@ -64,7 +64,7 @@ void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& 
   std::vector<int> index;
   std::vector<cv::Point2f> p, q0;
   std::vector<cv::Matx22f> jac;
-  std::vector<float> cert;
+  std::vector<float> cert, radius;
   for (size_t i = 0; i < src.size(); ++i) {
     const float x = FromColmapPixel(src[i][0]), y = FromColmapPixel(src[i][1]);
     const float c = flow.Certainty(x, y);
@@ -76,7 +76,13 @@ void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& 
     p.emplace_back(x, y);
     q0.emplace_back(qx, qy);
     cert.push_back(c);
-    if (r.affine) jac.push_back(flow.Jacobian(x, y, static_cast<float>(r.window / 2)));
+    const cv::Matx22f j = flow.Jacobian(x, y, static_cast<float>(r.window / 2));
+    if (r.affine) jac.push_back(j);
+    // With scaled_snap, where the other image sees the point smaller (zoomed out), its pixels are coarser:
+    // the snap radius shrinks with the scale, so that an anchor is taken only as close as snap_radius of
+    // this image's pixels.
+    const double scale = o.scaled_snap ? std::sqrt(std::abs(static_cast<double>(cv::determinant(j)))) : 1.0;
+    radius.push_back(static_cast<float>(o.snap_radius * std::clamp(scale, 0.25, 1.0)));
   }
   stats->looked_up += static_cast<int64_t>(index.size());
   std::vector<RefinedPoint> refined;
@@ -100,10 +106,10 @@ void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& 
     }
     const float x = ToColmapPixel(q.x), y = ToColmapPixel(q.y);
     double snap = 0;
-    const int j = dst_grid.Nearest(x, y, o.snap_radius, &snap);
+    const int j = dst_grid.Nearest(x, y, radius[k], &snap);
     if (j >= 0) ++stats->snapped;
     if (j < 0 && !o.keep_unsnapped) continue;
-    links->push_back({index[k], j, x, y, j >= 0 ? snap : o.snap_radius, score});
+    links->push_back({index[k], j, x, y, j >= 0 ? snap : radius[k], score});
   }
 }
 

@@ -28,6 +28,12 @@ struct AnchorOptions {
   int block_size = 3;            // Shi-Tomasi window
   bool subpixel = true;          // cv::cornerSubPix on the corners
   double snap_radius = 2.0;      // px: a refined end snaps to an anchor this close (docs/ACCURACY.md)
+  // The snap radius times the flow's local scale where the other image sees
+  // the point smaller (zoomed out, coarser pixels). Set by alignment for the
+  // aligned pairs' look-ups (matcher/alignment.h), whose scale changes are
+  // large: there a fixed radius in the coarser image costs a zoom's worth of
+  // precision. Off for first passes (measured: fewer matches on far pairs).
+  bool scaled_snap = false;
   // Anchors whose flow is less certain are not looked up; < 0: the matcher's
   // threshold (DenseMatcherInterface::CertaintyThreshold).
   double min_certainty = -1;

@@ -36,6 +36,8 @@ StoredDenseMatcher::StoredDenseMatcher(DenseMatcherInterface* inner, std::string
 }
 
 DenseMatch StoredDenseMatcher::Match(const ImageView& a, const ImageView& b) {
+  // Unnamed images (an aligned pair's canvases) are new pixels every time: not stored.
+  if (a.name.empty() || b.name.empty()) return inner_->Match(a, b);
   const size_t key = std::hash<std::string>()(a.name + "\n" + b.name + "\n" + inner_->Describe());
   const fs::path path = fs::path(folder_) / (std::to_string(key) + ".dense");
   {

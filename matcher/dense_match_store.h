@@ -16,6 +16,11 @@ class StoredDenseMatcher : public DenseMatcherInterface {
   StoredDenseMatcher(DenseMatcherInterface* inner, std::string folder);
   DenseMatch Match(const ImageView& a, const ImageView& b) override;
   std::string Describe() const override { return inner_->Describe(); }
+  void SetFullResolution(bool full) override { inner_->SetFullResolution(full); }
+  cv::Mat LocalFeatures(const ImageView& image) override { return inner_->LocalFeatures(image); }
+  double CertaintyThreshold() const override { return inner_->CertaintyThreshold(); }
+  int WorkingMaxSide() const override { return inner_->WorkingMaxSide(); }
+  bool MatchesAnyImage() const override { return inner_->MatchesAnyImage(); }
   int hits() const { return hits_; }
 
  private:

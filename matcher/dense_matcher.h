@@ -36,6 +36,11 @@ class FlowField {
   // towards one of `size_tgt` resized to `work_tgt`.
   FlowField(cv::Mat work_flow, cv::Mat work_certainty, cv::Size size_ref, cv::Size work_ref, cv::Size size_tgt,
             cv::Size work_tgt);
+  // A field made on an aligned canvas (matcher/alignment.h), composed: p ->
+  // c = inner_from_ref(p) -> c + inner(c) -> tgt_from_inner(.) - p; certainty
+  // 0 where p lands off the canvas. `size_ref`: the reference image's size.
+  FlowField(std::shared_ptr<const FlowField> inner, const cv::Matx33d& inner_from_ref,
+            const cv::Matx33d& tgt_from_inner, cv::Size size_ref);
   bool empty() const { return flow_.empty(); }
   cv::Size size() const { return size_ref_; }  // of the reference image, original pixels
   // Flow q - p at p = (x, y), bilinear.
@@ -52,6 +57,8 @@ class FlowField {
   cv::Size size_ref_;
   double sx_ref_ = 1, sy_ref_ = 1, sx_tgt_ = 1, sy_tgt_ = 1;  // working / original
   cv::Size work_ref_;
+  std::shared_ptr<const FlowField> inner_;  // composed through homographies when set
+  cv::Matx33d inner_from_ref_, tgt_from_inner_;
 };
 
 struct DenseMatch {
@@ -67,6 +74,11 @@ struct DenseMatch {
   // when it made no full-resolution ones; with the sizes that map them back.
   cv::Mat work_flow_ab, work_certainty_ab, work_flow_ba, work_certainty_ba;
   cv::Size size_a, size_b, work_a, work_b;
+  // A match made on an aligned canvas (matcher/alignment.h): the canvas
+  // pair's own match and where A's and B's pixels land on the canvas;
+  // ab()/ba() compose through them, so callers see original pixels.
+  std::shared_ptr<const DenseMatch> canvas;
+  cv::Matx33d canvas_from_a = cv::Matx33d::eye(), canvas_from_b = cv::Matx33d::eye();
 
   FlowField ab() const;  // A -> B at A's pixels, whichever maps are there
   FlowField ba() const;
@@ -100,6 +112,12 @@ class DenseMatcherInterface {
   // held-out pairs and stored in the model file ("certainty.threshold").
   // What --Anchors.min_certainty and --Sampling.min_certainty default to.
   virtual double CertaintyThreshold() const { return 0.5; }
+  // The longer side at which the matcher looks at an image (0: any): the
+  // size an aligned canvas is rendered at (matcher/alignment.h).
+  virtual int WorkingMaxSide() const { return 0; }
+  // Whether Match takes any pixels (false: only images it knows by name, as
+  // the renderer's exact matcher in tests): aligned canvases need it.
+  virtual bool MatchesAnyImage() const { return true; }
 };
 
 // Where a match's certainty comes from (--Matcher.certainty).
@@ -152,6 +170,7 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   std::vector<DenseMatch> MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs);
   std::string Describe() const override;
   double CertaintyThreshold() const override { return certainty_threshold_; }
+  int WorkingMaxSide() const override { return options_.max_image_size; }
   void SetFullResolution(bool full) override { options_.full_resolution = full; }
   // The image's 1/8-scale pyramid features (the network's coarsest, before
   // attention), one row per location; the pyramid is kept in the feature

@@ -196,6 +196,61 @@ int MergeShards(const std::vector<std::string>& paths, const std::string& settin
   return static_cast<int>(pairs.size());
 }
 
+// The match cache's key of a pair's aligned matches (beside its first-pass row).
+std::string AlignedKey(const std::string& name2) { return name2 + "\t(aligned)"; }
+
+// Step 2f: every pair whose matches so far (first pass and guided rounds)
+// have less support than --Alignment.min_support gets hypotheses, is matched
+// aligned and keeps the aligned matches where they have more support. The
+// aligned matches are cached beside the pair's row; they are reused only when
+// that row was too (a re-matched pair is aligned again).
+void AlignWeakPairs(const std::vector<std::pair<int, int>>& pairs, const std::vector<std::string>& names,
+                    const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
+                    const std::function<cv::Mat(int)>& read, DenseMatcherInterface& matcher, PairAligner& aligner,
+                    const std::vector<AnchorPoints>& anchors, const MatchStageOptions& o, MatchCache& cache,
+                    const std::vector<char>& matched_now, std::vector<PairCorrespondences>* raw, MatchStats* stats) {
+  Timer timer;
+  std::vector<size_t> weak;
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    if (GeometricSupport((*raw)[k].matches, o.alignment.support_max_error) < o.alignment.min_support) weak.push_back(k);
+  }
+  if (weak.empty()) return;
+  ProgressBar bar("aligning weak pairs", static_cast<int64_t>(weak.size()), "pairs");
+  int reused = 0;
+  for (size_t k : weak) {
+    const auto [i, j] = pairs[k];
+    ++stats->pairs_weak;
+    std::vector<Correspondence>& matches = (*raw)[k].matches;
+    const int support = GeometricSupport(matches, o.alignment.support_max_error);
+    std::optional<std::vector<Correspondence>> aligned;
+    if (!matched_now[k]) aligned = cache.Read(names[i], AlignedKey(names[j]));
+    std::string how;
+    if (aligned) {
+      ++reused;
+      how = "cached";
+    } else {
+      const AlignedPairResult r = AlignWeakPair(matcher, aligner, {names[i], read(i)}, {names[j], read(j)}, matches,
+                                                anchors[i], anchors[j], *image(i), *image(j), o.anchors, o.refinement);
+      aligned = r.aligned_by.empty() ? std::vector<Correspondence>() : r.matches;
+      how = r.aligned_by + " hypothesis, " + std::to_string(r.aligned_inliers) + " inliers";
+      cache.Write(names[i], AlignedKey(names[j]), *aligned);
+    }
+    const int aligned_support = GeometricSupport(*aligned, o.alignment.support_max_error);
+    if (aligned_support > support) {
+      matches = std::move(*aligned);
+      ++stats->pairs_aligned;
+      LOG_INFO << names[i] << " - " << names[j] << ": aligned (" << how << "): support " << support << " -> "
+               << aligned_support << ", " << matches.size() << " matches";
+    }
+    bar.Advance(1, names[i] + " - " + names[j]);
+  }
+  bar.Finish();
+  LOG_INFO << "alignment: " << weak.size() << " of " << pairs.size() << " pairs weak after the first pass and the "
+           << "guided rounds (support under " << o.alignment.min_support << "), " << stats->pairs_aligned
+           << " matched better aligned" << (reused > 0 ? " (" + std::to_string(reused) + " from the cache)" : "")
+           << ", in " << FormatDuration(timer.ElapsedSeconds());
+}
+
 }  // namespace
 
 std::string DefaultShardPath(const std::string& database_path, int shard_index, int shard_count) {
@@ -231,10 +286,17 @@ void CheckMatchStageOptions(const MatchStageOptions& o) {
   CheckOption(o.guided.neighbour_radius > 0, "Guided.neighbour_radius", o.guided.neighbour_radius, "must be positive");
   CheckOption(o.adjustment.max_move > 0, "KeypointAdjustment.max_move", o.adjustment.max_move, "must be positive");
   CheckOption(o.image_cache_mb >= 0, "Refinement.image_cache_mb", o.image_cache_mb, "must not be negative");
+  const AlignmentOptions& al = o.alignment;
+  CheckOption(al.min_support >= 0, "Alignment.min_support", al.min_support, "must not be negative");
+  CheckOption(al.max_features >= 8, "Alignment.max_features", al.max_features, "must be at least 8");
+  CheckOption(al.feature_image_size >= 64, "Alignment.feature_image_size", al.feature_image_size, "must be at least 64");
+  CheckOption(al.min_inliers >= 4, "Alignment.min_inliers", al.min_inliers, "must be at least 4");
+  CheckOption(al.max_hypotheses >= 1, "Alignment.max_hypotheses", al.max_hypotheses, "must be at least 1");
   // What the structs' own checks cover beyond these (a programmer's error if reached).
   AnchorOptions resolved = a;
   if (resolved.min_certainty < 0) resolved.min_certainty = 0.5;
-  RGM_CHECK(r.Check() && resolved.Check() && o.guided.Check() && o.adjustment.Check()) << "match stage options";
+  RGM_CHECK(r.Check() && resolved.Check() && o.guided.Check() && o.adjustment.Check() && al.Check())
+      << "match stage options";
 }
 
 MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatcherInterface& matcher,
@@ -255,9 +317,12 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   // A shard keeps its pairs in its own file, in the cache's format.
   const std::string cache_path =
       sharded ? shard_path : o.cache_path.empty() ? db.path() + ".rgm-cache" : o.cache_path;
+  // Alignment (anchored keypoints only) changes which matches a weak pair gets.
+  const bool aligning = anchored && o.alignment.enabled && matcher.MatchesAnyImage();
+  PairAligner aligner(o.alignment);
   const std::string settings = matcher.Describe() + " | " +
                                (anchored ? AnchorFingerprint(o.anchors) : SamplingFingerprint(o.sampling)) + " | " +
-                               RefinementFingerprint(o.refinement);
+                               RefinementFingerprint(o.refinement) + (aligning ? " | " + aligner.Fingerprint() : "");
   MatchCache cache(cache_path, settings);
   const std::string images_digest = CheckImages(db, images, image_path, cache, sharded || merging_shards);
   const auto read = [&](int index) {
@@ -400,7 +465,9 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   ImageView view_a;
   RefinementStats refinement_stats;
   AnchorMatchStats anchor_stats;
+  std::vector<char> matched_now(pairs.size(), 0);  // pairs matched in this run, not read from the cache
   for (size_t k : todo) {
+    matched_now[k] = 1;
     const auto [i, j] = pairs[k];
     if (cached_index != i) {
       view_a = {names[i], read(i)};
@@ -490,6 +557,12 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
     LOG_INFO << "guided matching: " << guided.verified << " of " << guided.proposed
              << " matches proposed through third images verified, in "
              << FormatDuration(guided_timer.ElapsedSeconds());
+  }
+
+  // Pairs still weak: aligned and matched again (matcher/alignment.h).
+  if (aligning) {
+    const auto image = [&](int index) { return prepared.Get(index, [&] { return read(index); }); };
+    AlignWeakPairs(pairs, names, image, read, matcher, aligner, anchors, o, cache, matched_now, &raw, &stats);
   }
 
   // Shared keypoints and per-pair matches, written in one transaction.

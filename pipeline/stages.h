@@ -16,6 +16,7 @@
 
 #include "db/database.h"
 #include "posegraph/global_mapper.h"
+#include "matcher/alignment.h"
 #include "matcher/anchors.h"
 #include "matcher/dense_matcher.h"
 #include "matcher/guided.h"
@@ -75,6 +76,7 @@ struct MatchStageOptions {
   SamplingOptions sampling;        // kSampled
   AnchorOptions anchors;           // kAnchored
   RefinementOptions refinement;    // both
+  AlignmentOptions alignment;      // kAnchored: weak pairs aligned and matched again
   GuidedOptions guided;            // kAnchored: the second pass through third images
   KeypointAdjustmentOptions adjustment;  // tracks' keypoints refined against one reference view
   KeypointMergeOptions merge;              // cell merging of sampled (and unsnapped) locations
@@ -107,6 +109,8 @@ struct MatchStats {
   int64_t refinement_input = 0;
   int64_t refinement_kept = 0;
   int64_t snapped = 0;
+  int pairs_weak = 0;      // first pass under --Alignment.min_support (matched in this run)
+  int pairs_aligned = 0;   // of those, an aligned match kept (more support)
   int64_t guided_proposed = 0;
   int64_t guided_verified = 0;
   int64_t keypoints_moved = 0;
@@ -130,6 +134,13 @@ struct VerifyStageOptions {
   TwoViewGeometryOptions geometry;
   bool overwrite = false;  // re-verify pairs that already have a geometry
   int threads = 0;
+  // After verification: the view graph's triangle check (posegraph/view_graph.h,
+  // as the global path does it) run on every verified pair, and the pairs whose
+  // relative rotation contradicts most of their triangles through third images
+  // left out of two_view_geometries (written with no inliers), so that a pair
+  // matched on repeated structure does not reach the mapper.
+  bool cycle_check = false;
+  double max_cycle_error_deg = 5.0;  // a triangle whose rotations compose to more than this is inconsistent
 };
 
 struct VerifyStats {
@@ -138,6 +149,7 @@ struct VerifyStats {
   int pairs_skipped = 0;   // verified earlier
   std::map<int, int> configs;  // config -> pairs
   int64_t inlier_matches = 0;
+  int pairs_cycle_dropped = 0;  // left out by the cycle check
 };
 
 VerifyStats RunVerifyStage(Database& database, const VerifyStageOptions& options);

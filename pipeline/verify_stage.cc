@@ -1,13 +1,47 @@
 #include <map>
 #include <mutex>
+#include <set>
 #include <opencv2/core.hpp>
 #include <thread>
 
 #include "pipeline/stages.h"
+#include "posegraph/view_graph.h"
 #include "util/logging.h"
 #include "util/progress.h"
 
 namespace rgm {
+namespace {
+
+// The verified pairs whose rotation contradicts most of their triangles
+// (FilterByTriangles on the view graph the global path reads), written again
+// with no inliers. Returns how many.
+int LeaveOutCycleOutliers(Database& db, const VerifyStageOptions& o) {
+  ViewGraphOptions options;
+  options.max_cycle_error_deg = o.max_cycle_error_deg;
+  ViewGraphReport report;
+  ViewGraph graph = ReadViewGraph(db, options, &report);
+  std::set<std::pair<int64_t, int64_t>> before;
+  for (const ViewGraphEdge& e : graph.edges) before.insert({e.image_id1, e.image_id2});
+  FilterByTriangles(&graph, o.max_cycle_error_deg);
+  for (const ViewGraphEdge& e : graph.edges) before.erase({e.image_id1, e.image_id2});
+  if (before.empty()) return 0;
+  DatabaseTransaction transaction(&db);
+  for (const auto& [a, b] : before) {
+    TwoViewGeometry none;
+    none.config = kUndefined;
+    db.WriteTwoViewGeometry(a, b, none);
+  }
+  transaction.Commit();
+  std::string names;
+  for (const auto& [a, b] : before) {
+    names += (names.empty() ? "" : ", ") + graph.images.at(a).name + " - " + graph.images.at(b).name;
+  }
+  LOG_INFO << "cycle check: " << before.size() << " verified pairs contradict their triangles through third images "
+           << "and are left out: " << names;
+  return static_cast<int>(before.size());
+}
+
+}  // namespace
 
 VerifyStats RunVerifyStage(Database& db, const VerifyStageOptions& o) {
   RGM_CHECK(o.geometry.Check()) << "two-view geometry options (commands check the --SiftMatching.* flags first)";
@@ -97,6 +131,7 @@ VerifyStats RunVerifyStage(Database& db, const VerifyStageOptions& o) {
   }
   LOG_INFO << "verified " << stats.pairs_verified << " pairs: " << (summary.empty() ? "none" : summary) << "; "
            << stats.inlier_matches << " inlier matches";
+  if (o.cycle_check && stats.pairs_verified > 0) stats.pairs_cycle_dropped = LeaveOutCycleOutliers(db, o);
   return stats;
 }
 

@@ -309,6 +309,8 @@ int RunReconstruct(int argc, char** argv) {
       .Add("keypoints", match_stats.keypoints)
       .Add("refinement_input", match_stats.refinement_input)
       .Add("refinement_kept", match_stats.refinement_kept)
+      .Add("pairs_weak", static_cast<int64_t>(match_stats.pairs_weak))
+      .Add("pairs_aligned", static_cast<int64_t>(match_stats.pairs_aligned))
       .Add("guided_matches", match_stats.guided_verified)
       .Add("keypoints_adjusted", match_stats.keypoints_moved)
       .Add("stage_seconds", stage_seconds)

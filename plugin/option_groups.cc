@@ -96,6 +96,19 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
         "forward-backward check)");
   p.Add("Anchors.keep_unsnapped", &a.keep_unsnapped,
         "keep refined matches that found no corner as extra keypoints (merged in --Tracks.cell_size cells)");
+  AlignmentOptions& al = o->alignment;
+  p.Add("Alignment.enabled", &al.enabled,
+        "pairs still weak after the first pass and the guided rounds: hypotheses of how one image sits in the other (homographies), the best "
+        "one rendered on one canvas, matched again and composed back; kept when it has more support");
+  p.Add("Alignment.min_support", &al.min_support,
+        "a first pass with this many matches consistent with one fundamental matrix is kept as it is");
+  p.Add("Alignment.from_matches", &al.from_matches, "a hypothesis from the pair's refined matches so far");
+  p.Add("Alignment.features", &al.features, AlignmentFeaturesChoices(),
+        "scale- and rotation-invariant features for a hypothesis (detected once per image)");
+  p.Add("Alignment.max_features", &al.max_features, "features per image");
+  p.Add("Alignment.feature_image_size", &al.feature_image_size, "longer side at which the features are detected");
+  p.Add("Alignment.min_inliers", &al.min_inliers, "homography inliers a hypothesis needs to be matched");
+  p.Add("Alignment.max_hypotheses", &al.max_hypotheses, "hypotheses matched by the network per weak pair");
   p.Add("Guided.enabled", &o->guided.enabled,
         "second pass: matches proposed through third images (anchor chains), verified by refinement in each pair");
   p.Add("Guided.rounds", &o->guided.rounds, "rounds of the guided pass (each chains through the ones before)");
@@ -166,6 +179,9 @@ void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o) {
   p.Add("SiftMatching.min_num_inliers", &o->geometry.min_num_inliers, "inliers a verified pair needs");
   p.Add("TwoViewGeometry.compute_relative_pose", &o->geometry.compute_relative_pose, "store qvec/tvec of each pair");
   p.Add("TwoViewGeometry.detect_watermark", &o->geometry.detect_watermark, "detect watermark pairs");
+  p.Add("TwoViewGeometry.cycle_check", &o->cycle_check,
+        "leave out verified pairs whose relative rotation contradicts most of their triangles through third images");
+  p.Add("TwoViewGeometry.max_cycle_error", &o->max_cycle_error_deg, "degrees: the cycle check's triangle tolerance");
 }
 
 void AddMapOptions(OptionParser& p, MapStageOptions* o) {
@@ -219,6 +235,7 @@ void CheckVerifyOptions(const VerifyStageOptions& o) {
               "must be in (0, 1]");
   CheckOption(g.min_num_inliers >= 0, "SiftMatching.min_num_inliers", g.min_num_inliers, "must not be negative");
   CheckOption(o.threads >= 0, "threads", o.threads, "must not be negative (0: all cores)");
+  CheckOption(o.max_cycle_error_deg > 0, "TwoViewGeometry.max_cycle_error", o.max_cycle_error_deg, "must be positive");
   RGM_CHECK(g.Check()) << "two-view geometry options";  // the rest are not flags
 }
 

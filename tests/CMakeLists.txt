@@ -12,6 +12,7 @@ add_executable(rgm_tests
   sfm/metrics_test.cc
   matcher/network_test.cc
   matcher/dense_matcher_test.cc
+  matcher/alignment_test.cc
   matcher/refinement_test.cc
   synth/renderer_test.cc
   synth/layer_pairs_test.cc

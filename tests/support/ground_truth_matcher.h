@@ -31,6 +31,7 @@ class GroundTruthMatcher : public DenseMatcherInterface {
   explicit GroundTruthMatcher(const SyntheticDataset* dataset) : dataset_(dataset) {}
   DenseMatch Match(const ImageView& a, const ImageView& b) override;
   std::string Describe() const override { return "ground truth (synthetic)"; }
+  bool MatchesAnyImage() const override { return false; }  // knows the rendered images only
 
  private:
   int IndexOf(const std::string& name) const;

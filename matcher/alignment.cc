@@ -1,0 +1,316 @@
+#include "matcher/alignment.h"
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "util/image_io.h"
+#include "util/logging.h"
+#include "util/profile.h"
+
+namespace rgm {
+
+const ChoiceTable<AlignmentFeatures>& AlignmentFeaturesChoices() {
+  static const ChoiceTable<AlignmentFeatures> table = {{"none", AlignmentFeatures::kNone},
+                                                       {"sift", AlignmentFeatures::kSift},
+                                                       {"orb", AlignmentFeatures::kOrb},
+                                                       {"akaze", AlignmentFeatures::kAkaze}};
+  return table;
+}
+
+bool AlignmentOptions::Check() const {
+  return min_support >= 0 && support_max_error > 0 && max_features >= 8 && feature_image_size >= 64 && ratio > 0 &&
+         ratio <= 1 && min_inliers >= 4 && ransac_error > 0 && max_hypotheses >= 1 && max_scale > 1;
+}
+
+namespace {
+
+cv::Point2d Apply(const cv::Matx33d& h, const cv::Point2d& p) {
+  const cv::Vec3d v = h * cv::Vec3d(p.x, p.y, 1.0);
+  return {v[0] / v[2], v[1] / v[2]};
+}
+
+// The corners of an image's pixel area (network pixels: centres at integers).
+std::vector<cv::Point2f> Corners(const cv::Size& s) {
+  const float w = static_cast<float>(s.width) - 0.5f, h = static_cast<float>(s.height) - 0.5f;
+  return {{-0.5f, -0.5f}, {w, -0.5f}, {w, h}, {-0.5f, h}};
+}
+
+// Area scale of a homography at a point (its Jacobian's determinant, square-rooted).
+double LocalScale(const cv::Matx33d& h, const cv::Point2d& p) {
+  const double d = 0.5;
+  const cv::Point2d x0 = Apply(h, p + cv::Point2d(-d, 0)), x1 = Apply(h, p + cv::Point2d(d, 0));
+  const cv::Point2d y0 = Apply(h, p + cv::Point2d(0, -d)), y1 = Apply(h, p + cv::Point2d(0, d));
+  const cv::Point2d jx = (x1 - x0) / (2 * d), jy = (y1 - y0) / (2 * d);
+  return std::sqrt(std::abs(jx.x * jy.y - jx.y * jy.x));
+}
+
+// The quadrilateral of `other` (its corners through `frame_from_other`)
+// clipped to the frame's rectangle; empty when it folds or lies behind.
+std::vector<cv::Point2f> Overlap(const cv::Size& frame, const cv::Size& other, const cv::Matx33d& frame_from_other) {
+  std::vector<cv::Point2f> quad;
+  for (const cv::Point2f& c : Corners(other)) {
+    const cv::Vec3d v = frame_from_other * cv::Vec3d(c.x, c.y, 1.0);
+    if (v[2] <= 1e-9) return {};
+    quad.emplace_back(static_cast<float>(v[0] / v[2]), static_cast<float>(v[1] / v[2]));
+  }
+  if (!cv::isContourConvex(quad)) return {};
+  std::vector<cv::Point2f> clipped;
+  cv::intersectConvexConvex(quad, Corners(frame), clipped, true);
+  return clipped;
+}
+
+// Whether a homography B -> A is plausible between two photographs: no
+// fold, the overlap not vanishing, the scale change within bounds.
+bool Plausible(const cv::Matx33d& a_from_b, const cv::Size& size_a, const cv::Size& size_b, double max_scale) {
+  if (std::abs(cv::determinant(a_from_b)) < 1e-12) return false;
+  const std::vector<cv::Point2f> in_a = Overlap(size_a, size_b, a_from_b);
+  const std::vector<cv::Point2f> in_b = Overlap(size_b, size_a, a_from_b.inv());
+  if (in_a.size() < 3 || in_b.size() < 3) return false;
+  if (cv::contourArea(in_a) < 0.01 * size_a.area() || cv::contourArea(in_b) < 0.01 * size_b.area()) return false;
+  cv::Point2f centre(0, 0);
+  for (const auto& p : in_b) centre += p;
+  centre *= 1.0f / static_cast<float>(in_b.size());
+  const double s = LocalScale(a_from_b, centre);
+  return s < max_scale && s > 1.0 / max_scale;
+}
+
+// Homography B -> A by RANSAC from matched points; inliers counted.
+AlignmentHypothesis FitHomography(const std::vector<cv::Point2f>& pa, const std::vector<cv::Point2f>& pb,
+                                  double threshold, const std::string& source) {
+  AlignmentHypothesis h;
+  h.source = source;
+  if (pa.size() < 8) return h;
+  std::vector<uchar> mask;
+  const cv::Mat m = cv::findHomography(pb, pa, cv::RANSAC, threshold, mask, 2000, 0.995);
+  if (m.empty()) return h;
+  h.a_from_b = cv::Matx33d(m);
+  h.inliers = cv::countNonZero(mask);
+  return h;
+}
+
+cv::Ptr<cv::Feature2D> MakeDetector(const AlignmentOptions& o) {
+  switch (o.features) {
+    case AlignmentFeatures::kSift:
+      return cv::SIFT::create(o.max_features);
+    case AlignmentFeatures::kOrb:
+      return cv::ORB::create(o.max_features);
+    case AlignmentFeatures::kAkaze: {
+      auto akaze = cv::AKAZE::create();
+      akaze->setThreshold(0.0005);
+      return akaze;
+    }
+    case AlignmentFeatures::kNone:
+      break;
+  }
+  return nullptr;
+}
+
+}  // namespace
+
+AlignedCanvas MakeAlignedCanvas(const cv::Size& size_a, const cv::Size& size_b, const cv::Matx33d& a_from_b,
+                                int max_side) {
+  AlignedCanvas canvas;
+  // B's content is smaller where one of its pixels covers more than one of A's:
+  // then B is magnified into A's frame, else A into B's.
+  const std::vector<cv::Point2f> in_b = Overlap(size_b, size_a, a_from_b.inv());
+  cv::Point2f centre_b(size_b.width / 2.0f, size_b.height / 2.0f);
+  if (!in_b.empty()) {
+    centre_b = {0, 0};
+    for (const auto& p : in_b) centre_b += p;
+    centre_b *= 1.0f / static_cast<float>(in_b.size());
+  }
+  canvas.frame_a = LocalScale(a_from_b, centre_b) >= 1.0;
+  const cv::Size frame = canvas.frame_a ? size_a : size_b;
+  const cv::Matx33d frame_from_other = canvas.frame_a ? a_from_b : a_from_b.inv();
+  const std::vector<cv::Point2f> overlap =
+      Overlap(frame, canvas.frame_a ? size_b : size_a, frame_from_other);
+  cv::Rect2f box(-0.5f, -0.5f, static_cast<float>(frame.width), static_cast<float>(frame.height));
+  if (overlap.size() >= 3) {
+    float x0 = overlap[0].x, x1 = x0, y0 = overlap[0].y, y1 = y0;
+    for (const cv::Point2f& p : overlap) x0 = std::min(x0, p.x), x1 = std::max(x1, p.x), y0 = std::min(y0, p.y), y1 = std::max(y1, p.y);
+    box = cv::Rect2f(x0, y0, x1 - x0, y1 - y0) & box;
+  }
+  const int side = max_side > 0 ? max_side : std::max(frame.width, frame.height);
+  const double k = side / std::max<double>(std::max(box.width, box.height), 1.0);
+  canvas.size = {std::max(8, static_cast<int>(std::lround(box.width * k))),
+                 std::max(8, static_cast<int>(std::lround(box.height * k)))};
+  // Canvas pixel c from frame pixel p: c + 0.5 = k (p - box corner), the box's corner at -0.5.
+  const double tx = -k * box.x - 0.5, ty = -k * box.y - 0.5;
+  const cv::Matx33d canvas_from_frame(k, 0, tx, 0, k, ty, 0, 0, 1);
+  const cv::Matx33d canvas_from_other = canvas_from_frame * frame_from_other;
+  canvas.canvas_from_a = canvas.frame_a ? canvas_from_frame : canvas_from_other;
+  canvas.canvas_from_b = canvas.frame_a ? canvas_from_other : canvas_from_frame;
+  return canvas;
+}
+
+cv::Mat RenderOnCanvas(const cv::Mat& image, const cv::Matx33d& canvas_from_image, const cv::Size& canvas) {
+  // Reduced first where the warp shrinks the image (warpPerspective samples, it does not average).
+  cv::Point2d centre = Apply(canvas_from_image.inv(), cv::Point2d(canvas.width / 2.0, canvas.height / 2.0));
+  const double s = LocalScale(canvas_from_image, centre);
+  cv::Mat source = image;
+  cv::Matx33d warp = canvas_from_image;
+  if (s < 0.7) {
+    cv::resize(image, source, cv::Size(), s, s, cv::INTER_AREA);
+    const double fx = static_cast<double>(source.cols) / image.cols, fy = static_cast<double>(source.rows) / image.rows;
+    // Reduced pixel r + 0.5 = f (p + 0.5).
+    const cv::Matx33d reduced_from_image(fx, 0, 0.5 * fx - 0.5, 0, fy, 0.5 * fy - 0.5, 0, 0, 1);
+    warp = canvas_from_image * reduced_from_image.inv();
+  }
+  cv::Mat out;
+  cv::warpPerspective(source, out, cv::Mat(warp), canvas, cv::INTER_LINEAR, cv::BORDER_REFLECT101);
+  return out;
+}
+
+int GeometricSupport(const std::vector<Correspondence>& matches, double max_error) {
+  if (matches.size() < 8) return 0;
+  const size_t n = matches.size(), step = std::max<size_t>(1, (n + 1999) / 2000);
+  std::vector<cv::Point2f> p, q;
+  for (size_t k = 0; k < n; k += step) {
+    p.emplace_back(matches[k].x1, matches[k].y1);
+    q.emplace_back(matches[k].x2, matches[k].y2);
+  }
+  if (p.size() < 8) return 0;
+  std::vector<uchar> mask;
+  const cv::Mat f = cv::findFundamentalMat(p, q, cv::FM_RANSAC, max_error, 0.999, 2000, mask);
+  if (f.empty()) return 0;
+  return static_cast<int>(std::lround(cv::countNonZero(mask) * static_cast<double>(n) / p.size()));
+}
+
+PairAligner::PairAligner(const AlignmentOptions& options)
+    : options_(options), features_(int64_t{256} << 20, [](const Features& f) {
+        return static_cast<int64_t>(f.points.size() * sizeof(cv::Point2f) + f.descriptors.total() * f.descriptors.elemSize());
+      }) {
+  RGM_CHECK(options_.Check()) << "bad alignment options";
+}
+
+std::shared_ptr<const PairAligner::Features> PairAligner::FeaturesOf(const ImageView& image) {
+  const auto detect = [&] {
+    ProfileScope scope("match/alignment/features");
+    Features f;
+    cv::Mat grey = ToRgb8(image.pixels);
+    cv::cvtColor(grey, grey, cv::COLOR_RGB2GRAY);
+    const double s = std::min(1.0, static_cast<double>(options_.feature_image_size) / std::max(grey.cols, grey.rows));
+    if (s < 1.0) cv::resize(grey, grey, cv::Size(), s, s, cv::INTER_AREA);
+    const double fx = static_cast<double>(grey.cols) / image.pixels.cols;
+    const double fy = static_cast<double>(grey.rows) / image.pixels.rows;
+    std::vector<cv::KeyPoint> keypoints;
+    MakeDetector(options_)->detectAndCompute(grey, cv::noArray(), keypoints, f.descriptors);
+    for (const cv::KeyPoint& k : keypoints) {
+      f.points.emplace_back(static_cast<float>((k.pt.x + 0.5) / fx - 0.5), static_cast<float>((k.pt.y + 0.5) / fy - 0.5));
+    }
+    return f;
+  };
+  if (image.name.empty()) return std::make_shared<const Features>(detect());
+  std::ostringstream key;
+  key << image.name << '\n' << image.pixels.cols << 'x' << image.pixels.rows;
+  return features_.Get(key.str(), detect);
+}
+
+std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, const ImageView& b,
+                                                         const std::vector<Correspondence>& matches) {
+  ProfileScope scope("match/alignment/hypotheses");
+  const cv::Size size_a = a.pixels.size(), size_b = b.pixels.size();
+  const double threshold = options_.ransac_error * std::max(size_a.width, size_a.height);
+  std::vector<AlignmentHypothesis> all;
+  if (options_.from_matches) {
+    std::vector<cv::Point2f> pa, pb;
+    for (const Correspondence& c : matches) {
+      pa.emplace_back(FromColmapPixel(c.x1), FromColmapPixel(c.y1));
+      pb.emplace_back(FromColmapPixel(c.x2), FromColmapPixel(c.y2));
+    }
+    all.push_back(FitHomography(pa, pb, threshold, "matches"));
+  }
+  if (options_.features != AlignmentFeatures::kNone) {
+    const auto fa = FeaturesOf(a), fb = FeaturesOf(b);
+    std::vector<cv::Point2f> pa, pb;
+    if (!fa->descriptors.empty() && !fb->descriptors.empty()) {
+      const int norm = fa->descriptors.type() == CV_8U ? cv::NORM_HAMMING : cv::NORM_L2;
+      std::vector<std::vector<cv::DMatch>> knn;
+      cv::BFMatcher(norm).knnMatch(fa->descriptors, fb->descriptors, knn, 2);
+      for (const auto& k : knn) {
+        if (k.size() == 2 && k[0].distance < options_.ratio * k[1].distance) {
+          pa.push_back(fa->points[k[0].queryIdx]);
+          pb.push_back(fb->points[k[0].trainIdx]);
+        }
+      }
+    }
+    all.push_back(FitHomography(pa, pb, threshold, ChoiceName(AlignmentFeaturesChoices(), options_.features)));
+  }
+  std::vector<AlignmentHypothesis> kept;
+  for (const AlignmentHypothesis& h : all) {
+    if (h.inliers >= options_.min_inliers && Plausible(h.a_from_b, size_a, size_b, options_.max_scale)) kept.push_back(h);
+  }
+  std::stable_sort(kept.begin(), kept.end(), [](const auto& u, const auto& v) { return u.inliers > v.inliers; });
+  if (static_cast<int>(kept.size()) > options_.max_hypotheses) kept.resize(options_.max_hypotheses);
+  return kept;
+}
+
+DenseMatch PairAligner::MatchAligned(DenseMatcherInterface& matcher, const ImageView& a, const ImageView& b,
+                                     const AlignmentHypothesis& h) {
+  const AlignedCanvas canvas = MakeAlignedCanvas(a.pixels.size(), b.pixels.size(), h.a_from_b, matcher.WorkingMaxSide());
+  DenseMatch inner;
+  {
+    ProfileScope scope("match/alignment/render");
+    // Unnamed: the canvases are new pixels, kept out of the matcher's per-image caches.
+    const ImageView ca{"", RenderOnCanvas(a.pixels, canvas.canvas_from_a, canvas.size)};
+    const ImageView cb{"", RenderOnCanvas(b.pixels, canvas.canvas_from_b, canvas.size)};
+    inner = matcher.Match(ca, cb);
+  }
+  const bool full = !inner.flow_ab.empty();
+  DenseMatch out;
+  out.size_a = a.pixels.size();
+  out.size_b = b.pixels.size();
+  out.scale_a = inner.scale_a;
+  out.scale_b = inner.scale_b;
+  out.canvas_from_a = canvas.canvas_from_a;
+  out.canvas_from_b = canvas.canvas_from_b;
+  out.canvas = std::make_shared<const DenseMatch>(std::move(inner));
+  if (full) out.MakeFullResolution();  // as the matcher was asked to
+  return out;
+}
+
+std::string PairAligner::Fingerprint() const {
+  const AlignmentOptions& o = options_;
+  if (!o.enabled) return "align=0";
+  std::ostringstream out;
+  out << "align=1 sup=" << o.min_support << "/" << o.support_max_error << " from_matches=" << o.from_matches
+      << " feat=" << ChoiceName(AlignmentFeaturesChoices(), o.features) << "/" << o.max_features << "/"
+      << o.feature_image_size << "/" << o.ratio << " inl=" << o.min_inliers << " ransac=" << o.ransac_error
+      << " hyp=" << o.max_hypotheses << " scale=" << o.max_scale;
+  return out.str();
+}
+
+AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& aligner, const ImageView& a,
+                                const ImageView& b, std::vector<Correspondence> matches,
+                                const AnchorPoints& anchors_a, const AnchorPoints& anchors_b,
+                                const RefinementImage& image_a, const RefinementImage& image_b,
+                                const AnchorOptions& anchors, const RefinementOptions& refinement) {
+  ProfileScope scope("match/alignment");
+  AlignedPairResult r;
+  const AlignmentOptions& o = aligner.options();
+  r.first_support = r.support = GeometricSupport(matches, o.support_max_error);
+  r.matches = std::move(matches);
+  if (r.first_support >= o.min_support) return r;
+  r.weak = true;
+  AnchorOptions scaled = anchors;
+  scaled.scaled_snap = true;
+  for (const AlignmentHypothesis& h : aligner.Hypotheses(a, b, r.matches)) {
+    const DenseMatch aligned = aligner.MatchAligned(matcher, a, b, h);
+    AnchorMatchStats stats;
+    auto found = MatchAnchors(aligned, anchors_a, anchors_b, image_a, image_b, scaled, refinement, &stats);
+    const int support = GeometricSupport(found, o.support_max_error);
+    if (support <= r.support) continue;
+    r.matches = std::move(found);
+    r.stats = stats;
+    r.support = support;
+    r.aligned_by = h.source;
+    r.aligned_inliers = h.inliers;
+  }
+  return r;
+}
+
+}  // namespace rgm

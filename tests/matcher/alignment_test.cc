@@ -1,0 +1,218 @@
+#include "matcher/alignment.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "matcher/anchors.h"
+#include "matcher/refinement.h"
+
+namespace rgm {
+namespace {
+
+cv::Point2d Apply(const cv::Matx33d& h, const cv::Point2d& p) {
+  const cv::Vec3d v = h * cv::Vec3d(p.x, p.y, 1.0);
+  return {v[0] / v[2], v[1] / v[2]};
+}
+
+// B shows A's content about `centre`, magnified `zoom` times and turned by
+// `degrees`: the homography B -> A (network pixels).
+cv::Matx33d ZoomAndTurn(const cv::Size& a, const cv::Size& b, double zoom, double degrees) {
+  const double r = degrees * M_PI / 180, c = std::cos(r) / zoom, s = std::sin(r) / zoom;
+  const cv::Point2d ca(a.width / 2.0 - 0.5, a.height / 2.0 - 0.5), cb(b.width / 2.0 - 0.5, b.height / 2.0 - 0.5);
+  return {c, -s, ca.x - c * cb.x + s * cb.y, s, c, ca.y - s * cb.x - c * cb.y, 0, 0, 1};
+}
+
+// A photograph-like test image: random discs and boxes of many sizes and
+// colours on a smooth background (features at every scale, nothing periodic).
+cv::Mat Collage(const cv::Size& size, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  cv::Mat image(size, CV_8UC3, cv::Scalar(90, 120, 150));
+  for (int k = 0; k < 600; ++k) {
+    const cv::Point centre(static_cast<int>(u(rng) * size.width), static_cast<int>(u(rng) * size.height));
+    const int radius = static_cast<int>(3 + 40 * std::pow(u(rng), 3));
+    const cv::Scalar colour(255 * u(rng), 255 * u(rng), 255 * u(rng));
+    if (k % 2) {
+      cv::circle(image, centre, radius, colour, cv::FILLED, cv::LINE_AA);
+    } else {
+      cv::rectangle(image, centre - cv::Point(radius, radius / 2), centre + cv::Point(radius, radius), colour,
+                    cv::FILLED, cv::LINE_AA);
+    }
+  }
+  cv::GaussianBlur(image, image, cv::Size(3, 3), 0.8);
+  return image;
+}
+
+// A matcher that knows nothing but "the two images coincide": zero flow,
+// full certainty. Right exactly when the pair was aligned by the truth.
+class CoincidentMatcher : public DenseMatcherInterface {
+ public:
+  DenseMatch Match(const ImageView& a, const ImageView& b) override {
+    ++calls;
+    EXPECT_EQ(a.pixels.size(), b.pixels.size());
+    EXPECT_LE(std::max(a.pixels.cols, a.pixels.rows), 320);
+    DenseMatch m;
+    m.size_a = a.pixels.size();
+    m.size_b = b.pixels.size();
+    m.flow_ab = cv::Mat(a.pixels.size(), CV_32FC2, cv::Scalar(0, 0));
+    m.flow_ba = cv::Mat(b.pixels.size(), CV_32FC2, cv::Scalar(0, 0));
+    m.certainty_ab = cv::Mat(a.pixels.size(), CV_32F, cv::Scalar(1));
+    m.certainty_ba = cv::Mat(b.pixels.size(), CV_32F, cv::Scalar(1));
+    return m;
+  }
+  std::string Describe() const override { return "coincident"; }
+  int WorkingMaxSide() const override { return 320; }
+  int calls = 0;
+};
+
+TEST(Alignment, TheCanvasIsTheFrameOfTheZoomedInImageCroppedToTheOverlap) {
+  const cv::Size a(640, 480), b(600, 400);
+  // B zoomed in 3x: its content is larger, so the canvas is B's frame and A is magnified into it.
+  const AlignedCanvas in = MakeAlignedCanvas(a, b, ZoomAndTurn(a, b, 3.0, 40), 320);
+  EXPECT_FALSE(in.frame_a);
+  EXPECT_EQ(std::max(in.size.width, in.size.height), 320);
+  EXPECT_NEAR(in.canvas_from_b(0, 0), 320.0 / 600, 1e-9);  // B only scaled to the canvas, no turn
+  EXPECT_NEAR(in.canvas_from_b(0, 1), 0.0, 1e-12);
+  EXPECT_NEAR(in.size.height, 400 * 320.0 / 600, 1.0);  // all of B lies inside A: nothing cropped
+  // B zoomed out 3x: A's frame, cropped to where B still sees it (all of A), B magnified.
+  const AlignedCanvas out = MakeAlignedCanvas(a, b, ZoomAndTurn(a, b, 1 / 3.0, -120), 320);
+  EXPECT_TRUE(out.frame_a);
+  EXPECT_NEAR(out.size.height, 480 * 320.0 / 640, 1.0);
+  // A small overlap: B shifted so that only A's left part is seen; the canvas is cropped to it.
+  cv::Matx33d shifted = ZoomAndTurn(a, b, 1 / 2.0, 0);
+  shifted(0, 2) -= 700;  // B's right half covers the left ~third of A
+  const AlignedCanvas crop = MakeAlignedCanvas(a, b, shifted, 320);
+  EXPECT_TRUE(crop.frame_a);
+  const cv::Point2d left = Apply(crop.canvas_from_a, {-0.5, 240}), right = Apply(crop.canvas_from_a, {639.5, 240});
+  EXPECT_NEAR(left.x, -0.5, 1e-6);
+  EXPECT_GT(right.x, 320 * 1.5);  // A's right edge lies far off the canvas
+}
+
+TEST(Alignment, FlowsOfAnAlignedMatchAreComposedBackToTheOriginalPixels) {
+  const cv::Size a(640, 480), b(512, 384);
+  const cv::Matx33d a_from_b = ZoomAndTurn(a, b, 2.5, 75);
+  const cv::Mat image_a = Collage(a, 1), image_b = Collage(b, 2);
+  CoincidentMatcher matcher;
+  PairAligner aligner(AlignmentOptions{});
+  AlignmentHypothesis truth;
+  truth.a_from_b = a_from_b;
+  const DenseMatch m = aligner.MatchAligned(matcher, {"a", image_a}, {"b", image_b}, truth);
+  EXPECT_EQ(matcher.calls, 1);
+  ASSERT_FALSE(m.flow_ab.empty());  // the matcher gave full maps, so the composed ones are full too
+  EXPECT_EQ(m.flow_ab.size(), a);
+  EXPECT_EQ(m.flow_ba.size(), b);
+  const FlowField ab = m.ab(), ba = m.ba();
+  int inside = 0;
+  for (double y = 10; y < b.height; y += 37) {
+    for (double x = 10; x < b.width; x += 41) {
+      const cv::Point2d p = Apply(a_from_b, {x, y});  // where B's (x, y) is seen in A
+      const cv::Vec2f f = ba.Flow(static_cast<float>(x), static_cast<float>(y));
+      EXPECT_NEAR(x + f[0], p.x, 1e-2);
+      EXPECT_NEAR(y + f[1], p.y, 1e-2);
+      EXPECT_GT(ba.Certainty(static_cast<float>(x), static_cast<float>(y)), 0.5f);
+      const int px = static_cast<int>(std::lround(p.x)), py = static_cast<int>(std::lround(p.y));
+      if (px < 1 || py < 1 || px > a.width - 2 || py > a.height - 2) continue;
+      const cv::Vec2f g = ab.Flow(static_cast<float>(px), static_cast<float>(py));
+      const cv::Point2d q = Apply(a_from_b.inv(), {static_cast<double>(px), static_cast<double>(py)});
+      EXPECT_NEAR(px + g[0], q.x, 1e-2);
+      EXPECT_NEAR(py + g[1], q.y, 1e-2);
+      // The full-resolution map holds the same values.
+      const cv::Vec2f h = m.flow_ab.at<cv::Vec2f>(py, px);
+      EXPECT_NEAR(h[0], g[0], 1e-3);
+      ++inside;
+    }
+  }
+  EXPECT_GT(inside, 40);
+  // A's corners are outside B's view (B is zoomed in): off the canvas, no certainty.
+  EXPECT_EQ(ab.Certainty(2, 2), 0.0f);
+  EXPECT_EQ(m.certainty_ab.at<float>(a.height - 3, a.width - 3), 0.0f);
+}
+
+TEST(Alignment, FeatureHypothesisRecoversAStrongZoomAndTurn) {
+  const cv::Size a(640, 480), b(640, 480);
+  const cv::Matx33d a_from_b = ZoomAndTurn(a, b, 2.8, 135);
+  const cv::Mat image_a = Collage(a, 3);
+  cv::Mat image_b;
+  cv::warpPerspective(image_a, image_b, cv::Mat(a_from_b), b, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+  PairAligner aligner(AlignmentOptions{});
+  const auto hypotheses = aligner.Hypotheses({"a", image_a}, {"b", image_b}, nullptr, 0.5);
+  ASSERT_EQ(hypotheses.size(), 1u);
+  EXPECT_EQ(hypotheses[0].source, "sift");
+  EXPECT_GE(hypotheses[0].inliers, 50);
+  for (const cv::Point2d c : {cv::Point2d(0, 0), cv::Point2d(639, 0), cv::Point2d(639, 479), cv::Point2d(0, 479)}) {
+    const cv::Point2d t = Apply(a_from_b, c), e = Apply(hypotheses[0].a_from_b, c);
+    EXPECT_LT(cv::norm(t - e), 2.0) << c;
+  }
+  // Unrelated images give no hypothesis (nothing is matched then).
+  EXPECT_TRUE(aligner.Hypotheses({"a", image_a}, {"c", Collage(b, 4)}, nullptr, 0.5).empty());
+}
+
+TEST(Alignment, AWeakPairIsAlignedMatchedAgainAndRefinedAtFullResolution) {
+  // B: A's centre zoomed 2.2x and turned 120 degrees, beyond what the network holds. The first pass
+  // found nothing; the feature hypothesis aligns the pair, the (coincident) matcher matches the
+  // canvas, and the composed flow, looked up at the anchors and refined, gives exact matches.
+  const cv::Size a(640, 480), b(640, 480);
+  const cv::Matx33d a_from_b = ZoomAndTurn(a, b, 2.2, 120);
+  const cv::Mat image_a = Collage(a, 6);
+  cv::Mat image_b;
+  cv::warpPerspective(image_a, image_b, cv::Mat(a_from_b), b, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+  const RefinementOptions refinement;
+  AnchorOptions anchors;
+  anchors.min_certainty = 0.5;
+  const RefinementImage ga(image_a, refinement.levels), gb(image_b, refinement.levels);
+  const AnchorPoints aa = DetectAnchors(ga, anchors), ab = DetectAnchors(gb, anchors);
+  CoincidentMatcher matcher;
+  PairAligner aligner(AlignmentOptions{});
+  const AlignedPairResult r =
+      AlignWeakPair(matcher, aligner, {"a", image_a}, {"b", image_b}, {}, aa, ab, ga, gb, anchors, refinement);
+  EXPECT_TRUE(r.weak);
+  EXPECT_EQ(r.first_support, 0);
+  EXPECT_EQ(r.aligned_by, "sift");
+  EXPECT_EQ(matcher.calls, 1);
+  ASSERT_GE(r.matches.size(), 200u);
+  EXPECT_GE(r.support, 190);
+  int exact = 0;
+  for (const Correspondence& c : r.matches) {
+    // COLMAP pixels -> network pixels, through the truth.
+    const cv::Point2d t = Apply(a_from_b, {FromColmapPixel(c.x2), FromColmapPixel(c.y2)});
+    exact += cv::norm(t - cv::Point2d(FromColmapPixel(c.x1), FromColmapPixel(c.y1))) < 1.5 ? 1 : 0;
+  }
+  EXPECT_GE(exact, static_cast<int>(0.9 * r.matches.size()));
+  // A pair with enough support keeps its matches and pays nothing.
+  const AlignedPairResult strong =
+      AlignWeakPair(matcher, aligner, {"a", image_a}, {"b", image_b}, r.matches, aa, ab, ga, gb, anchors, refinement);
+  EXPECT_FALSE(strong.weak);
+  EXPECT_EQ(matcher.calls, 1);
+  EXPECT_EQ(strong.matches.size(), r.matches.size());
+}
+
+TEST(Alignment, GeometricSupportCountsTheMatchesOfOneEpipolarGeometry) {
+  // Two cameras looking at random 3-D points; 300 true matches, 200 random ones.
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const cv::Matx33d K(500, 0, 320, 0, 500, 240, 0, 0, 1);
+  const double t = 0.3;
+  const cv::Matx33d R(std::cos(t), 0, std::sin(t), 0, 1, 0, -std::sin(t), 0, std::cos(t));
+  const cv::Vec3d T(-1, 0.1, 0.2);
+  std::vector<Correspondence> matches;
+  for (int k = 0; k < 300; ++k) {
+    const cv::Vec3d X(2 * u(rng), 1.5 * u(rng), 6 + 2 * u(rng));
+    const cv::Vec3d x1 = K * X, x2 = K * (R * X + T);
+    matches.push_back({static_cast<float>(x1[0] / x1[2]), static_cast<float>(x1[1] / x1[2]),
+                       static_cast<float>(x2[0] / x2[2]), static_cast<float>(x2[1] / x2[2]), 1.0f});
+  }
+  for (int k = 0; k < 200; ++k) {
+    matches.push_back({static_cast<float>(320 + 300 * u(rng)), static_cast<float>(240 + 220 * u(rng)),
+                       static_cast<float>(320 + 300 * u(rng)), static_cast<float>(240 + 220 * u(rng)), 1.0f});
+  }
+  const int support = GeometricSupport(matches, 2.0);
+  EXPECT_GE(support, 295);
+  EXPECT_LE(support, 330);  // a few random matches fall near their epipolar lines by chance
+  EXPECT_EQ(GeometricSupport(std::vector<Correspondence>(matches.begin(), matches.begin() + 7), 2.0), 0);
+}
+
+}  // namespace
+}  // namespace rgm
