@@ -252,12 +252,16 @@ std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, con
 DenseMatch PairAligner::MatchAligned(DenseMatcherInterface& matcher, const ImageView& a, const ImageView& b,
                                      const AlignmentHypothesis& h) {
   const AlignedCanvas canvas = MakeAlignedCanvas(a.pixels.size(), b.pixels.size(), h.a_from_b, matcher.WorkingMaxSide());
-  DenseMatch inner;
+  // Unnamed: the canvases are new pixels, kept out of the matcher's per-image caches.
+  ImageView ca, cb;
   {
     ProfileScope scope("match/alignment/render");
-    // Unnamed: the canvases are new pixels, kept out of the matcher's per-image caches.
-    const ImageView ca{"", RenderOnCanvas(a.pixels, canvas.canvas_from_a, canvas.size)};
-    const ImageView cb{"", RenderOnCanvas(b.pixels, canvas.canvas_from_b, canvas.size)};
+    ca.pixels = RenderOnCanvas(a.pixels, canvas.canvas_from_a, canvas.size);
+    cb.pixels = RenderOnCanvas(b.pixels, canvas.canvas_from_b, canvas.size);
+  }
+  DenseMatch inner;
+  {
+    ProfileScope scope("match/alignment/network");
     inner = matcher.Match(ca, cb);
   }
   const bool full = !inner.flow_ab.empty();

@@ -51,8 +51,10 @@ struct AlignmentOptions {
   int feature_image_size = 1024;    // longer side at which features are detected (larger images are reduced)
   double ratio = 0.8;               // Lowe's ratio test
   // A hypothesis needs this many homography inliers (RANSAC at
-  // ransac_error x the longer side of A, in A's pixels) to be matched.
-  int min_inliers = 15;
+  // ransac_error x the longer side of A, in A's pixels) to be matched
+  // (measured: on rgm_bench_wide's zoomed and turned pairs SIFT gives 80-660;
+  // on Herz-Jesus-P25's unmatched pairs 15-25, none of which matched better aligned).
+  int min_inliers = 30;
   double ransac_error = 0.008;
   int max_hypotheses = 1;  // hypotheses matched by the network, most inliers first
   double max_scale = 6.0;  // hypotheses whose scale change exceeds this (either way) are degenerate
