@@ -1,9 +1,10 @@
 #include "matcher/dense_match_store.h"
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <functional>
 
+#include "util/hash.h"
 #include "util/logging.h"
 
 namespace fs = std::filesystem;
@@ -35,32 +36,68 @@ StoredDenseMatcher::StoredDenseMatcher(DenseMatcherInterface* inner, std::string
   if (!fs::is_directory(folder_)) RGM_USER_ERROR << folder_ << ": cannot create the dense-match folder";
 }
 
+std::string StoredDenseMatcher::PathOf(const std::string& name_a, const std::string& name_b) const {
+  const uint64_t key = Fnv1aField(Fnv1aField(Fnv1aField(kFnvOffset, name_a), name_b), inner_->Fingerprint());
+  return (fs::path(folder_) / (Hex16(key) + ".dense")).string();
+}
+
+namespace {
+
+constexpr char kMagic[8] = {'R', 'G', 'M', 'D', 'E', 'N', 'S', '2'};
+
+// Every map the match has (full-resolution or working, as the inner matcher
+// made it: a reused match gives the same look-ups as the first), its sizes
+// and scales.
+void WriteMatch(std::ofstream& out, const DenseMatch& m) {
+  out.write(kMagic, sizeof(kMagic));
+  for (const cv::Mat* mat : {&m.flow_ab, &m.certainty_ab, &m.flow_ba, &m.certainty_ba, &m.work_flow_ab,
+                             &m.work_certainty_ab, &m.work_flow_ba, &m.work_certainty_ba}) {
+    WriteMat(out, *mat);
+  }
+  for (const cv::Size* size : {&m.size_a, &m.size_b, &m.work_a, &m.work_b}) {
+    const int32_t wh[2] = {size->width, size->height};
+    out.write(reinterpret_cast<const char*>(wh), sizeof(wh));
+  }
+  out.write(reinterpret_cast<const char*>(&m.scale_a), sizeof(double));
+  out.write(reinterpret_cast<const char*>(&m.scale_b), sizeof(double));
+}
+
+bool ReadMatch(std::ifstream& in, DenseMatch* m) {
+  char magic[sizeof(kMagic)];
+  if (!in.read(magic, sizeof(magic)) || std::memcmp(magic, kMagic, sizeof(kMagic)) != 0) return false;
+  for (cv::Mat* mat : {&m->flow_ab, &m->certainty_ab, &m->flow_ba, &m->certainty_ba, &m->work_flow_ab,
+                       &m->work_certainty_ab, &m->work_flow_ba, &m->work_certainty_ba}) {
+    if (!ReadMat(in, mat)) return false;
+  }
+  for (cv::Size* size : {&m->size_a, &m->size_b, &m->work_a, &m->work_b}) {
+    int32_t wh[2];
+    if (!in.read(reinterpret_cast<char*>(wh), sizeof(wh))) return false;
+    *size = cv::Size(wh[0], wh[1]);
+  }
+  return in.read(reinterpret_cast<char*>(&m->scale_a), sizeof(double)) &&
+         in.read(reinterpret_cast<char*>(&m->scale_b), sizeof(double));
+}
+
+}  // namespace
+
 DenseMatch StoredDenseMatcher::Match(const ImageView& a, const ImageView& b) {
   // Unnamed images (an aligned pair's canvases) are new pixels every time: not stored.
   if (a.name.empty() || b.name.empty()) return inner_->Match(a, b);
-  const size_t key = std::hash<std::string>()(a.name + "\n" + b.name + "\n" + inner_->Describe());
-  const fs::path path = fs::path(folder_) / (std::to_string(key) + ".dense");
+  const fs::path path = PathOf(a.name, b.name);
   {
     std::ifstream in(path, std::ios::binary);
     DenseMatch m;
-    if (in && ReadMat(in, &m.flow_ab) && ReadMat(in, &m.certainty_ab) && ReadMat(in, &m.flow_ba) &&
-        ReadMat(in, &m.certainty_ba) && in.read(reinterpret_cast<char*>(&m.scale_a), sizeof(double)) &&
-        in.read(reinterpret_cast<char*>(&m.scale_b), sizeof(double))) {
+    if (in && ReadMatch(in, &m)) {
       ++hits_;
       return m;
     }
   }
   DenseMatch m = inner_->Match(a, b);
-  m.MakeFullResolution();  // the stored form
+  if (m.canvas) m.MakeFullResolution();  // a composed match is stored as its maps
   const fs::path tmp = path.string() + ".tmp";
   {
     std::ofstream out(tmp, std::ios::binary);
-    WriteMat(out, m.flow_ab);
-    WriteMat(out, m.certainty_ab);
-    WriteMat(out, m.flow_ba);
-    WriteMat(out, m.certainty_ba);
-    out.write(reinterpret_cast<const char*>(&m.scale_a), sizeof(double));
-    out.write(reinterpret_cast<const char*>(&m.scale_b), sizeof(double));
+    WriteMatch(out, m);
     if (!out) RGM_USER_ERROR << tmp.string() << ": cannot write the dense match";
   }
   fs::rename(tmp, path);

@@ -218,30 +218,57 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   if (certainty == CertaintySource::kHead && meta.count("certainty.threshold")) {
     certainty_threshold_ = std::stod(meta.at("certainty.threshold"));
   }
-  const bool bfloat16 = UseBfloat16(options_.precision, device_.is_cuda());
-  net_->matcher->set_bfloat16(bfloat16);
+  bfloat16_ = UseBfloat16(options_.precision, device_.is_cuda());
+  net_->matcher->set_bfloat16(bfloat16_);
   if (options_.min_overlap < 0 || options_.min_overlap >= 1) {
     RGM_USER_ERROR << "--Matcher.min_overlap must be in [0, 1), got " << options_.min_overlap;
   }
   net_->matcher->set_min_overlap(options_.min_overlap);
   if (options_.feature_cache_mb < 0) RGM_USER_ERROR << "--Matcher.feature_cache_mb must not be negative";
   if (options_.max_image_size < 64) RGM_USER_ERROR << "--Matcher.max_image_size must be at least 64";
-  std::ostringstream d;
-  d << "RGM " << net_->options().preset << " (" << options_.weights_path;
-  if (meta.count("train.step")) d << ", " << meta["train.stage"] << " step " << meta["train.step"];
-  d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
-    << ", certainty " << ChoiceName(CertaintySourceChoices(), certainty) << " (certain from " << certainty_threshold_ << ")" << (bfloat16 ? ", bfloat16" : "")
-    << (options_.min_overlap > 0 ? ", overlap check " + std::to_string(options_.min_overlap) : std::string()) << ", "
-    << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
-  description_ = d.str();
+  model_checksum_ = meta["file.content_hash"];
+  certainty_name_ = ChoiceName(CertaintySourceChoices(), certainty);
+  if (meta.count("train.step")) model_label_ = meta["train.stage"] + " step " + meta["train.step"];
 }
 
-cv::Mat DenseMatcherInterface::LocalFeatures(const ImageView& image) {
-  RGM_USER_ERROR << Describe() << " gives no features for retrieval pairing (" << image.name
+void NoLocalFeatures(const DenseMatcherInterface& matcher, const ImageView& image) {
+  RGM_USER_ERROR << matcher.Describe() << " gives no features for retrieval pairing (" << image.name
                  << "); use another --match_type";
 }
 
-std::string RGMDenseMatcher::Describe() const { return description_; }
+// The log line's format is also read back from match caches written before
+// Fingerprint() existed (LegacyResultPart, pipeline/match_cache.h): keep
+// "RGM <preset> (<path>[, <label>]), ..., CPU <n> threads" as it is.
+std::string RGMDenseMatcher::Describe() const {
+  std::ostringstream d;
+  d << "RGM " << net_->options().preset << " (" << options_.weights_path;
+  if (!model_label_.empty()) d << ", " << model_label_;
+  d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
+    << ", certainty " << certainty_name_ << " (certain from " << certainty_threshold_ << ")"
+    << (bfloat16_ ? ", bfloat16" : "")
+    << (options_.min_overlap > 0 ? ", overlap check " + std::to_string(options_.min_overlap) : std::string()) << ", "
+    << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
+  return d.str();
+}
+
+std::string RGMDenseMatcher::Fingerprint() const {
+  std::ostringstream f;
+  f << "rgm1 " << net_->options().preset << " model=" << model_checksum_ << " px=" << options_.max_image_size
+    << " it=" << iters_[0] << "," << iters_[1] << "," << iters_[2] << " certainty=" << certainty_name_ << "@"
+    << certainty_threshold_ << " fb=" << options_.fb_alpha1 << "/" << options_.fb_alpha2
+    << " overlap=" << options_.min_overlap << " " << PrecisionName();
+  return f.str();
+}
+
+bool RGMDenseMatcher::AdoptPrecision(const std::string& precision) {
+  if (precision == PrecisionName()) return true;
+  if (options_.precision != Precision::kAuto || device_.is_cuda()) return false;
+  if (precision != "float32" && precision != "bfloat16") return false;
+  bfloat16_ = precision == "bfloat16";
+  net_->matcher->set_bfloat16(bfloat16_);
+  return true;
+}
+
 
 std::shared_ptr<const FeaturePyramidOutput> RGMDenseMatcher::KeepFeatures(const std::string& key,
                                                                          FeaturePyramidOutput features) {
@@ -285,7 +312,7 @@ std::string RGMDenseMatcher::FeatureKey(const ImageView& view, const cv::Size& w
   }
   std::ostringstream key;
   key << view.name << '\n' << Hex16(h) << '\n' << work.width << 'x' << work.height << '\n' << padded.width << 'x'
-      << padded.height;
+      << padded.height << '\n' << PrecisionName();  // features of the other precision after AdoptPrecision are not these
   return key.str();
 }
 

@@ -94,31 +94,52 @@ struct ImageView {
 };
 
 // What the pipeline needs from a dense matcher (the network, or exact
-// correspondences from a renderer in tests).
+// correspondences from a renderer in tests). Every member is pure, so that a
+// wrapper (StoredDenseMatcher) cannot compile without passing each one on.
 class DenseMatcherInterface {
  public:
   virtual ~DenseMatcherInterface() = default;
   virtual DenseMatch Match(const ImageView& a, const ImageView& b) = 0;
+  // For people: the log line (may name paths, threads, the device).
   virtual std::string Describe() const = 0;
+  // What changes the matches it makes, and nothing else: the key of match
+  // caches, shard files and the check of keypoints written by an earlier
+  // run. The model's checksum (not its path), working size, iterations,
+  // certainty and its threshold, precision; never threads, paths, devices
+  // or cache sizes, so that it is the same on every machine of a cluster.
+  virtual std::string Fingerprint() const = 0;
   // Whether Match must fill the full-resolution maps (true) or may return
   // only what DenseMatch::ab()/ba() need (false: cheaper for look-ups at
   // points). Matchers without a cheaper form ignore it.
-  virtual void SetFullResolution(bool /*full*/) {}
+  virtual void SetFullResolution(bool full) = 0;
   // Local features of one image for retrieval (sfm/retrieval.h): one CV_32F
-  // row per location. Matchers without features raise a user error.
-  virtual cv::Mat LocalFeatures(const ImageView& image);
+  // row per location. Matchers without features raise a user error
+  // (NoLocalFeatures).
+  virtual cv::Mat LocalFeatures(const ImageView& image) = 0;
   // The certainty from which a match counts as certain: 0.5 for the
   // forward-backward check; for a trained head, the threshold calibrated on
   // held-out pairs and stored in the model file ("certainty.threshold").
   // What --Anchors.min_certainty and --Sampling.min_certainty default to.
-  virtual double CertaintyThreshold() const { return 0.5; }
+  virtual double CertaintyThreshold() const = 0;
   // The longer side at which the matcher looks at an image (0: any): the
   // size an aligned canvas is rendered at (matcher/alignment.h).
-  virtual int WorkingMaxSide() const { return 0; }
+  virtual int WorkingMaxSide() const = 0;
   // Whether Match takes any pixels (false: only images it knows by name, as
   // the renderer's exact matcher in tests): aligned canvases need it.
-  virtual bool MatchesAnyImage() const { return true; }
+  virtual bool MatchesAnyImage() const = 0;
+  // The arithmetic the network runs in: "float32" or "bfloat16" ("" for a
+  // matcher without the choice).
+  virtual std::string PrecisionName() const = 0;
+  // Runs in `precision` from now on where the precision was left to the
+  // machine (--Matcher.precision auto): a workspace keeps the first run's
+  // choice, so that shards on CPUs with and without bfloat16 and reruns on
+  // another machine match alike. False (nothing changed) where the user
+  // chose one, or the matcher cannot.
+  virtual bool AdoptPrecision(const std::string& precision) = 0;
 };
+
+// LocalFeatures of a matcher that has none: a user error naming the image.
+[[noreturn]] void NoLocalFeatures(const DenseMatcherInterface& matcher, const ImageView& image);
 
 // Where a match's certainty comes from (--Matcher.certainty).
 enum class CertaintySource {
@@ -169,9 +190,13 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   // identical to matching each pair alone.
   std::vector<DenseMatch> MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs);
   std::string Describe() const override;
+  std::string Fingerprint() const override;
   double CertaintyThreshold() const override { return certainty_threshold_; }
   int WorkingMaxSide() const override { return options_.max_image_size; }
+  bool MatchesAnyImage() const override { return true; }
   void SetFullResolution(bool full) override { options_.full_resolution = full; }
+  std::string PrecisionName() const override { return bfloat16_ ? "bfloat16" : "float32"; }
+  bool AdoptPrecision(const std::string& precision) override;
   // The image's 1/8-scale pyramid features (the network's coarsest, before
   // attention), one row per location; the pyramid is kept in the feature
   // cache for the image's pairs.
@@ -197,7 +222,10 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   bool use_head_ = false;
   bool use_fb_ = true;
   torch::Device device_ = torch::kCPU;
-  std::string description_;
+  bool bfloat16_ = false;
+  std::string model_checksum_;  // of the weights file's bytes
+  std::string model_label_;     // "uncertainty step 10000"
+  std::string certainty_name_;  // the certainty in use ("head", "fb", "both")
 };
 
 // The working size of an image (aspect kept, longer side max_size) and the

@@ -2,6 +2,7 @@
 
 #include <ATen/autocast_mode.h>
 
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 
@@ -20,6 +21,7 @@ bool UseBfloat16(Precision precision, bool on_gpu) {
 
 bool CpuHasNativeBfloat16() {
   static const bool has = [] {
+    if (const char* forced = std::getenv("RGM_CPU_BFLOAT16"); forced && *forced) return std::string(forced) != "0";
     std::ifstream in("/proc/cpuinfo");
     std::string line;
     while (std::getline(in, line)) {

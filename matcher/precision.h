@@ -22,6 +22,8 @@ bool UseBfloat16(Precision precision, bool on_gpu);
 
 // Whether this CPU multiplies bfloat16 natively (avx512_bf16 or amx_bf16 in
 // /proc/cpuinfo). Elsewhere bfloat16 is emulated and slower than float32.
+// RGM_CPU_BFLOAT16=0 or 1 in the environment overrides the detection: a
+// mixed cluster tried on one machine (tests), or a CPU that misreports.
 bool CpuHasNativeBfloat16();
 
 // Autocast to bfloat16 on CPU for the lifetime of the scope (when `enabled`);

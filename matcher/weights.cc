@@ -150,6 +150,7 @@ WeightsFile ReadWeightsFile(const std::string& path) {
   char end[4];
   r.Bytes(end, 4);
   if (std::memcmp(end, "END!", 4) != 0) RGM_USER_ERROR << path << ": weights file is corrupt (bad end marker)";
+  file.content_hash = r.hash();
   if (version == 1) {
     LOG_WARN << path << ": weights file without a checksum (version 1); rewrite it with rgm export to add one";
     return file;
@@ -257,7 +258,10 @@ MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::st
   WeightsFile file = ReadWeightsFile(path);
   // A training checkpoint matches too: its optimizer state is left aside.
   MatcherNet net = MatcherNetFromFile(file, path, "optim.");
-  if (meta) *meta = file.meta;
+  if (meta) {
+    *meta = file.meta;
+    (*meta)["file.content_hash"] = ChecksumHex(file.content_hash);
+  }
   return net;
 }
 

@@ -40,6 +40,7 @@ struct WeightsFile {
   std::map<std::string, std::string> meta;
   NamedTensors tensors;
   uint64_t checksum = 0;  // as read (0: a version 1 file, which has none)
+  uint64_t content_hash = 0;  // FNV-1a of every byte before the checksum, computed on reading (any version)
 };
 
 // The checksum as users see it: 16 hex digits.
@@ -64,7 +65,9 @@ void SaveMatcherNet(MatcherNet& net, const std::string& path, bool half = false,
                     const std::map<std::string, std::string>& extra = {});
 // Rebuilds the network from the options in the file and loads its weights
 // (a training checkpoint's optimizer state, "optim.*", is ignored).
-// `meta`, when given, receives the file's metadata.
+// `meta`, when given, receives the file's metadata and "file.content_hash",
+// the hash of its bytes as 16 hex digits (what identifies the model, for
+// any version).
 MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::string>* meta = nullptr);
 // The same from a file already read, ignoring tensors whose names start with
 // `ignore_prefix` (a training checkpoint's "optim." state).

@@ -1,12 +1,36 @@
 #include "pipeline/match_cache.h"
 
 #include <cstring>
+#include <regex>
 
 #include "util/logging.h"
 
 namespace rgm {
 
-MatchCache::MatchCache(const std::string& path, std::string settings) : path_(path), settings_(std::move(settings)) {
+SettingsKey SettingsKey::Then(const std::string& more) const {
+  return {now + more, legacy.empty() ? std::string() : legacy + more};
+}
+
+bool SettingsKey::Matches(const std::string& stored) const {
+  return stored == now || (!legacy.empty() && LegacyResultPart(stored) == legacy);
+}
+
+bool SettingsKey::Begins(const std::string& stored) const {
+  return stored.rfind(now, 0) == 0 || (!legacy.empty() && LegacyResultPart(stored).rfind(legacy, 0) == 0);
+}
+
+std::string LegacyResultPart(const std::string& settings) {
+  // The matcher's part is everything before the first " | ".
+  const size_t bar = settings.find(" | ");
+  std::string matcher = settings.substr(0, bar);
+  const std::string rest = bar == std::string::npos ? "" : settings.substr(bar);
+  static const std::regex old_form(R"(^RGM (\S+) \((?:[^,()]*/)?([^/,()]*)(.*), (?:CPU \d+ threads|CUDA)$)");
+  std::smatch m;
+  if (!std::regex_match(matcher, m, old_form)) return "";
+  return "RGM " + m[1].str() + " (" + m[2].str() + m[3].str() + rest;
+}
+
+MatchCache::MatchCache(const std::string& path, SettingsKey settings) : path_(path), settings_(std::move(settings)) {
   if (sqlite3_open(path.c_str(), &db_) != SQLITE_OK) {
     sqlite3_close(db_);
     db_ = nullptr;
@@ -39,8 +63,7 @@ std::optional<std::vector<Correspondence>> MatchCache::Read(const std::string& a
   sqlite3_bind_text(s, 1, a.c_str(), -1, SQLITE_TRANSIENT);
   sqlite3_bind_text(s, 2, b.c_str(), -1, SQLITE_TRANSIENT);
   std::optional<std::vector<Correspondence>> out;
-  if (sqlite3_step(s) == SQLITE_ROW &&
-      settings_ == reinterpret_cast<const char*>(sqlite3_column_text(s, 0))) {
+  if (sqlite3_step(s) == SQLITE_ROW && settings_.Matches(reinterpret_cast<const char*>(sqlite3_column_text(s, 0)))) {
     const int bytes = sqlite3_column_bytes(s, 1);
     std::vector<Correspondence> m(bytes / sizeof(Correspondence));
     if (bytes > 0) std::memcpy(m.data(), sqlite3_column_blob(s, 1), m.size() * sizeof(Correspondence));
@@ -56,7 +79,7 @@ void MatchCache::Write(const std::string& a, const std::string& b, const std::ve
                      &s, nullptr);
   sqlite3_bind_text(s, 1, a.c_str(), -1, SQLITE_TRANSIENT);
   sqlite3_bind_text(s, 2, b.c_str(), -1, SQLITE_TRANSIENT);
-  sqlite3_bind_text(s, 3, settings_.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_text(s, 3, settings_.now.c_str(), -1, SQLITE_TRANSIENT);
   sqlite3_bind_blob(s, 4, m.data(), static_cast<int>(m.size() * sizeof(Correspondence)), SQLITE_TRANSIENT);
   const int rc = sqlite3_step(s);
   sqlite3_finalize(s);
@@ -137,6 +160,37 @@ void MatchCache::WriteState(const std::string& key, const std::string& value) {
   const int rc = sqlite3_step(s);
   sqlite3_finalize(s);
   if (rc != SQLITE_DONE) RGM_USER_ERROR << path_ << ": cannot write the match cache: " << sqlite3_errmsg(db_);
+}
+
+std::string MatchCache::WriteStateOnce(const std::string& key, const std::string& value) {
+  char* error = nullptr;
+  if (sqlite3_exec(db_, "BEGIN IMMEDIATE;", nullptr, nullptr, &error) != SQLITE_OK) {
+    const std::string m = error ? error : "";
+    sqlite3_free(error);
+    RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
+  }
+  std::string held = ReadState(key);
+  if (held.empty()) {
+    sqlite3_stmt* s = nullptr;
+    sqlite3_prepare_v2(db_, "INSERT INTO state(key, value) VALUES(?, ?);", -1, &s, nullptr);
+    sqlite3_bind_text(s, 1, key.c_str(), -1, SQLITE_TRANSIENT);
+    sqlite3_bind_text(s, 2, value.c_str(), -1, SQLITE_TRANSIENT);
+    const int rc = sqlite3_step(s);
+    sqlite3_finalize(s);
+    if (rc != SQLITE_DONE) {
+      const std::string m = sqlite3_errmsg(db_);
+      sqlite3_exec(db_, "ROLLBACK;", nullptr, nullptr, nullptr);
+      RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
+    }
+    held = value;
+  }
+  if (sqlite3_exec(db_, "COMMIT;", nullptr, nullptr, &error) != SQLITE_OK) {
+    const std::string m = error ? error : "";
+    sqlite3_free(error);
+    sqlite3_exec(db_, "ROLLBACK;", nullptr, nullptr, nullptr);
+    RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
+  }
+  return held;
 }
 
 }  // namespace rgm

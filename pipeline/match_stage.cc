@@ -145,7 +145,7 @@ constexpr const char* kShardCompleteKey = "shard_complete";
 
 // Every shard checked against this run before anything is copied; then their
 // pairs read into `cache`. Returns the number of pairs copied.
-int MergeShards(const std::vector<std::string>& paths, const std::string& settings, const std::string& pair_list,
+int MergeShards(const std::vector<std::string>& paths, const SettingsKey& settings, const std::string& pair_list,
                 const std::vector<std::pair<int, int>>& pairs, const std::vector<std::string>& names,
                 MatchCache& cache) {
   const int n = static_cast<int>(paths.size());
@@ -166,9 +166,9 @@ int MergeShards(const std::vector<std::string>& paths, const std::string& settin
     if (!by_index[index].empty()) {
       RGM_USER_ERROR << path << ": is shard " << index << " of " << count << " again (also " << by_index[index] << ")";
     }
-    if (shard->ReadState(kShardSettingsKey) != settings) {
+    if (!settings.Matches(shard->ReadState(kShardSettingsKey))) {
       RGM_USER_ERROR << path << ": was matched with other settings than this merge:\n  shard: "
-                     << shard->ReadState(kShardSettingsKey) << "\n  merge: " << settings;
+                     << shard->ReadState(kShardSettingsKey) << "\n  merge: " << settings.now;
     }
     if (shard->ReadState(kShardPairsKey) != pair_list) {
       RGM_USER_ERROR << path << ": was made for another pair list (" << shard->ReadState(kShardPairsKey)
@@ -196,8 +196,38 @@ int MergeShards(const std::vector<std::string>& paths, const std::string& settin
   return static_cast<int>(pairs.size());
 }
 
-// The match cache's key of a pair's aligned matches (beside its first-pass row).
-std::string AlignedKey(const std::string& name2) { return name2 + "\t(aligned)"; }
+// The workspace's precision, in its match cache (DB.rgm-cache).
+constexpr const char* kPrecisionKey = "precision";
+
+// Step 0: --Matcher.precision auto is bfloat16 on a CPU with it and float32
+// on one without; the matches differ (BENCHMARKS.md), so a workspace keeps
+// one: the first run or shard records its choice, and every later shard,
+// merge and rerun left on auto adopts it, saying so. A precision the user
+// chose is kept, with a warning where the workspace's matches were made in
+// the other (those are matched again).
+void SettlePrecision(DenseMatcherInterface& matcher, const std::string& main_cache_path) {
+  const std::string mine = matcher.PrecisionName();
+  if (mine.empty()) return;
+  std::string recorded;
+  {
+    MatchCache main(main_cache_path, {});
+    recorded = main.WriteStateOnce(kPrecisionKey, mine);
+  }
+  if (recorded == mine) return;
+  if (matcher.AdoptPrecision(recorded)) {
+    LOG_INFO << "precision: " << recorded << ", as this workspace's first run recorded (" << main_cache_path
+             << "); on its own this machine would use " << mine;
+  } else {
+    LOG_WARN << "precision: " << mine << " (--Matcher.precision), but this workspace's matches were made in "
+             << recorded << " (" << main_cache_path << "): they are matched again";
+  }
+}
+
+// The match cache's key of a pair's aligned matches (beside its first-pass
+// row), by the alignment settings they were made with.
+std::string AlignedKey(const std::string& name2, const PairAligner& aligner) {
+  return name2 + "\t(aligned " + Hex16(Fnv1aField(kFnvOffset, aligner.Fingerprint())) + ")";
+}
 
 // Step 2f: every pair whose matches so far (first pass and guided rounds)
 // have less support than --Alignment.min_support gets hypotheses, is matched
@@ -223,7 +253,7 @@ void AlignWeakPairs(const std::vector<std::pair<int, int>>& pairs, const std::ve
     std::vector<Correspondence>& matches = (*raw)[k].matches;
     const int support = GeometricSupport(matches, o.alignment.support_max_error);
     std::optional<std::vector<Correspondence>> aligned;
-    if (!matched_now[k]) aligned = cache.Read(names[i], AlignedKey(names[j]));
+    if (!matched_now[k]) aligned = cache.Read(names[i], AlignedKey(names[j], aligner));
     std::string how;
     if (aligned) {
       ++reused;
@@ -233,7 +263,7 @@ void AlignWeakPairs(const std::vector<std::pair<int, int>>& pairs, const std::ve
                                                 anchors[i], anchors[j], *image(i), *image(j), o.anchors, o.refinement);
       aligned = r.aligned_by.empty() ? std::vector<Correspondence>() : r.matches;
       how = r.aligned_by + " hypothesis, " + std::to_string(r.aligned_inliers) + " inliers";
-      cache.Write(names[i], AlignedKey(names[j]), *aligned);
+      cache.Write(names[i], AlignedKey(names[j], aligner), *aligned);
     }
     const int aligned_support = GeometricSupport(*aligned, o.alignment.support_max_error);
     if (aligned_support > support) {
@@ -320,9 +350,16 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   // Alignment (anchored keypoints only) changes which matches a weak pair gets.
   const bool aligning = anchored && o.alignment.enabled && matcher.MatchesAnyImage();
   PairAligner aligner(o.alignment);
-  const std::string settings = matcher.Describe() + " | " +
-                               (anchored ? AnchorFingerprint(o.anchors) : SamplingFingerprint(o.sampling)) + " | " +
-                               RefinementFingerprint(o.refinement) + (aligning ? " | " + aligner.Fingerprint() : "");
+  // Step 0: the precision this workspace's matches are made in, then what
+  // else changes them (never threads or paths: shards on other machines and
+  // reruns elsewhere share the key).
+  const std::string main_cache_path = o.cache_path.empty() ? db.path() + ".rgm-cache" : o.cache_path;
+  SettlePrecision(matcher, main_cache_path);
+  // A pair's row holds its first pass: alignment (after the guided rounds)
+  // keys its own rows (AlignedKey) and the database's record.
+  const std::string stage_part = " | " + (anchored ? AnchorFingerprint(o.anchors) : SamplingFingerprint(o.sampling)) +
+                                 " | " + RefinementFingerprint(o.refinement);
+  const SettingsKey settings{matcher.Fingerprint() + stage_part, LegacyResultPart(matcher.Describe() + stage_part)};
   MatchCache cache(cache_path, settings);
   const std::string images_digest = CheckImages(db, images, image_path, cache, sharded || merging_shards);
   const auto read = [&](int index) {
@@ -367,19 +404,21 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   // the images and pairs. Same settings with images added or changed: the
   // new pairs are matched and the keypoints and matches made again.
   std::ostringstream fp;
-  fp << settings << " | " << GuidedFingerprint(o.guided) << " | adjust=" << o.adjustment.enabled << "/"
-     << o.adjustment.max_move << "/" << o.adjustment.min_neighbours << "/" << o.adjustment.neighbour_radius
-     << " | cell=" << o.merge.cell_size << " max=" << o.merge.max_keypoints;
-  const std::string settings_state = fp.str();
+  if (aligning) fp << " | " << aligner.Fingerprint();
+  fp << " | " << GuidedFingerprint(o.guided) << " | adjust=" << o.adjustment.enabled << "/" << o.adjustment.max_move
+     << "/" << o.adjustment.min_neighbours << "/" << o.adjustment.neighbour_radius << " | cell=" << o.merge.cell_size
+     << " max=" << o.merge.max_keypoints;
+  const SettingsKey settings_state = settings.Then(fp.str());
   uint64_t pair_digest = kFnvOffset;
   for (const auto& [i, j] : pairs) pair_digest = Fnv1aField(Fnv1aField(pair_digest, names[i]), names[j]);
   std::ostringstream pair_list;
   pair_list << pairs.size() << "/" << Hex16(pair_digest);
-  fp << " | pairs=" << pairs.size() << "/" << std::hex << pair_digest << std::dec << " images=" << images_digest;
-  const std::string fingerprint = fp.str();
+  std::ostringstream pairs_part;
+  pairs_part << " | pairs=" << pairs.size() << "/" << std::hex << pair_digest << std::dec << " images=" << images_digest;
+  const SettingsKey fingerprint = settings_state.Then(pairs_part.str());
   if (sharded) {
     cache.WriteState(kShardKey, std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count));
-    cache.WriteState(kShardSettingsKey, settings);
+    cache.WriteState(kShardSettingsKey, settings.now);
     cache.WriteState(kShardPairsKey, pair_list.str());
   }
   // The shards checked and read in before the database is looked at.
@@ -389,7 +428,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
   for (const Image& im : images) images_with_keypoints += db.ExistsKeypoints(im.image_id) ? 1 : 0;
   bool replace = o.overwrite_keypoints;
   if (images_with_keypoints > 0 && !o.overwrite_keypoints && !sharded) {
-    if (cache.ReadState("merged") == fingerprint) {
+    if (fingerprint.Matches(cache.ReadState("merged"))) {
       LOG_INFO << "matching already complete for these settings (" << db.NumMatchedPairs()
                << " matched pairs in the database); nothing to do";
       stats.pairs_cached = stats.pairs_total;
@@ -397,7 +436,7 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
     }
     // "merging" is written just before the database commit: a run killed
     // around the commit left the database either way, and is merged again.
-    if (cache.ReadState("merged_settings") == settings_state || cache.ReadState("merging").rfind(settings_state, 0) == 0) {
+    if (settings_state.Matches(cache.ReadState("merged_settings")) || settings_state.Begins(cache.ReadState("merging"))) {
       LOG_INFO << "images or pairs differ from the last run with these settings: the new pairs are matched, then the "
                   "keypoints and matches of every image written again (two-view geometries are recomputed)";
       replace = true;
@@ -601,10 +640,11 @@ MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatch
     db.WriteMatches(images[p.image1].image_id, images[p.image2].image_id, p.matches);
     stats.matches += static_cast<int64_t>(p.matches.size());
   }
-  cache.WriteState("merging", fingerprint);
+  cache.WriteState("merging", fingerprint.now);
   transaction.Commit();
-  cache.WriteState("merged", fingerprint);
-  cache.WriteState("merged_settings", settings_state);
+  cache.WriteState("merged", fingerprint.now);
+  cache.WriteState("merged_settings", settings_state.now);
+  if (!matcher.PrecisionName().empty()) cache.WriteState(kPrecisionKey, matcher.PrecisionName());
   section.reset();
   stats.mean_track_length = tracks.mean_length;
   stats.mean_snap_distance = merged.mean_snap_distance;

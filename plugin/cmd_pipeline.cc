@@ -80,8 +80,8 @@ int MatchCommand(int argc, char** argv, bool merge) {
     p.AddRequired("shard_paths", &shard_paths, "comma-separated shard files, or a folder holding them (*.shard-*-of-*)");
   } else {
     p.Add("dense_store_path", &dense_store,
-          "folder keeping every pair's dense match (~40 MB a pair at 1.5 Mpx) for reuse: tuning what follows the "
-          "network");
+          "folder keeping every pair's dense match for reuse, tuning what follows the network (~5 MB a pair at "
+          "the working size; full-resolution maps with sampled keypoints, ~40 MB at 1.5 Mpx)");
     p.Add("Shard.index", &o.shard_index, "this shard's index, 0 to --Shard.count - 1");
     p.Add("Shard.count", &o.shard_count, "shards the pair list is split into (1: no sharding)");
     p.Add("Shard.path", &o.shard_path, "the shard file (default: DB.shard-I-of-N)");

@@ -68,7 +68,8 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
         "of its pixels pass the forward-backward check there (0: off)");
   p.Add("Matcher.precision", &o->precision, PrecisionChoices(),
         "the network's convolutions, linear layers and attention in bfloat16 on CPU "
-        "(flows and correlations stay float32); auto: bfloat16 where the CPU has it natively (avx512_bf16 / amx)");
+        "(flows and correlations stay float32); auto: bfloat16 where the CPU has it natively (avx512_bf16 / amx), "
+        "or what the workspace's first run recorded, so that every node of a cluster matches alike");
 }
 
 void AddSamplingOptions(OptionParser& p, SamplingOptions* o) {

@@ -64,7 +64,14 @@ class CoincidentMatcher : public DenseMatcherInterface {
     return m;
   }
   std::string Describe() const override { return "coincident"; }
+  std::string Fingerprint() const override { return Describe(); }
+  void SetFullResolution(bool) override {}
+  cv::Mat LocalFeatures(const ImageView& image) override { NoLocalFeatures(*this, image); }
+  double CertaintyThreshold() const override { return 0.5; }
   int WorkingMaxSide() const override { return 320; }
+  bool MatchesAnyImage() const override { return true; }
+  std::string PrecisionName() const override { return ""; }
+  bool AdoptPrecision(const std::string&) override { return false; }
   int calls = 0;
 };
 
@@ -88,7 +95,9 @@ TEST(Alignment, TheCanvasIsTheFrameOfTheZoomedInImageCroppedToTheOverlap) {
   EXPECT_TRUE(crop.frame_a);
   const cv::Point2d left = Apply(crop.canvas_from_a, {-0.5, 240}), right = Apply(crop.canvas_from_a, {639.5, 240});
   EXPECT_NEAR(left.x, -0.5, 1e-6);
-  EXPECT_GT(right.x, 320 * 1.5);  // A's right edge lies far off the canvas
+  EXPECT_EQ(crop.size.height, 320);  // the strip is taller than wide
+  EXPECT_LT(crop.size.width, 0.6 * crop.size.height);
+  EXPECT_GT(right.x, 2.0 * crop.size.width);  // A's right edge lies far off the canvas
 }
 
 TEST(Alignment, FlowsOfAnAlignedMatchAreComposedBackToTheOriginalPixels) {
@@ -138,7 +147,7 @@ TEST(Alignment, FeatureHypothesisRecoversAStrongZoomAndTurn) {
   cv::Mat image_b;
   cv::warpPerspective(image_a, image_b, cv::Mat(a_from_b), b, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
   PairAligner aligner(AlignmentOptions{});
-  const auto hypotheses = aligner.Hypotheses({"a", image_a}, {"b", image_b}, nullptr, 0.5);
+  const auto hypotheses = aligner.Hypotheses({"a", image_a}, {"b", image_b}, {});
   ASSERT_EQ(hypotheses.size(), 1u);
   EXPECT_EQ(hypotheses[0].source, "sift");
   EXPECT_GE(hypotheses[0].inliers, 50);
@@ -147,7 +156,7 @@ TEST(Alignment, FeatureHypothesisRecoversAStrongZoomAndTurn) {
     EXPECT_LT(cv::norm(t - e), 2.0) << c;
   }
   // Unrelated images give no hypothesis (nothing is matched then).
-  EXPECT_TRUE(aligner.Hypotheses({"a", image_a}, {"c", Collage(b, 4)}, nullptr, 0.5).empty());
+  EXPECT_TRUE(aligner.Hypotheses({"a", image_a}, {"c", Collage(b, 4)}, {}).empty());
 }
 
 TEST(Alignment, AWeakPairIsAlignedMatchedAgainAndRefinedAtFullResolution) {
@@ -172,8 +181,10 @@ TEST(Alignment, AWeakPairIsAlignedMatchedAgainAndRefinedAtFullResolution) {
   EXPECT_EQ(r.first_support, 0);
   EXPECT_EQ(r.aligned_by, "sift");
   EXPECT_EQ(matcher.calls, 1);
-  ASSERT_GE(r.matches.size(), 200u);
-  EXPECT_GE(r.support, 190);
+  // Of A's ~1650 anchors ~350 lie in B's view, and B's are 2.2x apart in A:
+  // ~130 snap both ways.
+  ASSERT_GE(r.matches.size(), 100u);
+  EXPECT_GE(r.support, static_cast<int>(0.95 * r.matches.size()));
   int exact = 0;
   for (const Correspondence& c : r.matches) {
     // COLMAP pixels -> network pixels, through the truth.

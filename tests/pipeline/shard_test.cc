@@ -54,10 +54,14 @@ class Shards : public ::testing::Test {
     EXPECT_EQ(r.exit_code, 0) << r.output;
     return db;
   }
-  static std::string Matching(const std::string& db, const std::string& extra = "") {
-    return " --database_path " + db + " --image_path " + images_ + " --Matcher.weights_path " +
-           std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw --Matcher.max_image_size 128 --Matcher.threads 1 " +
-           extra;
+  static std::string Matching(const std::string& db, const std::string& extra = "", int threads = 1,
+                              const std::string& model = std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw") {
+    return " --database_path " + db + " --image_path " + images_ + " --Matcher.weights_path " + model +
+           " --Matcher.max_image_size 128 --Matcher.threads " + std::to_string(threads) + " " + extra;
+  }
+  // rgm as run on a node whose CPU has bfloat16 (1) or not (0).
+  static testing::CommandResult RunOnCpu(int bfloat16, const std::string& arguments) {
+    return testing::RunCommand("RGM_CPU_BFLOAT16=" + std::to_string(bfloat16) + " " + RGM_BINARY + " " + arguments);
   }
   static std::string ShardPaths(const std::string& db, int n) {
     std::string paths;
@@ -187,6 +191,111 @@ TEST_F(Shards, AShardKilledMidwayResumesAndTheMergeIsUnchanged) {
   r = testing::RunRgm("merge_shards" + Matching(db, "--shard_paths " + ShardPaths(db, 2)));
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_EQ(testing::DumpDatabase(db), testing::DumpDatabase(single));
+}
+
+// A Slurm array lands its tasks on nodes with other core counts and CPUs with
+// and without bfloat16: the first shard records its precision, the others and
+// the merge adopt it, and threads never enter the settings.
+TEST_F(Shards, ShardsOfNodesWithOtherCoresAndCpusMergeIntoTheSingleRunsDatabase) {
+  const std::string single = NewDatabase("single_mixed.db");
+  auto r = RunOnCpu(1, "match" + Matching(single));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  ASSERT_EQ(testing::RunRgm("verify --database_path " + single).exit_code, 0);
+  const std::string db = NewDatabase("mixed.db");
+  const int cpus[3] = {1, 0, 0}, threads[3] = {1, 2, 1};
+  for (int i = 0; i < 3; ++i) {
+    r = RunOnCpu(cpus[i], "match" + Matching(db, "--Shard.index " + std::to_string(i) + " --Shard.count 3", threads[i]));
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    if (i > 0) {
+      EXPECT_NE(r.output.find("precision: bfloat16, as this workspace's first run recorded"), std::string::npos)
+          << r.output;
+    }
+  }
+  r = RunOnCpu(0, "merge_shards" + Matching(db, "--shard_paths " + ShardPaths(db, 3), 2));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("resuming: 15 of 15 pairs already matched"), std::string::npos) << r.output;
+  ASSERT_EQ(testing::RunRgm("verify --database_path " + db).exit_code, 0);
+  EXPECT_TRUE(testing::DumpDatabase(db) == testing::DumpDatabase(single)) << "the merged database differs";
+  // A precision chosen against the record is kept, and said.
+  r = testing::RunRgm("match" + Matching(db, "--Shard.index 0 --Shard.count 3 --Matcher.precision float32 "
+                                              "--Shard.path " + dir_->File("float32.shard-0-of-3")));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("this workspace's matches were made in bfloat16"), std::string::npos) << r.output;
+}
+
+// A finished workspace rerun with another thread count, from a copy of the
+// model at another path, or with a cache that rgm wrote before fingerprints
+// (its rows keyed by the model's path and the thread count) matches nothing again.
+TEST_F(Shards, AFinishedWorkspaceRerunElsewhereMatchesNothingAgain) {
+  const std::string db = NewDatabase("moved.db");
+  const auto first = testing::RunRgm("match" + Matching(db));
+  ASSERT_EQ(first.exit_code, 0) << first.output;
+  const std::string done = testing::DumpDatabase(db);
+  const std::string copy = dir_->File("other_checkout/models/rgm_small.rgmw");
+  fs::create_directories(fs::path(copy).parent_path());
+  fs::copy_file(std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw", copy, fs::copy_options::overwrite_existing);
+  auto r = testing::RunRgm("match" + Matching(db, "", 2, copy));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("matching already complete for these settings"), std::string::npos) << r.output;
+  EXPECT_EQ(testing::DumpDatabase(db), done);
+
+  // The cache as the old rgm wrote it: the matcher's description (path,
+  // threads) in place of its fingerprint, in every row and record.
+  const size_t at = first.output.find("matcher: RGM ");
+  ASSERT_NE(at, std::string::npos) << first.output;
+  std::string described = first.output.substr(at + 9, first.output.find('\n', at) - at - 9);
+  const size_t threads = described.rfind(", CPU ");
+  ASSERT_NE(threads, std::string::npos) << described;
+  described = described.substr(0, threads) + ", CPU 7 threads";
+  const std::string shipped = std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw";
+  const size_t path = described.find(shipped);
+  ASSERT_NE(path, std::string::npos) << described;
+  described.replace(path, shipped.size(), "/home/someone/rgm/models/rgm_small.rgmw");
+  sqlite3* cache = nullptr;
+  ASSERT_EQ(sqlite3_open((db + ".rgm-cache").c_str(), &cache), SQLITE_OK);
+  for (const char* sql : {"UPDATE pair_matches SET settings = ?1 || substr(settings, instr(settings, ' | '));",
+                          "UPDATE state SET value = ?1 || substr(value, instr(value, ' | ')) WHERE key IN "
+                          "('merged', 'merged_settings', 'merging');"}) {
+    sqlite3_stmt* s = nullptr;
+    ASSERT_EQ(sqlite3_prepare_v2(cache, sql, -1, &s, nullptr), SQLITE_OK) << sqlite3_errmsg(cache);
+    sqlite3_bind_text(s, 1, described.c_str(), -1, SQLITE_TRANSIENT);
+    EXPECT_EQ(sqlite3_step(s), SQLITE_DONE) << sqlite3_errmsg(cache);
+    sqlite3_finalize(s);
+  }
+  sqlite3_close(cache);
+  r = testing::RunRgm("match" + Matching(db));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("matching already complete for these settings"), std::string::npos) << r.output;
+  // Its rows serve a run that writes the keypoints again, too.
+  r = testing::RunRgm("match" + Matching(db, "--overwrite_keypoints 1", 2));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("resuming: 15 of 15 pairs already matched"), std::string::npos) << r.output;
+  EXPECT_EQ(testing::DumpDatabase(db), done);
+  // Other settings still match again.
+  r = testing::RunRgm("match" + Matching(db, "--overwrite_keypoints 1 --Matcher.max_image_size 96"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output.find("resuming:"), std::string::npos) << r.output;
+}
+
+// --dense_store_path keeps the flows; everything else (the model's
+// calibrated threshold, features for retrieval) comes from the real matcher:
+// the database is the one a run without it makes.
+TEST_F(Shards, DenseStoreWithRetrievalPairingMakesTheDatabaseOfARunWithoutIt) {
+  const std::string plain = NewDatabase("retrieval_plain.db"), stored = NewDatabase("retrieval_stored.db");
+  const std::string retrieval = "--match_type retrieval --Retrieval.num_neighbors 3 ";
+  auto r = testing::RunRgm("match" + Matching(plain, retrieval));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = testing::RunRgm("match" + Matching(stored, retrieval + "--dense_store_path " + dir_->File("dense_store")));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find(" 0 dense matches reused"), std::string::npos) << r.output;
+  EXPECT_TRUE(testing::DumpDatabase(plain) == testing::DumpDatabase(stored)) << "the store changed the matches";
+  // A second database from the stored flows alone: the same again.
+  const std::string reused = NewDatabase("retrieval_reused.db");
+  r = testing::RunRgm("match" + Matching(reused, retrieval + "--dense_store_path " + dir_->File("dense_store")));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output.find(" 0 dense matches reused"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(" dense matches reused"), std::string::npos) << r.output;
+  EXPECT_TRUE(testing::DumpDatabase(reused) == testing::DumpDatabase(plain)) << "the stored flows gave other matches";
 }
 
 }  // namespace

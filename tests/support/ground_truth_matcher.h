@@ -31,7 +31,14 @@ class GroundTruthMatcher : public DenseMatcherInterface {
   explicit GroundTruthMatcher(const SyntheticDataset* dataset) : dataset_(dataset) {}
   DenseMatch Match(const ImageView& a, const ImageView& b) override;
   std::string Describe() const override { return "ground truth (synthetic)"; }
+  std::string Fingerprint() const override { return Describe(); }
+  void SetFullResolution(bool) override {}
+  cv::Mat LocalFeatures(const ImageView& image) override { NoLocalFeatures(*this, image); }
+  double CertaintyThreshold() const override { return 0.5; }
+  int WorkingMaxSide() const override { return 0; }
   bool MatchesAnyImage() const override { return false; }  // knows the rendered images only
+  std::string PrecisionName() const override { return ""; }
+  bool AdoptPrecision(const std::string&) override { return false; }
 
  private:
   int IndexOf(const std::string& name) const;
