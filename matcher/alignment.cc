@@ -189,7 +189,7 @@ PairAligner::PairAligner(const AlignmentOptions& options)
 
 std::shared_ptr<const PairAligner::Features> PairAligner::FeaturesOf(const ImageView& image) {
   const auto detect = [&] {
-    ProfileScope scope("match/alignment/features");
+    ProfileScope scope("./features");
     Features f;
     cv::Mat grey = ToRgb8(image.pixels);
     cv::cvtColor(grey, grey, cv::COLOR_RGB2GRAY);
@@ -212,7 +212,7 @@ std::shared_ptr<const PairAligner::Features> PairAligner::FeaturesOf(const Image
 
 std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, const ImageView& b,
                                                          const std::vector<Correspondence>& matches) {
-  ProfileScope scope("match/alignment/hypotheses");
+  ProfileScope scope("./hypotheses");
   const cv::Size size_a = a.pixels.size(), size_b = b.pixels.size();
   const double threshold = options_.ransac_error * std::max(size_a.width, size_a.height);
   std::vector<AlignmentHypothesis> all;
@@ -255,13 +255,13 @@ DenseMatch PairAligner::MatchAligned(DenseMatcherInterface& matcher, const Image
   // Unnamed: the canvases are new pixels, kept out of the matcher's per-image caches.
   ImageView ca, cb;
   {
-    ProfileScope scope("match/alignment/render");
+    ProfileScope scope("./render");
     ca.pixels = RenderOnCanvas(a.pixels, canvas.canvas_from_a, canvas.size);
     cb.pixels = RenderOnCanvas(b.pixels, canvas.canvas_from_b, canvas.size);
   }
   DenseMatch inner;
   {
-    ProfileScope scope("match/alignment/network");
+    ProfileScope scope("./network");
     inner = matcher.Match(ca, cb);
   }
   const bool full = !inner.flow_ab.empty();
@@ -293,7 +293,6 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
                                 const AnchorPoints& anchors_a, const AnchorPoints& anchors_b,
                                 const RefinementImage& image_a, const RefinementImage& image_b,
                                 const AnchorOptions& anchors, const RefinementOptions& refinement) {
-  ProfileScope scope("match/alignment");
   AlignedPairResult r;
   const AlignmentOptions& o = aligner.options();
   r.first_support = r.support = GeometricSupport(matches, o.support_max_error);

@@ -323,7 +323,7 @@ DenseMatch RGMDenseMatcher::Match(const ImageView& view_a, const ImageView& view
 std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs) {
   torch::NoGradGuard no_grad;
   std::optional<ProfileScope> section;
-  section.emplace("match/dense/1 prepare images");
+  section.emplace("./1 prepare images");
   struct Prepared {
     cv::Mat a, b;
     cv::Size work_a, work_b, padded;
@@ -358,7 +358,7 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     }
     const int64_t n = static_cast<int64_t>(group.size());
     auto ta = torch::stack(as, 0).to(device_), tb = torch::stack(bs, 0).to(device_);
-    section.emplace("match/dense/2 network");
+    section.emplace("./2 network");
     // Feature pyramids: kept per image (by name, at this canvas) across its
     // pairs, the missing ones computed in one batch.
     std::vector<std::string> keys;
@@ -392,7 +392,7 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
 
     // Certainty: the head, forward-backward consistency or their product; zero outside the
     // real (unpadded) image area of either side.
-    section.emplace("match/dense/3 certainty");
+    section.emplace("./3 certainty");
     torch::Tensor cert;  // [2n, Hp, Wp]
     if (use_head_) {
       cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,
@@ -423,7 +423,7 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     cert = (cert * torch::stack(masks, 0)).to(torch::kCPU);
     if (out.stopped_early) cert.zero_();  // no overlap: no matches
     flow = flow.to(torch::kCPU);
-    section.emplace("match/dense/4 to original resolution");
+    section.emplace("./4 to original resolution");
     for (int64_t i = 0; i < n; ++i) {
       const Prepared& p = prep[group[i]];
       DenseMatch& m = results[group[i]];

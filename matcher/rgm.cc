@@ -60,7 +60,7 @@ bool RGMImpl::LowPrecision(const torch::Tensor& like) const {
 }
 
 FeaturePyramidOutput RGMImpl::Features(const torch::Tensor& images) {
-  ProfileScope section("match/dense/2 network/1 pyramid");
+  ProfileScope section("./1 pyramid");
   const bool low = LowPrecision(images);
   CpuBfloat16Scope scope(low);
   auto x = (images - mean_) / std_;
@@ -80,9 +80,9 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   torch::Tensor f8_0, f8_1, f4_0, f4_1, f2_0, f2_1;
   {
     CpuBfloat16Scope scope(low);
-    section.emplace("match/dense/2 network/2 transformer 1-8");
+    section.emplace("./2 transformer 1-8");
     std::tie(f8_0, f8_1) = transformer8_(feats.f8.slice(0, 0, b), feats.f8.slice(0, b));  // [B, D8, H/8, W/8]
-    section.emplace("match/dense/2 network/3 transformer 1-4");
+    section.emplace("./3 transformer 1-4");
     auto f4 = feats.f4 + fuse84_(ResizeBilinear(torch::cat({f8_0, f8_1}, 0), H / 4, W / 4));
     std::tie(f4_0, f4_1) = transformer4_(f4.slice(0, 0, b), f4.slice(0, b));  // [B, D4, H/4, W/4]
     f2_0 = feats.f2.slice(0, 0, b);                                            // [B, D2, H/2, W/2]
@@ -132,7 +132,7 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   };
 
   // 1/8: all-pairs correlation pyramid (a volume, or on the fly when large).
-  section.emplace("match/dense/2 network/4 correlation and global matching 1-8");
+  section.emplace("./4 correlation and global matching 1-8");
   const int64_t h8 = H / 8, w8 = W / 8;
   const bool on_the_fly = !torch::GradMode::is_enabled() && !ref8.is_cuda() &&
                           ref8.scalar_type() == torch::kFloat32 && CorrPyramidBytes(bb, h8, w8) > max_corr_bytes_;
@@ -178,13 +178,13 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   };
 
   if (options_.global_init) {
-    ProfileScope part("match/dense/2 network/4 correlation and global matching 1-8/global matching");
+    ProfileScope part("./global matching");
     flow = fly ? GlobalMatchingFlowFromFeatures(ref8, tgt8) : GlobalMatchingFlow(volume->Full(), h8, w8);
     if (all_predictions) record(ResizeFlow(flow, H, W), 0);
   } else {
     flow = torch::zeros({bb, 2, h8, w8}, ref8.options());
   }
-  section.emplace("match/dense/2 network/5 refinement 1-8");
+  section.emplace("./5 refinement 1-8");
   refine_scale(update8_, iters[0], 0, lookup, nullptr);
 
   // Overlap check (inference, both directions): when too few 1/8 pixels of
@@ -194,14 +194,14 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
     auto consistent = torch::cat({ForwardBackwardMask(ab, ba, 0.05, 0.5), ForwardBackwardMask(ba, ab, 0.05, 0.5)}, 0);
     const double best = consistent.to(torch::kFloat32).flatten(1).mean(1).max().item<double>();
     if (best < min_overlap_) {
-      ProfileScope part("match/dense/2 network/stopped at 1-8 (no overlap)");
+      ProfileScope part("./stopped here (no overlap)");
       out.stopped_early = true;
       return finish(ResizeFlow(flow, H, W));
     }
   }
 
   // 1/4: local correlation, hidden state upsampled from 1/8.
-  section.emplace("match/dense/2 network/6 refinement 1-4");
+  section.emplace("./6 refinement 1-4");
   const int64_t h4 = H / 4, w4 = W / 4;
   flow = ResizeFlow(flow.detach(), h4, w4);
   hidden = ResizeBilinear(f32(hidden), h4, w4);
@@ -212,15 +212,15 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
                nullptr);
 
   // 1/2: local correlation, then convex upsampling to full resolution.
-  section.emplace("match/dense/2 network/7 refinement 1-2");
+  section.emplace("./7 refinement 1-2");
   const int64_t h2 = H / 2, w2 = W / 2;
   flow = ResizeFlow(flow.detach(), h2, w2);
   hidden = ResizeBilinear(f32(hidden), h2, w2);
   if (hidden42_) hidden = torch::tanh(conv(hidden42_, hidden));
   context = torch::relu(conv(context2_, ref2));
   static const std::array<const char*, 3> kHalfScaleParts = {
-      "match/dense/2 network/7 refinement 1-2/local correlation", "match/dense/2 network/7 refinement 1-2/update",
-      "match/dense/2 network/7 refinement 1-2/upsampling"};
+      "./local correlation", "./update",
+      "./upsampling"};
   const torch::Tensor full = refine_scale(
       update2_, iters[2], 2,
       [&](const torch::Tensor& coords) { return LocalCorrelation(ref2, tgt2, coords, options_.radii[2]); },

@@ -10,6 +10,7 @@
 
 #include "pipeline/match_cache.h"
 #include "pipeline/stages.h"
+#include "util/files.h"
 #include "util/hash.h"
 #include "util/image_io.h"
 #include "util/logging.h"
@@ -30,7 +31,7 @@ namespace {
 // images is an error). Returns a digest of all fingerprints, in order.
 std::string CheckImages(Database& db, const std::vector<Image>& images, const std::string& image_path,
                         MatchCache& cache, bool read_only) {
-  ProfileScope scope("match/0 check images");
+  ProfileScope scope("./check images");
   std::map<int64_t, int> camera_users;
   for (const Image& im : images) ++camera_users[im.camera_id];
   uint64_t digest = kFnvOffset;
@@ -229,58 +230,426 @@ std::string AlignedKey(const std::string& name2, const PairAligner& aligner) {
   return name2 + "\t(aligned " + Hex16(Fnv1aField(kFnvOffset, aligner.Fingerprint())) + ")";
 }
 
-// Step 2f: every pair whose matches so far (first pass and guided rounds)
-// have less support than --Alignment.min_support gets hypotheses, is matched
-// aligned and keeps the aligned matches where they have more support. The
-// aligned matches are cached beside the pair's row; they are reused only when
-// that row was too (a re-matched pair is aligned again).
-void AlignWeakPairs(const std::vector<std::pair<int, int>>& pairs, const std::vector<std::string>& names,
-                    const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
-                    const std::function<cv::Mat(int)>& read, DenseMatcherInterface& matcher, PairAligner& aligner,
-                    const std::vector<AnchorPoints>& anchors, const MatchStageOptions& o, MatchCache& cache,
-                    const std::vector<char>& matched_now, std::vector<PairCorrespondences>* raw, MatchStats* stats) {
+// One run of the match stage. RunMatchStage calls its steps in order; each
+// is timed in the profile as "match/N <step>" and logs what it did.
+class MatchRun {
+ public:
+  MatchRun(Database& db, const std::string& image_path, DenseMatcherInterface& matcher, const MatchStageOptions& given)
+      : db_(db), image_path_(image_path), matcher_(matcher), o_(given), aligner_(given.alignment),
+        prepared_(given.refinement.levels, static_cast<int64_t>(given.image_cache_mb) << 20) {}
+
+  void Settings();        // 0: options resolved, precision, the settings key, images checked
+  void Pairs();           // 1: the pair list (retrieval: descriptors first)
+  bool Resume();          // 2: shards merged, the database's record checked, cached pairs read; false: all done
+  void Anchors();         // 3: anchored keypoints per image
+  void DenseMatching();   // 4: the network and look-ups on every pair not cached
+  bool IsShard() const { return sharded_; }
+  void FinishShard();     // a shard stops after step 4
+  void GuidedRounds();    // 5: matches proposed through third images, verified
+  void Alignment();       // 6: weak pairs aligned and matched again
+  void SharedKeypoints(); // 7: merged into keypoints per image, adjusted along tracks
+  void Write();           // 8: keypoints and matches in one transaction
+  const MatchStats& stats() const { return stats_; }
+
+ private:
+  cv::Mat Read(int index) const {
+    ProfileScope scope("./read images");
+    return ReadImage((fs::path(image_path_) / names_[index]).string());
+  }
+  std::shared_ptr<const RefinementImage> Prepared(int index) {
+    return prepared_.Get(index, [&] { return Read(index); });
+  }
+
+  Database& db_;
+  const std::string image_path_;
+  DenseMatcherInterface& matcher_;
+  MatchStageOptions o_;
+  PairAligner aligner_;
+  RefinementImageCache prepared_;
+  std::vector<Image> images_;
+  std::vector<std::string> names_;
+  bool anchored_ = true, sharded_ = false, merging_shards_ = false, aligning_ = false, replace_ = false;
+  std::string shard_path_, cache_path_, images_digest_, pair_list_;
+  SettingsKey settings_, fingerprint_, settings_state_;
+  std::unique_ptr<MatchCache> cache_;
+  std::vector<std::pair<int, int>> pairs_;
+  std::vector<PairCorrespondences> raw_;
+  std::vector<size_t> todo_;
+  std::vector<char> matched_now_;  // pairs matched in this run, not read from the cache
+  std::vector<Keypoints> anchors_;
+  RefinementStats refinement_stats_;
+  AnchorMatchStats anchor_stats_;
+  MergedMatches merged_;
+  MatchStats stats_;
+};
+
+void MatchRun::Settings() {
+  ProfileScope scope("match/0 settings");
+  // Thresholds left to the matcher (-1) take its calibrated one.
+  if (o_.anchors.min_certainty < 0) o_.anchors.min_certainty = matcher_.CertaintyThreshold();
+  if (o_.sampling.min_certainty < 0) o_.sampling.min_certainty = matcher_.CertaintyThreshold();
+  images_ = db_.ReadAllImages();
+  if (images_.empty()) RGM_USER_ERROR << db_.path() << ": the database holds no images (run rgm database_creator first)";
+  CheckMatchStageOptions(o_);
+  for (const Image& im : images_) names_.push_back(im.name);
+  anchored_ = o_.keypoints == KeypointSource::kAnchored;
+  sharded_ = o_.shard_count > 1;
+  merging_shards_ = !o_.merge_shard_paths.empty();
+  shard_path_ = o_.shard_path.empty() ? DefaultShardPath(db_.path(), o_.shard_index, o_.shard_count) : o_.shard_path;
+  // A shard keeps its pairs in its own file, in the cache's format.
+  const std::string main_cache_path = o_.cache_path.empty() ? db_.path() + ".rgm-cache" : o_.cache_path;
+  cache_path_ = sharded_ ? shard_path_ : main_cache_path;
+  // Alignment (anchored keypoints only) changes which matches a weak pair gets.
+  aligning_ = anchored_ && o_.alignment.enabled && matcher_.MatchesAnyImage();
+  // The precision this workspace's matches are made in, then what else
+  // changes them (never threads or paths: shards on other machines and
+  // reruns elsewhere share the key). A pair's row holds its first pass:
+  // alignment (after the guided rounds) keys its own rows (AlignedKey) and
+  // the database's record.
+  SettlePrecision(matcher_, main_cache_path);
+  const std::string stage_part = " | " + (anchored_ ? AnchorFingerprint(o_.anchors) : SamplingFingerprint(o_.sampling)) +
+                                 " | " + RefinementFingerprint(o_.refinement);
+  settings_ = {matcher_.Fingerprint() + stage_part, LegacyResultPart(matcher_.Describe() + stage_part)};
+  cache_ = std::make_unique<MatchCache>(cache_path_, settings_);
+  images_digest_ = CheckImages(db_, images_, image_path_, *cache_, sharded_ || merging_shards_);
+}
+
+void MatchRun::Pairs() {
+  ProfileScope scope("match/1 pairs");
+  // Retrieval: a global descriptor per image from the matcher's own features.
+  cv::Mat descriptors;
+  if (o_.pairing.mode == PairingMode::kRetrieval) {
+    ProfileScope part("./retrieval descriptors");
+    Timer retrieval_timer;
+    ProgressBar retrieval_bar("retrieval features", static_cast<int64_t>(names_.size()), "images");
+    std::vector<cv::Mat> local(names_.size());
+    for (size_t i = 0; i < names_.size(); ++i) {
+      local[i] = matcher_.LocalFeatures({names_[i], Read(static_cast<int>(i))});
+      retrieval_bar.Advance(1, names_[i]);
+    }
+    retrieval_bar.Finish();
+    descriptors = GlobalDescriptors(local, o_.pairing.retrieval);
+    LOG_INFO << "retrieval: global descriptors of " << names_.size() << " images in "
+             << FormatDuration(retrieval_timer.ElapsedSeconds());
+  }
+  pairs_ = MakePairs(names_, o_.pairing, descriptors.empty() ? nullptr : &descriptors);
+  if (o_.pairing.mode == PairingMode::kRetrieval) {
+    // The list in COLMAP's match-list format, for inspection or reuse (--match_type pairs).
+    const std::string list_path = db_.path() + ".retrieval-pairs.txt";
+    std::ostringstream list;
+    for (const auto& [i, j] : pairs_) list << names_[i] << " " << names_[j] << "\n";
+    WriteFileAtomically(list_path, list.str());
+    LOG_INFO << "retrieval: pairs written to " << list_path;
+    LOG_INFO << "retrieval: " << pairs_.size() << " pairs (" << o_.pairing.retrieval.num_neighbors
+             << " most similar images each, " << o_.pairing.retrieval.sequential_neighbors << " sequential) of "
+             << names_.size() * (names_.size() - 1) / 2 << " exhaustive";
+  }
+  stats_.pairs_total = static_cast<int>(pairs_.size());
+}
+
+bool MatchRun::Resume() {
+  ProfileScope scope("match/2 resume");
+  // What the keypoints in the database were made with: the settings, then
+  // the images and pairs. Same settings with images added or changed: the
+  // new pairs are matched and the keypoints and matches made again.
+  std::ostringstream fp;
+  if (aligning_) fp << " | " << aligner_.Fingerprint();
+  fp << " | " << GuidedFingerprint(o_.guided) << " | adjust=" << o_.adjustment.enabled << "/" << o_.adjustment.max_move
+     << "/" << o_.adjustment.min_neighbours << "/" << o_.adjustment.neighbour_radius << " | cell=" << o_.merge.cell_size
+     << " max=" << o_.merge.max_keypoints;
+  settings_state_ = settings_.Then(fp.str());
+  uint64_t pair_digest = kFnvOffset;
+  for (const auto& [i, j] : pairs_) pair_digest = Fnv1aField(Fnv1aField(pair_digest, names_[i]), names_[j]);
+  pair_list_ = std::to_string(pairs_.size()) + "/" + Hex16(pair_digest);
+  std::ostringstream pairs_part;
+  pairs_part << " | pairs=" << pairs_.size() << "/" << std::hex << pair_digest << std::dec << " images=" << images_digest_;
+  fingerprint_ = settings_state_.Then(pairs_part.str());
+  if (sharded_) {
+    cache_->WriteState(kShardKey, std::to_string(o_.shard_index) + "/" + std::to_string(o_.shard_count));
+    cache_->WriteState(kShardSettingsKey, settings_.now);
+    cache_->WriteState(kShardPairsKey, pair_list_);
+  }
+  // The shards checked and read in before the database is looked at.
+  if (merging_shards_) MergeShards(o_.merge_shard_paths, settings_, pair_list_, pairs_, names_, *cache_);
+
+  int64_t images_with_keypoints = 0;
+  for (const Image& im : images_) images_with_keypoints += db_.ExistsKeypoints(im.image_id) ? 1 : 0;
+  replace_ = o_.overwrite_keypoints;
+  if (images_with_keypoints > 0 && !o_.overwrite_keypoints && !sharded_) {
+    if (fingerprint_.Matches(cache_->ReadState("merged"))) {
+      LOG_INFO << "matching already complete for these settings (" << db_.NumMatchedPairs()
+               << " matched pairs in the database); nothing to do";
+      stats_.pairs_cached = stats_.pairs_total;
+      return false;
+    }
+    // "merging" is written just before the database commit: a run killed
+    // around the commit left the database either way, and is merged again.
+    if (settings_state_.Matches(cache_->ReadState("merged_settings")) ||
+        settings_state_.Begins(cache_->ReadState("merging"))) {
+      LOG_INFO << "images or pairs differ from the last run with these settings: the new pairs are matched, then the "
+                  "keypoints and matches of every image written again (two-view geometries are recomputed)";
+      replace_ = true;
+    } else if (cache_->ReadState("merged").empty()) {
+      RGM_USER_ERROR << db_.path() << ": " << images_with_keypoints
+                     << " images have keypoints that rgm did not write (colmap feature_extractor?) or whose match "
+                        "cache " << cache_path_ << " is gone; pass --overwrite_keypoints 1 to replace them and their "
+                        "matches";
+    } else {
+      RGM_USER_ERROR << db_.path() << ": the keypoints of " << images_with_keypoints
+                     << " images were written by an earlier rgm run with other matching settings; pass "
+                        "--overwrite_keypoints 1 to replace them and their matches (or use another database)";
+    }
+  }
+
+  // Every pair of this run's share, from the cache or to be matched.
+  raw_.resize(pairs_.size());
+  matched_now_.assign(pairs_.size(), 0);
+  for (size_t k = 0; k < pairs_.size(); ++k) {
+    raw_[k].image1 = pairs_[k].first;
+    raw_[k].image2 = pairs_[k].second;
+    if (sharded_ && static_cast<int>(k % o_.shard_count) != o_.shard_index) continue;  // another shard's
+    if (auto cached = cache_->Read(names_[pairs_[k].first], names_[pairs_[k].second])) {
+      raw_[k].matches = std::move(*cached);
+      ++stats_.pairs_cached;
+    } else {
+      todo_.push_back(k);
+    }
+  }
+  const size_t share = sharded_ ? todo_.size() + stats_.pairs_cached : pairs_.size();
+  if (sharded_) {
+    LOG_INFO << "shard " << o_.shard_index << " of " << o_.shard_count << ": " << share << " of " << pairs_.size()
+             << " pairs, into " << shard_path_;
+    stats_.pairs_total = static_cast<int>(share);
+  }
+  if (stats_.pairs_cached > 0) {
+    LOG_INFO << "resuming: " << stats_.pairs_cached << " of " << share << " pairs already matched";
+  }
+  LOG_INFO << "matcher: " << matcher_.Describe();
+  LOG_INFO << "keypoints: " << ChoiceName(KeypointSourceChoices(), o_.keypoints)
+           << "; refinement: " << RefinementFingerprint(o_.refinement);
+  return true;
+}
+
+void MatchRun::Anchors() {
+  // Anchors of every image, made once (deterministic: a rerun finds the same).
+  if (!anchored_) return;
+  ProfileScope scope("match/3 anchors");
+  Timer anchor_timer;
+  ProgressBar anchor_bar("anchors", static_cast<int64_t>(images_.size()), "images");
+  anchors_.resize(images_.size());
+  int64_t total = 0;
+  for (size_t i = 0; i < images_.size(); ++i) {
+    const auto image = Prepared(static_cast<int>(i));
+    anchors_[i] = DetectAnchors(*image, o_.anchors);
+    total += static_cast<int64_t>(anchors_[i].size());
+    anchor_bar.Advance(1, names_[i] + ": " + std::to_string(anchors_[i].size()) + " anchors");
+  }
+  anchor_bar.Finish();
+  LOG_INFO << "anchors: " << total << " in " << images_.size() << " images ("
+           << total / static_cast<int64_t>(images_.size()) << " per image) in "
+           << FormatDuration(anchor_timer.ElapsedSeconds());
+}
+
+void MatchRun::DenseMatching() {
+  ProfileScope scope("match/4 dense matching");
+  // Anchored keypoints look the flow up at points: no full-resolution maps.
+  matcher_.SetFullResolution(!anchored_);
+  Timer timer;
+  ProgressBar bar("matching", static_cast<int64_t>(todo_.size()), "pairs");
+  int cached_index = -1;
+  ImageView view_a;
+  for (size_t k : todo_) {
+    matched_now_[k] = 1;
+    const auto [i, j] = pairs_[k];
+    if (cached_index != i) {
+      view_a = {names_[i], Read(i)};
+      cached_index = i;
+    }
+    const ImageView view_b{names_[j], Read(j)};
+    std::optional<ProfileScope> section;
+    section.emplace("./matcher");
+    DenseMatch dense = matcher_.Match(view_a, view_b);
+    section.emplace("./grey pyramids");
+    const auto grey_a = prepared_.Get(i, [&] { return view_a.pixels; });
+    const auto grey_b = prepared_.Get(j, [&] { return view_b.pixels; });
+    section.emplace("./look-up and refinement");
+    std::vector<Correspondence>& matches = raw_[k].matches;
+    if (anchored_) {
+      matches = MatchAnchors(dense, anchors_[i], anchors_[j], *grey_a, *grey_b, o_.anchors, o_.refinement, &anchor_stats_);
+    } else {
+      dense.MakeFullResolution();
+      SamplingOptions sampling = o_.sampling;
+      sampling.seed = o_.sampling.seed + static_cast<int>(k);
+      matches = SampleMatches(dense, sampling);
+      if (o_.refinement.enabled) {
+        refinement_stats_.Add(RefineCorrespondences(*grey_a, *grey_b, dense.flow_ab, o_.refinement, &matches));
+      }
+    }
+    section.emplace("./cache write");
+    cache_->Write(names_[i], names_[j], matches);
+    section.reset();
+    ++stats_.pairs_matched;
+    bar.Advance(1, names_[i] + " - " + names_[j] + ": " + std::to_string(matches.size()) + " matches");
+  }
+  bar.Finish();
+  stats_.seconds_matching = timer.ElapsedSeconds();
+  if (sharded_) return;
+  for (const auto& p : raw_) stats_.raw_matches += static_cast<int64_t>(p.matches.size());
+  if (anchored_) {
+    stats_.refinement_input = anchor_stats_.looked_up;
+    stats_.refinement_kept = anchor_stats_.refined;
+    stats_.snapped = anchor_stats_.snapped;
+  } else {
+    stats_.refinement_input = refinement_stats_.input;
+    stats_.refinement_kept = refinement_stats_.refined;
+  }
+  if (stats_.refinement_input > 0 && o_.refinement.enabled) {
+    LOG_INFO << "refinement kept " << stats_.refinement_kept << " of " << stats_.refinement_input << " ("
+             << std::fixed << std::setprecision(1) << 100.0 * stats_.refinement_kept / stats_.refinement_input << " %)"
+             << (anchored_ ? ", " + std::to_string(stats_.snapped) + " snapped to an anchor" : std::string())
+             << (anchored_ ? "" : ", mean shift " + std::to_string(refinement_stats_.mean_shift) + " px");
+  }
+}
+
+void MatchRun::FinishShard() {
+  // The rest of the stage runs once, on the merged shards.
+  cache_->WriteState(kShardCompleteKey, "1");
+  LOG_INFO << "shard " << o_.shard_index << " of " << o_.shard_count << " complete: " << shard_path_;
+}
+
+void MatchRun::GuidedRounds() {
+  // Matches proposed through third images, verified in each pair; each round
+  // chains through the matches of the rounds before.
+  if (!anchored_ || !o_.guided.enabled || !o_.refinement.enabled) return;
+  ProfileScope scope("match/5 guided rounds");
+  Timer guided_timer;
+  GuidedStats guided;
+  for (int round = 1; round <= o_.guided.rounds; ++round) {
+    std::vector<std::vector<Correspondence>> current(raw_.size());
+    for (size_t k = 0; k < raw_.size(); ++k) current[k] = raw_[k].matches;
+    const auto proposals = ProposeThroughTracks(pairs_, current);
+    GuidedStats this_round;
+    ProgressBar guided_bar("guided matching, round " + std::to_string(round), static_cast<int64_t>(pairs_.size()),
+                           "pairs");
+    for (size_t k = 0; k < pairs_.size(); ++k) {
+      const auto [i, j] = pairs_[k];
+      if (!proposals[k].empty()) {
+        const auto verified = VerifyProposals(proposals[k], current[k], *Prepared(i), *Prepared(j), o_.anchors,
+                                              o_.refinement, o_.guided, &this_round);
+        raw_[k].matches.insert(raw_[k].matches.end(), verified.begin(), verified.end());
+      }
+      guided_bar.Advance(1, names_[i] + " - " + names_[j]);
+    }
+    guided_bar.Finish();
+    guided.Add(this_round);
+    LOG_INFO << "guided matching, round " << round << ": " << this_round.verified << " of " << this_round.proposed
+             << " proposed matches verified";
+    if (this_round.verified == 0) break;
+  }
+  stats_.guided_proposed = guided.proposed;
+  stats_.guided_verified = guided.verified;
+  LOG_INFO << "guided matching: " << guided.verified << " of " << guided.proposed
+           << " matches proposed through third images verified, in " << FormatDuration(guided_timer.ElapsedSeconds());
+}
+
+void MatchRun::Alignment() {
+  // Every pair whose matches so far (first pass and guided rounds) have less
+  // support than --Alignment.min_support gets hypotheses, is matched aligned
+  // (matcher/alignment.h) and keeps the aligned matches where they have more
+  // support. The aligned matches are cached beside the pair's row; they are
+  // reused only when that row was too (a re-matched pair is aligned again).
+  if (!aligning_) return;
+  ProfileScope scope("match/6 alignment");
   Timer timer;
   std::vector<size_t> weak;
-  for (size_t k = 0; k < pairs.size(); ++k) {
-    if (GeometricSupport((*raw)[k].matches, o.alignment.support_max_error) < o.alignment.min_support) weak.push_back(k);
+  for (size_t k = 0; k < pairs_.size(); ++k) {
+    if (GeometricSupport(raw_[k].matches, o_.alignment.support_max_error) < o_.alignment.min_support) weak.push_back(k);
   }
   if (weak.empty()) return;
   ProgressBar bar("aligning weak pairs", static_cast<int64_t>(weak.size()), "pairs");
   int reused = 0;
   for (size_t k : weak) {
-    const auto [i, j] = pairs[k];
-    ++stats->pairs_weak;
-    std::vector<Correspondence>& matches = (*raw)[k].matches;
-    const int support = GeometricSupport(matches, o.alignment.support_max_error);
+    const auto [i, j] = pairs_[k];
+    ++stats_.pairs_weak;
+    std::vector<Correspondence>& matches = raw_[k].matches;
+    const int support = GeometricSupport(matches, o_.alignment.support_max_error);
+    const std::string key = AlignedKey(names_[j], aligner_);
     std::optional<std::vector<Correspondence>> aligned;
-    if (!matched_now[k]) aligned = cache.Read(names[i], AlignedKey(names[j], aligner));
+    if (!matched_now_[k]) aligned = cache_->Read(names_[i], key);
     std::string how;
     if (aligned) {
       ++reused;
       how = "cached";
     } else {
-      const AlignedPairResult r = AlignWeakPair(matcher, aligner, {names[i], read(i)}, {names[j], read(j)}, matches,
-                                                anchors[i], anchors[j], *image(i), *image(j), o.anchors, o.refinement);
+      const AlignedPairResult r = AlignWeakPair(matcher_, aligner_, {names_[i], Read(i)}, {names_[j], Read(j)}, matches,
+                                                anchors_[i], anchors_[j], *Prepared(i), *Prepared(j), o_.anchors,
+                                                o_.refinement);
       aligned = r.aligned_by.empty() ? std::vector<Correspondence>() : r.matches;
       how = r.aligned_by + " hypothesis, " + std::to_string(r.aligned_inliers) + " inliers";
-      cache.Write(names[i], AlignedKey(names[j], aligner), *aligned);
+      cache_->Write(names_[i], key, *aligned);
     }
-    const int aligned_support = GeometricSupport(*aligned, o.alignment.support_max_error);
+    const int aligned_support = GeometricSupport(*aligned, o_.alignment.support_max_error);
     if (aligned_support > support) {
       matches = std::move(*aligned);
-      ++stats->pairs_aligned;
-      LOG_INFO << names[i] << " - " << names[j] << ": aligned (" << how << "): support " << support << " -> "
+      ++stats_.pairs_aligned;
+      LOG_INFO << names_[i] << " - " << names_[j] << ": aligned (" << how << "): support " << support << " -> "
                << aligned_support << ", " << matches.size() << " matches";
     }
-    bar.Advance(1, names[i] + " - " + names[j]);
+    bar.Advance(1, names_[i] + " - " + names_[j]);
   }
   bar.Finish();
-  LOG_INFO << "alignment: " << weak.size() << " of " << pairs.size() << " pairs weak after the first pass and the "
-           << "guided rounds (support under " << o.alignment.min_support << "), " << stats->pairs_aligned
+  LOG_INFO << "alignment: " << weak.size() << " of " << pairs_.size() << " pairs weak after the first pass and the "
+           << "guided rounds (support under " << o_.alignment.min_support << "), " << stats_.pairs_aligned
            << " matched better aligned" << (reused > 0 ? " (" + std::to_string(reused) + " from the cache)" : "")
            << ", in " << FormatDuration(timer.ElapsedSeconds());
 }
 
+void MatchRun::SharedKeypoints() {
+  ProfileScope scope("match/7 shared keypoints");
+  merged_ = MergeCorrespondences(static_cast<int>(images_.size()), raw_, o_.merge, anchored_ ? &anchors_ : nullptr);
+  if (!o_.adjustment.enabled || !o_.refinement.enabled) return;
+  ProfileScope part("./keypoint adjustment");
+  Timer adjust_timer;
+  std::vector<KeypointPairMatches> keypoint_pairs;
+  for (const auto& p : merged_.pairs) keypoint_pairs.push_back({p.image1, p.image2, p.matches});
+  const KeypointAdjustmentStats a = AdjustKeypoints(
+      keypoint_pairs, [&](int i) { return Prepared(i); }, o_.refinement, o_.adjustment, &merged_.keypoints);
+  stats_.keypoints_moved = a.moved;
+  LOG_INFO << "keypoint adjustment: " << a.moved << " of " << a.observations << " observations in " << a.tracks
+           << " tracks moved onto their track's reference (mean " << std::setprecision(3) << a.mean_move << " px) in "
+           << FormatDuration(adjust_timer.ElapsedSeconds());
+}
+
+void MatchRun::Write() {
+  ProfileScope scope("match/8 database write");
+  const TrackStats tracks = ComputeTrackStats(merged_.keypoints, merged_.pairs);
+  DatabaseTransaction transaction(&db_);
+  if (replace_) {
+    db_.Execute("DELETE FROM keypoints;");
+    db_.Execute("DELETE FROM descriptors;");
+    db_.ClearMatches();
+    db_.ClearTwoViewGeometries();
+  }
+  for (size_t i = 0; i < images_.size(); ++i) {
+    db_.WriteKeypoints(images_[i].image_id, merged_.keypoints[i]);
+    stats_.keypoints += static_cast<int64_t>(merged_.keypoints[i].size());
+  }
+  for (const auto& p : merged_.pairs) {
+    if (p.matches.empty()) continue;
+    db_.WriteMatches(images_[p.image1].image_id, images_[p.image2].image_id, p.matches);
+    stats_.matches += static_cast<int64_t>(p.matches.size());
+  }
+  cache_->WriteState("merging", fingerprint_.now);
+  transaction.Commit();
+  cache_->WriteState("merged", fingerprint_.now);
+  cache_->WriteState("merged_settings", settings_state_.now);
+  if (!matcher_.PrecisionName().empty()) cache_->WriteState(kPrecisionKey, matcher_.PrecisionName());
+  stats_.mean_track_length = tracks.mean_length;
+  stats_.mean_snap_distance = merged_.mean_snap_distance;
+  LOG_INFO << "keypoints: " << stats_.keypoints << " in " << images_.size() << " images; matches: " << stats_.matches
+           << " in " << merged_.pairs.size() << " pairs; mean track length " << tracks.mean_length
+           << "; mean shift to the shared keypoint " << merged_.mean_snap_distance << " px";
+}
 }  // namespace
 
 std::string DefaultShardPath(const std::string& database_path, int shard_index, int shard_count) {
@@ -330,328 +699,22 @@ void CheckMatchStageOptions(const MatchStageOptions& o) {
 }
 
 MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatcherInterface& matcher,
-                         const MatchStageOptions& given) {
-  // Thresholds left to the matcher (-1) take its calibrated one.
-  MatchStageOptions o = given;
-  if (o.anchors.min_certainty < 0) o.anchors.min_certainty = matcher.CertaintyThreshold();
-  if (o.sampling.min_certainty < 0) o.sampling.min_certainty = matcher.CertaintyThreshold();
-  const std::vector<Image> images = db.ReadAllImages();
-  if (images.empty()) RGM_USER_ERROR << db.path() << ": the database holds no images (run rgm database_creator first)";
-  CheckMatchStageOptions(o);
-  std::vector<std::string> names;
-  for (const Image& im : images) names.push_back(im.name);
-  const bool anchored = o.keypoints == KeypointSource::kAnchored;
-  const bool sharded = o.shard_count > 1, merging_shards = !o.merge_shard_paths.empty();
-  const std::string shard_path =
-      o.shard_path.empty() ? DefaultShardPath(db.path(), o.shard_index, o.shard_count) : o.shard_path;
-  // A shard keeps its pairs in its own file, in the cache's format.
-  const std::string cache_path =
-      sharded ? shard_path : o.cache_path.empty() ? db.path() + ".rgm-cache" : o.cache_path;
-  // Alignment (anchored keypoints only) changes which matches a weak pair gets.
-  const bool aligning = anchored && o.alignment.enabled && matcher.MatchesAnyImage();
-  PairAligner aligner(o.alignment);
-  // Step 0: the precision this workspace's matches are made in, then what
-  // else changes them (never threads or paths: shards on other machines and
-  // reruns elsewhere share the key).
-  const std::string main_cache_path = o.cache_path.empty() ? db.path() + ".rgm-cache" : o.cache_path;
-  SettlePrecision(matcher, main_cache_path);
-  // A pair's row holds its first pass: alignment (after the guided rounds)
-  // keys its own rows (AlignedKey) and the database's record.
-  const std::string stage_part = " | " + (anchored ? AnchorFingerprint(o.anchors) : SamplingFingerprint(o.sampling)) +
-                                 " | " + RefinementFingerprint(o.refinement);
-  const SettingsKey settings{matcher.Fingerprint() + stage_part, LegacyResultPart(matcher.Describe() + stage_part)};
-  MatchCache cache(cache_path, settings);
-  const std::string images_digest = CheckImages(db, images, image_path, cache, sharded || merging_shards);
-  const auto read = [&](int index) {
-    ProfileScope scope("match/0 read images");
-    return ReadImage((fs::path(image_path) / names[index]).string());
-  };
-  // Retrieval: a global descriptor per image from the matcher's own features.
-  cv::Mat descriptors;
-  if (o.pairing.mode == PairingMode::kRetrieval) {
-    ProfileScope scope("match/retrieval descriptors");
-    Timer retrieval_timer;
-    ProgressBar retrieval_bar("retrieval features", static_cast<int64_t>(names.size()), "images");
-    std::vector<cv::Mat> local(names.size());
-    for (size_t i = 0; i < names.size(); ++i) {
-      local[i] = matcher.LocalFeatures({names[i], read(static_cast<int>(i))});
-      retrieval_bar.Advance(1, names[i]);
-    }
-    retrieval_bar.Finish();
-    descriptors = GlobalDescriptors(local, o.pairing.retrieval);
-    LOG_INFO << "retrieval: global descriptors of " << names.size() << " images in "
-             << FormatDuration(retrieval_timer.ElapsedSeconds());
+                         const MatchStageOptions& options) {
+  MatchRun run(db, image_path, matcher, options);
+  run.Settings();                          // 0
+  run.Pairs();                             // 1
+  if (!run.Resume()) return run.stats();   // 2: nothing left to do
+  run.Anchors();                           // 3
+  run.DenseMatching();                     // 4
+  if (run.IsShard()) {
+    run.FinishShard();
+    return run.stats();
   }
-  const auto pairs = MakePairs(names, o.pairing, descriptors.empty() ? nullptr : &descriptors);
-  if (o.pairing.mode == PairingMode::kRetrieval) {
-    // The list in COLMAP's match-list format, for inspection or reuse (--match_type pairs).
-    const std::string list_path = db.path() + ".retrieval-pairs.txt";
-    {
-      std::ofstream list(list_path + ".tmp");
-      for (const auto& [i, j] : pairs) list << names[i] << " " << names[j] << "\n";
-      if (!list) RGM_USER_ERROR << list_path << ".tmp: cannot write the retrieval pairs";
-    }
-    fs::rename(list_path + ".tmp", list_path);
-    LOG_INFO << "retrieval: pairs written to " << list_path;
-    LOG_INFO << "retrieval: " << pairs.size() << " pairs (" << o.pairing.retrieval.num_neighbors
-             << " most similar images each, " << o.pairing.retrieval.sequential_neighbors << " sequential) of "
-             << names.size() * (names.size() - 1) / 2 << " exhaustive";
-  }
-  MatchStats stats;
-  stats.pairs_total = static_cast<int>(pairs.size());
-
-  // What the keypoints in the database were made with: the settings, then
-  // the images and pairs. Same settings with images added or changed: the
-  // new pairs are matched and the keypoints and matches made again.
-  std::ostringstream fp;
-  if (aligning) fp << " | " << aligner.Fingerprint();
-  fp << " | " << GuidedFingerprint(o.guided) << " | adjust=" << o.adjustment.enabled << "/" << o.adjustment.max_move
-     << "/" << o.adjustment.min_neighbours << "/" << o.adjustment.neighbour_radius << " | cell=" << o.merge.cell_size
-     << " max=" << o.merge.max_keypoints;
-  const SettingsKey settings_state = settings.Then(fp.str());
-  uint64_t pair_digest = kFnvOffset;
-  for (const auto& [i, j] : pairs) pair_digest = Fnv1aField(Fnv1aField(pair_digest, names[i]), names[j]);
-  std::ostringstream pair_list;
-  pair_list << pairs.size() << "/" << Hex16(pair_digest);
-  std::ostringstream pairs_part;
-  pairs_part << " | pairs=" << pairs.size() << "/" << std::hex << pair_digest << std::dec << " images=" << images_digest;
-  const SettingsKey fingerprint = settings_state.Then(pairs_part.str());
-  if (sharded) {
-    cache.WriteState(kShardKey, std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count));
-    cache.WriteState(kShardSettingsKey, settings.now);
-    cache.WriteState(kShardPairsKey, pair_list.str());
-  }
-  // The shards checked and read in before the database is looked at.
-  if (merging_shards) MergeShards(o.merge_shard_paths, settings, pair_list.str(), pairs, names, cache);
-
-  int64_t images_with_keypoints = 0;
-  for (const Image& im : images) images_with_keypoints += db.ExistsKeypoints(im.image_id) ? 1 : 0;
-  bool replace = o.overwrite_keypoints;
-  if (images_with_keypoints > 0 && !o.overwrite_keypoints && !sharded) {
-    if (fingerprint.Matches(cache.ReadState("merged"))) {
-      LOG_INFO << "matching already complete for these settings (" << db.NumMatchedPairs()
-               << " matched pairs in the database); nothing to do";
-      stats.pairs_cached = stats.pairs_total;
-      return stats;
-    }
-    // "merging" is written just before the database commit: a run killed
-    // around the commit left the database either way, and is merged again.
-    if (settings_state.Matches(cache.ReadState("merged_settings")) || settings_state.Begins(cache.ReadState("merging"))) {
-      LOG_INFO << "images or pairs differ from the last run with these settings: the new pairs are matched, then the "
-                  "keypoints and matches of every image written again (two-view geometries are recomputed)";
-      replace = true;
-    } else if (cache.ReadState("merged").empty()) {
-      RGM_USER_ERROR << db.path() << ": " << images_with_keypoints
-                     << " images have keypoints that rgm did not write (colmap feature_extractor?) or whose match "
-                        "cache " << cache_path << " is gone; pass --overwrite_keypoints 1 to replace them and their "
-                        "matches";
-    } else {
-      RGM_USER_ERROR << db.path() << ": the keypoints of " << images_with_keypoints
-                     << " images were written by an earlier rgm run with other matching settings; pass "
-                        "--overwrite_keypoints 1 to replace them and their matches (or use another database)";
-    }
-  }
-
-  // Dense matching of every pair not in the cache.
-  std::vector<PairCorrespondences> raw(pairs.size());
-  std::vector<size_t> todo;
-  for (size_t k = 0; k < pairs.size(); ++k) {
-    raw[k].image1 = pairs[k].first;
-    raw[k].image2 = pairs[k].second;
-    if (sharded && static_cast<int>(k % o.shard_count) != o.shard_index) continue;  // another shard's
-    if (auto cached = cache.Read(names[pairs[k].first], names[pairs[k].second])) {
-      raw[k].matches = std::move(*cached);
-      ++stats.pairs_cached;
-    } else {
-      todo.push_back(k);
-    }
-  }
-  const size_t share = sharded ? todo.size() + stats.pairs_cached : pairs.size();
-  if (sharded) {
-    LOG_INFO << "shard " << o.shard_index << " of " << o.shard_count << ": " << share << " of " << pairs.size()
-             << " pairs, into " << shard_path;
-    stats.pairs_total = static_cast<int>(share);
-  }
-  if (stats.pairs_cached > 0) LOG_INFO << "resuming: " << stats.pairs_cached << " of " << share << " pairs already matched";
-  LOG_INFO << "matcher: " << matcher.Describe();
-  LOG_INFO << "keypoints: " << ChoiceName(KeypointSourceChoices(), o.keypoints) << "; refinement: " << RefinementFingerprint(o.refinement);
-  RefinementImageCache prepared(o.refinement.levels, static_cast<int64_t>(o.image_cache_mb) << 20);
-
-  // Anchors of every image, made once (deterministic: a rerun finds the same).
-  std::vector<Keypoints> anchors;
-  if (anchored) {
-    Timer anchor_timer;
-    ProgressBar anchor_bar("anchors", static_cast<int64_t>(images.size()), "images");
-    anchors.resize(images.size());
-    int64_t total = 0;
-    for (size_t i = 0; i < images.size(); ++i) {
-      const auto image = prepared.Get(static_cast<int>(i), [&] { return read(static_cast<int>(i)); });
-      ProfileScope scope("match/1 anchors");
-      anchors[i] = DetectAnchors(*image, o.anchors);
-      total += static_cast<int64_t>(anchors[i].size());
-      anchor_bar.Advance(1, names[i] + ": " + std::to_string(anchors[i].size()) + " anchors");
-    }
-    anchor_bar.Finish();
-    LOG_INFO << "anchors: " << total << " in " << images.size() << " images (" << total / static_cast<int64_t>(images.size())
-             << " per image) in " << FormatDuration(anchor_timer.ElapsedSeconds());
-  }
-
-  // Anchored keypoints look the flow up at points: no full-resolution maps.
-  matcher.SetFullResolution(!anchored);
-  Timer timer;
-  ProgressBar bar("matching", static_cast<int64_t>(todo.size()), "pairs");
-  int cached_index = -1;
-  ImageView view_a;
-  RefinementStats refinement_stats;
-  AnchorMatchStats anchor_stats;
-  std::vector<char> matched_now(pairs.size(), 0);  // pairs matched in this run, not read from the cache
-  for (size_t k : todo) {
-    matched_now[k] = 1;
-    const auto [i, j] = pairs[k];
-    if (cached_index != i) {
-      view_a = {names[i], read(i)};
-      cached_index = i;
-    }
-    const ImageView view_b{names[j], read(j)};
-    std::optional<ProfileScope> section;
-    section.emplace("match/dense");
-    DenseMatch dense = matcher.Match(view_a, view_b);
-    section.emplace("match/grey pyramids");
-    const auto grey_a = prepared.Get(i, [&] { return view_a.pixels; });
-    const auto grey_b = prepared.Get(j, [&] { return view_b.pixels; });
-    section.emplace("match/look-up and refinement");
-    if (anchored) {
-      raw[k].matches = MatchAnchors(dense, anchors[i], anchors[j], *grey_a, *grey_b, o.anchors, o.refinement,
-                                    &anchor_stats);
-    } else {
-      dense.MakeFullResolution();
-      SamplingOptions sampling = o.sampling;
-      sampling.seed = o.sampling.seed + static_cast<int>(k);
-      raw[k].matches = SampleMatches(dense, sampling);
-      if (o.refinement.enabled) {
-        refinement_stats.Add(RefineCorrespondences(*grey_a, *grey_b, dense.flow_ab, o.refinement, &raw[k].matches));
-      }
-    }
-    section.emplace("match/cache write");
-    cache.Write(names[i], names[j], raw[k].matches);
-    section.reset();
-    ++stats.pairs_matched;
-    bar.Advance(1, names[i] + " - " + names[j] + ": " + std::to_string(raw[k].matches.size()) + " matches");
-  }
-  bar.Finish();
-  stats.seconds_matching = timer.ElapsedSeconds();
-  if (sharded) {
-    // The rest of the stage runs once, on the merged shards.
-    cache.WriteState(kShardCompleteKey, "1");
-    LOG_INFO << "shard " << o.shard_index << " of " << o.shard_count << " complete: " << shard_path;
-    return stats;
-  }
-  for (const auto& p : raw) stats.raw_matches += static_cast<int64_t>(p.matches.size());
-  if (anchored) {
-    stats.refinement_input = anchor_stats.looked_up;
-    stats.refinement_kept = anchor_stats.refined;
-    stats.snapped = anchor_stats.snapped;
-  } else {
-    stats.refinement_input = refinement_stats.input;
-    stats.refinement_kept = refinement_stats.refined;
-  }
-  if (stats.refinement_input > 0 && o.refinement.enabled) {
-    LOG_INFO << "refinement kept " << stats.refinement_kept << " of " << stats.refinement_input << " ("
-             << std::fixed << std::setprecision(1) << 100.0 * stats.refinement_kept / stats.refinement_input << " %)"
-             << (anchored ? ", " + std::to_string(stats.snapped) + " snapped to an anchor" : std::string())
-             << (anchored ? "" : ", mean shift " + std::to_string(refinement_stats.mean_shift) + " px");
-  }
-
-  // Guided pass: matches proposed through third images, verified in each
-  // pair; each round chains through the matches of the rounds before.
-  if (anchored && o.guided.enabled && o.refinement.enabled) {
-    ProfileScope scope("match/guided matching");
-    Timer guided_timer;
-    GuidedStats guided;
-    for (int round = 1; round <= o.guided.rounds; ++round) {
-      std::vector<std::vector<Correspondence>> current(raw.size());
-      for (size_t k = 0; k < raw.size(); ++k) current[k] = raw[k].matches;
-      const auto proposals = ProposeThroughTracks(pairs, current);
-      GuidedStats this_round;
-      ProgressBar guided_bar("guided matching, round " + std::to_string(round), static_cast<int64_t>(pairs.size()),
-                             "pairs");
-      for (size_t k = 0; k < pairs.size(); ++k) {
-        const auto [i, j] = pairs[k];
-        if (!proposals[k].empty()) {
-          const auto verified = VerifyProposals(proposals[k], current[k], *prepared.Get(i, [&] { return read(i); }),
-                                                *prepared.Get(j, [&] { return read(j); }), o.anchors, o.refinement,
-                                                o.guided, &this_round);
-          raw[k].matches.insert(raw[k].matches.end(), verified.begin(), verified.end());
-        }
-        guided_bar.Advance(1, names[i] + " - " + names[j]);
-      }
-      guided_bar.Finish();
-      guided.Add(this_round);
-      LOG_INFO << "guided matching, round " << round << ": " << this_round.verified << " of " << this_round.proposed
-               << " proposed matches verified";
-      if (this_round.verified == 0) break;
-    }
-    stats.guided_proposed = guided.proposed;
-    stats.guided_verified = guided.verified;
-    LOG_INFO << "guided matching: " << guided.verified << " of " << guided.proposed
-             << " matches proposed through third images verified, in "
-             << FormatDuration(guided_timer.ElapsedSeconds());
-  }
-
-  // Pairs still weak: aligned and matched again (matcher/alignment.h).
-  if (aligning) {
-    const auto image = [&](int index) { return prepared.Get(index, [&] { return read(index); }); };
-    AlignWeakPairs(pairs, names, image, read, matcher, aligner, anchors, o, cache, matched_now, &raw, &stats);
-  }
-
-  // Shared keypoints and per-pair matches, written in one transaction.
-  std::optional<ProfileScope> section;
-  section.emplace("match/merge into shared keypoints");
-  MergedMatches merged =
-      MergeCorrespondences(static_cast<int>(images.size()), raw, o.merge, anchored ? &anchors : nullptr);
-  if (o.adjustment.enabled && o.refinement.enabled) {
-    section.emplace("match/keypoint adjustment");
-    Timer adjust_timer;
-    std::vector<KeypointPairMatches> keypoint_pairs;
-    for (const auto& p : merged.pairs) keypoint_pairs.push_back({p.image1, p.image2, p.matches});
-    const KeypointAdjustmentStats a = AdjustKeypoints(
-        keypoint_pairs, [&](int i) { return prepared.Get(i, [&] { return read(i); }); }, o.refinement, o.adjustment,
-        &merged.keypoints);
-    stats.keypoints_moved = a.moved;
-    LOG_INFO << "keypoint adjustment: " << a.moved << " of " << a.observations << " observations in " << a.tracks
-             << " tracks moved onto their track's reference (mean " << std::setprecision(3) << a.mean_move << " px) in "
-             << FormatDuration(adjust_timer.ElapsedSeconds());
-  }
-  section.emplace("match/database write");
-  const TrackStats tracks = ComputeTrackStats(merged.keypoints, merged.pairs);
-  DatabaseTransaction transaction(&db);
-  if (replace) {
-    db.Execute("DELETE FROM keypoints;");
-    db.Execute("DELETE FROM descriptors;");
-    db.ClearMatches();
-    db.ClearTwoViewGeometries();
-  }
-  for (size_t i = 0; i < images.size(); ++i) {
-    db.WriteKeypoints(images[i].image_id, merged.keypoints[i]);
-    stats.keypoints += static_cast<int64_t>(merged.keypoints[i].size());
-  }
-  for (const auto& p : merged.pairs) {
-    if (p.matches.empty()) continue;
-    db.WriteMatches(images[p.image1].image_id, images[p.image2].image_id, p.matches);
-    stats.matches += static_cast<int64_t>(p.matches.size());
-  }
-  cache.WriteState("merging", fingerprint.now);
-  transaction.Commit();
-  cache.WriteState("merged", fingerprint.now);
-  cache.WriteState("merged_settings", settings_state.now);
-  if (!matcher.PrecisionName().empty()) cache.WriteState(kPrecisionKey, matcher.PrecisionName());
-  section.reset();
-  stats.mean_track_length = tracks.mean_length;
-  stats.mean_snap_distance = merged.mean_snap_distance;
-  LOG_INFO << "keypoints: " << stats.keypoints << " in " << images.size() << " images; matches: " << stats.matches
-           << " in " << merged.pairs.size() << " pairs; mean track length " << tracks.mean_length
-           << "; mean shift to the shared keypoint " << merged.mean_snap_distance << " px";
-  return stats;
+  run.GuidedRounds();                      // 5
+  run.Alignment();                         // 6
+  run.SharedKeypoints();                   // 7
+  run.Write();                             // 8
+  return run.stats();
 }
 
 }  // namespace rgm

@@ -61,8 +61,24 @@ std::string Profile::Json() const {
   return out.str();
 }
 
+namespace {
+// The names of the scopes open on this thread, outermost first.
+thread_local std::vector<std::string> open_scopes;
+}  // namespace
+
+ProfileScope::ProfileScope(const char* name) : depth_(open_scopes.size()), start_(std::chrono::steady_clock::now()) {
+  if (name[0] == '.' && name[1] == '/') {
+    name_ = open_scopes.empty() ? std::string(name + 2) : open_scopes.back() + "/" + (name + 2);
+  } else {
+    name_ = name;
+  }
+  open_scopes.push_back(name_);
+}
+
 ProfileScope::~ProfileScope() {
   Profile::Global().Add(name_, std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count());
+  // Its entry and any left by scopes it outlived.
+  if (depth_ < open_scopes.size()) open_scopes.resize(depth_);
 }
 
 }  // namespace rgm

@@ -37,16 +37,22 @@ class Profile {
   std::map<std::string, ProfileEntry> entries_;
 };
 
-// Adds the lifetime of the scope to `name` in the global profile.
+// Adds the lifetime of the scope to `name` in the global profile. A name
+// that begins with "./" continues the innermost scope open on this thread
+// ("match/4 dense matching" then "./matcher" is "match/4 dense matching/
+// matcher"; without an open scope, "matcher"): a library's sections land
+// under whichever step called it. Scopes end in the reverse order of their
+// start (std::optional<ProfileScope>::emplace ends the old one first).
 class ProfileScope {
  public:
-  explicit ProfileScope(const char* name) : name_(name), start_(std::chrono::steady_clock::now()) {}
+  explicit ProfileScope(const char* name);
   ~ProfileScope();
   ProfileScope(const ProfileScope&) = delete;
   ProfileScope& operator=(const ProfileScope&) = delete;
 
  private:
-  const char* name_;
+  std::string name_;
+  size_t depth_;  // its place in this thread's stack of open scopes
   std::chrono::steady_clock::time_point start_;
 };
 
