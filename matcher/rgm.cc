@@ -12,6 +12,7 @@ namespace nn = torch::nn;
 namespace rgm {
 namespace {
 nn::Conv2d Conv1x1(int in, int out) { return nn::Conv2d(nn::Conv2dOptions(in, out, 1)); }
+torch::Tensor Float32(const torch::Tensor& t) { return t.scalar_type() == torch::kFloat32 ? t : t.to(torch::kFloat32); }
 }  // namespace
 
 RGMImpl::RGMImpl(const RGMOptions& o) : options_(o) {
@@ -67,6 +68,44 @@ FeaturePyramidOutput RGMImpl::Features(const torch::Tensor& images) {
   return pyramid_(low ? x.contiguous(torch::MemoryFormat::ChannelsLast) : x);
 }
 
+UpdateBlockImpl::Output RGMImpl::Update(UpdateBlock& block, const torch::Tensor& hidden, const torch::Tensor& context,
+                                        const torch::Tensor& corr, const torch::Tensor& flow, bool low) {
+  CpuBfloat16Scope scope(low);
+  // oneDNN's bfloat16 convolutions are several times faster channels-last.
+  const auto cl = [&](const torch::Tensor& t) { return low ? t.contiguous(torch::MemoryFormat::ChannelsLast) : t; };
+  auto step = block(cl(hidden), cl(context), cl(corr), cl(flow));
+  step.delta = Float32(step.delta);
+  if (step.mask.defined()) step.mask = Float32(step.mask);
+  return step;
+}
+
+torch::Tensor RGMImpl::Convolve(torch::nn::Conv2d& layer, const torch::Tensor& x, bool low) {
+  CpuBfloat16Scope scope(low);
+  return layer(x);
+}
+
+bool RGMImpl::TooLittleOverlap(const torch::Tensor& flow8, int64_t b) const {
+  auto ab = flow8.slice(0, 0, b), ba = flow8.slice(0, b);
+  auto consistent = torch::cat({ForwardBackwardMask(ab, ba, 0.05, 0.5), ForwardBackwardMask(ba, ab, 0.05, 0.5)}, 0);
+  return consistent.to(torch::kFloat32).flatten(1).mean(1).max().item<double>() < min_overlap_;
+}
+
+std::array<torch::Tensor, 6> RGMImpl::Attend(const FeaturePyramidOutput& feats, int64_t b, int64_t H, int64_t W,
+                                             bool low, std::optional<ProfileScope>* section) {
+  const auto f32 = Float32;
+  torch::Tensor f8_0, f8_1, f4_0, f4_1;
+  {
+    CpuBfloat16Scope scope(low);
+    section->emplace("./2 transformer 1-8");
+    std::tie(f8_0, f8_1) = transformer8_(feats.f8.slice(0, 0, b), feats.f8.slice(0, b));  // [B, D8, H/8, W/8]
+    section->emplace("./3 transformer 1-4");
+    auto f4 = feats.f4 + fuse84_(ResizeBilinear(torch::cat({f8_0, f8_1}, 0), H / 4, W / 4));
+    std::tie(f4_0, f4_1) = transformer4_(f4.slice(0, 0, b), f4.slice(0, b));  // [B, D4, H/4, W/4]
+  }
+  // The 1/2 features go in as they are: [B, D2, H/2, W/2] each.
+  return {f32(f8_0), f32(f8_1), f32(f4_0), f32(f4_1), f32(feats.f2.slice(0, 0, b)), f32(feats.f2.slice(0, b))};
+}
+
 RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& image1, const FeaturePyramidOutput& feats,
                            const std::array<int, 3>& iters, bool all_predictions, bool bidirectional) {
   const int64_t b = image0.size(0), H = image0.size(2), W = image0.size(3);
@@ -75,41 +114,14 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   // bfloat16 for the convolutions, linear layers and attention (inference on
   // CPUs that have it); flows, coordinates and correlations stay float32.
   const bool low = LowPrecision(image0);
-  const auto f32 = [](const torch::Tensor& t) { return t.scalar_type() == torch::kFloat32 ? t : t.to(torch::kFloat32); };
+  const auto f32 = Float32;
   std::optional<ProfileScope> section;
-  torch::Tensor f8_0, f8_1, f4_0, f4_1, f2_0, f2_1;
-  {
-    CpuBfloat16Scope scope(low);
-    section.emplace("./2 transformer 1-8");
-    std::tie(f8_0, f8_1) = transformer8_(feats.f8.slice(0, 0, b), feats.f8.slice(0, b));  // [B, D8, H/8, W/8]
-    section.emplace("./3 transformer 1-4");
-    auto f4 = feats.f4 + fuse84_(ResizeBilinear(torch::cat({f8_0, f8_1}, 0), H / 4, W / 4));
-    std::tie(f4_0, f4_1) = transformer4_(f4.slice(0, 0, b), f4.slice(0, b));  // [B, D4, H/4, W/4]
-    f2_0 = feats.f2.slice(0, 0, b);                                            // [B, D2, H/2, W/2]
-    f2_1 = feats.f2.slice(0, b);
-  }
-  f8_0 = f32(f8_0), f8_1 = f32(f8_1), f4_0 = f32(f4_0), f4_1 = f32(f4_1), f2_0 = f32(f2_0), f2_1 = f32(f2_1);
-  // One refinement step of `block` under the network's precision; the flow
-  // update and the upsampling mask come back as float32.
-  const auto update = [&](UpdateBlock& block, const torch::Tensor& h, const torch::Tensor& c,
-                          const torch::Tensor& corr, const torch::Tensor& f) {
-    CpuBfloat16Scope scope(low);
-    // oneDNN's bfloat16 convolutions are several times faster channels-last.
-    const auto cl = [&](const torch::Tensor& t) { return low ? t.contiguous(torch::MemoryFormat::ChannelsLast) : t; };
-    auto step = block(cl(h), cl(c), cl(corr), cl(f));
-    step.delta = f32(step.delta);
-    if (step.mask.defined()) step.mask = f32(step.mask);
-    return step;
-  };
-  const auto conv = [&](torch::nn::Conv2d& layer, const torch::Tensor& x) {
-    CpuBfloat16Scope scope(low);
-    return layer(x);
-  };
-
+  const std::array<torch::Tensor, 6> attended = Attend(feats, b, H, W, low, &section);
+  const torch::Tensor &f8_0 = attended[0], &f8_1 = attended[1], &f4_0 = attended[2], &f4_1 = attended[3],
+                      &f2_0 = attended[4], &f2_1 = attended[5];
   // Reference and target per direction.
-  auto pick = [&](const torch::Tensor& a, const torch::Tensor& c, bool ref) {
-    if (!bidirectional) return ref ? a : c;
-    return ref ? torch::cat({a, c}, 0) : torch::cat({c, a}, 0);
+  const auto pick = [&](const torch::Tensor& a, const torch::Tensor& c, bool ref) {
+    return bidirectional ? (ref ? torch::cat({a, c}, 0) : torch::cat({c, a}, 0)) : (ref ? a : c);
   };
   auto ref8 = pick(f8_0, f8_1, true), tgt8 = pick(f8_0, f8_1, false);
   auto ref4 = pick(f4_0, f4_1, true), tgt4 = pick(f4_0, f4_1, false);
@@ -138,14 +150,11 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
                           ref8.scalar_type() == torch::kFloat32 && CorrPyramidBytes(bb, h8, w8) > max_corr_bytes_;
   std::optional<CorrPyramid> volume;
   std::optional<OnTheFlyCorrPyramid> fly;
-  if (on_the_fly) {
-    fly.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
-  } else {
-    volume.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
-  }
+  if (on_the_fly) fly.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
+  if (!on_the_fly) volume.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
   auto lookup = [&](const torch::Tensor& coords) { return fly ? fly->Lookup(coords) : volume->Lookup(coords); };
-  auto hidden = torch::tanh(conv(hidden_init_, ref8));  // [B', Hd0, H/8, W/8]
-  auto context = torch::relu(conv(context8_, ref8));     // [B', Cd0, H/8, W/8]
+  auto hidden = torch::tanh(Convolve(hidden_init_, ref8, low));  // [B', Hd0, H/8, W/8]
+  auto context = torch::relu(Convolve(context8_, ref8, low));     // [B', Cd0, H/8, W/8]
   torch::Tensor flow;                               // [B', 2, H/8, W/8]
 
   // One scale of the cascade: `iterations` updates of `block`, each on the
@@ -166,7 +175,7 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
       if (profile) part.emplace((*profile)[0]);
       const auto corr = correlate(grid + flow);
       if (profile) part.emplace((*profile)[1]);
-      auto step = update(block, hidden, context, corr, flow);
+      auto step = Update(block, hidden, context, corr, flow, low);
       hidden = step.hidden;
       flow = flow + step.delta;
       if (!all_predictions && !(scale == 2 && i + 1 == iterations)) continue;
@@ -187,44 +196,32 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   section.emplace("./5 refinement 1-8");
   refine_scale(update8_, iters[0], 0, lookup, nullptr);
 
-  // Overlap check (inference, both directions): when too few 1/8 pixels of
-  // every pair pass the forward-backward check, the pair stops here.
-  if (min_overlap_ > 0 && bidirectional && !torch::GradMode::is_enabled()) {
-    auto ab = flow.slice(0, 0, b), ba = flow.slice(0, b);
-    auto consistent = torch::cat({ForwardBackwardMask(ab, ba, 0.05, 0.5), ForwardBackwardMask(ba, ab, 0.05, 0.5)}, 0);
-    const double best = consistent.to(torch::kFloat32).flatten(1).mean(1).max().item<double>();
-    if (best < min_overlap_) {
-      ProfileScope part("./stopped here (no overlap)");
-      out.stopped_early = true;
-      return finish(ResizeFlow(flow, H, W));
-    }
+  // Overlap check (inference, both directions).
+  if (min_overlap_ > 0 && bidirectional && !torch::GradMode::is_enabled() && TooLittleOverlap(flow, b)) {
+    ProfileScope part("./stopped here (no overlap)");
+    out.stopped_early = true;
+    return finish(ResizeFlow(flow, H, W));
   }
 
-  // 1/4: local correlation, hidden state upsampled from 1/8.
-  section.emplace("./6 refinement 1-4");
-  const int64_t h4 = H / 4, w4 = W / 4;
-  flow = ResizeFlow(flow.detach(), h4, w4);
-  hidden = ResizeBilinear(f32(hidden), h4, w4);
-  if (hidden84_) hidden = torch::tanh(conv(hidden84_, hidden));
-  context = torch::relu(conv(context4_, ref4));
-  refine_scale(update4_, iters[1], 1,
-               [&](const torch::Tensor& coords) { return LocalCorrelation(ref4, tgt4, coords, options_.radii[1]); },
-               nullptr);
-
-  // 1/2: local correlation, then convex upsampling to full resolution.
-  section.emplace("./7 refinement 1-2");
-  const int64_t h2 = H / 2, w2 = W / 2;
-  flow = ResizeFlow(flow.detach(), h2, w2);
-  hidden = ResizeBilinear(f32(hidden), h2, w2);
-  if (hidden42_) hidden = torch::tanh(conv(hidden42_, hidden));
-  context = torch::relu(conv(context2_, ref2));
-  static const std::array<const char*, 3> kHalfScaleParts = {
-      "./local correlation", "./update",
-      "./upsampling"};
-  const torch::Tensor full = refine_scale(
-      update2_, iters[2], 2,
-      [&](const torch::Tensor& coords) { return LocalCorrelation(ref2, tgt2, coords, options_.radii[2]); },
-      &kHalfScaleParts);
+  // 1/4, then 1/2: local correlation, the hidden state upsampled from the
+  // scale before; at 1/2 convex upsampling to full resolution.
+  static const std::array<const char*, 3> kHalfScaleParts = {"./local correlation", "./update", "./upsampling"};
+  torch::Tensor full;
+  for (int s = 1; s <= 2; ++s) {
+    section.emplace(s == 1 ? "./6 refinement 1-4" : "./7 refinement 1-2");
+    const int64_t h = s == 1 ? H / 4 : H / 2, w = s == 1 ? W / 4 : W / 2;
+    const torch::Tensor& ref = s == 1 ? ref4 : ref2;
+    const torch::Tensor& tgt = s == 1 ? tgt4 : tgt2;
+    flow = ResizeFlow(flow.detach(), h, w);
+    hidden = ResizeBilinear(f32(hidden), h, w);
+    torch::nn::Conv2d& from_coarser = s == 1 ? hidden84_ : hidden42_;
+    if (from_coarser) hidden = torch::tanh(Convolve(from_coarser, hidden, low));
+    context = torch::relu(Convolve(s == 1 ? context4_ : context2_, ref, low));
+    full = refine_scale(
+        s == 1 ? update4_ : update2_, iters[s], s,
+        [&](const torch::Tensor& coords) { return LocalCorrelation(ref, tgt, coords, options_.radii[s]); },
+        s == 2 ? &kHalfScaleParts : nullptr);
+  }
   return finish(full.defined() ? full : ResizeFlow(flow, H, W));
 }
 

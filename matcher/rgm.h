@@ -8,6 +8,7 @@
 #include <torch/torch.h>
 
 #include <array>
+#include <optional>
 #include <vector>
 
 #include "matcher/corr.h"
@@ -15,6 +16,7 @@
 #include "matcher/options.h"
 #include "matcher/transformer.h"
 #include "matcher/update.h"
+#include "util/profile.h"
 
 namespace rgm {
 
@@ -76,6 +78,20 @@ class RGMImpl : public torch::nn::Module {
   bool bfloat16_ = false;
   double min_overlap_ = 0;
   bool LowPrecision(const torch::Tensor& like) const;
+  // The transformers at 1/8 and 1/4 on both images' pyramids (`b` pairs of
+  // H x W), under the network's precision: the attended 1/8 and 1/4 features
+  // and the 1/2 ones of each image, as float32. Times its parts in `section`.
+  // One refinement step of `block` under the network's precision; the flow
+  // update and the upsampling mask come back as float32.
+  UpdateBlockImpl::Output Update(UpdateBlock& block, const torch::Tensor& hidden, const torch::Tensor& context,
+                                 const torch::Tensor& corr, const torch::Tensor& flow, bool low);
+  torch::Tensor Convolve(torch::nn::Conv2d& layer, const torch::Tensor& x, bool low);
+  // Whether fewer than min_overlap of the 1/8 pixels of every pair pass the
+  // forward-backward check in both directions (`flow8`: both directions of
+  // `b` pairs): the pair stops at 1/8.
+  bool TooLittleOverlap(const torch::Tensor& flow8, int64_t b) const;
+  std::array<torch::Tensor, 6> Attend(const FeaturePyramidOutput& feats, int64_t b, int64_t H, int64_t W, bool low,
+                                      std::optional<ProfileScope>* section);
   torch::Tensor mean_, std_;
   FeaturePyramid pyramid_{nullptr};
   FeatureTransformer transformer8_{nullptr}, transformer4_{nullptr};
