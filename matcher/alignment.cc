@@ -23,7 +23,8 @@ const ChoiceTable<AlignmentFeatures>& AlignmentFeaturesChoices() {
 
 bool AlignmentOptions::Check() const {
   return min_support >= 0 && support_max_error > 0 && max_features >= 8 && feature_image_size >= 64 && ratio > 0 &&
-         ratio <= 1 && min_inliers >= 4 && ransac_error > 0 && max_hypotheses >= 1 && max_scale > 1;
+         ratio <= 1 && min_inliers >= 4 && ransac_error > 0 && max_hypotheses >= 1 && max_scale > 1 &&
+         min_scale_change >= 1 && min_rotation_deg >= 0;
 }
 
 namespace {
@@ -40,13 +41,25 @@ std::vector<cv::Point2f> Corners(const cv::Size& s) {
 }
 
 // Area scale of a homography at a point (its Jacobian's determinant, square-rooted).
-double LocalScale(const cv::Matx33d& h, const cv::Point2d& p) {
+// The local affine map of h at p: columns d h / dx, d h / dy.
+std::pair<cv::Point2d, cv::Point2d> LocalJacobian(const cv::Matx33d& h, const cv::Point2d& p) {
   const double d = 0.5;
   const cv::Point2d x0 = Apply(h, p + cv::Point2d(-d, 0)), x1 = Apply(h, p + cv::Point2d(d, 0));
   const cv::Point2d y0 = Apply(h, p + cv::Point2d(0, -d)), y1 = Apply(h, p + cv::Point2d(0, d));
-  const cv::Point2d jx = (x1 - x0) / (2 * d), jy = (y1 - y0) / (2 * d);
+  return {(x1 - x0) / (2 * d), (y1 - y0) / (2 * d)};
+}
+
+double LocalScale(const cv::Matx33d& h, const cv::Point2d& p) {
+  const auto [jx, jy] = LocalJacobian(h, p);
   return std::sqrt(std::abs(jx.x * jy.y - jx.y * jy.x));
 }
+
+// The turn of the similarity nearest to h's local map at p, in degrees.
+double LocalRotationDeg(const cv::Matx33d& h, const cv::Point2d& p) {
+  const auto [jx, jy] = LocalJacobian(h, p);
+  return std::atan2(jx.y - jy.x, jx.x + jy.y) * 180.0 / CV_PI;
+}
+
 
 // The quadrilateral of `other` (its corners through `frame_from_other`)
 // clipped to the frame's rectangle; empty when it folds or lies behind.
@@ -61,6 +74,16 @@ std::vector<cv::Point2f> Overlap(const cv::Size& frame, const cv::Size& other, c
   std::vector<cv::Point2f> clipped;
   cv::intersectConvexConvex(quad, Corners(frame), clipped, true);
   return clipped;
+}
+
+// The centre of the part of B that A sees (B's pixels).
+cv::Point2d OverlapCentreInB(const cv::Matx33d& a_from_b, const cv::Size& size_a, const cv::Size& size_b) {
+  const std::vector<cv::Point2f> in_b = Overlap(size_b, size_a, a_from_b.inv());
+  cv::Point2f centre(0.5f * size_b.width, 0.5f * size_b.height);
+  if (in_b.empty()) return centre;
+  centre = {0, 0};
+  for (const auto& p : in_b) centre += p;
+  return centre * (1.0f / static_cast<float>(in_b.size()));
 }
 
 // Whether a homography B -> A is plausible between two photographs: no
@@ -241,8 +264,16 @@ std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, con
     all.push_back(FitHomography(pa, pb, threshold, ChoiceName(AlignmentFeaturesChoices(), options_.features)));
   }
   std::vector<AlignmentHypothesis> kept;
-  for (const AlignmentHypothesis& h : all) {
-    if (h.inliers >= options_.min_inliers && Plausible(h.a_from_b, size_a, size_b, options_.max_scale)) kept.push_back(h);
+  for (AlignmentHypothesis& h : all) {
+    if (h.inliers < options_.min_inliers || !Plausible(h.a_from_b, size_a, size_b, options_.max_scale)) continue;
+    // As the network saw the pair: both images at one longer side.
+    const cv::Point2d centre = OverlapCentreInB(h.a_from_b, size_a, size_b);
+    h.scale = LocalScale(h.a_from_b, centre) * std::max(size_b.width, size_b.height) /
+              std::max(size_a.width, size_a.height);
+    h.rotation_deg = LocalRotationDeg(h.a_from_b, centre);
+    const bool in_range = std::max(h.scale, 1.0 / h.scale) < options_.min_scale_change &&
+                          std::abs(h.rotation_deg) < options_.min_rotation_deg;
+    if (!in_range) kept.push_back(h);
   }
   std::stable_sort(kept.begin(), kept.end(), [](const auto& u, const auto& v) { return u.inliers > v.inliers; });
   if (static_cast<int>(kept.size()) > options_.max_hypotheses) kept.resize(options_.max_hypotheses);
@@ -284,7 +315,8 @@ std::string PairAligner::Fingerprint() const {
   out << "align=1 sup=" << o.min_support << "/" << o.support_max_error << " from_matches=" << o.from_matches
       << " feat=" << ChoiceName(AlignmentFeaturesChoices(), o.features) << "/" << o.max_features << "/"
       << o.feature_image_size << "/" << o.ratio << " inl=" << o.min_inliers << " ransac=" << o.ransac_error
-      << " hyp=" << o.max_hypotheses << " scale=" << o.max_scale;
+      << " hyp=" << o.max_hypotheses << " scale=" << o.max_scale << " change=" << o.min_scale_change << "/"
+      << o.min_rotation_deg;
   return out.str();
 }
 

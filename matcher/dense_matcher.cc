@@ -320,17 +320,80 @@ DenseMatch RGMDenseMatcher::Match(const ImageView& view_a, const ImageView& view
   return MatchBatch({{view_a, view_b}}).front();
 }
 
+FeaturePyramidOutput RGMDenseMatcher::GroupFeatures(const std::vector<std::pair<ImageView, ImageView>>& pairs,
+                                                    const std::vector<PreparedPair>& prep,
+                                                    const std::vector<size_t>& group, const torch::Tensor& ta,
+                                                    const torch::Tensor& tb) {
+  const cv::Size padded = prep[group.front()].padded;
+  std::vector<std::string> keys;
+  for (size_t k : group) keys.push_back(FeatureKey(pairs[k].first, prep[k].work_a, padded));
+  for (size_t k : group) keys.push_back(FeatureKey(pairs[k].second, prep[k].work_b, padded));
+  std::vector<std::shared_ptr<const FeaturePyramidOutput>> per_image(keys.size());
+  std::vector<int64_t> missing;
+  for (size_t i = 0; i < keys.size(); ++i) {
+    if (!keys[i].empty()) per_image[i] = feature_cache_.Find(keys[i]);
+    if (!per_image[i]) missing.push_back(static_cast<int64_t>(i));
+  }
+  if (!missing.empty()) {
+    auto all = torch::cat({ta, tb}, 0);
+    auto index = torch::tensor(missing, torch::TensorOptions().dtype(torch::kLong).device(device_));
+    const FeaturePyramidOutput computed = net_->matcher->Features(all.index_select(0, index));
+    for (size_t m = 0; m < missing.size(); ++m) {
+      const int64_t i = missing[m];
+      FeaturePyramidOutput one{computed.f8.narrow(0, m, 1).clone(), computed.f4.narrow(0, m, 1).clone(),
+                               computed.f2.narrow(0, m, 1).clone()};
+      per_image[i] = KeepFeatures(keys[i], std::move(one));
+    }
+  }
+  std::vector<torch::Tensor> f8, f4, f2;
+  for (const auto& f : per_image) f8.push_back(f->f8), f4.push_back(f->f4), f2.push_back(f->f2);
+  return {torch::cat(f8, 0), torch::cat(f4, 0), torch::cat(f2, 0)};
+}
+
+torch::Tensor RGMDenseMatcher::GroupCertainty(const RGMOutput& out, const std::vector<PreparedPair>& prep,
+                                              const std::vector<size_t>& group) {
+  const torch::Tensor& flow = out.flow;
+  const int64_t n = static_cast<int64_t>(group.size());
+  const cv::Size padded = prep[group.front()].padded;
+  torch::Tensor cert;  // [2n, Hp, Wp]
+  if (use_head_) {
+    cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,
+                                                     out.feat_half_tgt, flow)).squeeze(1);
+  }
+  if (use_fb_) {
+    auto ab = flow.slice(0, 0, n), ba = flow.slice(0, n, 2 * n);
+    auto fb = torch::cat({ForwardBackwardMask(ab, ba, options_.fb_alpha1, options_.fb_alpha2),
+                          ForwardBackwardMask(ba, ab, options_.fb_alpha1, options_.fb_alpha2)}, 0)
+                  .to(torch::kFloat32);
+    cert = cert.defined() ? cert * fb : fb;
+  }
+  auto inside = [&](const cv::Size& ref, const cv::Size& tgt, int64_t i) {
+    auto grid = CoordsGrid(1, padded.height, padded.width, flow.options()).squeeze(0) + flow[i];
+    auto x = grid[0], y = grid[1];
+    auto target_ok = (x >= -0.5) & (x <= tgt.width - 0.5) & (y >= -0.5) & (y <= tgt.height - 0.5);
+    auto ref_ok =
+        torch::zeros({padded.height, padded.width}, torch::TensorOptions().dtype(torch::kBool).device(device_));
+    ref_ok.slice(0, 0, ref.height).slice(1, 0, ref.width).fill_(true);
+    return (target_ok & ref_ok).to(torch::kFloat32);
+  };
+  std::vector<torch::Tensor> masks(2 * n);
+  for (int64_t i = 0; i < n; ++i) {
+    const PreparedPair& p = prep[group[i]];
+    masks[i] = inside(p.work_a, p.work_b, i);
+    masks[n + i] = inside(p.work_b, p.work_a, n + i);
+  }
+  cert = (cert * torch::stack(masks, 0)).to(torch::kCPU);
+  if (out.stopped_early) cert.zero_();  // no overlap: no matches
+  return cert;
+}
+
 std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<ImageView, ImageView>>& pairs) {
   torch::NoGradGuard no_grad;
   std::optional<ProfileScope> section;
   section.emplace("./1 prepare images");
-  struct Prepared {
-    cv::Mat a, b;
-    cv::Size work_a, work_b, padded;
-  };
-  std::vector<Prepared> prep;
+  std::vector<PreparedPair> prep;
   for (const auto& [va, vb] : pairs) {
-    Prepared p;
+    PreparedPair p;
     p.a = ToRgb8(va.pixels);
     p.b = ToRgb8(vb.pixels);
     p.work_a = WorkingSize(p.a.size(), options_.max_image_size);
@@ -359,73 +422,16 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     const int64_t n = static_cast<int64_t>(group.size());
     auto ta = torch::stack(as, 0).to(device_), tb = torch::stack(bs, 0).to(device_);
     section.emplace("./2 network");
-    // Feature pyramids: kept per image (by name, at this canvas) across its
-    // pairs, the missing ones computed in one batch.
-    std::vector<std::string> keys;
-    for (size_t k : group) keys.push_back(FeatureKey(pairs[k].first, prep[k].work_a, padded));
-    for (size_t k : group) keys.push_back(FeatureKey(pairs[k].second, prep[k].work_b, padded));
-    std::vector<std::shared_ptr<const FeaturePyramidOutput>> per_image(keys.size());
-    std::vector<int64_t> missing;
-    for (size_t i = 0; i < keys.size(); ++i) {
-      if (!keys[i].empty()) per_image[i] = feature_cache_.Find(keys[i]);
-      if (!per_image[i]) missing.push_back(static_cast<int64_t>(i));
-    }
-    if (!missing.empty()) {
-      auto all = torch::cat({ta, tb}, 0);
-      auto index = torch::tensor(missing, torch::TensorOptions().dtype(torch::kLong).device(device_));
-      const FeaturePyramidOutput computed = net_->matcher->Features(all.index_select(0, index));
-      for (size_t m = 0; m < missing.size(); ++m) {
-        const int64_t i = missing[m];
-        FeaturePyramidOutput one{computed.f8.narrow(0, m, 1).clone(), computed.f4.narrow(0, m, 1).clone(),
-                                 computed.f2.narrow(0, m, 1).clone()};
-        per_image[i] = KeepFeatures(keys[i], std::move(one));
-      }
-    }
-    FeaturePyramidOutput feats;
-    {
-      std::vector<torch::Tensor> f8, f4, f2;
-      for (const auto& f : per_image) f8.push_back(f->f8), f4.push_back(f->f4), f2.push_back(f->f2);
-      feats = {torch::cat(f8, 0), torch::cat(f4, 0), torch::cat(f2, 0)};
-    }
+    const FeaturePyramidOutput feats = GroupFeatures(pairs, prep, group, ta, tb);
     RGMOutput out = net_->matcher->forward(ta, tb, feats, iters_, false, true);  // batch: [a->b x n, b->a x n]
     auto flow = out.flow;                                                 // [2n, 2, Hp, Wp]
 
-    // Certainty: the head, forward-backward consistency or their product; zero outside the
-    // real (unpadded) image area of either side.
     section.emplace("./3 certainty");
-    torch::Tensor cert;  // [2n, Hp, Wp]
-    if (use_head_) {
-      cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,
-                                                       out.feat_half_tgt, flow)).squeeze(1);
-    }
-    if (use_fb_) {
-      auto ab = flow.slice(0, 0, n), ba = flow.slice(0, n, 2 * n);
-      auto fb = torch::cat({ForwardBackwardMask(ab, ba, options_.fb_alpha1, options_.fb_alpha2),
-                            ForwardBackwardMask(ba, ab, options_.fb_alpha1, options_.fb_alpha2)}, 0)
-                    .to(torch::kFloat32);
-      cert = cert.defined() ? cert * fb : fb;
-    }
-    auto inside = [&](const cv::Size& ref, const cv::Size& tgt, int64_t i) {
-      auto grid = CoordsGrid(1, padded.height, padded.width, flow.options()).squeeze(0) + flow[i];
-      auto x = grid[0], y = grid[1];
-      auto target_ok = (x >= -0.5) & (x <= tgt.width - 0.5) & (y >= -0.5) & (y <= tgt.height - 0.5);
-      auto ref_ok =
-          torch::zeros({padded.height, padded.width}, torch::TensorOptions().dtype(torch::kBool).device(device_));
-      ref_ok.slice(0, 0, ref.height).slice(1, 0, ref.width).fill_(true);
-      return (target_ok & ref_ok).to(torch::kFloat32);
-    };
-    std::vector<torch::Tensor> masks(2 * n);
-    for (int64_t i = 0; i < n; ++i) {
-      const Prepared& p = prep[group[i]];
-      masks[i] = inside(p.work_a, p.work_b, i);
-      masks[n + i] = inside(p.work_b, p.work_a, n + i);
-    }
-    cert = (cert * torch::stack(masks, 0)).to(torch::kCPU);
-    if (out.stopped_early) cert.zero_();  // no overlap: no matches
+    const torch::Tensor cert = GroupCertainty(out, prep, group);  // [2n, Hp, Wp], CPU
     flow = flow.to(torch::kCPU);
     section.emplace("./4 to original resolution");
     for (int64_t i = 0; i < n; ++i) {
-      const Prepared& p = prep[group[i]];
+      const PreparedPair& p = prep[group[i]];
       DenseMatch& m = results[group[i]];
       m.size_a = p.a.size();
       m.size_b = p.b.size();

@@ -207,6 +207,22 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   const std::array<int, 3>& iterations() const { return iters_; }
 
  private:
+  // A pair as the network sees it: RGB, its working sizes, the padded canvas.
+  struct PreparedPair {
+    cv::Mat a, b;
+    cv::Size work_a, work_b, padded;
+  };
+  // The feature pyramids of a group of pairs of one padded size (`ta`, `tb`:
+  // their canvases), [a x n, b x n]: kept per image across its pairs, the
+  // missing ones computed in one batch.
+  FeaturePyramidOutput GroupFeatures(const std::vector<std::pair<ImageView, ImageView>>& pairs,
+                                     const std::vector<PreparedPair>& prep, const std::vector<size_t>& group,
+                                     const torch::Tensor& ta, const torch::Tensor& tb);
+  // The certainty of the group's flows [a->b x n, b->a x n] (the head, the
+  // forward-backward check or their product), zero outside either image's
+  // real area: [2n, Hp, Wp] on the CPU.
+  torch::Tensor GroupCertainty(const RGMOutput& out, const std::vector<PreparedPair>& prep,
+                               const std::vector<size_t>& group);
   // The feature cache's key of an image ("" when it is not cached).
   std::string FeatureKey(const ImageView& view, const cv::Size& work, const cv::Size& padded) const;
   // Computed features, kept in the cache under `key` (not kept when it is "").

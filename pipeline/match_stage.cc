@@ -691,6 +691,8 @@ void CheckMatchStageOptions(const MatchStageOptions& o) {
   CheckOption(al.feature_image_size >= 64, "Alignment.feature_image_size", al.feature_image_size, "must be at least 64");
   CheckOption(al.min_inliers >= 4, "Alignment.min_inliers", al.min_inliers, "must be at least 4");
   CheckOption(al.max_hypotheses >= 1, "Alignment.max_hypotheses", al.max_hypotheses, "must be at least 1");
+  CheckOption(al.min_scale_change >= 1, "Alignment.min_scale_change", al.min_scale_change, "must be at least 1");
+  CheckOption(al.min_rotation_deg >= 0, "Alignment.min_rotation_deg", al.min_rotation_deg, "must not be negative");
   // What the structs' own checks cover beyond these (a programmer's error if reached).
   AnchorOptions resolved = a;
   if (resolved.min_certainty < 0) resolved.min_certainty = 0.5;

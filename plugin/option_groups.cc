@@ -110,6 +110,10 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
   p.Add("Alignment.feature_image_size", &al.feature_image_size, "longer side at which the features are detected");
   p.Add("Alignment.min_inliers", &al.min_inliers, "homography inliers a hypothesis needs to be matched");
   p.Add("Alignment.max_hypotheses", &al.max_hypotheses, "hypotheses matched by the network per weak pair");
+  p.Add("Alignment.min_scale_change", &al.min_scale_change,
+        "a hypothesis is matched only when it changes the scale by at least this (either way) ...");
+  p.Add("Alignment.min_rotation_deg", &al.min_rotation_deg,
+        "... or turns by at least this many degrees: the network holds smaller changes (1 and 0: every hypothesis)");
   p.Add("Guided.enabled", &o->guided.enabled,
         "second pass: matches proposed through third images (anchor chains), verified by refinement in each pair");
   p.Add("Guided.rounds", &o->guided.rounds, "rounds of the guided pass (each chains through the ones before)");

@@ -79,17 +79,12 @@ Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix
   return m;
 }
 
-PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string& image_path,
-                             const std::string& output_path, const PoseGraphOptions& o) {
-  RGM_CHECK(o.Check()) << "invalid pose graph options";
-  std::error_code ec;
-  RequireDatabase(database_path);
-  if (o.triangulate) {
-    if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
-    FindColmapBinary(o.colmap.binary);
-  }
-  PoseGraphResult res;
-  Timer timer;
+namespace {
+
+// The database's view graph (calibrated, filtered by rotation triangles,
+// its largest component), each step logged.
+ViewGraph ReadFilteredViewGraph(const std::string& database_path, const PoseGraphOptions& o, PoseGraphResult* result) {
+  PoseGraphResult& res = *result;
   ViewGraph graph;
   {
     Database db(database_path);
@@ -119,45 +114,18 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
            << " images outside the largest connected component";
   if (graph.images.size() < 2) RGM_USER_ERROR << database_path << ": the view graph has fewer than 2 connected images";
 
-  auto rotations = AverageRotations(graph, o.rotation);
-  res.edges_rotation_outliers = KeepEdges(&graph.edges, [&](size_t k) {
-    return EdgeRotationErrorDeg(graph.edges[k], rotations) <= o.max_edge_rotation_error_deg;
-  });
-  const int outside = KeepLargestComponent(&graph, true);
-  LOG_INFO << "rotations averaged over " << graph.edges.size() << " edges; " << res.edges_rotation_outliers
-           << " edges off by more than " << o.max_edge_rotation_error_deg << " deg dropped; " << outside
-           << " images left without translation constraints";
-  for (auto it = rotations.begin(); it != rotations.end();) {
-    it = graph.images.count(it->first) ? std::next(it) : rotations.erase(it);
-  }
-  std::map<int64_t, Eigen::Vector3d> centres;
-  if (o.positioning == Positioning::kCentres) {
-    centres = AveragePositions(graph, rotations, o.translation, &res.translation);
-    res.edges_used = res.translation.edges_used;
-    LOG_INFO << "positions averaged over " << res.translation.edges_used << " edges ("
-             << res.translation.edges_rejected << " rejected; " << res.translation.images_unconstrained
-             << " images with under 2 translation edges left out)";
-  } else {
-    centres = PositionCamerasAndPoints(graph, rotations, o.global_positioning, &res.global_positioning);
-    res.edges_used = static_cast<int>(graph.edges.size());
-    const GlobalPositioningReport& g = res.global_positioning;
-    LOG_INFO << "cameras and points positioned together: " << g.tracks_used << " of " << g.tracks_built
-             << " tracks (" << g.observations << " observations), " << g.iterations << " iterations, "
-             << g.seconds << " s; " << g.images_unconstrained << " images seen by under 2 tracks left out";
-  }
-  res.images_posed = static_cast<int>(centres.size());
-  res.seconds_averaging = timer.ElapsedSeconds();
-  LOG_INFO << centres.size() << " of " << res.images_in_database << " images posed in " << res.seconds_averaging
-           << " s";
+  return graph;
+}
 
-  fs::create_directories(output_path);
-  res.initial = PosesToModel(graph, rotations, centres);
-  const fs::path initial = fs::path(output_path) / "initial";
-  WriteTextModel(res.initial, initial.string());
-  WriteG2o(ToG2o(graph, rotations, centres), (fs::path(output_path) / "posegraph.g2o").string());
-  LOG_INFO << "wrote " << (fs::path(output_path) / "posegraph.g2o").string() << " and the model " << initial.string();
-  if (!o.triangulate) return res;
-
+// From the initial poses in `initial`: colmap point_triangulator and
+// bundle_adjuster, round after round from the adjusted poses, until they
+// stop changing (or the round limit); OUTPUT/sparse/0 swapped in at the end.
+void TriangulateInRounds(const std::string& database_path, const std::string& image_path,
+                         const std::string& output_path, const std::string& initial, const PoseGraphOptions& o,
+                         PoseGraphResult* result) {
+  PoseGraphResult& res = *result;
+  std::error_code ec;
+  Timer timer;
   // A fresh output, built beside OUTPUT/sparse and swapped in only when
   // complete: a failed run leaves the model in use as it was.
   StagedFolder staged((fs::path(output_path) / "sparse").string());
@@ -215,6 +183,62 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
   fs::remove_all(fs::path(output_path) / "adjusted_poses", ec);
   res.summary = Summarise(ReadModel(sparse.string()));
   staged.Commit();
+}
+
+}  // namespace
+
+PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string& image_path,
+                             const std::string& output_path, const PoseGraphOptions& o) {
+  RGM_CHECK(o.Check()) << "invalid pose graph options";
+  std::error_code ec;
+  RequireDatabase(database_path);
+  if (o.triangulate) {
+    if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
+    FindColmapBinary(o.colmap.binary);
+  }
+  PoseGraphResult res;
+  Timer timer;
+  ViewGraph graph = ReadFilteredViewGraph(database_path, o, &res);
+  auto rotations = AverageRotations(graph, o.rotation);
+  res.edges_rotation_outliers = KeepEdges(&graph.edges, [&](size_t k) {
+    return EdgeRotationErrorDeg(graph.edges[k], rotations) <= o.max_edge_rotation_error_deg;
+  });
+  const int outside = KeepLargestComponent(&graph, true);
+  LOG_INFO << "rotations averaged over " << graph.edges.size() << " edges; " << res.edges_rotation_outliers
+           << " edges off by more than " << o.max_edge_rotation_error_deg << " deg dropped; " << outside
+           << " images left without translation constraints";
+  for (auto it = rotations.begin(); it != rotations.end();) {
+    it = graph.images.count(it->first) ? std::next(it) : rotations.erase(it);
+  }
+  std::map<int64_t, Eigen::Vector3d> centres;
+  if (o.positioning == Positioning::kCentres) {
+    centres = AveragePositions(graph, rotations, o.translation, &res.translation);
+    res.edges_used = res.translation.edges_used;
+    LOG_INFO << "positions averaged over " << res.translation.edges_used << " edges ("
+             << res.translation.edges_rejected << " rejected; " << res.translation.images_unconstrained
+             << " images with under 2 translation edges left out)";
+  } else {
+    centres = PositionCamerasAndPoints(graph, rotations, o.global_positioning, &res.global_positioning);
+    res.edges_used = static_cast<int>(graph.edges.size());
+    const GlobalPositioningReport& g = res.global_positioning;
+    LOG_INFO << "cameras and points positioned together: " << g.tracks_used << " of " << g.tracks_built
+             << " tracks (" << g.observations << " observations), " << g.iterations << " iterations, "
+             << g.seconds << " s; " << g.images_unconstrained << " images seen by under 2 tracks left out";
+  }
+  res.images_posed = static_cast<int>(centres.size());
+  res.seconds_averaging = timer.ElapsedSeconds();
+  LOG_INFO << centres.size() << " of " << res.images_in_database << " images posed in " << res.seconds_averaging
+           << " s";
+
+  fs::create_directories(output_path);
+  res.initial = PosesToModel(graph, rotations, centres);
+  const fs::path initial = fs::path(output_path) / "initial";
+  WriteTextModel(res.initial, initial.string());
+  WriteG2o(ToG2o(graph, rotations, centres), (fs::path(output_path) / "posegraph.g2o").string());
+  LOG_INFO << "wrote " << (fs::path(output_path) / "posegraph.g2o").string() << " and the model " << initial.string();
+  if (!o.triangulate) return res;
+
+  TriangulateInRounds(database_path, image_path, output_path, initial.string(), o, &res);
   return res;
 }
 

@@ -70,6 +70,75 @@ double SelfCalibrateFocal(const std::vector<Eigen::Matrix3d>& Fs, const std::vec
   return std::exp(0.5 * (a + b));
 }
 
+namespace {
+
+// A verified pair of the database with a usable configuration.
+struct GeometryPair {
+  int64_t id1, id2;
+  TwoViewGeometry geometry;
+};
+
+// Cameras without a prior focal length: a start from the fundamental
+// matrices of the pairs that see the camera on both sides, then the joint
+// refinement from every pair's inliers (the pairs that disagree with it
+// dropped from `pairs`).
+void SelfCalibrate(const std::function<const Keypoints&(int64_t)>& kp, const ViewGraphOptions& o, ViewGraph* graph,
+                   std::vector<GeometryPair>* pairs, ViewGraphReport* rep) {
+  std::map<int64_t, double> database_focal;
+  for (auto& [camera_id, camera] : graph->cameras) {
+    if (camera.prior_focal_length) continue;
+    database_focal[camera_id] = camera.MeanFocalLength();
+    std::vector<Eigen::Matrix3d> Fs;
+    std::vector<double> w;
+    for (const GeometryPair& p : *pairs) {
+      if (p.geometry.config != kUncalibrated) continue;
+      if (graph->images.at(p.id1).camera_id != camera_id || graph->images.at(p.id2).camera_id != camera_id) continue;
+      Fs.push_back(p.geometry.F);
+      w.push_back(std::sqrt(static_cast<double>(p.geometry.inlier_matches.size())));
+    }
+    const Eigen::Matrix3d K = camera.CalibrationMatrix();
+    const double size = std::max(camera.width, camera.height);
+    const double f = SelfCalibrateFocal(Fs, w, K(0, 2), K(1, 2), 0.3 * size, 5.0 * size);
+    if (f > 0) camera.SetFocalLength(f);
+  }
+  if (o.refine_calibration && !database_focal.empty()) {
+    std::vector<CalibrationPair> calibration_pairs;
+    std::vector<size_t> used;
+    for (size_t k = 0; k < pairs->size(); ++k) {
+      const GeometryPair& p = (*pairs)[k];
+      if (p.geometry.config != kUncalibrated && p.geometry.config != kCalibrated) continue;
+      CalibrationPair c;
+      c.camera_id1 = graph->images.at(p.id1).camera_id;
+      c.camera_id2 = graph->images.at(p.id2).camera_id;
+      const Keypoints& k1 = kp(p.id1);
+      const Keypoints& k2 = kp(p.id2);
+      for (const auto& m : p.geometry.inlier_matches) {
+        c.points1.emplace_back(k1[m[0]][0], k1[m[0]][1]);
+        c.points2.emplace_back(k2[m[1]][0], k2[m[1]][1]);
+      }
+      calibration_pairs.push_back(std::move(c));
+      used.push_back(k);
+    }
+    rep->calibration = CalibrateViewGraph(calibration_pairs, &graph->cameras, o.calibration);
+    std::vector<GeometryPair> kept;
+    std::set<size_t> rejected;
+    for (size_t q = 0; q < used.size(); ++q) {
+      if (!rep->calibration.pair_ok[q]) rejected.insert(used[q]);
+    }
+    for (size_t k = 0; k < pairs->size(); ++k) {
+      if (!rejected.count(k)) kept.push_back(std::move((*pairs)[k]));
+    }
+    rep->edges_calibration = static_cast<int>(rejected.size());
+    *pairs = std::move(kept);
+  }
+  for (const auto& [camera_id, f] : database_focal) {
+    const double now = graph->cameras.at(camera_id).MeanFocalLength();
+    if (now != f) rep->self_calibrated[camera_id] = {f, now};
+  }
+}
+
+}  // namespace
+
 ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraphReport* report) {
   RGM_CHECK(o.Check()) << "invalid view graph options";
   ViewGraphReport local;
@@ -78,11 +147,7 @@ ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraph
   for (const Image& im : db.ReadAllImages()) graph.images[im.image_id] = im;
   for (const Camera& c : db.ReadAllCameras()) graph.cameras[c.camera_id] = c;
 
-  struct Pair {
-    int64_t id1, id2;
-    TwoViewGeometry geometry;
-  };
-  std::vector<Pair> pairs;
+  std::vector<GeometryPair> pairs;
   for (const auto& [id1, id2] : db.ReadTwoViewGeometryPairs()) {
     TwoViewGeometry g = db.ReadTwoViewGeometry(id1, id2);
     if (g.inlier_matches.empty()) continue;
@@ -105,64 +170,9 @@ ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraph
     return it->second;
   };
 
-  // Cameras without a prior focal length: a start from the fundamental
-  // matrices of the pairs that see the camera on both sides, then the joint
-  // refinement from every pair's inliers.
-  if (o.self_calibrate) {
-    std::map<int64_t, double> database_focal;
-    for (auto& [camera_id, camera] : graph.cameras) {
-      if (camera.prior_focal_length) continue;
-      database_focal[camera_id] = camera.MeanFocalLength();
-      std::vector<Eigen::Matrix3d> Fs;
-      std::vector<double> w;
-      for (const Pair& p : pairs) {
-        if (p.geometry.config != kUncalibrated) continue;
-        if (graph.images.at(p.id1).camera_id != camera_id || graph.images.at(p.id2).camera_id != camera_id) continue;
-        Fs.push_back(p.geometry.F);
-        w.push_back(std::sqrt(static_cast<double>(p.geometry.inlier_matches.size())));
-      }
-      const Eigen::Matrix3d K = camera.CalibrationMatrix();
-      const double size = std::max(camera.width, camera.height);
-      const double f = SelfCalibrateFocal(Fs, w, K(0, 2), K(1, 2), 0.3 * size, 5.0 * size);
-      if (f > 0) camera.SetFocalLength(f);
-    }
-    if (o.refine_calibration && !database_focal.empty()) {
-      std::vector<CalibrationPair> calibration_pairs;
-      std::vector<size_t> used;
-      for (size_t k = 0; k < pairs.size(); ++k) {
-        const Pair& p = pairs[k];
-        if (p.geometry.config != kUncalibrated && p.geometry.config != kCalibrated) continue;
-        CalibrationPair c;
-        c.camera_id1 = graph.images.at(p.id1).camera_id;
-        c.camera_id2 = graph.images.at(p.id2).camera_id;
-        const Keypoints& k1 = kp(p.id1);
-        const Keypoints& k2 = kp(p.id2);
-        for (const auto& m : p.geometry.inlier_matches) {
-          c.points1.emplace_back(k1[m[0]][0], k1[m[0]][1]);
-          c.points2.emplace_back(k2[m[1]][0], k2[m[1]][1]);
-        }
-        calibration_pairs.push_back(std::move(c));
-        used.push_back(k);
-      }
-      rep.calibration = CalibrateViewGraph(calibration_pairs, &graph.cameras, o.calibration);
-      std::vector<Pair> kept;
-      std::set<size_t> rejected;
-      for (size_t q = 0; q < used.size(); ++q) {
-        if (!rep.calibration.pair_ok[q]) rejected.insert(used[q]);
-      }
-      for (size_t k = 0; k < pairs.size(); ++k) {
-        if (!rejected.count(k)) kept.push_back(std::move(pairs[k]));
-      }
-      rep.edges_calibration = static_cast<int>(rejected.size());
-      pairs = std::move(kept);
-    }
-    for (const auto& [camera_id, f] : database_focal) {
-      const double now = graph.cameras.at(camera_id).MeanFocalLength();
-      if (now != f) rep.self_calibrated[camera_id] = {f, now};
-    }
-  }
+  if (o.self_calibrate) SelfCalibrate(kp, o, &graph, &pairs, &rep);
 
-  for (Pair& p : pairs) {
+  for (GeometryPair& p : pairs) {
     const Camera& c1 = graph.cameras.at(graph.images.at(p.id1).camera_id);
     const Camera& c2 = graph.cameras.at(graph.images.at(p.id2).camera_id);
     std::vector<Eigen::Vector2d> x1, x2;

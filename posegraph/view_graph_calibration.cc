@@ -83,6 +83,47 @@ double MedianPairError(const PairState& p, double f1, double f2) {
   return Median(e);
 }
 
+// Every pair with a free camera: its correspondences as offsets from the
+// principal points at the start focal lengths `focal`, and a start pose by
+// the 5-point method (a pair without one is marked in `pair_ok`).
+std::vector<PairState> StartPairs(const std::vector<CalibrationPair>& pairs, const std::map<int64_t, Camera>& cameras,
+                                  const std::set<int64_t>& free, const std::map<int64_t, double>& focal,
+                                  const ViewGraphCalibrationOptions& o, std::vector<bool>* pair_ok) {
+  std::vector<PairState> states;
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    const CalibrationPair& p = pairs[k];
+    if (!free.count(p.camera_id1) && !free.count(p.camera_id2)) continue;
+    const Camera& c1 = cameras.at(p.camera_id1);
+    const Camera& c2 = cameras.at(p.camera_id2);
+    const size_t n = p.points1.size();
+    if (n < 8) continue;
+    const size_t step = std::max<size_t>(1, (n + o.max_correspondences_per_pair - 1) / o.max_correspondences_per_pair);
+    std::vector<Eigen::Vector2d> x1, x2;
+    for (size_t q = 0; q < n; q += step) {
+      x1.push_back(c1.ImageToWorld(p.points1[q]));
+      x2.push_back(c2.ImageToWorld(p.points2[q]));
+    }
+    const double threshold = o.max_pair_error_px / (0.5 * (focal.at(p.camera_id1) + focal.at(p.camera_id2)));
+    const RelativePoseResult pose = EstimateRelativePose(x1, x2, threshold, 0.9999, 2000, true);
+    if (!pose.success || pose.t.squaredNorm() < 0.5) {
+      (*pair_ok)[k] = false;
+      continue;
+    }
+    PairState s;
+    s.index = static_cast<int>(k);
+    const Eigen::AngleAxisd aa(pose.R);
+    const Eigen::Vector3d v = aa.angle() * aa.axis();
+    s.rotation = {v.x(), v.y(), v.z()};
+    Eigen::Vector3d b1, b2;
+    Complete(pose.t, &b1, &b2);
+    for (size_t q = 0; q < x1.size(); ++q) {
+      s.costs.push_back({x1[q] * focal.at(p.camera_id1), x2[q] * focal.at(p.camera_id2), pose.t, b1, b2});
+    }
+    states.push_back(std::move(s));
+  }
+  return states;
+}
+
 }  // namespace
 
 ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>& pairs,
@@ -102,40 +143,7 @@ ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>
   }
   if (free.empty()) return rep;
 
-  // Every pair: its correspondences as offsets from the principal points at
-  // the start focal lengths, and a start pose by the 5-point method.
-  std::vector<PairState> states;
-  for (size_t k = 0; k < pairs.size(); ++k) {
-    const CalibrationPair& p = pairs[k];
-    if (!free.count(p.camera_id1) && !free.count(p.camera_id2)) continue;
-    const Camera& c1 = cameras->at(p.camera_id1);
-    const Camera& c2 = cameras->at(p.camera_id2);
-    const size_t n = p.points1.size();
-    if (n < 8) continue;
-    const size_t step = std::max<size_t>(1, (n + o.max_correspondences_per_pair - 1) / o.max_correspondences_per_pair);
-    std::vector<Eigen::Vector2d> x1, x2;
-    for (size_t q = 0; q < n; q += step) {
-      x1.push_back(c1.ImageToWorld(p.points1[q]));
-      x2.push_back(c2.ImageToWorld(p.points2[q]));
-    }
-    const double threshold = o.max_pair_error_px / (0.5 * (focal[p.camera_id1] + focal[p.camera_id2]));
-    const RelativePoseResult pose = EstimateRelativePose(x1, x2, threshold, 0.9999, 2000, true);
-    if (!pose.success || pose.t.squaredNorm() < 0.5) {
-      rep.pair_ok[k] = false;
-      continue;
-    }
-    PairState s;
-    s.index = static_cast<int>(k);
-    const Eigen::AngleAxisd aa(pose.R);
-    const Eigen::Vector3d v = aa.angle() * aa.axis();
-    s.rotation = {v.x(), v.y(), v.z()};
-    Eigen::Vector3d b1, b2;
-    Complete(pose.t, &b1, &b2);
-    for (size_t q = 0; q < x1.size(); ++q) {
-      s.costs.push_back({x1[q] * focal[p.camera_id1], x2[q] * focal[p.camera_id2], pose.t, b1, b2});
-    }
-    states.push_back(std::move(s));
-  }
+  std::vector<PairState> states = StartPairs(pairs, *cameras, free, focal, o, &rep.pair_ok);
   rep.pairs_used = static_cast<int>(states.size());
   if (states.empty()) return rep;
 

@@ -91,6 +91,67 @@ bool TwoViewGeometryOptions::Check() const {
          min_inlier_ratio > 0 && min_inlier_ratio <= 1 && min_E_F_inlier_ratio >= 0 && max_H_inlier_ratio >= 0;
 }
 
+namespace {
+
+// COLMAP's choice between the models (TwoViewGeometry::Estimate*): the
+// configuration into `g`, and the inlier mask of the model that defines the
+// inliers; nullptr (and kDegenerate) when none has enough.
+const std::vector<uchar>* ChooseConfiguration(const Model& E, const Model& F, const Model& H, bool calibrated,
+                                              const TwoViewGeometryOptions& o, TwoViewGeometry* g) {
+  const int min = o.min_num_inliers;
+  const std::vector<uchar>* best = nullptr;
+  if (calibrated) {
+    if ((!E.success && !F.success && !H.success) || (E.inliers < min && F.inliers < min && H.inliers < min)) {
+      g->config = kDegenerate;
+      return nullptr;
+    }
+    const double ef = F.inliers > 0 ? static_cast<double>(E.inliers) / F.inliers : 0.0;
+    const double hf = F.inliers > 0 ? static_cast<double>(H.inliers) / F.inliers : 0.0;
+    const double he = E.inliers > 0 ? static_cast<double>(H.inliers) / E.inliers : 0.0;
+    int num = 0;
+    if (E.success && ef > o.min_E_F_inlier_ratio && E.inliers >= min) {
+      best = E.inliers >= F.inliers ? &E.mask : &F.mask;
+      num = std::max(E.inliers, F.inliers);
+      if (he > o.max_H_inlier_ratio) {
+        g->config = kPlanarOrPanoramic;
+        if (H.inliers > num) best = &H.mask;
+      } else {
+        g->config = kCalibrated;
+      }
+    } else if (F.success && F.inliers >= min) {
+      best = &F.mask;
+      num = F.inliers;
+      if (hf > o.max_H_inlier_ratio) {
+        g->config = kPlanarOrPanoramic;
+        if (H.inliers > num) best = &H.mask;
+      } else {
+        g->config = kUncalibrated;
+      }
+    } else if (H.success && H.inliers >= min) {
+      best = &H.mask;
+      g->config = kPlanarOrPanoramic;
+    } else {
+      g->config = kDegenerate;
+      return nullptr;
+    }
+  } else {
+    if ((!F.success && !H.success) || (F.inliers < min && H.inliers < min)) {
+      g->config = kDegenerate;
+      return nullptr;
+    }
+    const double hf = F.inliers > 0 ? static_cast<double>(H.inliers) / F.inliers : 0.0;
+    g->config = hf > o.max_H_inlier_ratio ? kPlanarOrPanoramic : kUncalibrated;
+    if (!F.success) {
+      g->config = kDegenerate;
+      return nullptr;
+    }
+    best = &F.mask;
+  }
+  return best;
+}
+
+}  // namespace
+
 TwoViewGeometry EstimateTwoViewGeometry(const Camera& c1, const Keypoints& k1, const Camera& c2, const Keypoints& k2,
                                         const FeatureMatches& matches, const TwoViewGeometryOptions& o,
                                         TwoViewGeometryStats* stats) {
@@ -140,54 +201,8 @@ TwoViewGeometry EstimateTwoViewGeometry(const Camera& c1, const Keypoints& k1, c
   g.H = ToEigen(H.matrix);
   g.E = ToEigen(E.matrix);
   const int min = o.min_num_inliers;
-  const std::vector<uchar>* best = nullptr;
-  if (calibrated) {
-    if ((!E.success && !F.success && !H.success) || (E.inliers < min && F.inliers < min && H.inliers < min)) {
-      g.config = kDegenerate;
-      return g;
-    }
-    const double ef = F.inliers > 0 ? static_cast<double>(E.inliers) / F.inliers : 0.0;
-    const double hf = F.inliers > 0 ? static_cast<double>(H.inliers) / F.inliers : 0.0;
-    const double he = E.inliers > 0 ? static_cast<double>(H.inliers) / E.inliers : 0.0;
-    int num = 0;
-    if (E.success && ef > o.min_E_F_inlier_ratio && E.inliers >= min) {
-      best = E.inliers >= F.inliers ? &E.mask : &F.mask;
-      num = std::max(E.inliers, F.inliers);
-      if (he > o.max_H_inlier_ratio) {
-        g.config = kPlanarOrPanoramic;
-        if (H.inliers > num) best = &H.mask;
-      } else {
-        g.config = kCalibrated;
-      }
-    } else if (F.success && F.inliers >= min) {
-      best = &F.mask;
-      num = F.inliers;
-      if (hf > o.max_H_inlier_ratio) {
-        g.config = kPlanarOrPanoramic;
-        if (H.inliers > num) best = &H.mask;
-      } else {
-        g.config = kUncalibrated;
-      }
-    } else if (H.success && H.inliers >= min) {
-      best = &H.mask;
-      g.config = kPlanarOrPanoramic;
-    } else {
-      g.config = kDegenerate;
-      return g;
-    }
-  } else {
-    if ((!F.success && !H.success) || (F.inliers < min && H.inliers < min)) {
-      g.config = kDegenerate;
-      return g;
-    }
-    const double hf = F.inliers > 0 ? static_cast<double>(H.inliers) / F.inliers : 0.0;
-    g.config = hf > o.max_H_inlier_ratio ? kPlanarOrPanoramic : kUncalibrated;
-    if (!F.success) {
-      g.config = kDegenerate;
-      return g;
-    }
-    best = &F.mask;
-  }
+  const std::vector<uchar>* best = ChooseConfiguration(E, F, H, calibrated, o, &g);
+  if (!best) return g;  // degenerate
   for (size_t i = 0; i < matches.size(); ++i) {
     if ((*best)[i]) g.inlier_matches.push_back(matches[i]);
   }

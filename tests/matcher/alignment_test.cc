@@ -155,8 +155,19 @@ TEST(Alignment, FeatureHypothesisRecoversAStrongZoomAndTurn) {
     const cv::Point2d t = Apply(a_from_b, c), e = Apply(hypotheses[0].a_from_b, c);
     EXPECT_LT(cv::norm(t - e), 2.0) << c;
   }
+  // Scale and turn as the network saw the pair: B's pixels are 2.8x smaller in A.
+  EXPECT_NEAR(1.0 / hypotheses[0].scale, 2.8, 0.1);
+  EXPECT_NEAR(std::abs(hypotheses[0].rotation_deg), 135.0, 2.0);
   // Unrelated images give no hypothesis (nothing is matched then).
   EXPECT_TRUE(aligner.Hypotheses({"a", image_a}, {"c", Collage(b, 4)}, {}).empty());
+  // Nor does a pair inside the network's range (1.2x, 10 deg): the first pass saw it so.
+  cv::Mat near_b;
+  cv::warpPerspective(image_a, near_b, cv::Mat(ZoomAndTurn(a, b, 1.2, 10)), b, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+  EXPECT_TRUE(aligner.Hypotheses({"a", image_a}, {"near", near_b}, {}).empty());
+  AlignmentOptions every;
+  every.min_scale_change = 1;
+  every.min_rotation_deg = 0;
+  EXPECT_EQ(PairAligner(every).Hypotheses({"a", image_a}, {"near", near_b}, {}).size(), 1u);
 }
 
 TEST(Alignment, AWeakPairIsAlignedMatchedAgainAndRefinedAtFullResolution) {
