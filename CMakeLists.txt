@@ -55,7 +55,7 @@ target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth rgm_sfm)
 
 add_library(rgm_pipeline STATIC
   pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/verify_stage.cc
-  pipeline/map_stage.cc)
+  pipeline/map_stage.cc pipeline/reconstruction.cc)
 target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db rgm_posegraph)
 
 add_library(rgm_plugin STATIC

@@ -325,9 +325,13 @@ void Database::WriteMatches(int64_t image_id1, int64_t image_id2, const FeatureM
   Step(db_, s, path_);
 }
 
+bool Database::ExistsPairRow(const char* table, int64_t image_id1, int64_t image_id2) const {
+  return CountRows(std::string("SELECT COUNT(*) FROM ") + table +
+                   " WHERE pair_id=" + std::to_string(ImagePairToPairId(image_id1, image_id2)) + ";") > 0;
+}
+
 bool Database::ExistsMatches(int64_t image_id1, int64_t image_id2) const {
-  return CountRows("SELECT COUNT(*) FROM matches WHERE pair_id=" +
-                   std::to_string(ImagePairToPairId(image_id1, image_id2)) + ";") > 0;
+  return ExistsPairRow("matches", image_id1, image_id2);
 }
 
 FeatureMatches Database::ReadMatches(int64_t image_id1, int64_t image_id2) const {
@@ -380,8 +384,7 @@ void Database::WriteTwoViewGeometry(int64_t image_id1, int64_t image_id2, const 
 }
 
 bool Database::ExistsTwoViewGeometry(int64_t image_id1, int64_t image_id2) const {
-  return CountRows("SELECT COUNT(*) FROM two_view_geometries WHERE pair_id=" +
-                   std::to_string(ImagePairToPairId(image_id1, image_id2)) + ";") > 0;
+  return ExistsPairRow("two_view_geometries", image_id1, image_id2);
 }
 
 TwoViewGeometry Database::ReadTwoViewGeometry(int64_t image_id1, int64_t image_id2) const {

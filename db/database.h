@@ -127,6 +127,8 @@ class Database {
   void CreateTables();
   sqlite3_stmt* Prepare(const std::string& sql) const;
   int64_t CountRows(const std::string& sql) const;
+  // Whether `table` (matches, two_view_geometries) has the pair's row.
+  bool ExistsPairRow(const char* table, int64_t image_id1, int64_t image_id2) const;
 
   std::string path_;
   sqlite3* db_ = nullptr;

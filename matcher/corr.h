@@ -7,6 +7,8 @@
 
 #include <vector>
 
+#include "matcher/corr_kernels.h"
+
 namespace rgm {
 
 // All-pairs correlation C = F_r F_t^T / sqrt(D) of two [B, D, H, W] maps,
@@ -65,7 +67,6 @@ torch::Tensor GlobalMatchingFlowFromFeatures(const torch::Tensor& f_ref, const t
 
 // Offsets (dx, dy) with |dx| + |dy| <= radius, in a fixed order: [K, 2].
 torch::Tensor L1BallOffsets(int radius);
-inline int L1BallSize(int radius) { return 2 * radius * radius + 2 * radius + 1; }
 
 // Local correlation over the L1 ball: for every reference pixel, the dot
 // product / sqrt(D) with the target features sampled bilinearly at

@@ -5,7 +5,6 @@
 #include <cmath>
 #include <map>
 
-#include "matcher/corr.h"
 
 namespace rgm {
 namespace {
@@ -126,32 +125,54 @@ const BallCorners& CornersOf(int radius) {
   return cache.emplace(radius, std::move(c)).first->second;
 }
 
+// What both local-correlation kernels read: fr, ft [B, H, W, C] contiguous,
+// coords [B, 2, H, W], the ball's corners; and where a pixel's target lies.
+struct LocalCorrInputs {
+  LocalCorrInputs(const torch::Tensor& fr, const torch::Tensor& ft, const torch::Tensor& coords, int radius)
+      : b(fr.size(0)), h(fr.size(1)), w(fr.size(2)), c(fr.size(3)), bc(CornersOf(radius)),
+        k(static_cast<int64_t>(bc.at.size())), np(static_cast<int64_t>(bc.dx.size())),
+        scale(1.0f / std::sqrt(static_cast<float>(c))), pr(fr.data_ptr<float>()), pt(ft.data_ptr<float>()),
+        pc(coords.data_ptr<float>()) {}
+  // The target of pixel (x, y) of item bi: its integer corner and bilinear weights.
+  struct Position {
+    int64_t x0, y0;
+    float w00, w10, w01, w11;
+  };
+  Position At(int64_t bi, int64_t y, int64_t x) const {
+    const float cx = pc[((bi * 2 + 0) * h + y) * w + x], cy = pc[((bi * 2 + 1) * h + y) * w + x];
+    const float fx = std::floor(cx), fy = std::floor(cy);
+    const float ax = cx - fx, ay = cy - fy;
+    return {static_cast<int64_t>(fx), static_cast<int64_t>(fy), (1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay,
+            ax * ay};
+  }
+  int64_t b, h, w, c;
+  const BallCorners& bc;
+  int64_t k, np;
+  float scale;
+  const float *pr, *pt, *pc;
+};
+
 // fr, ft: [B, H, W, C] contiguous; coords: [B, 2, H, W]; out: [B, K, H, W].
 void LocalCorrForwardCpu(const torch::Tensor& fr, const torch::Tensor& ft, const torch::Tensor& coords, int radius,
                          torch::Tensor& out) {
-  const int64_t b = fr.size(0), h = fr.size(1), w = fr.size(2), c = fr.size(3);
-  const BallCorners& bc = CornersOf(radius);
-  const int64_t k = static_cast<int64_t>(bc.at.size()), np = static_cast<int64_t>(bc.dx.size());
-  const float scale = 1.0f / std::sqrt(static_cast<float>(c));
-  const float* pr = fr.data_ptr<float>();
-  const float* pt = ft.data_ptr<float>();
-  const float* pc = coords.data_ptr<float>();
+  const LocalCorrInputs in(fr, ft, coords, radius);
+  const int64_t b = in.b, h = in.h, w = in.w, c = in.c, k = in.k, np = in.np;
+  const BallCorners& bc = in.bc;
+  const float scale = in.scale, *pr = in.pr, *pt = in.pt;
   float* po = out.data_ptr<float>();
   at::parallel_for(0, b * h, 1, [&](int64_t begin, int64_t end) {
     std::vector<float> dots(np);
     for (int64_t row = begin; row < end; ++row) {
       const int64_t bi = row / h, y = row % h;
       for (int64_t x = 0; x < w; ++x) {
-        const float cx = pc[((bi * 2 + 0) * h + y) * w + x], cy = pc[((bi * 2 + 1) * h + y) * w + x];
-        const float fx = std::floor(cx), fy = std::floor(cy);
-        const float ax = cx - fx, ay = cy - fy;
-        const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy);
+        const LocalCorrInputs::Position q = in.At(bi, y, x);
+        const int64_t x0 = q.x0, y0 = q.y0;
         const float* ref = pr + ((bi * h + y) * w + x) * c;
         for (int64_t p = 0; p < np; ++p) {
           const int64_t tx = x0 + bc.dx[p], ty = y0 + bc.dy[p];
           dots[p] = (tx >= 0 && ty >= 0 && tx < w && ty < h) ? Dot(ref, pt + ((bi * h + ty) * w + tx) * c, c) : 0.f;
         }
-        const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
+        const float w00 = q.w00, w10 = q.w10, w01 = q.w01, w11 = q.w11;
         for (int64_t i = 0; i < k; ++i) {
           const auto& a = bc.at[i];
           po[((bi * k + i) * h + y) * w + x] =
@@ -165,13 +186,10 @@ void LocalCorrForwardCpu(const torch::Tensor& fr, const torch::Tensor& ft, const
 // Gradients of the above with respect to fr and ft (channel-last).
 void LocalCorrBackwardCpu(const torch::Tensor& fr, const torch::Tensor& ft, const torch::Tensor& coords, int radius,
                           const torch::Tensor& grad, torch::Tensor& gr, torch::Tensor& gt) {
-  const int64_t b = fr.size(0), h = fr.size(1), w = fr.size(2), c = fr.size(3);
-  const BallCorners& bc = CornersOf(radius);
-  const int64_t k = static_cast<int64_t>(bc.at.size()), np = static_cast<int64_t>(bc.dx.size());
-  const float scale = 1.0f / std::sqrt(static_cast<float>(c));
-  const float* pr = fr.data_ptr<float>();
-  const float* pt = ft.data_ptr<float>();
-  const float* pc = coords.data_ptr<float>();
+  const LocalCorrInputs in(fr, ft, coords, radius);
+  const int64_t b = in.b, h = in.h, w = in.w, c = in.c, k = in.k, np = in.np;
+  const BallCorners& bc = in.bc;
+  const float scale = in.scale, *pr = in.pr, *pt = in.pt;
   const float* pg = grad.data_ptr<float>();
   float* pgr = gr.data_ptr<float>();
   float* pgt = gt.data_ptr<float>();
@@ -181,11 +199,9 @@ void LocalCorrBackwardCpu(const torch::Tensor& fr, const torch::Tensor& ft, cons
     for (int64_t bi = begin; bi < end; ++bi) {
       for (int64_t y = 0; y < h; ++y) {
         for (int64_t x = 0; x < w; ++x) {
-          const float cx = pc[((bi * 2 + 0) * h + y) * w + x], cy = pc[((bi * 2 + 1) * h + y) * w + x];
-          const float fx = std::floor(cx), fy = std::floor(cy);
-          const float ax = cx - fx, ay = cy - fy;
-          const int64_t x0 = static_cast<int64_t>(fx), y0 = static_cast<int64_t>(fy);
-          const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
+          const LocalCorrInputs::Position q = in.At(bi, y, x);
+          const int64_t x0 = q.x0, y0 = q.y0;
+          const float w00 = q.w00, w10 = q.w10, w01 = q.w01, w11 = q.w11;
           std::fill(g.begin(), g.end(), 0.f);
           for (int64_t i = 0; i < k; ++i) {
             const float gi = scale * pg[((bi * k + i) * h + y) * w + x];

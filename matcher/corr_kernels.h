@@ -8,6 +8,9 @@
 
 namespace rgm {
 
+// The number of offsets dx with ||dx||_1 <= radius (the local correlation's channels).
+inline int L1BallSize(int radius) { return 2 * radius * radius + 2 * radius + 1; }
+
 // The dot product of two float vectors of length n (the kernels' inner loop).
 inline float Dot(const float* a, const float* b, int64_t n) {
   float s = 0.f;

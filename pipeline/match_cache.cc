@@ -104,15 +104,7 @@ int MatchCache::UpdateImageRecord(const std::string& name, const ImageRecord& re
   if (old && old->fingerprint == record.fingerprint && old->width == record.width && old->height == record.height) {
     return 0;
   }
-  const auto exec = [&](const char* sql) {
-    char* error = nullptr;
-    if (sqlite3_exec(db_, sql, nullptr, nullptr, &error) != SQLITE_OK) {
-      const std::string m = error ? error : "";
-      sqlite3_free(error);
-      RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
-    }
-  };
-  exec("BEGIN;");
+  Exec("BEGIN;");
   int deleted = 0;
   bool ok = true;
   if (old && old->fingerprint != record.fingerprint) {
@@ -135,10 +127,10 @@ int MatchCache::UpdateImageRecord(const std::string& name, const ImageRecord& re
   sqlite3_finalize(s);
   if (!ok) {
     const std::string m = sqlite3_errmsg(db_);
-    exec("ROLLBACK;");
+    Exec("ROLLBACK;");
     RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
   }
-  exec("COMMIT;");
+  Exec("COMMIT;");
   return deleted;
 }
 
@@ -162,13 +154,17 @@ void MatchCache::WriteState(const std::string& key, const std::string& value) {
   if (rc != SQLITE_DONE) RGM_USER_ERROR << path_ << ": cannot write the match cache: " << sqlite3_errmsg(db_);
 }
 
-std::string MatchCache::WriteStateOnce(const std::string& key, const std::string& value) {
+void MatchCache::Exec(const char* sql) {
   char* error = nullptr;
-  if (sqlite3_exec(db_, "BEGIN IMMEDIATE;", nullptr, nullptr, &error) != SQLITE_OK) {
+  if (sqlite3_exec(db_, sql, nullptr, nullptr, &error) != SQLITE_OK) {
     const std::string m = error ? error : "";
     sqlite3_free(error);
     RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
   }
+}
+
+std::string MatchCache::WriteStateOnce(const std::string& key, const std::string& value) {
+  Exec("BEGIN IMMEDIATE;");
   std::string held = ReadState(key);
   if (held.empty()) {
     sqlite3_stmt* s = nullptr;
@@ -184,12 +180,7 @@ std::string MatchCache::WriteStateOnce(const std::string& key, const std::string
     }
     held = value;
   }
-  if (sqlite3_exec(db_, "COMMIT;", nullptr, nullptr, &error) != SQLITE_OK) {
-    const std::string m = error ? error : "";
-    sqlite3_free(error);
-    sqlite3_exec(db_, "ROLLBACK;", nullptr, nullptr, nullptr);
-    RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
-  }
+  Exec("COMMIT;");
   return held;
 }
 

@@ -66,6 +66,9 @@ class MatchCache {
   const std::string& path() const { return path_; }
 
  private:
+  // Runs `sql`; a UserError naming the file when it fails.
+  void Exec(const char* sql);
+
   std::string path_;
   SettingsKey settings_;
   sqlite3* db_ = nullptr;

@@ -7,6 +7,7 @@
 
 #include "matcher/dense_match_store.h"
 #include "plugin/commands.h"
+#include "pipeline/reconstruction.h"
 #include "plugin/option_groups.h"
 #include "util/files.h"
 #include "util/json.h"
@@ -18,10 +19,6 @@ namespace fs = std::filesystem;
 
 namespace rgm {
 namespace {
-
-void Banner(int index, int total, const std::string& name) {
-  LOG_INFO << "==> [" << index << "/" << total << "] " << name;
-}
 
 void RequireFolder(const std::string& path, const char* option) {
   std::error_code ec;
@@ -189,138 +186,55 @@ int RunMap(int argc, char** argv) {
   RequireWorkspace(workspace_path, "workspace_path");
   const FileLock lock = LockWorkspace(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
+  Timer total;
   const MapStats s = RunMapStage(database_path, image_path, workspace_path, o, pg);
-  JsonObject report;
-  report.Add("registered_images", s.summary.num_images)
-      .Add("points", s.summary.num_points)
-      .Add("mean_track_length", s.summary.mean_track_length)
-      .Add("mean_reprojection_error", s.summary.mean_reprojection_error)
-      .Add("stage_seconds",
-           JsonObject().Add("mapper", s.seconds_mapper).Add("bundle_adjuster", s.seconds_bundle_adjuster));
-  WriteFileAtomically((fs::path(workspace_path) / "report.json").string(), report.Document());
+  RunReport()
+      .Model(s)
+      .Times({{"mapper", s.seconds_mapper}, {"bundle_adjuster", s.seconds_bundle_adjuster}}, total.ElapsedSeconds())
+      .Write(workspace_path);
   return 0;
 }
 
 int RunReconstruct(int argc, char** argv) {
-  std::string image_path, workspace_path, database_path;
-  ImageReaderOptions reader;
-  DenseMatcherOptions matcher_options;
-  MatchStageOptions match;
-  VerifyStageOptions verify;
-  MapStageOptions map;
-  PoseGraphOptions posegraph;
-  bool skip_database = false, skip_match = false, skip_verify = false, skip_map = false;
+  ReconstructionOptions o;
   OptionParser p("rgm reconstruct --image_path IMAGES --workspace_path WS [options]\n\n"
                  "The whole pipeline: database_creator -> match (RGM) -> verify -> map (colmap mapper +\n"
-                 "bundle_adjuster). Writes WS/database.db, WS/sparse/0 and WS/report.json. Rerunning resumes.");
-  AddImagePath(p, &image_path);
-  AddWorkspacePath(p, &workspace_path);
-  AddDatabasePath(p, &database_path, false, "the database (default: WS/database.db)");
-  p.Add("skip_database_creator", &skip_database, "skip the database_creator stage");
-  p.Add("skip_match", &skip_match, "skip the match stage");
-  p.Add("skip_verify", &skip_verify, "skip the verify stage");
-  p.Add("skip_map", &skip_map, "skip the map stage");
-  p.Add("overwrite_keypoints", &match.overwrite_keypoints, "replace keypoints and matches already in the database");
-  AddImageReaderOptions(p, &reader);
-  AddPairingOptions(p, &match.pairing);
-  AddMatcherOptions(p, &matcher_options);
-  AddSamplingOptions(p, &match.sampling);
-  AddKeypointMergeOptions(p, &match.merge);
-  AddKeypointOptions(p, &match);
-  AddVerifyOptions(p, &verify);
-  AddMapOptions(p, &map);
-  AddPoseGraphOptions(p, &posegraph);
+                 "bundle_adjuster, or the global path with --Mapper.type global). Writes WS/database.db,\n"
+                 "WS/sparse/0 and WS/report.json. Rerunning resumes.");
+  AddImagePath(p, &o.image_path);
+  AddWorkspacePath(p, &o.workspace_path);
+  AddDatabasePath(p, &o.database_path, false, "the database (default: WS/database.db)");
+  p.Add("skip_database_creator", &o.skip_database, "skip the database_creator stage");
+  p.Add("skip_match", &o.skip_match, "skip the match stage");
+  p.Add("skip_verify", &o.skip_verify, "skip the verify stage");
+  p.Add("skip_map", &o.skip_map, "skip the map stage");
+  p.Add("overwrite_keypoints", &o.match.overwrite_keypoints, "replace keypoints and matches already in the database");
+  AddImageReaderOptions(p, &o.reader);
+  AddPairingOptions(p, &o.match.pairing);
+  AddMatcherOptions(p, &o.matcher);
+  AddSamplingOptions(p, &o.match.sampling);
+  AddKeypointMergeOptions(p, &o.match.merge);
+  AddKeypointOptions(p, &o.match);
+  AddVerifyOptions(p, &o.verify);
+  AddMapOptions(p, &o.map);
+  AddPoseGraphOptions(p, &o.posegraph);
   if (!p.Parse(argc, argv)) return 0;
   // Every option checked before anything is loaded or written.
-  CheckPairingOptions(match.pairing);
-  CheckImageReaderOptions(reader);
-  CheckMatcherOptions(matcher_options);
-  CheckSamplingOptions(match.sampling);
-  CheckKeypointMergeOptions(match.merge);
-  CheckMatchStageOptions(match);
-  CheckVerifyOptions(verify);
-  if (!skip_map) {
-    FindColmapBinary(map.colmap.binary);  // fail before hours of matching
-    CheckMapOptions(map);
-    if (map.type == MapperType::kGlobal) CheckPoseGraphOptions(posegraph);
+  CheckPairingOptions(o.match.pairing);
+  CheckImageReaderOptions(o.reader);
+  CheckMatcherOptions(o.matcher);
+  CheckSamplingOptions(o.match.sampling);
+  CheckKeypointMergeOptions(o.match.merge);
+  CheckMatchStageOptions(o.match);
+  CheckVerifyOptions(o.verify);
+  if (!o.skip_map) {
+    FindColmapBinary(o.map.colmap.binary);  // fail before hours of matching
+    CheckMapOptions(o.map);
+    if (o.map.type == MapperType::kGlobal) CheckPoseGraphOptions(o.posegraph);
   }
-  RequireFolder(image_path, "image_path");
-  RequireWorkspace(workspace_path, "workspace_path");
-  if (database_path.empty()) database_path = (fs::path(workspace_path) / "database.db").string();
-  map.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
-
-  const FileLock workspace_lock = LockWorkspace(workspace_path);
-  const FileLock database_lock = LockDatabase(database_path);
-  std::vector<std::pair<std::string, double>> times;
-  Timer total;
-  Database db(database_path);
-  ImportStats import_stats;
-  MatchStats match_stats;
-  VerifyStats verify_stats;
-  MapStats map_stats;
-  Timer t;
-  if (!skip_database) {
-    Banner(1, 4, "database_creator");
-    import_stats = ImportImages(db, image_path, reader);
-    LOG_INFO << db.NumImages() << " images, " << db.NumCameras() << " cameras";
-    times.emplace_back("database_creator", t.ElapsedSeconds());
-  }
-  if (!skip_match) {
-    Banner(2, 4, "match");
-    t.Restart();
-    auto matcher = MakeMatcher(matcher_options);
-    match_stats = RunMatchStage(db, image_path, *matcher, match);
-    times.emplace_back("match", t.ElapsedSeconds());
-  }
-  if (!skip_verify) {
-    Banner(3, 4, "verify");
-    t.Restart();
-    verify_stats = RunVerifyStage(db, verify);
-    times.emplace_back("verify", t.ElapsedSeconds());
-  }
-  if (!skip_map) {
-    Banner(4, 4, "map");
-    t.Restart();
-    map_stats = RunMapStage(database_path, image_path, workspace_path, map, posegraph);
-    times.emplace_back("mapper", map_stats.seconds_mapper);
-    times.emplace_back("bundle_adjuster", map_stats.seconds_bundle_adjuster);
-  }
-  // Without the map stage the report describes the model already there, if any.
-  const fs::path existing = fs::path(workspace_path) / "sparse" / "0";
-  if (skip_map && fs::is_directory(existing)) {
-    map_stats.summary = Summarise(ReadModel(existing.string()));
-    for (const auto& entry : fs::directory_iterator(existing.parent_path())) map_stats.num_models += entry.is_directory();
-  }
-  for (const auto& [stage, seconds] : times) Profile::Global().Add(stage, seconds);  // the parents of the sections
-  const std::string report_path = (fs::path(workspace_path) / "report.json").string();
-  JsonObject stage_seconds;
-  for (const auto& [stage, seconds] : times) stage_seconds.Add(stage, seconds);
-  JsonObject report;
-  report.Add("image_path", image_path)
-      .Add("images", static_cast<int64_t>(db.NumImages()))
-      .Add("registered_images", map_stats.summary.num_images)
-      .Add("points", map_stats.summary.num_points)
-      .Add("mean_track_length", map_stats.summary.mean_track_length)
-      .Add("mean_reprojection_error", map_stats.summary.mean_reprojection_error)
-      .Add("map_skipped", skip_map)
-      .Add("models", map_stats.num_models)
-      .Add("matched_pairs", static_cast<int64_t>(db.NumMatchedPairs()))
-      .Add("verified_pairs", static_cast<int64_t>(db.NumVerifiedPairs()))
-      .Add("keypoints", match_stats.keypoints)
-      .Add("refinement_input", match_stats.refinement_input)
-      .Add("refinement_kept", match_stats.refinement_kept)
-      .Add("pairs_weak", static_cast<int64_t>(match_stats.pairs_weak))
-      .Add("pairs_aligned", static_cast<int64_t>(match_stats.pairs_aligned))
-      .Add("guided_matches", match_stats.guided_verified)
-      .Add("keypoints_adjusted", match_stats.keypoints_moved)
-      .Add("stage_seconds", stage_seconds)
-      .AddJson("profile", Profile::Global().Json())
-      .Add("total_seconds", total.ElapsedSeconds());
-  WriteFileAtomically(report_path, report.Document());
-  LOG_INFO << "where the time went:\n" << Profile::Global().Table(total.ElapsedSeconds());
-  LOG_INFO << "done in " << FormatDuration(total.ElapsedSeconds()) << ": " << map_stats.summary.num_images << "/"
-           << db.NumImages() << " images registered, " << map_stats.summary.num_points << " points; report "
-           << report_path;
+  RequireFolder(o.image_path, "image_path");
+  RequireWorkspace(o.workspace_path, "workspace_path");
+  RunReconstruction(o);
   return 0;
 }
 

@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "plugin/commands.h"
+#include "pipeline/reconstruction.h"
 #include "plugin/option_groups.h"
 #include "util/files.h"
 #include "util/json.h"
@@ -43,40 +44,7 @@ int RunPoseGraphCommand(int argc, char** argv) {
   o.colmap.log_path = (fs::path(output_path) / "colmap.log").string();
   const PoseGraphResult r = RunPoseGraph(database_path, image_path, output_path, o);
 
-  const std::string report_path = (fs::path(output_path) / "report.json").string();
-  const ViewGraphReport& v = r.view_graph;
-  JsonObject report;
-  report.Add("images", r.images_in_database)
-      .Add("posed_images", r.initial.images.size())
-      .Add("verified_pairs", v.pairs_read)
-      .Add("edges_few_inliers", v.edges_few_inliers)
-      .Add("edges_without_pose", v.edges_no_pose)
-      .Add("edges_dropped_by_calibration", v.edges_calibration)
-      .Add("edges_dropped_by_cycles", v.edges_cycles)
-      .Add("edges_dropped_after_rotation_averaging", r.edges_rotation_outliers)
-      .Add("edges_rejected_by_positions", r.translation.edges_rejected)
-      .Add("edges_used", r.edges_used);
-  JsonObject focal;
-  for (const auto& [camera_id, f] : v.self_calibrated) focal.Add(std::to_string(camera_id), f.second);
-  report.Add("calibrated_focal_lengths", focal)
-      .Add("calibration_median_sampson_px", v.calibration.median_pair_error_px)
-      .Add("positioning", ChoiceName(PositioningChoices(), o.positioning));
-  if (o.positioning == Positioning::kJoint) {
-    report.Add("positioning_tracks", r.global_positioning.tracks_used)
-        .Add("positioning_observations", r.global_positioning.observations);
-  }
-  report.Add("seconds_averaging", r.seconds_averaging);
-  if (o.triangulate) {
-    report.Add("registered_images", r.summary.num_images)
-        .Add("points", r.summary.num_points)
-        .Add("mean_track_length", r.summary.mean_track_length)
-        .Add("mean_reprojection_error", r.summary.mean_reprojection_error)
-        .Add("triangulation_rounds", r.rounds)
-        .Add("converged", r.converged)
-        .Add("seconds_triangulation", r.seconds_triangulation)
-        .Add("seconds_bundle_adjustment", r.seconds_bundle_adjustment);
-  }
-  WriteFileAtomically(report_path, report.Document());
+  const std::string report_path = RunReport().PoseGraph(r, o).Write(output_path);
   LOG_INFO << r.initial.images.size() << "/" << r.images_in_database << " images posed; report " << report_path;
   return 0;
 }

@@ -29,7 +29,7 @@ const std::vector<Command>& Commands() {
       {"match", rgm::RunMatch, "dense RGM matching into keypoints and matches (or one shard of the pairs)"},
       {"merge_shards", rgm::RunMergeShards, "the shards of rgm match --Shard.* into the database's keypoints and matches"},
       {"verify", rgm::RunVerify, "geometric verification into two_view_geometries"},
-      {"map", rgm::RunMap, "colmap mapper + bundle_adjuster"},
+      {"map", rgm::RunMap, "colmap mapper + bundle_adjuster, or the global path (--Mapper.type global)"},
       {"reconstruct", rgm::RunReconstruct, "all of the above, from an image folder"},
       {"posegraph", rgm::RunPoseGraphCommand, "initial poses from the view graph (rotation + position averaging)"},
       {"pair", rgm::RunPair, "match two images: flows, certainties, matches, pictures"},

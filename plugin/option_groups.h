@@ -27,7 +27,7 @@ void AddColmapPath(OptionParser& p, ColmapOptions* o);
 void AddImageReaderOptions(OptionParser& p, ImageReaderOptions* o);
 void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o);
 void AddSamplingOptions(OptionParser& p, SamplingOptions* o);
-// --match_type exhaustive|sequential|pairs, --match_list_path, --SequentialMatching.*
+// --match_type exhaustive|sequential|pairs|retrieval, --match_list_path, --SequentialMatching.*, --Retrieval.*
 void AddPairingOptions(OptionParser& p, PairingOptions* o);
 void AddKeypointMergeOptions(OptionParser& p, KeypointMergeOptions* o);
 // --Keypoints.source, --Anchors.*, --Refinement.*, --Guided.*, --KeypointAdjustment.*

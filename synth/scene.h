@@ -46,13 +46,4 @@ struct SceneOptions {
 // Textures come from the photo bank, or are procedural when it is null.
 Scene RandomScene(std::mt19937& rng, const PhotoBank* photos, const SceneOptions& options = {});
 
-// A scene for pipeline tests: a floor, walls and boxes around the origin,
-// procedural textures from the seed.
-Scene TestScene(uint32_t seed);
-
-// N cameras on an arc around the origin looking at it, as a photographer
-// walking around an object would take them.
-std::vector<PinholeCamera> ArcCameras(int count, int width, int height, double radius, double arc_degrees,
-                                      double height_above);
-
 }  // namespace rgm

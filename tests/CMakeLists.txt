@@ -4,6 +4,7 @@ include(GoogleTest)
 add_executable(rgm_tests
   support/test_util.cc
   support/ground_truth_matcher.cc
+  support/test_scene.cc
   db/database_test.cc
   db/camera_models_test.cc
   sfm/pairing_test.cc

@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "train/datasets.h"
-#include "train/trainer.h"
+#include "train/train_options.h"
 
 namespace rgm {
 

@@ -7,13 +7,11 @@
 
 namespace rgm {
 namespace {
-LogLevel g_level = LogLevel::kInfo;
+constexpr LogLevel kLowestPrinted = LogLevel::kInfo;
 std::mutex g_mutex;
 }  // namespace
 
-void SetLogLevel(LogLevel level) { g_level = level; }
-
-bool LogEnabled(LogLevel level) { return static_cast<int>(level) >= static_cast<int>(g_level); }
+bool LogEnabled(LogLevel level) { return static_cast<int>(level) >= static_cast<int>(kLowestPrinted); }
 
 void LogLine(LogLevel level, const std::string& message) {
   if (!LogEnabled(level)) return;

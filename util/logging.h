@@ -20,9 +20,7 @@ class UserError : public std::runtime_error {
 
 enum class LogLevel { kInfo = 0, kWarning = 1, kError = 2 };
 
-// Sets the lowest level that is printed (default kInfo).
-void SetLogLevel(LogLevel level);
-// Whether log lines are being printed at all (false when quiet).
+// Whether lines of `level` are printed (every level from kInfo on).
 bool LogEnabled(LogLevel level);
 // Prints "[HH:MM:SS] message" to stderr.
 void LogLine(LogLevel level, const std::string& message);
@@ -78,7 +76,6 @@ class UserErrorStream {
 
 #define LOG_INFO ::rgm::internal::LogStream(::rgm::LogLevel::kInfo)
 #define LOG_WARN ::rgm::internal::LogStream(::rgm::LogLevel::kWarning)
-#define LOG_ERROR ::rgm::internal::LogStream(::rgm::LogLevel::kError)
 
 // Throws std::logic_error when the condition is false (programmer error).
 #define RGM_CHECK(cond) \

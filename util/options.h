@@ -102,7 +102,7 @@ void OptionParser::Add(const std::string& name, E* value, const ChoiceTable<E>& 
 }
 
 // The check of one option's value: a UserError "--FLAG VALUE: REQUIREMENT"
-// when `ok` is false. Every options check is written with it.
+// when `ok` is false (COLMAP's CHECK_OPTION_* idea).
 template <typename T>
 void CheckOption(bool ok, const char* flag, const T& value, const char* requirement) {
   if (!ok) ThrowBadOption(flag, ToText(value), requirement);

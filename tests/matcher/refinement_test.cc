@@ -9,7 +9,7 @@
 #include "matcher/guided.h"
 #include "matcher/keypoint_adjustment.h"
 #include "sfm/keypoint_merging.h"
-#include "synth/scene.h"
+#include "tests/support/test_scene.h"
 #include "tests/support/ground_truth_matcher.h"
 #include "tests/support/test_util.h"
 #include "util/image_io.h"

@@ -12,6 +12,7 @@
 #include "sfm/metrics.h"
 #include "sfm/pose_eval.h"
 #include "tests/support/ground_truth_matcher.h"
+#include "tests/support/test_scene.h"
 #include "tests/support/test_util.h"
 #include "util/logging.h"
 

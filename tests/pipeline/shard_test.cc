@@ -12,7 +12,7 @@
 #include <filesystem>
 #include <thread>
 
-#include "synth/scene.h"
+#include "tests/support/test_scene.h"
 #include "tests/support/ground_truth_matcher.h"
 #include "tests/support/test_util.h"
 

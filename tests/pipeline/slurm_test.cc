@@ -7,7 +7,7 @@
 #include <filesystem>
 
 #include "sfm/model_io.h"
-#include "synth/scene.h"
+#include "tests/support/test_scene.h"
 #include "tests/support/ground_truth_matcher.h"
 #include "tests/support/test_util.h"
 

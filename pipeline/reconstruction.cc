@@ -1,0 +1,151 @@
+#include "pipeline/reconstruction.h"
+
+#include <filesystem>
+
+#include "db/database.h"
+#include "matcher/factory.h"
+#include "sfm/model_io.h"
+#include "util/files.h"
+#include "util/logging.h"
+#include "util/profile.h"
+#include "util/timer.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+namespace {
+
+void Banner(int index, int total, const std::string& name) {
+  LOG_INFO << "==> [" << index << "/" << total << "] " << name;
+}
+
+}  // namespace
+
+ReconstructionResult RunReconstruction(const ReconstructionOptions& given) {
+  ReconstructionOptions o = given;
+  if (o.database_path.empty()) o.database_path = (fs::path(o.workspace_path) / "database.db").string();
+  o.map.colmap.log_path = (fs::path(o.workspace_path) / "colmap.log").string();
+  const FileLock workspace_lock = LockWorkspace(o.workspace_path);
+  const FileLock database_lock = LockDatabase(o.database_path);
+  ReconstructionResult r;
+  Timer total, t;
+  Database db(o.database_path);
+  if (!o.skip_database) {
+    Banner(1, 4, "database_creator");
+    r.import = ImportImages(db, o.image_path, o.reader);
+    LOG_INFO << db.NumImages() << " images, " << db.NumCameras() << " cameras";
+    r.stage_seconds.emplace_back("database_creator", t.ElapsedSeconds());
+  }
+  if (!o.skip_match) {
+    Banner(2, 4, "match");
+    t.Restart();
+    auto matcher = MakeMatcher(o.matcher);
+    r.match = RunMatchStage(db, o.image_path, *matcher, o.match);
+    r.stage_seconds.emplace_back("match", t.ElapsedSeconds());
+  }
+  if (!o.skip_verify) {
+    Banner(3, 4, "verify");
+    t.Restart();
+    r.verify = RunVerifyStage(db, o.verify);
+    r.stage_seconds.emplace_back("verify", t.ElapsedSeconds());
+  }
+  if (!o.skip_map) {
+    Banner(4, 4, "map");
+    r.map = RunMapStage(o.database_path, o.image_path, o.workspace_path, o.map, o.posegraph);
+    r.stage_seconds.emplace_back("mapper", r.map.seconds_mapper);
+    r.stage_seconds.emplace_back("bundle_adjuster", r.map.seconds_bundle_adjuster);
+  }
+  // Without the map stage the report describes the model already there, if any.
+  const fs::path existing = fs::path(o.workspace_path) / "sparse" / "0";
+  if (o.skip_map && fs::is_directory(existing)) {
+    r.map.summary = Summarise(ReadModel(existing.string()));
+    for (const auto& entry : fs::directory_iterator(existing.parent_path())) r.map.num_models += entry.is_directory();
+  }
+  r.images = db.NumImages();
+  r.total_seconds = total.ElapsedSeconds();
+  RunReport report;
+  report.json().Add("image_path", o.image_path).Add("images", r.images).Add("map_skipped", o.skip_map);
+  report.Model(r.map)
+      .Matching(r.match, db.NumMatchedPairs(), db.NumVerifiedPairs())
+      .Times(r.stage_seconds, r.total_seconds);
+  r.report_path = report.Write(o.workspace_path);
+  LOG_INFO << "where the time went:\n" << Profile::Global().Table(r.total_seconds);
+  LOG_INFO << "done in " << FormatDuration(r.total_seconds) << ": " << r.map.summary.num_images << "/" << r.images
+           << " images registered, " << r.map.summary.num_points << " points; report " << r.report_path;
+  return r;
+}
+
+RunReport& RunReport::Model(const MapStats& map) {
+  json_.Add("registered_images", map.summary.num_images)
+      .Add("points", map.summary.num_points)
+      .Add("mean_track_length", map.summary.mean_track_length)
+      .Add("mean_reprojection_error", map.summary.mean_reprojection_error)
+      .Add("models", map.num_models);
+  return *this;
+}
+
+RunReport& RunReport::Matching(const MatchStats& match, int64_t matched_pairs, int64_t verified_pairs) {
+  json_.Add("matched_pairs", matched_pairs)
+      .Add("verified_pairs", verified_pairs)
+      .Add("keypoints", match.keypoints)
+      .Add("refinement_input", match.refinement_input)
+      .Add("refinement_kept", match.refinement_kept)
+      .Add("pairs_weak", static_cast<int64_t>(match.pairs_weak))
+      .Add("pairs_aligned", static_cast<int64_t>(match.pairs_aligned))
+      .Add("guided_matches", match.guided_verified)
+      .Add("keypoints_adjusted", match.keypoints_moved);
+  return *this;
+}
+
+RunReport& RunReport::PoseGraph(const PoseGraphResult& r, const PoseGraphOptions& o) {
+  const ViewGraphReport& v = r.view_graph;
+  json_.Add("images", r.images_in_database)
+      .Add("posed_images", r.initial.images.size())
+      .Add("verified_pairs", v.pairs_read)
+      .Add("edges_few_inliers", v.edges_few_inliers)
+      .Add("edges_without_pose", v.edges_no_pose)
+      .Add("edges_dropped_by_calibration", v.edges_calibration)
+      .Add("edges_dropped_by_cycles", v.edges_cycles)
+      .Add("edges_dropped_after_rotation_averaging", r.edges_rotation_outliers)
+      .Add("edges_rejected_by_positions", r.translation.edges_rejected)
+      .Add("edges_used", r.edges_used);
+  JsonObject focal;
+  for (const auto& [camera_id, f] : v.self_calibrated) focal.Add(std::to_string(camera_id), f.second);
+  json_.Add("calibrated_focal_lengths", focal)
+      .Add("calibration_median_sampson_px", v.calibration.median_pair_error_px)
+      .Add("positioning", ChoiceName(PositioningChoices(), o.positioning));
+  if (o.positioning == Positioning::kJoint) {
+    json_.Add("positioning_tracks", r.global_positioning.tracks_used)
+        .Add("positioning_observations", r.global_positioning.observations);
+  }
+  json_.Add("seconds_averaging", r.seconds_averaging);
+  if (o.triangulate) {
+    json_.Add("registered_images", r.summary.num_images)
+        .Add("points", r.summary.num_points)
+        .Add("mean_track_length", r.summary.mean_track_length)
+        .Add("mean_reprojection_error", r.summary.mean_reprojection_error)
+        .Add("triangulation_rounds", r.rounds)
+        .Add("converged", r.converged)
+        .Add("seconds_triangulation", r.seconds_triangulation)
+        .Add("seconds_bundle_adjustment", r.seconds_bundle_adjustment);
+  }
+  return *this;
+}
+
+RunReport& RunReport::Times(const std::vector<std::pair<std::string, double>>& stage_seconds, double total_seconds) {
+  JsonObject stages;
+  for (const auto& [stage, seconds] : stage_seconds) {
+    stages.Add(stage, seconds);
+    Profile::Global().Add(stage, seconds);  // the parents of the sections
+  }
+  json_.Add("stage_seconds", stages).AddJson("profile", Profile::Global().Json()).Add("total_seconds", total_seconds);
+  return *this;
+}
+
+std::string RunReport::Write(const std::string& folder) const {
+  const std::string path = (fs::path(folder) / "report.json").string();
+  WriteFileAtomically(path, json_.Document());
+  return path;
+}
+
+}  // namespace rgm
