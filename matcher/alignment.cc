@@ -9,6 +9,7 @@
 
 #include "util/image_io.h"
 #include "util/logging.h"
+#include "util/options.h"
 #include "util/profile.h"
 
 namespace rgm {
@@ -21,10 +22,16 @@ const ChoiceTable<AlignmentFeatures>& AlignmentFeaturesChoices() {
   return table;
 }
 
-bool AlignmentOptions::Check() const {
-  return min_support >= 0 && support_max_error > 0 && max_features >= 8 && feature_image_size >= 64 && ratio > 0 &&
-         ratio <= 1 && min_inliers >= 4 && ransac_error > 0 && max_hypotheses >= 1 && max_scale > 1 &&
-         min_scale_change >= 1 && min_rotation_deg >= 0;
+void AlignmentOptions::Check() const {
+  CheckOption(min_support >= 0, "Alignment.min_support", min_support, "must not be negative");
+  CheckOption(max_features >= 8, "Alignment.max_features", max_features, "must be at least 8");
+  CheckOption(feature_image_size >= 64, "Alignment.feature_image_size", feature_image_size, "must be at least 64");
+  CheckOption(min_inliers >= 4, "Alignment.min_inliers", min_inliers, "must be at least 4");
+  CheckOption(max_hypotheses >= 1, "Alignment.max_hypotheses", max_hypotheses, "must be at least 1");
+  CheckOption(min_scale_change >= 1, "Alignment.min_scale_change", min_scale_change, "must be at least 1");
+  CheckOption(min_rotation_deg >= 0, "Alignment.min_rotation_deg", min_rotation_deg, "must not be negative");
+  RGM_CHECK(support_max_error > 0 && ratio > 0 && ratio <= 1 && ransac_error > 0 && max_scale > 1)
+      << "AlignmentOptions: support_max_error, ratio, ransac_error or max_scale out of range";  // not flags
 }
 
 namespace {
@@ -207,7 +214,7 @@ PairAligner::PairAligner(const AlignmentOptions& options)
     : options_(options), features_(int64_t{256} << 20, [](const Features& f) {
         return static_cast<int64_t>(f.points.size() * sizeof(cv::Point2f) + f.descriptors.total() * f.descriptors.elemSize());
       }) {
-  RGM_CHECK(options_.Check()) << "bad alignment options";
+  options_.Check();
 }
 
 std::shared_ptr<const PairAligner::Features> PairAligner::FeaturesOf(const ImageView& image) {

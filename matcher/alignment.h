@@ -67,7 +67,10 @@ struct AlignmentOptions {
   double min_scale_change = 1.4;
   double min_rotation_deg = 30.0;
 
-  bool Check() const;
+  // Each bad value a UserError naming its flag (the fields that are not
+  // flags: a programmer's error). Commands call it after parsing; the
+  // functions that take the options call it again.
+  void Check() const;
 };
 
 // How B sits in A.

@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "util/logging.h"
+#include "util/options.h"
 
 namespace rgm {
 namespace {
@@ -115,13 +116,18 @@ void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& 
 
 }  // namespace
 
-bool AnchorOptions::Check() const {
-  return max_keypoints > 0 && quality_level > 0 && quality_level < 1 && min_distance >= 0 && block_size >= 3 &&
-         snap_radius > 0 && min_certainty >= 0 && min_certainty <= 1;
+void AnchorOptions::Check() const {
+  CheckOption(max_keypoints > 0, "Anchors.max_keypoints", max_keypoints, "must be positive");
+  CheckOption(quality_level > 0 && quality_level < 1, "Anchors.quality_level", quality_level, "must be in (0, 1)");
+  CheckOption(min_distance >= 0, "Anchors.min_distance", min_distance, "must not be negative");
+  CheckOption(snap_radius > 0, "Anchors.snap_radius", snap_radius, "must be positive");
+  CheckOption(min_certainty == -1 || (min_certainty >= 0 && min_certainty <= 1), "Anchors.min_certainty",
+              min_certainty, "must be in [0, 1] (or -1: the model's threshold)");
+  RGM_CHECK(block_size >= 3) << "AnchorOptions::block_size must be at least 3";  // not a flag
 }
 
 AnchorPoints DetectAnchors(const RefinementImage& image, const AnchorOptions& o) {
-  RGM_CHECK(o.Check()) << "bad anchor options";
+  o.Check();
   std::vector<cv::Point2f> corners;
   const cv::Mat& grey = image.level(0);
   cv::goodFeaturesToTrack(grey, corners, o.max_keypoints, o.quality_level, o.min_distance, cv::noArray(), o.block_size);
@@ -151,7 +157,9 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
                                          const AnchorPoints& anchors_b, const RefinementImage& image_a,
                                          const RefinementImage& image_b, const AnchorOptions& o,
                                          const RefinementOptions& r, AnchorMatchStats* stats) {
-  RGM_CHECK(o.Check() && r.Check()) << "bad anchor or refinement options";
+  o.Check();
+  r.Check();
+  RGM_CHECK(o.min_certainty >= 0) << "--Anchors.min_certainty -1 is resolved to the matcher's threshold before matching";
   AnchorMatchStats local;
   const AnchorGrid grid_a(anchors_a, o.snap_radius), grid_b(anchors_b, o.snap_radius);
   std::vector<Link> ab, ba;

@@ -41,7 +41,10 @@ struct AnchorOptions {
   // as extra keypoints of that image, merged across pairs in cells (true).
   bool keep_unsnapped = false;
 
-  bool Check() const;
+  // Each bad value a UserError naming its flag (the fields that are not
+  // flags: a programmer's error). Commands call it after parsing; the
+  // functions that take the options call it again.
+  void Check() const;
 };
 
 // Anchors of one image in COLMAP pixels, sorted by position (deterministic).

@@ -2,6 +2,8 @@
 
 #include <malloc.h>
 
+#include <filesystem>
+
 #include <optional>
 
 #include <opencv2/imgproc.hpp>
@@ -190,8 +192,23 @@ int64_t FeatureBytes(const FeaturePyramidOutput& f) {
 }
 }  // namespace
 
+void DenseMatcherOptions::Check() const {
+  std::error_code ec;
+  if (!weights_path.empty() && std::filesystem::is_directory(weights_path, ec)) {
+    RGM_USER_ERROR << "--Matcher.weights_path " << weights_path << ": is a folder, not a weights file";
+  }
+  CheckOption(max_image_size >= 64, "Matcher.max_image_size", max_image_size, "must be at least 64");
+  if (!iterations.empty()) ParseIterations(iterations, "Matcher.iterations");
+  CheckOption(threads >= 0, "Matcher.threads", threads, "must not be negative (0: all cores)");
+  CheckOption(max_corr_mb > 0, "Matcher.max_corr_mb", max_corr_mb, "must be positive");
+  CheckOption(low_memory_mpx >= 0, "Matcher.low_memory_mpx", low_memory_mpx, "must not be negative");
+  CheckOption(feature_cache_mb >= 0, "Matcher.feature_cache_mb", feature_cache_mb, "must not be negative");
+  CheckOption(min_overlap >= 0 && min_overlap < 1, "Matcher.min_overlap", min_overlap, "must be in [0, 1)");
+}
+
 RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
     : options_(options), feature_cache_(static_cast<int64_t>(std::max(options.feature_cache_mb, 0)) << 20, FeatureBytes) {
+  options_.Check();
   if (options_.weights_path.empty()) {
     RGM_USER_ERROR << "no matcher weights given (--Matcher.weights_path); the shipped model is models/rgm_small.rgmw";
   }
@@ -220,12 +237,7 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   }
   bfloat16_ = UseBfloat16(options_.precision, device_.is_cuda());
   net_->matcher->set_bfloat16(bfloat16_);
-  if (options_.min_overlap < 0 || options_.min_overlap >= 1) {
-    RGM_USER_ERROR << "--Matcher.min_overlap must be in [0, 1), got " << options_.min_overlap;
-  }
   net_->matcher->set_min_overlap(options_.min_overlap);
-  if (options_.feature_cache_mb < 0) RGM_USER_ERROR << "--Matcher.feature_cache_mb must not be negative";
-  if (options_.max_image_size < 64) RGM_USER_ERROR << "--Matcher.max_image_size must be at least 64";
   model_checksum_ = meta["file.content_hash"];
   certainty_name_ = ChoiceName(CertaintySourceChoices(), certainty);
   if (meta.count("train.step")) model_label_ = meta["train.stage"] + " step " + meta["train.step"];

@@ -178,6 +178,10 @@ struct DenseMatcherOptions {
   // than this fraction of its 1/8 pixels pass the forward-backward check in
   // both directions. 0: off.
   double min_overlap = 0;
+
+  // Each bad value a UserError naming its --Matcher.* flag; commands call it
+  // after parsing, the matcher's constructor again.
+  void Check() const;
 };
 
 class RGMDenseMatcher : public DenseMatcherInterface {

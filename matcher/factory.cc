@@ -12,20 +12,6 @@ namespace fs = std::filesystem;
 
 namespace rgm {
 
-void CheckMatcherOptions(const DenseMatcherOptions& o) {
-  std::error_code ec;
-  if (!o.weights_path.empty() && fs::is_directory(o.weights_path, ec)) {
-    RGM_USER_ERROR << "--Matcher.weights_path " << o.weights_path << ": is a folder, not a weights file";
-  }
-  CheckOption(o.max_image_size >= 64, "Matcher.max_image_size", o.max_image_size, "must be at least 64");
-  if (!o.iterations.empty()) ParseIterations(o.iterations, "Matcher.iterations");
-  CheckOption(o.threads >= 0, "Matcher.threads", o.threads, "must not be negative (0: all cores)");
-  CheckOption(o.max_corr_mb > 0, "Matcher.max_corr_mb", o.max_corr_mb, "must be positive");
-  CheckOption(o.low_memory_mpx >= 0, "Matcher.low_memory_mpx", o.low_memory_mpx, "must not be negative");
-  CheckOption(o.feature_cache_mb >= 0, "Matcher.feature_cache_mb", o.feature_cache_mb, "must not be negative");
-  CheckOption(o.min_overlap >= 0 && o.min_overlap < 1, "Matcher.min_overlap", o.min_overlap, "must be in [0, 1)");
-}
-
 std::string DefaultWeightsPath() {
   const std::string file = "models/rgm_small.rgmw";
   std::vector<fs::path> roots;
@@ -47,7 +33,7 @@ std::string DefaultWeightsPath() {
 }
 
 std::unique_ptr<RGMDenseMatcher> MakeMatcher(DenseMatcherOptions o) {
-  CheckMatcherOptions(o);
+  o.Check();
   if (o.weights_path.empty()) o.weights_path = DefaultWeightsPath();
   if (o.weights_path.empty()) {
     RGM_USER_ERROR << "no trained model found (models/rgm_small.rgmw next to the program); pass --Matcher.weights_path";

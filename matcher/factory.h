@@ -9,9 +9,6 @@
 
 namespace rgm {
 
-// --Matcher.* values a user can get wrong; a UserError names the flag.
-void CheckMatcherOptions(const DenseMatcherOptions& options);
-
 // The shipped model: next to the binary (../models, ../../models,
 // ../share/rgm) or in the source tree. Empty when not found.
 std::string DefaultWeightsPath();

@@ -7,6 +7,7 @@
 #include <unordered_map>
 
 #include "util/logging.h"
+#include "util/options.h"
 
 namespace rgm {
 namespace {
@@ -20,7 +21,11 @@ using EndMap = std::unordered_map<uint64_t, End>;
 
 }  // namespace
 
-bool GuidedOptions::Check() const { return rounds >= 1 && min_neighbours >= 3 && neighbour_radius > 0; }
+void GuidedOptions::Check() const {
+  CheckOption(rounds >= 1, "Guided.rounds", rounds, "must be at least 1");
+  CheckOption(min_neighbours >= 3, "Guided.min_neighbours", min_neighbours, "must be at least 3");
+  CheckOption(neighbour_radius > 0, "Guided.neighbour_radius", neighbour_radius, "must be positive");
+}
 
 void GuidedStats::Add(const GuidedStats& o) {
   proposed += o.proposed;

@@ -24,7 +24,10 @@ struct GuidedOptions {
   int min_neighbours = 6;   // proposals around a needed to fit its local affine map
   double neighbour_radius = 48;  // px in image i
 
-  bool Check() const;
+  // Each bad value a UserError naming its flag (the fields that are not
+  // flags: a programmer's error). Commands call it after parsing; the
+  // functions that take the options call it again.
+  void Check() const;
 };
 
 struct GuidedStats {

@@ -6,6 +6,7 @@
 #include <numeric>
 
 #include "util/logging.h"
+#include "util/options.h"
 
 namespace rgm {
 namespace {
@@ -17,13 +18,18 @@ struct Observation {
 
 }  // namespace
 
-bool KeypointAdjustmentOptions::Check() const { return max_move > 0 && min_neighbours >= 3 && neighbour_radius > 0; }
+void KeypointAdjustmentOptions::Check() const {
+  CheckOption(max_move > 0, "KeypointAdjustment.max_move", max_move, "must be positive");
+  RGM_CHECK(min_neighbours >= 3 && neighbour_radius > 0) << "KeypointAdjustmentOptions: min_neighbours >= 3, "
+                                                            "neighbour_radius > 0";  // not flags
+}
 
 KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& pairs,
                                         const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
                                         const RefinementOptions& refinement, const KeypointAdjustmentOptions& o,
                                         std::vector<AnchorPoints>* keypoints) {
-  RGM_CHECK(o.Check() && refinement.Check()) << "bad keypoint adjustment options";
+  o.Check();
+  refinement.Check();
   KeypointAdjustmentStats stats;
   const int num_images = static_cast<int>(keypoints->size());
   // Union-find over (image, keypoint); degree = matches of each keypoint.

@@ -29,7 +29,10 @@ struct KeypointAdjustmentOptions {
   int min_neighbours = 6;        // tracks of the same two images around a point, to fit its affine window
   double neighbour_radius = 48;  // px in the reference image
 
-  bool Check() const;
+  // Each bad value a UserError naming its flag (the fields that are not
+  // flags: a programmer's error). Commands call it after parsing; the
+  // functions that take the options call it again.
+  void Check() const;
 };
 
 struct KeypointAdjustmentStats {

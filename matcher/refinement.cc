@@ -7,6 +7,7 @@
 
 #include "util/image_io.h"
 #include "util/logging.h"
+#include "util/options.h"
 
 namespace rgm {
 namespace {
@@ -146,10 +147,17 @@ RefinedPoint RefineOne(const RefinementImage& a, const RefinementImage& b, const
 
 }  // namespace
 
-bool RefinementOptions::Check() const {
-  return window >= 3 && window % 2 == 1 && levels >= 1 && levels <= 6 && max_iterations >= 1 && epsilon > 0 &&
-         max_fb_error > 0 && min_ncc >= -1 && min_ncc <= 1 && min_eigenvalue >= 0 && max_shift > 0 &&
-         unrefined_score_factor > 0 && unrefined_score_factor <= 1;
+void RefinementOptions::Check() const {
+  CheckOption(window >= 3 && window % 2 == 1, "Refinement.window", window, "must be odd and at least 3");
+  CheckOption(levels >= 1 && levels <= 6, "Refinement.levels", levels, "must be 1 to 6");
+  CheckOption(max_iterations >= 1, "Refinement.max_iterations", max_iterations, "must be at least 1");
+  CheckOption(max_fb_error > 0, "Refinement.max_fb_error", max_fb_error, "must be positive");
+  CheckOption(min_ncc >= -1 && min_ncc <= 1, "Refinement.min_ncc", min_ncc, "must be in [-1, 1]");
+  CheckOption(min_eigenvalue >= 0, "Refinement.min_eigenvalue", min_eigenvalue, "must not be negative");
+  CheckOption(max_shift > 0, "Refinement.max_shift", max_shift, "must be positive");
+  CheckOption(unrefined_score_factor > 0 && unrefined_score_factor <= 1, "Refinement.unrefined_score_factor",
+              unrefined_score_factor, "must be in (0, 1]");
+  RGM_CHECK(epsilon > 0) << "RefinementOptions::epsilon must be positive";  // not a flag
 }
 
 RefinementImage::RefinementImage(const cv::Mat& pixels, int levels) {

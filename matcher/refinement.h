@@ -46,7 +46,10 @@ struct RefinementOptions {
   bool keep_unrefined = false;
   double unrefined_score_factor = 0.25;
 
-  bool Check() const;
+  // Each bad value a UserError naming its flag (the fields that are not
+  // flags: a programmer's error). Commands call it after parsing; the
+  // functions that take the options call it again.
+  void Check() const;
 };
 
 // Bilinear sample of a float image (T = float for CV_32F, cv::Vec2f for

@@ -663,41 +663,12 @@ const ChoiceTable<KeypointSource>& KeypointSourceChoices() {
 }
 
 void CheckMatchStageOptions(const MatchStageOptions& o) {
-  const RefinementOptions& r = o.refinement;
-  CheckOption(r.window >= 3 && r.window % 2 == 1, "Refinement.window", r.window, "must be odd and at least 3");
-  CheckOption(r.levels >= 1 && r.levels <= 6, "Refinement.levels", r.levels, "must be 1 to 6");
-  CheckOption(r.max_iterations >= 1, "Refinement.max_iterations", r.max_iterations, "must be at least 1");
-  CheckOption(r.max_fb_error > 0, "Refinement.max_fb_error", r.max_fb_error, "must be positive");
-  CheckOption(r.min_ncc >= -1 && r.min_ncc <= 1, "Refinement.min_ncc", r.min_ncc, "must be in [-1, 1]");
-  CheckOption(r.min_eigenvalue >= 0, "Refinement.min_eigenvalue", r.min_eigenvalue, "must not be negative");
-  CheckOption(r.max_shift > 0, "Refinement.max_shift", r.max_shift, "must be positive");
-  CheckOption(r.unrefined_score_factor > 0 && r.unrefined_score_factor <= 1, "Refinement.unrefined_score_factor",
-          r.unrefined_score_factor, "must be in (0, 1]");
-  const AnchorOptions& a = o.anchors;
-  CheckOption(a.max_keypoints > 0, "Anchors.max_keypoints", a.max_keypoints, "must be positive");
-  CheckOption(a.quality_level > 0 && a.quality_level < 1, "Anchors.quality_level", a.quality_level, "must be in (0, 1)");
-  CheckOption(a.min_distance >= 0, "Anchors.min_distance", a.min_distance, "must not be negative");
-  CheckOption(a.snap_radius > 0, "Anchors.snap_radius", a.snap_radius, "must be positive");
-  CheckOption(a.min_certainty == -1 || (a.min_certainty >= 0 && a.min_certainty <= 1), "Anchors.min_certainty",
-          a.min_certainty, "must be in [0, 1] (or -1: the model's threshold)");
-  CheckOption(o.guided.rounds >= 1, "Guided.rounds", o.guided.rounds, "must be at least 1");
-  CheckOption(o.guided.min_neighbours >= 3, "Guided.min_neighbours", o.guided.min_neighbours, "must be at least 3");
-  CheckOption(o.guided.neighbour_radius > 0, "Guided.neighbour_radius", o.guided.neighbour_radius, "must be positive");
-  CheckOption(o.adjustment.max_move > 0, "KeypointAdjustment.max_move", o.adjustment.max_move, "must be positive");
+  o.refinement.Check();
+  o.anchors.Check();
+  o.guided.Check();
+  o.adjustment.Check();
+  o.alignment.Check();
   CheckOption(o.image_cache_mb >= 0, "Refinement.image_cache_mb", o.image_cache_mb, "must not be negative");
-  const AlignmentOptions& al = o.alignment;
-  CheckOption(al.min_support >= 0, "Alignment.min_support", al.min_support, "must not be negative");
-  CheckOption(al.max_features >= 8, "Alignment.max_features", al.max_features, "must be at least 8");
-  CheckOption(al.feature_image_size >= 64, "Alignment.feature_image_size", al.feature_image_size, "must be at least 64");
-  CheckOption(al.min_inliers >= 4, "Alignment.min_inliers", al.min_inliers, "must be at least 4");
-  CheckOption(al.max_hypotheses >= 1, "Alignment.max_hypotheses", al.max_hypotheses, "must be at least 1");
-  CheckOption(al.min_scale_change >= 1, "Alignment.min_scale_change", al.min_scale_change, "must be at least 1");
-  CheckOption(al.min_rotation_deg >= 0, "Alignment.min_rotation_deg", al.min_rotation_deg, "must not be negative");
-  // What the structs' own checks cover beyond these (a programmer's error if reached).
-  AnchorOptions resolved = a;
-  if (resolved.min_certainty < 0) resolved.min_certainty = 0.5;
-  RGM_CHECK(r.Check() && resolved.Check() && o.guided.Check() && o.adjustment.Check() && al.Check())
-      << "match stage options";
 }
 
 MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatcherInterface& matcher,

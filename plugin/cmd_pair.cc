@@ -32,7 +32,7 @@ int RunPair(int argc, char** argv) {
   AddMatcherOptions(p, &matcher_options);
   AddSamplingOptions(p, &sampling);
   if (!p.Parse(argc, argv)) return 0;
-  CheckMatcherOptions(matcher_options);
+  matcher_options.Check();
   CheckSamplingOptions(sampling);
   const cv::Mat a = ReadImage(image1), b = ReadImage(image2);
   auto matcher_ptr = MakeMatcher(matcher_options);

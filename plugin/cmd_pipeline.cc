@@ -90,7 +90,7 @@ int MatchCommand(int argc, char** argv, bool merge) {
   AddKeypointOptions(p, &o);
   if (!p.Parse(argc, argv)) return 0;
   CheckPairingOptions(o.pairing);
-  CheckMatcherOptions(matcher_options);
+  matcher_options.Check();
   CheckSamplingOptions(o.sampling);
   CheckKeypointMergeOptions(o.merge);
   CheckMatchStageOptions(o);
@@ -222,7 +222,7 @@ int RunReconstruct(int argc, char** argv) {
   // Every option checked before anything is loaded or written.
   CheckPairingOptions(o.match.pairing);
   CheckImageReaderOptions(o.reader);
-  CheckMatcherOptions(o.matcher);
+  o.matcher.Check();
   CheckSamplingOptions(o.match.sampling);
   CheckKeypointMergeOptions(o.match.merge);
   CheckMatchStageOptions(o.match);
