@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include "util/logging.h"
+#include "util/options.h"
 
 namespace rgm {
 namespace {
@@ -37,13 +38,20 @@ torch::Tensor Candidates(const cv::Mat& flow, const cv::Mat& certainty, const Sa
 
 }  // namespace
 
-bool SamplingOptions::Check() const {
-  return num_matches > 0 && lattice_step >= 0 && min_certainty >= 0 && min_certainty <= 1 && kde_bandwidth > 0 && expansion >= 1 &&
-         kde_reference_points > 0;
+void SamplingOptions::Check() const {
+  CheckOption(num_matches > 0, "Sampling.num_matches", num_matches, "must be positive");
+  CheckOption(min_certainty == -1 || (min_certainty >= 0 && min_certainty <= 1), "Sampling.min_certainty",
+              min_certainty, "must be in [0, 1] (or -1: the model's threshold)");
+  CheckOption(certainty_saturation > 0, "Sampling.certainty_saturation", certainty_saturation,
+              "must be positive (above 1: certainties weigh as they are)");
+  CheckOption(kde_bandwidth > 0, "Sampling.kde_bandwidth", kde_bandwidth, "must be positive");
+  CheckOption(lattice_step >= 0, "Sampling.lattice_step", lattice_step, "must not be negative");
+  RGM_CHECK(expansion >= 1 && kde_reference_points > 0) << "SamplingOptions: expansion >= 1, kde_reference_points > 0";
 }
 
 std::vector<Correspondence> SampleMatches(const DenseMatch& m, const SamplingOptions& o) {
-  RGM_CHECK(o.Check()) << "bad sampling options";
+  o.Check();
+  RGM_CHECK(o.min_certainty >= 0) << "--Sampling.min_certainty -1 is resolved to the matcher's threshold before sampling";
   torch::manual_seed(o.seed);
   const int64_t per_direction = static_cast<int64_t>(o.num_matches) * (o.balanced ? o.expansion : 1) / 2;
   auto ab = Candidates(m.flow_ab, m.certainty_ab, o, per_direction);

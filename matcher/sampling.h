@@ -30,7 +30,9 @@ struct SamplingOptions {
   int lattice_step = 0;
   int seed = 0;
 
-  bool Check() const;
+  // Each bad value a UserError naming its flag (the fields that are not
+  // flags: a programmer's error); called after parsing and by SampleMatches.
+  void Check() const;
 };
 
 // Matches in COLMAP pixel coordinates with their certainty as score.

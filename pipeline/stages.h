@@ -141,6 +141,10 @@ struct VerifyStageOptions {
   // matched on repeated structure does not reach the mapper.
   bool cycle_check = false;
   double max_cycle_error_deg = 5.0;  // a triangle whose rotations compose to more than this is inconsistent
+
+  // Each bad value a UserError naming its flag; commands call it after
+  // parsing, RunVerifyStage again.
+  void Check() const;
 };
 
 struct VerifyStats {

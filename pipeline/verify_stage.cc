@@ -7,6 +7,7 @@
 #include "pipeline/stages.h"
 #include "posegraph/view_graph.h"
 #include "util/logging.h"
+#include "util/options.h"
 #include "util/progress.h"
 
 namespace rgm {
@@ -43,8 +44,14 @@ int LeaveOutCycleOutliers(Database& db, const VerifyStageOptions& o) {
 
 }  // namespace
 
+void VerifyStageOptions::Check() const {
+  geometry.Check();
+  CheckOption(threads >= 0, "threads", threads, "must not be negative (0: all cores)");
+  CheckOption(max_cycle_error_deg > 0, "TwoViewGeometry.max_cycle_error", max_cycle_error_deg, "must be positive");
+}
+
 VerifyStats RunVerifyStage(Database& db, const VerifyStageOptions& o) {
-  RGM_CHECK(o.geometry.Check()) << "two-view geometry options (commands check the --SiftMatching.* flags first)";
+  o.Check();
   VerifyStats stats;
   const auto pairs = db.ReadMatchedPairs();
   stats.pairs_total = static_cast<int>(pairs.size());

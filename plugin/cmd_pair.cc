@@ -33,7 +33,7 @@ int RunPair(int argc, char** argv) {
   AddSamplingOptions(p, &sampling);
   if (!p.Parse(argc, argv)) return 0;
   matcher_options.Check();
-  CheckSamplingOptions(sampling);
+  sampling.Check();
   const cv::Mat a = ReadImage(image1), b = ReadImage(image2);
   auto matcher_ptr = MakeMatcher(matcher_options);
   RGMDenseMatcher& matcher = *matcher_ptr;

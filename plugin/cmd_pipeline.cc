@@ -91,8 +91,8 @@ int MatchCommand(int argc, char** argv, bool merge) {
   if (!p.Parse(argc, argv)) return 0;
   CheckPairingOptions(o.pairing);
   matcher_options.Check();
-  CheckSamplingOptions(o.sampling);
-  CheckKeypointMergeOptions(o.merge);
+  o.sampling.Check();
+  o.merge.Check();
   CheckMatchStageOptions(o);
   CheckOption(o.shard_count >= 1, "Shard.count", o.shard_count, "must be at least 1");
   CheckOption(o.shard_index >= 0 && o.shard_index < o.shard_count, "Shard.index", o.shard_index,
@@ -158,7 +158,7 @@ int RunVerify(int argc, char** argv) {
   p.Add("threads", &o.threads, "threads (0: all cores)");
   AddVerifyOptions(p, &o);
   if (!p.Parse(argc, argv)) return 0;
-  CheckVerifyOptions(o);
+  o.Check();
   RequireDatabase(database_path);
   const FileLock lock = LockDatabase(database_path);
   Database db(database_path);
@@ -223,10 +223,10 @@ int RunReconstruct(int argc, char** argv) {
   CheckPairingOptions(o.match.pairing);
   CheckImageReaderOptions(o.reader);
   o.matcher.Check();
-  CheckSamplingOptions(o.match.sampling);
-  CheckKeypointMergeOptions(o.match.merge);
+  o.match.sampling.Check();
+  o.match.merge.Check();
   CheckMatchStageOptions(o.match);
-  CheckVerifyOptions(o.verify);
+  o.verify.Check();
   if (!o.skip_map) {
     FindColmapBinary(o.map.colmap.binary);  // fail before hours of matching
     CheckMapOptions(o.map);

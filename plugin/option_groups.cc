@@ -77,7 +77,7 @@ void AddSamplingOptions(OptionParser& p, SamplingOptions* o) {
   p.Add("Sampling.min_certainty", &o->min_certainty,
         "certainty threshold: pixels below are never drawn (-1: the model's calibrated threshold, 0.5 for the "
         "forward-backward check)");
-  p.Add("Sampling.certainty_saturation", &o->certainty_saturation, "certainties above count as 1 (DKM's sample_thresh)");
+  p.Add("Sampling.certainty_saturation", &o->certainty_saturation, "certainties above count as 1 (DKM's sample_thresh; above 1: none saturates)");
   p.Add("Sampling.balanced", &o->balanced, "DKM balanced sampling (KDE in the 4-D match space)");
   p.Add("Sampling.kde_bandwidth", &o->kde_bandwidth, "KDE bandwidth in normalised coordinates");
   p.Add("Sampling.lattice_step", &o->lattice_step, "draw only pixels on a lattice of this step (0: any pixel)");
@@ -211,37 +211,6 @@ void CheckImageReaderOptions(const ImageReaderOptions& o) {
   if (!o.camera_params.empty()) ParseCameraParams(o.camera_params, model_id);
   CheckOption(o.default_focal_length_factor > 0, "ImageReader.default_focal_length_factor",
               o.default_focal_length_factor, "must be positive");
-}
-
-void CheckSamplingOptions(const SamplingOptions& o) {
-  CheckOption(o.num_matches > 0, "Sampling.num_matches", o.num_matches, "must be positive");
-  CheckOption(o.min_certainty == -1 || (o.min_certainty >= 0 && o.min_certainty <= 1), "Sampling.min_certainty",
-              o.min_certainty, "must be in [0, 1] (or -1: the model's threshold)");
-  CheckOption(o.certainty_saturation > 0 && o.certainty_saturation <= 1, "Sampling.certainty_saturation",
-              o.certainty_saturation, "must be in (0, 1]");
-  CheckOption(o.kde_bandwidth > 0, "Sampling.kde_bandwidth", o.kde_bandwidth, "must be positive");
-  CheckOption(o.lattice_step >= 0, "Sampling.lattice_step", o.lattice_step, "must not be negative");
-  SamplingOptions resolved = o;
-  if (resolved.min_certainty < 0) resolved.min_certainty = 0.5;
-  RGM_CHECK(resolved.Check()) << "sampling options";  // the rest are not flags
-}
-
-void CheckKeypointMergeOptions(const KeypointMergeOptions& o) {
-  CheckOption(o.cell_size > 0, "Tracks.cell_size", o.cell_size, "must be positive");
-  CheckOption(o.max_keypoints > 0, "Tracks.max_keypoints", o.max_keypoints, "must be positive");
-}
-
-void CheckVerifyOptions(const VerifyStageOptions& o) {
-  const TwoViewGeometryOptions& g = o.geometry;
-  CheckOption(g.max_error > 0, "SiftMatching.max_error", g.max_error, "must be positive (pixels)");
-  CheckOption(g.confidence > 0 && g.confidence < 1, "SiftMatching.confidence", g.confidence, "must be in (0, 1)");
-  CheckOption(g.max_num_trials > 0, "SiftMatching.max_num_trials", g.max_num_trials, "must be positive");
-  CheckOption(g.min_inlier_ratio > 0 && g.min_inlier_ratio <= 1, "SiftMatching.min_inlier_ratio", g.min_inlier_ratio,
-              "must be in (0, 1]");
-  CheckOption(g.min_num_inliers >= 0, "SiftMatching.min_num_inliers", g.min_num_inliers, "must not be negative");
-  CheckOption(o.threads >= 0, "threads", o.threads, "must not be negative (0: all cores)");
-  CheckOption(o.max_cycle_error_deg > 0, "TwoViewGeometry.max_cycle_error", o.max_cycle_error_deg, "must be positive");
-  RGM_CHECK(g.Check()) << "two-view geometry options";  // the rest are not flags
 }
 
 void CheckMapOptions(const MapStageOptions& o) {

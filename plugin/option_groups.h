@@ -37,13 +37,11 @@ void AddMapOptions(OptionParser& p, MapStageOptions* o);
 // --PoseGraph.*: view graph filters and averaging (not the colmap parts).
 void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o);
 
-// Checks of every group, run by each command right after parsing, before a
-// model is loaded or a database touched: a UserError names the first bad
-// flag and its value.
+// Checks run by each command right after parsing, before a model is loaded
+// or a database touched: a UserError names the first bad flag and its value.
+// (The matcher's, the match stage's, the sampling, track and verify options
+// check themselves: their structs' Check(); these groups are next.)
 void CheckImageReaderOptions(const ImageReaderOptions& o);
-void CheckSamplingOptions(const SamplingOptions& o);
-void CheckKeypointMergeOptions(const KeypointMergeOptions& o);
-void CheckVerifyOptions(const VerifyStageOptions& o);
 // Also asks colmap for its own option lists (`colmap mapper -h`,
 // `colmap bundle_adjuster -h`) so a mistyped --Mapper.* or
 // --BundleAdjustment.* fails before any matching.

@@ -8,7 +8,14 @@
 
 #include "util/logging.h"
 
+#include "util/options.h"
+
 namespace rgm {
+
+void KeypointMergeOptions::Check() const {
+  CheckOption(cell_size > 0, "Tracks.cell_size", cell_size, "must be positive");
+  CheckOption(max_keypoints > 0, "Tracks.max_keypoints", max_keypoints, "must be positive");
+}
 namespace {
 
 struct Cell {

@@ -29,6 +29,9 @@ struct PairCorrespondences {
 struct KeypointMergeOptions {
   double cell_size = 2.0;       // pixels of the original image (measured: docs/TRACKS.md)
   int max_keypoints = 65536;    // per image (dense matchers give many)
+
+  // Each bad value a UserError naming its --Tracks.* flag.
+  void Check() const;
 };
 
 struct MergedMatches {

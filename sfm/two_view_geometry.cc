@@ -8,6 +8,9 @@
 #include <opencv2/core/eigen.hpp>
 #include <random>
 
+#include "util/logging.h"
+#include "util/options.h"
+
 namespace rgm {
 namespace {
 
@@ -86,9 +89,15 @@ bool DetectWatermark(const Camera& c1, const std::vector<cv::Point2f>& p1, const
 
 }  // namespace
 
-bool TwoViewGeometryOptions::Check() const {
-  return min_num_inliers >= 0 && max_error > 0 && confidence > 0 && confidence < 1 && max_num_trials > 0 &&
-         min_inlier_ratio > 0 && min_inlier_ratio <= 1 && min_E_F_inlier_ratio >= 0 && max_H_inlier_ratio >= 0;
+void TwoViewGeometryOptions::Check() const {
+  CheckOption(max_error > 0, "SiftMatching.max_error", max_error, "must be positive (pixels)");
+  CheckOption(confidence > 0 && confidence < 1, "SiftMatching.confidence", confidence, "must be in (0, 1)");
+  CheckOption(max_num_trials > 0, "SiftMatching.max_num_trials", max_num_trials, "must be positive");
+  CheckOption(min_inlier_ratio > 0 && min_inlier_ratio <= 1, "SiftMatching.min_inlier_ratio", min_inlier_ratio,
+              "must be in (0, 1]");
+  CheckOption(min_num_inliers >= 0, "SiftMatching.min_num_inliers", min_num_inliers, "must not be negative");
+  RGM_CHECK(min_E_F_inlier_ratio >= 0 && max_H_inlier_ratio >= 0)
+      << "TwoViewGeometryOptions: the inlier ratios must not be negative";  // not flags
 }
 
 namespace {

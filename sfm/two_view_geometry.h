@@ -23,7 +23,9 @@ struct TwoViewGeometryOptions {
   double min_inlier_ratio = 0.25;         // prior on the inlier ratio: bounds the trials
   bool compute_relative_pose = true;      // qvec/tvec; resolves PLANAR_OR_PANORAMIC into 4 or 5
 
-  bool Check() const;
+  // Each bad value a UserError naming its --SiftMatching.* flag (the fields
+  // that are not flags: a programmer's error).
+  void Check() const;
 };
 
 struct TwoViewGeometryStats {
