@@ -47,7 +47,6 @@ std::vector<cv::Point2f> Corners(const cv::Size& s) {
   return {{-0.5f, -0.5f}, {w, -0.5f}, {w, h}, {-0.5f, h}};
 }
 
-// Area scale of a homography at a point (its Jacobian's determinant, square-rooted).
 // The local affine map of h at p: columns d h / dx, d h / dy.
 std::pair<cv::Point2d, cv::Point2d> LocalJacobian(const cv::Matx33d& h, const cv::Point2d& p) {
   const double d = 0.5;
@@ -56,6 +55,7 @@ std::pair<cv::Point2d, cv::Point2d> LocalJacobian(const cv::Matx33d& h, const cv
   return {(x1 - x0) / (2 * d), (y1 - y0) / (2 * d)};
 }
 
+// Area scale of a homography at a point (its Jacobian's determinant, square-rooted).
 double LocalScale(const cv::Matx33d& h, const cv::Point2d& p) {
   const auto [jx, jy] = LocalJacobian(h, p);
   return std::sqrt(std::abs(jx.x * jy.y - jx.y * jy.x));
@@ -66,7 +66,6 @@ double LocalRotationDeg(const cv::Matx33d& h, const cv::Point2d& p) {
   const auto [jx, jy] = LocalJacobian(h, p);
   return std::atan2(jx.y - jy.x, jx.x + jy.y) * 180.0 / CV_PI;
 }
-
 
 // The quadrilateral of `other` (its corners through `frame_from_other`)
 // clipped to the frame's rectangle; empty when it folds or lies behind.
@@ -83,14 +82,18 @@ std::vector<cv::Point2f> Overlap(const cv::Size& frame, const cv::Size& other, c
   return clipped;
 }
 
+// The mean of the points (not empty).
+cv::Point2f Centroid(const std::vector<cv::Point2f>& points) {
+  cv::Point2f centre(0, 0);
+  for (const auto& p : points) centre += p;
+  return centre * (1.0f / static_cast<float>(points.size()));
+}
+
 // The centre of the part of B that A sees (B's pixels).
 cv::Point2d OverlapCentreInB(const cv::Matx33d& a_from_b, const cv::Size& size_a, const cv::Size& size_b) {
   const std::vector<cv::Point2f> in_b = Overlap(size_b, size_a, a_from_b.inv());
-  cv::Point2f centre(0.5f * size_b.width, 0.5f * size_b.height);
-  if (in_b.empty()) return centre;
-  centre = {0, 0};
-  for (const auto& p : in_b) centre += p;
-  return centre * (1.0f / static_cast<float>(in_b.size()));
+  if (in_b.empty()) return cv::Point2f(0.5f * size_b.width, 0.5f * size_b.height);
+  return Centroid(in_b);
 }
 
 // Whether a homography B -> A is plausible between two photographs: no
@@ -101,10 +104,7 @@ bool Plausible(const cv::Matx33d& a_from_b, const cv::Size& size_a, const cv::Si
   const std::vector<cv::Point2f> in_b = Overlap(size_b, size_a, a_from_b.inv());
   if (in_a.size() < 3 || in_b.size() < 3) return false;
   if (cv::contourArea(in_a) < 0.01 * size_a.area() || cv::contourArea(in_b) < 0.01 * size_b.area()) return false;
-  cv::Point2f centre(0, 0);
-  for (const auto& p : in_b) centre += p;
-  centre *= 1.0f / static_cast<float>(in_b.size());
-  const double s = LocalScale(a_from_b, centre);
+  const double s = LocalScale(a_from_b, Centroid(in_b));
   return s < max_scale && s > 1.0 / max_scale;
 }
 

@@ -3,7 +3,6 @@
 #include <malloc.h>
 
 #include <filesystem>
-
 #include <optional>
 
 #include <opencv2/imgproc.hpp>
@@ -280,7 +279,6 @@ bool RGMDenseMatcher::AdoptPrecision(const std::string& precision) {
   net_->matcher->set_bfloat16(bfloat16_);
   return true;
 }
-
 
 std::shared_ptr<const FeaturePyramidOutput> RGMDenseMatcher::KeepFeatures(const std::string& key,
                                                                          FeaturePyramidOutput features) {

@@ -167,16 +167,11 @@ std::string MatchCache::WriteStateOnce(const std::string& key, const std::string
   Exec("BEGIN IMMEDIATE;");
   std::string held = ReadState(key);
   if (held.empty()) {
-    sqlite3_stmt* s = nullptr;
-    sqlite3_prepare_v2(db_, "INSERT INTO state(key, value) VALUES(?, ?);", -1, &s, nullptr);
-    sqlite3_bind_text(s, 1, key.c_str(), -1, SQLITE_TRANSIENT);
-    sqlite3_bind_text(s, 2, value.c_str(), -1, SQLITE_TRANSIENT);
-    const int rc = sqlite3_step(s);
-    sqlite3_finalize(s);
-    if (rc != SQLITE_DONE) {
-      const std::string m = sqlite3_errmsg(db_);
+    try {
+      WriteState(key, value);
+    } catch (...) {
       sqlite3_exec(db_, "ROLLBACK;", nullptr, nullptr, nullptr);
-      RGM_USER_ERROR << path_ << ": cannot write the match cache: " << m;
+      throw;
     }
     held = value;
   }

@@ -109,6 +109,17 @@ const std::vector<uchar>* ChooseConfiguration(const Model& E, const Model& F, co
                                               const TwoViewGeometryOptions& o, TwoViewGeometry* g) {
   const int min = o.min_num_inliers;
   const std::vector<uchar>* best = nullptr;
+  // An epipolar model defines the inliers (`mask`, `num` of them): planar or
+  // panoramic when H explains as many (`h_ratio`), H's inliers then when more.
+  const auto epipolar = [&](const std::vector<uchar>* mask, int num, double h_ratio, int config) {
+    best = mask;
+    if (h_ratio > o.max_H_inlier_ratio) {
+      g->config = kPlanarOrPanoramic;
+      if (H.inliers > num) best = &H.mask;
+    } else {
+      g->config = config;
+    }
+  };
   if (calibrated) {
     if ((!E.success && !F.success && !H.success) || (E.inliers < min && F.inliers < min && H.inliers < min)) {
       g->config = kDegenerate;
@@ -117,25 +128,10 @@ const std::vector<uchar>* ChooseConfiguration(const Model& E, const Model& F, co
     const double ef = F.inliers > 0 ? static_cast<double>(E.inliers) / F.inliers : 0.0;
     const double hf = F.inliers > 0 ? static_cast<double>(H.inliers) / F.inliers : 0.0;
     const double he = E.inliers > 0 ? static_cast<double>(H.inliers) / E.inliers : 0.0;
-    int num = 0;
     if (E.success && ef > o.min_E_F_inlier_ratio && E.inliers >= min) {
-      best = E.inliers >= F.inliers ? &E.mask : &F.mask;
-      num = std::max(E.inliers, F.inliers);
-      if (he > o.max_H_inlier_ratio) {
-        g->config = kPlanarOrPanoramic;
-        if (H.inliers > num) best = &H.mask;
-      } else {
-        g->config = kCalibrated;
-      }
+      epipolar(E.inliers >= F.inliers ? &E.mask : &F.mask, std::max(E.inliers, F.inliers), he, kCalibrated);
     } else if (F.success && F.inliers >= min) {
-      best = &F.mask;
-      num = F.inliers;
-      if (hf > o.max_H_inlier_ratio) {
-        g->config = kPlanarOrPanoramic;
-        if (H.inliers > num) best = &H.mask;
-      } else {
-        g->config = kUncalibrated;
-      }
+      epipolar(&F.mask, F.inliers, hf, kUncalibrated);
     } else if (H.success && H.inliers >= min) {
       best = &H.mask;
       g->config = kPlanarOrPanoramic;
