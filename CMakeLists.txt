@@ -17,7 +17,8 @@ find_package(Threads REQUIRED)
 set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
 add_compile_options(-Wall -Wno-sign-compare)
 
-# Layers, lowest first: util -> synth -> matcher -> db -> sfm -> posegraph, train -> pipeline -> plugin.
+# Layers (docs/ARCHITECTURE.md): util; synth, matcher and db on it; sfm on db; global on sfm; train on
+# matcher, synth and sfm; pipeline on matcher, sfm and global; plugin on pipeline and train.
 add_library(rgm_util STATIC
   util/logging.cc util/progress.cc util/image_io.cc util/options.cc util/timer.cc util/threads.cc
   util/plot.cc util/profile.cc util/files.cc util/json.cc)
@@ -44,10 +45,10 @@ add_library(rgm_sfm STATIC
   sfm/metrics.cc sfm/staged_folder.cc)
 target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util Ceres::ceres)
 
-add_library(rgm_posegraph STATIC
-  posegraph/view_graph.cc posegraph/view_graph_calibration.cc posegraph/global_positioning.cc posegraph/rotation_averaging.cc posegraph/translation_averaging.cc posegraph/g2o_io.cc
-  posegraph/global_mapper.cc)
-target_link_libraries(rgm_posegraph PUBLIC rgm_sfm)
+add_library(rgm_global STATIC
+  global/view_graph.cc global/view_graph_calibration.cc global/global_positioning.cc global/rotation_averaging.cc global/translation_averaging.cc global/g2o_io.cc
+  global/global_mapper.cc)
+target_link_libraries(rgm_global PUBLIC rgm_sfm)
 
 add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc
   train/flow_eval.cc)
@@ -56,12 +57,12 @@ target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth rgm_sfm)
 add_library(rgm_pipeline STATIC
   pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/verify_stage.cc
   pipeline/map_stage.cc pipeline/reconstruction.cc)
-target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db rgm_posegraph)
+target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db rgm_global)
 
 add_library(rgm_plugin STATIC
   plugin/option_groups.cc plugin/cmd_pipeline.cc plugin/cmd_pair.cc plugin/cmd_train.cc plugin/cmd_eval.cc plugin/cmd_export.cc
   plugin/cmd_posegraph.cc plugin/match_drawing.cc)
-target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_posegraph rgm_train)
+target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_global rgm_train)
 
 # The git revision of the build, for `rgm --version` (refreshed at every build).
 add_custom_target(rgm_git_revision

@@ -180,6 +180,12 @@ void Step(sqlite3* db, sqlite3_stmt* stmt, const std::string& path) {
 }
 }  // namespace
 
+sqlite3_stmt* Database::PreparePair(const std::string& sql, int64_t image_id1, int64_t image_id2) const {
+  sqlite3_stmt* s = Prepare(sql);
+  sqlite3_bind_int64(s, 1, ImagePairToPairId(image_id1, image_id2));
+  return s;
+}
+
 int64_t Database::CountRows(const std::string& sql) const {
   Statement s(Prepare(sql));
   return sqlite3_step(s) == SQLITE_ROW ? sqlite3_column_int64(s, 0) : 0;
@@ -318,8 +324,8 @@ void Database::WriteMatches(int64_t image_id1, int64_t image_id2, const FeatureM
   if (image_id1 > image_id2) {
     for (auto& m : ordered) std::swap(m[0], m[1]);
   }
-  Statement s(Prepare("INSERT OR REPLACE INTO matches(pair_id, rows, cols, data) VALUES(?, ?, 2, ?);"));
-  sqlite3_bind_int64(s, 1, ImagePairToPairId(image_id1, image_id2));
+  Statement s(PreparePair("INSERT OR REPLACE INTO matches(pair_id, rows, cols, data) VALUES(?, ?, 2, ?);", image_id1,
+                          image_id2));
   sqlite3_bind_int64(s, 2, static_cast<int64_t>(ordered.size()));
   sqlite3_bind_blob(s, 3, ordered.data(), static_cast<int>(ordered.size() * sizeof(uint32_t) * 2), SQLITE_TRANSIENT);
   Step(db_, s, path_);
@@ -335,8 +341,7 @@ bool Database::ExistsMatches(int64_t image_id1, int64_t image_id2) const {
 }
 
 FeatureMatches Database::ReadMatches(int64_t image_id1, int64_t image_id2) const {
-  Statement s(Prepare("SELECT rows, cols, data FROM matches WHERE pair_id=?;"));
-  sqlite3_bind_int64(s, 1, ImagePairToPairId(image_id1, image_id2));
+  Statement s(PreparePair("SELECT rows, cols, data FROM matches WHERE pair_id=?;", image_id1, image_id2));
   FeatureMatches matches;
   if (sqlite3_step(s) != SQLITE_ROW) return matches;
   matches = BlobToMatches(s, 2);
@@ -346,11 +351,15 @@ FeatureMatches Database::ReadMatches(int64_t image_id1, int64_t image_id2) const
   return matches;
 }
 
-std::vector<std::pair<int64_t, int64_t>> Database::ReadMatchedPairs() const {
-  Statement s(Prepare("SELECT pair_id FROM matches WHERE rows > 0 ORDER BY pair_id;"));
+std::vector<std::pair<int64_t, int64_t>> Database::ReadPairs(const char* sql) const {
+  Statement s(Prepare(sql));
   std::vector<std::pair<int64_t, int64_t>> pairs;
   while (sqlite3_step(s) == SQLITE_ROW) pairs.push_back(PairIdToImagePair(sqlite3_column_int64(s, 0)));
   return pairs;
+}
+
+std::vector<std::pair<int64_t, int64_t>> Database::ReadMatchedPairs() const {
+  return ReadPairs("SELECT pair_id FROM matches WHERE rows > 0 ORDER BY pair_id;");
 }
 
 int64_t Database::NumMatchedPairs() const { return CountRows("SELECT COUNT(*) FROM matches WHERE rows > 0;"); }
@@ -362,9 +371,9 @@ void Database::ClearMatches() { Execute("DELETE FROM matches;"); }
 void Database::WriteTwoViewGeometry(int64_t image_id1, int64_t image_id2, const TwoViewGeometry& geometry) {
   RGM_CHECK(image_id1 != image_id2) << "two-view geometry of an image with itself";
   const TwoViewGeometry g = image_id1 > image_id2 ? geometry.Inverted() : geometry;
-  Statement s(Prepare("INSERT OR REPLACE INTO two_view_geometries(pair_id, rows, cols, data, config, F, E, H, qvec, "
-                      "tvec) VALUES(?, ?, 2, ?, ?, ?, ?, ?, ?, ?);"));
-  sqlite3_bind_int64(s, 1, ImagePairToPairId(image_id1, image_id2));
+  Statement s(PreparePair("INSERT OR REPLACE INTO two_view_geometries(pair_id, rows, cols, data, config, F, E, H, "
+                          "qvec, tvec) VALUES(?, ?, 2, ?, ?, ?, ?, ?, ?, ?);",
+                          image_id1, image_id2));
   sqlite3_bind_int64(s, 2, static_cast<int64_t>(g.inlier_matches.size()));
   sqlite3_bind_blob(s, 3, g.inlier_matches.data(), static_cast<int>(g.inlier_matches.size() * sizeof(uint32_t) * 2),
                     SQLITE_TRANSIENT);
@@ -388,8 +397,8 @@ bool Database::ExistsTwoViewGeometry(int64_t image_id1, int64_t image_id2) const
 }
 
 TwoViewGeometry Database::ReadTwoViewGeometry(int64_t image_id1, int64_t image_id2) const {
-  Statement s(Prepare("SELECT rows, cols, data, config, F, E, H, qvec, tvec FROM two_view_geometries WHERE pair_id=?;"));
-  sqlite3_bind_int64(s, 1, ImagePairToPairId(image_id1, image_id2));
+  Statement s(PreparePair("SELECT rows, cols, data, config, F, E, H, qvec, tvec FROM two_view_geometries WHERE pair_id=?;",
+                          image_id1, image_id2));
   TwoViewGeometry g;
   if (sqlite3_step(s) != SQLITE_ROW) return g;
   g.inlier_matches = BlobToMatches(s, 2);
@@ -404,10 +413,7 @@ TwoViewGeometry Database::ReadTwoViewGeometry(int64_t image_id1, int64_t image_i
 }
 
 std::vector<std::pair<int64_t, int64_t>> Database::ReadTwoViewGeometryPairs() const {
-  Statement s(Prepare("SELECT pair_id FROM two_view_geometries ORDER BY pair_id;"));
-  std::vector<std::pair<int64_t, int64_t>> pairs;
-  while (sqlite3_step(s) == SQLITE_ROW) pairs.push_back(PairIdToImagePair(sqlite3_column_int64(s, 0)));
-  return pairs;
+  return ReadPairs("SELECT pair_id FROM two_view_geometries ORDER BY pair_id;");
 }
 
 int64_t Database::NumVerifiedPairs() const { return CountRows("SELECT COUNT(*) FROM two_view_geometries WHERE rows > 0;"); }

@@ -126,9 +126,13 @@ class Database {
   friend class DatabaseTransaction;
   void CreateTables();
   sqlite3_stmt* Prepare(const std::string& sql) const;
+  // Prepare, with the pair's pair_id bound to the first parameter.
+  sqlite3_stmt* PreparePair(const std::string& sql, int64_t image_id1, int64_t image_id2) const;
   int64_t CountRows(const std::string& sql) const;
   // Whether `table` (matches, two_view_geometries) has the pair's row.
   bool ExistsPairRow(const char* table, int64_t image_id1, int64_t image_id2) const;
+  // The image pairs of a query's pair_id column.
+  std::vector<std::pair<int64_t, int64_t>> ReadPairs(const char* sql) const;
 
   std::string path_;
   sqlite3* db_ = nullptr;

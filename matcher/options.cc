@@ -24,16 +24,23 @@ std::array<int, N> SplitArray(const std::string& key, const std::string& text) {
   std::string item;
   size_t i = 0;
   while (std::getline(stream, item, ',')) {
-    if (i >= N) throw std::invalid_argument("RGM option " + key + ": too many values");
-    a[i++] = std::stoi(item);
+    if (i >= N) RGM_USER_ERROR << "network option " << key << " '" << text << "': too many values";
+    try {
+      a[i++] = std::stoi(item);
+    } catch (const std::exception&) {
+      RGM_USER_ERROR << "network option " << key << " '" << text << "': '" << item << "' is not an integer";
+    }
   }
-  if (i != N) throw std::invalid_argument("RGM option " + key + ": expected " + std::to_string(N) + " values");
+  if (i != N) RGM_USER_ERROR << "network option " << key << " '" << text << "': expected " << N << " values";
   return a;
 }
 
-void CheckPositive(const char* name, int value) {
-  if (value <= 0) throw std::invalid_argument(std::string("RGM option ") + name + " must be positive");
+// A network option's check: a UserError "network option NAME VALUE: REQUIREMENT".
+void CheckNetworkOption(bool ok, const char* name, int value, const char* requirement) {
+  if (!ok) RGM_USER_ERROR << "network option " << name << " " << value << ": " << requirement;
 }
+
+void CheckPositive(const char* name, int value) { CheckNetworkOption(value > 0, name, value, "must be positive"); }
 
 }  // namespace
 
@@ -53,21 +60,23 @@ void RGMOptions::Check() const {
     CheckPositive("feature_dims", feature_dims[s]);
     CheckPositive("hidden_dims", hidden_dims[s]);
     CheckPositive("context_dims", context_dims[s]);
-    if (motion_dims[s] < 8) throw std::invalid_argument("RGM option motion_dims must be >= 8");
+    CheckNetworkOption(motion_dims[s] >= 8, "motion_dims", motion_dims[s], "must be at least 8");
     CheckPositive("radii", radii[s]);
-    if (train_iters[s] < 0 || eval_iters[s] < 0) throw std::invalid_argument("RGM iterations must be >= 0");
+    CheckNetworkOption(train_iters[s] >= 0, "train_iters", train_iters[s], "must not be negative");
+    CheckNetworkOption(eval_iters[s] >= 0, "eval_iters", eval_iters[s], "must not be negative");
   }
   for (int s = 0; s < 2; ++s) {
-    if (attn_layers[s] < 0) throw std::invalid_argument("RGM option attn_layers must be >= 0");
+    CheckNetworkOption(attn_layers[s] >= 0, "attn_layers", attn_layers[s], "must not be negative");
     CheckPositive("attn_splits", attn_splits[s]);
   }
   CheckPositive("ffn_expansion", ffn_expansion);
   CheckPositive("corr_levels", corr_levels);
   CheckPositive("uncertainty_dims", uncertainty_dims);
   CheckPositive("head_factor", head_factor);
-  if (gru_gate_kernel != 1 && gru_gate_kernel != 3) throw std::invalid_argument("RGM option gru_gate_kernel must be 1 or 3");
+  CheckNetworkOption(gru_gate_kernel == 1 || gru_gate_kernel == 3, "gru_gate_kernel", gru_gate_kernel, "must be 1 or 3");
   for (int s = 0; s < 2; ++s) {
-    if (feature_dims[s] % 4 != 0) throw std::invalid_argument("RGM option feature_dims at 1/8 and 1/4 must be divisible by 4");
+    CheckNetworkOption(feature_dims[s] % 4 == 0, "feature_dims", feature_dims[s],
+                       "must be divisible by 4 at 1/8 and 1/4");
   }
 }
 
@@ -111,7 +120,7 @@ RGMOptions RGMOptions::FromMap(const std::map<std::string, std::string>& map) {
     else if (key == "uncertainty_dims") o.uncertainty_dims = std::stoi(value);
     else if (key == "gru_gate_kernel") o.gru_gate_kernel = std::stoi(value);
     else if (key == "head_factor") o.head_factor = std::stoi(value);
-    else throw std::invalid_argument("unknown RGM option '" + key + "'");
+    else RGM_USER_ERROR << "unknown network option '" << key << "'";
   }
   o.Check();
   return o;

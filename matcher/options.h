@@ -55,7 +55,9 @@ struct RGMOptions {
 
   // Input sides must be multiples of this (attention windows with shifts).
   int SizeMultiple() const;
-  // Throws std::invalid_argument naming the bad field.
+  // A UserError "network option NAME VALUE: REQUIREMENT" for a bad field
+  // (the options come from a preset or a weights file, whose reader adds
+  // the file's name; none is a flag).
   void Check() const;
 
   // Serialises to "key=value" pairs, and back (unknown keys are an error).

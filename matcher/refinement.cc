@@ -157,6 +157,7 @@ void RefinementOptions::Check() const {
   CheckOption(max_shift > 0, "Refinement.max_shift", max_shift, "must be positive");
   CheckOption(unrefined_score_factor > 0 && unrefined_score_factor <= 1, "Refinement.unrefined_score_factor",
               unrefined_score_factor, "must be in (0, 1]");
+  CheckOption(image_cache_mb >= 0, "Refinement.image_cache_mb", image_cache_mb, "must not be negative");
   RGM_CHECK(epsilon > 0) << "RefinementOptions::epsilon must be positive";  // not a flag
 }
 

@@ -45,6 +45,9 @@ struct RefinementOptions {
   // its score times unrefined_score_factor (true).
   bool keep_unrefined = false;
   double unrefined_score_factor = 0.25;
+  // MiB of prepared full-resolution images the match stage keeps for
+  // refinement (a cache: it changes no result).
+  int image_cache_mb = 1024;
 
   // Each bad value a UserError naming its flag (the fields that are not
   // flags: a programmer's error). Commands call it after parsing; the

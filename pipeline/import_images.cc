@@ -5,6 +5,7 @@
 #include "pipeline/stages.h"
 #include "util/image_io.h"
 #include "util/logging.h"
+#include "util/options.h"
 #include "util/progress.h"
 
 namespace fs = std::filesystem;
@@ -18,11 +19,32 @@ void RequireMatchableSize(const std::string& path, const cv::Size& size) {
   }
 }
 
-ImportStats ImportImages(Database& db, const std::string& image_path, const ImageReaderOptions& o) {
-  const int model_id = static_cast<int>(CameraModelByName(o.camera_model).id);
-  if (o.single_camera + o.single_camera_per_folder > 1) {
-    RGM_USER_ERROR << "--ImageReader.single_camera and --ImageReader.single_camera_per_folder exclude each other";
+void ImageReaderOptions::Check() const {
+  std::string names;
+  bool known = false;
+  for (const CameraModelInfo& m : CameraModels()) {
+    names += std::string(" ") + m.name;
+    known = known || camera_model == m.name;
   }
+  CheckOption(known, "ImageReader.camera_model", camera_model, ("unknown camera model (one of:" + names + ")").c_str());
+  CheckOption(single_camera + single_camera_per_folder + single_camera_per_image <= 1, "ImageReader.single_camera",
+              single_camera,
+              "--ImageReader.single_camera, --ImageReader.single_camera_per_folder and "
+              "--ImageReader.single_camera_per_image exclude each other");
+  if (!camera_params.empty()) {
+    try {
+      ParseCameraParams(camera_params, static_cast<int>(CameraModelByName(camera_model).id));
+    } catch (const UserError& e) {
+      ThrowBadOption("ImageReader.camera_params", camera_params, e.what());
+    }
+  }
+  CheckOption(default_focal_length_factor > 0, "ImageReader.default_focal_length_factor", default_focal_length_factor,
+              "must be positive");
+}
+
+ImportStats ImportImages(Database& db, const std::string& image_path, const ImageReaderOptions& o) {
+  o.Check();
+  const int model_id = static_cast<int>(CameraModelByName(o.camera_model).id);
   std::vector<double> fixed_params;
   if (!o.camera_params.empty()) fixed_params = ParseCameraParams(o.camera_params, model_id);
   if (o.default_focal_length_factor <= 0) RGM_USER_ERROR << "--ImageReader.default_focal_length_factor must be positive";

@@ -1,7 +1,7 @@
 #include <filesystem>
 
+#include "global/global_mapper.h"
 #include "pipeline/stages.h"
-#include "posegraph/global_mapper.h"
 #include "sfm/staged_folder.h"
 #include "util/logging.h"
 #include "util/timer.h"
@@ -24,7 +24,6 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   std::error_code ec;
   RequireDatabase(database_path);
   if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
-  FindColmapBinary(o.colmap.binary);
   // A fresh mapper output, built beside WS/sparse and swapped in only when
   // complete: a failed run leaves the model in use as it was.
   StagedFolder staged((fs::path(workspace_path) / "sparse").string());
@@ -33,7 +32,7 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   Timer timer;
   std::vector<std::string> args = {"--database_path", database_path, "--image_path", image_path, "--output_path",
                                    sparse.string()};
-  const auto extra = OptionArgs(o.mapper_options);
+  const auto extra = OptionArgs(o.colmap.mapper_options);
   args.insert(args.end(), extra.begin(), extra.end());
   LOG_INFO << "running colmap mapper (log: " << o.colmap.log_path << ")";
   RunColmap(o.colmap, "mapper", args);
@@ -57,7 +56,7 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   if (o.bundle_adjust) {
     timer.Restart();
     LOG_INFO << "running colmap bundle_adjuster on the largest model";
-    RunBundleAdjuster(o.colmap, zero.string(), o.ba_options);
+    RunBundleAdjuster(o.colmap, zero.string());
     stats.seconds_bundle_adjuster = timer.ElapsedSeconds();
   }
   if (o.retriangulation_max_error > 0) {
@@ -73,7 +72,7 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
               {"--database_path", database_path, "--image_path", image_path, "--input_path", zero.string(),
                "--output_path", second.string(), "--clear_points", "0", "--Mapper.tri_merge_max_reproj_error", e,
                "--Mapper.tri_complete_max_reproj_error", e, "--Mapper.filter_max_reproj_error", e});
-    RunBundleAdjuster(o.colmap, second.string(), o.ba_options);
+    RunBundleAdjuster(o.colmap, second.string());
     // Swapped in only once complete.
     const fs::path first = sparse / "first_pass";
     fs::remove_all(first, ec);
@@ -92,14 +91,18 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
 
 }  // namespace
 
+void MapStageOptions::Check() const {
+  CheckOption(retriangulation_max_error >= 0, "Retriangulation.max_error", retriangulation_max_error,
+              "must not be negative (0: off)");
+  if (type == MapperType::kGlobal) global.Check();
+  colmap.Check(type == MapperType::kGlobal ? "point_triangulator" : "mapper");
+}
+
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
-                     const std::string& workspace_path, const MapStageOptions& map, PoseGraphOptions pg) {
+                     const std::string& workspace_path, const MapStageOptions& map) {
+  map.Check();
   if (map.type == MapperType::kIncremental) return RunIncremental(database_path, image_path, workspace_path, map);
-  pg.triangulate = true;
-  pg.colmap = map.colmap;
-  pg.mapper_options = map.mapper_options;
-  pg.ba_options = map.ba_options;
-  const PoseGraphResult r = RunPoseGraph(database_path, image_path, workspace_path, pg);
+  const GlobalMapperResult r = RunGlobalMapper(database_path, image_path, workspace_path, map.global, &map.colmap);
   MapStats stats;
   stats.num_models = 1;
   stats.summary = r.summary;

@@ -236,7 +236,7 @@ class MatchRun {
  public:
   MatchRun(Database& db, const std::string& image_path, DenseMatcherInterface& matcher, const MatchStageOptions& given)
       : db_(db), image_path_(image_path), matcher_(matcher), o_(given), aligner_(given.alignment),
-        prepared_(given.refinement.levels, static_cast<int64_t>(given.image_cache_mb) << 20) {}
+        prepared_(given.refinement.levels, static_cast<int64_t>(given.refinement.image_cache_mb) << 20) {}
 
   void Settings();        // 0: options resolved, precision, the settings key, images checked
   void Pairs();           // 1: the pair list (retrieval: descriptors first)
@@ -290,7 +290,7 @@ void MatchRun::Settings() {
   if (o_.sampling.min_certainty < 0) o_.sampling.min_certainty = matcher_.CertaintyThreshold();
   images_ = db_.ReadAllImages();
   if (images_.empty()) RGM_USER_ERROR << db_.path() << ": the database holds no images (run rgm database_creator first)";
-  CheckMatchStageOptions(o_);
+  o_.Check();
   for (const Image& im : images_) names_.push_back(im.name);
   anchored_ = o_.keypoints == KeypointSource::kAnchored;
   sharded_ = o_.shard_count > 1;
@@ -662,13 +662,18 @@ const ChoiceTable<KeypointSource>& KeypointSourceChoices() {
   return table;
 }
 
-void CheckMatchStageOptions(const MatchStageOptions& o) {
-  o.refinement.Check();
-  o.anchors.Check();
-  o.guided.Check();
-  o.adjustment.Check();
-  o.alignment.Check();
-  CheckOption(o.image_cache_mb >= 0, "Refinement.image_cache_mb", o.image_cache_mb, "must not be negative");
+void MatchStageOptions::Check() const {
+  pairing.Check();
+  sampling.Check();
+  anchors.Check();
+  refinement.Check();
+  alignment.Check();
+  guided.Check();
+  adjustment.Check();
+  merge.Check();
+  CheckOption(shard_count >= 1, "Shard.count", shard_count, "must be at least 1");
+  CheckOption(shard_index >= 0 && shard_index < shard_count, "Shard.index", shard_index,
+              "must be in [0, --Shard.count)");
 }
 
 MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatcherInterface& matcher,

@@ -21,7 +21,16 @@ void Banner(int index, int total, const std::string& name) {
 
 }  // namespace
 
+void ReconstructionOptions::Check() const {
+  reader.Check();
+  matcher.Check();
+  match.Check();
+  verify.Check();
+  if (!skip_map) map.Check();  // finds colmap: fails before hours of matching
+}
+
 ReconstructionResult RunReconstruction(const ReconstructionOptions& given) {
+  given.Check();
   ReconstructionOptions o = given;
   if (o.database_path.empty()) o.database_path = (fs::path(o.workspace_path) / "database.db").string();
   o.map.colmap.log_path = (fs::path(o.workspace_path) / "colmap.log").string();
@@ -51,7 +60,7 @@ ReconstructionResult RunReconstruction(const ReconstructionOptions& given) {
   }
   if (!o.skip_map) {
     Banner(4, 4, "map");
-    r.map = RunMapStage(o.database_path, o.image_path, o.workspace_path, o.map, o.posegraph);
+    r.map = RunMapStage(o.database_path, o.image_path, o.workspace_path, o.map);
     r.stage_seconds.emplace_back("mapper", r.map.seconds_mapper);
     r.stage_seconds.emplace_back("bundle_adjuster", r.map.seconds_bundle_adjuster);
   }
@@ -97,7 +106,7 @@ RunReport& RunReport::Matching(const MatchStats& match, int64_t matched_pairs, i
   return *this;
 }
 
-RunReport& RunReport::PoseGraph(const PoseGraphResult& r, const PoseGraphOptions& o) {
+RunReport& RunReport::GlobalMapper(const GlobalMapperResult& r, const GlobalMapperOptions& o) {
   const ViewGraphReport& v = r.view_graph;
   json_.Add("images", r.images_in_database)
       .Add("posed_images", r.initial.images.size())
@@ -119,7 +128,7 @@ RunReport& RunReport::PoseGraph(const PoseGraphResult& r, const PoseGraphOptions
         .Add("positioning_observations", r.global_positioning.observations);
   }
   json_.Add("seconds_averaging", r.seconds_averaging);
-  if (o.triangulate) {
+  if (r.rounds > 0) {  // triangulated
     json_.Add("registered_images", r.summary.num_images)
         .Add("points", r.summary.num_points)
         .Add("mean_track_length", r.summary.mean_track_length)

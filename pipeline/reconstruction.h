@@ -9,7 +9,7 @@
 
 #include "matcher/dense_matcher.h"
 #include "pipeline/stages.h"
-#include "posegraph/global_mapper.h"
+#include "global/global_mapper.h"
 #include "util/json.h"
 
 namespace rgm {
@@ -23,8 +23,12 @@ struct ReconstructionOptions {
   MatchStageOptions match;
   VerifyStageOptions verify;
   MapStageOptions map;
-  PoseGraphOptions posegraph;  // map.type == kGlobal
   bool skip_database = false, skip_match = false, skip_verify = false, skip_map = false;
+
+  // Every stage's options (the map stage's, colmap included, unless it is
+  // skipped): the command calls it right after parsing, so a bad flag fails
+  // before a model is loaded or a file written; RunReconstruction again.
+  void Check() const;
 };
 
 struct ReconstructionResult {
@@ -38,7 +42,7 @@ struct ReconstructionResult {
   std::string report_path;
 };
 
-// Runs the stages that are not skipped on options the command has checked;
+// Runs the stages that are not skipped (each stage checks its options again);
 // takes WS/.rgm.lock and DB.lock for its lifetime; writes WS/report.json
 // and logs the profile.
 ReconstructionResult RunReconstruction(const ReconstructionOptions& options);
@@ -49,7 +53,7 @@ class RunReport {
  public:
   RunReport& Model(const MapStats& map);
   RunReport& Matching(const MatchStats& match, int64_t matched_pairs, int64_t verified_pairs);
-  RunReport& PoseGraph(const PoseGraphResult& result, const PoseGraphOptions& options);
+  RunReport& GlobalMapper(const GlobalMapperResult& result, const GlobalMapperOptions& options);
   // Seconds per stage (also made the parents of the profile's sections), the
   // profile and the total.
   RunReport& Times(const std::vector<std::pair<std::string, double>>& stage_seconds, double total_seconds);

@@ -5,7 +5,7 @@
 //   RunMatchStage  dense matches -> shared keypoints and matches
 //   RunVerifyStage matches -> two-view geometries
 //   RunMapStage    incremental: colmap mapper + bundle_adjuster; global: the
-//                  pose graph (posegraph/global_mapper.h) + point_triangulator
+//                  pose graph (global/global_mapper.h) + point_triangulator
 //                  + bundle_adjuster rounds -> WS/sparse/0
 // Data flows one way; a stage only reads what earlier stages wrote.
 #pragma once
@@ -15,7 +15,7 @@
 #include <vector>
 
 #include "db/database.h"
-#include "posegraph/global_mapper.h"
+#include "global/global_mapper.h"
 #include "matcher/alignment.h"
 #include "matcher/anchors.h"
 #include "matcher/dense_matcher.h"
@@ -25,8 +25,8 @@
 #include "matcher/sampling.h"
 #include "sfm/colmap_runner.h"
 #include "sfm/model_io.h"
-#include "sfm/pairing.h"
 #include "sfm/keypoint_merging.h"
+#include "sfm/pairing.h"
 #include "sfm/two_view_geometry.h"
 
 namespace rgm {
@@ -41,6 +41,10 @@ struct ImageReaderOptions {
                                                // against the other two)
   std::string camera_params;                   // "f,cx,cy,k": fixed parameters (then prior_focal_length = 1)
   double default_focal_length_factor = 1.2;    // f = factor * max(w, h) without EXIF
+
+  // Each bad value a UserError naming its --ImageReader.* flag; commands
+  // call it after parsing, ImportImages again.
+  void Check() const;
 };
 
 struct ImportStats {
@@ -80,7 +84,6 @@ struct MatchStageOptions {
   GuidedOptions guided;            // kAnchored: the second pass through third images
   KeypointAdjustmentOptions adjustment;  // tracks' keypoints refined against one reference view
   KeypointMergeOptions merge;              // cell merging of sampled (and unsnapped) locations
-  int image_cache_mb = 1024;       // MiB of prepared full-resolution images kept for refinement
   bool overwrite_keypoints = false;  // replace keypoints/matches that are already in the database
   std::string cache_path;            // raw per-pair matches (default: DATABASE.rgm-cache)
   // A shard of a batch run (shard_count > 1): only the pairs k of the pair
@@ -94,6 +97,12 @@ struct MatchStageOptions {
   // the rest of the stage, which then matches nothing and writes keypoints
   // and matches in one transaction as a single-machine run does.
   std::vector<std::string> merge_shard_paths;
+
+  // Every option of the stage (pairing, sampling, keypoints, refinement,
+  // alignment, guided rounds, adjustment, merging, shards), each bad value a
+  // UserError naming its flag; commands call it after parsing, RunMatchStage
+  // again.
+  void Check() const;
 };
 
 // DATABASE.shard-I-of-N
@@ -121,10 +130,6 @@ struct MatchStats {
   double seconds_matching = 0;
 };
 
-// Throws UserError naming the first bad --Refinement.*, --Anchors.*,
-// --Guided.* or --KeypointAdjustment.* flag and its value.
-void CheckMatchStageOptions(const MatchStageOptions& options);
-
 MatchStats RunMatchStage(Database& database, const std::string& image_path, DenseMatcherInterface& matcher,
                          const MatchStageOptions& options);
 
@@ -134,7 +139,7 @@ struct VerifyStageOptions {
   TwoViewGeometryOptions geometry;
   bool overwrite = false;  // re-verify pairs that already have a geometry
   int threads = 0;
-  // After verification: the view graph's triangle check (posegraph/view_graph.h,
+  // After verification: the view graph's triangle check (global/view_graph.h,
   // as the global path does it) run on every verified pair, and the pairs whose
   // relative rotation contradicts most of their triangles through third images
   // left out of two_view_geometries (written with no inliers), so that a pair
@@ -162,20 +167,25 @@ VerifyStats RunVerifyStage(Database& database, const VerifyStageOptions& options
 
 enum class MapperType {
   kIncremental,  // colmap mapper + bundle_adjuster
-  kGlobal,       // the pose graph (posegraph/global_mapper.h) + point_triangulator + bundle_adjuster
+  kGlobal,       // the pose graph (global/global_mapper.h) + point_triangulator + bundle_adjuster
 };
 const ChoiceTable<MapperType>& MapperTypeChoices();
 
 struct MapStageOptions {
   MapperType type = MapperType::kIncremental;
-  ColmapOptions colmap;
-  std::map<std::string, std::string> mapper_options;  // --Mapper.* passed through
-  std::map<std::string, std::string> ba_options;      // --BundleAdjustment.* passed through
-  bool bundle_adjust = true;                          // run colmap bundle_adjuster on the largest model
+  ColmapOptions colmap;         // the binary, its log, --Mapper.* and --BundleAdjustment.* passed through
+  GlobalMapperOptions global;   // kGlobal: the pose graph before colmap triangulates
+  bool bundle_adjust = true;    // kIncremental: run colmap bundle_adjuster on the largest model
   // > 0: a second pass on the largest model, colmap point_triangulator (merge,
   // complete, filter at this many px) + bundle_adjuster. Measured to bring
   // little on the development scenes (docs/ACCURACY.md), so off.
   double retriangulation_max_error = 0;
+
+  // Each bad value a UserError naming its flag; also finds colmap and asks it
+  // for the names of the options passed through (`colmap mapper -h`, or
+  // point_triangulator's on the global path, `colmap bundle_adjuster -h`).
+  // Commands call it after parsing, RunMapStage again.
+  void Check() const;
 };
 
 struct MapStats {
@@ -187,10 +197,9 @@ struct MapStats {
 
 // Incremental: colmap mapper into WS/sparse, the largest model renamed to
 // WS/sparse/0, then colmap bundle_adjuster on it in place. Global: the pose
-// graph with `posegraph`'s options and triangulation into WS/sparse/0. Either
-// way the model in use is replaced only by a complete one.
+// graph (options.global) and triangulation into WS/sparse/0. Either way the
+// model in use is replaced only by a complete one.
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
-                     const std::string& workspace_path, const MapStageOptions& options,
-                     PoseGraphOptions posegraph = PoseGraphOptions());
+                     const std::string& workspace_path, const MapStageOptions& options);
 
 }  // namespace rgm

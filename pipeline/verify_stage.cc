@@ -5,7 +5,7 @@
 #include <thread>
 
 #include "pipeline/stages.h"
-#include "posegraph/view_graph.h"
+#include "global/view_graph.h"
 #include "util/logging.h"
 #include "util/options.h"
 #include "util/progress.h"

@@ -35,7 +35,7 @@ int RunExport(int argc, char** argv) {
     o.eval_iters = ParseIterations(eval_iterations, "eval_iterations");
     try {
       o.Check();
-    } catch (const std::invalid_argument& e) {
+    } catch (const UserError& e) {
       RGM_USER_ERROR << "--eval_iterations " << eval_iterations << ": " << e.what();
     }
     WriteOptionsMeta(o, &out.meta);

@@ -38,7 +38,7 @@ int RunDatabaseCreator(int argc, char** argv) {
   AddImagePath(p, &image_path, false, "folder of images to add (optional)");
   AddImageReaderOptions(p, &reader);
   if (!p.Parse(argc, argv)) return 0;
-  CheckImageReaderOptions(reader);
+  reader.Check();
   const FileLock lock = LockDatabase(database_path);
   Database db(database_path);
   if (!image_path.empty()) {
@@ -89,14 +89,8 @@ int MatchCommand(int argc, char** argv, bool merge) {
   AddKeypointMergeOptions(p, &o.merge);
   AddKeypointOptions(p, &o);
   if (!p.Parse(argc, argv)) return 0;
-  CheckPairingOptions(o.pairing);
   matcher_options.Check();
-  o.sampling.Check();
-  o.merge.Check();
-  CheckMatchStageOptions(o);
-  CheckOption(o.shard_count >= 1, "Shard.count", o.shard_count, "must be at least 1");
-  CheckOption(o.shard_index >= 0 && o.shard_index < o.shard_count, "Shard.index", o.shard_index,
-              "must be in [0, --Shard.count)");
+  o.Check();
   RequireFolder(image_path, "image_path");
   RequireDatabase(database_path);
   if (merge) {
@@ -169,7 +163,6 @@ int RunVerify(int argc, char** argv) {
 int RunMap(int argc, char** argv) {
   std::string database_path, image_path, workspace_path;
   MapStageOptions o;
-  PoseGraphOptions pg;
   OptionParser p("rgm map --database_path DB --image_path IMAGES --workspace_path WS [--Mapper.* ...]\n\n"
                  "Runs colmap mapper and colmap bundle_adjuster (or, with --Mapper.type global, the pose graph\n"
                  "and colmap point_triangulator + bundle_adjuster); writes WS/sparse/0 (the largest model) and\n"
@@ -178,16 +171,13 @@ int RunMap(int argc, char** argv) {
   AddImagePath(p, &image_path);
   AddWorkspacePath(p, &workspace_path);
   AddMapOptions(p, &o);
-  AddPoseGraphOptions(p, &pg);
   if (!p.Parse(argc, argv)) return 0;
-  FindColmapBinary(o.colmap.binary);
-  CheckMapOptions(o);
-  if (o.type == MapperType::kGlobal) CheckPoseGraphOptions(pg);
+  o.Check();
   RequireWorkspace(workspace_path, "workspace_path");
   const FileLock lock = LockWorkspace(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();
   Timer total;
-  const MapStats s = RunMapStage(database_path, image_path, workspace_path, o, pg);
+  const MapStats s = RunMapStage(database_path, image_path, workspace_path, o);
   RunReport()
       .Model(s)
       .Times({{"mapper", s.seconds_mapper}, {"bundle_adjuster", s.seconds_bundle_adjuster}}, total.ElapsedSeconds())
@@ -217,21 +207,8 @@ int RunReconstruct(int argc, char** argv) {
   AddKeypointOptions(p, &o.match);
   AddVerifyOptions(p, &o.verify);
   AddMapOptions(p, &o.map);
-  AddPoseGraphOptions(p, &o.posegraph);
   if (!p.Parse(argc, argv)) return 0;
-  // Every option checked before anything is loaded or written.
-  CheckPairingOptions(o.match.pairing);
-  CheckImageReaderOptions(o.reader);
-  o.matcher.Check();
-  o.match.sampling.Check();
-  o.match.merge.Check();
-  CheckMatchStageOptions(o.match);
-  o.verify.Check();
-  if (!o.skip_map) {
-    FindColmapBinary(o.map.colmap.binary);  // fail before hours of matching
-    CheckMapOptions(o.map);
-    if (o.map.type == MapperType::kGlobal) CheckPoseGraphOptions(o.posegraph);
-  }
+  o.Check();
   RequireFolder(o.image_path, "image_path");
   RequireWorkspace(o.workspace_path, "workspace_path");
   RunReconstruction(o);

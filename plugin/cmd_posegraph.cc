@@ -17,7 +17,9 @@ namespace rgm {
 
 int RunPoseGraphCommand(int argc, char** argv) {
   std::string database_path, output_path, image_path;
-  PoseGraphOptions o;
+  GlobalMapperOptions o;
+  ColmapOptions colmap;  // --triangulate
+  bool triangulate = false;
   OptionParser p(
       "rgm posegraph --database_path DB --output_path OUT [--triangulate --image_path IMAGES] [options]\n\n"
       "Pose-graph initialisation from the verified two-view geometries of any COLMAP 3.8 database (rgm's\n"
@@ -30,21 +32,24 @@ int RunPoseGraphCommand(int argc, char** argv) {
   AddDatabasePath(p, &database_path);
   p.AddRequired("output_path", &output_path, "output folder");
   AddImagePath(p, &image_path, false, "the image folder (needed by --triangulate)");
-  p.Add("triangulate", &o.triangulate, "triangulate and bundle-adjust the initial poses with colmap");
-  AddColmapPath(p, &o.colmap);
-  AddPoseGraphOptions(p, &o);
-  p.PassThrough("Mapper.", &o.mapper_options);
-  p.PassThrough("BundleAdjustment.", &o.ba_options);
+  p.Add("triangulate", &triangulate, "triangulate and bundle-adjust the initial poses with colmap");
+  AddColmapPath(p, &colmap);
+  AddGlobalMapperOptions(p, &o);
+  p.PassThrough("Mapper.", &colmap.mapper_options);
+  p.PassThrough("BundleAdjustment.", &colmap.ba_options);
   if (!p.Parse(argc, argv)) return 0;
-  if (o.triangulate && image_path.empty()) RGM_USER_ERROR << "--triangulate needs --image_path";
-  CheckPoseGraphOptions(o);
-  if (o.triangulate) FindColmapBinary(o.colmap.binary);
+  o.Check();
+  if (triangulate) {
+    CheckOption(!image_path.empty(), "image_path", "''", "is needed by --triangulate");
+    colmap.Check("point_triangulator");
+  }
   RequireWorkspace(output_path, "output_path");
   const FileLock lock = LockWorkspace(output_path);
-  o.colmap.log_path = (fs::path(output_path) / "colmap.log").string();
-  const PoseGraphResult r = RunPoseGraph(database_path, image_path, output_path, o);
+  colmap.log_path = (fs::path(output_path) / "colmap.log").string();
+  const GlobalMapperResult r =
+      RunGlobalMapper(database_path, image_path, output_path, o, triangulate ? &colmap : nullptr);
 
-  const std::string report_path = RunReport().PoseGraph(r, o).Write(output_path);
+  const std::string report_path = RunReport().GlobalMapper(r, o).Write(output_path);
   LOG_INFO << r.initial.images.size() << "/" << r.images_in_database << " images posed; report " << report_path;
   return 0;
 }

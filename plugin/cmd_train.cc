@@ -44,7 +44,7 @@ int RunTrain(int argc, char** argv) {
         "homography=1,scenes=1,tartanair:/data/tartanair=2");
   p.Add("photo_folders", &photo_folders, "comma-separated folders of photos (default: the installed wallpapers)");
   if (!p.Parse(argc, argv)) return 0;
-  CheckTrainOptions(o);
+  o.Check();
   if (!photo_folders.empty()) {
     std::stringstream s(photo_folders);
     std::string f;

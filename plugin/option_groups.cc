@@ -135,7 +135,7 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
   p.Add("Refinement.keep_unrefined", &r.keep_unrefined,
         "keep matches whose refinement fails, unrefined, with a lower score (else drop them)");
   p.Add("Refinement.unrefined_score_factor", &r.unrefined_score_factor, "score factor of unrefined matches");
-  p.Add("Refinement.image_cache_mb", &o->image_cache_mb, "MiB of prepared full-resolution images kept in memory");
+  p.Add("Refinement.image_cache_mb", &o->refinement.image_cache_mb, "MiB of prepared full-resolution images kept in memory");
 }
 
 void AddPairingOptions(OptionParser& p, PairingOptions* o) {
@@ -150,24 +150,6 @@ void AddPairingOptions(OptionParser& p, PairingOptions* o) {
   p.Add("Retrieval.vocabulary_size", &r.vocabulary_size,
         "retrieval: VLAD clusters of the global descriptor (clustered from the images themselves)");
   p.Add("Retrieval.features_per_image", &r.features_per_image, "retrieval: local features per image used to cluster");
-}
-
-void CheckPairingOptions(const PairingOptions& o) {
-  if (o.mode == PairingMode::kRetrieval) {
-    const RetrievalOptions& r = o.retrieval;
-    if (r.num_neighbors < 0) RGM_USER_ERROR << "--Retrieval.num_neighbors must not be negative, got " << r.num_neighbors;
-    if (r.sequential_neighbors < 0) {
-      RGM_USER_ERROR << "--Retrieval.sequential_neighbors must not be negative, got " << r.sequential_neighbors;
-    }
-    if (r.num_neighbors + r.sequential_neighbors == 0) {
-      RGM_USER_ERROR << "--match_type retrieval needs --Retrieval.num_neighbors or --Retrieval.sequential_neighbors > 0";
-    }
-    if (r.vocabulary_size < 1) RGM_USER_ERROR << "--Retrieval.vocabulary_size must be at least 1";
-    if (r.features_per_image < 1) RGM_USER_ERROR << "--Retrieval.features_per_image must be at least 1";
-  }
-  if (o.mode == PairingMode::kPairs && o.match_list_path.empty()) {
-    RGM_USER_ERROR << "--match_type pairs needs --match_list_path";
-  }
 }
 
 // The section keeps the name users already have (--Tracks.*).
@@ -198,58 +180,9 @@ void AddMapOptions(OptionParser& p, MapStageOptions* o) {
   p.Add("Mapper.type", &o->type, MapperTypeChoices(),
         "incremental (colmap mapper) or global (rotation and position averaging, then colmap point_triangulator "
         "and bundle_adjuster)");
-  p.PassThrough("Mapper.", &o->mapper_options);
-  p.PassThrough("BundleAdjustment.", &o->ba_options);
-}
-
-void CheckImageReaderOptions(const ImageReaderOptions& o) {
-  const int model_id = static_cast<int>(CameraModelByName(o.camera_model).id);  // names the known models
-  if (o.single_camera + o.single_camera_per_folder + o.single_camera_per_image > 1) {
-    RGM_USER_ERROR << "--ImageReader.single_camera, --ImageReader.single_camera_per_folder and "
-                      "--ImageReader.single_camera_per_image exclude each other";
-  }
-  if (!o.camera_params.empty()) ParseCameraParams(o.camera_params, model_id);
-  CheckOption(o.default_focal_length_factor > 0, "ImageReader.default_focal_length_factor",
-              o.default_focal_length_factor, "must be positive");
-}
-
-void CheckMapOptions(const MapStageOptions& o) {
-  CheckOption(o.retriangulation_max_error >= 0, "Retriangulation.max_error", o.retriangulation_max_error,
-              "must not be negative (0: off)");
-  // Names colmap does not know fail now, not after hours of matching. The
-  // global path passes --Mapper.* to point_triangulator, which takes the same.
-  const auto check_names = [&](const std::map<std::string, std::string>& given, const char* command) {
-    if (given.empty()) return;
-    const std::set<std::string> known = ColmapOptionNames(o.colmap, command);
-    for (const auto& [name, value] : given) {
-      if (!known.count(name)) {
-        RGM_USER_ERROR << "--" << name << ": colmap " << command << " has no such option (colmap " << command
-                       << " -h lists them)";
-      }
-    }
-  };
-  check_names(o.mapper_options, o.type == MapperType::kGlobal ? "point_triangulator" : "mapper");
-  check_names(o.ba_options, "bundle_adjuster");
-}
-
-void CheckPoseGraphOptions(const PoseGraphOptions& o) {
-  CheckOption(o.view_graph.min_num_inliers >= 5, "PoseGraph.min_num_inliers", o.view_graph.min_num_inliers,
-              "must be at least 5 (an essential matrix needs 5)");
-  CheckOption(o.view_graph.calibration.max_pair_error_px > 0, "PoseGraph.calibration_max_pair_error_px",
-              o.view_graph.calibration.max_pair_error_px, "must be positive");
-  CheckOption(o.view_graph.max_cycle_error_deg > 0, "PoseGraph.max_cycle_error_deg", o.view_graph.max_cycle_error_deg,
-              "must be positive");
-  CheckOption(o.max_edge_rotation_error_deg > 0, "PoseGraph.max_edge_rotation_error_deg", o.max_edge_rotation_error_deg,
-              "must be positive");
-  CheckOption(o.rotation.loss_scale_deg > 0, "PoseGraph.rotation_loss_scale_deg", o.rotation.loss_scale_deg,
-              "must be positive");
-  CheckOption(o.translation.loss_scale > 0, "PoseGraph.position_loss_scale", o.translation.loss_scale,
-              "must be positive");
-  CheckOption(o.translation.max_direction_error_deg > 0, "PoseGraph.max_direction_error_deg",
-              o.translation.max_direction_error_deg, "must be positive");
-  CheckOption(o.triangulation_rounds >= 1, "PoseGraph.triangulation_rounds", o.triangulation_rounds,
-              "must be at least 1");
-  RGM_CHECK(o.Check()) << "pose graph options";  // the rest are not flags
+  p.PassThrough("Mapper.", &o->colmap.mapper_options);
+  p.PassThrough("BundleAdjustment.", &o->colmap.ba_options);
+  AddGlobalMapperOptions(p, &o->global);
 }
 
 void RequireWorkspace(const std::string& path, const char* option) {
@@ -262,7 +195,7 @@ void RequireWorkspace(const std::string& path, const char* option) {
   if (ec) RGM_USER_ERROR << path << ": cannot create the folder given by --" << option << " (" << ec.message() << ")";
 }
 
-void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o) {
+void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
   p.Add("PoseGraph.min_num_inliers", &o->view_graph.min_num_inliers, "edges need this many verified inliers");
   p.Add("PoseGraph.self_calibrate", &o->view_graph.self_calibrate,
         "estimate the focal length of cameras without a prior from the fundamental matrices");

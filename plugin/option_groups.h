@@ -8,7 +8,7 @@
 #include "matcher/dense_matcher.h"
 #include "matcher/factory.h"
 #include "pipeline/stages.h"
-#include "posegraph/global_mapper.h"
+#include "global/global_mapper.h"
 #include "util/options.h"
 
 namespace rgm {
@@ -33,24 +33,13 @@ void AddKeypointMergeOptions(OptionParser& p, KeypointMergeOptions* o);
 // --Keypoints.source, --Anchors.*, --Refinement.*, --Guided.*, --KeypointAdjustment.*
 void AddKeypointOptions(OptionParser& p, MatchStageOptions* o);
 void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o);
+// --colmap_path, --bundle_adjust, --Retriangulation.*, --Mapper.type, --Mapper.* and
+// --BundleAdjustment.* (passed through to colmap), --PoseGraph.* (the global path)
 void AddMapOptions(OptionParser& p, MapStageOptions* o);
 // --PoseGraph.*: view graph filters and averaging (not the colmap parts).
-void AddPoseGraphOptions(OptionParser& p, PoseGraphOptions* o);
+void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o);
 
-// Checks run by each command right after parsing, before a model is loaded
-// or a database touched: a UserError names the first bad flag and its value.
-// (The matcher's, the match stage's, the sampling, track and verify options
-// check themselves: their structs' Check(); these groups are next.)
-void CheckImageReaderOptions(const ImageReaderOptions& o);
-// Also asks colmap for its own option lists (`colmap mapper -h`,
-// `colmap bundle_adjuster -h`) so a mistyped --Mapper.* or
-// --BundleAdjustment.* fails before any matching.
-void CheckMapOptions(const MapStageOptions& o);
-void CheckPoseGraphOptions(const PoseGraphOptions& o);
 // A workspace folder: created when missing; a file there is an error.
 void RequireWorkspace(const std::string& path, const char* option);
-
-// --Retrieval.* for retrieval, --match_list_path for pairs (UserError naming the flag).
-void CheckPairingOptions(const PairingOptions& o);
 
 }  // namespace rgm

@@ -180,10 +180,25 @@ std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& op
   return args;
 }
 
-void RunBundleAdjuster(const ColmapOptions& options, const std::string& model_path,
-                       const std::map<std::string, std::string>& ba_options) {
+void ColmapOptions::Check(const std::string& mapper_command) const {
+  FindColmapBinary(binary);
+  const auto check_names = [&](const std::map<std::string, std::string>& given, const std::string& command) {
+    if (given.empty()) return;
+    const std::set<std::string> known = ColmapOptionNames(*this, command);
+    for (const auto& entry : given) {
+      if (!known.count(entry.first)) {
+        RGM_USER_ERROR << "--" << entry.first << ": colmap " << command << " has no such option (colmap " << command
+                       << " -h lists them)";
+      }
+    }
+  };
+  check_names(mapper_options, mapper_command);
+  check_names(ba_options, "bundle_adjuster");
+}
+
+void RunBundleAdjuster(const ColmapOptions& options, const std::string& model_path) {
   std::vector<std::string> args = {"--input_path", model_path, "--output_path", model_path};
-  const auto extra = OptionArgs(ba_options);
+  const auto extra = OptionArgs(options.ba_options);
   args.insert(args.end(), extra.begin(), extra.end());
   RunColmap(options, "bundle_adjuster", args);
 }

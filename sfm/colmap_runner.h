@@ -9,9 +9,18 @@
 
 namespace rgm {
 
+// How rgm runs colmap after matching: the binary, its log, and the user's
+// colmap options passed through to the commands.
 struct ColmapOptions {
   std::string binary = "colmap";  // a name on PATH or a path
-  std::string log_path;           // where colmap's output goes (required)
+  std::string log_path;           // where colmap's output goes (required to run)
+  std::map<std::string, std::string> mapper_options;  // --Mapper.*: mapper (point_triangulator on the global path)
+  std::map<std::string, std::string> ba_options;      // --BundleAdjustment.*: bundle_adjuster
+
+  // The binary found, and every passed-through name one that `colmap
+  // MAPPER_COMMAND -h` (resp. `colmap bundle_adjuster -h`) lists: a
+  // mistyped --Mapper.* fails before any matching (UserError naming it).
+  void Check(const std::string& mapper_command) const;
 };
 
 // Resolves the binary; throws UserError when it is missing.
@@ -30,7 +39,6 @@ std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& op
 
 // colmap bundle_adjuster on the model at `model_path`, in place, with the
 // user's --BundleAdjustment.* options.
-void RunBundleAdjuster(const ColmapOptions& options, const std::string& model_path,
-                       const std::map<std::string, std::string>& ba_options);
+void RunBundleAdjuster(const ColmapOptions& options, const std::string& model_path);
 
 }  // namespace rgm

@@ -13,70 +13,80 @@ namespace fs = std::filesystem;
 namespace rgm {
 namespace {
 
-template <typename T>
-T Read(std::ifstream& in, const std::string& path) {
-  T v;
-  in.read(reinterpret_cast<char*>(&v), sizeof(T));
-  if (!in) RGM_USER_ERROR << path << ": truncated model file";
-  return v;
+// A COLMAP binary model file, read value by value; a short file is a
+// UserError naming it.
+class BinaryFile {
+ public:
+  explicit BinaryFile(const std::string& path) : path_(path), in_(path, std::ios::binary) {
+    if (!in_) RGM_USER_ERROR << path << ": cannot read";
+  }
+  template <typename T>
+  T Get() {
+    T v;
+    in_.read(reinterpret_cast<char*>(&v), sizeof(T));
+    if (!in_) RGM_USER_ERROR << path_ << ": truncated model file";
+    return v;
+  }
+
+ private:
+  std::string path_;
+  std::ifstream in_;
+};
+
+// The file's record count, then `read_one(file)` for each record.
+template <typename F>
+void ForEachRecord(const std::string& path, F read_one) {
+  BinaryFile file(path);
+  const uint64_t n = file.Get<uint64_t>();
+  for (uint64_t i = 0; i < n; ++i) read_one(file);
 }
 
 void ReadCamerasBinary(const std::string& path, Model* m) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) RGM_USER_ERROR << path << ": cannot read";
-  const uint64_t n = Read<uint64_t>(in, path);
-  for (uint64_t i = 0; i < n; ++i) {
+  ForEachRecord(path, [&](BinaryFile& f) {
     Camera c;
-    c.camera_id = Read<int32_t>(in, path);
-    c.model_id = Read<int32_t>(in, path);
-    c.width = static_cast<int64_t>(Read<uint64_t>(in, path));
-    c.height = static_cast<int64_t>(Read<uint64_t>(in, path));
+    c.camera_id = f.Get<int32_t>();
+    c.model_id = f.Get<int32_t>();
+    c.width = static_cast<int64_t>(f.Get<uint64_t>());
+    c.height = static_cast<int64_t>(f.Get<uint64_t>());
     c.params.resize(CameraModelById(c.model_id).num_params);
-    for (double& p : c.params) p = Read<double>(in, path);
+    for (double& p : c.params) p = f.Get<double>();
     m->cameras[c.camera_id] = c;
-  }
+  });
 }
 
 void ReadImagesBinary(const std::string& path, Model* m) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) RGM_USER_ERROR << path << ": cannot read";
-  const uint64_t n = Read<uint64_t>(in, path);
-  for (uint64_t i = 0; i < n; ++i) {
+  ForEachRecord(path, [&](BinaryFile& f) {
     ModelImage im;
-    im.image_id = Read<uint32_t>(in, path);
-    for (int k = 0; k < 4; ++k) im.qvec[k] = Read<double>(in, path);
-    for (int k = 0; k < 3; ++k) im.tvec[k] = Read<double>(in, path);
-    im.camera_id = Read<uint32_t>(in, path);
+    im.image_id = f.Get<uint32_t>();
+    for (int k = 0; k < 4; ++k) im.qvec[k] = f.Get<double>();
+    for (int k = 0; k < 3; ++k) im.tvec[k] = f.Get<double>();
+    im.camera_id = f.Get<uint32_t>();
     char ch;
-    while ((ch = Read<char>(in, path)) != '\0') im.name += ch;
-    im.num_points2D = static_cast<int64_t>(Read<uint64_t>(in, path));
+    while ((ch = f.Get<char>()) != '\0') im.name += ch;
+    im.num_points2D = static_cast<int64_t>(f.Get<uint64_t>());
     for (int64_t k = 0; k < im.num_points2D; ++k) {
-      Read<double>(in, path);
-      Read<double>(in, path);
-      if (Read<int64_t>(in, path) != -1) ++im.num_points3D;
+      f.Get<double>();  // x, y
+      f.Get<double>();
+      if (f.Get<int64_t>() != -1) ++im.num_points3D;
     }
     m->images[im.image_id] = im;
-  }
+  });
 }
 
 void ReadPointsBinary(const std::string& path, Model* m) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) RGM_USER_ERROR << path << ": cannot read";
-  const uint64_t n = Read<uint64_t>(in, path);
-  m->points.reserve(n);
-  for (uint64_t i = 0; i < n; ++i) {
+  ForEachRecord(path, [&](BinaryFile& f) {
     ModelPoint p;
-    Read<uint64_t>(in, path);
-    for (int k = 0; k < 3; ++k) p.xyz[k] = Read<double>(in, path);
-    for (int k = 0; k < 3; ++k) Read<uint8_t>(in, path);
-    p.error = Read<double>(in, path);
-    p.track_length = static_cast<int64_t>(Read<uint64_t>(in, path));
+    f.Get<uint64_t>();  // point3D_id
+    for (int k = 0; k < 3; ++k) p.xyz[k] = f.Get<double>();
+    for (int k = 0; k < 3; ++k) f.Get<uint8_t>();  // colour
+    p.error = f.Get<double>();
+    p.track_length = static_cast<int64_t>(f.Get<uint64_t>());
     for (int64_t k = 0; k < p.track_length; ++k) {
-      Read<int32_t>(in, path);
-      Read<int32_t>(in, path);
+      f.Get<int32_t>();  // image_id, point2D_idx
+      f.Get<int32_t>();
     }
     m->points.push_back(p);
-  }
+  });
 }
 
 std::vector<std::string> DataLines(const std::string& path) {

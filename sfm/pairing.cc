@@ -27,7 +27,6 @@ std::vector<int> NameOrder(const std::vector<std::string>& names) {
 }
 
 std::vector<std::pair<int, int>> Sequential(const std::vector<std::string>& names, const PairingOptions& o) {
-  if (o.overlap < 1) RGM_USER_ERROR << "--SequentialMatching.overlap must be at least 1";
   const std::vector<int> order = NameOrder(names);
   std::set<std::pair<int, int>> seen;
   std::vector<std::pair<int, int>> pairs;
@@ -85,8 +84,25 @@ const ChoiceTable<PairingMode>& PairingModeChoices() {
   return table;
 }
 
+void PairingOptions::Check() const {
+  switch (mode) {
+    case PairingMode::kExhaustive:
+      break;
+    case PairingMode::kSequential:
+      CheckOption(overlap >= 1, "SequentialMatching.overlap", overlap, "must be at least 1");
+      break;
+    case PairingMode::kPairs:
+      CheckOption(!match_list_path.empty(), "match_list_path", "''", "must name a file for --match_type pairs");
+      break;
+    case PairingMode::kRetrieval:
+      retrieval.Check();
+      break;
+  }
+}
+
 std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names, const PairingOptions& o,
                                            const cv::Mat* descriptors) {
+  o.Check();
   switch (o.mode) {
     case PairingMode::kExhaustive:
       return Exhaustive(static_cast<int>(names.size()));
@@ -97,7 +113,6 @@ std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names
     case PairingMode::kSequential:
       return Sequential(names, o);
     case PairingMode::kPairs:
-      if (o.match_list_path.empty()) RGM_USER_ERROR << "--match_type pairs needs --match_list_path";
       return FromFile(names, o.match_list_path);
   }
   RGM_CHECK(false) << "unknown pairing mode";

@@ -28,6 +28,10 @@ struct PairingOptions {
   bool quadratic_overlap = true;    // sequential: also neighbours at 2^k
   std::string match_list_path;      // kPairs: "name1 name2" per line
   RetrievalOptions retrieval;       // retrieval
+
+  // The options of the chosen mode, each bad value a UserError naming its
+  // flag; commands call it after parsing, MakePairs again.
+  void Check() const;
 };
 
 // Pairs of indices into `names` (sorted by name for sequential mode, as

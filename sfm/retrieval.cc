@@ -6,6 +6,7 @@
 #include <set>
 
 #include "util/logging.h"
+#include "util/options.h"
 
 namespace rgm {
 namespace {
@@ -29,13 +30,18 @@ cv::Mat EvenRows(const cv::Mat& m, int count) {
 
 }  // namespace
 
-bool RetrievalOptions::Check() const {
-  return num_neighbors >= 0 && sequential_neighbors >= 0 && num_neighbors + sequential_neighbors > 0 &&
-         vocabulary_size >= 1 && features_per_image >= 1;
+void RetrievalOptions::Check() const {
+  CheckOption(num_neighbors >= 0, "Retrieval.num_neighbors", num_neighbors, "must not be negative");
+  CheckOption(sequential_neighbors >= 0, "Retrieval.sequential_neighbors", sequential_neighbors,
+              "must not be negative");
+  CheckOption(num_neighbors + sequential_neighbors > 0, "Retrieval.num_neighbors", num_neighbors,
+              "must be positive while --Retrieval.sequential_neighbors is 0 (no pairs otherwise)");
+  CheckOption(vocabulary_size >= 1, "Retrieval.vocabulary_size", vocabulary_size, "must be at least 1");
+  CheckOption(features_per_image >= 1, "Retrieval.features_per_image", features_per_image, "must be at least 1");
 }
 
 cv::Mat GlobalDescriptors(const std::vector<cv::Mat>& local_features, const RetrievalOptions& o) {
-  RGM_CHECK(o.Check()) << "bad retrieval options";
+  o.Check();
   RGM_CHECK(!local_features.empty()) << "no images";
   const int dims = local_features.front().cols;
   // Vocabulary: k-means over evenly spaced unit-length features of every image.
@@ -112,7 +118,7 @@ cv::Mat GlobalDescriptors(const std::vector<cv::Mat>& local_features, const Retr
 
 std::vector<std::pair<int, int>> RetrievalPairs(const cv::Mat& descriptors, const RetrievalOptions& o,
                                                 const std::vector<int>& order) {
-  RGM_CHECK(o.Check()) << "bad retrieval options";
+  o.Check();
   const int n = descriptors.rows;
   RGM_CHECK(order.empty() || static_cast<int>(order.size()) == n) << "order must list every image";
   std::set<std::pair<int, int>> pairs;

@@ -22,7 +22,9 @@ struct RetrievalOptions {
   int features_per_image = 1000;  // local features per image used to cluster
   int seed = 0;                   // k-means initialisation
 
-  bool Check() const;
+  // Each bad value a UserError naming its --Retrieval.* flag; commands call
+  // it after parsing, GlobalDescriptors and RetrievalPairs again.
+  void Check() const;
 };
 
 // Global descriptors (one row per image, L2-normalised, CV_32F) from each

@@ -19,7 +19,7 @@ add_executable(rgm_tests
   synth/layer_pairs_test.cc
   train/training_test.cc
   train/readers_test.cc
-  posegraph/posegraph_test.cc
+  global/global_mapper_test.cc
   pipeline/end_to_end_test.cc
   pipeline/reliability_test.cc
   pipeline/shard_test.cc

@@ -46,10 +46,10 @@ struct TrainOptions {
   // Data: comma-separated source=weight list, e.g. "homography=1,scenes=1".
   std::string data = "homography=1";
   std::vector<std::string> photo_folders;  // empty: the installed defaults
-};
 
-// The values a user can get wrong, each naming its flag (a UserError);
-// `rgm train` runs it right after parsing, RunTraining again.
-void CheckTrainOptions(const TrainOptions& options);
+  // The values a user can get wrong, each naming its flag (a UserError);
+  // `rgm train` runs it right after parsing, RunTraining again.
+  void Check() const;
+};
 
 }  // namespace rgm

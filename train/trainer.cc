@@ -465,27 +465,27 @@ void Trainer::Run() {
 
 }  // namespace
 
-void CheckTrainOptions(const TrainOptions& o) {
-  CheckOption(o.max_steps >= 1, "max_steps", o.max_steps, "must be at least 1");
-  CheckOption(o.stop_after >= 0, "stop_after", o.stop_after, "must not be negative (0: run to max_steps)");
-  CheckOption(o.batch_size >= 1, "batch_size", o.batch_size, "must be at least 1");
-  CheckOption(o.height >= 64 && o.height % 8 == 0, "height", o.height, "must be a multiple of 8, at least 64");
-  CheckOption(o.width >= 64 && o.width % 8 == 0, "width", o.width, "must be a multiple of 8, at least 64");
-  CheckOption(o.lr > 0, "lr", o.lr, "must be positive");
-  CheckOption(o.weight_decay >= 0, "weight_decay", o.weight_decay, "must not be negative");
-  CheckOption(o.warmup_fraction >= 0 && o.warmup_fraction < 1, "warmup_fraction", o.warmup_fraction,
+void TrainOptions::Check() const {
+  CheckOption(max_steps >= 1, "max_steps", max_steps, "must be at least 1");
+  CheckOption(stop_after >= 0, "stop_after", stop_after, "must not be negative (0: run to max_steps)");
+  CheckOption(batch_size >= 1, "batch_size", batch_size, "must be at least 1");
+  CheckOption(height >= 64 && height % 8 == 0, "height", height, "must be a multiple of 8, at least 64");
+  CheckOption(width >= 64 && width % 8 == 0, "width", width, "must be a multiple of 8, at least 64");
+  CheckOption(lr > 0, "lr", lr, "must be positive");
+  CheckOption(weight_decay >= 0, "weight_decay", weight_decay, "must not be negative");
+  CheckOption(warmup_fraction >= 0 && warmup_fraction < 1, "warmup_fraction", warmup_fraction,
               "must be in [0, 1)");
-  CheckOption(o.gamma > 0 && o.gamma <= 1, "gamma", o.gamma, "must be in (0, 1]");
-  CheckOption(o.certainty_max_epe >= 0, "certainty_max_epe", o.certainty_max_epe, "must not be negative (0: P only)");
-  CheckOption(o.checkpoint_every >= 1, "checkpoint_every", o.checkpoint_every, "must be at least 1");
-  CheckOption(o.validate_every >= 0, "validate_every", o.validate_every, "must not be negative (0: never)");
-  CheckOption(o.validation_pairs >= 1, "validation_pairs", o.validation_pairs, "must be at least 1");
-  CheckOption(o.threads >= 0, "threads", o.threads, "must not be negative (0: all cores)");
-  if (o.output_path.empty()) RGM_USER_ERROR << "--output_path must not be empty";
+  CheckOption(gamma > 0 && gamma <= 1, "gamma", gamma, "must be in (0, 1]");
+  CheckOption(certainty_max_epe >= 0, "certainty_max_epe", certainty_max_epe, "must not be negative (0: P only)");
+  CheckOption(checkpoint_every >= 1, "checkpoint_every", checkpoint_every, "must be at least 1");
+  CheckOption(validate_every >= 0, "validate_every", validate_every, "must not be negative (0: never)");
+  CheckOption(validation_pairs >= 1, "validation_pairs", validation_pairs, "must be at least 1");
+  CheckOption(threads >= 0, "threads", threads, "must not be negative (0: all cores)");
+  CheckOption(!output_path.empty(), "output_path", "''", "must name a folder");
 }
 
 int RunTraining(const TrainOptions& o) {
-  CheckTrainOptions(o);
+  o.Check();
   Trainer(o).Run();
   return 0;
 }

@@ -41,14 +41,17 @@ class LogStream {
   std::ostringstream stream_;
 };
 
-class CheckStream {
+// Collects a message and throws it as an Error when the statement ends.
+template <typename Error>
+class ThrowingStream {
  public:
-  CheckStream(const char* condition, const char* file, int line) {
+  ThrowingStream() = default;
+  ThrowingStream(const char* condition, const char* file, int line) {
     stream_ << "Check failed: " << condition << " (" << file << ":" << line << ") ";
   }
-  [[noreturn]] ~CheckStream() noexcept(false) { throw std::logic_error(stream_.str()); }
+  [[noreturn]] ~ThrowingStream() noexcept(false) { throw Error(stream_.str()); }
   template <typename T>
-  CheckStream& operator<<(const T& value) {
+  ThrowingStream& operator<<(const T& value) {
     stream_ << value;
     return *this;
   }
@@ -56,20 +59,9 @@ class CheckStream {
  private:
   std::ostringstream stream_;
 };
+using CheckStream = ThrowingStream<std::logic_error>;
+using UserErrorStream = ThrowingStream<UserError>;
 
-class UserErrorStream {
- public:
-  UserErrorStream() = default;
-  [[noreturn]] ~UserErrorStream() noexcept(false) { throw UserError(stream_.str()); }
-  template <typename T>
-  UserErrorStream& operator<<(const T& value) {
-    stream_ << value;
-    return *this;
-  }
-
- private:
-  std::ostringstream stream_;
-};
 }  // namespace internal
 
 }  // namespace rgm

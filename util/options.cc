@@ -3,31 +3,30 @@
 #include <iostream>
 #include <set>
 #include <sstream>
+#include <type_traits>
 
 #include "util/logging.h"
 
 namespace rgm {
 namespace {
 
-int ParseInt(const std::string& name, const std::string& text) {
+// An int or a double that is the whole of `text`, else a UserError naming --name.
+template <typename T>
+T ParseNumber(const std::string& name, const std::string& text) {
   try {
     size_t used = 0;
-    const int value = std::stoi(text, &used);
+    T value;
+    if constexpr (std::is_same_v<T, int>) value = std::stoi(text, &used);
+    else value = std::stod(text, &used);
     if (used == text.size()) return value;
   } catch (const std::exception&) {
   }
-  RGM_USER_ERROR << "--" << name << ": expected an integer, got '" << text << "'";
+  RGM_USER_ERROR << "--" << name << ": expected " << (std::is_same_v<T, int> ? "an integer" : "a number") << ", got '"
+                 << text << "'";
 }
 
-double ParseDouble(const std::string& name, const std::string& text) {
-  try {
-    size_t used = 0;
-    const double value = std::stod(text, &used);
-    if (used == text.size()) return value;
-  } catch (const std::exception&) {
-  }
-  RGM_USER_ERROR << "--" << name << ": expected a number, got '" << text << "'";
-}
+int ParseInt(const std::string& name, const std::string& text) { return ParseNumber<int>(name, text); }
+double ParseDouble(const std::string& name, const std::string& text) { return ParseNumber<double>(name, text); }
 
 bool ParseBool(const std::string& name, const std::string& text) {
   if (text == "1" || text == "true" || text == "on" || text == "yes") return true;

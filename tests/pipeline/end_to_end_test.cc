@@ -8,7 +8,7 @@
 #include <memory>
 
 #include "pipeline/stages.h"
-#include "posegraph/global_mapper.h"
+#include "global/global_mapper.h"
 #include "sfm/metrics.h"
 #include "sfm/pose_eval.h"
 #include "tests/support/ground_truth_matcher.h"
@@ -94,7 +94,7 @@ TEST_F(EndToEnd, FailedRerunsKeepThePreviousModel) {
   ASSERT_EQ(RunMapStage(database_, images_, ws, map).summary.num_images, 12);
   const auto first_images = std::filesystem::last_write_time(ws + "/sparse/0/images.bin");
   MapStageOptions bad = map;
-  bad.mapper_options["Mapper.no_such_option"] = "1";
+  bad.colmap.mapper_options["Mapper.no_such_option"] = "1";
   for (int attempt = 0; attempt < 2; ++attempt) {
     EXPECT_THROW(RunMapStage(database_, images_, ws, bad), UserError);
     ASSERT_TRUE(std::filesystem::exists(ws + "/sparse/0/images.bin"));
@@ -110,10 +110,9 @@ TEST_F(EndToEnd, FailedRerunsKeepThePreviousModel) {
 
 TEST_F(EndToEnd, GlobalPathRegistersEveryImageAccurately) {
   const std::string ws = dir_->File("global");
-  PoseGraphOptions o;
-  o.triangulate = true;
-  o.colmap.log_path = dir_->File("colmap_global.log");
-  const PoseGraphResult r = RunPoseGraph(database_, images_, ws, o);
+  ColmapOptions colmap;
+  colmap.log_path = dir_->File("colmap_global.log");
+  const GlobalMapperResult r = RunGlobalMapper(database_, images_, ws, GlobalMapperOptions(), &colmap);
   // The initial poses alone, before any triangulation.
   EXPECT_EQ(r.initial.images.size(), 12u);
   const AbsoluteErrors initial = CompareToGroundTruth(ReadModel(ws + "/initial"), data_->ground_truth);

@@ -53,14 +53,15 @@ TEST_F(CliErrors, BadMatchingOptionsNameTheirFlag) {
   ExpectOneError(testing::RunRgm(base + "--Keypoints.source corners"),
                  "--Keypoints.source must be one of anchored, sampled, got 'corners'");
   ExpectOneError(testing::RunRgm(base + "--match_type retrieval --Retrieval.num_neighbors -2"),
-                 "--Retrieval.num_neighbors must not be negative");
+                 "--Retrieval.num_neighbors -2: must not be negative");
   ExpectOneError(testing::RunRgm(base + "--match_type retrieval --Retrieval.num_neighbors 0"),
-                 "--match_type retrieval needs --Retrieval.num_neighbors or --Retrieval.sequential_neighbors");
+                 "--Retrieval.num_neighbors 0: must be positive while --Retrieval.sequential_neighbors is 0");
+  ExpectOneError(testing::RunRgm(base + "--Shard.count 2 --Shard.index 2"), "--Shard.index 2: must be in [0, --Shard.count)");
 }
 
-// The same through reconstruct, for every group: exit 1 naming the flag,
-// before the model is loaded (its path here does not exist) and before the
-// workspace's database is created.
+// The same through reconstruct, for every group (each struct's Check(), one
+// path): exit 1 naming the flag, before the model is loaded (its path here
+// does not exist) and before the workspace's database is created.
 TEST_F(CliErrors, BadOptionsOfEveryStageFailBeforeAnythingIsLoadedOrWritten) {
   const std::string ws = dir_.File("ws_options");
   const std::string base = "reconstruct --image_path " + images_ + " --workspace_path " + ws +
@@ -75,7 +76,22 @@ TEST_F(CliErrors, BadOptionsOfEveryStageFailBeforeAnythingIsLoadedOrWritten) {
       {"--Mapper.type sideways", "--Mapper.type must be one of incremental, global, got 'sideways'"},
       {"--Mapper.min_modle_size 3", "--Mapper.min_modle_size: colmap mapper has no such option"},
       {"--BundleAdjustment.refine_focal 0", "--BundleAdjustment.refine_focal: colmap bundle_adjuster has no such option"},
-      {"--ImageReader.camera_model FISHEYE9", "unknown camera model 'FISHEYE9'"},
+      {"--ImageReader.camera_model FISHEYE9", "--ImageReader.camera_model FISHEYE9: unknown camera model (one of:"},
+      {"--ImageReader.camera_params 1,2", "--ImageReader.camera_params 1,2: camera model SIMPLE_RADIAL takes 4"},
+      {"--ImageReader.default_focal_length_factor 0", "--ImageReader.default_focal_length_factor 0: must be positive"},
+      {"--match_type sequential --SequentialMatching.overlap 0", "--SequentialMatching.overlap 0: must be at least 1"},
+      {"--match_type pairs", "--match_list_path '': must name a file for --match_type pairs"},
+      {"--match_type retrieval --Retrieval.vocabulary_size 0", "--Retrieval.vocabulary_size 0: must be at least 1"},
+      {"--Refinement.image_cache_mb -1", "--Refinement.image_cache_mb -1: must not be negative"},
+      {"--Alignment.min_scale_change 0.5", "--Alignment.min_scale_change 0.5: must be at least 1"},
+      {"--Tracks.cell_size 0", "--Tracks.cell_size 0: must be positive"},
+      {"--TwoViewGeometry.max_cycle_error 0", "--TwoViewGeometry.max_cycle_error 0: must be positive"},
+      {"--Retriangulation.max_error -1", "--Retriangulation.max_error -1: must not be negative"},
+      {"--Mapper.type global --PoseGraph.rotation_loss_scale_deg 0", "--PoseGraph.rotation_loss_scale_deg 0: must be"},
+      {"--Mapper.type global --PoseGraph.triangulation_rounds 0", "--PoseGraph.triangulation_rounds 0: must be at"},
+      {"--Mapper.type global --PoseGraph.calibration_max_pair_error_px 0",
+       "--PoseGraph.calibration_max_pair_error_px 0: must be positive"},
+      {"--Mapper.type global --Mapper.min_modle_size 3", "--Mapper.min_modle_size: colmap point_triangulator has no"},
   };
   for (const auto& [flags, message] : cases) {
     const auto start = std::chrono::steady_clock::now();
@@ -90,7 +106,21 @@ TEST_F(CliErrors, BadOptionsOfEveryStageFailBeforeAnythingIsLoadedOrWritten) {
                  "a_file: --workspace_path names a file, not a folder");
 }
 
-// Images too small to match are refused at import, naming the file.
+// The map and posegraph commands check the same structs the same way.
+TEST_F(CliErrors, MapAndPoseGraphOptionsNameTheirFlag) {
+  const std::string ws = dir_.File("ws_map");
+  ExpectOneError(testing::RunRgm("map --database_path " + db_ + " --image_path " + images_ + " --workspace_path " + ws +
+                                 " --BundleAdjustment.refine_focal 0"),
+                 "--BundleAdjustment.refine_focal: colmap bundle_adjuster has no such option");
+  const std::string base = "posegraph --database_path " + db_ + " --output_path " + ws + " ";
+  ExpectOneError(testing::RunRgm(base + "--PoseGraph.max_direction_error_deg 0"),
+                 "--PoseGraph.max_direction_error_deg 0: must be positive");
+  ExpectOneError(testing::RunRgm(base + "--triangulate 1"), "--image_path '': is needed by --triangulate");
+  ExpectOneError(testing::RunRgm(base + "--triangulate 1 --image_path " + images_ + " --Mapper.min_modle_size 3"),
+                 "--Mapper.min_modle_size: colmap point_triangulator has no such option");
+  EXPECT_FALSE(fs::exists(ws));
+}
+
 TEST_F(CliErrors, BadTrainingOptionsNameTheirFlagBeforeAnythingIsWritten) {
   const std::string out = dir_.File("train_out");
   const std::string base = "train --output_path " + out + " ";
@@ -101,6 +131,7 @@ TEST_F(CliErrors, BadTrainingOptionsNameTheirFlagBeforeAnythingIsWritten) {
   EXPECT_FALSE(fs::exists(out));
 }
 
+// Images too small to match are refused at import, naming the file.
 TEST_F(CliErrors, DegenerateImagesAreRefused) {
   cv::imwrite(images_ + "/tiny.png", cv::Mat(1, 1, CV_8UC3, cv::Scalar(1, 2, 3)));
   ExpectOneError(testing::RunRgm("database_creator --database_path " + db_ + " --image_path " + images_),

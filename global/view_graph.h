@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "db/database.h"
-#include "posegraph/view_graph_calibration.h"
+#include "global/view_graph_calibration.h"
 
 namespace rgm {
 
@@ -40,7 +40,7 @@ struct ViewGraphOptions {
   double max_cycle_error_deg = 5.0;    // a triangle whose rotations compose to more than this is inconsistent
   bool reestimate_essential = true;    // E again from the inliers (5-point, LO-RANSAC) with the final intrinsics
   double essential_max_error = 1.0;    // its threshold, pixels
-  bool Check() const { return min_num_inliers >= 5 && max_cycle_error_deg > 0 && calibration.Check(); }
+  void Check() const;  // --PoseGraph.min_num_inliers, --PoseGraph.max_cycle_error_deg named
 };
 
 struct ViewGraphReport {

@@ -1,4 +1,4 @@
-#include "posegraph/translation_averaging.h"
+#include "global/translation_averaging.h"
 
 #include <ceres/ceres.h>
 
@@ -6,9 +6,10 @@
 #include <algorithm>
 #include <random>
 
-#include "posegraph/solve.h"
+#include "global/solve.h"
 #include "sfm/metrics.h"
 #include "util/logging.h"
+#include "util/options.h"
 
 namespace rgm {
 namespace {
@@ -129,11 +130,11 @@ Eigen::Vector3d EdgeDirection(const ViewGraphEdge& e, const std::map<int64_t, Ei
   return (-R.at(e.image_id2).transpose() * e.t).normalized();
 }
 
-std::map<int64_t, Eigen::Vector3d> AveragePositions(const ViewGraph& graph,
+std::map<int64_t, Eigen::Vector3d> AverageTranslations(const ViewGraph& graph,
                                                     const std::map<int64_t, Eigen::Matrix3d>& rotations,
                                                     const TranslationAveragingOptions& o,
                                                     TranslationAveragingReport* report) {
-  RGM_CHECK(o.Check()) << "invalid translation averaging options";
+  o.Check();
   // A camera with one translation edge can slide along it: cameras with
   // fewer than two are removed, repeatedly, before solving.
   std::vector<const ViewGraphEdge*> candidates;
@@ -197,6 +198,13 @@ std::map<int64_t, Eigen::Vector3d> AveragePositions(const ViewGraph& graph,
     }
   }
   return centres;
+}
+
+void TranslationAveragingOptions::Check() const {
+  CheckOption(loss_scale > 0, "PoseGraph.position_loss_scale", loss_scale, "must be positive");
+  CheckOption(max_direction_error_deg > 0, "PoseGraph.max_direction_error_deg", max_direction_error_deg,
+              "must be positive");
+  RGM_CHECK(max_num_iterations > 0) << "translation averaging: max_num_iterations must be positive";
 }
 
 }  // namespace rgm

@@ -1,4 +1,4 @@
-#include "posegraph/global_positioning.h"
+#include "global/global_positioning.h"
 
 #include <ceres/ceres.h>
 
@@ -10,6 +10,7 @@
 #include <unordered_map>
 
 #include "util/logging.h"
+#include "util/options.h"
 #include "util/timer.h"
 
 namespace rgm {
@@ -72,7 +73,7 @@ std::map<int64_t, Eigen::Vector3d> PositionFromRays(const std::map<int64_t, Eige
                                                     const GlobalPositioningOptions& o,
                                                     std::vector<Eigen::Vector3d>* points_out,
                                                     GlobalPositioningReport* report) {
-  RGM_CHECK(o.Check()) << "invalid global positioning options";
+  o.Check();
   Timer timer;
   GlobalPositioningReport local;
   GlobalPositioningReport& rep = report ? *report : local;
@@ -202,6 +203,11 @@ std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const ViewGraph& gra
     rays.push_back(std::move(r));
   }
   return PositionFromRays(rotations, rays, o, nullptr, &rep);
+}
+
+void GlobalPositioningOptions::Check() const {
+  RGM_CHECK(min_track_length >= 2 && max_tracks_per_image > 0 && loss_scale > 0 && max_num_iterations > 0)
+      << "global positioning: min_track_length >= 2, max_tracks_per_image, loss_scale, max_num_iterations > 0";
 }
 
 }  // namespace rgm

@@ -6,7 +6,7 @@
 #include <Eigen/Core>
 #include <map>
 
-#include "posegraph/view_graph.h"
+#include "global/view_graph.h"
 
 namespace rgm {
 
@@ -15,7 +15,7 @@ struct RotationAveragingOptions {
   double loss_scale_deg = 2.0;     // Cauchy loss scale of the refinement
   int max_num_iterations = 100;    // Ceres iterations
   bool refine = true;              // run the Ceres refinement
-  bool Check() const { return irls_iterations >= 0 && loss_scale_deg > 0 && max_num_iterations > 0; }
+  void Check() const;  // --PoseGraph.rotation_loss_scale_deg named; the rest RGM_CHECK
 };
 
 // cam_from_world rotations of the images of a connected graph; the image

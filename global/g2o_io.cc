@@ -1,4 +1,4 @@
-#include "posegraph/g2o_io.h"
+#include "global/g2o_io.h"
 
 #include <fstream>
 #include <iomanip>

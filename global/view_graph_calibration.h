@@ -29,10 +29,7 @@ struct ViewGraphCalibrationOptions {
   double max_pair_error_px = 2.0;          // pairs whose median Sampson distance ends above are rejected
   double min_focal_ratio = 0.1, max_focal_ratio = 10.0;  // accepted f / max(width, height)
   int max_num_iterations = 100;
-  bool Check() const {
-    return max_correspondences_per_pair >= 8 && loss_scale_px > 0 && max_pair_error_px > 0 && min_focal_ratio > 0 &&
-           max_focal_ratio > min_focal_ratio && max_num_iterations > 0;
-  }
+  void Check() const;  // --PoseGraph.calibration_max_pair_error_px named; the rest RGM_CHECK
 };
 
 // One verified pair: its cameras and its inlier correspondences in pixels

@@ -1,9 +1,9 @@
-#include "posegraph/global_mapper.h"
+#include "global/global_mapper.h"
 
 #include <Eigen/Geometry>
 #include <filesystem>
 
-#include "posegraph/g2o_io.h"
+#include "global/g2o_io.h"
 #include "sfm/metrics.h"
 #include "sfm/staged_folder.h"
 #include "util/logging.h"
@@ -52,13 +52,20 @@ std::map<std::string, std::string> PermissiveTriangulation(std::map<std::string,
 }  // namespace
 
 const ChoiceTable<Positioning>& PositioningChoices() {
-  static const ChoiceTable<Positioning> table = {{"joint", Positioning::kJoint}, {"centres", Positioning::kCentres}};
+  static const ChoiceTable<Positioning> table = {{"joint", Positioning::kJoint},
+                                                 {"centres", Positioning::kTranslationAveraging}};
   return table;
 }
 
-bool PoseGraphOptions::Check() const {
-  return view_graph.Check() && rotation.Check() && translation.Check() && global_positioning.Check() &&
-         max_edge_rotation_error_deg > 0 && triangulation_rounds >= 1;
+void GlobalMapperOptions::Check() const {
+  view_graph.Check();
+  rotation.Check();
+  translation.Check();
+  global_positioning.Check();
+  CheckOption(max_edge_rotation_error_deg > 0, "PoseGraph.max_edge_rotation_error_deg", max_edge_rotation_error_deg,
+              "must be positive");
+  CheckOption(triangulation_rounds >= 1, "PoseGraph.triangulation_rounds", triangulation_rounds, "must be at least 1");
+  RGM_CHECK(converged_rotation_deg >= 0 && converged_centre_share >= 0) << "negative convergence tolerance";
 }
 
 Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& R,
@@ -83,8 +90,8 @@ namespace {
 
 // The database's view graph (calibrated, filtered by rotation triangles,
 // its largest component), each step logged.
-ViewGraph ReadFilteredViewGraph(const std::string& database_path, const PoseGraphOptions& o, PoseGraphResult* result) {
-  PoseGraphResult& res = *result;
+ViewGraph ReadFilteredViewGraph(const std::string& database_path, const GlobalMapperOptions& o, GlobalMapperResult* result) {
+  GlobalMapperResult& res = *result;
   ViewGraph graph;
   {
     Database db(database_path);
@@ -121,9 +128,9 @@ ViewGraph ReadFilteredViewGraph(const std::string& database_path, const PoseGrap
 // bundle_adjuster, round after round from the adjusted poses, until they
 // stop changing (or the round limit); OUTPUT/sparse/0 swapped in at the end.
 void TriangulateInRounds(const std::string& database_path, const std::string& image_path,
-                         const std::string& output_path, const std::string& initial, const PoseGraphOptions& o,
-                         PoseGraphResult* result) {
-  PoseGraphResult& res = *result;
+                         const std::string& output_path, const std::string& initial, const GlobalMapperOptions& o,
+                         const ColmapOptions& colmap, GlobalMapperResult* result) {
+  GlobalMapperResult& res = *result;
   std::error_code ec;
   Timer timer;
   // A fresh output, built beside OUTPUT/sparse and swapped in only when
@@ -138,7 +145,7 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
     // jointly positioned poses strict ones keep as much (measured on both
     // Strecha scenes, SIFT's and rgm's databases: the same AUC, and one round
     // fewer on Herz-Jesus).
-    const bool permissive = round == 1 && o.triangulation_rounds > 1 && o.positioning == Positioning::kCentres;
+    const bool permissive = round == 1 && o.triangulation_rounds > 1 && o.positioning == Positioning::kTranslationAveraging;
     if (round > 1) {
       // Re-triangulate from the adjusted poses, without the old points.
       Model poses = ReadModel(sparse.string());
@@ -150,15 +157,16 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
     timer.Restart();
     std::vector<std::string> args = {"--database_path", database_path, "--image_path",  image_path,
                                      "--input_path",    input.string(), "--output_path", sparse.string()};
-    const auto extra = OptionArgs(permissive ? PermissiveTriangulation(o.mapper_options) : o.mapper_options);
+    const auto extra =
+        OptionArgs(permissive ? PermissiveTriangulation(colmap.mapper_options) : colmap.mapper_options);
     args.insert(args.end(), extra.begin(), extra.end());
     LOG_INFO << "round " << round << ": colmap point_triangulator" << (permissive ? " (permissive thresholds)" : "")
-             << " (log: " << o.colmap.log_path << ")";
-    RunColmap(o.colmap, "point_triangulator", args);
+             << " (log: " << colmap.log_path << ")";
+    RunColmap(colmap, "point_triangulator", args);
     res.seconds_triangulation += timer.ElapsedSeconds();
     timer.Restart();
     LOG_INFO << "round " << round << ": colmap bundle_adjuster";
-    RunBundleAdjuster(o.colmap, sparse.string(), o.ba_options);
+    RunBundleAdjuster(colmap, sparse.string());
     res.seconds_bundle_adjustment += timer.ElapsedSeconds();
     res.rounds = round;
     const Model now = ReadModel(sparse.string());
@@ -187,16 +195,17 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
 
 }  // namespace
 
-PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string& image_path,
-                             const std::string& output_path, const PoseGraphOptions& o) {
-  RGM_CHECK(o.Check()) << "invalid pose graph options";
+GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::string& image_path,
+                                   const std::string& output_path, const GlobalMapperOptions& o,
+                                   const ColmapOptions* triangulation) {
+  o.Check();
   std::error_code ec;
   RequireDatabase(database_path);
-  if (o.triangulate) {
+  if (triangulation) {
     if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
-    FindColmapBinary(o.colmap.binary);
+    triangulation->Check("point_triangulator");
   }
-  PoseGraphResult res;
+  GlobalMapperResult res;
   Timer timer;
   ViewGraph graph = ReadFilteredViewGraph(database_path, o, &res);
   auto rotations = AverageRotations(graph, o.rotation);
@@ -211,8 +220,8 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
     it = graph.images.count(it->first) ? std::next(it) : rotations.erase(it);
   }
   std::map<int64_t, Eigen::Vector3d> centres;
-  if (o.positioning == Positioning::kCentres) {
-    centres = AveragePositions(graph, rotations, o.translation, &res.translation);
+  if (o.positioning == Positioning::kTranslationAveraging) {
+    centres = AverageTranslations(graph, rotations, o.translation, &res.translation);
     res.edges_used = res.translation.edges_used;
     LOG_INFO << "positions averaged over " << res.translation.edges_used << " edges ("
              << res.translation.edges_rejected << " rejected; " << res.translation.images_unconstrained
@@ -236,9 +245,9 @@ PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string
   WriteTextModel(res.initial, initial.string());
   WriteG2o(ToG2o(graph, rotations, centres), (fs::path(output_path) / "posegraph.g2o").string());
   LOG_INFO << "wrote " << (fs::path(output_path) / "posegraph.g2o").string() << " and the model " << initial.string();
-  if (!o.triangulate) return res;
+  if (!triangulation) return res;
 
-  TriangulateInRounds(database_path, image_path, output_path, initial.string(), o, &res);
+  TriangulateInRounds(database_path, image_path, output_path, initial.string(), o, *triangulation, &res);
   return res;
 }
 

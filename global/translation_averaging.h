@@ -11,7 +11,7 @@
 #include <Eigen/Core>
 #include <map>
 
-#include "posegraph/view_graph.h"
+#include "global/view_graph.h"
 
 namespace rgm {
 
@@ -19,7 +19,7 @@ struct TranslationAveragingOptions {
   double loss_scale = 0.1;         // pseudo-Huber scale, in units of the smallest edge length
   int max_num_iterations = 300;    // Ceres iterations
   double max_direction_error_deg = 10.0;  // after the solve, edges off by more are dropped and it solves again
-  bool Check() const { return loss_scale > 0 && max_num_iterations > 0 && max_direction_error_deg > 0; }
+  void Check() const;  // --PoseGraph.position_loss_scale, --PoseGraph.max_direction_error_deg named
 };
 
 struct TranslationAveragingReport {
@@ -31,7 +31,7 @@ struct TranslationAveragingReport {
 // World positions of the camera centres of a graph that is connected over
 // edges with translations, from cam_from_world rotations. Cameras with fewer
 // than two translation edges get no position.
-std::map<int64_t, Eigen::Vector3d> AveragePositions(const ViewGraph& graph,
+std::map<int64_t, Eigen::Vector3d> AverageTranslations(const ViewGraph& graph,
                                                     const std::map<int64_t, Eigen::Matrix3d>& rotations,
                                                     const TranslationAveragingOptions& options,
                                                     TranslationAveragingReport* report = nullptr);

@@ -8,9 +8,9 @@
 #include <random>
 #include <set>
 
-#include "posegraph/g2o_io.h"
-#include "posegraph/global_mapper.h"
-#include "posegraph/view_graph_calibration.h"
+#include "global/g2o_io.h"
+#include "global/global_mapper.h"
+#include "global/view_graph_calibration.h"
 #include "sfm/metrics.h"
 #include "tests/support/test_util.h"
 #include "util/logging.h"
@@ -127,7 +127,7 @@ TEST(PositionAveraging, CentresCorrectUpToSimilarity) {
   FilterByTriangles(&s.graph, 5.0);
   const auto R = AverageRotations(s.graph, RotationAveragingOptions());
   TranslationAveragingReport report;
-  const auto C = AveragePositions(s.graph, R, TranslationAveragingOptions(), &report);
+  const auto C = AverageTranslations(s.graph, R, TranslationAveragingOptions(), &report);
   // Cameras held by a single edge are left out, not guessed.
   ASSERT_GE(C.size(), 27u);
   EXPECT_EQ(C.size() + report.images_unconstrained, 30u);
@@ -145,7 +145,7 @@ TEST(PositionAveraging, CentresCorrectUpToSimilarity) {
 
 TEST(PositionAveraging, ExactDirectionsGiveExactCentres) {
   SyntheticGraph s = MakeGraph(10, 0.7, 0.0, 0.0, 13);
-  const auto C = AveragePositions(s.graph, s.R, TranslationAveragingOptions());
+  const auto C = AverageTranslations(s.graph, s.R, TranslationAveragingOptions());
   std::vector<Eigen::Vector3d> est, gt;
   for (const auto& [id, c] : C) est.push_back(c), gt.push_back(s.C.at(id));
   const Similarity sim = AlignPoints(est, gt);

@@ -1,4 +1,4 @@
-#include "posegraph/view_graph.h"
+#include "global/view_graph.h"
 
 #include <Eigen/Dense>
 #include <algorithm>
@@ -11,6 +11,7 @@
 #include "sfm/metrics.h"
 #include "sfm/relative_pose.h"
 #include "util/logging.h"
+#include "util/options.h"
 
 namespace rgm {
 namespace {
@@ -140,7 +141,7 @@ void SelfCalibrate(const std::function<const Keypoints&(int64_t)>& kp, const Vie
 }  // namespace
 
 ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraphReport* report) {
-  RGM_CHECK(o.Check()) << "invalid view graph options";
+  o.Check();
   ViewGraphReport local;
   ViewGraphReport& rep = report ? *report : local;
   ViewGraph graph;
@@ -290,6 +291,14 @@ int KeepLargestComponent(ViewGraph* graph, bool translation_only) {
     return graph->images.count(e.image_id1) && graph->images.count(e.image_id2);
   });
   return before - static_cast<int>(graph->images.size());
+}
+
+void ViewGraphOptions::Check() const {
+  CheckOption(min_num_inliers >= 5, "PoseGraph.min_num_inliers", min_num_inliers,
+              "must be at least 5 (an essential matrix needs 5)");
+  CheckOption(max_cycle_error_deg > 0, "PoseGraph.max_cycle_error_deg", max_cycle_error_deg, "must be positive");
+  RGM_CHECK(essential_max_error > 0) << "view graph: essential_max_error must be positive";
+  calibration.Check();
 }
 
 }  // namespace rgm

@@ -8,10 +8,10 @@
 #include <map>
 #include <string>
 
-#include "posegraph/global_positioning.h"
-#include "posegraph/rotation_averaging.h"
-#include "posegraph/translation_averaging.h"
-#include "posegraph/view_graph.h"
+#include "global/global_positioning.h"
+#include "global/rotation_averaging.h"
+#include "global/translation_averaging.h"
+#include "global/view_graph.h"
 #include "sfm/colmap_runner.h"
 #include "sfm/model_io.h"
 #include "util/options.h"
@@ -21,18 +21,17 @@ namespace rgm {
 // How the camera centres are found once the rotations are known.
 enum class Positioning {
   kJoint,    // cameras and points together from the tracks (global_positioning.h)
-  kCentres,  // camera centres alone from the edges' directions (translation_averaging.h)
+  kTranslationAveraging,  // camera centres alone from the edges' directions (translation_averaging.h)
 };
 const ChoiceTable<Positioning>& PositioningChoices();
 
-struct PoseGraphOptions {
+struct GlobalMapperOptions {
   ViewGraphOptions view_graph;
   RotationAveragingOptions rotation;
   Positioning positioning = Positioning::kJoint;
-  TranslationAveragingOptions translation;  // kCentres
+  TranslationAveragingOptions translation;  // kTranslationAveraging
   GlobalPositioningOptions global_positioning;  // kJoint
   double max_edge_rotation_error_deg = 5.0;  // edges this far from the averaged rotations are dropped
-  bool triangulate = false;                  // point_triangulator + bundle_adjuster on the initial poses
   // Rounds of re-triangulation (from the adjusted poses, old points dropped,
   // COLMAP's filtering) + bundle adjustment (after centre-only positioning
   // the first with permissive thresholds), until the poses stop changing (median
@@ -41,18 +40,18 @@ struct PoseGraphOptions {
   int triangulation_rounds = 4;
   double converged_rotation_deg = 0.01;
   double converged_centre_share = 1e-4;
-  ColmapOptions colmap;
-  std::map<std::string, std::string> mapper_options;  // --Mapper.* for point_triangulator (last round)
-  std::map<std::string, std::string> ba_options;      // --BundleAdjustment.* for bundle_adjuster
-  bool Check() const;
+  // Each bad value a UserError naming its --PoseGraph.* flag (the fields
+  // that are not flags: RGM_CHECK); commands call it after parsing,
+  // RunGlobalMapper again.
+  void Check() const;
 };
 
-struct PoseGraphResult {
+struct GlobalMapperResult {
   ViewGraphReport view_graph;
   int images_in_database = 0;
   int edges_used = 0;               // edges after every filter
   int edges_rotation_outliers = 0;  // dropped after rotation averaging
-  TranslationAveragingReport translation;    // kCentres
+  TranslationAveragingReport translation;    // kTranslationAveraging
   GlobalPositioningReport global_positioning;  // kJoint
   int images_posed = 0;
   Model initial;                    // the initial poses, no points
@@ -62,10 +61,13 @@ struct PoseGraphResult {
   double seconds_averaging = 0, seconds_triangulation = 0, seconds_bundle_adjustment = 0;
 };
 
-// Writes OUT/posegraph.g2o and OUT/initial/ (text model); with triangulate,
-// OUT/sparse/0 as well. `image_path` is needed only to triangulate.
-PoseGraphResult RunPoseGraph(const std::string& database_path, const std::string& image_path,
-                             const std::string& output_path, const PoseGraphOptions& options);
+// Writes OUT/posegraph.g2o and OUT/initial/ (text model); given `triangulation`
+// (how to run colmap; its --Mapper.* go to point_triangulator's last round),
+// OUT/sparse/0 as well from rounds of point_triangulator + bundle_adjuster.
+// `image_path` is needed only to triangulate.
+GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::string& image_path,
+                                   const std::string& output_path, const GlobalMapperOptions& options,
+                                   const ColmapOptions* triangulation = nullptr);
 
 // Cameras and poses as a model (no points) from rotations and centres.
 Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& rotations,

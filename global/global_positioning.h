@@ -16,7 +16,7 @@
 #include <map>
 #include <vector>
 
-#include "posegraph/view_graph.h"
+#include "global/view_graph.h"
 
 namespace rgm {
 
@@ -33,9 +33,7 @@ struct GlobalPositioningOptions {
   double loss_scale = 0.1;            // Huber scale on the unit-ray residual
   int max_num_iterations = 200;
   unsigned seed = 1;                  // the random start of centres and points
-  bool Check() const {
-    return min_track_length >= 2 && max_tracks_per_image > 0 && loss_scale > 0 && max_num_iterations > 0;
-  }
+  void Check() const;  // none is a flag: RGM_CHECK
 };
 
 struct GlobalPositioningReport {

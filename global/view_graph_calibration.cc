@@ -1,4 +1,4 @@
-#include "posegraph/view_graph_calibration.h"
+#include "global/view_graph_calibration.h"
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -12,6 +12,7 @@
 #include "sfm/metrics.h"
 #include "sfm/relative_pose.h"
 #include "util/logging.h"
+#include "util/options.h"
 #include "util/timer.h"
 
 namespace rgm {
@@ -129,7 +130,7 @@ std::vector<PairState> StartPairs(const std::vector<CalibrationPair>& pairs, con
 ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>& pairs,
                                               std::map<int64_t, Camera>* cameras,
                                               const ViewGraphCalibrationOptions& o) {
-  RGM_CHECK(o.Check()) << "invalid view graph calibration options";
+  o.Check();
   Timer timer;
   ViewGraphCalibrationReport rep;
   rep.pair_ok.assign(pairs.size(), true);
@@ -219,6 +220,13 @@ ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>
   }
   rep.seconds = timer.ElapsedSeconds();
   return rep;
+}
+
+void ViewGraphCalibrationOptions::Check() const {
+  CheckOption(max_pair_error_px > 0, "PoseGraph.calibration_max_pair_error_px", max_pair_error_px, "must be positive");
+  RGM_CHECK(max_correspondences_per_pair >= 8 && loss_scale_px > 0 && max_num_iterations > 0)
+      << "view graph calibration: max_correspondences_per_pair >= 8, loss_scale_px > 0, max_num_iterations > 0";
+  RGM_CHECK(min_focal_ratio > 0 && max_focal_ratio > min_focal_ratio) << "view graph calibration: focal ratio bounds";
 }
 
 }  // namespace rgm

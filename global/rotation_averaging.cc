@@ -1,4 +1,4 @@
-#include "posegraph/rotation_averaging.h"
+#include "global/rotation_averaging.h"
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -7,9 +7,10 @@
 #include <Eigen/Sparse>
 #include <algorithm>
 
-#include "posegraph/solve.h"
+#include "global/solve.h"
 #include "sfm/metrics.h"
 #include "util/logging.h"
+#include "util/options.h"
 
 namespace rgm {
 namespace {
@@ -58,7 +59,7 @@ double EdgeRotationErrorDeg(const ViewGraphEdge& e, const std::map<int64_t, Eige
 }
 
 std::map<int64_t, Eigen::Matrix3d> AverageRotations(const ViewGraph& graph, const RotationAveragingOptions& o) {
-  RGM_CHECK(o.Check()) << "invalid rotation averaging options";
+  o.Check();
   std::map<int64_t, Eigen::Matrix3d> rotations;
   if (graph.images.empty()) return rotations;
   // Index the images; the root (most edges) is fixed to the identity.
@@ -151,6 +152,11 @@ std::map<int64_t, Eigen::Matrix3d> AverageRotations(const ViewGraph& graph, cons
     R = Eigen::Map<const Eigen::Matrix3d>(m);
   }
   return rotations;
+}
+
+void RotationAveragingOptions::Check() const {
+  CheckOption(loss_scale_deg > 0, "PoseGraph.rotation_loss_scale_deg", loss_scale_deg, "must be positive");
+  RGM_CHECK(irls_iterations >= 0 && max_num_iterations > 0) << "rotation averaging: iteration counts";
 }
 
 }  // namespace rgm
