@@ -160,7 +160,7 @@ int RunEvalPose(int argc, char** argv) {
   p.Add("ransac_threshold", &o.ransac_threshold, "RANSAC threshold in pixels");
   p.Add("verified", &o.verified, "use the verified inliers (false: the raw matches)");
   if (!p.Parse(argc, argv, 3)) return 0;
-  CheckOption(o.ransac_threshold > 0, "ransac_threshold", o.ransac_threshold, "must be positive");
+  o.Check();
   RequireDatabase(database_path);
   const Model gt = ReadGroundTruth(gt_path);
   Database db(database_path);

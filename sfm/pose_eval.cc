@@ -2,13 +2,19 @@
 
 #include "sfm/relative_pose.h"
 #include "util/logging.h"
+#include "util/options.h"
 #include "util/progress.h"
 
 namespace rgm {
 
+void DatabasePoseEvalOptions::Check() const {
+  CheckOption(ransac_threshold > 0, "ransac_threshold", ransac_threshold, "must be positive");
+  RGM_CHECK(confidence > 0 && confidence < 1 && min_num_matches >= 5) << "pose evaluation: confidence, min_num_matches";
+}
+
 std::vector<PairPoseError> EvaluateDatabasePoses(const Database& db, const Model& gt,
                                                  const DatabasePoseEvalOptions& o) {
-  RGM_CHECK(o.Check()) << "invalid pose evaluation options";
+  o.Check();
   std::map<std::string, Image> db_images;
   for (const Image& im : db.ReadAllImages()) db_images[im.name] = im;
   std::map<int64_t, Camera> db_cameras;

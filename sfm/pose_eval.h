@@ -19,7 +19,7 @@ struct DatabasePoseEvalOptions {
   double confidence = 0.99999;
   int min_num_matches = 5;
   bool verified = true;           // two_view_geometries' inliers; false: raw matches
-  bool Check() const { return ransac_threshold > 0 && confidence > 0 && confidence < 1 && min_num_matches >= 5; }
+  void Check() const;  // --ransac_threshold named; the rest RGM_CHECK
 };
 
 // Images are matched to the ground truth by name; keypoints are rescaled
