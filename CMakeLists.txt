@@ -21,7 +21,7 @@ add_compile_options(-Wall -Wno-sign-compare)
 # matcher, synth and sfm; pipeline on matcher, sfm and global; plugin on pipeline and train.
 add_library(rgm_util STATIC
   util/logging.cc util/progress.cc util/image_io.cc util/options.cc util/timer.cc util/threads.cc
-  util/plot.cc util/profile.cc util/files.cc util/json.cc)
+  util/plot.cc util/profile.cc util/files.cc util/json.cc util/match_drawing.cc)
 target_include_directories(rgm_util PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rgm_util PUBLIC ${OpenCV_LIBS} Eigen3::Eigen Threads::Threads ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
 
@@ -56,12 +56,12 @@ target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth rgm_sfm)
 
 add_library(rgm_pipeline STATIC
   pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/verify_stage.cc
-  pipeline/map_stage.cc pipeline/reconstruction.cc)
+  pipeline/map_stage.cc pipeline/reconstruction.cc pipeline/report_page.cc)
 target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db rgm_global)
 
 add_library(rgm_plugin STATIC
   plugin/option_groups.cc plugin/cmd_pipeline.cc plugin/cmd_pair.cc plugin/cmd_train.cc plugin/cmd_eval.cc plugin/cmd_export.cc
-  plugin/cmd_posegraph.cc plugin/match_drawing.cc)
+  plugin/cmd_posegraph.cc plugin/cmd_report.cc)
 target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_global rgm_train)
 
 # The git revision of the build, for `rgm --version` (refreshed at every build).

@@ -316,6 +316,13 @@ Keypoints Database::ReadKeypoints(int64_t image_id) const {
 
 int64_t Database::NumKeypointRows() const { return CountRows("SELECT COUNT(*) FROM keypoints;"); }
 
+std::map<int64_t, int64_t> Database::ReadKeypointCounts() const {
+  Statement s(Prepare("SELECT image_id, rows FROM keypoints;"));
+  std::map<int64_t, int64_t> counts;
+  while (sqlite3_step(s) == SQLITE_ROW) counts[sqlite3_column_int64(s, 0)] = sqlite3_column_int64(s, 1);
+  return counts;
+}
+
 // ---- matches ----
 
 void Database::WriteMatches(int64_t image_id1, int64_t image_id2, const FeatureMatches& matches) {
@@ -356,6 +363,21 @@ std::vector<std::pair<int64_t, int64_t>> Database::ReadPairs(const char* sql) co
   std::vector<std::pair<int64_t, int64_t>> pairs;
   while (sqlite3_step(s) == SQLITE_ROW) pairs.push_back(PairIdToImagePair(sqlite3_column_int64(s, 0)));
   return pairs;
+}
+
+std::map<std::pair<int64_t, int64_t>, int64_t> Database::ReadPairCounts(const char* sql) const {
+  Statement s(Prepare(sql));
+  std::map<std::pair<int64_t, int64_t>, int64_t> counts;
+  while (sqlite3_step(s) == SQLITE_ROW) counts[PairIdToImagePair(sqlite3_column_int64(s, 0))] = sqlite3_column_int64(s, 1);
+  return counts;
+}
+
+std::map<std::pair<int64_t, int64_t>, int64_t> Database::ReadMatchCounts() const {
+  return ReadPairCounts("SELECT pair_id, rows FROM matches WHERE rows > 0;");
+}
+
+std::map<std::pair<int64_t, int64_t>, int64_t> Database::ReadInlierCounts() const {
+  return ReadPairCounts("SELECT pair_id, rows FROM two_view_geometries WHERE rows > 0;");
 }
 
 std::vector<std::pair<int64_t, int64_t>> Database::ReadMatchedPairs() const {

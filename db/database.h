@@ -17,6 +17,7 @@
 
 #include <Eigen/Core>
 #include <array>
+#include <map>
 #include <optional>
 #include <string>
 #include <utility>
@@ -102,6 +103,7 @@ class Database {
   bool ExistsKeypoints(int64_t image_id) const;
   Keypoints ReadKeypoints(int64_t image_id) const;
   int64_t NumKeypointRows() const;  // images with keypoints
+  std::map<int64_t, int64_t> ReadKeypointCounts() const;  // image_id -> keypoints
 
   // Matches.
   void WriteMatches(int64_t image_id1, int64_t image_id2, const FeatureMatches& matches);
@@ -117,6 +119,9 @@ class Database {
   TwoViewGeometry ReadTwoViewGeometry(int64_t image_id1, int64_t image_id2) const;
   std::vector<std::pair<int64_t, int64_t>> ReadTwoViewGeometryPairs() const;
   int64_t NumVerifiedPairs() const;  // rows with inliers
+  // (id1 < id2) -> rows of `matches` or of `two_view_geometries` (inliers), pairs with rows > 0.
+  std::map<std::pair<int64_t, int64_t>, int64_t> ReadMatchCounts() const;
+  std::map<std::pair<int64_t, int64_t>, int64_t> ReadInlierCounts() const;
   void ClearTwoViewGeometries();
 
   // Raw SQL for transactions and tests.
@@ -133,6 +138,8 @@ class Database {
   bool ExistsPairRow(const char* table, int64_t image_id1, int64_t image_id2) const;
   // The image pairs of a query's pair_id column.
   std::vector<std::pair<int64_t, int64_t>> ReadPairs(const char* sql) const;
+  // (pair, count) of a query's (pair_id, count) columns.
+  std::map<std::pair<int64_t, int64_t>, int64_t> ReadPairCounts(const char* sql) const;
 
   std::string path_;
   sqlite3* db_ = nullptr;

@@ -26,6 +26,7 @@ void ReconstructionOptions::Check() const {
   matcher.Check();
   match.Check();
   verify.Check();
+  report.Check();
   if (!skip_map) map.Check();  // finds colmap: fails before hours of matching
 }
 
@@ -79,6 +80,20 @@ ReconstructionResult RunReconstruction(const ReconstructionOptions& given) {
       .Times(r.stage_seconds, r.total_seconds);
   r.report_path = report.Write(o.workspace_path);
   LOG_INFO << "where the time went:\n" << Profile::Global().Table(r.total_seconds);
+  if (o.report_page) {
+    // The run's result is complete by now: a page that cannot be made is a warning.
+    ReportPageOptions page = o.report;
+    page.workspace_path = o.workspace_path;
+    page.database_path = o.database_path;
+    page.image_path = o.image_path;
+    try {
+      Timer page_timer;
+      r.page_path = WriteReportPage(page).path;
+      LOG_INFO << "report page " << r.page_path << " (" << FormatDuration(page_timer.ElapsedSeconds()) << ")";
+    } catch (const std::exception& e) {
+      LOG_WARN << "the report page was not written: " << e.what();
+    }
+  }
   LOG_INFO << "done in " << FormatDuration(r.total_seconds) << ": " << r.map.summary.num_images << "/" << r.images
            << " images registered, " << r.map.summary.num_points << " points; report " << r.report_path;
   return r;

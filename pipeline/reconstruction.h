@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "matcher/dense_matcher.h"
+#include "pipeline/report_page.h"
 #include "pipeline/stages.h"
 #include "global/global_mapper.h"
 #include "util/json.h"
@@ -23,6 +24,8 @@ struct ReconstructionOptions {
   MatchStageOptions match;
   VerifyStageOptions verify;
   MapStageOptions map;
+  bool report_page = true;   // WS/report.html at the end (pipeline/report_page.h)
+  ReportPageOptions report;  // its paths are the run's; gt_path optional
   bool skip_database = false, skip_match = false, skip_verify = false, skip_map = false;
 
   // Every stage's options (the map stage's, colmap included, unless it is
@@ -40,6 +43,7 @@ struct ReconstructionResult {
   std::vector<std::pair<std::string, double>> stage_seconds;
   double total_seconds = 0;
   std::string report_path;
+  std::string page_path;  // WS/report.html ("" when not written)
 };
 
 // Runs the stages that are not skipped (each stage checks its options again);

@@ -7,7 +7,7 @@
 #include "matcher/flow_io.h"
 #include "matcher/sampling.h"
 #include "plugin/commands.h"
-#include "plugin/match_drawing.h"
+#include "util/match_drawing.h"
 #include "plugin/option_groups.h"
 #include "util/image_io.h"
 #include "util/logging.h"

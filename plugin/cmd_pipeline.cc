@@ -207,6 +207,9 @@ int RunReconstruct(int argc, char** argv) {
   AddKeypointOptions(p, &o.match);
   AddVerifyOptions(p, &o.verify);
   AddMapOptions(p, &o.map);
+  p.Add("report_page", &o.report_page, "write WS/report.html at the end (see rgm report)");
+  p.Add("gt_path", &o.report.gt_path, "ground-truth cameras (a COLMAP model folder) for the report page");
+  AddReportOptions(p, &o.report);
   if (!p.Parse(argc, argv)) return 0;
   o.Check();
   RequireFolder(o.image_path, "image_path");

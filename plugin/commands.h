@@ -15,5 +15,6 @@ int RunTrain(int argc, char** argv);
 int RunEval(int argc, char** argv);
 int RunExport(int argc, char** argv);
 int RunPoseGraphCommand(int argc, char** argv);
+int RunReportCommand(int argc, char** argv);
 
 }  // namespace rgm

@@ -31,6 +31,7 @@ const std::vector<Command>& Commands() {
       {"verify", rgm::RunVerify, "geometric verification into two_view_geometries"},
       {"map", rgm::RunMap, "colmap mapper + bundle_adjuster, or the global path (--Mapper.type global)"},
       {"reconstruct", rgm::RunReconstruct, "all of the above, from an image folder"},
+      {"report", rgm::RunReportCommand, "WS/report.html: what registered, what did not, and why (any workspace)"},
       {"posegraph", rgm::RunPoseGraphCommand, "initial poses from the view graph (rotation + position averaging)"},
       {"pair", rgm::RunPair, "match two images: flows, certainties, matches, pictures"},
       {"train", rgm::RunTrain, "train the network (stage matching, then uncertainty)"},

@@ -218,4 +218,12 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
         "earlier when the poses stop changing");
 }
 
+void AddReportOptions(OptionParser& p, ReportPageOptions* o) {
+  p.Add("Report.weakest_links", &o->weakest_links,
+        "verified pairs between registered images with the fewest inliers, shown with their match pictures");
+  p.Add("Report.pairs_per_unregistered", &o->pairs_per_unregistered, "best pairs shown for each unregistered image");
+  p.Add("Report.thumbnail_side", &o->thumbnail_side, "pixels: longer side of the thumbnails");
+  p.Add("Report.picture_width", &o->picture_width, "pixels: width of a match picture");
+}
+
 }  // namespace rgm

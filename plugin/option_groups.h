@@ -7,6 +7,7 @@
 
 #include "matcher/dense_matcher.h"
 #include "matcher/factory.h"
+#include "pipeline/report_page.h"
 #include "pipeline/stages.h"
 #include "global/global_mapper.h"
 #include "util/options.h"
@@ -38,6 +39,9 @@ void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o);
 void AddMapOptions(OptionParser& p, MapStageOptions* o);
 // --PoseGraph.*: view graph filters and averaging (not the colmap parts).
 void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o);
+
+// --Report.*: what the report page shows.
+void AddReportOptions(OptionParser& p, ReportPageOptions* o);
 
 // A workspace folder: created when missing; a file there is an error.
 void RequireWorkspace(const std::string& path, const char* option);

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs every Debian 12 package the project needs to build, test and run.
 # Idempotent and non-interactive; run as root (or with sudo available).
+# Usage: scripts/install_deps.sh [--tests]   (--tests: also what only the tests use)
 set -euo pipefail
 
 PACKAGES=(
@@ -13,6 +14,9 @@ PACKAGES=(
   time python3            # scripts/benchmark.sh: peak memory and its table
   slurm-wlm munge         # tests/slurm: a single-node Slurm for the cluster scripts' test
 )
+if [ "${1:-}" = "--tests" ]; then
+  PACKAGES+=(chromium)    # the report page's test loads it headless
+fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

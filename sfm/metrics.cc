@@ -97,6 +97,7 @@ AbsoluteErrors CompareToGroundTruth(const Model& model, const Model& gt) {
   for (size_t i = 0; i < est.size(); ++i) {
     e.rotation_deg.push_back(RotationAngleDeg(est[i]->R() * A * ref[i]->R().transpose()));
     e.centre_error.push_back((s.Apply(src[i]) - dst[i]).norm());
+    e.names.push_back(ref[i]->name);
   }
   return e;
 }

@@ -34,6 +34,7 @@ struct AbsoluteErrors {
   int total = 0;                // images in the ground truth
   std::vector<double> rotation_deg;  // per registered image, after alignment
   std::vector<double> centre_error;  // per registered image, in ground-truth units
+  std::vector<std::string> names;    // of those images, in the same order
   double scene_size = 0;        // diagonal of the ground-truth camera centres' bounding box
 };
 // Aligns the model's camera centres to the ground truth's (matched by image

@@ -64,10 +64,13 @@ void ReadImagesBinary(const std::string& path, Model* m) {
     char ch;
     while ((ch = f.Get<char>()) != '\0') im.name += ch;
     im.num_points2D = static_cast<int64_t>(f.Get<uint64_t>());
+    im.points2D.resize(im.num_points2D);
+    im.point3D_ids.resize(im.num_points2D);
     for (int64_t k = 0; k < im.num_points2D; ++k) {
-      f.Get<double>();  // x, y
-      f.Get<double>();
-      if (f.Get<int64_t>() != -1) ++im.num_points3D;
+      im.points2D[k].x() = f.Get<double>();
+      im.points2D[k].y() = f.Get<double>();
+      im.point3D_ids[k] = f.Get<int64_t>();
+      if (im.point3D_ids[k] != -1) ++im.num_points3D;
     }
     m->images[im.image_id] = im;
   });
@@ -76,7 +79,7 @@ void ReadImagesBinary(const std::string& path, Model* m) {
 void ReadPointsBinary(const std::string& path, Model* m) {
   ForEachRecord(path, [&](BinaryFile& f) {
     ModelPoint p;
-    f.Get<uint64_t>();  // point3D_id
+    p.point3D_id = static_cast<int64_t>(f.Get<uint64_t>());
     for (int k = 0; k < 3; ++k) p.xyz[k] = f.Get<double>();
     for (int k = 0; k < 3; ++k) f.Get<uint8_t>();  // colour
     p.error = f.Get<double>();
@@ -140,6 +143,8 @@ void ReadImagesText(const std::string& path, Model* m) {
     int64_t id;
     while (ps >> x >> y >> id) {
       ++im.num_points2D;
+      im.points2D.emplace_back(x, y);
+      im.point3D_ids.push_back(id);
       if (id != -1) ++im.num_points3D;
     }
     m->images[im.image_id] = im;
@@ -149,10 +154,9 @@ void ReadImagesText(const std::string& path, Model* m) {
 void ReadPointsText(const std::string& path, Model* m) {
   for (const std::string& line : DataLines(path)) {
     std::istringstream s(line);
-    int64_t id;
     int r, g, b;
     ModelPoint p;
-    if (!(s >> id >> p.xyz[0] >> p.xyz[1] >> p.xyz[2] >> r >> g >> b >> p.error)) {
+    if (!(s >> p.point3D_id >> p.xyz[0] >> p.xyz[1] >> p.xyz[2] >> r >> g >> b >> p.error)) {
       RGM_USER_ERROR << path << ": bad point line";
     }
     int64_t image, idx;
@@ -244,6 +248,29 @@ std::string LargestModel(const std::string& sparse_path) {
     }
   }
   return best;
+}
+
+std::map<int64_t, double> ImageReprojectionErrors(const Model& model) {
+  std::map<int64_t, const ModelPoint*> points;
+  for (const ModelPoint& p : model.points) points[p.point3D_id] = &p;
+  std::map<int64_t, double> errors;
+  for (const auto& [id, im] : model.images) {
+    const auto cam = model.cameras.find(im.camera_id);
+    if (cam == model.cameras.end()) continue;
+    const Eigen::Matrix3d R = im.R();
+    double sum = 0;
+    int n = 0;
+    for (size_t k = 0; k < im.point3D_ids.size(); ++k) {
+      const auto p = points.find(im.point3D_ids[k]);
+      if (p == points.end()) continue;
+      const Eigen::Vector3d x = R * p->second->xyz + im.tvec;
+      if (x.z() <= 0) continue;
+      sum += (cam->second.WorldToImage(Eigen::Vector2d(x.x() / x.z(), x.y() / x.z())) - im.points2D[k]).norm();
+      ++n;
+    }
+    if (n > 0) errors[id] = sum / n;
+  }
+  return errors;
 }
 
 }  // namespace rgm

@@ -19,12 +19,16 @@ struct ModelImage {
   Eigen::Vector3d tvec = Eigen::Vector3d::Zero();      // cam_from_world translation
   int64_t num_points2D = 0;
   int64_t num_points3D = 0;  // observations with a 3D point
+  // As read from a model: each keypoint's position and its point's id (-1: none).
+  std::vector<Eigen::Vector2d> points2D;
+  std::vector<int64_t> point3D_ids;
 
   Eigen::Matrix3d R() const;
   Eigen::Vector3d Center() const { return -R().transpose() * tvec; }
 };
 
 struct ModelPoint {
+  int64_t point3D_id = -1;
   Eigen::Vector3d xyz;
   double error = 0;
   int64_t track_length = 0;
@@ -50,6 +54,11 @@ struct ModelSummary {
   double mean_reprojection_error = 0;
 };
 ModelSummary Summarise(const Model& model);
+
+// Per registered image: the mean distance in pixels between its observations
+// and their points projected by its pose and camera (images without an
+// observation left out). Needs a model read from files (points2D kept).
+std::map<int64_t, double> ImageReprojectionErrors(const Model& model);
 
 // The model folder under `sparse_path` (0, 1, ...) with the most images, or "".
 std::string LargestModel(const std::string& sparse_path);

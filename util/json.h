@@ -4,6 +4,8 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -36,5 +38,27 @@ class JsonObject {
 
 // `text` as a JSON string literal, quotes included.
 std::string JsonString(const std::string& text);
+
+// A parsed JSON value, for reading the reports back (rgm report). Objects
+// keep their keys sorted; a missing key or a value of another kind reads as
+// the fallback.
+struct JsonValue {
+  enum class Kind { kNull, kBool, kNumber, kString, kArray, kObject };
+  Kind kind = Kind::kNull;
+  bool boolean = false;
+  double number = 0;
+  std::string string;
+  std::vector<JsonValue> array;
+  std::map<std::string, JsonValue> object;
+
+  const JsonValue* Find(const std::string& key) const;
+  double Number(const std::string& key, double fallback = 0) const;
+  std::string String(const std::string& key, const std::string& fallback = "") const;
+};
+
+// The value of a JSON text; UserError "`what`: ..." on malformed input.
+JsonValue ParseJson(const std::string& text, const std::string& what);
+// The value of a JSON file; UserError naming it when unreadable or malformed.
+JsonValue ReadJsonFile(const std::string& path);
 
 }  // namespace rgm

@@ -5,10 +5,16 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
 #include <memory>
+#include <opencv2/imgcodecs.hpp>
+#include <regex>
+#include <set>
+#include <sstream>
 
-#include "pipeline/stages.h"
 #include "global/global_mapper.h"
+#include "pipeline/report_page.h"
+#include "pipeline/stages.h"
 #include "sfm/metrics.h"
 #include "sfm/pose_eval.h"
 #include "tests/support/ground_truth_matcher.h"
@@ -163,6 +169,84 @@ TEST_F(EndToEnd, DatabasePairPosesAreExactAndMissingImagesFail) {
   const auto auc = PoseAuc(Errors(pairs), {5});
   EXPECT_LT(auc[0], 100.0 * 66 / 78 + 1e-9);
   EXPECT_GT(auc[0], 0.85 * 100.0 * 66 / 78);
+}
+
+// The report page of a run where one image did not register (its verified
+// geometries removed before mapping): it names that image and shows its best
+// pairs, every picture it references is there, and headless Chromium loads it
+// with every image decoded, no console message, and a screenshot that is not blank.
+TEST_F(EndToEnd, ReportPageNamesWhatDidNotRegisterAndLoadsInChromium) {
+  namespace fs = std::filesystem;
+  const std::string ws = dir_->File("report");
+  fs::create_directories(ws);
+  fs::copy_file(database_, ws + "/database.db");
+  {
+    Database db(ws + "/database.db");
+    db.Execute("DELETE FROM two_view_geometries WHERE pair_id % 2147483647 = 12;");  // image 12's pairs
+  }
+  MapStageOptions map;
+  map.colmap.log_path = dir_->File("colmap_report.log");
+  map.bundle_adjust = false;
+  ASSERT_EQ(RunMapStage(ws + "/database.db", images_, ws, map).summary.num_images, 11);
+  WriteTextModel(data_->ground_truth, dir_->File("gt"));
+
+  ReportPageOptions o;
+  o.workspace_path = ws;
+  o.image_path = images_;
+  o.gt_path = dir_->File("gt");
+  const ReportPage page = WriteReportPage(o);
+  EXPECT_EQ(page.images, 12);
+  EXPECT_EQ(page.registered, 11);
+  const std::string missing = Database(ws + "/database.db").ReadAllImages().back().name;
+  ASSERT_EQ(page.unregistered, std::vector<std::string>{missing});
+  std::ifstream in(page.path);
+  std::stringstream buffer;
+  buffer << in.rdbuf();
+  const std::string html = buffer.str();
+  EXPECT_NE(html.find("<h3>" + missing), std::string::npos) << "the unregistered image has its own section";
+  EXPECT_NE(html.find("Against ground truth"), std::string::npos);
+  // Every picture the page names exists; the thumbnails, the view graph and
+  // 8 weakest links + 3 pairs of the unregistered image.
+  std::set<std::string> sources;
+  const std::regex src("src=\"([^\"]+)\"");
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), src); it != std::sregex_iterator(); ++it) {
+    sources.insert((*it)[1]);
+  }
+  EXPECT_EQ(sources.size(), 12u + 1u + 8u + 3u);
+  for (const std::string& file : sources) EXPECT_TRUE(fs::exists(ws + "/" + file)) << file;
+
+  // Chromium: a copy of the page that reports any image it could not decode.
+  std::string probe = html;
+  probe.insert(probe.rfind("</body>"),
+               "<script>window.addEventListener('load',()=>{for(const i of document.images){if(!(i.complete&&"
+               "i.naturalWidth>0))console.error('broken image '+i.getAttribute('src'))}"
+               "console.log('images checked '+document.images.length)})</script>");
+  { std::ofstream(ws + "/probe.html") << probe; }
+  const std::string chromium = "chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --enable-logging=stderr"
+                               " --v=0 --virtual-time-budget=10000 ";
+  const auto loaded = testing::RunCommand(chromium + "--dump-dom file://" + ws + "/probe.html 2>&1");
+  ASSERT_EQ(loaded.exit_code, 0) << "headless Chromium (scripts/install_deps.sh --tests installs it):\n" << loaded.output;
+  std::vector<std::string> console;
+  std::istringstream lines(loaded.output);
+  for (std::string line; std::getline(lines, line);) {
+    if (line.find(":CONSOLE") != std::string::npos) console.push_back(line);
+  }
+  ASSERT_EQ(console.size(), 1u) << loaded.output;
+  EXPECT_NE(console[0].find("images checked " + std::to_string(sources.size())), std::string::npos) << console[0];
+
+  const std::string shot = ws + "/screenshot.png";
+  const auto shown = testing::RunCommand(chromium + "--window-size=1280,2400 --screenshot=" + shot + " file://" +
+                                         page.path + " 2>&1");
+  ASSERT_EQ(shown.exit_code, 0) << shown.output;
+  const cv::Mat picture = cv::imread(shot, cv::IMREAD_GRAYSCALE);
+  ASSERT_EQ(picture.cols, 1280);
+  ASSERT_EQ(picture.rows, 2400);
+  const double not_white = cv::countNonZero(picture < 200) / static_cast<double>(picture.total());
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(picture, mean, stddev);
+  std::printf("screenshot: %.1f %% of pixels not white, grey stddev %.1f\n", 100 * not_white, stddev[0]);
+  EXPECT_GT(not_white, 0.05);
+  EXPECT_GT(stddev[0], 20);
 }
 
 }  // namespace

@@ -85,5 +85,28 @@ TEST(Metrics, UnregisteredImagesMakeFailedPairs) {
   EXPECT_EQ(failures, 5);
 }
 
+// Per-image reprojection error: an observation 3 px right and 4 px down of
+// its point's projection is 5 px off; an image without observations is left out.
+TEST(ImageReprojectionErrors, MeasureObservationsAgainstProjections) {
+  Model m;
+  m.cameras[1] = MakeCamera(static_cast<int>(CameraModelId::kSimplePinhole), 100, 100, 100.0);
+  ModelPoint p;
+  p.point3D_id = 7;
+  p.xyz = Eigen::Vector3d(0.1, -0.2, 2.0);  // projects to (50 + 100 * 0.05, 50 - 100 * 0.1) = (55, 40)
+  m.points.push_back(p);
+  ModelImage seen, unseen;
+  seen.image_id = 1, unseen.image_id = 2;
+  seen.camera_id = unseen.camera_id = 1;
+  seen.points2D = {{55.0, 40.0}, {58.0, 44.0}, {10.0, 10.0}};
+  seen.point3D_ids = {7, 7, -1};
+  unseen.points2D = {{1.0, 1.0}};
+  unseen.point3D_ids = {-1};
+  m.images[1] = seen;
+  m.images[2] = unseen;
+  const std::map<int64_t, double> e = ImageReprojectionErrors(m);
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_NEAR(e.at(1), 2.5, 1e-9);  // (0 + 5) / 2
+}
+
 }  // namespace
 }  // namespace rgm

@@ -1,4 +1,4 @@
-#include "plugin/match_drawing.h"
+#include "util/match_drawing.h"
 
 #include <opencv2/imgproc.hpp>
 

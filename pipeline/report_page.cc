@@ -1,0 +1,568 @@
+#include "pipeline/report_page.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <iomanip>
+#include <map>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <set>
+#include <sstream>
+
+#include "db/database.h"
+#include "sfm/metrics.h"
+#include "sfm/model_io.h"
+#include "sfm/pose_eval.h"
+#include "util/files.h"
+#include "util/json.h"
+#include "util/logging.h"
+#include "util/match_drawing.h"
+#include "util/options.h"
+#include "util/timer.h"
+
+namespace fs = std::filesystem;
+
+namespace rgm {
+namespace {
+
+using PairKey = std::pair<int64_t, int64_t>;  // (id1 < id2)
+
+PairKey Key(int64_t a, int64_t b) { return {std::min(a, b), std::max(a, b)}; }
+
+std::string Escape(const std::string& text) {
+  std::string out;
+  for (const char c : text) {
+    switch (c) {
+      case '<': out += "&lt;"; break;
+      case '>': out += "&gt;"; break;
+      case '&': out += "&amp;"; break;
+      case '"': out += "&quot;"; break;
+      default: out += c;
+    }
+  }
+  return out;
+}
+
+std::string Fixed(double value, int digits) {
+  std::ostringstream out;
+  out << std::fixed << std::setprecision(digits) << value;
+  return out.str();
+}
+
+struct ImageRow {
+  Image image;
+  int index = 0;  // in name order: the view graph's row and column
+  int64_t keypoints = 0;
+  int matched_pairs = 0, verified_pairs = 0;
+  bool registered = false;
+  int64_t model_id = -1;  // its id in the model (matched by name)
+  int64_t observations = 0;
+  double reprojection_error = -1;  // mean over its observations (-1: not registered)
+  double rotation_error = -1, centre_error = -1;  // against ground truth (-1: none)
+  std::string thumbnail;  // relative to WS, "" when the image could not be read
+};
+
+// Everything the page shows, read once.
+struct PageData {
+  ReportPageOptions options;
+  std::vector<ImageRow> rows;           // name order
+  std::map<int64_t, int> row_of;        // image_id -> index into rows
+  std::map<int64_t, Camera> cameras;    // of the database
+  std::map<PairKey, int64_t> matches, inliers, shared_points;
+  bool has_model = false;
+  Model model;
+  ModelSummary summary;
+  JsonValue run;  // WS/report.json (null when absent)
+  bool has_gt = false;
+  Model gt;
+  std::vector<std::string> files;
+};
+
+// Pairs of registered images and the 3D points both observe.
+std::map<PairKey, int64_t> SharedPoints(const Model& model) {
+  std::map<int64_t, std::set<int64_t>> seen_by;  // point -> images
+  for (const auto& [id, im] : model.images) {
+    for (const int64_t p : im.point3D_ids) {
+      if (p != -1) seen_by[p].insert(id);
+    }
+  }
+  std::map<PairKey, int64_t> shared;
+  for (const auto& entry : seen_by) {
+    const std::vector<int64_t> ids(entry.second.begin(), entry.second.end());
+    for (size_t a = 0; a < ids.size(); ++a)
+      for (size_t b = a + 1; b < ids.size(); ++b) ++shared[{ids[a], ids[b]}];
+  }
+  return shared;
+}
+
+PageData Load(const ReportPageOptions& o) {
+  PageData d;
+  d.options = o;
+  const fs::path ws(o.workspace_path);
+  if (d.options.database_path.empty()) d.options.database_path = (ws / "database.db").string();
+  RequireDatabase(d.options.database_path);
+  const fs::path run_report = ws / "report.json";
+  if (fs::exists(run_report)) d.run = ReadJsonFile(run_report.string());
+  if (d.options.image_path.empty()) d.options.image_path = d.run.String("image_path");
+  const Database db(d.options.database_path);
+  for (const Camera& c : db.ReadAllCameras()) d.cameras[c.camera_id] = c;
+  std::vector<Image> images = db.ReadAllImages();
+  std::sort(images.begin(), images.end(), [](const Image& a, const Image& b) { return a.name < b.name; });
+  const std::map<int64_t, int64_t> keypoints = db.ReadKeypointCounts();
+  d.matches = db.ReadMatchCounts();
+  d.inliers = db.ReadInlierCounts();
+  for (const Image& im : images) {
+    ImageRow row;
+    row.image = im;
+    row.index = static_cast<int>(d.rows.size());
+    row.keypoints = keypoints.count(im.image_id) ? keypoints.at(im.image_id) : 0;
+    d.row_of[im.image_id] = row.index;
+    d.rows.push_back(row);
+  }
+  for (const auto& [pair, n] : d.matches) {
+    for (const int64_t id : {pair.first, pair.second}) {
+      if (d.row_of.count(id)) ++d.rows[d.row_of[id]].matched_pairs;
+    }
+  }
+  for (const auto& [pair, n] : d.inliers) {
+    for (const int64_t id : {pair.first, pair.second}) {
+      if (d.row_of.count(id)) ++d.rows[d.row_of[id]].verified_pairs;
+    }
+  }
+  const fs::path model_path = ws / "sparse" / "0";
+  d.has_model = fs::is_directory(model_path);
+  if (d.has_model) {
+    d.model = ReadModel(model_path.string());
+    d.summary = Summarise(d.model);
+    d.shared_points = SharedPoints(d.model);
+    const std::map<int64_t, double> errors = ImageReprojectionErrors(d.model);
+    std::map<std::string, int> by_name;
+    for (const ImageRow& r : d.rows) by_name[r.image.name] = r.index;
+    for (const auto& [id, im] : d.model.images) {
+      const auto it = by_name.find(im.name);
+      if (it == by_name.end()) continue;
+      ImageRow& r = d.rows[it->second];
+      r.registered = true;
+      r.model_id = id;
+      r.observations = im.num_points3D;
+      if (errors.count(id)) r.reprojection_error = errors.at(id);
+    }
+  }
+  if (!o.gt_path.empty()) {
+    d.gt = ReadModel(o.gt_path);
+    d.has_gt = true;
+    if (d.has_model) {
+      const AbsoluteErrors e = CompareToGroundTruth(d.model, d.gt);
+      std::map<std::string, int> by_name;
+      for (const ImageRow& r : d.rows) by_name[r.image.name] = r.index;
+      for (size_t i = 0; i < e.names.size(); ++i) {
+        if (!by_name.count(e.names[i])) continue;
+        d.rows[by_name[e.names[i]]].rotation_error = e.rotation_deg[i];
+        d.rows[by_name[e.names[i]]].centre_error = e.scene_size > 0 ? e.centre_error[i] / e.scene_size : -1;
+      }
+    }
+  }
+  return d;
+}
+
+// ---- pictures ----
+
+// The image at most `side` pixels on its longer side, RGB8, and the scale
+// from the database's pixels to it (empty when it cannot be read).
+cv::Mat Preview(const PageData& d, const ImageRow& row, int side, double* scale) {
+  if (d.options.image_path.empty()) return {};
+  const fs::path path = fs::path(d.options.image_path) / row.image.name;
+  const auto cam = d.cameras.find(row.image.camera_id);
+  if (cam == d.cameras.end()) return {};
+  const int64_t longer = std::max(cam->second.width, cam->second.height);
+  const int reduce = longer >= 8 * side ? cv::IMREAD_REDUCED_COLOR_4 : longer >= 4 * side ? cv::IMREAD_REDUCED_COLOR_2
+                                                                                            : cv::IMREAD_COLOR;
+  cv::Mat bgr = cv::imread(path.string(), reduce);
+  if (bgr.empty()) return {};
+  const double s = std::min(1.0, static_cast<double>(side) / std::max(bgr.cols, bgr.rows));
+  cv::Mat small;
+  cv::resize(bgr, small, cv::Size(), s, s, cv::INTER_AREA);
+  cv::cvtColor(small, small, cv::COLOR_BGR2RGB);
+  *scale = static_cast<double>(small.cols) / cam->second.width;
+  return small;
+}
+
+void WriteThumbnails(PageData* d) {
+  const fs::path folder = fs::path(d->options.workspace_path) / "report_files";
+  for (ImageRow& row : d->rows) {
+    double scale = 1;
+    cv::Mat rgb = Preview(*d, row, d->options.thumbnail_side, &scale);
+    if (rgb.empty()) continue;
+    cv::cvtColor(rgb, rgb, cv::COLOR_RGB2BGR);
+    row.thumbnail = "report_files/thumb_" + std::to_string(row.image.image_id) + ".jpg";
+    cv::imwrite((fs::path(d->options.workspace_path) / row.thumbnail).string(), rgb, {cv::IMWRITE_JPEG_QUALITY, 85});
+    d->files.push_back(row.thumbnail);
+  }
+}
+
+// The verified inliers of a pair (or, without a geometry, its raw matches)
+// drawn side by side; returns the file relative to WS, "" when an image
+// cannot be read.
+std::string WritePairPicture(PageData* d, const Database& db, int64_t id1, int64_t id2) {
+  const ImageRow& r1 = d->rows[d->row_of.at(id1)];
+  const ImageRow& r2 = d->rows[d->row_of.at(id2)];
+  const int side = d->options.picture_width / 2;
+  double s1 = 1, s2 = 1;
+  const cv::Mat a = Preview(*d, r1, side, &s1), b = Preview(*d, r2, side, &s2);
+  if (a.empty() || b.empty()) return "";
+  const Keypoints k1 = db.ReadKeypoints(id1), k2 = db.ReadKeypoints(id2);
+  const TwoViewGeometry g = db.ReadTwoViewGeometry(id1, id2);
+  const bool verified = !g.inlier_matches.empty();
+  const FeatureMatches matches = verified ? g.inlier_matches : db.ReadMatches(id1, id2);
+  std::vector<Correspondence> lines;
+  for (const auto& m : matches) {
+    if (m[0] >= k1.size() || m[1] >= k2.size()) continue;
+    lines.push_back({static_cast<float>(k1[m[0]][0] * s1), static_cast<float>(k1[m[0]][1] * s1),
+                     static_cast<float>(k2[m[1]][0] * s2), static_cast<float>(k2[m[1]][1] * s2),
+                     verified ? 1.0f : 0.25f});
+  }
+  const cv::Mat picture = DrawMatches(a, b, lines, 150);
+  const std::string file =
+      "report_files/pair_" + std::to_string(id1) + "_" + std::to_string(id2) + ".jpg";
+  cv::imwrite((fs::path(d->options.workspace_path) / file).string(), picture, {cv::IMWRITE_JPEG_QUALITY, 85});
+  d->files.push_back(file);
+  return file;
+}
+
+cv::Vec3b Colour(double share, int map) {
+  cv::Mat one(1, 1, CV_8UC1, cv::Scalar(static_cast<int>(std::lround(40 + 215 * std::clamp(share, 0.0, 1.0)))));
+  cv::Mat out;
+  cv::applyColorMap(one, out, map);
+  return out.at<cv::Vec3b>(0, 0);
+}
+
+// The view-graph matrix as a PNG; returns its file relative to WS.
+std::string WriteViewGraphPicture(PageData* d) {
+  const int n = static_cast<int>(d->rows.size());
+  const int cell = std::clamp(720 / std::max(n, 1), 3, 24), margin = 28;
+  cv::Mat canvas(margin + n * cell + 1, margin + n * cell + 1, CV_8UC3, cv::Scalar(255, 255, 255));
+  int64_t most_inliers = 1, most_shared = 1;
+  for (const auto& [pair, v] : d->inliers) most_inliers = std::max(most_inliers, v);
+  for (const auto& [pair, v] : d->shared_points) most_shared = std::max(most_shared, v);
+  const auto fill = [&](int row, int col, const cv::Vec3b& colour) {
+    canvas(cv::Rect(margin + col * cell, margin + row * cell, cell, cell)).setTo(cv::Scalar(colour));
+  };
+  for (const auto& [pair, v] : d->matches) {
+    if (!d->row_of.count(pair.first) || !d->row_of.count(pair.second)) continue;
+    fill(d->row_of[pair.first], d->row_of[pair.second], cv::Vec3b(200, 200, 200));  // matched, not verified
+  }
+  for (const auto& [pair, v] : d->inliers) {
+    if (!d->row_of.count(pair.first) || !d->row_of.count(pair.second)) continue;
+    const double share = std::log1p(static_cast<double>(v)) / std::log1p(static_cast<double>(most_inliers));
+    fill(std::min(d->row_of[pair.first], d->row_of[pair.second]),
+         std::max(d->row_of[pair.first], d->row_of[pair.second]), Colour(share, cv::COLORMAP_VIRIDIS));
+  }
+  std::map<int64_t, int> model_row;  // the model's image ids may differ from the database's
+  for (const ImageRow& r : d->rows) {
+    if (r.registered) model_row[r.model_id] = r.index;
+  }
+  for (const auto& [pair, v] : d->shared_points) {
+    if (!model_row.count(pair.first) || !model_row.count(pair.second)) continue;
+    const double share = std::log1p(static_cast<double>(v)) / std::log1p(static_cast<double>(most_shared));
+    fill(std::max(model_row[pair.first], model_row[pair.second]),
+         std::min(model_row[pair.first], model_row[pair.second]), Colour(share, cv::COLORMAP_INFERNO));
+  }
+  for (const ImageRow& r : d->rows) {
+    fill(r.index, r.index, cv::Vec3b(60, 60, 60));
+    if (d->has_model && !r.registered) {  // a red band along its row and column, in the margins
+      canvas(cv::Rect(margin - 6, margin + r.index * cell, 5, cell)).setTo(cv::Scalar(0, 0, 220));
+      canvas(cv::Rect(margin + r.index * cell, margin - 6, cell, 5)).setTo(cv::Scalar(0, 0, 220));
+    }
+  }
+  const int tick = std::max(1, n / 10);
+  for (int i = 0; i < n; i += tick) {
+    const std::string label = std::to_string(i);
+    cv::putText(canvas, label, cv::Point(1, margin + i * cell + cell / 2 + 4), cv::FONT_HERSHEY_PLAIN, 0.8,
+                cv::Scalar(0, 0, 0));
+    cv::putText(canvas, label, cv::Point(margin + i * cell, 10), cv::FONT_HERSHEY_PLAIN, 0.8, cv::Scalar(0, 0, 0));
+  }
+  const std::string file = "report_files/view_graph.png";
+  cv::imwrite((fs::path(d->options.workspace_path) / file).string(), canvas);
+  d->files.push_back(file);
+  return file;
+}
+
+// ---- charts (inline SVG) ----
+
+std::string SvgHistogram(const std::vector<double>& values, double lo, double hi, int bins, const std::string& label) {
+  std::vector<int> counts(bins, 0);
+  for (const double v : values) {
+    const int b = std::clamp(static_cast<int>((v - lo) / (hi - lo) * bins), 0, bins - 1);
+    ++counts[b];
+  }
+  const int most = std::max(1, *std::max_element(counts.begin(), counts.end()));
+  const double w = 440.0 / bins;
+  std::ostringstream svg;
+  svg << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"480\" height=\"200\" role=\"img\">"
+      << "<rect width=\"480\" height=\"200\" fill=\"#fff\"/>";
+  for (int b = 0; b < bins; ++b) {
+    const double h = 150.0 * counts[b] / most;
+    svg << "<rect x=\"" << Fixed(30 + b * w, 1) << "\" y=\"" << Fixed(170 - h, 1) << "\" width=\""
+        << Fixed(std::max(1.0, w - 1), 1) << "\" height=\"" << Fixed(h, 1) << "\" fill=\"#4a7ab0\"><title>"
+        << counts[b] << "</title></rect>";
+  }
+  svg << "<line x1=\"30\" y1=\"170\" x2=\"470\" y2=\"170\" stroke=\"#333\"/>"
+      << "<text x=\"30\" y=\"186\" font-size=\"11\">" << Fixed(lo, 1) << "</text>"
+      << "<text x=\"470\" y=\"186\" font-size=\"11\" text-anchor=\"end\">" << Fixed(hi, 1) << "+</text>"
+      << "<text x=\"250\" y=\"198\" font-size=\"11\" text-anchor=\"middle\">" << Escape(label) << "</text>"
+      << "<text x=\"30\" y=\"14\" font-size=\"11\">" << most << " at most</text></svg>";
+  return svg.str();
+}
+
+// Recall of pair-pose errors against the threshold (0-20 degrees), one line each.
+std::string SvgRecall(const std::vector<std::pair<std::string, std::vector<double>>>& series) {
+  static const char* kColours[] = {"#c0392b", "#2471a3", "#229954"};
+  std::ostringstream svg;
+  svg << "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"480\" height=\"240\" role=\"img\">"
+      << "<rect width=\"480\" height=\"240\" fill=\"#fff\"/>"
+      << "<line x1=\"40\" y1=\"200\" x2=\"460\" y2=\"200\" stroke=\"#333\"/>"
+      << "<line x1=\"40\" y1=\"20\" x2=\"40\" y2=\"200\" stroke=\"#333\"/>";
+  for (int t = 0; t <= 20; t += 5) {
+    svg << "<text x=\"" << 40 + t * 21 << "\" y=\"215\" font-size=\"11\" text-anchor=\"middle\">" << t << "</text>";
+  }
+  svg << "<text x=\"250\" y=\"232\" font-size=\"11\" text-anchor=\"middle\">pose error threshold (degrees)</text>"
+      << "<text x=\"36\" y=\"24\" font-size=\"11\" text-anchor=\"end\">1</text>"
+      << "<text x=\"36\" y=\"200\" font-size=\"11\" text-anchor=\"end\">0</text>";
+  for (size_t s = 0; s < series.size() && s < 3; ++s) {
+    const std::vector<double>& e = series[s].second;
+    svg << "<polyline fill=\"none\" stroke=\"" << kColours[s] << "\" stroke-width=\"2\" points=\"";
+    for (int step = 0; step <= 200; ++step) {
+      const double t = step * 0.1;
+      const double recall =
+          e.empty() ? 0.0 : static_cast<double>(std::count_if(e.begin(), e.end(), [&](double v) { return v <= t; })) /
+                                e.size();
+      svg << Fixed(40 + t * 21, 1) << "," << Fixed(200 - 180 * recall, 1) << " ";
+    }
+    svg << "\"/><text x=\"300\" y=\"" << 150 + 16 * s << "\" font-size=\"12\" fill=\"" << kColours[s] << "\">"
+        << Escape(series[s].first) << "</text>";
+  }
+  return svg.str() + "</svg>";
+}
+
+// ---- the page's sections ----
+
+const char* kStyle =
+    "body{font-family:sans-serif;margin:24px;color:#222;max-width:1200px}"
+    "table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px}"
+    "th{background:#eee}td.n{text-align:right}tr.bad td{background:#fde2e2}"
+    ".pair{display:inline-block;margin:6px;vertical-align:top}.pair img{max-width:100%}"
+    "h2{border-bottom:1px solid #ccc;padding-bottom:4px;margin-top:32px}.note{color:#666;font-size:13px}";
+
+void Summary(const PageData& d, std::ostringstream& h) {
+  int registered = 0;
+  for (const ImageRow& r : d.rows) registered += r.registered;
+  h << "<h2>Summary</h2><table>"
+    << "<tr><th>registered images</th><td class=n>" << registered << " / " << d.rows.size() << "</td></tr>";
+  if (d.has_model) {
+    h << "<tr><th>3D points</th><td class=n>" << d.summary.num_points << "</td></tr>"
+      << "<tr><th>mean track length</th><td class=n>" << Fixed(d.summary.mean_track_length, 2) << "</td></tr>"
+      << "<tr><th>mean reprojection error</th><td class=n>" << Fixed(d.summary.mean_reprojection_error, 3)
+      << " px</td></tr>";
+  } else {
+    h << "<tr><th>model</th><td>none: " << Escape(d.options.workspace_path) << "/sparse/0 does not exist</td></tr>";
+  }
+  h << "<tr><th>matched / verified pairs</th><td class=n>" << d.matches.size() << " / " << d.inliers.size()
+    << "</td></tr></table>";
+  const JsonValue* stages = d.run.Find("stage_seconds");
+  if (stages && stages->kind == JsonValue::Kind::kObject) {
+    h << "<table><tr><th>stage</th><th>seconds</th></tr>";
+    std::vector<std::string> order = {"database_creator", "match", "verify", "mapper", "bundle_adjuster"};
+    for (const auto& [name, v] : stages->object) {
+      if (std::find(order.begin(), order.end(), name) == order.end()) order.push_back(name);
+    }
+    for (const std::string& name : order) {
+      if (stages->object.count(name)) {
+        h << "<tr><td>" << Escape(name) << "</td><td class=n>" << Fixed(stages->Number(name), 1) << "</td></tr>";
+      }
+    }
+    if (d.run.Find("total_seconds")) {
+      h << "<tr><th>total</th><td class=n>" << Fixed(d.run.Number("total_seconds"), 1) << "</td></tr>";
+    }
+    h << "</table>";
+  }
+}
+
+void ImageTable(const PageData& d, std::ostringstream& h) {
+  h << "<h2>Images</h2><table><tr><th>#</th><th></th><th>name</th><th>registered</th><th>keypoints</th>"
+    << "<th>matched pairs</th><th>verified pairs</th><th>observations</th><th>mean reprojection error (px)</th>";
+  if (d.has_gt) h << "<th>rotation error (deg)</th><th>centre error (share of scene)</th>";
+  h << "</tr>";
+  for (const ImageRow& r : d.rows) {
+    h << "<tr" << (d.has_model && !r.registered ? " class=bad" : "") << "><td class=n>" << r.index << "</td><td>";
+    if (!r.thumbnail.empty()) h << "<img src=\"" << r.thumbnail << "\" alt=\"" << Escape(r.image.name) << "\">";
+    h << "</td><td>" << Escape(r.image.name) << "</td><td>" << (r.registered ? "yes" : "<b>no</b>")
+      << "</td><td class=n>" << r.keypoints << "</td><td class=n>" << r.matched_pairs << "</td><td class=n>"
+      << r.verified_pairs << "</td><td class=n>" << r.observations << "</td><td class=n>"
+      << (r.reprojection_error >= 0 ? Fixed(r.reprojection_error, 3) : "") << "</td>";
+    if (d.has_gt) {
+      h << "<td class=n>" << (r.rotation_error >= 0 ? Fixed(r.rotation_error, 2) : "") << "</td><td class=n>"
+        << (r.centre_error >= 0 ? Fixed(r.centre_error, 4) : "") << "</td>";
+    }
+    h << "</tr>";
+  }
+  h << "</table>";
+}
+
+void PairFigure(PageData* d, const Database& db, const PairKey& pair, std::ostringstream& h) {
+  const ImageRow& a = d->rows[d->row_of.at(pair.first)];
+  const ImageRow& b = d->rows[d->row_of.at(pair.second)];
+  const int64_t inl = d->inliers.count(pair) ? d->inliers.at(pair) : 0;
+  const int64_t raw = d->matches.count(pair) ? d->matches.at(pair) : 0;
+  h << "<div class=pair><div>" << Escape(a.image.name) << " (#" << a.index << ") - " << Escape(b.image.name)
+    << " (#" << b.index << "): " << inl << " verified of " << raw << " matches";
+  if (a.registered && b.registered) {
+    const auto shared = d->shared_points.find(Key(a.model_id, b.model_id));
+    h << ", " << (shared == d->shared_points.end() ? 0 : shared->second) << " shared 3D points";
+  }
+  h << "</div>";
+  const std::string file = WritePairPicture(d, db, pair.first, pair.second);
+  if (!file.empty()) h << "<img src=\"" << file << "\" alt=\"matches\">";
+  h << "</div>";
+}
+
+void WeakLinks(PageData* d, std::ostringstream& h) {
+  const Database db(d->options.database_path);
+  std::vector<std::pair<int64_t, PairKey>> weak;
+  for (const auto& [pair, v] : d->inliers) {
+    if (!d->row_of.count(pair.first) || !d->row_of.count(pair.second)) continue;
+    if (d->rows[d->row_of[pair.first]].registered && d->rows[d->row_of[pair.second]].registered) {
+      weak.push_back({v, pair});
+    }
+  }
+  std::sort(weak.begin(), weak.end());
+  if (weak.size() > static_cast<size_t>(d->options.weakest_links)) weak.resize(d->options.weakest_links);
+  h << "<h2>Weakest links</h2><p class=note>Verified pairs between registered images with the fewest inliers"
+    << " (green lines: the inliers).</p>";
+  if (weak.empty()) h << "<p>none</p>";
+  for (const auto& w : weak) PairFigure(d, db, w.second, h);
+
+  h << "<h2>Images that did not register</h2>";
+  bool any = false;
+  for (const ImageRow& r : d->rows) {
+    if (!d->has_model || r.registered) continue;
+    any = true;
+    std::vector<std::pair<int64_t, PairKey>> best;  // by verified inliers, then raw matches
+    for (const auto& [pair, v] : d->matches) {
+      if (pair.first != r.image.image_id && pair.second != r.image.image_id) continue;
+      const int64_t inl = d->inliers.count(pair) ? d->inliers.at(pair) : 0;
+      best.push_back({-(inl * 1000000 + v), pair});
+    }
+    std::sort(best.begin(), best.end());
+    h << "<h3>" << Escape(r.image.name) << " (#" << r.index << "): " << r.matched_pairs << " matched, "
+      << r.verified_pairs << " verified pairs</h3>";
+    if (best.empty()) h << "<p>no pair has a match</p>";
+    for (size_t k = 0; k < best.size() && k < static_cast<size_t>(d->options.pairs_per_unregistered); ++k) {
+      PairFigure(d, db, best[k].second, h);
+    }
+  }
+  if (!d->has_model) h << "<p>no model to compare with</p>";
+  else if (!any) h << "<p>none: every image registered</p>";
+}
+
+void Distributions(const PageData& d, std::ostringstream& h) {
+  if (!d.has_model || d.model.points.empty()) return;
+  std::vector<double> tracks, errors;
+  double longest = 2;
+  for (const ModelPoint& p : d.model.points) {
+    tracks.push_back(static_cast<double>(p.track_length));
+    errors.push_back(p.error);
+    longest = std::max(longest, static_cast<double>(p.track_length));
+  }
+  const double track_hi = std::min(longest, 30.0) + 1;
+  h << "<h2>Tracks and errors</h2><div class=pair>"
+    << SvgHistogram(tracks, 2, track_hi, static_cast<int>(track_hi - 2), "track length (images per point)")
+    << "</div><div class=pair>" << SvgHistogram(errors, 0, 2.0, 40, "reprojection error of points (px)") << "</div>";
+}
+
+void GroundTruth(const PageData& d, std::ostringstream& h) {
+  if (!d.has_gt) return;
+  const Database db(d.options.database_path);
+  std::vector<std::pair<std::string, std::vector<double>>> series;
+  const std::vector<double> from_db = Errors(EvaluateDatabasePoses(db, d.gt, DatabasePoseEvalOptions()));
+  series.push_back({"database pairs (E from the verified matches)", from_db});
+  if (d.has_model) series.push_back({"the model's poses", Errors(PairwisePoseErrors(d.model, d.gt))});
+  h << "<h2>Against ground truth</h2><table><tr><th></th><th>AUC@5</th><th>AUC@10</th><th>AUC@20</th></tr>";
+  for (const auto& [label, errors] : series) {
+    const std::vector<double> auc = PoseAuc(errors, {5, 10, 20});
+    h << "<tr><td>" << Escape(label) << "</td><td class=n>" << Fixed(auc[0], 1) << "</td><td class=n>"
+      << Fixed(auc[1], 1) << "</td><td class=n>" << Fixed(auc[2], 1) << "</td></tr>";
+  }
+  h << "</table><p class=note>Recall of relative-pose errors over every pair of the ground truth's images"
+    << " (max of rotation and translation-direction angle; a pair without a pose counts as a miss).</p>"
+    << SvgRecall(series);
+}
+
+void ProfileTable(const PageData& d, std::ostringstream& h) {
+  const JsonValue* profile = d.run.Find("profile");
+  if (!profile || profile->kind != JsonValue::Kind::kObject) return;
+  const double total = d.run.Number("total_seconds", 0);
+  h << "<h2>Where the time went</h2><table><tr><th>section</th><th>calls</th><th>seconds</th><th>share</th></tr>";
+  for (const auto& [name, entry] : profile->object) {
+    const size_t depth = static_cast<size_t>(std::count(name.begin(), name.end(), '/'));
+    const std::string leaf = name.substr(name.rfind('/') == std::string::npos ? 0 : name.rfind('/') + 1);
+    const double seconds = entry.Number("seconds");
+    h << "<tr><td style=\"padding-left:" << 8 + 18 * depth << "px\">" << Escape(leaf) << "</td><td class=n>"
+      << static_cast<int64_t>(entry.Number("calls")) << "</td><td class=n>" << Fixed(seconds, 2) << "</td><td class=n>"
+      << (total > 0 ? Fixed(100 * seconds / total, 1) + " %" : "") << "</td></tr>";
+  }
+  h << "</table>";
+}
+
+}  // namespace
+
+void ReportPageOptions::Check() const {
+  CheckOption(weakest_links >= 0, "Report.weakest_links", weakest_links, "must not be negative");
+  CheckOption(pairs_per_unregistered >= 0, "Report.pairs_per_unregistered", pairs_per_unregistered,
+              "must not be negative");
+  CheckOption(thumbnail_side >= 16, "Report.thumbnail_side", thumbnail_side, "must be at least 16");
+  CheckOption(picture_width >= 64, "Report.picture_width", picture_width, "must be at least 64");
+}
+
+ReportPage WriteReportPage(const ReportPageOptions& options) {
+  options.Check();
+  Timer timer;
+  PageData d = Load(options);
+  const fs::path folder = fs::path(d.options.workspace_path) / "report_files";
+  std::error_code ec;
+  fs::remove_all(folder, ec);
+  fs::create_directories(folder);
+  WriteThumbnails(&d);
+  std::ostringstream h;
+  h << "<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>rgm report: "
+    << Escape(fs::path(d.options.workspace_path).filename().string()) << "</title><style>" << kStyle
+    << "</style></head><body><h1>Reconstruction report</h1><p class=note>workspace "
+    << Escape(d.options.workspace_path) << "<br>database " << Escape(d.options.database_path);
+  if (!d.options.image_path.empty()) h << "<br>images " << Escape(d.options.image_path);
+  h << "</p>";
+  Summary(d, h);
+  const std::string graph = WriteViewGraphPicture(&d);
+  h << "<h2>View graph</h2><p class=note>Row and column <i>i</i> are image #<i>i</i> of the table below. Above"
+    << " the diagonal: verified inliers of the pair (viridis, log scale; grey: matched but not verified). Below:"
+    << " 3D points the model's two images share (inferno, log scale). Red marks: images that did not"
+    << " register.</p><img src=\"" << graph << "\" alt=\"view graph\">";
+  ImageTable(d, h);
+  WeakLinks(&d, h);
+  Distributions(d, h);
+  GroundTruth(d, h);
+  ProfileTable(d, h);
+  h << "<p class=note>written by rgm report in " << Fixed(timer.ElapsedSeconds(), 1) << " s</p></body></html>\n";
+
+  ReportPage page;
+  page.path = (fs::path(d.options.workspace_path) / "report.html").string();
+  WriteFileAtomically(page.path, h.str());
+  page.images = static_cast<int>(d.rows.size());
+  for (const ImageRow& r : d.rows) {
+    page.registered += r.registered;
+    if (d.has_model && !r.registered) page.unregistered.push_back(r.image.name);
+  }
+  page.files = d.files;
+  return page;
+}
+
+}  // namespace rgm
