@@ -1,4 +1,6 @@
+#include <algorithm>
 #include <filesystem>
+#include <map>
 
 #include "global/global_mapper.h"
 #include "pipeline/stages.h"
@@ -18,6 +20,26 @@ const ChoiceTable<MapperType>& MapperTypeChoices() {
 
 namespace {
 
+// colmap mapper keeps a model only when it has --Mapper.min_model_size (10)
+// images or more: on a small collection where two images do not belong, the
+// other nine are reconstructed, discarded and tried again from every initial
+// pair (measured: 56 attempts, 3.5 minutes, no model). Unless the user chose,
+// the limit is half the collection (at least 3), 10 from 20 images on.
+std::map<std::string, std::string> MapperOptionsFor(const std::string& database_path,
+                                                    const std::map<std::string, std::string>& given) {
+  std::map<std::string, std::string> options = given;
+  if (!options.count("Mapper.min_model_size")) {
+    const int64_t images = Database(database_path).NumImages();
+    const int64_t limit = std::min<int64_t>(10, std::max<int64_t>(3, images / 2));
+    if (limit < 10) {
+      options["Mapper.min_model_size"] = std::to_string(limit);
+      LOG_INFO << images << " images: --Mapper.min_model_size " << limit << " (colmap's 10 would discard a model of "
+               << "most of them)";
+    }
+  }
+  return options;
+}
+
 MapStats RunIncremental(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& o) {
   MapStats stats;
@@ -32,7 +54,7 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   Timer timer;
   std::vector<std::string> args = {"--database_path", database_path, "--image_path", image_path, "--output_path",
                                    sparse.string()};
-  const auto extra = OptionArgs(o.colmap.mapper_options);
+  const auto extra = OptionArgs(MapperOptionsFor(database_path, o.colmap.mapper_options));
   args.insert(args.end(), extra.begin(), extra.end());
   LOG_INFO << "running colmap mapper (log: " << o.colmap.log_path << ")";
   RunColmap(o.colmap, "mapper", args);

@@ -350,14 +350,14 @@ std::string SvgRecall(const std::vector<std::pair<std::string, std::vector<doubl
 const char* kStyle =
     "body{font-family:sans-serif;margin:24px;color:#222;max-width:1200px}"
     "table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px}"
-    "th{background:#eee}td.n{text-align:right}tr.bad td{background:#fde2e2}"
+    "th{background:#eee}td.n{text-align:right}tr.bad td{background:#fde2e2}td img{max-height:72px}"
     ".pair{display:inline-block;margin:6px;vertical-align:top}.pair img{max-width:100%}"
     "h2{border-bottom:1px solid #ccc;padding-bottom:4px;margin-top:32px}.note{color:#666;font-size:13px}";
 
 void Summary(const PageData& d, std::ostringstream& h) {
   int registered = 0;
   for (const ImageRow& r : d.rows) registered += r.registered;
-  h << "<h2>Summary</h2><table>"
+  h << "<h2 id=summary>Summary</h2><table>"
     << "<tr><th>registered images</th><td class=n>" << registered << " / " << d.rows.size() << "</td></tr>";
   if (d.has_model) {
     h << "<tr><th>3D points</th><td class=n>" << d.summary.num_points << "</td></tr>"
@@ -389,7 +389,7 @@ void Summary(const PageData& d, std::ostringstream& h) {
 }
 
 void ImageTable(const PageData& d, std::ostringstream& h) {
-  h << "<h2>Images</h2><table><tr><th>#</th><th></th><th>name</th><th>registered</th><th>keypoints</th>"
+  h << "<h2 id=images>Images</h2><table><tr><th>#</th><th></th><th>name</th><th>registered</th><th>keypoints</th>"
     << "<th>matched pairs</th><th>verified pairs</th><th>observations</th><th>mean reprojection error (px)</th>";
   if (d.has_gt) h << "<th>rotation error (deg)</th><th>centre error (share of scene)</th>";
   h << "</tr>";
@@ -437,12 +437,12 @@ void WeakLinks(PageData* d, std::ostringstream& h) {
   }
   std::sort(weak.begin(), weak.end());
   if (weak.size() > static_cast<size_t>(d->options.weakest_links)) weak.resize(d->options.weakest_links);
-  h << "<h2>Weakest links</h2><p class=note>Verified pairs between registered images with the fewest inliers"
+  h << "<h2 id=weakest>Weakest links</h2><p class=note>Verified pairs between registered images with the fewest inliers"
     << " (green lines: the inliers).</p>";
   if (weak.empty()) h << "<p>none</p>";
   for (const auto& w : weak) PairFigure(d, db, w.second, h);
 
-  h << "<h2>Images that did not register</h2>";
+  h << "<h2 id=unregistered>Images that did not register</h2>";
   bool any = false;
   for (const ImageRow& r : d->rows) {
     if (!d->has_model || r.registered) continue;
@@ -475,7 +475,7 @@ void Distributions(const PageData& d, std::ostringstream& h) {
     longest = std::max(longest, static_cast<double>(p.track_length));
   }
   const double track_hi = std::min(longest, 30.0) + 1;
-  h << "<h2>Tracks and errors</h2><div class=pair>"
+  h << "<h2 id=distributions>Tracks and errors</h2><div class=pair>"
     << SvgHistogram(tracks, 2, track_hi, static_cast<int>(track_hi - 2), "track length (images per point)")
     << "</div><div class=pair>" << SvgHistogram(errors, 0, 2.0, 40, "reprojection error of points (px)") << "</div>";
 }
@@ -487,7 +487,7 @@ void GroundTruth(const PageData& d, std::ostringstream& h) {
   const std::vector<double> from_db = Errors(EvaluateDatabasePoses(db, d.gt, DatabasePoseEvalOptions()));
   series.push_back({"database pairs (E from the verified matches)", from_db});
   if (d.has_model) series.push_back({"the model's poses", Errors(PairwisePoseErrors(d.model, d.gt))});
-  h << "<h2>Against ground truth</h2><table><tr><th></th><th>AUC@5</th><th>AUC@10</th><th>AUC@20</th></tr>";
+  h << "<h2 id=ground-truth>Against ground truth</h2><table><tr><th></th><th>AUC@5</th><th>AUC@10</th><th>AUC@20</th></tr>";
   for (const auto& [label, errors] : series) {
     const std::vector<double> auc = PoseAuc(errors, {5, 10, 20});
     h << "<tr><td>" << Escape(label) << "</td><td class=n>" << Fixed(auc[0], 1) << "</td><td class=n>"
@@ -502,7 +502,7 @@ void ProfileTable(const PageData& d, std::ostringstream& h) {
   const JsonValue* profile = d.run.Find("profile");
   if (!profile || profile->kind != JsonValue::Kind::kObject) return;
   const double total = d.run.Number("total_seconds", 0);
-  h << "<h2>Where the time went</h2><table><tr><th>section</th><th>calls</th><th>seconds</th><th>share</th></tr>";
+  h << "<h2 id=profile>Where the time went</h2><table><tr><th>section</th><th>calls</th><th>seconds</th><th>share</th></tr>";
   for (const auto& [name, entry] : profile->object) {
     const size_t depth = static_cast<size_t>(std::count(name.begin(), name.end(), '/'));
     const std::string leaf = name.substr(name.rfind('/') == std::string::npos ? 0 : name.rfind('/') + 1);
@@ -539,10 +539,13 @@ ReportPage WriteReportPage(const ReportPageOptions& options) {
     << "</style></head><body><h1>Reconstruction report</h1><p class=note>workspace "
     << Escape(d.options.workspace_path) << "<br>database " << Escape(d.options.database_path);
   if (!d.options.image_path.empty()) h << "<br>images " << Escape(d.options.image_path);
-  h << "</p>";
+  h << "</p><p><a href=#summary>summary</a> · <a href=#view-graph>view graph</a> · <a href=#images>images</a> · "
+    << "<a href=#weakest>weakest links</a> · <a href=#unregistered>not registered</a> · "
+    << "<a href=#distributions>tracks and errors</a> · " << (d.has_gt ? "<a href=#ground-truth>ground truth</a> · " : "")
+    << "<a href=#profile>time</a></p>";
   Summary(d, h);
   const std::string graph = WriteViewGraphPicture(&d);
-  h << "<h2>View graph</h2><p class=note>Row and column <i>i</i> are image #<i>i</i> of the table below. Above"
+  h << "<h2 id=view-graph>View graph</h2><p class=note>Row and column <i>i</i> are image #<i>i</i> of the table below. Above"
     << " the diagonal: verified inliers of the pair (viridis, log scale; grey: matched but not verified). Below:"
     << " 3D points the model's two images share (inferno, log scale). Red marks: images that did not"
     << " register.</p><img src=\"" << graph << "\" alt=\"view graph\">";
