@@ -193,30 +193,34 @@ int64_t Database::CountRows(const std::string& sql) const {
 
 // ---- cameras ----
 
+namespace {
+
+// model, width, height, params, prior_focal_length: the parameters first .. first + 4.
+void BindCameraFields(sqlite3_stmt* s, int first, const Camera& camera) {
+  sqlite3_bind_int64(s, first, camera.model_id);
+  sqlite3_bind_int64(s, first + 1, camera.width);
+  sqlite3_bind_int64(s, first + 2, camera.height);
+  sqlite3_bind_blob(s, first + 3, camera.params.data(), static_cast<int>(camera.params.size() * sizeof(double)),
+                    SQLITE_TRANSIENT);
+  sqlite3_bind_int64(s, first + 4, camera.prior_focal_length ? 1 : 0);
+}
+
+}  // namespace
+
 int64_t Database::WriteCamera(const Camera& camera) {
   CameraModelById(camera.model_id);
   Statement s(Prepare("INSERT INTO cameras(camera_id, model, width, height, params, prior_focal_length) "
                       "VALUES(?, ?, ?, ?, ?, ?);"));
   if (camera.camera_id > 0) sqlite3_bind_int64(s, 1, camera.camera_id);
   else sqlite3_bind_null(s, 1);
-  sqlite3_bind_int64(s, 2, camera.model_id);
-  sqlite3_bind_int64(s, 3, camera.width);
-  sqlite3_bind_int64(s, 4, camera.height);
-  sqlite3_bind_blob(s, 5, camera.params.data(), static_cast<int>(camera.params.size() * sizeof(double)),
-                    SQLITE_TRANSIENT);
-  sqlite3_bind_int64(s, 6, camera.prior_focal_length ? 1 : 0);
+  BindCameraFields(s, 2, camera);
   Step(db_, s, path_);
   return sqlite3_last_insert_rowid(db_);
 }
 
 void Database::UpdateCamera(const Camera& camera) {
   Statement s(Prepare("UPDATE cameras SET model=?, width=?, height=?, params=?, prior_focal_length=? WHERE camera_id=?;"));
-  sqlite3_bind_int64(s, 1, camera.model_id);
-  sqlite3_bind_int64(s, 2, camera.width);
-  sqlite3_bind_int64(s, 3, camera.height);
-  sqlite3_bind_blob(s, 4, camera.params.data(), static_cast<int>(camera.params.size() * sizeof(double)),
-                    SQLITE_TRANSIENT);
-  sqlite3_bind_int64(s, 5, camera.prior_focal_length ? 1 : 0);
+  BindCameraFields(s, 1, camera);
   sqlite3_bind_int64(s, 6, camera.camera_id);
   Step(db_, s, path_);
 }

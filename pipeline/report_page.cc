@@ -30,16 +30,14 @@ using PairKey = std::pair<int64_t, int64_t>;  // (id1 < id2)
 
 PairKey Key(int64_t a, int64_t b) { return {std::min(a, b), std::max(a, b)}; }
 
+// Text for HTML: the four characters that could open markup as entities.
 std::string Escape(const std::string& text) {
+  static const std::map<char, const char*> kEntities = {{'<', "&lt;"}, {'>', "&gt;"}, {'&', "&amp;"}, {'"', "&quot;"}};
   std::string out;
   for (const char c : text) {
-    switch (c) {
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '&': out += "&amp;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
-    }
+    const auto it = kEntities.find(c);
+    if (it == kEntities.end()) out += c;
+    else out += it->second;
   }
   return out;
 }

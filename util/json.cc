@@ -119,12 +119,13 @@ class JsonParser {
       if (c == '\\') {
         if (pos_ >= text_.size()) Fail("unfinished escape");
         c = text_[pos_++];
+        static const std::string kEscaped = "ntrbf", kMeant = "\n\t\r\b\f";
+        const size_t simple = kEscaped.find(c);
+        if (simple != std::string::npos) {
+          out += kMeant[simple];
+          continue;
+        }
         switch (c) {
-          case 'n': out += '\n'; break;
-          case 't': out += '\t'; break;
-          case 'r': out += '\r'; break;
-          case 'b': out += '\b'; break;
-          case 'f': out += '\f'; break;
           case 'u': {
             if (pos_ + 4 > text_.size()) Fail("unfinished \\u escape");
             const long code = std::strtol(text_.substr(pos_, 4).c_str(), nullptr, 16);
