@@ -21,7 +21,7 @@ add_compile_options(-Wall -Wno-sign-compare)
 # matcher, synth and sfm; pipeline on matcher, sfm and global; plugin on pipeline and train.
 add_library(rgm_util STATIC
   util/logging.cc util/progress.cc util/image_io.cc util/options.cc util/timer.cc util/threads.cc
-  util/plot.cc util/profile.cc util/files.cc util/json.cc util/match_drawing.cc)
+  util/plot.cc util/profile.cc util/files.cc util/json.cc util/match_drawing.cc util/allocator.cc)
 target_include_directories(rgm_util PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rgm_util PUBLIC ${OpenCV_LIBS} Eigen3::Eigen Threads::Threads ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
 

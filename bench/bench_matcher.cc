@@ -13,6 +13,7 @@
 #include "matcher/dense_matcher.h"
 #include "matcher/flops.h"
 #include "matcher/weights.h"
+#include "util/allocator.h"
 #include "util/profile.h"
 #include "util/threads.h"
 #include "util/timer.h"
@@ -41,6 +42,7 @@ double MatmulGflops() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  rgm::KeepLargeFreedBlocks();
   const int threads = SetThreads(0);
   if (argc == 2 && !std::strcmp(argv[1], "--matmul")) {
     std::printf("matmul %.1f GFLOP/s (2048^3 sgemm, %d threads)\n", MatmulGflops(), threads);

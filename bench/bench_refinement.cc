@@ -12,9 +12,11 @@
 #include <random>
 
 #include "matcher/refinement.h"
+#include "util/allocator.h"
 #include "util/image_io.h"
 
 int main(int argc, char** argv) {
+  rgm::KeepLargeFreedBlocks();
   if (argc < 2) {
     std::fprintf(stderr, "usage: %s IMAGE [IMAGE ...]\n", argv[0]);
     return 1;

@@ -22,6 +22,7 @@
 #include "matcher/alignment.h"
 #include "matcher/anchors.h"
 #include "matcher/dense_matcher.h"
+#include "util/allocator.h"
 #include "util/options.h"
 #include "util/image_io.h"
 #include "util/threads.h"
@@ -54,6 +55,7 @@ double CornerError(const cv::Matx33d& truth, const cv::Mat& estimate) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  rgm::KeepLargeFreedBlocks();
   if (argc < 4) {
     std::fprintf(stderr, "usage: %s MODEL PAIRS_PER_BIN IMAGE [IMAGE ...]\n", argv[0]);
     return 1;

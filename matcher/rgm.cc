@@ -150,11 +150,15 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
                           ref8.scalar_type() == torch::kFloat32 && CorrPyramidBytes(bb, h8, w8) > max_corr_bytes_;
   std::optional<CorrPyramid> volume;
   std::optional<OnTheFlyCorrPyramid> fly;
+  std::optional<ProfileScope> part;
+  part.emplace("./all-pairs volume");
   if (on_the_fly) fly.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
   if (!on_the_fly) volume.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
   auto lookup = [&](const torch::Tensor& coords) { return fly ? fly->Lookup(coords) : volume->Lookup(coords); };
+  part.emplace("./hidden and context");
   auto hidden = torch::tanh(Convolve(hidden_init_, ref8, low));  // [B', Hd0, H/8, W/8]
   auto context = torch::relu(Convolve(context8_, ref8, low));     // [B', Cd0, H/8, W/8]
+  part.reset();
   torch::Tensor flow;                               // [B', 2, H/8, W/8]
 
   // One scale of the cascade: `iterations` updates of `block`, each on the

@@ -13,6 +13,7 @@
 #include "matcher/weights.h"
 #include "plugin/commands.h"
 #include "plugin/option_groups.h"
+#include "util/allocator.h"
 #include "util/logging.h"
 
 namespace {
@@ -25,14 +26,17 @@ struct Command {
 
 const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
+      // The stages (plugin/cmd_pipeline.cc).
       {"database_creator", rgm::RunDatabaseCreator, "create a COLMAP 3.8 database (and add images)"},
       {"match", rgm::RunMatch, "dense RGM matching into keypoints and matches (or one shard of the pairs)"},
       {"merge_shards", rgm::RunMergeShards, "the shards of rgm match --Shard.* into the database's keypoints and matches"},
       {"verify", rgm::RunVerify, "geometric verification into two_view_geometries"},
       {"map", rgm::RunMap, "colmap mapper + bundle_adjuster, or the global path (--Mapper.type global)"},
+      // The whole job and what it shows (cmd_pipeline.cc, cmd_report.cc, cmd_posegraph.cc).
       {"reconstruct", rgm::RunReconstruct, "all of the above, from an image folder"},
       {"report", rgm::RunReportCommand, "WS/report.html: what registered, what did not, and why (any workspace)"},
       {"posegraph", rgm::RunPoseGraphCommand, "initial poses from the view graph (rotation + position averaging)"},
+      // Pairs, the model and measurements (cmd_pair.cc, cmd_train.cc, cmd_eval.cc, cmd_export.cc).
       {"pair", rgm::RunPair, "match two images: flows, certainties, matches, pictures"},
       {"train", rgm::RunTrain, "train the network (stage matching, then uncertainty)"},
       {"eval", rgm::RunEval, "evaluate: rgm eval flow | pose | sfm | recall_plot"},
@@ -72,6 +76,7 @@ void PrintVersion() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  rgm::KeepLargeFreedBlocks();
   if (argc >= 2 && (!std::strcmp(argv[1], "--version") || !std::strcmp(argv[1], "version"))) {
     PrintVersion();
     return 0;
