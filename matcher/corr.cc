@@ -12,16 +12,20 @@ namespace F = torch::nn::functional;
 
 namespace rgm {
 
-CorrPyramid::CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels, int radius)
+CorrPyramid::CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels, int radius,
+                         bool bfloat16)
     : levels_(levels), radius_(radius) {
   TORCH_CHECK(f_ref.dim() == 4 && f_ref.sizes() == f_tgt.sizes(), "CorrPyramid: expected two [B,D,H,W]");
   batch_ = f_ref.size(0);
   const int64_t d = f_ref.size(1);
   height_ = f_ref.size(2);
   width_ = f_ref.size(3);
-  auto a = f_ref.flatten(2).transpose(1, 2) * (1.0 / std::sqrt(static_cast<double>(d)));  // [B, HW, D]
-  auto b = f_tgt.flatten(2);                                                          // [B, D, HW]
-  full_ = torch::matmul(a, b);                                                        // [B, HW, HW]
+  TORCH_CHECK(!bfloat16 || (!f_ref.is_cuda() && !torch::GradMode::is_enabled()),
+              "CorrPyramid: bfloat16 is for CPU inference");
+  const auto stored = [&](const torch::Tensor& t) { return bfloat16 ? t.to(torch::kBFloat16) : t; };
+  auto a = stored(f_ref.flatten(2).transpose(1, 2) * (1.0 / std::sqrt(static_cast<double>(d))));  // [B, HW, D]
+  auto b = stored(f_tgt.flatten(2));                                                          // [B, D, HW]
+  full_ = torch::matmul(a, b);                                                                // [B, HW, HW]
   pyramid_.push_back(full_.reshape({batch_ * height_ * width_, 1, height_, width_}));
   // Average pooling over the target's pixels is linear: level l is the
   // correlation with the target's features average-pooled l times -- the
@@ -30,7 +34,8 @@ CorrPyramid::CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt,
   for (int l = 1; l < levels; ++l) {
     if (pooled.size(2) < 2 || pooled.size(3) < 2) break;
     pooled = F::avg_pool2d(pooled, F::AvgPool2dFuncOptions(2).stride(2));
-    pyramid_.push_back(torch::matmul(a, pooled.flatten(2)).reshape({batch_ * height_ * width_, 1, pooled.size(2), pooled.size(3)}));
+    pyramid_.push_back(torch::matmul(a, stored(pooled.flatten(2)))
+                           .reshape({batch_ * height_ * width_, 1, pooled.size(2), pooled.size(3)}));
   }
 }
 
@@ -158,14 +163,14 @@ torch::Tensor GlobalMatchingFlowFromFeatures(const torch::Tensor& f_ref, const t
 torch::Tensor GlobalMatchingFlow(const torch::Tensor& corr, int64_t h, int64_t w) {
   const int64_t b = corr.size(0), n = h * w;
   TORCH_CHECK(corr.size(1) == n && corr.size(2) == n, "GlobalMatchingFlow: corr must be [B,HW,HW]");
-  auto grid = CoordsGrid(1, h, w, corr.options()).view({2, n}).t();  // [HW, 2]
+  auto grid = CoordsGrid(1, h, w, corr.options().dtype(torch::kFloat)).view({2, n}).t();  // [HW, 2]
   // Rows of the softmax at a time, kept cache-resident: at 640x448 global
   // matching took 83 ms a pair in chunks of 256 rows, 212 ms in chunks of 4096.
   const int64_t chunk = 256;
   std::vector<torch::Tensor> parts;
   for (int64_t start = 0; start < n; start += chunk) {
     const int64_t end = std::min(n, start + chunk);
-    auto prob = torch::softmax(corr.slice(1, start, end), -1);  // [B, c, HW]
+    auto prob = torch::softmax(corr.slice(1, start, end), -1, torch::kFloat);  // [B, c, HW], float32 from any volume
     parts.push_back(torch::matmul(prob, grid));                 // [B, c, 2]
   }
   auto matched = torch::cat(parts, 1);  // [B, HW, 2]

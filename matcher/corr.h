@@ -15,14 +15,16 @@ namespace rgm {
 // average-pooled over the target axes into `levels` levels.
 class CorrPyramid {
  public:
-  CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels, int radius);
+  // bfloat16 (CPU inference): the products and the stored levels in
+  // bfloat16, half the memory; lookups and global matching still return float32.
+  CorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels, int radius, bool bfloat16 = false);
 
   // coords: [B, 2, H, W] target positions at 1/8. Returns the (2r+1)^2 values
   // around coords/2^l at every level l: [B, levels * (2r+1)^2, H, W].
   torch::Tensor Lookup(const torch::Tensor& coords) const;
   int Channels() const { return levels_ * (2 * radius_ + 1) * (2 * radius_ + 1); }
 
-  // Level-0 correlation [B, H*W, H*W].
+  // Level-0 correlation [B, H*W, H*W] (float32, or bfloat16 when made so).
   const torch::Tensor& Full() const { return full_; }
   // Level l of the pyramid, [B*H*W, 1, h_l, w_l].
   const torch::Tensor& Level(int l) const { return pyramid_.at(l); }

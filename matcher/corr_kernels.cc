@@ -12,42 +12,52 @@ namespace {
 // Bilinear lookup of a (2r+1)^2 window in one correlation map per query:
 // map [N, h, w], centre [N, 2] (x, y) -> [N, (2r+1)^2], ordered (dy, dx)
 // row-major, zero outside the map (grid_sample's zeros padding).
+// The bilinear windows of WindowLookupCpu from a map of float or bfloat16
+// values (read as float; the output is float32).
+template <typename T>
+void WindowLookupForward(const T* pm, const float* pc, float* po, int64_t n, int64_t h, int64_t w, int64_t r) {
+  const int64_t side = 2 * r + 1;
+  at::parallel_for(0, n, 256, [&](int64_t begin, int64_t end) {
+    std::vector<float> v((side + 1) * (side + 1));
+    for (int64_t q = begin; q < end; ++q) {
+      const float cx = pc[2 * q], cy = pc[2 * q + 1];
+      const float fx = std::floor(cx), fy = std::floor(cy);
+      const float ax = cx - fx, ay = cy - fy;
+      const int64_t x0 = static_cast<int64_t>(fx) - r, y0 = static_cast<int64_t>(fy) - r;
+      const T* row = pm + q * h * w;
+      for (int64_t j = 0; j <= side; ++j) {
+        const int64_t y = y0 + j;
+        for (int64_t i = 0; i <= side; ++i) {
+          const int64_t x = x0 + i;
+          v[j * (side + 1) + i] = (x >= 0 && y >= 0 && x < w && y < h) ? static_cast<float>(row[y * w + x]) : 0.f;
+        }
+      }
+      const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
+      float* o = po + q * side * side;
+      for (int64_t j = 0; j < side; ++j) {
+        for (int64_t i = 0; i < side; ++i) {
+          const float* p = v.data() + j * (side + 1) + i;
+          o[j * side + i] = w00 * p[0] + w10 * p[1] + w01 * p[side + 1] + w11 * p[side + 2];
+        }
+      }
+    }
+  });
+}
+
 class WindowLookupFunction : public torch::autograd::Function<WindowLookupFunction> {
  public:
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& map,
                                const torch::Tensor& centre, int64_t radius) {
     auto m = map.contiguous();
     auto c = centre.detach().contiguous();
-    const int64_t n = m.size(0), h = m.size(1), w = m.size(2), r = radius, side = 2 * r + 1;
-    auto out = torch::empty({n, side * side}, m.options());
-    const float* pm = m.data_ptr<float>();
-    const float* pc = c.data_ptr<float>();
-    float* po = out.data_ptr<float>();
-    at::parallel_for(0, n, 256, [&](int64_t begin, int64_t end) {
-      std::vector<float> v((side + 1) * (side + 1));
-      for (int64_t q = begin; q < end; ++q) {
-        const float cx = pc[2 * q], cy = pc[2 * q + 1];
-        const float fx = std::floor(cx), fy = std::floor(cy);
-        const float ax = cx - fx, ay = cy - fy;
-        const int64_t x0 = static_cast<int64_t>(fx) - r, y0 = static_cast<int64_t>(fy) - r;
-        const float* row = pm + q * h * w;
-        for (int64_t j = 0; j <= side; ++j) {
-          const int64_t y = y0 + j;
-          for (int64_t i = 0; i <= side; ++i) {
-            const int64_t x = x0 + i;
-            v[j * (side + 1) + i] = (x >= 0 && y >= 0 && x < w && y < h) ? row[y * w + x] : 0.f;
-          }
-        }
-        const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
-        float* o = po + q * side * side;
-        for (int64_t j = 0; j < side; ++j) {
-          for (int64_t i = 0; i < side; ++i) {
-            const float* p = v.data() + j * (side + 1) + i;
-            o[j * side + i] = w00 * p[0] + w10 * p[1] + w01 * p[side + 1] + w11 * p[side + 2];
-          }
-        }
-      }
-    });
+    const int64_t n = m.size(0), h = m.size(1), w = m.size(2), side = 2 * radius + 1;
+    auto out = torch::empty({n, side * side}, m.options().dtype(torch::kFloat));
+    if (m.scalar_type() == torch::kBFloat16) {
+      TORCH_CHECK(!torch::GradMode::is_enabled(), "WindowLookupCpu: bfloat16 maps are for inference");
+      WindowLookupForward(m.data_ptr<at::BFloat16>(), c.data_ptr<float>(), out.data_ptr<float>(), n, h, w, radius);
+    } else {
+      WindowLookupForward(m.data_ptr<float>(), c.data_ptr<float>(), out.data_ptr<float>(), n, h, w, radius);
+    }
     ctx->save_for_backward({c});
     ctx->saved_data["radius"] = radius;
     ctx->saved_data["h"] = h;

@@ -153,7 +153,9 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   std::optional<ProfileScope> part;
   part.emplace("./all-pairs volume");
   if (on_the_fly) fly.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
-  if (!on_the_fly) volume.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
+  // In bfloat16 inference the volume is too (measured on the flow sets: BENCHMARKS.md, session 12).
+  const bool volume_bf16 = low && !torch::GradMode::is_enabled();
+  if (!on_the_fly) volume.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0], volume_bf16);
   auto lookup = [&](const torch::Tensor& coords) { return fly ? fly->Lookup(coords) : volume->Lookup(coords); };
   part.emplace("./hidden and context");
   auto hidden = torch::tanh(Convolve(hidden_init_, ref8, low));  // [B', Hd0, H/8, W/8]

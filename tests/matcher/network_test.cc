@@ -186,6 +186,26 @@ TEST(Network, CorrelationLevelsArePooledVolumes) {
   }
 }
 
+// The bfloat16 volume (CPU inference) looks up and matches globally as the
+// float32 one does, to bfloat16's rounding: lookups within 1 % of the values'
+// range, global-matching flow within 0.05 px at 1/8.
+TEST(Network, BFloat16VolumeLooksUpAsFloat32) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(9);
+  auto fa = torch::randn({2, 32, 12, 16}), fb = torch::randn({2, 32, 12, 16});
+  const CorrPyramid f32(fa, fb, 4, 3), bf16(fa, fb, 4, 3, true);
+  EXPECT_EQ(bf16.Full().scalar_type(), torch::kBFloat16);
+  auto coords = CoordsGrid(2, 12, 16, fa.options()) + 3 * torch::rand({2, 2, 12, 16}) - 1.5;
+  const auto x = f32.Lookup(coords), y = bf16.Lookup(coords);
+  ASSERT_EQ(y.scalar_type(), torch::kFloat);
+  ASSERT_EQ(x.sizes(), y.sizes());
+  const float range = x.abs().max().item<float>();
+  EXPECT_LT((x - y).abs().max().item<float>(), 0.01f * range);
+  const auto gx = GlobalMatchingFlow(f32.Full(), 12, 16), gy = GlobalMatchingFlow(bf16.Full(), 12, 16);
+  ASSERT_EQ(gy.scalar_type(), torch::kFloat);
+  EXPECT_LT((gx - gy).abs().max().item<float>(), 0.05f);
+}
+
 TEST(Network, OnTheFlyCorrelationGivesTheSameFlow) {
   torch::NoGradGuard no_grad;
   torch::manual_seed(8);
