@@ -558,6 +558,7 @@ ReportPage WriteReportPage(const ReportPageOptions& options) {
   page.path = (fs::path(d.options.workspace_path) / "report.html").string();
   WriteFileAtomically(page.path, h.str());
   page.images = static_cast<int>(d.rows.size());
+  page.has_model = d.has_model;
   for (const ImageRow& r : d.rows) {
     page.registered += r.registered;
     if (d.has_model && !r.registered) page.unregistered.push_back(r.image.name);

@@ -39,6 +39,7 @@ struct ReportPageOptions {
 struct ReportPage {
   std::string path;                       // WS/report.html
   int images = 0, registered = 0;
+  bool has_model = false;                 // WS/sparse/0 was there
   std::vector<std::string> unregistered;  // names, in name order
   std::vector<std::string> files;         // the pictures written, relative to WS
 };

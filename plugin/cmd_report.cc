@@ -1,5 +1,7 @@
 // rgm report: WS/report.html for any workspace (rgm's, or one whose database
 // and model came from COLMAP's SIFT pipeline).
+#include <string>
+
 #include "pipeline/report_page.h"
 #include "plugin/commands.h"
 #include "plugin/option_groups.h"
@@ -24,7 +26,8 @@ int RunReportCommand(int argc, char** argv) {
   if (!p.Parse(argc, argv)) return 0;
   o.Check();
   const ReportPage page = WriteReportPage(o);
-  LOG_INFO << page.path << ": " << page.registered << "/" << page.images << " images registered, "
+  LOG_INFO << page.path << ": " << page.images << " images, "
+           << (page.has_model ? std::to_string(page.registered) + " registered" : "no model in WS/sparse/0") << ", "
            << page.files.size() << " pictures";
   if (!page.unregistered.empty()) {
     std::string names;
