@@ -13,6 +13,24 @@ namespace rgm {
 namespace {
 nn::Conv2d Conv1x1(int in, int out) { return nn::Conv2d(nn::Conv2dOptions(in, out, 1)); }
 torch::Tensor Float32(const torch::Tensor& t) { return t.scalar_type() == torch::kFloat32 ? t : t.to(torch::kFloat32); }
+
+// The 1/8 all-pairs correlation: a volume (bfloat16 in bfloat16 inference,
+// measured on the flow sets: BENCHMARKS.md, session 12), or computed on the
+// fly where the volume would take more than `max_bytes` (CPU float32 inference).
+struct Correlation8 {
+  Correlation8(const torch::Tensor& ref8, const torch::Tensor& tgt8, int levels, int radius, int64_t max_bytes,
+               bool low) {
+    const bool on_the_fly = !torch::GradMode::is_enabled() && !ref8.is_cuda() &&
+                            ref8.scalar_type() == torch::kFloat32 &&
+                            CorrPyramidBytes(ref8.size(0), ref8.size(2), ref8.size(3)) > max_bytes;
+    if (on_the_fly) fly.emplace(ref8, tgt8, levels, radius);
+    else volume.emplace(ref8, tgt8, levels, radius, low && !torch::GradMode::is_enabled());
+  }
+  torch::Tensor Lookup(const torch::Tensor& coords) const { return fly ? fly->Lookup(coords) : volume->Lookup(coords); }
+
+  std::optional<CorrPyramid> volume;
+  std::optional<OnTheFlyCorrPyramid> fly;
+};
 }  // namespace
 
 RGMImpl::RGMImpl(const RGMOptions& o) : options_(o) {
@@ -146,17 +164,9 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   // 1/8: all-pairs correlation pyramid (a volume, or on the fly when large).
   section.emplace("./4 correlation and global matching 1-8");
   const int64_t h8 = H / 8, w8 = W / 8;
-  const bool on_the_fly = !torch::GradMode::is_enabled() && !ref8.is_cuda() &&
-                          ref8.scalar_type() == torch::kFloat32 && CorrPyramidBytes(bb, h8, w8) > max_corr_bytes_;
-  std::optional<CorrPyramid> volume;
-  std::optional<OnTheFlyCorrPyramid> fly;
-  std::optional<ProfileScope> part;
-  part.emplace("./all-pairs volume");
-  if (on_the_fly) fly.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0]);
-  // In bfloat16 inference the volume is too (measured on the flow sets: BENCHMARKS.md, session 12).
-  const bool volume_bf16 = low && !torch::GradMode::is_enabled();
-  if (!on_the_fly) volume.emplace(ref8, tgt8, options_.corr_levels, options_.radii[0], volume_bf16);
-  auto lookup = [&](const torch::Tensor& coords) { return fly ? fly->Lookup(coords) : volume->Lookup(coords); };
+  std::optional<ProfileScope> part("./all-pairs volume");
+  const Correlation8 corr8(ref8, tgt8, options_.corr_levels, options_.radii[0], max_corr_bytes_, low);
+  auto lookup = [&](const torch::Tensor& coords) { return corr8.Lookup(coords); };
   part.emplace("./hidden and context");
   auto hidden = torch::tanh(Convolve(hidden_init_, ref8, low));  // [B', Hd0, H/8, W/8]
   auto context = torch::relu(Convolve(context8_, ref8, low));     // [B', Cd0, H/8, W/8]
@@ -194,7 +204,7 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
 
   if (options_.global_init) {
     ProfileScope part("./global matching");
-    flow = fly ? GlobalMatchingFlowFromFeatures(ref8, tgt8) : GlobalMatchingFlow(volume->Full(), h8, w8);
+    flow = corr8.fly ? GlobalMatchingFlowFromFeatures(ref8, tgt8) : GlobalMatchingFlow(corr8.volume->Full(), h8, w8);
     if (all_predictions) record(ResizeFlow(flow, H, W), 0);
   } else {
     flow = torch::zeros({bb, 2, h8, w8}, ref8.options());
