@@ -68,7 +68,7 @@ torch::Tensor CorrPyramid::Lookup(const torch::Tensor& coords) const {
     }
     out.push_back(values.view({batch_, height_, width_, -1}));
   }
-  return torch::cat(out, -1).permute({0, 3, 1, 2}).contiguous();
+  return torch::cat(out, -1).permute({0, 3, 1, 2}).contiguous(torch::MemoryFormat::ChannelsLast);
 }
 
 OnTheFlyCorrPyramid::OnTheFlyCorrPyramid(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, int levels,

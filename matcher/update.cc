@@ -20,7 +20,9 @@ torch::Tensor MotionEncoderImpl::forward(const torch::Tensor& corr, const torch:
   auto c = torch::relu(convc1_(corr));
   auto f = torch::relu(convf2_(torch::relu(convf1_(flow))));
   auto m = torch::relu(conv_(torch::cat({c, f}, 1)));
-  return torch::cat({m, flow}, 1);
+  // The flow in the convolutions' type: the next convolution casts it so
+  // anyway, and a concatenation of mixed types takes a slow copy.
+  return torch::cat({m, flow.to(m.scalar_type())}, 1);
 }
 
 ConvGRUImpl::ConvGRUImpl(int hidden_dim, int input_dim, int gate_kernel) : hidden_dim_(hidden_dim) {
