@@ -7,12 +7,43 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 
+# RGM_TRAINING_ONLY: the `rgm` program with `train` and `export` alone, for a machine that has LibTorch
+# (CUDA) but neither OpenCV's codecs nor Ceres, SQLite or COLMAP: OpenCV core and imgproc and the stb
+# image headers found under RGM_DEPS_PREFIX (Debian packages unpacked there; scripts/device/).
+option(RGM_TRAINING_ONLY "Build rgm with train and export only (a GPU machine)" OFF)
+set(RGM_DEPS_PREFIX "" CACHE PATH "where a training-only build finds OpenCV core/imgproc, Eigen and stb (usr/ below it)")
+
 find_package(Torch REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
-find_package(Eigen3 REQUIRED NO_MODULE)
-find_package(Ceres REQUIRED)
-find_package(SQLite3 REQUIRED)
 find_package(Threads REQUIRED)
+if(RGM_TRAINING_ONLY)
+  set(deps_hints "")
+  if(RGM_DEPS_PREFIX)
+    set(deps_hints HINTS "${RGM_DEPS_PREFIX}/usr")
+    list(PREPEND CMAKE_PREFIX_PATH "${RGM_DEPS_PREFIX}/usr")
+  endif()
+  find_package(Eigen3 REQUIRED NO_MODULE)
+  find_path(RGM_OPENCV_INCLUDE opencv2/core.hpp PATH_SUFFIXES include/opencv4 opencv4 ${deps_hints} REQUIRED)
+  find_path(RGM_STB_INCLUDE stb_image.h PATH_SUFFIXES include/stb stb ${deps_hints} REQUIRED)
+  find_library(RGM_OPENCV_CORE opencv_core PATH_SUFFIXES lib/x86_64-linux-gnu ${deps_hints} REQUIRED)
+  find_library(RGM_OPENCV_IMGPROC opencv_imgproc PATH_SUFFIXES lib/x86_64-linux-gnu ${deps_hints} REQUIRED)
+  add_library(rgm_opencv INTERFACE)
+  target_include_directories(rgm_opencv SYSTEM INTERFACE ${RGM_OPENCV_INCLUDE} ${RGM_STB_INCLUDE})
+  target_link_libraries(rgm_opencv INTERFACE ${RGM_OPENCV_IMGPROC} ${RGM_OPENCV_CORE})
+  target_compile_definitions(rgm_opencv INTERFACE RGM_TRAINING_ONLY RGM_IMAGE_CODEC_STB)
+  if(RGM_DEPS_PREFIX)
+    # The unpacked libraries' own dependencies (BLAS and LAPACK under Debian's alternatives folders), at link and run time.
+    set(deps_lib "${RGM_DEPS_PREFIX}/usr/lib/x86_64-linux-gnu")
+    set(deps_path "${deps_lib}:${deps_lib}/blas:${deps_lib}/lapack")
+    target_link_options(rgm_opencv INTERFACE "LINKER:-rpath-link,${deps_path}" "LINKER:-rpath,${deps_path}")
+  endif()
+  set(OpenCV_LIBS rgm_opencv)
+  message(STATUS "training-only build: OpenCV ${RGM_OPENCV_CORE}, stb ${RGM_STB_INCLUDE}")
+else()
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
+  find_package(Eigen3 REQUIRED NO_MODULE)
+  find_package(Ceres REQUIRED)
+  find_package(SQLite3 REQUIRED)
+endif()
 
 set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
 add_compile_options(-Wall -Wno-sign-compare)
@@ -29,13 +60,39 @@ add_library(rgm_synth STATIC
   synth/homography_pairs.cc synth/layer_pairs.cc synth/photo_bank.cc synth/camera.cc synth/scene.cc synth/renderer.cc)
 target_link_libraries(rgm_synth PUBLIC rgm_util)
 
-add_library(rgm_matcher STATIC
+# The network and its weights (all a training run needs of the matcher).
+set(RGM_NETWORK_SOURCES
   matcher/options.cc matcher/geometry.cc matcher/extractor.cc matcher/transformer.cc
   matcher/corr.cc matcher/corr_kernels.cc matcher/precision.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
-  matcher/dense_matcher.cc matcher/alignment.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/flow_io.cc matcher/flops.cc
-  matcher/factory.cc)
+  matcher/flow_io.cc matcher/flops.cc)
+if(RGM_TRAINING_ONLY)
+  add_library(rgm_matcher STATIC ${RGM_NETWORK_SOURCES})
+else()
+  add_library(rgm_matcher STATIC ${RGM_NETWORK_SOURCES}
+    matcher/dense_matcher.cc matcher/alignment.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc
+    matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/factory.cc)
+endif()
 target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})
 target_compile_definitions(rgm_matcher PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")  # where DefaultWeightsPath looks last
+
+# The git revision of the build, for `rgm --version` (refreshed at every build).
+add_custom_target(rgm_git_revision
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_BINARY_DIR}/generated/git_revision.h
+          -P ${CMAKE_SOURCE_DIR}/cmake/git_revision.cmake
+  BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/git_revision.h)
+
+if(RGM_TRAINING_ONLY)
+  # Training and export: the synthetic data, the dataset readers (their COLMAP model reader), the trainer.
+  add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc
+    sfm/model_io.cc db/camera_models.cc)
+  target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth)
+  add_executable(rgm plugin/main.cc plugin/cmd_train.cc plugin/cmd_export.cc)
+  add_dependencies(rgm rgm_git_revision)
+  target_include_directories(rgm PRIVATE ${CMAKE_BINARY_DIR}/generated)
+  target_compile_definitions(rgm PRIVATE RGM_VERSION="${PROJECT_VERSION}")
+  target_link_libraries(rgm PRIVATE rgm_train)
+  return()
+endif()
 
 add_library(rgm_db STATIC db/database.cc db/camera_models.cc db/exif.cc)
 target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
@@ -64,11 +121,6 @@ add_library(rgm_plugin STATIC
   plugin/cmd_posegraph.cc plugin/cmd_report.cc)
 target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_global rgm_train)
 
-# The git revision of the build, for `rgm --version` (refreshed at every build).
-add_custom_target(rgm_git_revision
-  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_BINARY_DIR}/generated/git_revision.h
-          -P ${CMAKE_SOURCE_DIR}/cmake/git_revision.cmake
-  BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/git_revision.h)
 add_executable(rgm plugin/main.cc)
 add_dependencies(rgm rgm_git_revision)
 target_include_directories(rgm PRIVATE ${CMAKE_BINARY_DIR}/generated)

@@ -6,12 +6,9 @@
 #include <string>
 
 #include "matcher/dense_matcher.h"
+#include "matcher/weights.h"  // DefaultWeightsPath
 
 namespace rgm {
-
-// The shipped model: next to the binary (../models, ../../models,
-// ../share/rgm) or in the source tree. Empty when not found.
-std::string DefaultWeightsPath();
 
 // The RGM matcher from the options, with the shipped model when no weights
 // are given (UserError when there is none).

@@ -1,6 +1,7 @@
 #include "matcher/precision.h"
 
 #include <ATen/autocast_mode.h>
+#include <torch/version.h>
 
 #include <cstdlib>
 #include <fstream>
@@ -38,18 +39,43 @@ bool CpuHasNativeBfloat16() {
   return has;
 }
 
+// LibTorch 2.4 made autocast's switches per device type (the CPU ones
+// deprecated); the build must work with Debian's 1.13 and a GPU machine's 2.x.
+#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
+#define RGM_AUTOCAST_PER_DEVICE 1
+#endif
+
+namespace {
+bool CpuAutocastEnabled() {
+#ifdef RGM_AUTOCAST_PER_DEVICE
+  return at::autocast::is_autocast_enabled(at::kCPU);
+#else
+  return at::autocast::is_cpu_enabled();
+#endif
+}
+
+void SetCpuAutocast(bool enabled) {
+#ifdef RGM_AUTOCAST_PER_DEVICE
+  if (enabled) at::autocast::set_autocast_dtype(at::kCPU, at::kBFloat16);
+  at::autocast::set_autocast_enabled(at::kCPU, enabled);
+#else
+  if (enabled) at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+  at::autocast::set_cpu_enabled(enabled);
+#endif
+}
+}  // namespace
+
 CpuBfloat16Scope::CpuBfloat16Scope(bool enabled) : enabled_(enabled) {
   if (!enabled_) return;
-  previous_ = at::autocast::is_cpu_enabled();
-  at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
-  at::autocast::set_cpu_enabled(true);
+  previous_ = CpuAutocastEnabled();
+  SetCpuAutocast(true);
   at::autocast::increment_nesting();
 }
 
 CpuBfloat16Scope::~CpuBfloat16Scope() {
   if (!enabled_) return;
   if (at::autocast::decrement_nesting() == 0) at::autocast::clear_cache();
-  at::autocast::set_cpu_enabled(previous_);
+  SetCpuAutocast(previous_);
 }
 
 }  // namespace rgm

@@ -1,11 +1,14 @@
 #include "matcher/weights.h"
 
+#include <unistd.h>
+
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <set>
 #include <sstream>
+#include <vector>
 
 #include "util/hash.h"
 #include "util/logging.h"
@@ -263,6 +266,27 @@ MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::st
     (*meta)["file.content_hash"] = ChecksumHex(file.content_hash);
   }
   return net;
+}
+
+std::string DefaultWeightsPath() {
+  namespace fs = std::filesystem;
+  const std::string file = "models/rgm_small.rgmw";
+  std::vector<fs::path> roots;
+  char buf[4096];
+  const ssize_t n = readlink("/proc/self/exe", buf, sizeof(buf) - 1);
+  if (n > 0) {
+    buf[n] = '\0';
+    const fs::path exe_dir = fs::path(buf).parent_path();
+    roots = {exe_dir, exe_dir.parent_path(), exe_dir.parent_path().parent_path(), exe_dir.parent_path() / "share/rgm"};
+  }
+#ifdef RGM_SOURCE_DIR
+  roots.emplace_back(RGM_SOURCE_DIR);
+#endif
+  for (const auto& r : roots) {
+    std::error_code ec;
+    if (fs::exists(r / file, ec)) return (r / file).string();
+  }
+  return "";
 }
 
 }  // namespace rgm

@@ -73,4 +73,8 @@ MatcherNet LoadMatcherNet(const std::string& path, std::map<std::string, std::st
 // `ignore_prefix` (a training checkpoint's "optim." state).
 MatcherNet MatcherNetFromFile(const WeightsFile& file, const std::string& path, const std::string& ignore_prefix = "");
 
+// The shipped model: next to the binary (../models, ../../models,
+// ../share/rgm) or in the source tree. Empty when not found.
+std::string DefaultWeightsPath();
+
 }  // namespace rgm

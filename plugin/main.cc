@@ -12,7 +12,6 @@
 #include "matcher/precision.h"
 #include "matcher/weights.h"
 #include "plugin/commands.h"
-#include "plugin/option_groups.h"
 #include "util/allocator.h"
 #include "util/logging.h"
 
@@ -26,6 +25,7 @@ struct Command {
 
 const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
+#ifndef RGM_TRAINING_ONLY
       // The stages (plugin/cmd_pipeline.cc).
       {"database_creator", rgm::RunDatabaseCreator, "create a COLMAP 3.8 database (and add images)"},
       {"match", rgm::RunMatch, "dense RGM matching into keypoints and matches (or one shard of the pairs)"},
@@ -38,8 +38,10 @@ const std::vector<Command>& Commands() {
       {"posegraph", rgm::RunPoseGraphCommand, "initial poses from the view graph (rotation + position averaging)"},
       // Pairs, the model and measurements (cmd_pair.cc, cmd_train.cc, cmd_eval.cc, cmd_export.cc).
       {"pair", rgm::RunPair, "match two images: flows, certainties, matches, pictures"},
-      {"train", rgm::RunTrain, "train the network (stage matching, then uncertainty)"},
       {"eval", rgm::RunEval, "evaluate: rgm eval flow | pose | sfm | recall_plot"},
+#endif
+      // A training-only build (-DRGM_TRAINING_ONLY=ON, for a GPU machine) has these two alone.
+      {"train", rgm::RunTrain, "train the network (stage matching, then uncertainty)"},
       {"export", rgm::RunExport, "a training output as a model file to ship (eval iterations, half precision)"},
   };
   return commands;

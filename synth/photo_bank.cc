@@ -1,5 +1,6 @@
 #include "synth/photo_bank.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <map>
 #include <opencv2/imgproc.hpp>
@@ -35,7 +36,10 @@ PhotoBank::PhotoBank(const std::vector<std::string>& folders, const PhotoBankOpt
   for (auto& [folder, paths] : by_folder) {
     const bool one_picture = fs::path(folder).filename() == "images" &&
                              fs::path(folder).parent_path().filename() == "contents";
+    // In name order: the directory's own order differs between machines,
+    // and the validation split (every 8th photo) follows this order.
     std::vector<fs::path> chosen = paths;
+    std::sort(chosen.begin(), chosen.end());
     if (one_picture) {
       std::sort(chosen.begin(), chosen.end(), [](const fs::path& a, const fs::path& b) {
         return fs::file_size(a) > fs::file_size(b);

@@ -93,6 +93,25 @@ class SceneSource : public FlowSource {
   int uses_ = 0;
 };
 
+// Wide baselines: scale changes up to 4x either way, any in-plane rotation,
+// strong perspective.
+HomographyPairOptions WideHomographyOptions(HomographyPairOptions wide) {
+  wide.max_rotation_deg = 180;
+  wide.large_rotation_prob = 0;
+  wide.min_scale = 0.25;
+  wide.max_scale = 4.0;
+  wide.max_perspective = 0.3;
+  wide.mild_prob = 0.1;
+  return wide;
+}
+
+LayerPairOptions LayerOptions(const TrainOptions& o) {
+  LayerPairOptions lp;
+  lp.height = o.height;
+  lp.width = o.width;
+  return lp;
+}
+
 std::vector<std::pair<std::string, double>> ParseDataList(const std::string& text) {
   std::vector<std::pair<std::string, double>> list;
   std::stringstream s(text);
@@ -111,6 +130,43 @@ std::vector<std::pair<std::string, double>> ParseDataList(const std::string& tex
 
 }  // namespace
 
+namespace {
+
+// Training pairs from every source in `list` over the training photos (one
+// lane: the sources keep state, so each data thread has its own).
+std::shared_ptr<MixedSource> TrainingSource(const std::vector<std::pair<std::string, double>>& list,
+                                            const std::shared_ptr<PhotoBank>& bank, const TrainOptions& o) {
+  HomographyPairOptions hp;
+  hp.height = o.height;
+  hp.width = o.width;
+  auto train = std::make_shared<MixedSource>();
+  for (const auto& [name, weight] : list) {
+    if (name == "homography") {
+      train->Add(std::make_shared<HomographySource>("homography", bank, hp, true), weight);
+    } else if (name == "homography_wide") {
+      train->Add(std::make_shared<HomographySource>("homography_wide", bank, WideHomographyOptions(hp), true), weight);
+    } else if (name == "layers") {
+      train->Add(std::make_shared<LayerSource>("layers", bank, LayerOptions(o), true), weight);
+    } else if (name == "scenes") {
+      train->Add(std::make_shared<SceneSource>(bank, o.height, o.width, true), weight);
+    } else if (name.find(':') != std::string::npos) {
+      // A real dataset: KIND:PATH (validation stays on the held-out synthetic pairs).
+      SpatialAugmentOptions spatial;
+      spatial.crop_height = o.height;
+      spatial.crop_width = o.width;
+      const std::string kind = name.substr(0, name.find(':')), path = name.substr(name.find(':') + 1);
+      train->Add(MakeDatasetReader(kind, path, spatial, true), weight);
+    } else {
+      RGM_USER_ERROR << "--data: unknown source '" << name
+                     << "' (homography, homography_wide, layers, scenes, or KIND:PATH with KIND chairs, things, sintel, kitti, tartanair, "
+                        "megadepth)";
+    }
+  }
+  return train;
+}
+
+}  // namespace
+
 TrainingData MakeTrainingData(const TrainOptions& o) {
   const auto folders = o.photo_folders.empty() ? DefaultPhotoFolders() : o.photo_folders;
   PhotoBank all(folders);
@@ -121,55 +177,31 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
   auto train_bank = std::make_shared<PhotoBank>(train_photos);
   auto val_bank = std::make_shared<PhotoBank>(val_photos);
 
+  const auto list = ParseDataList(o.data);
+  TrainingData data;
+  for (int lane = 0; lane < o.data_threads; ++lane) data.train.push_back(TrainingSource(list, train_bank, o));
+
+  // Validation: the synthetic sources over the held-out photos, unaugmented.
   HomographyPairOptions hp;
   hp.height = o.height;
   hp.width = o.width;
-  TrainingData data;
-  data.train = std::make_shared<MixedSource>();
   MixedSource validation;
   int validation_sources = 0;
   std::shared_ptr<HomographySource> wide_validation;
-  for (const auto& [name, weight] : ParseDataList(o.data)) {
+  for (const auto& [name, weight] : list) {
     if (name == "homography") {
-      data.train->Add(std::make_shared<HomographySource>("homography", train_bank, hp, true), weight);
       validation.Add(std::make_shared<HomographySource>("homography", val_bank, hp, false), weight);
       ++validation_sources;
     } else if (name == "homography_wide") {
-      // Wide baselines: scale changes up to 4x either way, any in-plane
-      // rotation, strong perspective. Training only: the validation set
-      // stays that of the other sources (comparable across runs); the
-      // per-bin table of rgm_bench_wide measures this regime.
-      HomographyPairOptions wide = hp;
-      wide.max_rotation_deg = 180;
-      wide.large_rotation_prob = 0;
-      wide.min_scale = 0.25;
-      wide.max_scale = 4.0;
-      wide.max_perspective = 0.3;
-      wide.mild_prob = 0.1;
-      data.train->Add(std::make_shared<HomographySource>("homography_wide", train_bank, wide, true), weight);
-      wide_validation = std::make_shared<HomographySource>("homography_wide", val_bank, wide, false);
+      // Training only: the validation set stays that of the other sources
+      // (comparable across runs); rgm_bench_wide measures this regime.
+      wide_validation = std::make_shared<HomographySource>("homography_wide", val_bank, WideHomographyOptions(hp), false);
     } else if (name == "layers") {
-      LayerPairOptions lp;
-      lp.height = o.height;
-      lp.width = o.width;
-      data.train->Add(std::make_shared<LayerSource>("layers", train_bank, lp, true), weight);
-      validation.Add(std::make_shared<LayerSource>("layers", val_bank, lp, false), weight);
+      validation.Add(std::make_shared<LayerSource>("layers", val_bank, LayerOptions(o), false), weight);
       ++validation_sources;
     } else if (name == "scenes") {
-      data.train->Add(std::make_shared<SceneSource>(train_bank, o.height, o.width, true), weight);
       validation.Add(std::make_shared<SceneSource>(val_bank, o.height, o.width, false), weight);
       ++validation_sources;
-    } else if (name.find(':') != std::string::npos) {
-      // A real dataset: KIND:PATH (validation stays on the held-out synthetic pairs).
-      SpatialAugmentOptions spatial;
-      spatial.crop_height = o.height;
-      spatial.crop_width = o.width;
-      const std::string kind = name.substr(0, name.find(':')), path = name.substr(name.find(':') + 1);
-      data.train->Add(MakeDatasetReader(kind, path, spatial, true), weight);
-    } else {
-      RGM_USER_ERROR << "--data: unknown source '" << name
-                     << "' (homography, homography_wide, layers, scenes, or KIND:PATH with KIND chairs, things, sintel, kitti, tartanair, "
-                        "megadepth)";
     }
   }
   // Wide baselines alone (or with real datasets only): validated on their own held-out pairs.

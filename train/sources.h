@@ -11,7 +11,9 @@
 namespace rgm {
 
 struct TrainingData {
-  std::shared_ptr<MixedSource> train;
+  // Training pairs: one source per data thread (--data_threads), alike but
+  // each with its own state (a rendered scene serves several pairs).
+  std::vector<std::shared_ptr<MixedSource>> train;
   std::vector<FlowBatch> validation;  // fixed, from held-out photos and seeds
 };
 

@@ -43,6 +43,8 @@ struct TrainOptions {
   // linear layers and attention; matcher/precision.h).
   Precision precision = Precision::kFloat32;
   bool prefetch = true;                // make the next batch on its own thread during the step
+  int data_threads = 1;                // threads making a batch's samples, each with its own sources
+  double max_minutes = 0;              // leave, with a checkpoint, after this many minutes in this run (0: no limit)
   // Data: comma-separated source=weight list, e.g. "homography=1,scenes=1".
   std::string data = "homography=1";
   std::vector<std::string> photo_folders;  // empty: the installed defaults

@@ -209,7 +209,7 @@ Trainer::Trainer(const TrainOptions& o)
            << " trained parameters, device " << (device_.is_cuda() ? "CUDA" : "CPU") << ", "
            << torch::get_num_threads() << " threads, " << (bfloat16_ ? "bfloat16" : "float32")
            << (o.prefetch ? ", batches made ahead on their own thread" : "");
-  LOG_INFO << "data: " << data_.train->Name() << "; " << data_.validation.size() << " validation batches";
+  LOG_INFO << "data: " << data_.train.front()->Name() << "; " << data_.validation.size() << " validation batches";
   OpenLog();
 }
 
@@ -343,7 +343,7 @@ void Trainer::Save(const std::string& reason) {
   file.meta["train.stage"] = stage_name_;
   file.meta["train.step"] = std::to_string(step_);
   file.meta["train.max_steps"] = std::to_string(o_.max_steps);
-  file.meta["train.data"] = data_.train->Name();
+  file.meta["train.data"] = data_.train.front()->Name();
   std::ostringstream r;
   r << next_batch_rng_;
   file.meta["train.rng"] = r.str();
@@ -351,7 +351,7 @@ void Trainer::Save(const std::string& reason) {
   SaveOptimizerState(*optimizer_, trained_, file);
   WriteWeightsFile(checkpoint_path_, file);
   std::map<std::string, std::string> facts = {
-      {"train.stage", stage_name_}, {"train.step", std::to_string(step_)}, {"train.data", data_.train->Name()}};
+      {"train.stage", stage_name_}, {"train.step", std::to_string(step_)}, {"train.data", data_.train.front()->Name()}};
   if (!matching_) {
     // The head's threshold travels with it (--Anchors/--Sampling.min_certainty default to it).
     const Validation v = Validate();
@@ -398,10 +398,24 @@ void Trainer::Run() {
   // Batches: made from rng_ in order, the next one on its own thread while
   // a step runs (--prefetch). A checkpoint stores the random state from which
   // the next step's batch is made, so a resumed run sees the same batches.
+  // Each sample is made from its own seed, drawn from rng_ in order: sample
+  // i by data thread i % --data_threads, so a batch depends on the seed
+  // state and the thread count alone, not on the threads' timing.
   next_batch_rng_ = rng_;
   const auto make_batch = [this](std::mt19937* r) {
-    std::vector<FlowSample> samples;
-    for (int i = 0; i < o_.batch_size; ++i) samples.push_back(data_.train->Sample(*r));
+    std::vector<uint32_t> seeds(o_.batch_size);
+    for (auto& seed : seeds) seed = (*r)();
+    std::vector<FlowSample> samples(o_.batch_size);
+    const auto lane_samples = [&](size_t lane) {
+      for (size_t i = lane; i < samples.size(); i += data_.train.size()) {
+        std::mt19937 sample_rng(seeds[i]);
+        samples[i] = data_.train[lane]->Sample(sample_rng);
+      }
+    };
+    std::vector<std::future<void>> lanes;
+    for (size_t lane = 1; lane < data_.train.size(); ++lane) lanes.push_back(std::async(std::launch::async, lane_samples, lane));
+    lane_samples(0);
+    for (auto& f : lanes) f.get();
     return ToBatch(samples);
   };
   std::future<FlowBatch> pending;
@@ -421,11 +435,13 @@ void Trainer::Run() {
   Timer window;
   int window_steps = 0;
   start_batch();
-  while (step_ < end_step && !g_stop_requested) {
+  Timer run_clock;
+  const auto out_of_time = [&]() { return o_.max_minutes > 0 && run_clock.ElapsedSeconds() >= 60 * o_.max_minutes; };
+  while (step_ < end_step && !g_stop_requested && !out_of_time()) {
     Timer wait;
     FlowBatch batch = take_batch();
     data_wait_seconds += wait.ElapsedSeconds();
-    if (step_ + 1 < end_step) start_batch();
+    if (step_ + 1 < end_step && !out_of_time()) start_batch();
     else next_batch_rng_ = rng_;  // no batch in flight: the state is the next batch's
     const double lr = ScheduledLearningRate(o_, step_);
     for (auto& group : optimizer_->param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
@@ -460,7 +476,7 @@ void Trainer::Run() {
   bar.Finish();
   if (pending.valid()) pending.wait();
   LOG_INFO << "waited " << data_wait_seconds << " s for training batches in this run";
-  Save(g_stop_requested ? "signal" : "end");
+  Save(g_stop_requested ? "signal" : step_ < end_step ? "max_minutes" : "end");
 }
 
 }  // namespace
@@ -468,6 +484,8 @@ void Trainer::Run() {
 void TrainOptions::Check() const {
   CheckOption(max_steps >= 1, "max_steps", max_steps, "must be at least 1");
   CheckOption(stop_after >= 0, "stop_after", stop_after, "must not be negative (0: run to max_steps)");
+  CheckOption(data_threads >= 1 && data_threads <= 256, "data_threads", data_threads, "must be 1 to 256");
+  CheckOption(max_minutes >= 0, "max_minutes", max_minutes, "must not be negative (0: no limit)");
   CheckOption(batch_size >= 1, "batch_size", batch_size, "must be at least 1");
   CheckOption(height >= 64 && height % 8 == 0, "height", height, "must be a multiple of 8, at least 64");
   CheckOption(width >= 64 && width % 8 == 0, "width", width, "must be a multiple of 8, at least 64");

@@ -3,8 +3,16 @@
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#ifdef RGM_IMAGE_CODEC_STB
+// A training-only build (CMakeLists.txt) on a machine without OpenCV's codecs.
+#define STB_IMAGE_IMPLEMENTATION
+#define STB_IMAGE_WRITE_IMPLEMENTATION
+#include <stb_image.h>
+#include <stb_image_write.h>
+#else
+#include <opencv2/imgcodecs.hpp>
+#endif
 
 #include "util/hash.h"
 #include "util/logging.h"
@@ -41,6 +49,43 @@ void CheckNotTruncated(const std::string& path, const std::vector<unsigned char>
   (void)ext;
 }
 
+// The file's pixels as cv::imdecode(IMREAD_UNCHANGED) gives them: 8 or 16
+// bits, colour in BGR(A) order; empty when the format is not known.
+cv::Mat Decode(const std::vector<unsigned char>& bytes) {
+#ifdef RGM_IMAGE_CODEC_STB
+  const auto* data = bytes.data();
+  const int size = static_cast<int>(bytes.size());
+  int w = 0, h = 0, channels = 0;
+  const bool sixteen = stbi_is_16_bit_from_memory(data, size);
+  void* pixels = sixteen ? static_cast<void*>(stbi_load_16_from_memory(data, size, &w, &h, &channels, 0))
+                         : static_cast<void*>(stbi_load_from_memory(data, size, &w, &h, &channels, 0));
+  if (!pixels) return {};
+  cv::Mat image = cv::Mat(h, w, CV_MAKETYPE(sixteen ? CV_16U : CV_8U, channels), pixels).clone();
+  stbi_image_free(pixels);
+  if (channels == 2) cv::extractChannel(image.clone(), image, 0);  // grey + alpha: grey, as OpenCV reads it
+  if (channels == 3) cv::cvtColor(image, image, cv::COLOR_RGB2BGR);
+  if (channels == 4) cv::cvtColor(image, image, cv::COLOR_RGBA2BGRA);
+  return image;
+#else
+  return cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+#endif
+}
+
+bool Encode(const std::string& path, const cv::Mat& image, int jpeg_quality) {
+#ifdef RGM_IMAGE_CODEC_STB
+  if (image.depth() != CV_8U || (image.channels() != 1 && image.channels() != 3)) return false;
+  cv::Mat rgb;
+  if (image.channels() == 3) cv::cvtColor(image, rgb, cv::COLOR_BGR2RGB);
+  else rgb = image.clone();
+  const std::string ext = Lower(fs::path(path).extension().string());
+  if (ext == ".png") return stbi_write_png(path.c_str(), rgb.cols, rgb.rows, rgb.channels(), rgb.data, static_cast<int>(rgb.step));
+  if (ext == ".jpg" || ext == ".jpeg") return stbi_write_jpg(path.c_str(), rgb.cols, rgb.rows, rgb.channels(), rgb.data, jpeg_quality);
+  return false;
+#else
+  return cv::imwrite(path, image, {cv::IMWRITE_JPEG_QUALITY, jpeg_quality});
+#endif
+}
+
 }  // namespace
 
 bool HasImageExtension(const std::string& path) {
@@ -60,7 +105,7 @@ cv::Mat ReadImage(const std::string& path) {
                                    std::istreambuf_iterator<char>());
   if (bytes.empty()) RGM_USER_ERROR << path << ": image file is empty";
   CheckNotTruncated(path, bytes);
-  cv::Mat image = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+  cv::Mat image = Decode(bytes);
   if (image.empty()) RGM_USER_ERROR << path << ": not a readable image (unknown or corrupt format)";
   if (image.depth() != CV_8U && image.depth() != CV_16U && image.depth() != CV_32F) {
     RGM_USER_ERROR << path << ": unsupported pixel depth";
@@ -87,10 +132,10 @@ cv::Mat ToRgb8(const cv::Mat& image) {
   return rgb;
 }
 
-void WriteImage(const std::string& path, const cv::Mat& image) {
+void WriteImage(const std::string& path, const cv::Mat& image, int jpeg_quality) {
   bool ok = false;
   try {
-    ok = cv::imwrite(path, image);
+    ok = Encode(path, image, jpeg_quality);
   } catch (const cv::Exception& e) {
     ok = false;
   }

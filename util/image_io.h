@@ -16,7 +16,7 @@ cv::Mat ReadImage(const std::string& path);
 cv::Mat ToRgb8(const cv::Mat& image);
 
 // Writes an image; throws UserError when the file cannot be written.
-void WriteImage(const std::string& path, const cv::Mat& image);
+void WriteImage(const std::string& path, const cv::Mat& image, int jpeg_quality = 95);
 
 // Reads only the width and height (decoding the image).
 cv::Size ReadImageSize(const std::string& path);

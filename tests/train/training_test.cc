@@ -161,7 +161,7 @@ TEST(Training, WideHomographiesTurnAndZoomFarther) {
   std::mt19937 rng(4);
   int turned = 0, zoomed = 0;
   for (int k = 0; k < 24; ++k) {
-    const FlowSample sample = data.train->Sample(rng);
+    const FlowSample sample = data.train.front()->Sample(rng);
     // Least-squares affine map p -> p + flow(p) over the known pixels.
     cv::Mat A, B;
     for (int y = 0; y < sample.flow.rows; y += 8) {
@@ -186,7 +186,9 @@ TEST(Training, WideHomographiesTurnAndZoomFarther) {
   EXPECT_FALSE(data.validation.empty());
 }
 
-TEST(Training, BatchesMadeAheadAreTheBatchesMadeInTurn) {
+// Prefetching, and samples made on several threads (each sample from its own
+// seed; homography pairs keep no state), change nothing in what is trained.
+TEST(Training, BatchesMadeAheadOrOnSeveralThreadsAreTheBatchesMadeInTurn) {
   testing::TempDir dir;
   WritePhotos(dir.File("photos"), 3);
   TrainOptions ahead = TinyRun(dir.path());
@@ -196,13 +198,20 @@ TEST(Training, BatchesMadeAheadAreTheBatchesMadeInTurn) {
   TrainOptions in_turn = ahead;
   in_turn.output_path = dir.File("in_turn");
   in_turn.prefetch = false;
+  TrainOptions threads = ahead;
+  threads.output_path = dir.File("threads");
+  threads.data_threads = 2;
   ASSERT_EQ(RunTraining(ahead), 0);
   ASSERT_EQ(RunTraining(in_turn), 0);
-  const auto a = Weights(dir.File("ahead/checkpoint.rgmw")), b = Weights(dir.File("in_turn/checkpoint.rgmw"));
-  ASSERT_EQ(a.size(), b.size());
-  for (const auto& [name, t] : a) EXPECT_LT((t - b.at(name)).abs().max().item<double>(), 1e-6) << name;
-  EXPECT_EQ(ReadWeightsFile(dir.File("ahead/checkpoint.rgmw")).meta.at("train.rng"),
-            ReadWeightsFile(dir.File("in_turn/checkpoint.rgmw")).meta.at("train.rng"));
+  ASSERT_EQ(RunTraining(threads), 0);
+  const auto b = Weights(dir.File("in_turn/checkpoint.rgmw"));
+  for (const char* run : {"ahead", "threads"}) {
+    const auto a = Weights(dir.File(std::string(run) + "/checkpoint.rgmw"));
+    ASSERT_EQ(a.size(), b.size());
+    for (const auto& [name, t] : a) EXPECT_LT((t - b.at(name)).abs().max().item<double>(), 1e-6) << run << " " << name;
+    EXPECT_EQ(ReadWeightsFile(dir.File(std::string(run) + "/checkpoint.rgmw")).meta.at("train.rng"),
+              ReadWeightsFile(dir.File("in_turn/checkpoint.rgmw")).meta.at("train.rng"));
+  }
 }
 
 TEST(Training, Bfloat16GradientsPointWhereFloat32GradientsDo) {
