@@ -11,11 +11,18 @@ namespace rgm {
 // The number of offsets dx with ||dx||_1 <= radius (the local correlation's channels).
 inline int L1BallSize(int radius) { return 2 * radius * radius + 2 * radius + 1; }
 
-// The dot product of two float vectors of length n (the kernels' inner loop).
+// The dot product of two float vectors of length n (the kernels' inner
+// loop), in eight running sums so that the compiler can keep them in vector
+// registers (one sum in order cannot be vectorised without -ffast-math).
 inline float Dot(const float* a, const float* b, int64_t n) {
-  float s = 0.f;
-  for (int64_t i = 0; i < n; ++i) s += a[i] * b[i];
-  return s;
+  float s[8] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
+  int64_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    for (int j = 0; j < 8; ++j) s[j] += a[i + j] * b[i + j];
+  }
+  float t = ((s[0] + s[4]) + (s[1] + s[5])) + ((s[2] + s[6]) + (s[3] + s[7]));
+  for (; i < n; ++i) t += a[i] * b[i];
+  return t;
 }
 
 // Bilinear lookup of a (2r+1)^2 window in one correlation map per query:
