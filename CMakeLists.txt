@@ -131,6 +131,8 @@ add_executable(rgm_bench_matcher bench/bench_matcher.cc)
 target_link_libraries(rgm_bench_matcher PRIVATE rgm_matcher)
 add_executable(rgm_bench_wide bench/bench_wide.cc)
 target_link_libraries(rgm_bench_wide PRIVATE rgm_matcher)
+add_executable(rgm_render_collection bench/render_collection.cc)
+target_link_libraries(rgm_render_collection PRIVATE rgm_synth rgm_sfm)
 add_executable(rgm_bench_refinement bench/bench_refinement.cc)
 target_link_libraries(rgm_bench_refinement PRIVATE rgm_matcher)
 

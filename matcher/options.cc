@@ -127,54 +127,31 @@ RGMOptions RGMOptions::FromMap(const std::map<std::string, std::string>& map) {
 }
 
 RGMOptions PresetOptions(const std::string& name) {
-  RGMOptions o;
-  if (name == "small") {
-    // Defaults above, but fewer evaluation iterations than the paper's
-    // {12, 12, 2}: measured as accurate on this model (MODEL.md) and the
-    // difference between 1.9 s and 0.9 s per 512x384 pair (BENCHMARKS.md).
-    o.eval_iters = {4, 2, 1};
-  } else if (name == "medium") {
-    // The capacity probe of MODEL.md: small with wider 1/8 features, a third
-    // transformer block at 1/8 and a wider 1/8 GRU (about 2x the parameters).
-    o.preset = "medium";
-    o.cnn_dims = {24, 48, 96};
-    o.feature_dims = {96, 48, 32};
-    o.attn_layers = {3, 1};
-    o.hidden_dims = {64, 32, 16};
-    o.context_dims = {48, 24, 16};
-    o.motion_dims = {64, 32, 16};
-    o.eval_iters = {4, 2, 1};
-  } else if (name == "paper") {
-    o.preset = "paper";
-    o.cnn_dims = {64, 96, 128};
-    o.feature_dims = {128, 128, 128};
-    o.attn_layers = {6, 3};
-    o.attn_splits = {2, 4};
-    o.ffn_expansion = 4;
-    o.hidden_dims = {128, 128, 128};
-    o.context_dims = {128, 128, 128};
-    o.motion_dims = {128, 128, 128};
-    o.global_init = false;
-    o.uncertainty_dims = 32;
-    o.gru_gate_kernel = 3;
-    o.head_factor = 2;
-  } else if (name == "tiny") {
-    // For tests: the same structure at a width that runs in milliseconds.
-    o.preset = "tiny";
-    o.cnn_dims = {8, 16, 24};
-    o.feature_dims = {24, 16, 8};
-    o.attn_layers = {1, 1};
-    o.attn_splits = {2, 4};
-    o.hidden_dims = {16, 12, 8};
-    o.context_dims = {8, 8, 8};
-    o.motion_dims = {16, 12, 8};
-    o.train_iters = {2, 2, 1};
-    o.eval_iters = {2, 2, 1};
-    o.uncertainty_dims = 8;
-  } else {
+  // Each preset: the options it changes from the defaults (RGMOptions), in
+  // the key=value form of a weights file's option metadata.
+  static const std::map<std::string, std::string> presets = {
+      // Fewer evaluation iterations than the paper's {12, 12, 2}: as accurate on
+      // this model (MODEL.md), 0.9 s instead of 1.9 s a 512x384 pair (BENCHMARKS.md).
+      {"small", "eval_iters=4,2,1"},
+      // The capacity probe of MODEL.md: wider 1/8 features, a third transformer
+      // block at 1/8 and a wider 1/8 GRU (about 2x the parameters).
+      {"medium", "preset=medium cnn_dims=24,48,96 feature_dims=96,48,32 attn_layers=3,1 hidden_dims=64,32,16 "
+                 "context_dims=48,24,16 motion_dims=64,32,16 eval_iters=4,2,1"},
+      {"paper", "preset=paper cnn_dims=64,96,128 feature_dims=128,128,128 attn_layers=6,3 attn_splits=2,4 "
+                "ffn_expansion=4 hidden_dims=128,128,128 context_dims=128,128,128 motion_dims=128,128,128 "
+                "global_init=0 uncertainty_dims=32 gru_gate_kernel=3 head_factor=2"},
+      // For tests: the same structure at a width that runs in milliseconds.
+      {"tiny", "preset=tiny cnn_dims=8,16,24 feature_dims=24,16,8 attn_layers=1,1 attn_splits=2,4 hidden_dims=16,12,8 "
+               "context_dims=8,8,8 motion_dims=16,12,8 train_iters=2,2,1 eval_iters=2,2,1 uncertainty_dims=8"},
+  };
+  const auto it = presets.find(name);
+  if (it == presets.end()) {
     throw std::invalid_argument("unknown RGM preset '" + name + "' (small, medium, paper, tiny)");
   }
-  return o;
+  std::map<std::string, std::string> changed;
+  std::istringstream words(it->second);
+  for (std::string word; words >> word;) changed[word.substr(0, word.find('='))] = word.substr(word.find('=') + 1);
+  return RGMOptions::FromMap(changed);
 }
 
 std::array<int, 3> ParseIterations(const std::string& text, const std::string& option_name) {

@@ -45,9 +45,7 @@ cv::Mat SmoothDeformation(std::mt19937& rng, int h, int w, double amplitude) {
 
 }  // namespace
 
-HomographyPairGenerator::HomographyPairGenerator(const PhotoBank* bank, HomographyPairOptions options)
-    : bank_(bank), options_(options) {}
-
+template <>
 FlowSample HomographyPairGenerator::Sample(std::mt19937& rng) const {
   const int w = options_.width, h = options_.height;
   const cv::Mat& photo_full = bank_->Random(rng);

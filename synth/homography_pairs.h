@@ -24,14 +24,8 @@ struct HomographyPairOptions {
   double mild_prob = 0.35;           // pairs with every range above shrunk 4x (small motion)
 };
 
-class HomographyPairGenerator {
- public:
-  HomographyPairGenerator(const PhotoBank* bank, HomographyPairOptions options);
-  FlowSample Sample(std::mt19937& rng) const;
-
- private:
-  const PhotoBank* bank_;
-  HomographyPairOptions options_;
-};
+using HomographyPairGenerator = PhotoPairGenerator<HomographyPairOptions>;
+template <>
+FlowSample HomographyPairGenerator::Sample(std::mt19937& rng) const;
 
 }  // namespace rgm

@@ -70,9 +70,7 @@ cv::Mat RandomShape(std::mt19937& rng, int side) {
 
 }  // namespace
 
-LayerPairGenerator::LayerPairGenerator(const PhotoBank* bank, LayerPairOptions options)
-    : bank_(bank), options_(options) {}
-
+template <>
 FlowSample LayerPairGenerator::Sample(std::mt19937& rng) const {
   const LayerPairOptions& o = options_;
   const int w = o.width, h = o.height;

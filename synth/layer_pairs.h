@@ -35,14 +35,8 @@ struct LayerPairOptions {
   double background_perspective = 0.03;  // corner displacement / size
 };
 
-class LayerPairGenerator {
- public:
-  LayerPairGenerator(const PhotoBank* bank, LayerPairOptions options);
-  FlowSample Sample(std::mt19937& rng) const;
-
- private:
-  const PhotoBank* bank_;
-  LayerPairOptions options_;
-};
+using LayerPairGenerator = PhotoPairGenerator<LayerPairOptions>;
+template <>
+FlowSample LayerPairGenerator::Sample(std::mt19937& rng) const;
 
 }  // namespace rgm

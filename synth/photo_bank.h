@@ -5,7 +5,10 @@
 #include <opencv2/core.hpp>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
+
+#include "synth/flow_sample.h"
 
 namespace rgm {
 
@@ -41,5 +44,19 @@ class PhotoBank {
 
 // The photo folders that scripts/install_training_data.sh installs.
 std::vector<std::string> DefaultPhotoFolders();
+
+// A maker of training pairs from the photographs of a bank, with its options
+// (homography pairs, moving layers): each kind defines Sample for its
+// options (synth/homography_pairs.h, synth/layer_pairs.h).
+template <typename Options>
+class PhotoPairGenerator {
+ public:
+  PhotoPairGenerator(const PhotoBank* bank, Options options) : bank_(bank), options_(std::move(options)) {}
+  FlowSample Sample(std::mt19937& rng) const;
+
+ private:
+  const PhotoBank* bank_;
+  Options options_;
+};
 
 }  // namespace rgm
