@@ -91,6 +91,9 @@ if(RGM_TRAINING_ONLY)
   target_include_directories(rgm PRIVATE ${CMAKE_BINARY_DIR}/generated)
   target_compile_definitions(rgm PRIVATE RGM_VERSION="${PROJECT_VERSION}")
   target_link_libraries(rgm PRIVATE rgm_train)
+  # LibTorch's CUDA library is reached only through its registration at load time: a linker that drops
+  # libraries no symbol needs (Ubuntu's default --as-needed) would leave the program without CUDA.
+  target_link_options(rgm PRIVATE "LINKER:--no-as-needed")
   return()
 endif()
 

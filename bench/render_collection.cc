@@ -1,9 +1,12 @@
 // rgm_render_collection OUT N [WIDTH HEIGHT SEED]: a rendered collection for
-// the scaling benchmark (scripts/scale_benchmark.sh): N photographs of one
-// textured courtyard (walls, floor, boxes, procedural textures) taken on two
-// laps around it at different heights and distances, so that the second lap
-// sees again what the first saw (loops). Writes OUT/images/NNNN.png and the
-// true cameras as a COLMAP text model in OUT/gt. A benchmark input, not a test.
+// the scaling benchmark (scripts/scale_benchmark.sh): N photographs taken
+// along a street with textured facades, a floor and boxes (procedural
+// textures), walking down it and back on the other side of the road, both
+// laps facing the same facade, so that the way back sees again what the way
+// out saw (loops). The street grows with N and the spacing between
+// photographs stays the same: a larger job, not a denser one. Writes
+// OUT/images/NNNN.png and the true cameras as a COLMAP text model in OUT/gt.
+// A benchmark input, not a test.
 #include <Eigen/Geometry>
 #include <cmath>
 #include <cstdio>
@@ -24,23 +27,28 @@ using namespace rgm;
 
 namespace {
 
-Scene Courtyard(uint32_t seed) {
+constexpr double kStep = 0.5;  // street length between photographs of one lap
+
+// The street along x from -8 to length + 8, facades at z = -6 and z = +6 (6 high), world up -y.
+Scene Street(double length, uint32_t seed) {
   std::mt19937 rng(seed);
   Scene scene;
-  const int textures = 24;
+  const int textures = 40;
   for (int i = 0; i < textures; ++i) scene.textures.push_back(ProceduralTexture(rng, 512));
-  // Floor at y = 1 and four walls, 20 x 20 units, 6 high (world up is -y).
-  scene.quads.push_back({{-10, 1, -10}, {20, 0, 0}, {0, 0, 20}, 0, 5, 5});
-  scene.quads.push_back({{-10, -5, 10}, {20, 0, 0}, {0, 6, 0}, 1, 4, 1.2});
-  scene.quads.push_back({{-10, -5, -10}, {20, 0, 0}, {0, 6, 0}, 2, 4, 1.2});
-  scene.quads.push_back({{-10, -5, -10}, {0, 0, 20}, {0, 6, 0}, 3, 4, 1.2});
-  scene.quads.push_back({{10, -5, -10}, {0, 0, 20}, {0, 6, 0}, 4, 4, 1.2});
-  // Boxes in the middle, each its own texture.
-  std::uniform_real_distribution<double> pos(-3.5, 3.5), size(0.3, 1.1), turn(0, M_PI);
-  for (int i = 0; i < 14; ++i) {
+  const double segment = 5.0;
+  int t = 0;
+  for (double x = -8; x < length + 8; x += segment, ++t) {
+    scene.quads.push_back({{x, 1, -6}, {segment, 0, 0}, {0, 0, 12}, t % textures, 2, 4});             // floor
+    scene.quads.push_back({{x, -5, 6}, {segment, 0, 0}, {0, 6, 0}, (t + 13) % textures, 1.5, 1.5});   // facade
+    scene.quads.push_back({{x, -5, -6}, {segment, 0, 0}, {0, 6, 0}, (t + 27) % textures, 1.5, 1.5});  // other facade
+  }
+  // Boxes along the facade both laps face, and a few in the road.
+  std::uniform_real_distribution<double> size(0.3, 0.9), turn(0, M_PI), jitter(-0.8, 0.8);
+  for (double x = 0; x < length; x += 3.0) {
     const Eigen::Vector3d half(size(rng), size(rng), size(rng));
-    scene.AddBox({pos(rng), 1 - half.y(), pos(rng)}, half,
-                 Eigen::AngleAxisd(turn(rng), Eigen::Vector3d::UnitY()).toRotationMatrix(), 5 + i % (textures - 5));
+    scene.AddBox({x + jitter(rng), 1 - half.y(), 4.2 + 0.5 * jitter(rng)}, half,
+                 Eigen::AngleAxisd(turn(rng), Eigen::Vector3d::UnitY()).toRotationMatrix(),
+                 static_cast<int>(rng() % textures));
   }
   return scene;
 }
@@ -60,7 +68,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "rgm_render_collection: N at least 4, sizes at least 64\n");
     return 1;
   }
-  const Scene scene = Courtyard(seed);
+  const int first_lap = (n + 1) / 2;
+  const Scene scene = Street(kStep * first_lap, seed);
   fs::create_directories(out / "images");
   fs::create_directories(out / "gt");
   Model gt;
@@ -72,17 +81,16 @@ int main(int argc, char** argv) {
   const double focal = 0.8 * std::max(width, height);
   gt.cameras[1] = cam;
   ProgressBar bar("rendering", n, "images");
-  const int first_lap = (n + 1) / 2;
   for (int i = 0; i < n; ++i) {
-    // Lap 1: radius 7.5, eye height 1.6; lap 2: radius 5.5, eye height 2.6, half a step turned.
-    const bool lap2 = i >= first_lap;
-    const int k = lap2 ? i - first_lap : i, count = lap2 ? n - first_lap : first_lap;
-    const double a = 2 * M_PI * (k + (lap2 ? 0.5 : 0.0)) / count;
-    const double radius = lap2 ? 5.5 : 7.5, eye = lap2 ? 2.6 : 1.6;
-    const Eigen::Vector3d centre(radius * std::sin(a), 1 - eye, -radius * std::cos(a));
-    // Looking across the courtyard, a little to the side of its middle, so that walls and boxes are in view.
-    const Eigen::Vector3d target(1.5 * std::cos(a), 0.2, 1.5 * std::sin(a));
-    PinholeCamera c = PinholeCamera::LookAt(centre, target, 0.02 * std::sin(3 * a), width, height, focal);
+    // Out: along +x at z = -3, eye 1.6 high; back: along -x at z = -1, eye 2.4 high, half a step shifted.
+    // Both look at the facade z = +6, turned 25 degrees the way they walk.
+    const bool back = i >= first_lap;
+    const int k = back ? i - first_lap : i;
+    const double x = back ? kStep * (n - first_lap - 1 - k) + 0.5 * kStep : kStep * k;
+    const Eigen::Vector3d centre(x, 1 - (back ? 2.4 : 1.6), back ? -1.0 : -3.0);
+    const double yaw = (back ? -25.0 : 25.0) * M_PI / 180;
+    const Eigen::Vector3d target = centre + Eigen::Vector3d(std::sin(yaw), 0.15, std::cos(yaw));
+    PinholeCamera c = PinholeCamera::LookAt(centre, target, 0.02 * std::sin(0.7 * i), width, height, focal);
     gt.cameras[1].params = {c.fx, c.fy, c.cx + 0.5, c.cy + 0.5};  // COLMAP's pixel convention
     const RenderResult r = Render(scene, c);
     cv::Mat bgr;

@@ -4,25 +4,28 @@
 # courtyard, true cameras known), each run through
 #   rgm reconstruct --match_type retrieval   (every size)
 #   rgm reconstruct --match_type exhaustive  (sizes up to EXHAUSTIVE_MAX)
-#   COLMAP SIFT, exhaustive and sequential   (unless SIFT=0)
+#   COLMAP SIFT, exhaustive (sizes up to SIFT_EXHAUSTIVE_MAX) and sequential (unless SIFT=0)
 # one at a time, under GNU time (wall seconds, peak RSS). Writes OUT/table.md,
 # OUT/scale.svg (seconds per image against images) and every log and
 # workspace under OUT. A benchmark, not a test: it prints figures.
 #
-#   scripts/scale_benchmark.sh [OUT]   (SIZES="50 100 200" EXHAUSTIVE_MAX=50 SIFT=1 WIDTH=640 HEIGHT=480)
+#   scripts/scale_benchmark.sh [OUT]   (SIZES="50 100 200" EXHAUSTIVE_MAX=50 SIFT=1 SIFT_EXHAUSTIVE_MAX=100
+#                                       WIDTH=640 HEIGHT=480; TABLE_ONLY=1: the table of OUT's runs, no new run)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="${1:-$ROOT/benchmark_results/scale}"
 SIZES="${SIZES:-50 100 200}"
 EXHAUSTIVE_MAX="${EXHAUSTIVE_MAX:-50}"
 SIFT="${SIFT:-1}"
+SIFT_EXHAUSTIVE_MAX="${SIFT_EXHAUSTIVE_MAX:-100}"
+TABLE_ONLY="${TABLE_ONLY:-0}"
 WIDTH="${WIDTH:-640}"
 HEIGHT="${HEIGHT:-480}"
 "$ROOT/scripts/build.sh" rgm rgm_render_collection > /dev/null
 RGM="$ROOT/build/rgm"
 mkdir -p "$OUT"
 ROWS="$OUT/rows.tsv"
-: > "$ROWS"
+[ "$TABLE_ONLY" = 1 ] || : > "$ROWS"
 THREADS="$(nproc)"
 
 # run LABEL N WORKDIR CMD...: one run under GNU time; appends label, images, seconds, peak MiB.
@@ -34,6 +37,7 @@ run() {
   printf "%s\t%s\t%s\t%s\n" "$label" "$n" "$secs" "$((kib / 1024))" >> "$ROWS"
 }
 
+[ "$TABLE_ONLY" = 1 ] && SIZES=""
 for n in $SIZES; do
   C="$OUT/collection_$n"
   [ -f "$C/gt/images.txt" ] || "$ROOT/build/rgm_render_collection" "$C" "$n" "$WIDTH" "$HEIGHT" > "$OUT/render_$n.log" 2>&1
@@ -46,6 +50,7 @@ for n in $SIZES; do
   done
   if [ "$SIFT" = 1 ]; then
     for mode in exhaustive sequential; do
+      [ "$mode" = exhaustive ] && [ "$n" -gt "$SIFT_EXHAUSTIVE_MAX" ] && continue
       W="$OUT/sift_${mode}_$n"
       rm -rf "$W" && mkdir -p "$W/sparse"
       run "sift $mode" "$n" "$W" bash -c "colmap feature_extractor --database_path '$W/database.db' --image_path '$C/images' \

@@ -35,8 +35,12 @@ command -v ninja > /dev/null && GEN=(-G Ninja)
     -DRGM_DEPS_PREFIX="$PREFIX" ${TORCH_DIR:+-DTorch_DIR="$TORCH_DIR"} &&
   cmake --build "$BUILD" -j "$(nproc)"
 } > "$OUT/build.log" 2>&1 || { echo "train.sh: build failed (build.log):" >&2; grep -m 20 -E "error|Error" "$OUT/build.log" >&2; exit 1; }
-echo "train.sh: built in $(( $(date +%s) - T0 )) s: $("$BUILD/rgm" --version | head -2 | tr '\n' ' ')"
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null || true
+VERSION="$("$BUILD/rgm" --version | head -2 | tr '\n' ' ')"
+echo "train.sh: built in $(( $(date +%s) - T0 )) s: $VERSION"
+if nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null; then
+  # A GPU machine whose build does not see CUDA would spend the lease training on the CPU.
+  case "$VERSION" in *"CUDA available"*) ;; *) echo "train.sh: the build does not see CUDA (LibTorch at $TORCH_DIR)" >&2; exit 1 ;; esac
+fi
 
 # The run: resumed from the working tree's runs/RUN when it has a checkpoint.
 RUN_DIR=/tmp/rgm-runs/"$RUN"
