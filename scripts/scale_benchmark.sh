@@ -63,12 +63,11 @@ for n in $SIZES; do
 done
 
 # The table: seconds per image, peak memory, pairs per image, registered, reconstruction AUC@5 against the truth.
-python3 - "$OUT" <<'PY'
+RGM="$RGM" python3 - "$OUT" <<'PY'
 import csv, json, os, re, sqlite3, subprocess, sys
 out = sys.argv[1]
 rows = [r for r in csv.reader(open(os.path.join(out, "rows.tsv")), delimiter="\t")]
-rgm = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(out))), "build", "rgm")
-rgm = os.environ.get("RGM", rgm)
+rgm = os.environ["RGM"]
 lines = ["| run | images | seconds | s per image | peak MiB | matched pairs per image | registered | model AUC@5 |",
          "|---|---|---|---|---|---|---|---|"]
 points = {}
