@@ -105,6 +105,13 @@ HomographyPairOptions WideHomographyOptions(HomographyPairOptions wide) {
   return wide;
 }
 
+HomographyPairOptions HomographyOptions(const TrainOptions& o) {
+  HomographyPairOptions hp;
+  hp.height = o.height;
+  hp.width = o.width;
+  return hp;
+}
+
 LayerPairOptions LayerOptions(const TrainOptions& o) {
   LayerPairOptions lp;
   lp.height = o.height;
@@ -128,17 +135,11 @@ std::vector<std::pair<std::string, double>> ParseDataList(const std::string& tex
   return list;
 }
 
-}  // namespace
-
-namespace {
-
 // Training pairs from every source in `list` over the training photos (one
 // lane: the sources keep state, so each data thread has its own).
 std::shared_ptr<MixedSource> TrainingSource(const std::vector<std::pair<std::string, double>>& list,
                                             const std::shared_ptr<PhotoBank>& bank, const TrainOptions& o) {
-  HomographyPairOptions hp;
-  hp.height = o.height;
-  hp.width = o.width;
+  const HomographyPairOptions hp = HomographyOptions(o);
   auto train = std::make_shared<MixedSource>();
   for (const auto& [name, weight] : list) {
     if (name == "homography") {
@@ -182,9 +183,7 @@ TrainingData MakeTrainingData(const TrainOptions& o) {
   for (int lane = 0; lane < o.data_threads; ++lane) data.train.push_back(TrainingSource(list, train_bank, o));
 
   // Validation: the synthetic sources over the held-out photos, unaugmented.
-  HomographyPairOptions hp;
-  hp.height = o.height;
-  hp.width = o.width;
+  const HomographyPairOptions hp = HomographyOptions(o);
   MixedSource validation;
   int validation_sources = 0;
   std::shared_ptr<HomographySource> wide_validation;

@@ -62,7 +62,11 @@ cv::Mat Decode(const std::vector<unsigned char>& bytes) {
   if (!pixels) return {};
   cv::Mat image = cv::Mat(h, w, CV_MAKETYPE(sixteen ? CV_16U : CV_8U, channels), pixels).clone();
   stbi_image_free(pixels);
-  if (channels == 2) cv::extractChannel(image.clone(), image, 0);  // grey + alpha: grey, as OpenCV reads it
+  if (channels == 2) {  // grey + alpha: grey, as OpenCV reads it
+    cv::Mat grey;
+    cv::extractChannel(image, grey, 0);
+    image = grey;
+  }
   if (channels == 3) cv::cvtColor(image, image, cv::COLOR_RGB2BGR);
   if (channels == 4) cv::cvtColor(image, image, cv::COLOR_RGBA2BGRA);
   return image;
