@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <iterator>
 #include <map>
 #include <numeric>
 
@@ -32,7 +33,12 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
   refinement.Check();
   KeypointAdjustmentStats stats;
   const int num_images = static_cast<int>(keypoints->size());
-  // Union-find over (image, keypoint); degree = matches of each keypoint.
+  // Tracks by union-find over (image, keypoint), kept consistent as they
+  // grow: two sets are joined only when they share no image (a union that
+  // would put two keypoints of one image in a track is skipped), the pairs
+  // with most matches first. Skipping whole conflicting components instead
+  // left most observations unadjusted (Herz-Jesus-P25: 41k of ~110k).
+  // degree = matches of each keypoint.
   std::vector<int64_t> offset(num_images + 1, 0);
   for (int i = 0; i < num_images; ++i) offset[i + 1] = offset[i] + static_cast<int64_t>((*keypoints)[i].size());
   std::vector<int64_t> parent(offset.back());
@@ -42,12 +48,33 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
     while (parent[x] != x) x = parent[x] = parent[parent[x]];
     return x;
   };
-  for (const auto& p : pairs) {
+  std::vector<size_t> order(pairs.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](size_t a, size_t b) { return pairs[a].matches.size() > pairs[b].matches.size(); });
+  std::map<int64_t, std::vector<int>> images_of;  // root -> its images, sorted (sets of two or more)
+  const auto images = [&](int64_t root, int image) -> std::vector<int> {
+    const auto it = images_of.find(root);
+    return it != images_of.end() ? it->second : std::vector<int>{image};
+  };
+  const auto image_of = [&](int64_t k) {
+    return static_cast<int>(std::upper_bound(offset.begin(), offset.end(), k) - offset.begin()) - 1;
+  };
+  for (size_t q : order) {
+    const auto& p = pairs[q];
     for (const auto& m : p.matches) {
       const int64_t a = offset[p.image1] + m[0], b = offset[p.image2] + m[1];
       ++degree[a];
       ++degree[b];
-      parent[find(a)] = find(b);
+      const int64_t ra = find(a), rb = find(b);
+      if (ra == rb) continue;
+      const std::vector<int> ia = images(ra, image_of(ra)), ib = images(rb, image_of(rb));
+      std::vector<int> joined;
+      std::set_union(ia.begin(), ia.end(), ib.begin(), ib.end(), std::back_inserter(joined));
+      if (joined.size() != ia.size() + ib.size()) continue;  // an image in both: not joined
+      parent[ra] = rb;
+      images_of.erase(ra);
+      images_of[rb] = std::move(joined);
     }
   }
   std::map<int64_t, std::vector<Observation>> tracks;
@@ -63,10 +90,7 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
   std::map<std::pair<int, int>, std::vector<Job>> jobs;
   std::map<std::pair<int, int>, std::vector<std::pair<cv::Point2f, cv::Point2f>>> known;
   for (const auto& [root, obs] : tracks) {
-    if (obs.size() < 2) continue;
-    bool consistent = true;
-    for (size_t n = 1; n < obs.size(); ++n) consistent &= obs[n].image != obs[n - 1].image;  // sorted by image
-    if (!consistent) continue;
+    if (obs.size() < 2) continue;  // consistent by construction
     ++stats.tracks;
     const Observation* ref = &obs[0];
     for (const Observation& ob : obs) {

@@ -2,8 +2,9 @@
 // Detector-Free SfM, done with the same full-resolution refinement):
 // anchored keypoints are corners detected in each image on its own, so the
 // same physical point sits up to a snap radius apart in two views, and every
-// pair match carries that error. Here each track of matched keypoints (a
-// connected component with at most one keypoint per image) gets one reference
+// pair match carries that error. Here each track of matched keypoints (grown
+// by union over the matches, strongest pairs first, never joining two sets
+// that share an image: at most one keypoint per image) gets one reference
 // observation (the keypoint with the most matches); every other observation
 // is refined against the reference's window (matcher/refinement.h, window
 // warped by the local affine map fitted to the neighbouring tracks of the

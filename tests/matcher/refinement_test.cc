@@ -263,6 +263,61 @@ TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
   EXPECT_LT(after, 0.6 * before);
 }
 
+// A track joined to a second keypoint of one image (a neighbouring corner
+// matched in one pair) is still adjusted: the conflicting match is left out
+// of the track, not the whole track dropped.
+TEST(KeypointAdjustment, TracksWithAConflictingMatchAreStillAdjusted) {
+  const Texture texture(11);
+  const int w = 200, h = 160;
+  const std::array<cv::Point2d, 3> shift = {cv::Point2d(0, 0), cv::Point2d(5, 3), cv::Point2d(-4, 6)};
+  std::vector<std::shared_ptr<const RefinementImage>> images;
+  for (const auto& d : shift) {
+    images.push_back(std::make_shared<const RefinementImage>(
+        texture.Render(w, h, [&](const cv::Point2d& p) { return p + d; }), 1));
+  }
+  // Texture point s is at s - shift[k] in image k (original pixels); the
+  // keypoints of images 1 and 2 sit off it by a detector's error, image 0
+  // has a second corner 3 px from each point.
+  const std::vector<cv::Point2f> points = GridPoints(w, h, 30, 12);
+  const std::array<cv::Point2d, 3> error = {cv::Point2d(0, 0), cv::Point2d(1.2, 0.3), cv::Point2d(-0.3, -0.5)};
+  std::vector<AnchorPoints> keypoints(3);
+  for (int k = 0; k < 3; ++k) {
+    for (const auto& s : points) {
+      const cv::Point2d q = cv::Point2d(s) - shift[k] + error[k];
+      keypoints[k].push_back({ToColmapPixel(static_cast<float>(q.x)), ToColmapPixel(static_cast<float>(q.y))});
+    }
+  }
+  const uint32_t n = static_cast<uint32_t>(points.size());
+  for (uint32_t i = 0; i < n; ++i) keypoints[0].push_back({keypoints[0][i][0] + 3, keypoints[0][i][1]});
+  std::vector<KeypointPairMatches> pairs = {{0, 1, {}}, {0, 2, {}}, {1, 2, {}}};
+  for (uint32_t i = 0; i < n; ++i) {
+    for (auto& p : pairs) p.matches.push_back({i, i});
+    pairs[0].matches.push_back({n + i, i});  // image 0's second corner, also matched to image 1's keypoint
+  }
+  const auto spread = [&](const std::vector<AnchorPoints>& kp) {  // mean distance of a track's points, texture px
+    double sum = 0;
+    for (uint32_t i = 0; i < n; ++i) {
+      const auto at = [&](int k) {
+        return cv::Point2d(FromColmapPixel(kp[k][i][0]), FromColmapPixel(kp[k][i][1])) + shift[k];
+      };
+      sum += cv::norm(at(1) - at(0)) + cv::norm(at(2) - at(0)) + cv::norm(at(2) - at(1));
+    }
+    return sum / (3 * n);
+  };
+  std::vector<AnchorPoints> adjusted = keypoints;
+  const KeypointAdjustmentStats stats = AdjustKeypoints(
+      pairs, [&](int i) { return images[i]; }, RefinementOptions(), KeypointAdjustmentOptions(), &adjusted);
+  EXPECT_EQ(stats.tracks, static_cast<int64_t>(n));  // one per point; the second corners join none
+  EXPECT_EQ(stats.observations, static_cast<int64_t>(2 * n));
+  EXPECT_GT(stats.moved, static_cast<int64_t>(2 * n * 9 / 10));
+  const double before = spread(keypoints), after = spread(adjusted);
+  std::printf("conflicting tracks: %lld of %lld observations moved; spread %.3f -> %.3f px\n",
+              static_cast<long long>(stats.moved), static_cast<long long>(stats.observations), before, after);
+  EXPECT_GT(before, 1.0);
+  EXPECT_LT(after, 0.1);
+  for (uint32_t i = n; i < 2 * n; ++i) EXPECT_EQ(adjusted[0][i], keypoints[0][i]);  // left where detected
+}
+
 // Chains through third images propose what a pair's own matches miss, in
 // whichever order the pairs are stored; a pair's own matches are not
 // proposed again.
