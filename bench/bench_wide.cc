@@ -10,7 +10,9 @@
 // looked up and refined at full resolution; where the first pass is weak, the
 // pair aligned and matched again (matcher/alignment.h); the homography is
 // then fitted to the refined matches. RGM_BENCH_ALIGN=0: the first pass alone;
-// RGM_BENCH_FEATURES=none|sift|orb|akaze: the feature hypothesis.
+// RGM_BENCH_FEATURES=none|sift|orb|akaze: the feature hypothesis; RGM_BENCH_ADJUST=0:
+// the matches as snapped, without keypoint adjustment; RGM_BENCH_SNAP / RGM_BENCH_MAX_MOVE: the
+// snap radius and the adjustment's largest move (px).
 #include <cstdio>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
@@ -18,10 +20,12 @@
 #include <memory>
 #include <algorithm>
 #include <random>
+#include <unordered_map>
 
 #include "matcher/alignment.h"
 #include "matcher/anchors.h"
 #include "matcher/dense_matcher.h"
+#include "matcher/keypoint_adjustment.h"
 #include "util/allocator.h"
 #include "util/options.h"
 #include "util/image_io.h"
@@ -80,6 +84,10 @@ int main(int argc, char** argv) {
     align.features = rgm::ParseChoice(rgm::AlignmentFeaturesChoices(), e, "RGM_BENCH_FEATURES");
   }
   rgm::PairAligner aligner(align);
+  const bool adjust = !std::getenv("RGM_BENCH_ADJUST") || std::string(std::getenv("RGM_BENCH_ADJUST")) != "0";
+  rgm::KeypointAdjustmentOptions adjustment;  // rgm match's defaults
+  if (const char* e = std::getenv("RGM_BENCH_SNAP")) anchor_options.snap_radius = std::atof(e);
+  if (const char* e = std::getenv("RGM_BENCH_MAX_MOVE")) adjustment.max_move = std::atof(e);
   const int per_bin = std::atoi(argv[2]);
   std::vector<cv::Mat> photos;
   for (int i = 3; i < argc; ++i) {
@@ -141,9 +149,33 @@ int main(int argc, char** argv) {
           } else {
             r.matches = std::move(first);
           }
-          for (const rgm::Correspondence& c : r.matches) {
-            p.emplace_back(rgm::FromColmapPixel(c.x1), rgm::FromColmapPixel(c.y1));
-            q.emplace_back(rgm::FromColmapPixel(c.x2), rgm::FromColmapPixel(c.y2));
+          // Then, as rgm match does after merging, each track's keypoints adjusted onto one physical point
+          // (here tracks of two: the pair's matches between its anchors).
+          std::vector<rgm::AnchorPoints> keypoints = {aa, ab};
+          if (adjust) {
+            std::unordered_map<uint64_t, uint32_t> index_a, index_b;
+            for (size_t n = 0; n < aa.size(); ++n) index_a[rgm::ExactPointKey(aa[n][0], aa[n][1])] = static_cast<uint32_t>(n);
+            for (size_t n = 0; n < ab.size(); ++n) index_b[rgm::ExactPointKey(ab[n][0], ab[n][1])] = static_cast<uint32_t>(n);
+            rgm::KeypointPairMatches pair{0, 1, {}};
+            for (const rgm::Correspondence& c : r.matches) {
+              const auto ia = index_a.find(rgm::ExactPointKey(c.x1, c.y1)), ib = index_b.find(rgm::ExactPointKey(c.x2, c.y2));
+              if (ia != index_a.end() && ib != index_b.end()) pair.matches.push_back({ia->second, ib->second});
+            }
+            const std::vector<std::shared_ptr<const rgm::RefinementImage>> images = {
+                std::make_shared<const rgm::RefinementImage>(ga), std::make_shared<const rgm::RefinementImage>(gb)};
+            rgm::AdjustKeypoints({pair}, [&](int i) { return images[i]; }, refinement, adjustment,
+                                 &keypoints);
+            for (const auto& mm : pair.matches) {
+              const auto& a = keypoints[0][mm[0]];
+              const auto& b = keypoints[1][mm[1]];
+              p.emplace_back(rgm::FromColmapPixel(a[0]), rgm::FromColmapPixel(a[1]));
+              q.emplace_back(rgm::FromColmapPixel(b[0]), rgm::FromColmapPixel(b[1]));
+            }
+          } else {
+            for (const rgm::Correspondence& c : r.matches) {
+              p.emplace_back(rgm::FromColmapPixel(c.x1), rgm::FromColmapPixel(c.y1));
+              q.emplace_back(rgm::FromColmapPixel(c.x2), rgm::FromColmapPixel(c.y2));
+            }
           }
           if (std::getenv("RGM_BENCH_VERBOSE")) {
             std::vector<double> errors;  // of the matches against the true homography

@@ -27,7 +27,7 @@ struct AnchorOptions {
   double min_distance = 3.0;     // px between corners
   int block_size = 3;            // Shi-Tomasi window
   bool subpixel = true;          // cv::cornerSubPix on the corners
-  double snap_radius = 2.0;      // px: a refined end snaps to an anchor this close (docs/ACCURACY.md)
+  double snap_radius = 3.0;      // px: a refined end snaps to an anchor this close (docs/ACCURACY.md)
   // The snap radius times the flow's local scale where the other image sees
   // the point smaller (zoomed out, coarser pixels). Set by alignment for the
   // aligned pairs' look-ups (matcher/alignment.h), whose scale changes are

@@ -26,7 +26,7 @@ namespace rgm {
 
 struct KeypointAdjustmentOptions {
   bool enabled = true;
-  double max_move = 2.0;         // px: an observation moves at most this far (else it keeps its place)
+  double max_move = 4.0;         // px: an observation moves at most this far (else it keeps its place)
   int min_neighbours = 6;        // tracks of the same two images around a point, to fit its affine window
   double neighbour_radius = 48;  // px in the reference image
 
