@@ -12,7 +12,8 @@
 // then fitted to the refined matches. RGM_BENCH_ALIGN=0: the first pass alone;
 // RGM_BENCH_FEATURES=none|sift|orb|akaze: the feature hypothesis; RGM_BENCH_ADJUST=0:
 // the matches as snapped, without keypoint adjustment; RGM_BENCH_SNAP / RGM_BENCH_MAX_MOVE: the
-// snap radius and the adjustment's largest move (px).
+// snap radius and the adjustment's largest move (px); RGM_BENCH_MAX_MATCH_ERROR: the re-check
+// after adjustment (px, 0: off).
 #include <cstdio>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
@@ -88,6 +89,7 @@ int main(int argc, char** argv) {
   rgm::KeypointAdjustmentOptions adjustment;  // rgm match's defaults
   if (const char* e = std::getenv("RGM_BENCH_SNAP")) anchor_options.snap_radius = std::atof(e);
   if (const char* e = std::getenv("RGM_BENCH_MAX_MOVE")) adjustment.max_move = std::atof(e);
+  if (const char* e = std::getenv("RGM_BENCH_MAX_MATCH_ERROR")) adjustment.max_match_error = std::atof(e);
   const int per_bin = std::atoi(argv[2]);
   std::vector<cv::Mat> photos;
   for (int i = 3; i < argc; ++i) {
@@ -163,8 +165,13 @@ int main(int argc, char** argv) {
             }
             const std::vector<std::shared_ptr<const rgm::RefinementImage>> images = {
                 std::make_shared<const rgm::RefinementImage>(ga), std::make_shared<const rgm::RefinementImage>(gb)};
-            rgm::AdjustKeypoints({pair}, [&](int i) { return images[i]; }, refinement, adjustment,
-                                 &keypoints);
+            std::vector<rgm::KeypointPairMatches> pairs = {pair};
+            rgm::AdjustKeypoints(pairs, [&](int i) { return images[i]; }, refinement, adjustment, &keypoints);
+            if (adjustment.max_match_error > 0) {
+              rgm::DropInconsistentMatches(&pairs, [&](int i) { return images[i]; }, refinement, adjustment, keypoints,
+                                           adjustment.max_match_error);
+            }
+            pair = pairs[0];
             for (const auto& mm : pair.matches) {
               const auto& a = keypoints[0][mm[0]];
               const auto& b = keypoints[1][mm[1]];

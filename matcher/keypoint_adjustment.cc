@@ -21,6 +21,8 @@ struct Observation {
 
 void KeypointAdjustmentOptions::Check() const {
   CheckOption(max_move > 0, "KeypointAdjustment.max_move", max_move, "must be positive");
+  CheckOption(max_match_error >= 0, "KeypointAdjustment.max_match_error", max_match_error,
+              "must not be negative (0: off)");
   RGM_CHECK(min_neighbours >= 3 && neighbour_radius > 0) << "KeypointAdjustmentOptions: min_neighbours >= 3, "
                                                             "neighbour_radius > 0";  // not flags
 }
@@ -148,6 +150,51 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
   stats.moved = static_cast<int64_t>(moves.size());
   stats.mean_move = moves.empty() ? 0.0 : moved_sum / moves.size();
   return stats;
+}
+
+int64_t DropInconsistentMatches(std::vector<KeypointPairMatches>* pairs,
+                                const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
+                                const RefinementOptions& refinement, const KeypointAdjustmentOptions& o,
+                                const std::vector<AnchorPoints>& keypoints, double max_error) {
+  int64_t dropped = 0;
+  RefinementOptions one_level = refinement;
+  one_level.levels = 1;
+  for (KeypointPairMatches& pair : *pairs) {
+    if (pair.matches.empty()) continue;
+    const AnchorPoints& ka = keypoints[pair.image1];
+    const AnchorPoints& kb = keypoints[pair.image2];
+    std::vector<std::pair<cv::Point2f, cv::Point2f>> known;
+    known.reserve(pair.matches.size());
+    for (const auto& m : pair.matches) known.push_back({{ka[m[0]][0], ka[m[0]][1]}, {kb[m[1]][0], kb[m[1]][1]}});
+    const LocalAffineField field(std::move(known), o.neighbour_radius);
+    std::vector<cv::Point2f> p, q0;
+    std::vector<cv::Matx22f> jac;
+    std::vector<size_t> which;
+    for (size_t k = 0; k < pair.matches.size(); ++k) {
+      const auto& a = ka[pair.matches[k][0]];
+      const auto& b = kb[pair.matches[k][1]];
+      cv::Matx22f m;
+      if (!field.At(a[0], a[1], o.min_neighbours, &m)) continue;
+      p.emplace_back(FromColmapPixel(a[0]), FromColmapPixel(a[1]));
+      q0.emplace_back(FromColmapPixel(b[0]), FromColmapPixel(b[1]));
+      jac.push_back(refinement.affine ? m : cv::Matx22f::eye());
+      which.push_back(k);
+    }
+    if (p.empty()) continue;
+    const std::vector<RefinedPoint> refined =
+        RefinePoints(*image(pair.image1), *image(pair.image2), p, q0, jac, one_level);
+    std::vector<bool> drop(pair.matches.size(), false);
+    for (size_t k = 0; k < refined.size(); ++k) {
+      if (refined[k].ok && std::hypot(refined[k].x - q0[k].x, refined[k].y - q0[k].y) > max_error) drop[which[k]] = true;
+    }
+    size_t out = 0;
+    for (size_t k = 0; k < pair.matches.size(); ++k) {
+      if (!drop[k]) pair.matches[out++] = pair.matches[k];
+    }
+    dropped += static_cast<int64_t>(pair.matches.size() - out);
+    pair.matches.resize(out);
+  }
+  return dropped;
 }
 
 }  // namespace rgm

@@ -27,6 +27,9 @@ namespace rgm {
 struct KeypointAdjustmentOptions {
   bool enabled = true;
   double max_move = 4.0;         // px: an observation moves at most this far (else it keeps its place)
+  // px: after adjustment, matches re-refined and dropped when they land
+  // farther than this from their keypoint (DropInconsistentMatches; 0: off).
+  double max_match_error = 1.0;
   int min_neighbours = 6;        // tracks of the same two images around a point, to fit its affine window
   double neighbour_radius = 48;  // px in the reference image
 
@@ -55,5 +58,16 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
                                         const RefinementOptions& refinement,
                                         const KeypointAdjustmentOptions& options,
                                         std::vector<AnchorPoints>* keypoints);
+
+// After adjustment: every match re-refined from its first keypoint's window
+// (affine map from the pair's other matches), seeded at its second keypoint;
+// a match whose refinement lands more than `max_error` px from that keypoint
+// is dropped (a snap to a neighbouring corner that adjustment could not move,
+// its track holding that corner's own point). Matches whose window cannot be
+// fitted or refined are kept. Returns the number dropped.
+int64_t DropInconsistentMatches(std::vector<KeypointPairMatches>* pairs,
+                                const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
+                                const RefinementOptions& refinement, const KeypointAdjustmentOptions& options,
+                                const std::vector<AnchorPoints>& keypoints, double max_error);
 
 }  // namespace rgm

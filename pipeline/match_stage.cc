@@ -355,7 +355,8 @@ bool MatchRun::Resume() {
   std::ostringstream fp;
   if (aligning_) fp << " | " << aligner_.Fingerprint();
   fp << " | " << GuidedFingerprint(o_.guided) << " | adjust=" << o_.adjustment.enabled << "/" << o_.adjustment.max_move
-     << "/" << o_.adjustment.min_neighbours << "/" << o_.adjustment.neighbour_radius << " | cell=" << o_.merge.cell_size
+     << "/" << o_.adjustment.min_neighbours << "/" << o_.adjustment.neighbour_radius << "/"
+     << o_.adjustment.max_match_error << " | cell=" << o_.merge.cell_size
      << " max=" << o_.merge.max_keypoints;
   settings_state_ = settings_.Then(fp.str());
   uint64_t pair_digest = kFnvOffset;
@@ -615,6 +616,17 @@ void MatchRun::SharedKeypoints() {
   const KeypointAdjustmentStats a = AdjustKeypoints(
       keypoint_pairs, [&](int i) { return Prepared(i); }, o_.refinement, o_.adjustment, &merged_.keypoints);
   stats_.keypoints_moved = a.moved;
+  if (o_.adjustment.max_match_error > 0) {
+    Timer check_timer;
+    const int64_t dropped =
+        DropInconsistentMatches(&keypoint_pairs, [&](int i) { return Prepared(i); }, o_.refinement, o_.adjustment,
+                                merged_.keypoints, o_.adjustment.max_match_error);
+    for (size_t k = 0; k < keypoint_pairs.size(); ++k) merged_.pairs[k].matches = std::move(keypoint_pairs[k].matches);
+    stats_.matches_rechecked_out = dropped;
+    LOG_INFO << "re-check after adjustment: " << dropped << " matches whose refinement lands over "
+             << o_.adjustment.max_match_error << " px from their keypoint dropped, in "
+             << FormatDuration(check_timer.ElapsedSeconds());
+  }
   LOG_INFO << "keypoint adjustment: " << a.moved << " of " << a.observations << " observations in " << a.tracks
            << " tracks moved onto their track's reference (mean " << std::setprecision(3) << a.mean_move << " px) in "
            << FormatDuration(adjust_timer.ElapsedSeconds());

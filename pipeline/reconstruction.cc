@@ -117,7 +117,8 @@ RunReport& RunReport::Matching(const MatchStats& match, int64_t matched_pairs, i
       .Add("pairs_weak", static_cast<int64_t>(match.pairs_weak))
       .Add("pairs_aligned", static_cast<int64_t>(match.pairs_aligned))
       .Add("guided_matches", match.guided_verified)
-      .Add("keypoints_adjusted", match.keypoints_moved);
+      .Add("keypoints_adjusted", match.keypoints_moved)
+      .Add("matches_dropped_after_adjustment", match.matches_rechecked_out);
   return *this;
 }
 

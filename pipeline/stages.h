@@ -123,6 +123,7 @@ struct MatchStats {
   int64_t guided_proposed = 0;
   int64_t guided_verified = 0;
   int64_t keypoints_moved = 0;
+  int64_t matches_rechecked_out = 0;  // dropped by the re-check after keypoint adjustment
   int64_t keypoints = 0;
   int64_t matches = 0;
   double mean_track_length = 0;

@@ -122,6 +122,9 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
   p.Add("KeypointAdjustment.enabled", &o->adjustment.enabled,
         "move each track's keypoints onto its reference view's point by refinement (multi-view, after merging)");
   p.Add("KeypointAdjustment.max_move", &o->adjustment.max_move, "pixels a keypoint may move");
+  p.Add("KeypointAdjustment.max_match_error", &o->adjustment.max_match_error,
+        "pixels: after adjustment, a match whose re-refinement lands farther than this from its keypoint is dropped "
+        "(0: keep every match)");
   RefinementOptions& r = o->refinement;
   p.Add("Refinement.enabled", &r.enabled, "refine every match by Lucas-Kanade at the original resolution");
   p.Add("Refinement.window", &r.window, "window side in pixels (odd)");

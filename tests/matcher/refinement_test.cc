@@ -318,6 +318,39 @@ TEST(KeypointAdjustment, TracksWithAConflictingMatchAreStillAdjusted) {
   for (uint32_t i = n; i < 2 * n; ++i) EXPECT_EQ(adjusted[0][i], keypoints[0][i]);  // left where detected
 }
 
+// After adjustment, a match whose second keypoint is a neighbouring corner
+// (2.5 px off the point, where adjustment could not move it) is dropped by
+// the re-check; the matches on their point stay.
+TEST(KeypointAdjustment, ReCheckDropsMatchesToANeighbouringCorner) {
+  const Texture texture(12);
+  const int w = 200, h = 160;
+  const cv::Point2d shift(6, -4);
+  const auto a = std::make_shared<const RefinementImage>(texture.Render(w, h, [](const cv::Point2d& p) { return p; }), 1);
+  const auto b = std::make_shared<const RefinementImage>(
+      texture.Render(w, h, [&](const cv::Point2d& p) { return p + shift; }), 1);
+  const std::vector<cv::Point2f> points = GridPoints(w, h, 30, 10);
+  std::vector<AnchorPoints> keypoints(2);
+  KeypointPairMatches pair{0, 1, {}};
+  std::vector<bool> off;
+  for (size_t i = 0; i < points.size(); ++i) {
+    const bool wrong = i % 5 == 0;
+    const cv::Point2d q = cv::Point2d(points[i]) - shift + (wrong ? cv::Point2d(2.0, 1.5) : cv::Point2d(0.1, -0.1));
+    keypoints[0].push_back({ToColmapPixel(points[i].x), ToColmapPixel(points[i].y)});
+    keypoints[1].push_back({ToColmapPixel(static_cast<float>(q.x)), ToColmapPixel(static_cast<float>(q.y))});
+    pair.matches.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(i)});
+    off.push_back(wrong);
+  }
+  std::vector<KeypointPairMatches> pairs = {pair};
+  KeypointAdjustmentOptions options;
+  const std::vector<std::shared_ptr<const RefinementImage>> images = {a, b};
+  const int64_t dropped = DropInconsistentMatches(&pairs, [&](int i) { return images[i]; }, RefinementOptions(),
+                                                  options, keypoints, 1.0);
+  const int64_t wrong = std::count(off.begin(), off.end(), true);
+  EXPECT_EQ(dropped, wrong);
+  ASSERT_EQ(pairs[0].matches.size(), points.size() - static_cast<size_t>(wrong));
+  for (const auto& m : pairs[0].matches) EXPECT_FALSE(off[m[0]]) << "match " << m[0] << " is 2.5 px off";
+}
+
 // Chains through third images propose what a pair's own matches miss, in
 // whichever order the pairs are stored; a pair's own matches are not
 // proposed again.

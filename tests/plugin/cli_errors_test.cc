@@ -50,6 +50,8 @@ TEST_F(CliErrors, BadMatchingOptionsNameTheirFlag) {
   const std::string base = "match --database_path " + db_ + " --image_path " + images_ + " --Matcher.weights_path nothere ";
   ExpectOneError(testing::RunRgm(base + "--Refinement.window 4"), "--Refinement.window 4: must be odd");
   ExpectOneError(testing::RunRgm(base + "--Anchors.snap_radius 0"), "--Anchors.snap_radius 0");
+  ExpectOneError(testing::RunRgm(base + "--KeypointAdjustment.max_match_error -1"),
+                 "--KeypointAdjustment.max_match_error -1: must not be negative");
   ExpectOneError(testing::RunRgm(base + "--Keypoints.source corners"),
                  "--Keypoints.source must be one of anchored, sampled, got 'corners'");
   ExpectOneError(testing::RunRgm(base + "--match_type retrieval --Retrieval.num_neighbors -2"),
