@@ -616,6 +616,9 @@ void MatchRun::SharedKeypoints() {
   const KeypointAdjustmentStats a = AdjustKeypoints(
       keypoint_pairs, [&](int i) { return Prepared(i); }, o_.refinement, o_.adjustment, &merged_.keypoints);
   stats_.keypoints_moved = a.moved;
+  LOG_INFO << "keypoint adjustment: " << a.moved << " of " << a.observations << " observations in " << a.tracks
+           << " tracks moved onto their track's reference (mean " << std::setprecision(3) << a.mean_move << " px) in "
+           << FormatDuration(adjust_timer.ElapsedSeconds());
   if (o_.adjustment.max_match_error > 0) {
     Timer check_timer;
     const int64_t dropped =
@@ -627,9 +630,6 @@ void MatchRun::SharedKeypoints() {
              << o_.adjustment.max_match_error << " px from their keypoint dropped, in "
              << FormatDuration(check_timer.ElapsedSeconds());
   }
-  LOG_INFO << "keypoint adjustment: " << a.moved << " of " << a.observations << " observations in " << a.tracks
-           << " tracks moved onto their track's reference (mean " << std::setprecision(3) << a.mean_move << " px) in "
-           << FormatDuration(adjust_timer.ElapsedSeconds());
 }
 
 void MatchRun::Write() {
