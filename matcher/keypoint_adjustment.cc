@@ -39,7 +39,7 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
   // grow: two sets are joined only when they share no image (a union that
   // would put two keypoints of one image in a track is skipped), the pairs
   // with most matches first. Skipping whole conflicting components instead
-  // left most observations unadjusted (Herz-Jesus-P25: 41k of ~110k).
+  // left 32k of Herz-Jesus-P25's 73k observations out of every track.
   // degree = matches of each keypoint.
   std::vector<int64_t> offset(num_images + 1, 0);
   for (int i = 0; i < num_images; ++i) offset[i + 1] = offset[i] + static_cast<int64_t>((*keypoints)[i].size());
