@@ -5,19 +5,12 @@
 #include <iterator>
 #include <map>
 #include <numeric>
+#include <optional>
 
 #include "util/logging.h"
 #include "util/options.h"
 
 namespace rgm {
-namespace {
-
-struct Observation {
-  int image;
-  uint32_t keypoint;
-};
-
-}  // namespace
 
 void KeypointAdjustmentOptions::Check() const {
   CheckOption(max_move > 0, "KeypointAdjustment.max_move", max_move, "must be positive");
@@ -27,25 +20,34 @@ void KeypointAdjustmentOptions::Check() const {
                                                             "neighbour_radius > 0";  // not flags
 }
 
-KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& pairs,
-                                        const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
-                                        const RefinementOptions& refinement, const KeypointAdjustmentOptions& o,
-                                        std::vector<AnchorPoints>* keypoints) {
-  o.Check();
-  refinement.Check();
-  KeypointAdjustmentStats stats;
-  const int num_images = static_cast<int>(keypoints->size());
-  // Tracks by union-find over (image, keypoint), kept consistent as they
-  // grow: two sets are joined only when they share no image (a union that
-  // would put two keypoints of one image in a track is skipped), the pairs
-  // with most matches first. Skipping whole conflicting components instead
-  // left 32k of Herz-Jesus-P25's 73k observations out of every track.
-  // degree = matches of each keypoint.
-  std::vector<int64_t> offset(num_images + 1, 0);
-  for (int i = 0; i < num_images; ++i) offset[i + 1] = offset[i] + static_cast<int64_t>((*keypoints)[i].size());
-  std::vector<int64_t> parent(offset.back());
+namespace {
+
+struct Observation {
+  int image;
+  uint32_t keypoint;
+};
+
+// Matched keypoints grouped into tracks. Keypoint k of image i is entry
+// offset[i] + k; degree = its matches.
+struct Tracks {
+  std::vector<int64_t> offset;
+  std::vector<int> degree;
+  std::vector<std::vector<Observation>> tracks;  // two or more observations, at most one per image
+};
+
+// Tracks by union-find over (image, keypoint), kept consistent as they grow:
+// two sets are joined only when they share no image (a union that would put
+// two keypoints of one image in a track is skipped), the pairs with most
+// matches first. Skipping whole conflicting components instead left 32k of
+// Herz-Jesus-P25's 73k observations out of every track.
+Tracks ConsistentTracks(const std::vector<KeypointPairMatches>& pairs, const std::vector<AnchorPoints>& keypoints) {
+  const int num_images = static_cast<int>(keypoints.size());
+  Tracks t;
+  t.offset.assign(num_images + 1, 0);
+  for (int i = 0; i < num_images; ++i) t.offset[i + 1] = t.offset[i] + static_cast<int64_t>(keypoints[i].size());
+  std::vector<int64_t> parent(t.offset.back());
   std::iota(parent.begin(), parent.end(), 0);
-  std::vector<int> degree(offset.back(), 0);
+  t.degree.assign(t.offset.back(), 0);
   const auto find = [&](int64_t x) {
     while (parent[x] != x) x = parent[x] = parent[parent[x]];
     return x;
@@ -55,22 +57,20 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
   std::stable_sort(order.begin(), order.end(),
                    [&](size_t a, size_t b) { return pairs[a].matches.size() > pairs[b].matches.size(); });
   std::map<int64_t, std::vector<int>> images_of;  // root -> its images, sorted (sets of two or more)
-  const auto images = [&](int64_t root, int image) -> std::vector<int> {
+  const auto images = [&](int64_t root) -> std::vector<int> {
     const auto it = images_of.find(root);
-    return it != images_of.end() ? it->second : std::vector<int>{image};
-  };
-  const auto image_of = [&](int64_t k) {
-    return static_cast<int>(std::upper_bound(offset.begin(), offset.end(), k) - offset.begin()) - 1;
+    if (it != images_of.end()) return it->second;
+    return {static_cast<int>(std::upper_bound(t.offset.begin(), t.offset.end(), root) - t.offset.begin()) - 1};
   };
   for (size_t q : order) {
     const auto& p = pairs[q];
     for (const auto& m : p.matches) {
-      const int64_t a = offset[p.image1] + m[0], b = offset[p.image2] + m[1];
-      ++degree[a];
-      ++degree[b];
+      const int64_t a = t.offset[p.image1] + m[0], b = t.offset[p.image2] + m[1];
+      ++t.degree[a];
+      ++t.degree[b];
       const int64_t ra = find(a), rb = find(b);
       if (ra == rb) continue;
-      const std::vector<int> ia = images(ra, image_of(ra)), ib = images(rb, image_of(rb));
+      const std::vector<int> ia = images(ra), ib = images(rb);
       std::vector<int> joined;
       std::set_union(ia.begin(), ia.end(), ib.begin(), ib.end(), std::back_inserter(joined));
       if (joined.size() != ia.size() + ib.size()) continue;  // an image in both: not joined
@@ -79,24 +79,74 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
       images_of[rb] = std::move(joined);
     }
   }
-  std::map<int64_t, std::vector<Observation>> tracks;
+  std::map<int64_t, std::vector<Observation>> by_root;
   for (int i = 0; i < num_images; ++i) {
-    for (int64_t k = offset[i]; k < offset[i + 1]; ++k) {
-      if (degree[k] > 0) tracks[find(k)].push_back({i, static_cast<uint32_t>(k - offset[i])});
+    for (int64_t k = t.offset[i]; k < t.offset[i + 1]; ++k) {
+      if (t.degree[k] > 0) by_root[find(k)].push_back({i, static_cast<uint32_t>(k - t.offset[i])});
     }
   }
-  // Reference of every consistent track; work grouped by (reference image, other image).
-  struct Job {
-    uint32_t reference, keypoint;
-  };
-  std::map<std::pair<int, int>, std::vector<Job>> jobs;
+  for (auto& [root, obs] : by_root) {
+    if (obs.size() >= 2) t.tracks.push_back(std::move(obs));
+  }
+  return t;
+}
+
+// Keypoint pairs (indices into `ka`, `kb`) refined from A's window at the
+// first, seeded at the second, the window warped by `field` (one level: the
+// seeds are within a snap radius). Pairs where the field has too few
+// neighbours are not refined: nullopt.
+std::vector<std::optional<RefinedPoint>> RefineAlongField(const LocalAffineField& field, const AnchorPoints& ka,
+                                                          const AnchorPoints& kb,
+                                                          const std::vector<std::array<uint32_t, 2>>& index_pairs,
+                                                          const RefinementImage& a, const RefinementImage& b,
+                                                          const RefinementOptions& refinement,
+                                                          const KeypointAdjustmentOptions& o) {
+  std::vector<cv::Point2f> p, q0;
+  std::vector<cv::Matx22f> jac;
+  std::vector<size_t> which;
+  for (size_t k = 0; k < index_pairs.size(); ++k) {
+    const auto& pa = ka[index_pairs[k][0]];
+    const auto& pb = kb[index_pairs[k][1]];
+    cv::Matx22f m;
+    if (!field.At(pa[0], pa[1], o.min_neighbours, &m)) continue;
+    p.emplace_back(FromColmapPixel(pa[0]), FromColmapPixel(pa[1]));
+    q0.emplace_back(FromColmapPixel(pb[0]), FromColmapPixel(pb[1]));
+    jac.push_back(refinement.affine ? m : cv::Matx22f::eye());
+    which.push_back(k);
+  }
+  std::vector<std::optional<RefinedPoint>> out(index_pairs.size());
+  if (p.empty()) return out;
+  RefinementOptions one_level = refinement;
+  one_level.levels = 1;
+  const std::vector<RefinedPoint> refined = RefinePoints(a, b, p, q0, jac, one_level);
+  for (size_t k = 0; k < refined.size(); ++k) out[which[k]] = refined[k];
+  return out;
+}
+
+// The distance from a refined point to its seed, keypoint `b` (COLMAP pixels).
+double MoveFrom(const RefinedPoint& r, const std::array<float, 2>& b) {
+  return std::hypot(r.x - FromColmapPixel(b[0]), r.y - FromColmapPixel(b[1]));
+}
+
+}  // namespace
+
+KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& pairs,
+                                        const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
+                                        const RefinementOptions& refinement, const KeypointAdjustmentOptions& o,
+                                        std::vector<AnchorPoints>* keypoints) {
+  o.Check();
+  refinement.Check();
+  KeypointAdjustmentStats stats;
+  const Tracks t = ConsistentTracks(pairs, *keypoints);
+  // Reference of every track (its most matched keypoint); work grouped by
+  // (reference image, other image) as keypoint pairs (reference, other).
+  std::map<std::pair<int, int>, std::vector<std::array<uint32_t, 2>>> jobs;
   std::map<std::pair<int, int>, std::vector<std::pair<cv::Point2f, cv::Point2f>>> known;
-  for (const auto& [root, obs] : tracks) {
-    if (obs.size() < 2) continue;  // consistent by construction
+  for (const auto& obs : t.tracks) {
     ++stats.tracks;
     const Observation* ref = &obs[0];
     for (const Observation& ob : obs) {
-      if (degree[offset[ob.image] + ob.keypoint] > degree[offset[ref->image] + ref->keypoint]) ref = &ob;
+      if (t.degree[t.offset[ob.image] + ob.keypoint] > t.degree[t.offset[ref->image] + ref->keypoint]) ref = &ob;
     }
     for (const Observation& ob : obs) {
       if (&ob == ref) continue;
@@ -118,31 +168,15 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
   std::vector<std::pair<Observation, std::array<float, 2>>> moves;
   double moved_sum = 0;
   for (const auto& [images, list] : jobs) {
-    const auto [r, t] = images;
+    const auto [r, other] = images;
     const LocalAffineField field(known[images], o.neighbour_radius);
-    std::vector<cv::Point2f> p, q0;
-    std::vector<cv::Matx22f> jac;
-    std::vector<uint32_t> which;
-    for (const Job& job : list) {
-      const auto& a = (*keypoints)[r][job.reference];
-      const auto& b = (*keypoints)[t][job.keypoint];
-      cv::Matx22f m;
-      if (!field.At(a[0], a[1], o.min_neighbours, &m)) continue;
-      p.emplace_back(FromColmapPixel(a[0]), FromColmapPixel(a[1]));
-      q0.emplace_back(FromColmapPixel(b[0]), FromColmapPixel(b[1]));
-      jac.push_back(refinement.affine ? m : cv::Matx22f::eye());
-      which.push_back(job.keypoint);
-    }
-    if (p.empty()) continue;
-    const auto ref_image = image(r), other_image = image(t);
-    RefinementOptions one_level = refinement;
-    one_level.levels = 1;  // seeds are within a snap radius
-    const std::vector<RefinedPoint> refined = RefinePoints(*ref_image, *other_image, p, q0, jac, one_level);
-    for (size_t k = 0; k < refined.size(); ++k) {
-      if (!refined[k].ok) continue;
-      const double move = std::hypot(refined[k].x - q0[k].x, refined[k].y - q0[k].y);
+    const auto refined = RefineAlongField(field, (*keypoints)[r], (*keypoints)[other], list, *image(r), *image(other),
+                                          refinement, o);
+    for (size_t k = 0; k < list.size(); ++k) {
+      if (!refined[k] || !refined[k]->ok) continue;
+      const double move = MoveFrom(*refined[k], (*keypoints)[other][list[k][1]]);
       if (move > o.max_move) continue;
-      moves.push_back({{t, which[k]}, {ToColmapPixel(refined[k].x), ToColmapPixel(refined[k].y)}});
+      moves.push_back({{other, list[k][1]}, {ToColmapPixel(refined[k]->x), ToColmapPixel(refined[k]->y)}});
       moved_sum += move;
     }
   }
@@ -157,8 +191,6 @@ int64_t DropInconsistentMatches(std::vector<KeypointPairMatches>* pairs,
                                 const RefinementOptions& refinement, const KeypointAdjustmentOptions& o,
                                 const std::vector<AnchorPoints>& keypoints, double max_error) {
   int64_t dropped = 0;
-  RefinementOptions one_level = refinement;
-  one_level.levels = 1;
   for (KeypointPairMatches& pair : *pairs) {
     if (pair.matches.empty()) continue;
     const AnchorPoints& ka = keypoints[pair.image1];
@@ -167,29 +199,12 @@ int64_t DropInconsistentMatches(std::vector<KeypointPairMatches>* pairs,
     known.reserve(pair.matches.size());
     for (const auto& m : pair.matches) known.push_back({{ka[m[0]][0], ka[m[0]][1]}, {kb[m[1]][0], kb[m[1]][1]}});
     const LocalAffineField field(std::move(known), o.neighbour_radius);
-    std::vector<cv::Point2f> p, q0;
-    std::vector<cv::Matx22f> jac;
-    std::vector<size_t> which;
-    for (size_t k = 0; k < pair.matches.size(); ++k) {
-      const auto& a = ka[pair.matches[k][0]];
-      const auto& b = kb[pair.matches[k][1]];
-      cv::Matx22f m;
-      if (!field.At(a[0], a[1], o.min_neighbours, &m)) continue;
-      p.emplace_back(FromColmapPixel(a[0]), FromColmapPixel(a[1]));
-      q0.emplace_back(FromColmapPixel(b[0]), FromColmapPixel(b[1]));
-      jac.push_back(refinement.affine ? m : cv::Matx22f::eye());
-      which.push_back(k);
-    }
-    if (p.empty()) continue;
-    const std::vector<RefinedPoint> refined =
-        RefinePoints(*image(pair.image1), *image(pair.image2), p, q0, jac, one_level);
-    std::vector<bool> drop(pair.matches.size(), false);
-    for (size_t k = 0; k < refined.size(); ++k) {
-      if (refined[k].ok && std::hypot(refined[k].x - q0[k].x, refined[k].y - q0[k].y) > max_error) drop[which[k]] = true;
-    }
+    const auto refined =
+        RefineAlongField(field, ka, kb, pair.matches, *image(pair.image1), *image(pair.image2), refinement, o);
     size_t out = 0;
     for (size_t k = 0; k < pair.matches.size(); ++k) {
-      if (!drop[k]) pair.matches[out++] = pair.matches[k];
+      const bool off = refined[k] && refined[k]->ok && MoveFrom(*refined[k], kb[pair.matches[k][1]]) > max_error;
+      if (!off) pair.matches[out++] = pair.matches[k];
     }
     dropped += static_cast<int64_t>(pair.matches.size() - out);
     pair.matches.resize(out);
