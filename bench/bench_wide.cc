@@ -21,12 +21,12 @@
 #include <memory>
 #include <algorithm>
 #include <random>
-#include <unordered_map>
 
 #include "matcher/alignment.h"
 #include "matcher/anchors.h"
 #include "matcher/dense_matcher.h"
 #include "matcher/keypoint_adjustment.h"
+#include "sfm/keypoint_merging.h"
 #include "util/allocator.h"
 #include "util/options.h"
 #include "util/image_io.h"
@@ -153,26 +153,21 @@ int main(int argc, char** argv) {
           }
           // Then, as rgm match does after merging, each track's keypoints adjusted onto one physical point
           // (here tracks of two: the pair's matches between its anchors).
-          std::vector<rgm::AnchorPoints> keypoints = {aa, ab};
           if (adjust) {
-            std::unordered_map<uint64_t, uint32_t> index_a, index_b;
-            for (size_t n = 0; n < aa.size(); ++n) index_a[rgm::ExactPointKey(aa[n][0], aa[n][1])] = static_cast<uint32_t>(n);
-            for (size_t n = 0; n < ab.size(); ++n) index_b[rgm::ExactPointKey(ab[n][0], ab[n][1])] = static_cast<uint32_t>(n);
-            rgm::KeypointPairMatches pair{0, 1, {}};
-            for (const rgm::Correspondence& c : r.matches) {
-              const auto ia = index_a.find(rgm::ExactPointKey(c.x1, c.y1)), ib = index_b.find(rgm::ExactPointKey(c.x2, c.y2));
-              if (ia != index_a.end() && ib != index_b.end()) pair.matches.push_back({ia->second, ib->second});
-            }
+            // Matches to keypoint indices as rgm match merges them (the anchors are the fixed keypoints).
+            const std::vector<rgm::AnchorPoints> anchors = {aa, ab};
+            rgm::MergedMatches merged =
+                rgm::MergeCorrespondences(2, {{0, 1, r.matches}}, rgm::KeypointMergeOptions(), &anchors);
+            std::vector<rgm::KeypointPairMatches> pairs = {{0, 1, merged.pairs[0].matches}};
+            std::vector<rgm::AnchorPoints>& keypoints = merged.keypoints;
             const std::vector<std::shared_ptr<const rgm::RefinementImage>> images = {
                 std::make_shared<const rgm::RefinementImage>(ga), std::make_shared<const rgm::RefinementImage>(gb)};
-            std::vector<rgm::KeypointPairMatches> pairs = {pair};
             rgm::AdjustKeypoints(pairs, [&](int i) { return images[i]; }, refinement, adjustment, &keypoints);
             if (adjustment.max_match_error > 0) {
               rgm::DropInconsistentMatches(&pairs, [&](int i) { return images[i]; }, refinement, adjustment, keypoints,
                                            adjustment.max_match_error);
             }
-            pair = pairs[0];
-            for (const auto& mm : pair.matches) {
+            for (const auto& mm : pairs[0].matches) {
               const auto& a = keypoints[0][mm[0]];
               const auto& b = keypoints[1][mm[1]];
               p.emplace_back(rgm::FromColmapPixel(a[0]), rgm::FromColmapPixel(a[1]));
