@@ -163,10 +163,7 @@ int main(int argc, char** argv) {
             const std::vector<std::shared_ptr<const rgm::RefinementImage>> images = {
                 std::make_shared<const rgm::RefinementImage>(ga), std::make_shared<const rgm::RefinementImage>(gb)};
             rgm::AdjustKeypoints(pairs, [&](int i) { return images[i]; }, refinement, adjustment, &keypoints);
-            if (adjustment.max_match_error > 0) {
-              rgm::DropInconsistentMatches(&pairs, [&](int i) { return images[i]; }, refinement, adjustment, keypoints,
-                                           adjustment.max_match_error);
-            }
+            rgm::DropInconsistentMatches(&pairs, [&](int i) { return images[i]; }, refinement, adjustment, keypoints);
             for (const auto& mm : pairs[0].matches) {
               const auto& a = keypoints[0][mm[0]];
               const auto& b = keypoints[1][mm[1]];

@@ -189,8 +189,9 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
 int64_t DropInconsistentMatches(std::vector<KeypointPairMatches>* pairs,
                                 const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
                                 const RefinementOptions& refinement, const KeypointAdjustmentOptions& o,
-                                const std::vector<AnchorPoints>& keypoints, double max_error) {
+                                const std::vector<AnchorPoints>& keypoints) {
   int64_t dropped = 0;
+  if (o.max_match_error <= 0) return dropped;  // off
   for (KeypointPairMatches& pair : *pairs) {
     if (pair.matches.empty()) continue;
     const AnchorPoints& ka = keypoints[pair.image1];
@@ -203,7 +204,7 @@ int64_t DropInconsistentMatches(std::vector<KeypointPairMatches>* pairs,
         RefineAlongField(field, ka, kb, pair.matches, *image(pair.image1), *image(pair.image2), refinement, o);
     size_t out = 0;
     for (size_t k = 0; k < pair.matches.size(); ++k) {
-      const bool off = refined[k] && refined[k]->ok && MoveFrom(*refined[k], kb[pair.matches[k][1]]) > max_error;
+      const bool off = refined[k] && refined[k]->ok && MoveFrom(*refined[k], kb[pair.matches[k][1]]) > o.max_match_error;
       if (!off) pair.matches[out++] = pair.matches[k];
     }
     dropped += static_cast<int64_t>(pair.matches.size() - out);

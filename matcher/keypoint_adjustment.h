@@ -61,13 +61,14 @@ KeypointAdjustmentStats AdjustKeypoints(const std::vector<KeypointPairMatches>& 
 
 // After adjustment: every match re-refined from its first keypoint's window
 // (affine map from the pair's other matches), seeded at its second keypoint;
-// a match whose refinement lands more than `max_error` px from that keypoint
+// a match whose refinement lands more than options.max_match_error px from that keypoint
 // is dropped (a snap to a neighbouring corner that adjustment could not move,
 // its track holding that corner's own point). Matches whose window cannot be
-// fitted or refined are kept. Returns the number dropped.
+// fitted or refined are kept. Returns the number dropped (max_match_error 0:
+// none, nothing refined).
 int64_t DropInconsistentMatches(std::vector<KeypointPairMatches>* pairs,
                                 const std::function<std::shared_ptr<const RefinementImage>(int)>& image,
                                 const RefinementOptions& refinement, const KeypointAdjustmentOptions& options,
-                                const std::vector<AnchorPoints>& keypoints, double max_error);
+                                const std::vector<AnchorPoints>& keypoints);
 
 }  // namespace rgm

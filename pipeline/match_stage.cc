@@ -623,7 +623,7 @@ void MatchRun::SharedKeypoints() {
     Timer check_timer;
     const int64_t dropped =
         DropInconsistentMatches(&keypoint_pairs, [&](int i) { return Prepared(i); }, o_.refinement, o_.adjustment,
-                                merged_.keypoints, o_.adjustment.max_match_error);
+                                merged_.keypoints);
     for (size_t k = 0; k < keypoint_pairs.size(); ++k) merged_.pairs[k].matches = std::move(keypoint_pairs[k].matches);
     stats_.matches_rechecked_out = dropped;
     LOG_INFO << "re-check after adjustment: " << dropped << " matches whose refinement lands over "

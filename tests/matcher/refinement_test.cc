@@ -342,9 +342,10 @@ TEST(KeypointAdjustment, ReCheckDropsMatchesToANeighbouringCorner) {
   }
   std::vector<KeypointPairMatches> pairs = {pair};
   KeypointAdjustmentOptions options;
+  options.max_match_error = 1.0;
   const std::vector<std::shared_ptr<const RefinementImage>> images = {a, b};
   const int64_t dropped = DropInconsistentMatches(&pairs, [&](int i) { return images[i]; }, RefinementOptions(),
-                                                  options, keypoints, 1.0);
+                                                  options, keypoints);
   const int64_t wrong = std::count(off.begin(), off.end(), true);
   EXPECT_EQ(dropped, wrong);
   ASSERT_EQ(pairs[0].matches.size(), points.size() - static_cast<size_t>(wrong));
