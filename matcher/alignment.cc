@@ -119,6 +119,11 @@ AlignmentHypothesis FitHomography(const std::vector<cv::Point2f>& pa, const std:
   if (m.empty()) return h;
   h.a_from_b = cv::Matx33d(m);
   h.inliers = cv::countNonZero(mask);
+  cv::Point2d sum(0, 0);
+  for (size_t k = 0; k < pb.size(); ++k) {
+    if (mask[k]) sum += cv::Point2d(pb[k]);
+  }
+  if (h.inliers > 0) h.centre_b = sum * (1.0 / h.inliers);
   return h;
 }
 
@@ -273,8 +278,11 @@ std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, con
   std::vector<AlignmentHypothesis> kept;
   for (AlignmentHypothesis& h : all) {
     if (h.inliers < options_.min_inliers || !Plausible(h.a_from_b, size_a, size_b, options_.max_scale)) continue;
-    // As the network saw the pair: both images at one longer side.
-    const cv::Point2d centre = OverlapCentreInB(h.a_from_b, size_a, size_b);
+    // Where the two images see the same thing: the inliers' mean (a
+    // foreshortened pair's overlap polygon reaches far beyond it, to where the
+    // homography's scale is another), as the network saw the pair: both images
+    // at one longer side.
+    const cv::Point2d centre = h.centre_b.x >= 0 ? h.centre_b : OverlapCentreInB(h.a_from_b, size_a, size_b);
     h.scale = LocalScale(h.a_from_b, centre) * std::max(size_b.width, size_b.height) /
               std::max(size_a.width, size_a.height);
     h.rotation_deg = LocalRotationDeg(h.a_from_b, centre);

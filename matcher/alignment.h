@@ -60,7 +60,7 @@ struct AlignmentOptions {
   double max_scale = 6.0;  // hypotheses whose scale change exceeds this (either way) are degenerate
   // A hypothesis inside the network's range (scale change under
   // min_scale_change either way and turn under min_rotation_deg, at the
-  // overlap's centre, as the network saw the pair) is not matched: the first
+  // inliers' mean in B, as the network saw the pair) is not matched: the first
   // pass already looked at the pair so (measured: on Herz-Jesus-P25 none of
   // the 36 such pairs matched better aligned; on rgm_bench_wide the pairs
   // under 1.4x and 30 deg match without alignment). 1 and 0: match every one.
@@ -78,7 +78,8 @@ struct AlignmentHypothesis {
   cv::Matx33d a_from_b = cv::Matx33d::eye();  // homography, network pixels of B -> of A
   int inliers = 0;                           // RANSAC inliers that made it
   std::string source;                        // "matches", "sift", ...
-  double scale = 1, rotation_deg = 0;        // at the overlap's centre, as the network saw the pair
+  cv::Point2d centre_b{-1, -1};              // the mean of the inliers in B (B's pixels; -1: none)
+  double scale = 1, rotation_deg = 0;        // at centre_b, as the network saw the pair
 };
 
 // The canvas of an aligned pair: its size and where each image's network

@@ -170,6 +170,33 @@ TEST(Alignment, FeatureHypothesisRecoversAStrongZoomAndTurn) {
   EXPECT_EQ(PairAligner(every).Hypotheses({"a", image_a}, {"near", near_b}, {}).size(), 1u);
 }
 
+TEST(Alignment, AForeshortenedPairIsJudgedWhereItsMatchesAre) {
+  // B sees A's plane obliquely: B -> A is (x, y) / w with w = 1 - x / 1280, so
+  // B's pixels grow 1.5 / w^1.5 times in A. The part of B inside A (x < 427)
+  // has its corners' mean at x ~ 200 (1.3x: within the network's range), but
+  // the pair's matches lie at x 340-420 (1.6-1.8x: beyond it), where a
+  // courtyard's oblique view shows the wall both images see.
+  const cv::Size a(640, 480), b(640, 480);
+  const cv::Matx33d a_from_b(1, 0, 0, 0, 1, 0, -1.0 / 1280, 0, 1);
+  std::vector<Correspondence> matches;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> ux(340, 420), uy(100, 300);
+  for (int k = 0; k < 200; ++k) {
+    const cv::Point2d pb(ux(rng), uy(rng)), pa = Apply(a_from_b, pb);
+    matches.push_back({ToColmapPixel(static_cast<float>(pa.x)), ToColmapPixel(static_cast<float>(pa.y)),
+                       ToColmapPixel(static_cast<float>(pb.x)), ToColmapPixel(static_cast<float>(pb.y)), 1.f});
+  }
+  AlignmentOptions from_matches;
+  from_matches.features = AlignmentFeatures::kNone;
+  const cv::Mat image(a, CV_8UC3, cv::Scalar(128, 128, 128));
+  const auto hypotheses = PairAligner(from_matches).Hypotheses({"a", image}, {"b", image}, matches);
+  ASSERT_EQ(hypotheses.size(), 1u);
+  EXPECT_EQ(hypotheses[0].inliers, 200);
+  EXPECT_NEAR(hypotheses[0].centre_b.x, 380, 10);
+  EXPECT_GT(hypotheses[0].scale, 1.55);
+  EXPECT_LT(hypotheses[0].scale, 1.85);
+}
+
 TEST(Alignment, AWeakPairIsAlignedMatchedAgainAndRefinedAtFullResolution) {
   // B: A's centre zoomed 2.2x and turned 120 degrees, beyond what the network holds. The first pass
   // found nothing; the feature hypothesis aligns the pair, the (coincident) matcher matches the
