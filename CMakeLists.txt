@@ -103,7 +103,14 @@ target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
 add_library(rgm_sfm STATIC
   sfm/pairing.cc sfm/retrieval.cc sfm/keypoint_merging.cc sfm/relative_pose.cc sfm/pose_eval.cc sfm/two_view_geometry.cc sfm/colmap_runner.cc sfm/model_io.cc
   sfm/metrics.cc sfm/staged_folder.cc)
-target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util Ceres::ceres)
+# LibTorch's matrix products call sgemm_ through libblas.so.3 (Debian's alternative: OpenBLAS, which
+# scripts/install_deps.sh installs). Ceres's exported link line also names ATLAS's libf77blas, which
+# exports the same symbols; listed first, it took every float32 product of the network (measured: global
+# matching 90 ms a pair through ATLAS, 25 through OpenBLAS). The system BLAS is put first, kept even
+# where the linker drops unused libraries, so that the dynamic linker finds OpenBLAS first.
+# (One flag: CMake would move a library named again by Ceres to Ceres's place.)
+target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util "-Wl,--push-state,--no-as-needed,-l:libblas.so.3,--pop-state"
+  Ceres::ceres)
 
 add_library(rgm_global STATIC
   global/view_graph.cc global/view_graph_calibration.cc global/global_positioning.cc global/rotation_averaging.cc global/translation_averaging.cc global/g2o_io.cc
