@@ -14,6 +14,7 @@
 #include "plugin/commands.h"
 #include "util/allocator.h"
 #include "util/logging.h"
+#include "util/threads.h"
 
 namespace {
 
@@ -71,6 +72,7 @@ void PrintVersion() {
   std::cout << "rgm " << RGM_VERSION << " (RGM for COLMAP), built from " << RGM_GIT_REVISION << "\n"
             << "LibTorch " << TORCH_VERSION << (torch::cuda::is_available() ? ", CUDA available" : ", CPU") << "; OpenCV "
             << CV_VERSION << "; bfloat16 on this CPU: " << (rgm::CpuHasNativeBfloat16() ? "native" : "emulated") << "\n"
+            << "BLAS (float32 products): " << rgm::BlasLibrary() << "\n"
             << "model: " << ModelLine() << "\n"
             << "databases: COLMAP 3.8 schema; mapping: the colmap binary on PATH (or --colmap_path)\n";
 }

@@ -1,6 +1,7 @@
 #include "util/threads.h"
 
 #include <dlfcn.h>
+#include <stdlib.h>
 #include <torch/torch.h>
 
 #include <opencv2/core.hpp>
@@ -17,6 +18,14 @@ int SetThreads(int threads) {
   if (auto fn = reinterpret_cast<SetBlasThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"))) fn(1);
   cv::setNumThreads(threads);
   return threads;
+}
+
+std::string BlasLibrary() {
+  void* symbol = dlsym(RTLD_DEFAULT, "sgemm_");
+  Dl_info info;
+  if (!symbol || !dladdr(symbol, &info) || !info.dli_fname) return "none";
+  char resolved[4096];
+  return realpath(info.dli_fname, resolved) ? std::string(resolved) : std::string(info.dli_fname);
 }
 
 }  // namespace rgm

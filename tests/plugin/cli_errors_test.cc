@@ -354,6 +354,13 @@ TEST(Cli, VersionNamesTheProgramAndItsLibraries) {
   EXPECT_NE(r.output.find("built from "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("rgm_small.rgmw (preset small, step "), std::string::npos) << r.output;
   EXPECT_EQ(r.output.find("checksum none"), std::string::npos) << r.output;
+  // LibTorch's float32 products go to OpenBLAS where it is installed (scripts/install_deps.sh), not to
+  // ATLAS's libf77blas, which Ceres's link line names too and which the dynamic linker once found first.
+  EXPECT_NE(r.output.find("BLAS (float32 products): "), std::string::npos) << r.output;
+  if (std::ifstream("/usr/lib/x86_64-linux-gnu/openblas-pthread/libblas.so.3")) {
+    EXPECT_NE(r.output.find("openblas"), std::string::npos) << r.output;
+    EXPECT_EQ(r.output.find("atlas"), std::string::npos) << r.output;
+  }
 }
 
 }  // namespace
