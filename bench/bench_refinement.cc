@@ -6,6 +6,7 @@
 //   rgm_bench_refinement IMAGE [IMAGE ...]
 // Prints, per seed error, the share of seeds refined to within 1 px of the
 // truth, the share accepted but wrong (> 1 px), and the share rejected.
+#include <chrono>
 #include <cstdio>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -25,6 +26,7 @@ int main(int argc, char** argv) {
   const std::vector<double> errors = {0.5, 1, 2, 3, 4, 6, 8, 10, 12, 16, 24};
   std::vector<int64_t> good(errors.size()), wrong(errors.size()), total(errors.size());
   std::mt19937 rng(3);
+  double seconds = 0;  // inside RefinePoints
   for (int arg = 1; arg < argc; ++arg) {
     const cv::Mat rgb = rgm::ReadImage(argv[arg]);
     const int w = rgb.cols, h = rgb.rows;
@@ -67,7 +69,9 @@ int main(int argc, char** argv) {
           const double th = angle(rng);
           seeds.emplace_back(t.x + errors[e] * std::cos(th), t.y + errors[e] * std::sin(th));
         }
+        const auto start = std::chrono::steady_clock::now();
         const auto refined = rgm::RefinePoints(A, B, p, seeds, jacobians, o);
+        seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
         for (size_t i = 0; i < refined.size(); ++i) {
           ++total[e];
           if (!refined[i].ok) continue;
@@ -86,5 +90,9 @@ int main(int argc, char** argv) {
     std::printf("| %.1f | %.1f %% | %.2f %% | %.1f %% | %lld |\n", errors[e], 100 * good[e] / n, 100 * wrong[e] / n,
                 100 * (total[e] - good[e] - wrong[e]) / n, static_cast<long long>(total[e]));
   }
+  int64_t seeds = 0;
+  for (int64_t t : total) seeds += t;
+  std::printf("time: %.2f s in RefinePoints for %lld seeds, %.1f us a seed (%d threads)\n", seconds,
+              static_cast<long long>(seeds), 1e6 * seconds / std::max<int64_t>(1, seeds), cv::getNumThreads());
   return 0;
 }

@@ -24,7 +24,6 @@ inline float FromLevel(float v, int l) { return (v + 0.5f) * static_cast<float>(
 struct Workspace {
   std::vector<float> t;       // template, [n]
   std::vector<float> gx, gy;  // J^-T grad T, [n]
-  std::vector<float> w;       // warped B, [n]
   std::vector<float> wide;    // template with a 1-px border, [(side+2)^2]
 };
 
@@ -38,11 +37,15 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
   ws->t.resize(n);
   ws->gx.resize(n);
   ws->gy.resize(n);
-  ws->w.resize(n);
   ws->wide.resize(wide * wide);
   // Template with a border for central differences.
+  const bool template_inside = px - half - 1 >= 0 && py - half - 1 >= 0 && px + half + 1 < a.cols - 1 &&
+                               py + half + 1 < a.rows - 1;
   for (int v = 0; v < wide; ++v) {
-    for (int u = 0; u < wide; ++u) ws->wide[v * wide + u] = SampleBilinear<float>(a, px + (u - half - 1), py + (v - half - 1));
+    for (int u = 0; u < wide; ++u) {
+      const float x = px + (u - half - 1), y = py + (v - half - 1);
+      ws->wide[v * wide + u] = template_inside ? SampleBilinearInside(a, x, y) : SampleBilinear<float>(a, x, y);
+    }
   }
   double mean_t = 0;
   double h00 = 0, h01 = 0, h11 = 0;
@@ -62,10 +65,16 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
     }
   }
   mean_t /= n;
-  double var_t = 0;
+  // The template's sums that every iteration needs (t zero-mean from here).
+  double var_t = 0, sum_t = 0, sum_gx = 0, sum_gy = 0, t_gx = 0, t_gy = 0;
   for (int k = 0; k < n; ++k) {
     ws->t[k] -= static_cast<float>(mean_t);
     var_t += ws->t[k] * ws->t[k];
+    sum_t += ws->t[k];
+    sum_gx += ws->gx[k];
+    sum_gy += ws->gy[k];
+    t_gx += ws->t[k] * ws->gx[k];
+    t_gy += ws->t[k] * ws->gy[k];
   }
   const double det = h00 * h11 - h01 * h01;
   if (check_conditioning) {
@@ -76,38 +85,51 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
   if (det <= 1e-9 || var_t <= 1e-6 * n) return false;
   const double i00 = h11 / det, i01 = -h01 / det, i11 = h00 / det;
   const double std_t = std::sqrt(var_t / n);
+  const float* t = ws->t.data();
+  const float* gx = ws->gx.data();
+  const float* gy = ws->gy.data();
   bool converged = false;
   for (int it = 0;; ++it) {
     if (!Inside(b, *qx, *qy)) return false;
-    double mean_w = 0;
+    // B's window through the local affine map, in one pass: its sum, its
+    // square, and its products with the template and its two gradients are
+    // all the correlation and the Gauss-Newton step need. Where the window's
+    // corners lie inside B (so all of it: it is convex), no sample is clamped.
+    const float x_start = *qx - jac(0, 0) * half - jac(0, 1) * half, y_start = *qy - jac(1, 0) * half - jac(1, 1) * half;
+    const float span = static_cast<float>(side - 1);
+    bool inside = true;
+    for (const float cu : {0.0f, span}) {
+      for (const float cv : {0.0f, span}) {
+        const float x = x_start + jac(0, 0) * cu + jac(0, 1) * cv, y = y_start + jac(1, 0) * cu + jac(1, 1) * cv;
+        inside = inside && x >= 0 && y >= 0 && x < b.cols - 1 && y < b.rows - 1;
+      }
+    }
+    double s_w = 0, s_ww = 0, s_wt = 0, s_wgx = 0, s_wgy = 0;
     for (int v = 0; v < side; ++v) {
       const float dv = static_cast<float>(v - half);
       float x = *qx - jac(0, 0) * half + jac(0, 1) * dv;
       float y = *qy - jac(1, 0) * half + jac(1, 1) * dv;
+      const int row = v * side;
       for (int u = 0; u < side; ++u, x += jac(0, 0), y += jac(1, 0)) {
-        const float s = SampleBilinear<float>(b, x, y);
-        ws->w[v * side + u] = s;
-        mean_w += s;
+        const float s = inside ? SampleBilinearInside(b, x, y) : SampleBilinear<float>(b, x, y);
+        const int k = row + u;
+        s_w += s;
+        s_ww += static_cast<double>(s) * s;
+        s_wt += static_cast<double>(s) * t[k];
+        s_wgx += static_cast<double>(s) * gx[k];
+        s_wgy += static_cast<double>(s) * gy[k];
       }
     }
-    mean_w /= n;
-    double var_w = 0, cross = 0;
-    for (int k = 0; k < n; ++k) {
-      const double wk = ws->w[k] - mean_w;
-      var_w += wk * wk;
-      cross += wk * ws->t[k];
-    }
+    const double mean_w = s_w / n;
+    const double var_w = s_ww - s_w * mean_w;  // sum of (w - mean)^2
     if (var_w <= 1e-6 * n) return false;
-    *ncc = static_cast<float>(cross / std::sqrt(var_w * var_t));
+    *ncc = static_cast<float>((s_wt - mean_w * sum_t) / std::sqrt(var_w * var_t));
     // The correlation is always that of the position returned.
     if (converged || it == o.max_iterations) break;
+    // Residual r = alpha (w - mean) - t; the step solves H d = -sum g r.
     const double alpha = std_t / std::sqrt(var_w / n);
-    double b0 = 0, b1 = 0;
-    for (int k = 0; k < n; ++k) {
-      const double r = alpha * (ws->w[k] - mean_w) - ws->t[k];
-      b0 += ws->gx[k] * r;
-      b1 += ws->gy[k] * r;
-    }
+    const double b0 = alpha * (s_wgx - mean_w * sum_gx) - t_gx;
+    const double b1 = alpha * (s_wgy - mean_w * sum_gy) - t_gy;
     const double dx = -(i00 * b0 + i01 * b1), dy = -(i01 * b0 + i11 * b1);
     *qx += static_cast<float>(dx);
     *qy += static_cast<float>(dy);

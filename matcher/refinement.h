@@ -70,6 +70,16 @@ inline T SampleBilinear(const cv::Mat& im, float x, float y) {
   return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
 }
 
+// SampleBilinear<float> where 0 <= x < cols - 1 and 0 <= y < rows - 1 (the
+// same value, without the clamping).
+inline float SampleBilinearInside(const cv::Mat& im, float x, float y) {
+  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+  const float fx = x - x0, fy = y - y0;
+  const float* r0 = im.ptr<float>(y0) + x0;
+  const float* r1 = im.ptr<float>(y0 + 1) + x0;
+  return (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
+}
+
 // One image prepared for refinement: a grey float pyramid (level 0 = the
 // original resolution). Built once per image and shared by all its pairs.
 class RefinementImage {
