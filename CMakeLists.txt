@@ -105,8 +105,8 @@ add_library(rgm_sfm STATIC
   sfm/metrics.cc sfm/staged_folder.cc)
 # LibTorch's matrix products call sgemm_ through libblas.so.3 (Debian's alternative: OpenBLAS, which
 # scripts/install_deps.sh installs). Ceres's exported link line also names ATLAS's libf77blas, which
-# exports the same symbols; listed first, it took every float32 product of the network (measured: global
-# matching 90 ms a pair through ATLAS, 25 through OpenBLAS). The system BLAS is put first, kept even
+# exports the same symbols; listed first, it took every float32 product of the network (measured in rgm:
+# global matching 112 ms a pair through ATLAS, 36-42 through OpenBLAS). The system BLAS is put first, kept even
 # where the linker drops unused libraries, so that the dynamic linker finds OpenBLAS first.
 # (One flag: CMake would move a library named again by Ceres to Ceres's place.)
 target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util "-Wl,--push-state,--no-as-needed,-l:libblas.so.3,--pop-state"

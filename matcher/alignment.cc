@@ -89,13 +89,6 @@ cv::Point2f Centroid(const std::vector<cv::Point2f>& points) {
   return centre * (1.0f / static_cast<float>(points.size()));
 }
 
-// The centre of the part of B that A sees (B's pixels).
-cv::Point2d OverlapCentreInB(const cv::Matx33d& a_from_b, const cv::Size& size_a, const cv::Size& size_b) {
-  const std::vector<cv::Point2f> in_b = Overlap(size_b, size_a, a_from_b.inv());
-  if (in_b.empty()) return cv::Point2f(0.5f * size_b.width, 0.5f * size_b.height);
-  return Centroid(in_b);
-}
-
 // Whether a homography B -> A is plausible between two photographs: no
 // fold, the overlap not vanishing, the scale change within bounds.
 bool Plausible(const cv::Matx33d& a_from_b, const cv::Size& size_a, const cv::Size& size_b, double max_scale) {
@@ -278,14 +271,13 @@ std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, con
   std::vector<AlignmentHypothesis> kept;
   for (AlignmentHypothesis& h : all) {
     if (h.inliers < options_.min_inliers || !Plausible(h.a_from_b, size_a, size_b, options_.max_scale)) continue;
-    // Where the two images see the same thing: the inliers' mean (a
-    // foreshortened pair's overlap polygon reaches far beyond it, to where the
-    // homography's scale is another), as the network saw the pair: both images
-    // at one longer side.
-    const cv::Point2d centre = h.centre_b.x >= 0 ? h.centre_b : OverlapCentreInB(h.a_from_b, size_a, size_b);
-    h.scale = LocalScale(h.a_from_b, centre) * std::max(size_b.width, size_b.height) /
+    // Where the two images see the same thing: the inliers' mean (every kept
+    // hypothesis has at least min_inliers >= 4; a foreshortened pair's overlap
+    // polygon reaches far beyond them, to where the homography's scale is
+    // another), as the network saw the pair: both images at one longer side.
+    h.scale = LocalScale(h.a_from_b, h.centre_b) * std::max(size_b.width, size_b.height) /
               std::max(size_a.width, size_a.height);
-    h.rotation_deg = LocalRotationDeg(h.a_from_b, centre);
+    h.rotation_deg = LocalRotationDeg(h.a_from_b, h.centre_b);
     const bool in_range = std::max(h.scale, 1.0 / h.scale) < options_.min_scale_change &&
                           std::abs(h.rotation_deg) < options_.min_rotation_deg;
     if (!in_range) kept.push_back(h);

@@ -78,7 +78,7 @@ struct AlignmentHypothesis {
   cv::Matx33d a_from_b = cv::Matx33d::eye();  // homography, network pixels of B -> of A
   int inliers = 0;                           // RANSAC inliers that made it
   std::string source;                        // "matches", "sift", ...
-  cv::Point2d centre_b{-1, -1};              // the mean of the inliers in B (B's pixels; -1: none)
+  cv::Point2d centre_b{0, 0};                // the mean of the inliers in B (B's pixels), when there are any
   double scale = 1, rotation_deg = 0;        // at centre_b, as the network saw the pair
 };
 

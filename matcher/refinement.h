@@ -55,6 +55,14 @@ struct RefinementOptions {
   void Check() const;
 };
 
+// The bilinear blend of pixels x0/x1 of rows y0/y1 with weights fx, fy.
+template <typename T>
+inline T BlendBilinear(const cv::Mat& im, int x0, int y0, int x1, int y1, float fx, float fy) {
+  const T* r0 = im.ptr<T>(y0);
+  const T* r1 = im.ptr<T>(y1);
+  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
+}
+
 // Bilinear sample of a float image (T = float for CV_32F, cv::Vec2f for
 // CV_32FC2) at network pixel (x, y), coordinates clamped to the image.
 template <typename T>
@@ -64,20 +72,14 @@ inline T SampleBilinear(const cv::Mat& im, float x, float y) {
   const int x0 = std::min(static_cast<int>(x), std::max(im.cols - 2, 0));
   const int y0 = std::min(static_cast<int>(y), std::max(im.rows - 2, 0));
   const int x1 = std::min(x0 + 1, im.cols - 1), y1 = std::min(y0 + 1, im.rows - 1);
-  const float fx = x - x0, fy = y - y0;
-  const T* r0 = im.ptr<T>(y0);
-  const T* r1 = im.ptr<T>(y1);
-  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
+  return BlendBilinear<T>(im, x0, y0, x1, y1, x - x0, y - y0);
 }
 
 // SampleBilinear<float> where 0 <= x < cols - 1 and 0 <= y < rows - 1 (the
 // same value, without the clamping).
 inline float SampleBilinearInside(const cv::Mat& im, float x, float y) {
   const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
-  const float fx = x - x0, fy = y - y0;
-  const float* r0 = im.ptr<float>(y0) + x0;
-  const float* r1 = im.ptr<float>(y0 + 1) + x0;
-  return (1 - fy) * ((1 - fx) * r0[0] + fx * r0[1]) + fy * ((1 - fx) * r1[0] + fx * r1[1]);
+  return BlendBilinear<float>(im, x0, y0, x0 + 1, y0 + 1, x - x0, y - y0);
 }
 
 // One image prepared for refinement: a grey float pyramid (level 0 = the
