@@ -6,6 +6,9 @@
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
+#include <unordered_set>
+#include <limits>
+#include <torch/torch.h>
 
 #include "util/image_io.h"
 #include "util/logging.h"
@@ -30,6 +33,10 @@ void AlignmentOptions::Check() const {
   CheckOption(max_hypotheses >= 1, "Alignment.max_hypotheses", max_hypotheses, "must be at least 1");
   CheckOption(min_scale_change >= 1, "Alignment.min_scale_change", min_scale_change, "must be at least 1");
   CheckOption(min_rotation_deg >= 0, "Alignment.min_rotation_deg", min_rotation_deg, "must not be negative");
+  CheckOption(sift_contrast_threshold > 0, "Alignment.sift_contrast_threshold", sift_contrast_threshold,
+              "must be positive");
+  CheckOption(min_seeds == 0 || min_seeds >= 8, "Alignment.min_seeds", min_seeds, "must be 0 (no seeds) or at least 8");
+  CheckOption(seed_radius > 0, "Alignment.seed_radius", seed_radius, "must be positive");
   RGM_CHECK(support_max_error > 0 && ratio > 0 && ratio <= 1 && ransac_error > 0 && max_scale > 1)
       << "AlignmentOptions: support_max_error, ratio, ransac_error or max_scale out of range";  // not flags
 }
@@ -123,7 +130,7 @@ AlignmentHypothesis FitHomography(const std::vector<cv::Point2f>& pa, const std:
 cv::Ptr<cv::Feature2D> MakeDetector(const AlignmentOptions& o) {
   switch (o.features) {
     case AlignmentFeatures::kSift:
-      return cv::SIFT::create(o.max_features);
+      return cv::SIFT::create(o.max_features, 3, o.sift_contrast_threshold);
     case AlignmentFeatures::kOrb:
       return cv::ORB::create(o.max_features);
     case AlignmentFeatures::kAkaze: {
@@ -208,6 +215,131 @@ int GeometricSupport(const std::vector<Correspondence>& matches, double max_erro
   return static_cast<int>(std::lround(cv::countNonZero(mask) * static_cast<double>(n) / p.size()));
 }
 
+std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Mat& b, double ratio, bool cross_check) {
+  std::vector<std::pair<int, int>> out;
+  if (a.rows < 1 || b.rows < 2 || a.cols != b.cols || a.type() != b.type()) return out;
+  if (!a.isContinuous() || !b.isContinuous()) return MatchDescriptors(a.clone(), b.clone(), ratio, cross_check);
+  std::vector<int> best_b(a.rows, -1), best_a(b.rows, -1);
+  std::vector<char> passes(a.rows, 0);
+  if (a.type() == CV_32F) {
+    // |x - y|^2 = 2 - 2 x.y for unit vectors: the nearest is the largest dot product. In blocks of
+    // rows, so that the score matrix stays small, on the matrix-product library LibTorch uses.
+    torch::NoGradGuard no_grad;
+    const torch::Tensor tb = torch::from_blob(const_cast<float*>(b.ptr<float>()), {b.rows, b.cols}, torch::kFloat32);
+    torch::Tensor col_best = torch::full({b.rows}, -2.0f), col_arg = torch::full({b.rows}, -1, torch::kInt64);
+    const int block = 2048;
+    const auto distance = [](float dot) { return std::sqrt(std::max(0.0f, 2.0f - 2.0f * dot)); };
+    for (int r0 = 0; r0 < a.rows; r0 += block) {
+      const int n = std::min(block, a.rows - r0);
+      const torch::Tensor ta = torch::from_blob(const_cast<float*>(a.ptr<float>(r0)), {n, a.cols}, torch::kFloat32);
+      const torch::Tensor scores = torch::mm(ta, tb.t());
+      const auto [top, arg] = scores.topk(2, 1);
+      const auto top_a = top.accessor<float, 2>();
+      const auto arg_a = arg.accessor<int64_t, 2>();
+      for (int i = 0; i < n; ++i) {
+        best_b[r0 + i] = static_cast<int>(arg_a[i][0]);
+        passes[r0 + i] = distance(top_a[i][0]) < ratio * distance(top_a[i][1]);
+      }
+      const auto [cmax, carg] = scores.max(0);
+      const torch::Tensor better = cmax > col_best;
+      col_best = torch::where(better, cmax, col_best);
+      col_arg = torch::where(better, carg + r0, col_arg);
+    }
+    const auto ca = col_arg.accessor<int64_t, 1>();
+    for (int j = 0; j < b.rows; ++j) best_a[j] = static_cast<int>(ca[j]);
+  } else {
+    std::vector<std::vector<cv::DMatch>> knn;
+    cv::BFMatcher(cv::NORM_HAMMING).knnMatch(a, b, knn, 2);
+    for (const auto& k : knn) {
+      if (k.size() < 2) continue;
+      best_b[k[0].queryIdx] = k[0].trainIdx;
+      passes[k[0].queryIdx] = k[0].distance < ratio * k[1].distance;
+    }
+    if (cross_check) {
+      std::vector<cv::DMatch> back;
+      cv::BFMatcher(cv::NORM_HAMMING).match(b, a, back);
+      for (const cv::DMatch& m : back) best_a[m.queryIdx] = m.trainIdx;
+    }
+  }
+  for (int i = 0; i < a.rows; ++i) {
+    if (!passes[i] || best_b[i] < 0) continue;
+    if (cross_check && best_a[best_b[i]] != i) continue;
+    out.emplace_back(i, best_b[i]);
+  }
+  return out;
+}
+
+FeaturePairs SeedsOf(const FeaturePairs& m, double max_error, int min_seeds) {
+  FeaturePairs out;
+  if (m.size() < 8 || static_cast<int>(m.size()) < min_seeds) return out;
+  std::vector<uchar> mask;
+  const cv::Mat f = cv::findFundamentalMat(m.a, m.b, cv::FM_RANSAC, max_error, 0.999, 10000, mask);
+  if (f.empty() || cv::countNonZero(mask) < min_seeds) return out;
+  for (size_t k = 0; k < m.size(); ++k) {
+    if (!mask[k]) continue;
+    out.a.push_back(m.a[k]);
+    out.b.push_back(m.b[k]);
+    out.size_a.push_back(m.size_a[k]);
+    out.size_b.push_back(m.size_b[k]);
+    out.angle_a.push_back(m.angle_a[k]);
+    out.angle_b.push_back(m.angle_b[k]);
+  }
+  return out;
+}
+
+namespace {
+
+// One direction of SeededMatch: discs in the reference image (src) around
+// each seed, the flow of the seed's similarity src -> dst. The flow reaches
+// `margin` px beyond the disc (where the certainty is 0), so that the
+// look-up's Jacobian by central differences sees the same map at its rim.
+void FillSeeded(const std::vector<cv::Point2f>& src, const std::vector<cv::Point2f>& dst,
+                const std::vector<float>& size_src, const std::vector<float>& size_dst,
+                const std::vector<float>& angle_src, const std::vector<float>& angle_dst, double radius_factor,
+                int margin, cv::Mat* flow, cv::Mat* certainty) {
+  cv::Mat nearest(flow->size(), CV_32F, cv::Scalar(std::numeric_limits<float>::max()));
+  for (size_t k = 0; k < src.size(); ++k) {
+    const double radius = std::clamp(radius_factor * size_src[k], 16.0, 48.0);
+    // Keypoint angles are those of image directions (x right, y down): B turns by their difference.
+    const double turn = (angle_dst[k] - angle_src[k]) * CV_PI / 180, scale = size_dst[k] / std::max(size_src[k], 1e-3f);
+    const double c = scale * std::cos(turn), s = scale * std::sin(turn);
+    const int reach = static_cast<int>(std::ceil(radius)) + margin;
+    const int x0 = std::max(0, static_cast<int>(src[k].x) - reach), x1 = std::min(flow->cols - 1, static_cast<int>(src[k].x) + reach);
+    const int y0 = std::max(0, static_cast<int>(src[k].y) - reach), y1 = std::min(flow->rows - 1, static_cast<int>(src[k].y) + reach);
+    for (int y = y0; y <= y1; ++y) {
+      auto* f = flow->ptr<cv::Vec2f>(y);
+      float* w = certainty->ptr<float>(y);
+      float* near = nearest.ptr<float>(y);
+      for (int x = x0; x <= x1; ++x) {
+        const double dx = x - src[k].x, dy = y - src[k].y, d = std::hypot(dx, dy);
+        if (d > radius + margin || d >= near[x]) continue;
+        near[x] = static_cast<float>(d);
+        f[x] = {static_cast<float>(dst[k].x + c * dx - s * dy - x), static_cast<float>(dst[k].y + s * dx + c * dy - y)};
+        w[x] = d <= radius ? 1.0f : 0.0f;
+      }
+    }
+  }
+}
+
+}  // namespace
+
+DenseMatch SeededMatch(const FeaturePairs& seeds, const cv::Size& size_a, const cv::Size& size_b,
+                       double radius_factor) {
+  DenseMatch m;
+  m.size_a = size_a;
+  m.size_b = size_b;
+  m.flow_ab = cv::Mat(size_a, CV_32FC2, cv::Scalar(0, 0));
+  m.certainty_ab = cv::Mat(size_a, CV_32F, cv::Scalar(0));
+  m.flow_ba = cv::Mat(size_b, CV_32FC2, cv::Scalar(0, 0));
+  m.certainty_ba = cv::Mat(size_b, CV_32F, cv::Scalar(0));
+  const int margin = 16;
+  FillSeeded(seeds.a, seeds.b, seeds.size_a, seeds.size_b, seeds.angle_a, seeds.angle_b, radius_factor, margin,
+             &m.flow_ab, &m.certainty_ab);
+  FillSeeded(seeds.b, seeds.a, seeds.size_b, seeds.size_a, seeds.angle_b, seeds.angle_a, radius_factor, margin,
+             &m.flow_ba, &m.certainty_ba);
+  return m;
+}
+
 PairAligner::PairAligner(const AlignmentOptions& options)
     : options_(options), features_(int64_t{256} << 20, [](const Features& f) {
         return static_cast<int64_t>(f.points.size() * sizeof(cv::Point2f) + f.descriptors.total() * f.descriptors.elemSize());
@@ -229,6 +361,19 @@ std::shared_ptr<const PairAligner::Features> PairAligner::FeaturesOf(const Image
     MakeDetector(options_)->detectAndCompute(grey, cv::noArray(), keypoints, f.descriptors);
     for (const cv::KeyPoint& k : keypoints) {
       f.points.emplace_back(static_cast<float>((k.pt.x + 0.5) / fx - 0.5), static_cast<float>((k.pt.y + 0.5) / fy - 0.5));
+      f.sizes.push_back(static_cast<float>(k.size / std::sqrt(fx * fy)));
+      f.angles.push_back(k.angle);
+    }
+    if (f.descriptors.type() == CV_32F) {
+      // RootSIFT (Arandjelovic and Zisserman; COLMAP's default): the square root of the L1-normalised
+      // descriptor, of unit length, so that dot products rank as distances do.
+      for (int r = 0; r < f.descriptors.rows; ++r) {
+        float* d = f.descriptors.ptr<float>(r);
+        double sum = 0;
+        for (int c = 0; c < f.descriptors.cols; ++c) sum += std::abs(d[c]);
+        const double inv = sum > 0 ? 1.0 / sum : 0.0;
+        for (int c = 0; c < f.descriptors.cols; ++c) d[c] = static_cast<float>(std::sqrt(std::abs(d[c]) * inv));
+      }
     }
     return f;
   };
@@ -238,8 +383,30 @@ std::shared_ptr<const PairAligner::Features> PairAligner::FeaturesOf(const Image
   return features_.Get(key.str(), detect);
 }
 
+FeaturePairs PairAligner::FeaturePairsOf(const ImageView& a, const ImageView& b) {
+  FeaturePairs out;
+  if (options_.features == AlignmentFeatures::kNone) return out;
+  ProfileScope scope("./feature matches");
+  const auto fa = FeaturesOf(a), fb = FeaturesOf(b);
+  for (const auto& [i, j] : MatchDescriptors(fa->descriptors, fb->descriptors, options_.ratio, options_.cross_check)) {
+    out.a.push_back(fa->points[i]);
+    out.b.push_back(fb->points[j]);
+    out.size_a.push_back(fa->sizes[i]);
+    out.size_b.push_back(fb->sizes[j]);
+    out.angle_a.push_back(fa->angles[i]);
+    out.angle_b.push_back(fb->angles[j]);
+  }
+  return out;
+}
+
 std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, const ImageView& b,
                                                          const std::vector<Correspondence>& matches) {
+  return Hypotheses(a, b, matches, FeaturePairsOf(a, b));
+}
+
+std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, const ImageView& b,
+                                                         const std::vector<Correspondence>& matches,
+                                                         const FeaturePairs& features) {
   ProfileScope scope("./hypotheses");
   const cv::Size size_a = a.pixels.size(), size_b = b.pixels.size();
   const double threshold = options_.ransac_error * std::max(size_a.width, size_a.height);
@@ -253,20 +420,7 @@ std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, con
     all.push_back(FitHomography(pa, pb, threshold, "matches"));
   }
   if (options_.features != AlignmentFeatures::kNone) {
-    const auto fa = FeaturesOf(a), fb = FeaturesOf(b);
-    std::vector<cv::Point2f> pa, pb;
-    if (!fa->descriptors.empty() && !fb->descriptors.empty()) {
-      const int norm = fa->descriptors.type() == CV_8U ? cv::NORM_HAMMING : cv::NORM_L2;
-      std::vector<std::vector<cv::DMatch>> knn;
-      cv::BFMatcher(norm).knnMatch(fa->descriptors, fb->descriptors, knn, 2);
-      for (const auto& k : knn) {
-        if (k.size() == 2 && k[0].distance < options_.ratio * k[1].distance) {
-          pa.push_back(fa->points[k[0].queryIdx]);
-          pb.push_back(fb->points[k[0].trainIdx]);
-        }
-      }
-    }
-    all.push_back(FitHomography(pa, pb, threshold, ChoiceName(AlignmentFeaturesChoices(), options_.features)));
+    all.push_back(FitHomography(features.a, features.b, threshold, ChoiceName(AlignmentFeaturesChoices(), options_.features)));
   }
   std::vector<AlignmentHypothesis> kept;
   for (AlignmentHypothesis& h : all) {
@@ -321,7 +475,8 @@ std::string PairAligner::Fingerprint() const {
   std::ostringstream out;
   out << "align=1 sup=" << o.min_support << "/" << o.support_max_error << " from_matches=" << o.from_matches
       << " feat=" << ChoiceName(AlignmentFeaturesChoices(), o.features) << "/" << o.max_features << "/"
-      << o.feature_image_size << "/" << o.ratio << " inl=" << o.min_inliers << " ransac=" << o.ransac_error
+      << o.feature_image_size << "/" << o.ratio << "/" << o.sift_contrast_threshold << "/root/" << o.cross_check
+      << " seeds=" << o.min_seeds << "/" << o.seed_radius << " inl=" << o.min_inliers << " ransac=" << o.ransac_error
       << " hyp=" << o.max_hypotheses << " scale=" << o.max_scale << " change=" << o.min_scale_change << "/"
       << o.min_rotation_deg;
   return out.str();
@@ -340,7 +495,8 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
   r.weak = true;
   AnchorOptions scaled = anchors;
   scaled.scaled_snap = true;
-  for (const AlignmentHypothesis& h : aligner.Hypotheses(a, b, r.matches)) {
+  const FeaturePairs features = aligner.FeaturePairsOf(a, b);
+  for (const AlignmentHypothesis& h : aligner.Hypotheses(a, b, r.matches, features)) {
     const DenseMatch aligned = aligner.MatchAligned(matcher, a, b, h);
     AnchorMatchStats stats;
     auto found = MatchAnchors(aligned, anchors_a, anchors_b, image_a, image_b, scaled, refinement, &stats);
@@ -352,6 +508,41 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
     r.aligned_by = h.source;
     r.aligned_inliers = h.inliers;
   }
+  if (r.support >= o.min_support || o.min_seeds == 0) return r;
+  // Still weak: the anchors around the feature seeds, united with the kept matches (an anchor of
+  // either image in one match only, the kept ones first).
+  const FeaturePairs seeds = SeedsOf(features, o.support_max_error, o.min_seeds);
+  r.seeds = static_cast<int>(seeds.size());
+  if (seeds.size() == 0) return r;
+  AnchorOptions seeded_options = scaled;
+  seeded_options.min_certainty = 0.5;  // the discs (certainty 1), nothing outside them (0)
+  seeded_options.keep_unsnapped = false;
+  AnchorMatchStats stats;
+  std::vector<Correspondence> seeded;
+  {
+    ProfileScope scope("./seeds");
+    seeded = MatchAnchors(SeededMatch(seeds, a.pixels.size(), b.pixels.size(), o.seed_radius), anchors_a, anchors_b,
+                          image_a, image_b, seeded_options, refinement, &stats);
+  }
+  std::unordered_set<uint64_t> used_a, used_b;
+  for (const Correspondence& c : r.matches) {
+    used_a.insert(ExactPointKey(c.x1, c.y1));
+    used_b.insert(ExactPointKey(c.x2, c.y2));
+  }
+  std::vector<Correspondence> united = r.matches;
+  int added = 0;
+  for (const Correspondence& c : seeded) {
+    if (used_a.count(ExactPointKey(c.x1, c.y1)) || used_b.count(ExactPointKey(c.x2, c.y2))) continue;
+    united.push_back(c);
+    ++added;
+  }
+  const int support = GeometricSupport(united, o.support_max_error);
+  if (support <= r.support) return r;
+  r.matches = std::move(united);
+  if (r.aligned_by.empty()) r.stats = stats;
+  r.support = support;
+  r.seeded = added;
+  r.aligned_by = r.aligned_by.empty() ? "seeds" : r.aligned_by + " + seeds";
   return r;
 }
 

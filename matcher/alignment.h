@@ -8,13 +8,22 @@
 // homography B -> A -- are made cheaply and scored by their RANSAC inliers:
 //   - from the pair's refined matches so far (PDC-Net+'s second stage);
 //   - from scale- and rotation-invariant OpenCV features (SIFT by default),
-//     detected once per image and matched per pair with Lowe's ratio test.
+//     detected once per image and matched per pair (Lowe's ratio test and
+//     mutual nearest neighbours).
 // The best hypothesis renders both images on one canvas: the frame of the
 // image whose content is larger (the zoomed-in one), cropped to the overlap,
 // the other image warped into it and so magnified, never shrunk onto a black
 // border. The network matches the canvas pair; its flows are composed back
 // through the two warps (DenseMatch::canvas), so every caller sees flows in
 // the original images' pixels and refines them at full resolution as usual.
+//
+// A pair still weak after that (a viewpoint change on a non-planar scene: no
+// homography describes it) is seeded by the same features: their matches
+// consistent with one fundamental matrix each carry the local similarity of
+// their two keypoints (scale ratio, turn), which predicts where the anchors
+// around the keypoint land in the other image. Those anchors are refined at
+// full resolution, snapped and united with the pair's matches, so the pair
+// gets what SIFT sees, on the anchors its tracks share.
 #pragma once
 
 #include <memory>
@@ -47,9 +56,19 @@ struct AlignmentOptions {
   double support_max_error = 4.0;  // px: the fundamental matrix's RANSAC threshold (COLMAP's verification default)
   bool from_matches = true;        // a homography from the pair's refined matches so far
   AlignmentFeatures features = AlignmentFeatures::kSift;
-  int max_features = 3000;          // features per image
-  int feature_image_size = 1024;    // longer side at which features are detected (larger images are reduced)
-  double ratio = 0.8;               // Lowe's ratio test
+  // Features per image and the longer side they are detected at (larger
+  // images are reduced). Measured on fountain-P11 and Herz-Jesus-P25's widest
+  // pairs (1536 px; truth: the ground-truth epipolar geometry): at 1024 px
+  // and 3000 features 6-13 correct of 56-80 matches, too few for a right
+  // relative pose; at full size 22-36 correct, poses 0.3-7 deg off.
+  int max_features = 8000;
+  int feature_image_size = 1600;
+  // SIFT's contrast threshold (OpenCV's, divided by its 3 layers an octave):
+  // 0.02 is COLMAP's default peak threshold (0.0067); OpenCV's 0.04 keeps half
+  // as many features and, on those pairs, half as many correct matches.
+  double sift_contrast_threshold = 0.02;
+  double ratio = 0.8;               // Lowe's ratio test (SIFT as RootSIFT, as COLMAP does)
+  bool cross_check = true;          // keep mutual nearest neighbours only
   // A hypothesis needs this many homography inliers (RANSAC at
   // ransac_error x the longer side of A, in A's pixels) to be matched
   // (measured: on rgm_bench_wide's zoomed and turned pairs SIFT gives 80-660;
@@ -66,6 +85,13 @@ struct AlignmentOptions {
   // under 1.4x and 30 deg match without alignment). 1 and 0: match every one.
   double min_scale_change = 1.4;
   double min_rotation_deg = 30.0;
+  // Feature seeds: a pair still under min_support after the hypotheses gets
+  // the anchors around its feature matches consistent with one fundamental
+  // matrix (support_max_error), when there are at least min_seeds of them,
+  // each predicting the anchors within seed_radius x its keypoint's size
+  // (clamped to 16-48 px) through its similarity. 0: no seeds.
+  int min_seeds = 15;
+  double seed_radius = 2.5;
 
   // Each bad value a UserError naming its flag (the fields that are not
   // flags: a programmer's error). Commands call it after parsing; the
@@ -105,6 +131,32 @@ cv::Mat RenderOnCanvas(const cv::Mat& image, const cv::Matx33d& canvas_from_imag
 // count scaled up). Fewer than 8 matches: 0.
 int GeometricSupport(const std::vector<Correspondence>& matches, double max_error);
 
+// The features of a pair matched (see AlignmentOptions): points in network
+// pixels of the original images, and each keypoint's size (px) and angle
+// (deg, OpenCV's) there.
+struct FeaturePairs {
+  std::vector<cv::Point2f> a, b;
+  std::vector<float> size_a, size_b, angle_a, angle_b;
+  size_t size() const { return a.size(); }
+};
+
+// Nearest neighbours of each row of `a` among the rows of `b` (float
+// descriptors of unit length, compared by dot product in blocks; binary ones
+// by Hamming distance): the pairs (i, j) that pass Lowe's ratio test on
+// distances and, with cross_check, are each other's nearest.
+std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Mat& b, double ratio, bool cross_check);
+
+// The feature matches' seeds: those consistent with one fundamental matrix
+// (RANSAC at max_error px); none when fewer than min_seeds.
+FeaturePairs SeedsOf(const FeaturePairs& matches, double max_error, int min_seeds);
+
+// A dense match that holds only what the seeds predict: within a disc
+// around each seed (radius_factor x its size, 16-48 px) the flow of its
+// similarity and certainty 1, elsewhere certainty 0; both directions, at
+// the original resolution.
+DenseMatch SeededMatch(const FeaturePairs& seeds, const cv::Size& size_a, const cv::Size& size_b,
+                       double radius_factor);
+
 class PairAligner {
  public:
   explicit PairAligner(const AlignmentOptions& options);
@@ -114,6 +166,12 @@ class PairAligner {
   // (COLMAP pixels), the source of the "matches" hypothesis.
   std::vector<AlignmentHypothesis> Hypotheses(const ImageView& a, const ImageView& b,
                                               const std::vector<Correspondence>& matches);
+  // The same, given the pair's feature matches (FeaturePairsOf).
+  std::vector<AlignmentHypothesis> Hypotheses(const ImageView& a, const ImageView& b,
+                                              const std::vector<Correspondence>& matches,
+                                              const FeaturePairs& features);
+  // The pair's feature matches (empty when features are off).
+  FeaturePairs FeaturePairsOf(const ImageView& a, const ImageView& b);
   // The pair matched on the canvas of `h` by `matcher` (at its working size);
   // flows composed back to the original images' pixels.
   DenseMatch MatchAligned(DenseMatcherInterface& matcher, const ImageView& a, const ImageView& b,
@@ -124,6 +182,7 @@ class PairAligner {
  private:
   struct Features {
     std::vector<cv::Point2f> points;  // network pixels of the original image
+    std::vector<float> sizes, angles;  // there
     cv::Mat descriptors;
   };
   std::shared_ptr<const Features> FeaturesOf(const ImageView& image);
@@ -136,15 +195,18 @@ class PairAligner {
 // guided rounds: where `matches` (its refined matches so far) have a
 // GeometricSupport under min_support, each hypothesis is matched on its
 // canvas and looked up at the anchors; the aligned matches replace `matches`
-// when they have more support.
+// when they have more support. A pair still under min_support then gets its
+// feature seeds' matches, united with the kept ones when that adds support.
 struct AlignedPairResult {
   std::vector<Correspondence> matches;  // the kept ones (`matches` when no hypothesis did better)
   AnchorMatchStats stats;               // of the aligned look-up (when kept)
   int first_support = 0;                // of the given matches
   int support = 0;                      // of the kept ones
   bool weak = false;                    // hypotheses were tried
-  std::string aligned_by;               // the kept hypothesis' source ("": none)
-  int aligned_inliers = 0;
+  std::string aligned_by;               // what made the kept matches: a hypothesis' source, "seeds", both ("": none)
+  int aligned_inliers = 0;              // the kept hypothesis' inliers
+  int seeds = 0;                        // feature seeds (when tried)
+  int seeded = 0;                       // matches they added (when kept)
 };
 AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& aligner, const ImageView& a,
                                 const ImageView& b, std::vector<Correspondence> matches,

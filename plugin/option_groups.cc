@@ -108,6 +108,13 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
         "scale- and rotation-invariant features for a hypothesis (detected once per image)");
   p.Add("Alignment.max_features", &al.max_features, "features per image");
   p.Add("Alignment.feature_image_size", &al.feature_image_size, "longer side at which the features are detected");
+  p.Add("Alignment.sift_contrast_threshold", &al.sift_contrast_threshold,
+        "SIFT's contrast threshold (OpenCV's; 0.02 keeps as many features as COLMAP's default)");
+  p.Add("Alignment.cross_check", &al.cross_check, "feature matches must be mutual nearest neighbours");
+  p.Add("Alignment.min_seeds", &al.min_seeds,
+        "a pair still weak after the hypotheses: feature matches consistent with one fundamental matrix needed to "
+        "seed matches at the anchors around them (0: no seeds)");
+  p.Add("Alignment.seed_radius", &al.seed_radius, "a seed predicts the anchors within this many times its keypoint's size");
   p.Add("Alignment.min_inliers", &al.min_inliers, "homography inliers a hypothesis needs to be matched");
   p.Add("Alignment.max_hypotheses", &al.max_hypotheses, "hypotheses matched by the network per weak pair");
   p.Add("Alignment.min_scale_change", &al.min_scale_change,

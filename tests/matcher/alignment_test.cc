@@ -238,6 +238,88 @@ TEST(Alignment, AWeakPairIsAlignedMatchedAgainAndRefinedAtFullResolution) {
   EXPECT_EQ(strong.matches.size(), r.matches.size());
 }
 
+TEST(Alignment, AWeakPairNoHomographyAlignsIsSeededByItsFeatureMatches) {
+  // B: A zoomed 1.8x and turned 70 degrees. No hypothesis may be matched (min_inliers out of reach,
+  // as for a viewpoint change on a non-planar scene), so the network is never called: the feature
+  // matches consistent with one fundamental matrix predict, through each keypoint's scale and angle,
+  // where the anchors around it land; refined and snapped, they are exact.
+  const cv::Size a(640, 480), b(640, 480);
+  const cv::Matx33d a_from_b = ZoomAndTurn(a, b, 1.8, 70);
+  const cv::Mat image_a = Collage(a, 8);
+  cv::Mat image_b;
+  cv::warpPerspective(image_a, image_b, cv::Mat(a_from_b), b, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+  const RefinementOptions refinement;
+  AnchorOptions anchors;
+  anchors.min_certainty = 0.5;
+  const RefinementImage ga(image_a, refinement.levels), gb(image_b, refinement.levels);
+  const AnchorPoints aa = DetectAnchors(ga, anchors), ab = DetectAnchors(gb, anchors);
+  CoincidentMatcher matcher;
+  AlignmentOptions options;
+  options.from_matches = false;
+  options.min_inliers = 1000000;
+  PairAligner aligner(options);
+  const AlignedPairResult r =
+      AlignWeakPair(matcher, aligner, {"a", image_a}, {"b", image_b}, {}, aa, ab, ga, gb, anchors, refinement);
+  EXPECT_TRUE(r.weak);
+  EXPECT_EQ(matcher.calls, 0);
+  EXPECT_EQ(r.aligned_by, "seeds");
+  EXPECT_GE(r.seeds, 15);
+  ASSERT_GE(r.matches.size(), 100u);
+  EXPECT_EQ(static_cast<int>(r.matches.size()), r.seeded);
+  int exact = 0, wrong = 0;
+  for (const Correspondence& c : r.matches) {
+    const cv::Point2d t = Apply(a_from_b, {FromColmapPixel(c.x2), FromColmapPixel(c.y2)});
+    const double e = cv::norm(t - cv::Point2d(FromColmapPixel(c.x1), FromColmapPixel(c.y1)));
+    exact += e < 1.5 ? 1 : 0;
+    wrong += e > 3 ? 1 : 0;
+  }
+  // As for the aligned pair: an anchor of B and its nearest in A are separately detected corners,
+  // up to the snap radius apart (shrunk by the zoom, ~1.7 px).
+  EXPECT_GE(exact, static_cast<int>(0.9 * r.matches.size()));
+  EXPECT_EQ(wrong, 0);
+  // Two unrelated images: too few consistent feature matches to seed anything.
+  const cv::Mat other = Collage(b, 9);
+  const RefinementImage go(other, refinement.levels);
+  const AnchorPoints ao = DetectAnchors(go, anchors);
+  const AlignedPairResult none =
+      AlignWeakPair(matcher, aligner, {"a", image_a}, {"o", other}, {}, aa, ao, ga, go, anchors, refinement);
+  EXPECT_TRUE(none.weak);
+  EXPECT_EQ(none.seeds, 0);
+  EXPECT_TRUE(none.matches.empty());
+  EXPECT_EQ(none.aligned_by, "");
+}
+
+TEST(Alignment, DescriptorsAreMatchedAsMutualNearestNeighboursPassingTheRatioTest) {
+  // Rows of unit length: b's rows are a's, shuffled and slightly moved; one row of a has two
+  // near-equal neighbours in b (fails the ratio test) and b holds a decoy.
+  std::mt19937 rng(3);
+  std::normal_distribution<float> g(0, 1);
+  const auto unit = [](cv::Mat row) { row /= cv::norm(row); };
+  cv::Mat a(50, 16, CV_32F), b(52, 16, CV_32F);
+  for (int r = 0; r < a.rows; ++r) {
+    for (int c = 0; c < a.cols; ++c) a.at<float>(r, c) = std::abs(g(rng));
+    unit(a.row(r));
+  }
+  std::vector<int> order(a.rows);
+  for (int k = 0; k < a.rows; ++k) order[k] = (k * 7 + 3) % a.rows;  // a permutation (7 and 50 coprime)
+  for (int k = 0; k < a.rows; ++k) {
+    for (int c = 0; c < b.cols; ++c) b.at<float>(order[k], c) = a.at<float>(k, c) + 0.01f * g(rng);
+    unit(b.row(order[k]));
+  }
+  // A second copy of row 0's twin in b: two equally near neighbours, ambiguous.
+  b.row(order[0]).copyTo(b.row(50));
+  for (int c = 0; c < b.cols; ++c) b.at<float>(50, c) += 0.0001f * g(rng);
+  unit(b.row(50));
+  for (int c = 0; c < b.cols; ++c) b.at<float>(51, c) = std::abs(g(rng));
+  unit(b.row(51));
+  const auto m = MatchDescriptors(a, b, 0.8, true);
+  EXPECT_EQ(m.size(), 49u);
+  for (const auto& [i, j] : m) {
+    EXPECT_NE(i, 0);
+    EXPECT_EQ(j, order[i]);
+  }
+}
+
 TEST(Alignment, GeometricSupportCountsTheMatchesOfOneEpipolarGeometry) {
   // Two cameras looking at random 3-D points; 300 true matches, 200 random ones.
   std::mt19937 rng(5);
