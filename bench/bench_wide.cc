@@ -85,6 +85,7 @@ int main(int argc, char** argv) {
     align.features = rgm::ParseChoice(rgm::AlignmentFeaturesChoices(), e, "RGM_BENCH_FEATURES");
   }
   rgm::PairAligner aligner(align);
+  if (matcher_ptr) aligner.SetBfloat16(matcher_ptr->PrecisionName() == "bfloat16");
   const bool adjust = !std::getenv("RGM_BENCH_ADJUST") || std::string(std::getenv("RGM_BENCH_ADJUST")) != "0";
   rgm::KeypointAdjustmentOptions adjustment;  // rgm match's defaults
   if (const char* e = std::getenv("RGM_BENCH_SNAP")) anchor_options.snap_radius = std::atof(e);

@@ -37,6 +37,8 @@ void AlignmentOptions::Check() const {
               "must be positive");
   CheckOption(min_seeds == 0 || min_seeds >= 8, "Alignment.min_seeds", min_seeds, "must be 0 (no seeds) or at least 8");
   CheckOption(seed_radius > 0, "Alignment.seed_radius", seed_radius, "must be positive");
+  CheckOption(seed_max_turn_spread > 0 && seed_max_turn_spread <= 180, "Alignment.seed_max_turn_spread",
+              seed_max_turn_spread, "must be in (0, 180]");
   RGM_CHECK(support_max_error > 0 && ratio > 0 && ratio <= 1 && ransac_error > 0 && max_scale > 1)
       << "AlignmentOptions: support_max_error, ratio, ransac_error or max_scale out of range";  // not flags
 }
@@ -215,34 +217,55 @@ int GeometricSupport(const std::vector<Correspondence>& matches, double max_erro
   return static_cast<int>(std::lround(cv::countNonZero(mask) * static_cast<double>(n) / p.size()));
 }
 
-std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Mat& b, double ratio, bool cross_check) {
+std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Mat& b, double ratio, bool cross_check,
+                                                  bool bfloat16) {
   std::vector<std::pair<int, int>> out;
   if (a.rows < 1 || b.rows < 2 || a.cols != b.cols || a.type() != b.type()) return out;
-  if (!a.isContinuous() || !b.isContinuous()) return MatchDescriptors(a.clone(), b.clone(), ratio, cross_check);
+  if (!a.isContinuous() || !b.isContinuous()) return MatchDescriptors(a.clone(), b.clone(), ratio, cross_check, bfloat16);
   std::vector<int> best_b(a.rows, -1), best_a(b.rows, -1);
   std::vector<char> passes(a.rows, 0);
   if (a.type() == CV_32F) {
     // |x - y|^2 = 2 - 2 x.y for unit vectors: the nearest is the largest dot product. In blocks of
-    // rows, so that the score matrix stays small, on the matrix-product library LibTorch uses.
+    // rows, so that the score matrix stays small, on the matrix-product library LibTorch uses. In
+    // bfloat16 the products only choose each row's candidates (4): their dot products in float32
+    // decide the ratio test.
     torch::NoGradGuard no_grad;
     const torch::Tensor tb = torch::from_blob(const_cast<float*>(b.ptr<float>()), {b.rows, b.cols}, torch::kFloat32);
+    const torch::Tensor tb_t = bfloat16 ? tb.to(torch::kBFloat16).t() : tb.t();
     torch::Tensor col_best = torch::full({b.rows}, -2.0f), col_arg = torch::full({b.rows}, -1, torch::kInt64);
-    const int block = 2048;
-    const auto distance = [](float dot) { return std::sqrt(std::max(0.0f, 2.0f - 2.0f * dot)); };
+    const int block = 2048, candidates = std::min<int>(bfloat16 ? 4 : 2, b.rows);
+    const auto distance = [](double dot) { return std::sqrt(std::max(0.0, 2.0 - 2.0 * dot)); };
     for (int r0 = 0; r0 < a.rows; r0 += block) {
       const int n = std::min(block, a.rows - r0);
-      const torch::Tensor ta = torch::from_blob(const_cast<float*>(a.ptr<float>(r0)), {n, a.cols}, torch::kFloat32);
-      const torch::Tensor scores = torch::mm(ta, tb.t());
-      const auto [top, arg] = scores.topk(2, 1);
-      const auto top_a = top.accessor<float, 2>();
+      torch::Tensor ta = torch::from_blob(const_cast<float*>(a.ptr<float>(r0)), {n, a.cols}, torch::kFloat32);
+      if (bfloat16) ta = ta.to(torch::kBFloat16);
+      const torch::Tensor scores = torch::mm(ta, tb_t);
+      const torch::Tensor arg = std::get<1>(scores.topk(candidates, 1)).contiguous();
       const auto arg_a = arg.accessor<int64_t, 2>();
       for (int i = 0; i < n; ++i) {
-        best_b[r0 + i] = static_cast<int>(arg_a[i][0]);
-        passes[r0 + i] = distance(top_a[i][0]) < ratio * distance(top_a[i][1]);
+        const float* x = a.ptr<float>(r0 + i);
+        double top[2] = {-2, -2};
+        int top_j = -1;
+        for (int c = 0; c < candidates; ++c) {
+          const int j = static_cast<int>(arg_a[i][c]);
+          const float* y = b.ptr<float>(j);
+          double dot = 0;
+          for (int d = 0; d < a.cols; ++d) dot += static_cast<double>(x[d]) * y[d];
+          if (dot > top[0]) {
+            top[1] = top[0];
+            top[0] = dot;
+            top_j = j;
+          } else if (dot > top[1]) {
+            top[1] = dot;
+          }
+        }
+        best_b[r0 + i] = top_j;
+        passes[r0 + i] = distance(top[0]) < ratio * distance(top[1]);
       }
+      if (!cross_check) continue;
       const auto [cmax, carg] = scores.max(0);
-      const torch::Tensor better = cmax > col_best;
-      col_best = torch::where(better, cmax, col_best);
+      const torch::Tensor value = cmax.to(torch::kFloat32), better = value > col_best;
+      col_best = torch::where(better, value, col_best);
       col_arg = torch::where(better, carg + r0, col_arg);
     }
     const auto ca = col_arg.accessor<int64_t, 1>();
@@ -269,14 +292,38 @@ std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Ma
   return out;
 }
 
-FeaturePairs SeedsOf(const FeaturePairs& m, double max_error, int min_seeds) {
+FeaturePairs SeedsOf(const FeaturePairs& m, double max_error, int min_seeds, double max_turn_spread_deg) {
   FeaturePairs out;
   if (m.size() < 8 || static_cast<int>(m.size()) < min_seeds) return out;
+  // The turns between the two keypoints of the matches, and the densest window of them (Lowe's
+  // orientation consistency): right matches share the pair's turn, give or take the viewpoint's
+  // distortion; wrong ones scatter. The fundamental matrix is fitted to the matches inside, where
+  // right ones are a share large enough for RANSAC's trials to find them.
+  const size_t n = m.size();
+  std::vector<double> turn(n);
+  for (size_t k = 0; k < n; ++k) turn[k] = m.angle_b[k] - m.angle_a[k];
+  const auto apart = [](double u, double v) { return std::abs(std::remainder(u - v, 360.0)); };
+  size_t centre = 0, most = 0;
+  for (size_t k = 0; k < n; ++k) {
+    size_t count = 0;
+    for (size_t l = 0; l < n; ++l) count += apart(turn[k], turn[l]) <= max_turn_spread_deg ? 1 : 0;
+    if (count > most) most = count, centre = k;
+  }
+  std::vector<size_t> kept;
+  std::vector<cv::Point2f> pa, pb;
+  for (size_t k = 0; k < n; ++k) {
+    if (apart(turn[k], turn[centre]) > max_turn_spread_deg) continue;
+    kept.push_back(k);
+    pa.push_back(m.a[k]);
+    pb.push_back(m.b[k]);
+  }
+  if (kept.size() < 8 || static_cast<int>(kept.size()) < min_seeds) return out;
   std::vector<uchar> mask;
-  const cv::Mat f = cv::findFundamentalMat(m.a, m.b, cv::FM_RANSAC, max_error, 0.999, 10000, mask);
+  const cv::Mat f = cv::findFundamentalMat(pa, pb, cv::FM_RANSAC, max_error, 0.999, 10000, mask);
   if (f.empty() || cv::countNonZero(mask) < min_seeds) return out;
-  for (size_t k = 0; k < m.size(); ++k) {
-    if (!mask[k]) continue;
+  for (size_t i = 0; i < kept.size(); ++i) {
+    if (!mask[i]) continue;
+    const size_t k = kept[i];
     out.a.push_back(m.a[k]);
     out.b.push_back(m.b[k]);
     out.size_a.push_back(m.size_a[k]);
@@ -388,7 +435,7 @@ FeaturePairs PairAligner::FeaturePairsOf(const ImageView& a, const ImageView& b)
   if (options_.features == AlignmentFeatures::kNone) return out;
   ProfileScope scope("./feature matches");
   const auto fa = FeaturesOf(a), fb = FeaturesOf(b);
-  for (const auto& [i, j] : MatchDescriptors(fa->descriptors, fb->descriptors, options_.ratio, options_.cross_check)) {
+  for (const auto& [i, j] : MatchDescriptors(fa->descriptors, fb->descriptors, options_.ratio, options_.cross_check, bfloat16_)) {
     out.a.push_back(fa->points[i]);
     out.b.push_back(fb->points[j]);
     out.size_a.push_back(fa->sizes[i]);
@@ -476,7 +523,7 @@ std::string PairAligner::Fingerprint() const {
   out << "align=1 sup=" << o.min_support << "/" << o.support_max_error << " from_matches=" << o.from_matches
       << " feat=" << ChoiceName(AlignmentFeaturesChoices(), o.features) << "/" << o.max_features << "/"
       << o.feature_image_size << "/" << o.ratio << "/" << o.sift_contrast_threshold << "/root/" << o.cross_check
-      << " seeds=" << o.min_seeds << "/" << o.seed_radius << " inl=" << o.min_inliers << " ransac=" << o.ransac_error
+      << " seeds=" << o.min_seeds << "/" << o.seed_radius << "/" << o.seed_max_turn_spread << " inl=" << o.min_inliers << " ransac=" << o.ransac_error
       << " hyp=" << o.max_hypotheses << " scale=" << o.max_scale << " change=" << o.min_scale_change << "/"
       << o.min_rotation_deg;
   return out.str();
@@ -511,7 +558,7 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
   if (r.support >= o.min_support || o.min_seeds == 0) return r;
   // Still weak: the anchors around the feature seeds, united with the kept matches (an anchor of
   // either image in one match only, the kept ones first).
-  const FeaturePairs seeds = SeedsOf(features, o.support_max_error, o.min_seeds);
+  const FeaturePairs seeds = SeedsOf(features, o.support_max_error, o.min_seeds, o.seed_max_turn_spread);
   r.seeds = static_cast<int>(seeds.size());
   if (seeds.size() == 0) return r;
   AnchorOptions seeded_options = scaled;
@@ -535,6 +582,19 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
     if (used_a.count(ExactPointKey(c.x1, c.y1)) || used_b.count(ExactPointKey(c.x2, c.y2))) continue;
     united.push_back(c);
     ++added;
+  }
+  {  // which seeds produced the added matches (the nearest seed in A)
+    std::vector<char> productive(seeds.size(), 0);
+    for (size_t k = r.matches.size(); k < united.size(); ++k) {
+      size_t best = 0;
+      double best_d = 1e30;
+      for (size_t s = 0; s < seeds.size(); ++s) {
+        const double d = std::hypot(FromColmapPixel(united[k].x1) - seeds.a[s].x, FromColmapPixel(united[k].y1) - seeds.a[s].y);
+        if (d < best_d) best_d = d, best = s;
+      }
+      productive[best] = 1;
+    }
+    r.productive_seeds = static_cast<int>(std::count(productive.begin(), productive.end(), 1));
   }
   const int support = GeometricSupport(united, o.support_max_error);
   if (support <= r.support) return r;

@@ -89,9 +89,16 @@ struct AlignmentOptions {
   // the anchors around its feature matches consistent with one fundamental
   // matrix (support_max_error), when there are at least min_seeds of them,
   // each predicting the anchors within seed_radius x its keypoint's size
-  // (clamped to 16-48 px) through its similarity. 0: no seeds.
-  int min_seeds = 15;
+  // (clamped to 16-48 px) through its similarity. 0: no seeds. Measured on
+  // the thinned development scenes: the seeded pairs whose pose came out
+  // right had 21-150 seeds; the one wrong (Herz-Jesus-P25 0000-0012, 40 deg
+  // off; COLMAP SIFT verifies it too, 160 deg off) had 15.
+  int min_seeds = 20;
   double seed_radius = 2.5;
+  // Seeds turn within this many degrees of the pair's most common turn
+  // (measured, 1536 px, against the ground truth: of the right matches of
+  // the widest pairs 77-95 % lie within 30 deg of it, of the wrong ones 25-35 %).
+  double seed_max_turn_spread = 30.0;
 
   // Each bad value a UserError naming its flag (the fields that are not
   // flags: a programmer's error). Commands call it after parsing; the
@@ -143,12 +150,17 @@ struct FeaturePairs {
 // Nearest neighbours of each row of `a` among the rows of `b` (float
 // descriptors of unit length, compared by dot product in blocks; binary ones
 // by Hamming distance): the pairs (i, j) that pass Lowe's ratio test on
-// distances and, with cross_check, are each other's nearest.
-std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Mat& b, double ratio, bool cross_check);
+// distances and, with cross_check, are each other's nearest. `bfloat16`: the
+// products that choose each row's candidates in bfloat16 (5x faster where
+// the CPU has it natively), the ratio test on their float32 products.
+std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Mat& b, double ratio, bool cross_check,
+                                                  bool bfloat16 = false);
 
-// The feature matches' seeds: those consistent with one fundamental matrix
-// (RANSAC at max_error px); none when fewer than min_seeds.
-FeaturePairs SeedsOf(const FeaturePairs& matches, double max_error, int min_seeds);
+// The feature matches' seeds: of those whose turn (the difference of their
+// keypoints' angles) lies within max_turn_spread_deg of the most common one,
+// the ones consistent with one fundamental matrix (RANSAC at max_error px);
+// none when fewer than min_seeds.
+FeaturePairs SeedsOf(const FeaturePairs& matches, double max_error, int min_seeds, double max_turn_spread_deg);
 
 // A dense match that holds only what the seeds predict: within a disc
 // around each seed (radius_factor x its size, 16-48 px) the flow of its
@@ -178,6 +190,9 @@ class PairAligner {
                           const AlignmentHypothesis& h);
   // What changes results, for caches and logs.
   std::string Fingerprint() const;
+  // Feature matching in bfloat16 (MatchDescriptors): set by the caller from
+  // the matcher's precision, which is part of the pair's cache key.
+  void SetBfloat16(bool bfloat16) { bfloat16_ = bfloat16; }
 
  private:
   struct Features {
@@ -188,6 +203,7 @@ class PairAligner {
   std::shared_ptr<const Features> FeaturesOf(const ImageView& image);
 
   AlignmentOptions options_;
+  bool bfloat16_ = false;
   LruCache<std::string, Features> features_;
 };
 
@@ -207,6 +223,7 @@ struct AlignedPairResult {
   int aligned_inliers = 0;              // the kept hypothesis' inliers
   int seeds = 0;                        // feature seeds (when tried)
   int seeded = 0;                       // matches they added (when kept)
+  int productive_seeds = 0;             // seeds that produced at least one added match
 };
 AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& aligner, const ImageView& a,
                                 const ImageView& b, std::vector<Correspondence> matches,

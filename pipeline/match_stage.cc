@@ -307,6 +307,7 @@ void MatchRun::Settings() {
   // alignment (after the guided rounds) keys its own rows (AlignedKey) and
   // the database's record.
   SettlePrecision(matcher_, main_cache_path);
+  aligner_.SetBfloat16(matcher_.PrecisionName() == "bfloat16");
   const std::string stage_part = " | " + (anchored_ ? AnchorFingerprint(o_.anchors) : SamplingFingerprint(o_.sampling)) +
                                  " | " + RefinementFingerprint(o_.refinement);
   settings_ = {matcher_.Fingerprint() + stage_part, LegacyResultPart(matcher_.Describe() + stage_part)};
@@ -586,7 +587,14 @@ void MatchRun::Alignment() {
                                                 anchors_[i], anchors_[j], *Prepared(i), *Prepared(j), o_.anchors,
                                                 o_.refinement);
       aligned = r.aligned_by.empty() ? std::vector<Correspondence>() : r.matches;
-      how = r.aligned_by + " hypothesis, " + std::to_string(r.aligned_inliers) + " inliers";
+      if (r.aligned_inliers > 0) {
+        how = r.aligned_by.substr(0, r.aligned_by.find(" + ")) + " hypothesis, " + std::to_string(r.aligned_inliers) +
+              " inliers";
+      }
+      if (r.seeded > 0) {
+        how += (how.empty() ? "" : "; ") + std::to_string(r.seeds) + " feature seeds (" +
+               std::to_string(r.productive_seeds) + " productive), " + std::to_string(r.seeded) + " matches added";
+      }
       cache_->Write(names_[i], key, *aligned);
     }
     const int aligned_support = GeometricSupport(*aligned, o_.alignment.support_max_error);

@@ -312,12 +312,25 @@ TEST(Alignment, DescriptorsAreMatchedAsMutualNearestNeighboursPassingTheRatioTes
   unit(b.row(50));
   for (int c = 0; c < b.cols; ++c) b.at<float>(51, c) = std::abs(g(rng));
   unit(b.row(51));
-  const auto m = MatchDescriptors(a, b, 0.8, true);
-  EXPECT_EQ(m.size(), 49u);
-  for (const auto& [i, j] : m) {
-    EXPECT_NE(i, 0);
-    EXPECT_EQ(j, order[i]);
+  for (const bool bfloat16 : {false, true}) {
+    const auto m = MatchDescriptors(a, b, 0.8, true, bfloat16);
+    EXPECT_EQ(m.size(), 49u) << "bfloat16 " << bfloat16;
+    for (const auto& [i, j] : m) {
+      EXPECT_NE(i, 0);
+      EXPECT_EQ(j, order[i]);
+    }
   }
+  // Without the mutual check, the decoy's nearest row of a does not matter; with it, a row whose
+  // nearest in b prefers another row of a is left out.
+  cv::Mat a2 = a.clone();
+  b.row(order[5]).copyTo(a2.row(6));  // row 6 of a2 is now b's order[5] itself
+  const auto mutual = MatchDescriptors(a2, b, 0.8, true), any = MatchDescriptors(a2, b, 0.8, false);
+  const auto has = [](const std::vector<std::pair<int, int>>& m, int i) {
+    return std::any_of(m.begin(), m.end(), [&](const auto& p) { return p.first == i; });
+  };
+  EXPECT_FALSE(has(mutual, 5));
+  EXPECT_TRUE(has(any, 5));
+  EXPECT_TRUE(has(mutual, 6));
 }
 
 TEST(Alignment, GeometricSupportCountsTheMatchesOfOneEpipolarGeometry) {
