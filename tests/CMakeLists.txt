@@ -14,7 +14,6 @@ add_executable(rgm_tests
   matcher/network_test.cc
   matcher/dense_matcher_test.cc
   matcher/alignment_test.cc
-  matcher/zz_bench_tmp.cc
   matcher/refinement_test.cc
   synth/renderer_test.cc
   synth/layer_pairs_test.cc
