@@ -609,7 +609,7 @@ void MatchRun::Alignment() {
   bar.Finish();
   LOG_INFO << "alignment: " << weak.size() << " of " << pairs_.size() << " pairs weak after the first pass and the "
            << "guided rounds (support under " << o_.alignment.min_support << "), " << stats_.pairs_aligned
-           << " matched better aligned" << (reused > 0 ? " (" + std::to_string(reused) + " from the cache)" : "")
+           << " matched better aligned or seeded" << (reused > 0 ? " (" + std::to_string(reused) + " from the cache)" : "")
            << ", in " << FormatDuration(timer.ElapsedSeconds());
 }
 

@@ -119,7 +119,7 @@ struct MatchStats {
   int64_t refinement_kept = 0;
   int64_t snapped = 0;
   int pairs_weak = 0;      // first pass under --Alignment.min_support (matched in this run)
-  int pairs_aligned = 0;   // of those, an aligned match kept (more support)
+  int pairs_aligned = 0;   // of those, aligned or seeded matches kept (more support)
   int64_t guided_proposed = 0;
   int64_t guided_verified = 0;
   int64_t keypoints_moved = 0;
