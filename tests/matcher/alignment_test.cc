@@ -75,6 +75,41 @@ class CoincidentMatcher : public DenseMatcherInterface {
   int calls = 0;
 };
 
+// A 640x480 collage and its view zoomed `zoom` times about the centre and
+// turned by `degrees`, each prepared for refinement with its anchors.
+struct WarpedPair {
+  WarpedPair(double zoom, double degrees, uint32_t seed) {
+    a_from_b = ZoomAndTurn(kSize, kSize, zoom, degrees);
+    image_a = Collage(kSize, seed);
+    cv::warpPerspective(image_a, image_b, cv::Mat(a_from_b), kSize, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+    anchors.min_certainty = 0.5;
+    ga = RefinementImage(image_a, refinement.levels);
+    gb = RefinementImage(image_b, refinement.levels);
+    aa = DetectAnchors(ga, anchors);
+    ab = DetectAnchors(gb, anchors);
+  }
+  AlignedPairResult Align(DenseMatcherInterface& matcher, PairAligner& aligner,
+                          const std::vector<Correspondence>& matches = {}) const {
+    return AlignWeakPair(matcher, aligner, {"a", image_a}, {"b", image_b}, matches, aa, ab, ga, gb, anchors, refinement);
+  }
+  // Matches whose end in B lands, through the truth, within `tolerance` px of their end in A.
+  int Within(const std::vector<Correspondence>& matches, double tolerance) const {
+    int n = 0;
+    for (const Correspondence& c : matches) {
+      const cv::Point2d t = Apply(a_from_b, {FromColmapPixel(c.x2), FromColmapPixel(c.y2)});
+      n += cv::norm(t - cv::Point2d(FromColmapPixel(c.x1), FromColmapPixel(c.y1))) < tolerance ? 1 : 0;
+    }
+    return n;
+  }
+  static inline const cv::Size kSize{640, 480};
+  cv::Matx33d a_from_b;
+  cv::Mat image_a, image_b;
+  RefinementOptions refinement;
+  AnchorOptions anchors;
+  RefinementImage ga, gb;
+  AnchorPoints aa, ab;
+};
+
 TEST(Alignment, TheCanvasIsTheFrameOfTheZoomedInImageCroppedToTheOverlap) {
   const cv::Size a(640, 480), b(600, 400);
   // B zoomed in 3x: its content is larger, so the canvas is B's frame and A is magnified into it.
@@ -201,20 +236,10 @@ TEST(Alignment, AWeakPairIsAlignedMatchedAgainAndRefinedAtFullResolution) {
   // B: A's centre zoomed 2.2x and turned 120 degrees, beyond what the network holds. The first pass
   // found nothing; the feature hypothesis aligns the pair, the (coincident) matcher matches the
   // canvas, and the composed flow, looked up at the anchors and refined, gives exact matches.
-  const cv::Size a(640, 480), b(640, 480);
-  const cv::Matx33d a_from_b = ZoomAndTurn(a, b, 2.2, 120);
-  const cv::Mat image_a = Collage(a, 6);
-  cv::Mat image_b;
-  cv::warpPerspective(image_a, image_b, cv::Mat(a_from_b), b, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
-  const RefinementOptions refinement;
-  AnchorOptions anchors;
-  anchors.min_certainty = 0.5;
-  const RefinementImage ga(image_a, refinement.levels), gb(image_b, refinement.levels);
-  const AnchorPoints aa = DetectAnchors(ga, anchors), ab = DetectAnchors(gb, anchors);
+  const WarpedPair pair(2.2, 120, 6);
   CoincidentMatcher matcher;
   PairAligner aligner(AlignmentOptions{});
-  const AlignedPairResult r =
-      AlignWeakPair(matcher, aligner, {"a", image_a}, {"b", image_b}, {}, aa, ab, ga, gb, anchors, refinement);
+  const AlignedPairResult r = pair.Align(matcher, aligner);
   EXPECT_TRUE(r.weak);
   EXPECT_EQ(r.first_support, 0);
   EXPECT_EQ(r.aligned_by, "sift");
@@ -223,16 +248,9 @@ TEST(Alignment, AWeakPairIsAlignedMatchedAgainAndRefinedAtFullResolution) {
   // ~130 snap both ways.
   ASSERT_GE(r.matches.size(), 100u);
   EXPECT_GE(r.support, static_cast<int>(0.95 * r.matches.size()));
-  int exact = 0;
-  for (const Correspondence& c : r.matches) {
-    // COLMAP pixels -> network pixels, through the truth.
-    const cv::Point2d t = Apply(a_from_b, {FromColmapPixel(c.x2), FromColmapPixel(c.y2)});
-    exact += cv::norm(t - cv::Point2d(FromColmapPixel(c.x1), FromColmapPixel(c.y1))) < 1.5 ? 1 : 0;
-  }
-  EXPECT_GE(exact, static_cast<int>(0.9 * r.matches.size()));
+  EXPECT_GE(pair.Within(r.matches, 1.5), static_cast<int>(0.9 * r.matches.size()));
   // A pair with enough support keeps its matches and pays nothing.
-  const AlignedPairResult strong =
-      AlignWeakPair(matcher, aligner, {"a", image_a}, {"b", image_b}, r.matches, aa, ab, ga, gb, anchors, refinement);
+  const AlignedPairResult strong = pair.Align(matcher, aligner, r.matches);
   EXPECT_FALSE(strong.weak);
   EXPECT_EQ(matcher.calls, 1);
   EXPECT_EQ(strong.matches.size(), r.matches.size());
@@ -243,46 +261,29 @@ TEST(Alignment, AWeakPairNoHomographyAlignsIsSeededByItsFeatureMatches) {
   // as for a viewpoint change on a non-planar scene), so the network is never called: the feature
   // matches consistent with one fundamental matrix predict, through each keypoint's scale and angle,
   // where the anchors around it land; refined and snapped, they are exact.
-  const cv::Size a(640, 480), b(640, 480);
-  const cv::Matx33d a_from_b = ZoomAndTurn(a, b, 1.8, 70);
-  const cv::Mat image_a = Collage(a, 8);
-  cv::Mat image_b;
-  cv::warpPerspective(image_a, image_b, cv::Mat(a_from_b), b, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
-  const RefinementOptions refinement;
-  AnchorOptions anchors;
-  anchors.min_certainty = 0.5;
-  const RefinementImage ga(image_a, refinement.levels), gb(image_b, refinement.levels);
-  const AnchorPoints aa = DetectAnchors(ga, anchors), ab = DetectAnchors(gb, anchors);
+  const WarpedPair pair(1.8, 70, 8);
   CoincidentMatcher matcher;
   AlignmentOptions options;
   options.from_matches = false;
   options.min_inliers = 1000000;
   PairAligner aligner(options);
-  const AlignedPairResult r =
-      AlignWeakPair(matcher, aligner, {"a", image_a}, {"b", image_b}, {}, aa, ab, ga, gb, anchors, refinement);
+  const AlignedPairResult r = pair.Align(matcher, aligner);
   EXPECT_TRUE(r.weak);
   EXPECT_EQ(matcher.calls, 0);
   EXPECT_EQ(r.aligned_by, "seeds");
-  EXPECT_GE(r.seeds, 15);
+  EXPECT_GE(r.seeds, 20);
   ASSERT_GE(r.matches.size(), 100u);
   EXPECT_EQ(static_cast<int>(r.matches.size()), r.seeded);
-  int exact = 0, wrong = 0;
-  for (const Correspondence& c : r.matches) {
-    const cv::Point2d t = Apply(a_from_b, {FromColmapPixel(c.x2), FromColmapPixel(c.y2)});
-    const double e = cv::norm(t - cv::Point2d(FromColmapPixel(c.x1), FromColmapPixel(c.y1)));
-    exact += e < 1.5 ? 1 : 0;
-    wrong += e > 3 ? 1 : 0;
-  }
   // As for the aligned pair: an anchor of B and its nearest in A are separately detected corners,
   // up to the snap radius apart (shrunk by the zoom, ~1.7 px).
-  EXPECT_GE(exact, static_cast<int>(0.9 * r.matches.size()));
-  EXPECT_EQ(wrong, 0);
+  EXPECT_GE(pair.Within(r.matches, 1.5), static_cast<int>(0.9 * r.matches.size()));
+  EXPECT_EQ(pair.Within(r.matches, 3.0), static_cast<int>(r.matches.size()));
   // Two unrelated images: too few consistent feature matches to seed anything.
-  const cv::Mat other = Collage(b, 9);
-  const RefinementImage go(other, refinement.levels);
-  const AnchorPoints ao = DetectAnchors(go, anchors);
-  const AlignedPairResult none =
-      AlignWeakPair(matcher, aligner, {"a", image_a}, {"o", other}, {}, aa, ao, ga, go, anchors, refinement);
+  const cv::Mat other = Collage(WarpedPair::kSize, 9);
+  const RefinementImage go(other, pair.refinement.levels);
+  const AnchorPoints ao = DetectAnchors(go, pair.anchors);
+  const AlignedPairResult none = AlignWeakPair(matcher, aligner, {"a", pair.image_a}, {"o", other}, {}, pair.aa, ao,
+                                               pair.ga, go, pair.anchors, pair.refinement);
   EXPECT_TRUE(none.weak);
   EXPECT_EQ(none.seeds, 0);
   EXPECT_TRUE(none.matches.empty());
