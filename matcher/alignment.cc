@@ -37,6 +37,8 @@ void AlignmentOptions::Check() const {
               "must be positive");
   CheckOption(min_seeds == 0 || min_seeds >= 8, "Alignment.min_seeds", min_seeds, "must be 0 (no seeds) or at least 8");
   CheckOption(seed_radius > 0, "Alignment.seed_radius", seed_radius, "must be positive");
+  CheckOption(grow_rounds >= 0, "Alignment.grow_rounds", grow_rounds, "must not be negative");
+  CheckOption(grow_radius > 0, "Alignment.grow_radius", grow_radius, "must be positive");
   CheckOption(seed_max_turn_spread > 0 && seed_max_turn_spread <= 180, "Alignment.seed_max_turn_spread",
               seed_max_turn_spread, "must be in (0, 180]");
   RGM_CHECK(support_max_error > 0 && ratio > 0 && ratio <= 1 && ransac_error > 0 && max_scale > 1)
@@ -336,21 +338,19 @@ FeaturePairs SeedsOf(const FeaturePairs& m, double max_error, int min_seeds, dou
 
 namespace {
 
-// One direction of SeededMatch: discs in the reference image (src) around
-// each seed, the flow of the seed's similarity src -> dst. The flow reaches
-// `margin` px beyond the disc (where the certainty is 0), so that the
-// look-up's Jacobian by central differences sees the same map at its rim.
-void FillSeeded(const std::vector<cv::Point2f>& src, const std::vector<cv::Point2f>& dst,
-                const std::vector<float>& size_src, const std::vector<float>& size_dst,
-                const std::vector<float>& angle_src, const std::vector<float>& angle_dst, double radius_factor,
-                int margin, cv::Mat* flow, cv::Mat* certainty) {
+// One direction of a predicted match: discs in the reference image (src)
+// around each point, of radius[k], the flow of its local linear map
+// (dst_k + maps[k] (p - src_k)). The flow reaches `margin` px beyond the
+// disc (where the certainty is 0), so that the look-up's Jacobian by central
+// differences sees the same map at its rim. Overlapping discs: the nearest
+// point's map.
+void FillPredicted(const std::vector<cv::Point2f>& src, const std::vector<cv::Point2f>& dst,
+                   const std::vector<cv::Matx22d>& maps, const std::vector<double>& radius, int margin, cv::Mat* flow,
+                   cv::Mat* certainty) {
   cv::Mat nearest(flow->size(), CV_32F, cv::Scalar(std::numeric_limits<float>::max()));
   for (size_t k = 0; k < src.size(); ++k) {
-    const double radius = std::clamp(radius_factor * size_src[k], 16.0, 48.0);
-    // Keypoint angles are those of image directions (x right, y down): B turns by their difference.
-    const double turn = (angle_dst[k] - angle_src[k]) * CV_PI / 180, scale = size_dst[k] / std::max(size_src[k], 1e-3f);
-    const double c = scale * std::cos(turn), s = scale * std::sin(turn);
-    const int reach = static_cast<int>(std::ceil(radius)) + margin;
+    const cv::Matx22d& m = maps[k];
+    const int reach = static_cast<int>(std::ceil(radius[k])) + margin;
     const int x0 = std::max(0, static_cast<int>(src[k].x) - reach), x1 = std::min(flow->cols - 1, static_cast<int>(src[k].x) + reach);
     const int y0 = std::max(0, static_cast<int>(src[k].y) - reach), y1 = std::min(flow->rows - 1, static_cast<int>(src[k].y) + reach);
     for (int y = y0; y <= y1; ++y) {
@@ -359,19 +359,18 @@ void FillSeeded(const std::vector<cv::Point2f>& src, const std::vector<cv::Point
       float* near = nearest.ptr<float>(y);
       for (int x = x0; x <= x1; ++x) {
         const double dx = x - src[k].x, dy = y - src[k].y, d = std::hypot(dx, dy);
-        if (d > radius + margin || d >= near[x]) continue;
+        if (d > radius[k] + margin || d >= near[x]) continue;
         near[x] = static_cast<float>(d);
-        f[x] = {static_cast<float>(dst[k].x + c * dx - s * dy - x), static_cast<float>(dst[k].y + s * dx + c * dy - y)};
-        w[x] = d <= radius ? 1.0f : 0.0f;
+        f[x] = {static_cast<float>(dst[k].x + m(0, 0) * dx + m(0, 1) * dy - x),
+                static_cast<float>(dst[k].y + m(1, 0) * dx + m(1, 1) * dy - y)};
+        w[x] = d <= radius[k] ? 1.0f : 0.0f;
       }
     }
   }
 }
 
-}  // namespace
-
-DenseMatch SeededMatch(const FeaturePairs& seeds, const cv::Size& size_a, const cv::Size& size_b,
-                       double radius_factor) {
+// A dense match of both directions, sized like A and B, certainty 0 everywhere.
+DenseMatch EmptyMatch(const cv::Size& size_a, const cv::Size& size_b) {
   DenseMatch m;
   m.size_a = size_a;
   m.size_b = size_b;
@@ -379,11 +378,88 @@ DenseMatch SeededMatch(const FeaturePairs& seeds, const cv::Size& size_a, const 
   m.certainty_ab = cv::Mat(size_a, CV_32F, cv::Scalar(0));
   m.flow_ba = cv::Mat(size_b, CV_32FC2, cv::Scalar(0, 0));
   m.certainty_ba = cv::Mat(size_b, CV_32F, cv::Scalar(0));
+  return m;
+}
+
+// Matches of the anchors a pair does not use yet, found in `predicted`; they
+// are appended to *matches (an anchor of either image in one match only).
+// Returns how many.
+int AddUnused(const DenseMatch& predicted, const AnchorPoints& anchors_a, const AnchorPoints& anchors_b,
+              const RefinementImage& image_a, const RefinementImage& image_b, const AnchorOptions& anchors,
+              const RefinementOptions& refinement, std::vector<Correspondence>* matches) {
+  AnchorOptions o = anchors;
+  o.min_certainty = 0.5;  // the discs (certainty 1), nothing outside them (0)
+  o.keep_unsnapped = false;
+  const std::vector<Correspondence> found =
+      MatchAnchors(predicted, anchors_a, anchors_b, image_a, image_b, o, refinement, nullptr);
+  std::unordered_set<uint64_t> used_a, used_b;
+  for (const Correspondence& c : *matches) {
+    used_a.insert(ExactPointKey(c.x1, c.y1));
+    used_b.insert(ExactPointKey(c.x2, c.y2));
+  }
+  int added = 0;
+  for (const Correspondence& c : found) {
+    if (!used_a.insert(ExactPointKey(c.x1, c.y1)).second) continue;
+    if (!used_b.insert(ExactPointKey(c.x2, c.y2)).second) continue;
+    matches->push_back(c);
+    ++added;
+  }
+  return added;
+}
+
+}  // namespace
+
+DenseMatch SeededMatch(const FeaturePairs& seeds, const cv::Size& size_a, const cv::Size& size_b,
+                       double radius_factor) {
+  DenseMatch m = EmptyMatch(size_a, size_b);
+  // Keypoint angles are those of image directions (x right, y down): B turns by their difference.
+  const auto similarities = [&](const std::vector<float>& size_src, const std::vector<float>& size_dst,
+                                const std::vector<float>& angle_src, const std::vector<float>& angle_dst,
+                                std::vector<cv::Matx22d>* maps, std::vector<double>* radius) {
+    for (size_t k = 0; k < seeds.size(); ++k) {
+      const double turn = (angle_dst[k] - angle_src[k]) * CV_PI / 180;
+      const double scale = size_dst[k] / std::max(size_src[k], 1e-3f);
+      const double c = scale * std::cos(turn), s = scale * std::sin(turn);
+      maps->push_back({c, -s, s, c});
+      radius->push_back(std::clamp(radius_factor * size_src[k], 16.0, 48.0));
+    }
+  };
+  std::vector<cv::Matx22d> maps_ab, maps_ba;
+  std::vector<double> radius_a, radius_b;
+  similarities(seeds.size_a, seeds.size_b, seeds.angle_a, seeds.angle_b, &maps_ab, &radius_a);
+  similarities(seeds.size_b, seeds.size_a, seeds.angle_b, seeds.angle_a, &maps_ba, &radius_b);
   const int margin = 16;
-  FillSeeded(seeds.a, seeds.b, seeds.size_a, seeds.size_b, seeds.angle_a, seeds.angle_b, radius_factor, margin,
-             &m.flow_ab, &m.certainty_ab);
-  FillSeeded(seeds.b, seeds.a, seeds.size_b, seeds.size_a, seeds.angle_b, seeds.angle_a, radius_factor, margin,
-             &m.flow_ba, &m.certainty_ba);
+  FillPredicted(seeds.a, seeds.b, maps_ab, radius_a, margin, &m.flow_ab, &m.certainty_ab);
+  FillPredicted(seeds.b, seeds.a, maps_ba, radius_b, margin, &m.flow_ba, &m.certainty_ba);
+  return m;
+}
+
+DenseMatch GrownMatch(const std::vector<Correspondence>& matches, const cv::Size& size_a, const cv::Size& size_b,
+                      double radius, double neighbour_radius, int min_neighbours) {
+  DenseMatch m = EmptyMatch(size_a, size_b);
+  std::vector<cv::Point2f> pa, pb;
+  for (const Correspondence& c : matches) {
+    pa.emplace_back(FromColmapPixel(c.x1), FromColmapPixel(c.y1));
+    pb.emplace_back(FromColmapPixel(c.x2), FromColmapPixel(c.y2));
+  }
+  const auto direction = [&](const std::vector<cv::Point2f>& src, const std::vector<cv::Point2f>& dst, cv::Mat* flow,
+                             cv::Mat* certainty) {
+    std::vector<std::pair<cv::Point2f, cv::Point2f>> known;
+    for (size_t k = 0; k < src.size(); ++k) known.push_back({src[k], dst[k]});
+    const LocalAffineField field(std::move(known), neighbour_radius);
+    std::vector<cv::Point2f> s, d;
+    std::vector<cv::Matx22d> maps;
+    for (size_t k = 0; k < src.size(); ++k) {
+      cv::Matx22f j;
+      if (!field.At(src[k].x, src[k].y, min_neighbours, &j)) continue;
+      s.push_back(src[k]);
+      d.push_back(dst[k]);
+      maps.emplace_back(j(0, 0), j(0, 1), j(1, 0), j(1, 1));
+    }
+    FillPredicted(s, d, maps, std::vector<double>(s.size(), radius), 16, flow, certainty);
+  };
+  direction(pa, pb, &m.flow_ab, &m.certainty_ab);
+  direction(pb, pa, &m.flow_ba, &m.certainty_ba);
   return m;
 }
 
@@ -523,7 +599,7 @@ std::string PairAligner::Fingerprint() const {
   out << "align=1 sup=" << o.min_support << "/" << o.support_max_error << " from_matches=" << o.from_matches
       << " feat=" << ChoiceName(AlignmentFeaturesChoices(), o.features) << "/" << o.max_features << "/"
       << o.feature_image_size << "/" << o.ratio << "/" << o.sift_contrast_threshold << "/root/" << o.cross_check
-      << " seeds=" << o.min_seeds << "/" << o.seed_radius << "/" << o.seed_max_turn_spread << " inl=" << o.min_inliers << " ransac=" << o.ransac_error
+      << " seeds=" << o.min_seeds << "/" << o.seed_radius << "/" << o.seed_max_turn_spread << " grow=" << o.grow_rounds << "/" << o.grow_radius << " inl=" << o.min_inliers << " ransac=" << o.ransac_error
       << " hyp=" << o.max_hypotheses << " scale=" << o.max_scale << " change=" << o.min_scale_change << "/"
       << o.min_rotation_deg;
   return out.str();
@@ -561,27 +637,11 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
   const FeaturePairs seeds = SeedsOf(features, o.support_max_error, o.min_seeds, o.seed_max_turn_spread);
   r.seeds = static_cast<int>(seeds.size());
   if (seeds.size() == 0) return r;
-  AnchorOptions seeded_options = scaled;
-  seeded_options.min_certainty = 0.5;  // the discs (certainty 1), nothing outside them (0)
-  seeded_options.keep_unsnapped = false;
-  AnchorMatchStats stats;
-  std::vector<Correspondence> seeded;
+  std::vector<Correspondence> united = r.matches;
   {
     ProfileScope scope("./seeds");
-    seeded = MatchAnchors(SeededMatch(seeds, a.pixels.size(), b.pixels.size(), o.seed_radius), anchors_a, anchors_b,
-                          image_a, image_b, seeded_options, refinement, &stats);
-  }
-  std::unordered_set<uint64_t> used_a, used_b;
-  for (const Correspondence& c : r.matches) {
-    used_a.insert(ExactPointKey(c.x1, c.y1));
-    used_b.insert(ExactPointKey(c.x2, c.y2));
-  }
-  std::vector<Correspondence> united = r.matches;
-  int added = 0;
-  for (const Correspondence& c : seeded) {
-    if (used_a.count(ExactPointKey(c.x1, c.y1)) || used_b.count(ExactPointKey(c.x2, c.y2))) continue;
-    united.push_back(c);
-    ++added;
+    AddUnused(SeededMatch(seeds, a.pixels.size(), b.pixels.size(), o.seed_radius), anchors_a, anchors_b, image_a,
+              image_b, scaled, refinement, &united);
   }
   {  // which seeds produced the added matches (the nearest seed in A)
     std::vector<char> productive(seeds.size(), 0);
@@ -596,12 +656,22 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
     }
     r.productive_seeds = static_cast<int>(std::count(productive.begin(), productive.end(), 1));
   }
+  // Grown: the anchors around the pair's matches, predicted by the local affine maps of their
+  // neighbours, in rounds while they add matches.
+  const size_t seeded = united.size();
+  for (int round = 0; round < o.grow_rounds && united.size() > r.matches.size(); ++round) {
+    ProfileScope scope("./growth");
+    const size_t before = united.size();
+    AddUnused(GrownMatch(united, a.pixels.size(), b.pixels.size(), o.grow_radius, 3 * o.grow_radius, 4), anchors_a,
+              anchors_b, image_a, image_b, scaled, refinement, &united);
+    if (united.size() == before) break;
+  }
   const int support = GeometricSupport(united, o.support_max_error);
   if (support <= r.support) return r;
+  r.seeded = static_cast<int>(united.size() - r.matches.size());
+  r.grown = static_cast<int>(united.size() - seeded);
   r.matches = std::move(united);
-  if (r.aligned_by.empty()) r.stats = stats;
   r.support = support;
-  r.seeded = added;
   r.aligned_by = r.aligned_by.empty() ? "seeds" : r.aligned_by + " + seeds";
   return r;
 }

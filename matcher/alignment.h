@@ -99,6 +99,11 @@ struct AlignmentOptions {
   // (measured, 1536 px, against the ground truth: of the right matches of
   // the widest pairs 77-95 % lie within 30 deg of it, of the wrong ones 25-35 %).
   double seed_max_turn_spread = 30.0;
+  // The seeded matches then grow: in up to grow_rounds rounds, the anchors
+  // within grow_radius px of a match are predicted by the local affine map of
+  // the matches around it (within 3x that) and refined as the seeds' are.
+  int grow_rounds = 2;
+  double grow_radius = 24.0;
 
   // Each bad value a UserError naming its flag (the fields that are not
   // flags: a programmer's error). Commands call it after parsing; the
@@ -169,6 +174,13 @@ FeaturePairs SeedsOf(const FeaturePairs& matches, double max_error, int min_seed
 DenseMatch SeededMatch(const FeaturePairs& seeds, const cv::Size& size_a, const cv::Size& size_b,
                        double radius_factor);
 
+// A dense match that holds only what a pair's matches (COLMAP pixels)
+// predict: within `radius` px of each match, the flow of the local affine map
+// fitted to the matches within `neighbour_radius` (at least min_neighbours of
+// them) and certainty 1; elsewhere certainty 0. Both directions.
+DenseMatch GrownMatch(const std::vector<Correspondence>& matches, const cv::Size& size_a, const cv::Size& size_b,
+                      double radius, double neighbour_radius, int min_neighbours);
+
 class PairAligner {
  public:
   explicit PairAligner(const AlignmentOptions& options);
@@ -222,7 +234,8 @@ struct AlignedPairResult {
   std::string aligned_by;               // what made the kept matches: a hypothesis' source, "seeds", both ("": none)
   int aligned_inliers = 0;              // the kept hypothesis' inliers
   int seeds = 0;                        // feature seeds (when tried)
-  int seeded = 0;                       // matches they added (when kept)
+  int seeded = 0;                       // matches the seeds and their growth added (when kept)
+  int grown = 0;                        // of those, by growth
   int productive_seeds = 0;             // seeds that produced at least one added match
 };
 AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& aligner, const ImageView& a,

@@ -593,7 +593,8 @@ void MatchRun::Alignment() {
       }
       if (r.seeded > 0) {
         how += (how.empty() ? "" : "; ") + std::to_string(r.seeds) + " feature seeds (" +
-               std::to_string(r.productive_seeds) + " productive), " + std::to_string(r.seeded) + " matches added";
+               std::to_string(r.productive_seeds) + " productive), " + std::to_string(r.seeded) + " matches added (" +
+               std::to_string(r.grown) + " by growth)";
       }
       cache_->Write(names_[i], key, *aligned);
     }

@@ -115,6 +115,9 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
         "a pair still weak after the hypotheses: feature matches consistent with one fundamental matrix needed to "
         "seed matches at the anchors around them (0: no seeds)");
   p.Add("Alignment.seed_radius", &al.seed_radius, "a seed predicts the anchors within this many times its keypoint's size");
+  p.Add("Alignment.grow_rounds", &al.grow_rounds,
+        "rounds in which the seeded matches grow to the corners around them (local affine maps; 0: none)");
+  p.Add("Alignment.grow_radius", &al.grow_radius, "px around a match that a round of growth reaches");
   p.Add("Alignment.seed_max_turn_spread", &al.seed_max_turn_spread,
         "seeds turn within this many degrees of the pair's most common turn (180: any)");
   p.Add("Alignment.min_inliers", &al.min_inliers, "homography inliers a hypothesis needs to be matched");
