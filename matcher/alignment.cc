@@ -338,47 +338,96 @@ FeaturePairs SeedsOf(const FeaturePairs& m, double max_error, int min_seeds, dou
 
 namespace {
 
-// One direction of a predicted match: discs in the reference image (src)
-// around each point, of radius[k], the flow of its local linear map
+// The scale of a predicted match's maps: the original resolution up to
+// kMaxPredictedSide px on the longer side (a 24-megapixel pair's full-size
+// maps would hold ~700 MB), reduced beyond.
+constexpr int kMaxPredictedSide = 2048;
+double PredictedScale(const cv::Size& size) {
+  return std::min(1.0, static_cast<double>(kMaxPredictedSide) / std::max(size.width, size.height));
+}
+cv::Size Scaled(const cv::Size& size, double s) {
+  return {std::max(1, static_cast<int>(std::lround(size.width * s))), std::max(1, static_cast<int>(std::lround(size.height * s)))};
+}
+
+// One direction of a predicted match, src -> dst: discs in src (original
+// pixels) around each point, of radius[k], the flow of its local linear map
 // (dst_k + maps[k] (p - src_k)). The flow reaches `margin` px beyond the
 // disc (where the certainty is 0), so that the look-up's Jacobian by central
 // differences sees the same map at its rim. Overlapping discs: the nearest
-// point's map.
+// point's map. The maps are `flow` and `certainty`'s size, the source
+// reduced by s_src (1: original pixels), the flow in the target's pixels
+// reduced by s_dst, as FlowField reads working maps.
 void FillPredicted(const std::vector<cv::Point2f>& src, const std::vector<cv::Point2f>& dst,
-                   const std::vector<cv::Matx22d>& maps, const std::vector<double>& radius, int margin, cv::Mat* flow,
-                   cv::Mat* certainty) {
+                   const std::vector<cv::Matx22d>& maps, const std::vector<double>& radius, int margin,
+                   const cv::Vec2d& s_src, const cv::Vec2d& s_dst, cv::Mat* flow, cv::Mat* certainty) {
   cv::Mat nearest(flow->size(), CV_32F, cv::Scalar(std::numeric_limits<float>::max()));
   for (size_t k = 0; k < src.size(); ++k) {
     const cv::Matx22d& m = maps[k];
-    const int reach = static_cast<int>(std::ceil(radius[k])) + margin;
-    const int x0 = std::max(0, static_cast<int>(src[k].x) - reach), x1 = std::min(flow->cols - 1, static_cast<int>(src[k].x) + reach);
-    const int y0 = std::max(0, static_cast<int>(src[k].y) - reach), y1 = std::min(flow->rows - 1, static_cast<int>(src[k].y) + reach);
-    for (int y = y0; y <= y1; ++y) {
-      auto* f = flow->ptr<cv::Vec2f>(y);
-      float* w = certainty->ptr<float>(y);
-      float* near = nearest.ptr<float>(y);
-      for (int x = x0; x <= x1; ++x) {
+    const double reach = radius[k] + margin;
+    // Map pixel u is original pixel (u + 0.5) / s - 0.5.
+    const auto lo = [&](double v, double s, int n) { return std::clamp(static_cast<int>(std::floor((v - reach + 0.5) * s - 0.5)), 0, n - 1); };
+    const auto hi = [&](double v, double s, int n) { return std::clamp(static_cast<int>(std::ceil((v + reach + 0.5) * s - 0.5)), 0, n - 1); };
+    const int x0 = lo(src[k].x, s_src[0], flow->cols), x1 = hi(src[k].x, s_src[0], flow->cols);
+    const int y0 = lo(src[k].y, s_src[1], flow->rows), y1 = hi(src[k].y, s_src[1], flow->rows);
+    for (int v = y0; v <= y1; ++v) {
+      auto* f = flow->ptr<cv::Vec2f>(v);
+      float* w = certainty->ptr<float>(v);
+      float* near = nearest.ptr<float>(v);
+      const double y = (v + 0.5) / s_src[1] - 0.5;
+      for (int u = x0; u <= x1; ++u) {
+        const double x = (u + 0.5) / s_src[0] - 0.5;
         const double dx = x - src[k].x, dy = y - src[k].y, d = std::hypot(dx, dy);
-        if (d > radius[k] + margin || d >= near[x]) continue;
-        near[x] = static_cast<float>(d);
-        f[x] = {static_cast<float>(dst[k].x + m(0, 0) * dx + m(0, 1) * dy - x),
-                static_cast<float>(dst[k].y + m(1, 0) * dx + m(1, 1) * dy - y)};
-        w[x] = d <= radius[k] ? 1.0f : 0.0f;
+        if (d > reach || d >= near[u]) continue;
+        near[u] = static_cast<float>(d);
+        const double qx = dst[k].x + m(0, 0) * dx + m(0, 1) * dy, qy = dst[k].y + m(1, 0) * dx + m(1, 1) * dy;
+        f[u] = {static_cast<float>((qx + 0.5) * s_dst[0] - 0.5 - u), static_cast<float>((qy + 0.5) * s_dst[1] - 0.5 - v)};
+        w[u] = d <= radius[k] ? 1.0f : 0.0f;
       }
     }
   }
 }
 
-// A dense match of both directions, sized like A and B, certainty 0 everywhere.
+// A dense match of both directions for A and B, certainty 0 everywhere: at
+// the original resolution, or as working maps where PredictedScale reduces.
 DenseMatch EmptyMatch(const cv::Size& size_a, const cv::Size& size_b) {
   DenseMatch m;
   m.size_a = size_a;
   m.size_b = size_b;
-  m.flow_ab = cv::Mat(size_a, CV_32FC2, cv::Scalar(0, 0));
-  m.certainty_ab = cv::Mat(size_a, CV_32F, cv::Scalar(0));
-  m.flow_ba = cv::Mat(size_b, CV_32FC2, cv::Scalar(0, 0));
-  m.certainty_ba = cv::Mat(size_b, CV_32F, cv::Scalar(0));
+  const double sa = PredictedScale(size_a), sb = PredictedScale(size_b);
+  const bool full = sa == 1.0 && sb == 1.0;
+  m.work_a = Scaled(size_a, sa);
+  m.work_b = Scaled(size_b, sb);
+  cv::Mat& flow_ab = full ? m.flow_ab : m.work_flow_ab;
+  cv::Mat& certainty_ab = full ? m.certainty_ab : m.work_certainty_ab;
+  cv::Mat& flow_ba = full ? m.flow_ba : m.work_flow_ba;
+  cv::Mat& certainty_ba = full ? m.certainty_ba : m.work_certainty_ba;
+  flow_ab = cv::Mat(m.work_a, CV_32FC2, cv::Scalar(0, 0));
+  certainty_ab = cv::Mat(m.work_a, CV_32F, cv::Scalar(0));
+  flow_ba = cv::Mat(m.work_b, CV_32FC2, cv::Scalar(0, 0));
+  certainty_ba = cv::Mat(m.work_b, CV_32F, cv::Scalar(0));
   return m;
+}
+
+// One direction's points (src -> dst), their local maps and disc radii.
+struct Predictions {
+  std::vector<cv::Point2f> src, dst;
+  std::vector<cv::Matx22d> maps;
+  std::vector<double> radius;
+};
+
+// FillPredicted into both directions' maps of `m` (made by EmptyMatch), at
+// the scales FlowField reads them with.
+void FillBoth(DenseMatch* m, const Predictions& ab, const Predictions& ba, int margin) {
+  const bool full = !m->flow_ab.empty();
+  const auto scale = [&](const cv::Size& work, const cv::Size& size) {
+    return full ? cv::Vec2d(1, 1)
+                : cv::Vec2d(static_cast<double>(work.width) / size.width, static_cast<double>(work.height) / size.height);
+  };
+  const cv::Vec2d sa = scale(m->work_a, m->size_a), sb = scale(m->work_b, m->size_b);
+  FillPredicted(ab.src, ab.dst, ab.maps, ab.radius, margin, sa, sb, full ? &m->flow_ab : &m->work_flow_ab,
+                full ? &m->certainty_ab : &m->work_certainty_ab);
+  FillPredicted(ba.src, ba.dst, ba.maps, ba.radius, margin, sb, sa, full ? &m->flow_ba : &m->work_flow_ba,
+                full ? &m->certainty_ba : &m->work_certainty_ba);
 }
 
 // Matches of the anchors a pair does not use yet, found in `predicted`; they
@@ -413,24 +462,21 @@ DenseMatch SeededMatch(const FeaturePairs& seeds, const cv::Size& size_a, const 
                        double radius_factor) {
   DenseMatch m = EmptyMatch(size_a, size_b);
   // Keypoint angles are those of image directions (x right, y down): B turns by their difference.
-  const auto similarities = [&](const std::vector<float>& size_src, const std::vector<float>& size_dst,
-                                const std::vector<float>& angle_src, const std::vector<float>& angle_dst,
-                                std::vector<cv::Matx22d>* maps, std::vector<double>* radius) {
-    for (size_t k = 0; k < seeds.size(); ++k) {
+  const auto similarities = [&](const std::vector<cv::Point2f>& src, const std::vector<cv::Point2f>& dst,
+                                const std::vector<float>& size_src, const std::vector<float>& size_dst,
+                                const std::vector<float>& angle_src, const std::vector<float>& angle_dst) {
+    Predictions p{src, dst, {}, {}};
+    for (size_t k = 0; k < src.size(); ++k) {
       const double turn = (angle_dst[k] - angle_src[k]) * CV_PI / 180;
       const double scale = size_dst[k] / std::max(size_src[k], 1e-3f);
       const double c = scale * std::cos(turn), s = scale * std::sin(turn);
-      maps->push_back({c, -s, s, c});
-      radius->push_back(std::clamp(radius_factor * size_src[k], 16.0, 48.0));
+      p.maps.push_back({c, -s, s, c});
+      p.radius.push_back(std::clamp(radius_factor * size_src[k], 16.0, 48.0));
     }
+    return p;
   };
-  std::vector<cv::Matx22d> maps_ab, maps_ba;
-  std::vector<double> radius_a, radius_b;
-  similarities(seeds.size_a, seeds.size_b, seeds.angle_a, seeds.angle_b, &maps_ab, &radius_a);
-  similarities(seeds.size_b, seeds.size_a, seeds.angle_b, seeds.angle_a, &maps_ba, &radius_b);
-  const int margin = 16;
-  FillPredicted(seeds.a, seeds.b, maps_ab, radius_a, margin, &m.flow_ab, &m.certainty_ab);
-  FillPredicted(seeds.b, seeds.a, maps_ba, radius_b, margin, &m.flow_ba, &m.certainty_ba);
+  FillBoth(&m, similarities(seeds.a, seeds.b, seeds.size_a, seeds.size_b, seeds.angle_a, seeds.angle_b),
+           similarities(seeds.b, seeds.a, seeds.size_b, seeds.size_a, seeds.angle_b, seeds.angle_a), 16);
   return m;
 }
 
@@ -442,24 +488,23 @@ DenseMatch GrownMatch(const std::vector<Correspondence>& matches, const cv::Size
     pa.emplace_back(FromColmapPixel(c.x1), FromColmapPixel(c.y1));
     pb.emplace_back(FromColmapPixel(c.x2), FromColmapPixel(c.y2));
   }
-  const auto direction = [&](const std::vector<cv::Point2f>& src, const std::vector<cv::Point2f>& dst, cv::Mat* flow,
-                             cv::Mat* certainty) {
+  // Each match with its neighbours' local affine map.
+  const auto fitted = [&](const std::vector<cv::Point2f>& src, const std::vector<cv::Point2f>& dst) {
     std::vector<std::pair<cv::Point2f, cv::Point2f>> known;
     for (size_t k = 0; k < src.size(); ++k) known.push_back({src[k], dst[k]});
     const LocalAffineField field(std::move(known), neighbour_radius);
-    std::vector<cv::Point2f> s, d;
-    std::vector<cv::Matx22d> maps;
+    Predictions p;
     for (size_t k = 0; k < src.size(); ++k) {
       cv::Matx22f j;
       if (!field.At(src[k].x, src[k].y, min_neighbours, &j)) continue;
-      s.push_back(src[k]);
-      d.push_back(dst[k]);
-      maps.emplace_back(j(0, 0), j(0, 1), j(1, 0), j(1, 1));
+      p.src.push_back(src[k]);
+      p.dst.push_back(dst[k]);
+      p.maps.emplace_back(j(0, 0), j(0, 1), j(1, 0), j(1, 1));
+      p.radius.push_back(radius);
     }
-    FillPredicted(s, d, maps, std::vector<double>(s.size(), radius), 16, flow, certainty);
+    return p;
   };
-  direction(pa, pb, &m.flow_ab, &m.certainty_ab);
-  direction(pb, pa, &m.flow_ba, &m.certainty_ba);
+  FillBoth(&m, fitted(pa, pb), fitted(pb, pa), 16);
   return m;
 }
 

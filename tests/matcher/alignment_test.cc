@@ -290,6 +290,37 @@ TEST(Alignment, AWeakPairNoHomographyAlignsIsSeededByItsFeatureMatches) {
   EXPECT_EQ(none.aligned_by, "");
 }
 
+TEST(Alignment, SeedsPredictThroughTheirSimilarityAtAnySize) {
+  // One seed: B's keypoint 1.5x A's size and turned 30 degrees. Within its disc the predicted flow is
+  // the similarity's; far from it there is nothing. A 4096 px pair keeps its maps reduced (working
+  // maps of at most 2048 px) and must predict the same.
+  FeaturePairs seed;
+  seed.a = {{1000.0f, 800.0f}};
+  seed.b = {{1200.0f, 700.0f}};
+  seed.size_a = {10.0f};
+  seed.size_b = {15.0f};
+  seed.angle_a = {100.0f};
+  seed.angle_b = {130.0f};
+  const double c = 1.5 * std::cos(M_PI / 6), s = 1.5 * std::sin(M_PI / 6);
+  for (const cv::Size size : {cv::Size(1600, 1200), cv::Size(4096, 3072)}) {
+    const DenseMatch m = SeededMatch(seed, size, size, 2.5);
+    EXPECT_EQ(m.flow_ab.empty(), size.width > 2048);
+    const FlowField ab = m.ab(), ba = m.ba();
+    for (const cv::Point2f d : {cv::Point2f(0, 0), cv::Point2f(10, -5), cv::Point2f(-12, 8)}) {
+      const cv::Point2f p = seed.a[0] + d;
+      const cv::Vec2f f = ab.Flow(p.x, p.y);
+      EXPECT_NEAR(p.x + f[0], 1200 + c * d.x - s * d.y, 0.05) << size;
+      EXPECT_NEAR(p.y + f[1], 700 + s * d.x + c * d.y, 0.05) << size;
+      EXPECT_EQ(ab.Certainty(p.x, p.y), 1.0f);
+    }
+    // B -> A: the inverse similarity about B's keypoint.
+    const cv::Vec2f g = ba.Flow(1215.0f, 700.0f);
+    EXPECT_NEAR(1215.0f + g[0], 1000 + 15 * std::cos(M_PI / 6) / 1.5, 0.05) << size;
+    EXPECT_NEAR(700.0f + g[1], 800 - 15 * std::sin(M_PI / 6) / 1.5, 0.05) << size;
+    EXPECT_EQ(ab.Certainty(1100.0f, 800.0f), 0.0f);  // 100 px away: beyond the 25 px disc
+  }
+}
+
 TEST(Alignment, DescriptorsAreMatchedAsMutualNearestNeighboursPassingTheRatioTest) {
   // Rows of unit length: b's rows are a's, shuffled and slightly moved; one row of a has two
   // near-equal neighbours in b (fails the ratio test) and b holds a decoy.
