@@ -234,7 +234,6 @@ std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Ma
     torch::NoGradGuard no_grad;
     const torch::Tensor tb = torch::from_blob(const_cast<float*>(b.ptr<float>()), {b.rows, b.cols}, torch::kFloat32);
     const torch::Tensor tb_t = bfloat16 ? tb.to(torch::kBFloat16).t() : tb.t();
-    torch::Tensor col_best = torch::full({b.rows}, -2.0f), col_arg = torch::full({b.rows}, -1, torch::kInt64);
     const int block = 2048, candidates = std::min<int>(bfloat16 ? 4 : 2, b.rows);
     const auto distance = [](double dot) { return std::sqrt(std::max(0.0, 2.0 - 2.0 * dot)); };
     for (int r0 = 0; r0 < a.rows; r0 += block) {
@@ -264,14 +263,24 @@ std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Ma
         best_b[r0 + i] = top_j;
         passes[r0 + i] = distance(top[0]) < ratio * distance(top[1]);
       }
-      if (!cross_check) continue;
-      const auto [cmax, carg] = scores.max(0);
-      const torch::Tensor value = cmax.to(torch::kFloat32), better = value > col_best;
-      col_best = torch::where(better, value, col_best);
-      col_arg = torch::where(better, carg + r0, col_arg);
     }
-    const auto ca = col_arg.accessor<int64_t, 1>();
-    for (int j = 0; j < b.rows; ++j) best_a[j] = static_cast<int>(ca[j]);
+    if (cross_check) {
+      // The nearest row of a for each row of b that some row passing the ratio test chose: one
+      // product of those rows (a few hundred) against all of a, not a maximum over every column.
+      std::vector<int64_t> chosen;
+      std::vector<char> seen(b.rows, 0);
+      for (int i = 0; i < a.rows; ++i) {
+        if (passes[i] && !seen[best_b[i]]) seen[best_b[i]] = 1, chosen.push_back(best_b[i]);
+      }
+      if (!chosen.empty()) {
+        torch::Tensor ta = torch::from_blob(const_cast<float*>(a.ptr<float>()), {a.rows, a.cols}, torch::kFloat32);
+        torch::Tensor rows = tb.index_select(0, torch::tensor(chosen, torch::kInt64));
+        if (bfloat16) ta = ta.to(torch::kBFloat16), rows = rows.to(torch::kBFloat16);
+        const torch::Tensor arg = std::get<1>(torch::mm(rows, ta.t()).max(1)).contiguous();
+        const auto arg_a = arg.accessor<int64_t, 1>();
+        for (size_t k = 0; k < chosen.size(); ++k) best_a[chosen[k]] = static_cast<int>(arg_a[k]);
+      }
+    }
   } else {
     std::vector<std::vector<cv::DMatch>> knn;
     cv::BFMatcher(cv::NORM_HAMMING).knnMatch(a, b, knn, 2);
