@@ -333,14 +333,8 @@ FeaturePairs SeedsOf(const FeaturePairs& m, double max_error, int min_seeds, dou
   const cv::Mat f = cv::findFundamentalMat(pa, pb, cv::FM_RANSAC, max_error, 0.999, 10000, mask);
   if (f.empty() || cv::countNonZero(mask) < min_seeds) return out;
   for (size_t i = 0; i < kept.size(); ++i) {
-    if (!mask[i]) continue;
     const size_t k = kept[i];
-    out.a.push_back(m.a[k]);
-    out.b.push_back(m.b[k]);
-    out.size_a.push_back(m.size_a[k]);
-    out.size_b.push_back(m.size_b[k]);
-    out.angle_a.push_back(m.angle_a[k]);
-    out.angle_b.push_back(m.angle_b[k]);
+    if (mask[i]) out.Add(m.a[k], m.b[k], m.size_a[k], m.size_b[k], m.angle_a[k], m.angle_b[k]);
   }
   return out;
 }
@@ -396,6 +390,16 @@ void FillPredicted(const std::vector<cv::Point2f>& src, const std::vector<cv::Po
   }
 }
 
+// One direction's maps of a predicted match: the full-resolution ones or the
+// working ones, whichever it holds (`full`).
+struct PredictedMaps {
+  cv::Mat *flow, *certainty;
+};
+PredictedMaps MapsOf(DenseMatch* m, bool ab, bool full) {
+  if (ab) return full ? PredictedMaps{&m->flow_ab, &m->certainty_ab} : PredictedMaps{&m->work_flow_ab, &m->work_certainty_ab};
+  return full ? PredictedMaps{&m->flow_ba, &m->certainty_ba} : PredictedMaps{&m->work_flow_ba, &m->work_certainty_ba};
+}
+
 // A dense match of both directions for A and B, certainty 0 everywhere: at
 // the original resolution, or as working maps where PredictedScale reduces.
 DenseMatch EmptyMatch(const cv::Size& size_a, const cv::Size& size_b) {
@@ -406,14 +410,12 @@ DenseMatch EmptyMatch(const cv::Size& size_a, const cv::Size& size_b) {
   const bool full = sa == 1.0 && sb == 1.0;
   m.work_a = Scaled(size_a, sa);
   m.work_b = Scaled(size_b, sb);
-  cv::Mat& flow_ab = full ? m.flow_ab : m.work_flow_ab;
-  cv::Mat& certainty_ab = full ? m.certainty_ab : m.work_certainty_ab;
-  cv::Mat& flow_ba = full ? m.flow_ba : m.work_flow_ba;
-  cv::Mat& certainty_ba = full ? m.certainty_ba : m.work_certainty_ba;
-  flow_ab = cv::Mat(m.work_a, CV_32FC2, cv::Scalar(0, 0));
-  certainty_ab = cv::Mat(m.work_a, CV_32F, cv::Scalar(0));
-  flow_ba = cv::Mat(m.work_b, CV_32FC2, cv::Scalar(0, 0));
-  certainty_ba = cv::Mat(m.work_b, CV_32F, cv::Scalar(0));
+  for (const bool ab : {true, false}) {
+    const PredictedMaps maps = MapsOf(&m, ab, full);
+    const cv::Size size = ab ? m.work_a : m.work_b;
+    *maps.flow = cv::Mat(size, CV_32FC2, cv::Scalar(0, 0));
+    *maps.certainty = cv::Mat(size, CV_32F, cv::Scalar(0));
+  }
   return m;
 }
 
@@ -433,10 +435,9 @@ void FillBoth(DenseMatch* m, const Predictions& ab, const Predictions& ba, int m
                 : cv::Vec2d(static_cast<double>(work.width) / size.width, static_cast<double>(work.height) / size.height);
   };
   const cv::Vec2d sa = scale(m->work_a, m->size_a), sb = scale(m->work_b, m->size_b);
-  FillPredicted(ab.src, ab.dst, ab.maps, ab.radius, margin, sa, sb, full ? &m->flow_ab : &m->work_flow_ab,
-                full ? &m->certainty_ab : &m->work_certainty_ab);
-  FillPredicted(ba.src, ba.dst, ba.maps, ba.radius, margin, sb, sa, full ? &m->flow_ba : &m->work_flow_ba,
-                full ? &m->certainty_ba : &m->work_certainty_ba);
+  const PredictedMaps to_b = MapsOf(m, true, full), to_a = MapsOf(m, false, full);
+  FillPredicted(ab.src, ab.dst, ab.maps, ab.radius, margin, sa, sb, to_b.flow, to_b.certainty);
+  FillPredicted(ba.src, ba.dst, ba.maps, ba.radius, margin, sb, sa, to_a.flow, to_a.certainty);
 }
 
 // Matches of the anchors a pair does not use yet, found in `predicted`; they
@@ -566,12 +567,7 @@ FeaturePairs PairAligner::FeaturePairsOf(const ImageView& a, const ImageView& b)
   ProfileScope scope("./feature matches");
   const auto fa = FeaturesOf(a), fb = FeaturesOf(b);
   for (const auto& [i, j] : MatchDescriptors(fa->descriptors, fb->descriptors, options_.ratio, options_.cross_check, bfloat16_)) {
-    out.a.push_back(fa->points[i]);
-    out.b.push_back(fb->points[j]);
-    out.size_a.push_back(fa->sizes[i]);
-    out.size_b.push_back(fb->sizes[j]);
-    out.angle_a.push_back(fa->angles[i]);
-    out.angle_b.push_back(fb->angles[j]);
+    out.Add(fa->points[i], fb->points[j], fa->sizes[i], fb->sizes[j], fa->angles[i], fb->angles[j]);
   }
   return out;
 }
@@ -715,10 +711,10 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
   const size_t seeded = united.size();
   for (int round = 0; round < o.grow_rounds && united.size() > r.matches.size(); ++round) {
     ProfileScope scope("./growth");
-    const size_t before = united.size();
-    AddUnused(GrownMatch(united, a.pixels.size(), b.pixels.size(), o.grow_radius, 3 * o.grow_radius, 4), anchors_a,
-              anchors_b, image_a, image_b, scaled, refinement, &united);
-    if (united.size() == before) break;
+    if (AddUnused(GrownMatch(united, a.pixels.size(), b.pixels.size(), o.grow_radius, 3 * o.grow_radius, 4), anchors_a,
+                  anchors_b, image_a, image_b, scaled, refinement, &united) == 0) {
+      break;
+    }
   }
   const int support = GeometricSupport(united, o.support_max_error);
   if (support <= r.support) return r;

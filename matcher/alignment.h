@@ -150,6 +150,14 @@ struct FeaturePairs {
   std::vector<cv::Point2f> a, b;
   std::vector<float> size_a, size_b, angle_a, angle_b;
   size_t size() const { return a.size(); }
+  void Add(const cv::Point2f& pa, const cv::Point2f& pb, float sa, float sb, float aa, float ab) {
+    a.push_back(pa);
+    b.push_back(pb);
+    size_a.push_back(sa);
+    size_b.push_back(sb);
+    angle_a.push_back(aa);
+    angle_b.push_back(ab);
+  }
 };
 
 // Nearest neighbours of each row of `a` among the rows of `b` (float
@@ -170,14 +178,16 @@ FeaturePairs SeedsOf(const FeaturePairs& matches, double max_error, int min_seed
 // A dense match that holds only what the seeds predict: within a disc
 // around each seed (radius_factor x its size, 16-48 px) the flow of its
 // similarity and certainty 1, elsewhere certainty 0; both directions, at
-// the original resolution.
+// the original resolution up to 2048 px on the longer side (working maps of
+// that size beyond).
 DenseMatch SeededMatch(const FeaturePairs& seeds, const cv::Size& size_a, const cv::Size& size_b,
                        double radius_factor);
 
 // A dense match that holds only what a pair's matches (COLMAP pixels)
 // predict: within `radius` px of each match, the flow of the local affine map
 // fitted to the matches within `neighbour_radius` (at least min_neighbours of
-// them) and certainty 1; elsewhere certainty 0. Both directions.
+// them) and certainty 1; elsewhere certainty 0. Both directions, sized as
+// SeededMatch's.
 DenseMatch GrownMatch(const std::vector<Correspondence>& matches, const cv::Size& size_a, const cv::Size& size_b,
                       double radius, double neighbour_radius, int min_neighbours);
 
@@ -227,7 +237,7 @@ class PairAligner {
 // feature seeds' matches, united with the kept ones when that adds support.
 struct AlignedPairResult {
   std::vector<Correspondence> matches;  // the kept ones (`matches` when no hypothesis did better)
-  AnchorMatchStats stats;               // of the aligned look-up (when kept)
+  AnchorMatchStats stats;               // of the aligned look-up (when a hypothesis is kept)
   int first_support = 0;                // of the given matches
   int support = 0;                      // of the kept ones
   bool weak = false;                    // hypotheses were tried
