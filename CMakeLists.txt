@@ -73,6 +73,13 @@ else()
     matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/factory.cc)
 endif()
 target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})
+if(NOT RGM_TRAINING_ONLY)
+  # at::parallel_for is inline: compiled without OpenMP it runs the whole loop on the calling thread. Debian's
+  # LibTorch uses libgomp, as GCC's -fopenmp does, so the kernels share LibTorch's threads. (The device's
+  # training-only build keeps them serial: its LibTorch brings its own OpenMP runtime, and there they run on CUDA.)
+  find_package(OpenMP REQUIRED)
+  target_link_libraries(rgm_matcher PRIVATE OpenMP::OpenMP_CXX)
+endif()
 target_compile_definitions(rgm_matcher PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")  # where DefaultWeightsPath looks last
 
 # The git revision of the build, for `rgm --version` (refreshed at every build).

@@ -6,18 +6,25 @@
 //   rgm_bench_refinement IMAGE [IMAGE ...]
 // Prints, per seed error, the share of seeds refined to within 1 px of the
 // truth, the share accepted but wrong (> 1 px), and the share rejected.
+// RGM_BENCH_SCALAR=1: the window sums without AVX2 (matcher/refinement.h).
 #include <chrono>
 #include <cstdio>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <cstdlib>
 #include <random>
+#include <string>
 
 #include "matcher/refinement.h"
 #include "util/allocator.h"
 #include "util/image_io.h"
+#include "util/threads.h"
 
 int main(int argc, char** argv) {
   rgm::KeepLargeFreedBlocks();
+  const int threads = rgm::SetThreads(0);
+  const char* scalar = std::getenv("RGM_BENCH_SCALAR");
+  if (scalar && std::string(scalar) == "1") rgm::SetVectorRefinement(false);
   if (argc < 2) {
     std::fprintf(stderr, "usage: %s IMAGE [IMAGE ...]\n", argv[0]);
     return 1;
@@ -92,7 +99,8 @@ int main(int argc, char** argv) {
   }
   int64_t seeds = 0;
   for (int64_t t : total) seeds += t;
-  std::printf("time: %.2f s in RefinePoints for %lld seeds, %.1f us a seed (%d threads)\n", seconds,
-              static_cast<long long>(seeds), 1e6 * seconds / std::max<int64_t>(1, seeds), cv::getNumThreads());
+  std::printf("time: %.2f s in RefinePoints for %lld seeds, %.1f us a seed (%d threads, %s)\n", seconds,
+              static_cast<long long>(seeds), 1e6 * seconds / std::max<int64_t>(1, seeds), threads,
+              rgm::VectorRefinementAvailable() && !(scalar && std::string(scalar) == "1") ? "AVX2" : "scalar");
   return 0;
 }

@@ -2,8 +2,13 @@
 
 #include <algorithm>
 #include <cmath>
-#include <opencv2/core/utility.hpp>
+#include <atomic>
 #include <opencv2/imgproc.hpp>
+#include <ATen/Parallel.h>
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define RGM_REFINEMENT_AVX2 1
+#endif
 
 #include "util/image_io.h"
 #include "util/logging.h"
@@ -22,10 +27,134 @@ inline float FromLevel(float v, int l) { return (v + 0.5f) * static_cast<float>(
 
 // Scratch buffers of one thread.
 struct Workspace {
-  std::vector<float> t;       // template, [n]
-  std::vector<float> gx, gy;  // J^-T grad T, [n]
+  std::vector<float> t;       // template, [n + 8] (the last 8 zero: the vector path reads past a row's end)
+  std::vector<float> gx, gy;  // J^-T grad T, [n + 8]
   std::vector<float> wide;    // template with a 1-px border, [(side+2)^2]
 };
+
+// The five sums of one Gauss-Newton iteration over B's window through the
+// local affine map: the window's sum and square, and its products with the
+// template and the template's two gradients. Sample (u, v) of the window lies
+// at (x0 + u jac00 + v jac01, y0 + u jac10 + v jac11).
+struct WindowSums {
+  double w = 0, ww = 0, wt = 0, wgx = 0, wgy = 0;
+};
+
+std::atomic<bool> g_vector_sums{true};
+
+// Every sample clamped into B (any window).
+WindowSums SumsClamped(const cv::Mat& b, float x0, float y0, const cv::Matx22f& jac, int side, const float* t,
+                       const float* gx, const float* gy) {
+  WindowSums s;
+  for (int v = 0; v < side; ++v) {
+    const float xr = x0 + jac(0, 1) * v, yr = y0 + jac(1, 1) * v;
+    const int row = v * side;
+    for (int u = 0; u < side; ++u) {
+      const float w = SampleBilinear<float>(b, xr + jac(0, 0) * u, yr + jac(1, 0) * u);
+      const int k = row + u;
+      s.w += w;
+      s.ww += static_cast<double>(w) * w;
+      s.wt += static_cast<double>(w) * t[k];
+      s.wgx += static_cast<double>(w) * gx[k];
+      s.wgy += static_cast<double>(w) * gy[k];
+    }
+  }
+  return s;
+}
+
+// The window wholly inside B (0 <= x < cols - 1, 0 <= y < rows - 1 at its
+// corners, hence everywhere): no clamping.
+WindowSums SumsInside(const cv::Mat& b, float x0, float y0, const cv::Matx22f& jac, int side, const float* t,
+                      const float* gx, const float* gy) {
+  WindowSums s;
+  for (int v = 0; v < side; ++v) {
+    const float xr = x0 + jac(0, 1) * v, yr = y0 + jac(1, 1) * v;
+    const int row = v * side;
+    for (int u = 0; u < side; ++u) {
+      const float w = SampleBilinearInside(b, xr + jac(0, 0) * u, yr + jac(1, 0) * u);
+      const int k = row + u;
+      s.w += w;
+      s.ww += static_cast<double>(w) * w;
+      s.wt += static_cast<double>(w) * t[k];
+      s.wgx += static_cast<double>(w) * gx[k];
+      s.wgy += static_cast<double>(w) * gy[k];
+    }
+  }
+  return s;
+}
+
+#ifdef RGM_REFINEMENT_AVX2
+// SumsInside, eight samples at a time (AVX2 gathers and FMA). Each row's
+// sums are taken in float and added to double accumulators, so the result
+// differs from SumsInside by rounding only.
+__attribute__((target("avx2,fma"))) inline __m256d AddHalves(__m256d acc, __m256 v) {
+  return _mm256_add_pd(acc, _mm256_add_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(v)),
+                                          _mm256_cvtps_pd(_mm256_extractf128_ps(v, 1))));
+}
+
+__attribute__((target("avx2,fma"))) inline double Total(__m256d v) {
+  alignas(32) double lanes[4];
+  _mm256_store_pd(lanes, v);
+  return (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+}
+
+__attribute__((target("avx2,fma"))) WindowSums SumsInsideAvx2(const cv::Mat& b, float x0, float y0,
+                                                              const cv::Matx22f& jac, int side, const float* t,
+                                                              const float* gx, const float* gy) {
+  const float* base = b.ptr<float>(0);
+  const int stride = static_cast<int>(b.step1());
+  const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
+  const __m256 j00 = _mm256_set1_ps(jac(0, 0)), j10 = _mm256_set1_ps(jac(1, 0));
+  const __m256i vstride = _mm256_set1_epi32(stride);
+  __m256d aw = _mm256_setzero_pd(), aww = aw, awt = aw, awgx = aw, awgy = aw;
+  for (int v = 0; v < side; ++v) {
+    const float xr = x0 + jac(0, 1) * v, yr = y0 + jac(1, 1) * v;
+    const int row = v * side;
+    __m256 rw = _mm256_setzero_ps(), rww = rw, rwt = rw, rwgx = rw, rwgy = rw;
+    for (int u = 0; u < side; u += 8) {
+      const __m256 us = _mm256_add_ps(_mm256_set1_ps(static_cast<float>(u)), lane);
+      // Lanes past the row's end are masked: not gathered, zero in the sums.
+      const __m256i mask = _mm256_castps_si256(_mm256_cmp_ps(us, _mm256_set1_ps(static_cast<float>(side)), _CMP_LT_OQ));
+      const __m256 x = _mm256_fmadd_ps(us, j00, _mm256_set1_ps(xr));
+      const __m256 y = _mm256_fmadd_ps(us, j10, _mm256_set1_ps(yr));
+      const __m256i ix = _mm256_cvttps_epi32(x), iy = _mm256_cvttps_epi32(y);
+      const __m256 fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(ix)), fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(iy));
+      const __m256i idx = _mm256_and_si256(_mm256_add_epi32(_mm256_mullo_epi32(iy, vstride), ix), mask);
+      const __m256 maskf = _mm256_castsi256_ps(mask), zero = _mm256_setzero_ps();
+      const __m256 p00 = _mm256_mask_i32gather_ps(zero, base, idx, maskf, 4);
+      const __m256 p01 = _mm256_mask_i32gather_ps(zero, base + 1, idx, maskf, 4);
+      const __m256 p10 = _mm256_mask_i32gather_ps(zero, base + stride, idx, maskf, 4);
+      const __m256 p11 = _mm256_mask_i32gather_ps(zero, base + stride + 1, idx, maskf, 4);
+      const __m256 top = _mm256_fmadd_ps(fx, _mm256_sub_ps(p01, p00), p00);
+      const __m256 bottom = _mm256_fmadd_ps(fx, _mm256_sub_ps(p11, p10), p10);
+      const __m256 w = _mm256_fmadd_ps(fy, _mm256_sub_ps(bottom, top), top);
+      const int k = row + u;
+      rw = _mm256_add_ps(rw, w);
+      rww = _mm256_fmadd_ps(w, w, rww);
+      rwt = _mm256_fmadd_ps(w, _mm256_loadu_ps(t + k), rwt);
+      rwgx = _mm256_fmadd_ps(w, _mm256_loadu_ps(gx + k), rwgx);
+      rwgy = _mm256_fmadd_ps(w, _mm256_loadu_ps(gy + k), rwgy);
+    }
+    aw = AddHalves(aw, rw);
+    aww = AddHalves(aww, rww);
+    awt = AddHalves(awt, rwt);
+    awgx = AddHalves(awgx, rwgx);
+    awgy = AddHalves(awgy, rwgy);
+  }
+  WindowSums s;
+  s.w = Total(aw);
+  s.ww = Total(aww);
+  s.wt = Total(awt);
+  s.wgx = Total(awgx);
+  s.wgy = Total(awgy);
+  return s;
+}
+
+bool HasAvx2() {
+  static const bool has = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  return has;
+}
+#endif
 
 // Lucas-Kanade of one point at one level: q (level coordinates) updated in
 // place. Returns false when the window is ill-conditioned, flat or leaves B.
@@ -34,17 +163,32 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
                 Workspace* ws) {
   const int half = o.window / 2, side = 2 * half + 1, wide = side + 2;
   const int n = side * side;
-  ws->t.resize(n);
-  ws->gx.resize(n);
-  ws->gy.resize(n);
+  ws->t.assign(n + 8, 0.0f);
+  ws->gx.assign(n + 8, 0.0f);
+  ws->gy.assign(n + 8, 0.0f);
   ws->wide.resize(wide * wide);
   // Template with a border for central differences.
   const bool template_inside = px - half - 1 >= 0 && py - half - 1 >= 0 && px + half + 1 < a.cols - 1 &&
                                py + half + 1 < a.rows - 1;
-  for (int v = 0; v < wide; ++v) {
-    for (int u = 0; u < wide; ++u) {
-      const float x = px + (u - half - 1), y = py + (v - half - 1);
-      ws->wide[v * wide + u] = template_inside ? SampleBilinearInside(a, x, y) : SampleBilinear<float>(a, x, y);
+  if (template_inside) {
+    // Whole-pixel offsets from p: one pair of bilinear weights for the whole
+    // window, rows read in order (the compiler vectorises this).
+    const int ix = static_cast<int>(std::floor(px)), iy = static_cast<int>(std::floor(py));
+    const float fx = px - static_cast<float>(ix), fy = py - static_cast<float>(iy);
+    for (int v = 0; v < wide; ++v) {
+      const float* r0 = a.ptr<float>(iy + v - half - 1) + (ix - half - 1);
+      const float* r1 = a.ptr<float>(iy + v - half) + (ix - half - 1);
+      float* out = ws->wide.data() + v * wide;
+      for (int u = 0; u < wide; ++u) {
+        out[u] = (1 - fy) * ((1 - fx) * r0[u] + fx * r0[u + 1]) + fy * ((1 - fx) * r1[u] + fx * r1[u + 1]);
+      }
+    }
+  } else {
+    for (int v = 0; v < wide; ++v) {
+      for (int u = 0; u < wide; ++u) {
+        const float x = px + (u - half - 1), y = py + (v - half - 1);
+        ws->wide[v * wide + u] = SampleBilinear<float>(a, x, y);
+      }
     }
   }
   double mean_t = 0;
@@ -104,22 +248,17 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
         inside = inside && x >= 0 && y >= 0 && x < b.cols - 1 && y < b.rows - 1;
       }
     }
-    double s_w = 0, s_ww = 0, s_wt = 0, s_wgx = 0, s_wgy = 0;
-    for (int v = 0; v < side; ++v) {
-      const float dv = static_cast<float>(v - half);
-      float x = *qx - jac(0, 0) * half + jac(0, 1) * dv;
-      float y = *qy - jac(1, 0) * half + jac(1, 1) * dv;
-      const int row = v * side;
-      for (int u = 0; u < side; ++u, x += jac(0, 0), y += jac(1, 0)) {
-        const float s = inside ? SampleBilinearInside(b, x, y) : SampleBilinear<float>(b, x, y);
-        const int k = row + u;
-        s_w += s;
-        s_ww += static_cast<double>(s) * s;
-        s_wt += static_cast<double>(s) * t[k];
-        s_wgx += static_cast<double>(s) * gx[k];
-        s_wgy += static_cast<double>(s) * gy[k];
-      }
+    WindowSums sums;
+#ifdef RGM_REFINEMENT_AVX2
+    if (inside && HasAvx2() && g_vector_sums.load(std::memory_order_relaxed)) {
+      sums = SumsInsideAvx2(b, x_start, y_start, jac, side, t, gx, gy);
+    } else
+#endif
+    {
+      sums = inside ? SumsInside(b, x_start, y_start, jac, side, t, gx, gy)
+                    : SumsClamped(b, x_start, y_start, jac, side, t, gx, gy);
     }
+    const double s_w = sums.w, s_ww = sums.ww, s_wt = sums.wt, s_wgx = sums.wgx, s_wgy = sums.wgy;
     const double mean_w = s_w / n;
     const double var_w = s_ww - s_w * mean_w;  // sum of (w - mean)^2
     if (var_w <= 1e-6 * n) return false;
@@ -254,10 +393,14 @@ std::vector<RefinedPoint> RefinePoints(const RefinementImage& a, const Refinemen
   RGM_CHECK(p.size() == q0.size() && (jacobians.empty() || jacobians.size() == p.size())) << "refinement inputs differ in size";
   std::vector<RefinedPoint> out(p.size());
   const int64_t n = static_cast<int64_t>(p.size());
-  const int64_t chunk = 256;
-  cv::parallel_for_(cv::Range(0, static_cast<int>((n + chunk - 1) / chunk)), [&](const cv::Range& range) {
+  // LibTorch's threads (not OpenCV's pool: its workers would share the cores
+  // with LibTorch's, still spinning after the network), chunks handed out in
+  // turn since points differ in cost.
+  const int64_t chunk = 256, chunks = (n + chunk - 1) / chunk;
+  std::atomic<int64_t> next{0};
+  at::parallel_for(0, std::min<int64_t>(at::get_num_threads(), chunks), 1, [&](int64_t, int64_t) {
     Workspace ws;
-    for (int c = range.start; c < range.end; ++c) {
+    for (int64_t c; (c = next.fetch_add(1)) < chunks;) {
       for (int64_t i = c * chunk; i < std::min(n, (c + 1) * chunk); ++i) {
         const cv::Matx22f jac = jacobians.empty() ? cv::Matx22f::eye() : jacobians[i];
         RefinedPoint r = RefineOne(a, b, p[i], q0[i], jac, o.levels, o, &ws);
@@ -276,6 +419,16 @@ std::vector<RefinedPoint> RefinePoints(const RefinementImage& a, const Refinemen
     }
   });
   return out;
+}
+
+void SetVectorRefinement(bool enabled) { g_vector_sums.store(enabled); }
+
+bool VectorRefinementAvailable() {
+#ifdef RGM_REFINEMENT_AVX2
+  return HasAvx2();
+#else
+  return false;
+#endif
 }
 
 void RefinementStats::Add(const RefinementStats& o) {

@@ -147,6 +147,11 @@ class LocalAffineField {
   std::unordered_map<int64_t, std::vector<int>> grid_;
 };
 
+// The refinement's window sums with AVX2 where the CPU has it (on by
+// default; the same results up to float rounding). For tests and benchmarks.
+void SetVectorRefinement(bool enabled);
+bool VectorRefinementAvailable();
+
 // Refines q0 for each p: A's window at p matched in B. `jacobians` (one per
 // point, or empty for the identity) map A's window offsets to B's. Threads
 // split the points.

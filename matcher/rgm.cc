@@ -108,20 +108,21 @@ bool RGMImpl::TooLittleOverlap(const torch::Tensor& flow8, int64_t b) const {
   return consistent.to(torch::kFloat32).flatten(1).mean(1).max().item<double>() < min_overlap_;
 }
 
-std::array<torch::Tensor, 6> RGMImpl::Attend(const FeaturePyramidOutput& feats, int64_t b, int64_t H, int64_t W,
-                                             bool low, std::optional<ProfileScope>* section) {
-  const auto f32 = Float32;
-  torch::Tensor f8_0, f8_1, f4_0, f4_1;
-  {
-    CpuBfloat16Scope scope(low);
-    section->emplace("./2 transformer 1-8");
-    std::tie(f8_0, f8_1) = transformer8_(feats.f8.slice(0, 0, b), feats.f8.slice(0, b));  // [B, D8, H/8, W/8]
-    section->emplace("./3 transformer 1-4");
-    auto f4 = feats.f4 + fuse84_(ResizeBilinear(torch::cat({f8_0, f8_1}, 0), H / 4, W / 4));
-    std::tie(f4_0, f4_1) = transformer4_(f4.slice(0, 0, b), f4.slice(0, b));  // [B, D4, H/4, W/4]
-  }
-  // The 1/2 features go in as they are: [B, D2, H/2, W/2] each.
-  return {f32(f8_0), f32(f8_1), f32(f4_0), f32(f4_1), f32(feats.f2.slice(0, 0, b)), f32(feats.f2.slice(0, b))};
+std::pair<torch::Tensor, torch::Tensor> RGMImpl::Attend8(const FeaturePyramidOutput& feats, int64_t b, bool low,
+                                                         std::optional<ProfileScope>* section) {
+  CpuBfloat16Scope scope(low);
+  section->emplace("./2 transformer 1-8");
+  return transformer8_(feats.f8.slice(0, 0, b), feats.f8.slice(0, b));  // [B, D8, H/8, W/8]
+}
+
+std::pair<torch::Tensor, torch::Tensor> RGMImpl::Attend4(const FeaturePyramidOutput& feats,
+                                                         const std::pair<torch::Tensor, torch::Tensor>& f8, int64_t b,
+                                                         int64_t H, int64_t W, bool low,
+                                                         std::optional<ProfileScope>* section) {
+  CpuBfloat16Scope scope(low);
+  section->emplace("./3 transformer 1-4");
+  auto f4 = feats.f4 + fuse84_(ResizeBilinear(torch::cat({f8.first, f8.second}, 0), H / 4, W / 4));
+  return transformer4_(f4.slice(0, 0, b), f4.slice(0, b));  // [B, D4, H/4, W/4]
 }
 
 RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& image1, const FeaturePyramidOutput& feats,
@@ -134,15 +135,15 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   const bool low = LowPrecision(image0);
   const auto f32 = Float32;
   std::optional<ProfileScope> section;
-  const std::array<torch::Tensor, 6> attended = Attend(feats, b, H, W, low, &section);
-  const torch::Tensor &f8_0 = attended[0], &f8_1 = attended[1], &f4_0 = attended[2], &f4_1 = attended[3],
-                      &f2_0 = attended[4], &f2_1 = attended[5];
+  const std::pair<torch::Tensor, torch::Tensor> attended8 = Attend8(feats, b, low, &section);
+  const torch::Tensor f8_0 = f32(attended8.first), f8_1 = f32(attended8.second);
+  // The 1/2 features go in as they are: [B, D2, H/2, W/2] each.
+  const torch::Tensor f2_0 = f32(feats.f2.slice(0, 0, b)), f2_1 = f32(feats.f2.slice(0, b));
   // Reference and target per direction.
   const auto pick = [&](const torch::Tensor& a, const torch::Tensor& c, bool ref) {
     return bidirectional ? (ref ? torch::cat({a, c}, 0) : torch::cat({c, a}, 0)) : (ref ? a : c);
   };
   auto ref8 = pick(f8_0, f8_1, true), tgt8 = pick(f8_0, f8_1, false);
-  auto ref4 = pick(f4_0, f4_1, true), tgt4 = pick(f4_0, f4_1, false);
   auto ref2 = pick(f2_0, f2_1, true), tgt2 = pick(f2_0, f2_1, false);
   const int64_t bb = ref8.size(0);
 
@@ -217,6 +218,15 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
     ProfileScope part("./stopped here (no overlap)");
     out.stopped_early = true;
     return finish(ResizeFlow(flow, H, W));
+  }
+
+  // The 1/4 attention, for the pairs that go on.
+  torch::Tensor ref4, tgt4;
+  {
+    const std::pair<torch::Tensor, torch::Tensor> attended4 = Attend4(feats, attended8, b, H, W, low, &section);
+    const torch::Tensor f4_0 = f32(attended4.first), f4_1 = f32(attended4.second);
+    ref4 = pick(f4_0, f4_1, true);
+    tgt4 = pick(f4_0, f4_1, false);
   }
 
   // 1/4, then 1/2: local correlation, the hidden state upsampled from the

@@ -90,8 +90,15 @@ class RGMImpl : public torch::nn::Module {
   // forward-backward check in both directions (`flow8`: both directions of
   // `b` pairs): the pair stops at 1/8.
   bool TooLittleOverlap(const torch::Tensor& flow8, int64_t b) const;
-  std::array<torch::Tensor, 6> Attend(const FeaturePyramidOutput& feats, int64_t b, int64_t H, int64_t W, bool low,
-                                      std::optional<ProfileScope>* section);
+  // Self and cross attention of the two images at 1/8, then at 1/4 (whose
+  // input is fused with the 1/8 output): both as the transformers give them
+  // (bfloat16 where `low`). The 1/4 attention waits until a pair has passed
+  // the overlap check.
+  std::pair<torch::Tensor, torch::Tensor> Attend8(const FeaturePyramidOutput& feats, int64_t b, bool low,
+                                                  std::optional<ProfileScope>* section);
+  std::pair<torch::Tensor, torch::Tensor> Attend4(const FeaturePyramidOutput& feats,
+                                                  const std::pair<torch::Tensor, torch::Tensor>& f8, int64_t b,
+                                                  int64_t H, int64_t W, bool low, std::optional<ProfileScope>* section);
   torch::Tensor mean_, std_;
   FeaturePyramid pyramid_{nullptr};
   FeatureTransformer transformer8_{nullptr}, transformer4_{nullptr};

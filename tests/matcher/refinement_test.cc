@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <random>
+#include <ATen/Parallel.h>
 
 #include "matcher/anchors.h"
 #include "matcher/guided.h"
@@ -118,6 +119,57 @@ TEST(Refinement, AffineWindowsFollowZoomAndRotation) {
   // In B's pixels, 1.6x A's: 0.1 px here is 0.06 px of A.
   EXPECT_LT(worst, 0.1);
   EXPECT_LT(ok_square, ok / 4) << "square windows should fail their checks under this warp";
+}
+
+// The window sums with AVX2 (the default where the CPU has it) give the
+// scalar path's results up to float rounding, and the threads change nothing.
+TEST(Refinement, VectorSumsAndThreadsGiveTheSameResults) {
+  const Texture texture(6);
+  const double s = 1.3, t = 20 * M_PI / 180;
+  const cv::Matx22d m(s * std::cos(t), -s * std::sin(t), s * std::sin(t), s * std::cos(t));
+  const cv::Matx22d mi = m.inv();
+  const cv::Point2d c(150, 110);
+  const RefinementImage a(texture.Render(300, 220, [](cv::Point2d p) { return p; }), 2);
+  const RefinementImage b(texture.Render(300, 220, [&](cv::Point2d p) {
+    const cv::Vec2d v = mi * cv::Vec2d(p.x - c.x, p.y - c.y);
+    return cv::Point2d(c.x + v[0], c.y + v[1]);
+  }), 2);
+  std::vector<cv::Point2f> p, q0;
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<float> noise(-3.0f, 3.0f);
+  // Points over the whole image: windows inside B (the vector path) and
+  // across its border (clamped samples).
+  for (const auto& x : GridPoints(300, 220, 4, 7)) {
+    const cv::Vec2d v = m * cv::Vec2d(x.x - c.x, x.y - c.y);
+    p.push_back(x);
+    q0.emplace_back(static_cast<float>(c.x + v[0]) + noise(rng), static_cast<float>(c.y + v[1]) + noise(rng));
+  }
+  const std::vector<cv::Matx22f> jac(p.size(), cv::Matx22f(m(0, 0), m(0, 1), m(1, 0), m(1, 1)));
+  const int threads = at::get_num_threads();
+  at::set_num_threads(1);
+  SetVectorRefinement(false);
+  const auto scalar = RefinePoints(a, b, p, q0, jac, RefinementOptions());
+  SetVectorRefinement(true);
+  const auto vector_one = RefinePoints(a, b, p, q0, jac, RefinementOptions());
+  at::set_num_threads(2);
+  const auto vector_two = RefinePoints(a, b, p, q0, jac, RefinementOptions());
+  at::set_num_threads(threads);
+  int ok = 0, same_flag = 0;
+  double worst = 0;
+  for (size_t i = 0; i < p.size(); ++i) {
+    EXPECT_EQ(vector_one[i].ok, vector_two[i].ok);
+    EXPECT_EQ(vector_one[i].x, vector_two[i].x);
+    EXPECT_EQ(vector_one[i].y, vector_two[i].y);
+    same_flag += scalar[i].ok == vector_one[i].ok;
+    if (!scalar[i].ok || !vector_one[i].ok) continue;
+    ++ok;
+    worst = std::max(worst, static_cast<double>(std::hypot(scalar[i].x - vector_one[i].x, scalar[i].y - vector_one[i].y)));
+    EXPECT_NEAR(scalar[i].ncc, vector_one[i].ncc, 1e-4);
+  }
+  EXPECT_GE(ok, static_cast<int>(0.5 * p.size()));
+  EXPECT_GE(same_flag, static_cast<int>(p.size()) - 2);
+  EXPECT_LT(worst, 1e-3);
+  if (!VectorRefinementAvailable()) GTEST_SKIP() << "no AVX2 here: the scalar path was compared with itself";
 }
 
 TEST(Refinement, RejectsASeedThirtyPixelsOff) {
