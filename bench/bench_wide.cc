@@ -13,7 +13,7 @@
 // RGM_BENCH_FEATURES=none|sift|orb|akaze: the feature hypothesis; RGM_BENCH_ADJUST=0:
 // the matches as snapped, without keypoint adjustment; RGM_BENCH_SNAP / RGM_BENCH_MAX_MOVE: the
 // snap radius and the adjustment's largest move (px); RGM_BENCH_MAX_MATCH_ERROR: the re-check
-// after adjustment (px, 0: off).
+// after adjustment (px, 0: off); RGM_BENCH_MIN_OVERLAP: --Matcher.min_overlap.
 #include <cstdio>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
@@ -74,6 +74,7 @@ int main(int argc, char** argv) {
   rgm::AnchorOptions anchor_options;  // rgm match's defaults
   const rgm::RefinementOptions refinement;
   mo.full_resolution = false;  // anchors look the flow up at points
+  if (const char* e = std::getenv("RGM_BENCH_MIN_OVERLAP")) mo.min_overlap = std::atof(e);
   if (!sift) {
     matcher_ptr = std::make_unique<rgm::RGMDenseMatcher>(mo);
     anchor_options.min_certainty = matcher_ptr->CertaintyThreshold();

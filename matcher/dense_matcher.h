@@ -176,8 +176,12 @@ struct DenseMatcherOptions {
   int feature_cache_mb = 512;
   // Overlap check: a pair stops after the 1/8 scale (no matches) when fewer
   // than this fraction of its 1/8 pixels pass the forward-backward check in
-  // both directions. 0: off.
-  double min_overlap = 0;
+  // both directions. 0: off. At 0.05 (BENCHMARKS.md, session 17) it stopped
+  // 15 of fountain-P11's 55 pairs and 45 of Herz-Jesus-P25's 300 with the
+  // databases' and models' AUC as without it (the thinned scenes the same or
+  // higher); a stopped pair can still be matched through third images and by
+  // the alignment.
+  double min_overlap = 0.05;
 
   // Each bad value a UserError naming its --Matcher.* flag; commands call it
   // after parsing, the matcher's constructor again.

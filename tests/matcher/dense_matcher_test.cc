@@ -100,6 +100,7 @@ DenseMatcherOptions TinyMatcherOptions(testing::TempDir& dir, int seed) {
   DenseMatcherOptions o;
   o.weights_path = dir.File("tiny.rgmw");
   o.max_image_size = 96;
+  o.min_overlap = 0;  // a random network's coarse flows are rarely consistent: the check would stop every pair
   return o;
 }
 
@@ -232,6 +233,7 @@ TEST(DenseMatcher, BothCertaintiesIsTheHeadTimesTheForwardBackwardMask) {
     DenseMatcherOptions o;
     o.weights_path = dir.File("tiny.rgmw");
     o.max_image_size = 96;
+    o.min_overlap = 0;  // a random network: see TinyMatcherOptions
     o.certainty = ParseChoice(CertaintySourceChoices(), certainty, "Matcher.certainty");
     m[certainty] = RGMDenseMatcher(o).Match(a, b);
   }
