@@ -42,36 +42,19 @@ struct WindowSums {
 
 std::atomic<bool> g_vector_sums{true};
 
-// Every sample clamped into B (any window).
-WindowSums SumsClamped(const cv::Mat& b, float x0, float y0, const cv::Matx22f& jac, int side, const float* t,
-                       const float* gx, const float* gy) {
-  WindowSums s;
-  for (int v = 0; v < side; ++v) {
-    const float xr = x0 + jac(0, 1) * v, yr = y0 + jac(1, 1) * v;
-    const int row = v * side;
-    for (int u = 0; u < side; ++u) {
-      const float w = SampleBilinear<float>(b, xr + jac(0, 0) * u, yr + jac(1, 0) * u);
-      const int k = row + u;
-      s.w += w;
-      s.ww += static_cast<double>(w) * w;
-      s.wt += static_cast<double>(w) * t[k];
-      s.wgx += static_cast<double>(w) * gx[k];
-      s.wgy += static_cast<double>(w) * gy[k];
-    }
-  }
-  return s;
-}
-
-// The window wholly inside B (0 <= x < cols - 1, 0 <= y < rows - 1 at its
-// corners, hence everywhere): no clamping.
-WindowSums SumsInside(const cv::Mat& b, float x0, float y0, const cv::Matx22f& jac, int side, const float* t,
+// Scalar sums. kInside: the window lies wholly inside B (0 <= x < cols - 1,
+// 0 <= y < rows - 1 at its corners, hence everywhere), so no sample needs
+// clamping; otherwise every sample is clamped into B.
+template <bool kInside>
+WindowSums SumsScalar(const cv::Mat& b, float x0, float y0, const cv::Matx22f& jac, int side, const float* t,
                       const float* gx, const float* gy) {
   WindowSums s;
   for (int v = 0; v < side; ++v) {
     const float xr = x0 + jac(0, 1) * v, yr = y0 + jac(1, 1) * v;
     const int row = v * side;
     for (int u = 0; u < side; ++u) {
-      const float w = SampleBilinearInside(b, xr + jac(0, 0) * u, yr + jac(1, 0) * u);
+      const float x = xr + jac(0, 0) * u, y = yr + jac(1, 0) * u;
+      const float w = kInside ? SampleBilinearInside(b, x, y) : SampleBilinear<float>(b, x, y);
       const int k = row + u;
       s.w += w;
       s.ww += static_cast<double>(w) * w;
@@ -84,9 +67,9 @@ WindowSums SumsInside(const cv::Mat& b, float x0, float y0, const cv::Matx22f& j
 }
 
 #ifdef RGM_REFINEMENT_AVX2
-// SumsInside, eight samples at a time (AVX2 gathers and FMA). Each row's
+// SumsScalar<true>, eight samples at a time (AVX2 gathers and FMA). Each row's
 // sums are taken in float and added to double accumulators, so the result
-// differs from SumsInside by rounding only.
+// differs from SumsScalar<true> by rounding only.
 __attribute__((target("avx2,fma"))) inline __m256d AddHalves(__m256d acc, __m256 v) {
   return _mm256_add_pd(acc, _mm256_add_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(v)),
                                           _mm256_cvtps_pd(_mm256_extractf128_ps(v, 1))));
@@ -255,8 +238,8 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
     } else
 #endif
     {
-      sums = inside ? SumsInside(b, x_start, y_start, jac, side, t, gx, gy)
-                    : SumsClamped(b, x_start, y_start, jac, side, t, gx, gy);
+      sums = inside ? SumsScalar<true>(b, x_start, y_start, jac, side, t, gx, gy)
+                    : SumsScalar<false>(b, x_start, y_start, jac, side, t, gx, gy);
     }
     const double s_w = sums.w, s_ww = sums.ww, s_wt = sums.wt, s_wgx = sums.wgx, s_wgy = sums.wgy;
     const double mean_w = s_w / n;
