@@ -125,6 +125,83 @@ std::pair<torch::Tensor, torch::Tensor> RGMImpl::Attend4(const FeaturePyramidOut
   return transformer4_(f4.slice(0, 0, b), f4.slice(0, b));  // [B, D4, H/4, W/4]
 }
 
+torch::Tensor RGMImpl::RefineScale(Cascade* c, UpdateBlock& block, int iterations, int scale,
+                                   const Correlate& correlate, const std::array<const char*, 3>* profile) {
+  const int64_t h = c->flow.size(2), w = c->flow.size(3);
+  const auto grid = CoordsGrid(c->flow.size(0), h, w, c->flow.options());
+  torch::Tensor full;
+  for (int i = 0; i < iterations; ++i) {
+    c->flow = c->flow.detach();
+    std::optional<ProfileScope> part;
+    if (profile) part.emplace((*profile)[0]);
+    const auto corr = correlate(grid + c->flow);
+    if (profile) part.emplace((*profile)[1]);
+    auto step = Update(block, c->hidden, c->context, corr, c->flow, c->low);
+    c->hidden = step.hidden;
+    c->flow = c->flow + step.delta;
+    if (!c->record && !(scale == 2 && i + 1 == iterations)) continue;
+    if (profile) part.emplace((*profile)[2]);
+    full = scale == 2 ? ConvexUpsample2(c->flow, step.mask) : ResizeFlow(c->flow, c->H, c->W);
+    if (c->record) {
+      c->record->flow_preds.push_back(full);
+      c->record->pred_scales.push_back(scale);
+    }
+  }
+  return full;
+}
+
+RGMImpl::Cascade RGMImpl::Coarse(const torch::Tensor& ref8, const torch::Tensor& tgt8, int iterations, int64_t H,
+                                 int64_t W, bool low, RGMOutput* record, std::optional<ProfileScope>* section) {
+  section->emplace("./4 correlation and global matching 1-8");
+  const int64_t h8 = H / 8, w8 = W / 8;
+  Cascade c;
+  c.H = H;
+  c.W = W;
+  c.low = low;
+  c.record = record;
+  std::optional<ProfileScope> part("./all-pairs volume");
+  const Correlation8 corr8(ref8, tgt8, options_.corr_levels, options_.radii[0], max_corr_bytes_, low);
+  part.emplace("./hidden and context");
+  c.hidden = torch::tanh(Convolve(hidden_init_, ref8, low));  // [B', Hd0, H/8, W/8]
+  c.context = torch::relu(Convolve(context8_, ref8, low));     // [B', Cd0, H/8, W/8]
+  part.reset();
+  if (options_.global_init) {
+    ProfileScope global("./global matching");
+    c.flow = corr8.fly ? GlobalMatchingFlowFromFeatures(ref8, tgt8) : GlobalMatchingFlow(corr8.volume->Full(), h8, w8);
+    if (record) {
+      record->flow_preds.push_back(ResizeFlow(c.flow, H, W));
+      record->pred_scales.push_back(0);
+    }
+  } else {
+    c.flow = torch::zeros({ref8.size(0), 2, h8, w8}, ref8.options());  // [B', 2, H/8, W/8]
+  }
+  section->emplace("./5 refinement 1-8");
+  RefineScale(&c, update8_, iterations, 0, [&](const torch::Tensor& coords) { return corr8.Lookup(coords); }, nullptr);
+  return c;
+}
+
+torch::Tensor RGMImpl::Fine(Cascade* c, const std::array<torch::Tensor, 2>& ref, const std::array<torch::Tensor, 2>& tgt,
+                            const std::array<int, 3>& iters, std::optional<ProfileScope>* section) {
+  static const std::array<const char*, 3> kHalfScaleParts = {"./local correlation", "./update", "./upsampling"};
+  torch::Tensor full;
+  for (int s = 1; s <= 2; ++s) {
+    section->emplace(s == 1 ? "./6 refinement 1-4" : "./7 refinement 1-2");
+    const int64_t h = s == 1 ? c->H / 4 : c->H / 2, w = s == 1 ? c->W / 4 : c->W / 2;
+    const torch::Tensor& r = ref[s - 1];
+    const torch::Tensor& t = tgt[s - 1];
+    c->flow = ResizeFlow(c->flow.detach(), h, w);
+    c->hidden = ResizeBilinear(Float32(c->hidden), h, w);
+    torch::nn::Conv2d& from_coarser = s == 1 ? hidden84_ : hidden42_;
+    if (from_coarser) c->hidden = torch::tanh(Convolve(from_coarser, c->hidden, c->low));
+    c->context = torch::relu(Convolve(s == 1 ? context4_ : context2_, r, c->low));
+    full = RefineScale(
+        c, s == 1 ? update4_ : update2_, iters[s], s,
+        [&](const torch::Tensor& coords) { return LocalCorrelation(r, t, coords, options_.radii[s]); },
+        s == 2 ? &kHalfScaleParts : nullptr);
+  }
+  return full.defined() ? full : ResizeFlow(c->flow, c->H, c->W);
+}
+
 RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& image1, const FeaturePyramidOutput& feats,
                            const std::array<int, 3>& iters, bool all_predictions, bool bidirectional) {
   const int64_t b = image0.size(0), H = image0.size(2), W = image0.size(3);
@@ -136,119 +213,36 @@ RGMOutput RGMImpl::forward(const torch::Tensor& image0, const torch::Tensor& ima
   const auto f32 = Float32;
   std::optional<ProfileScope> section;
   const std::pair<torch::Tensor, torch::Tensor> attended8 = Attend8(feats, b, low, &section);
-  const torch::Tensor f8_0 = f32(attended8.first), f8_1 = f32(attended8.second);
-  // The 1/2 features go in as they are: [B, D2, H/2, W/2] each.
-  const torch::Tensor f2_0 = f32(feats.f2.slice(0, 0, b)), f2_1 = f32(feats.f2.slice(0, b));
   // Reference and target per direction.
   const auto pick = [&](const torch::Tensor& a, const torch::Tensor& c, bool ref) {
     return bidirectional ? (ref ? torch::cat({a, c}, 0) : torch::cat({c, a}, 0)) : (ref ? a : c);
   };
-  auto ref8 = pick(f8_0, f8_1, true), tgt8 = pick(f8_0, f8_1, false);
-  auto ref2 = pick(f2_0, f2_1, true), tgt2 = pick(f2_0, f2_1, false);
-  const int64_t bb = ref8.size(0);
+  const torch::Tensor f8_0 = f32(attended8.first), f8_1 = f32(attended8.second);
+  // The 1/2 features go in as they are: [B, D2, H/2, W/2] each.
+  const torch::Tensor f2_0 = f32(feats.f2.slice(0, 0, b)), f2_1 = f32(feats.f2.slice(0, b));
+  const torch::Tensor ref2 = pick(f2_0, f2_1, true), tgt2 = pick(f2_0, f2_1, false);
 
   RGMOutput out;
-  // The output with its final full-resolution flow.
-  const auto finish = [&](const torch::Tensor& full_flow) {
-    out.flow = full_flow;
-    out.feat_half_ref = ref2;
-    out.feat_half_tgt = tgt2;
-    out.image_ref = pick(image0, image1, true);
-    out.image_tgt = pick(image0, image1, false);
-    return out;
-  };
-  auto record = [&](const torch::Tensor& full, int scale) {
-    out.flow_preds.push_back(full);
-    out.pred_scales.push_back(scale);
-  };
-
-  // 1/8: all-pairs correlation pyramid (a volume, or on the fly when large).
-  section.emplace("./4 correlation and global matching 1-8");
-  const int64_t h8 = H / 8, w8 = W / 8;
-  std::optional<ProfileScope> part("./all-pairs volume");
-  const Correlation8 corr8(ref8, tgt8, options_.corr_levels, options_.radii[0], max_corr_bytes_, low);
-  auto lookup = [&](const torch::Tensor& coords) { return corr8.Lookup(coords); };
-  part.emplace("./hidden and context");
-  auto hidden = torch::tanh(Convolve(hidden_init_, ref8, low));  // [B', Hd0, H/8, W/8]
-  auto context = torch::relu(Convolve(context8_, ref8, low));     // [B', Cd0, H/8, W/8]
-  part.reset();
-  torch::Tensor flow;                               // [B', 2, H/8, W/8]
-
-  // One scale of the cascade: `iterations` updates of `block`, each on the
-  // correlation `correlate(coords)` at the current flow (detached before
-  // every update, as RAFT). Each prediction at full resolution (bilinear, or
-  // convex upsampling at 1/2 with the step's mask) is recorded for the loss
-  // when asked; the last one is returned at 1/2, where matching needs it.
-  // `profile` (three section names: correlation, update, upsampling) times
-  // the parts of each update at 1/2, where most of the time goes.
-  const auto refine_scale = [&](UpdateBlock& block, int iterations, int scale, const auto& correlate,
-                                const std::array<const char*, 3>* profile) {
-    const int64_t h = flow.size(2), w = flow.size(3);
-    const auto grid = CoordsGrid(bb, h, w, flow.options());
-    torch::Tensor full;
-    for (int i = 0; i < iterations; ++i) {
-      flow = flow.detach();
-      std::optional<ProfileScope> part;
-      if (profile) part.emplace((*profile)[0]);
-      const auto corr = correlate(grid + flow);
-      if (profile) part.emplace((*profile)[1]);
-      auto step = Update(block, hidden, context, corr, flow, low);
-      hidden = step.hidden;
-      flow = flow + step.delta;
-      if (!all_predictions && !(scale == 2 && i + 1 == iterations)) continue;
-      if (profile) part.emplace((*profile)[2]);
-      full = scale == 2 ? ConvexUpsample2(flow, step.mask) : ResizeFlow(flow, H, W);
-      if (all_predictions) record(full, scale);
-    }
-    return full;
-  };
-
-  if (options_.global_init) {
-    ProfileScope part("./global matching");
-    flow = corr8.fly ? GlobalMatchingFlowFromFeatures(ref8, tgt8) : GlobalMatchingFlow(corr8.volume->Full(), h8, w8);
-    if (all_predictions) record(ResizeFlow(flow, H, W), 0);
-  } else {
-    flow = torch::zeros({bb, 2, h8, w8}, ref8.options());
-  }
-  section.emplace("./5 refinement 1-8");
-  refine_scale(update8_, iters[0], 0, lookup, nullptr);
+  out.feat_half_ref = ref2;
+  out.feat_half_tgt = tgt2;
+  out.image_ref = pick(image0, image1, true);
+  out.image_tgt = pick(image0, image1, false);
+  Cascade cascade = Coarse(pick(f8_0, f8_1, true), pick(f8_0, f8_1, false), iters[0], H, W, low,
+                           all_predictions ? &out : nullptr, &section);
 
   // Overlap check (inference, both directions).
-  if (min_overlap_ > 0 && bidirectional && !torch::GradMode::is_enabled() && TooLittleOverlap(flow, b)) {
+  if (min_overlap_ > 0 && bidirectional && !torch::GradMode::is_enabled() && TooLittleOverlap(cascade.flow, b)) {
     ProfileScope part("./stopped here (no overlap)");
     out.stopped_early = true;
-    return finish(ResizeFlow(flow, H, W));
+    out.flow = ResizeFlow(cascade.flow, H, W);
+    return out;
   }
 
   // The 1/4 attention, for the pairs that go on.
-  torch::Tensor ref4, tgt4;
-  {
-    const std::pair<torch::Tensor, torch::Tensor> attended4 = Attend4(feats, attended8, b, H, W, low, &section);
-    const torch::Tensor f4_0 = f32(attended4.first), f4_1 = f32(attended4.second);
-    ref4 = pick(f4_0, f4_1, true);
-    tgt4 = pick(f4_0, f4_1, false);
-  }
-
-  // 1/4, then 1/2: local correlation, the hidden state upsampled from the
-  // scale before; at 1/2 convex upsampling to full resolution.
-  static const std::array<const char*, 3> kHalfScaleParts = {"./local correlation", "./update", "./upsampling"};
-  torch::Tensor full;
-  for (int s = 1; s <= 2; ++s) {
-    section.emplace(s == 1 ? "./6 refinement 1-4" : "./7 refinement 1-2");
-    const int64_t h = s == 1 ? H / 4 : H / 2, w = s == 1 ? W / 4 : W / 2;
-    const torch::Tensor& ref = s == 1 ? ref4 : ref2;
-    const torch::Tensor& tgt = s == 1 ? tgt4 : tgt2;
-    flow = ResizeFlow(flow.detach(), h, w);
-    hidden = ResizeBilinear(f32(hidden), h, w);
-    torch::nn::Conv2d& from_coarser = s == 1 ? hidden84_ : hidden42_;
-    if (from_coarser) hidden = torch::tanh(Convolve(from_coarser, hidden, low));
-    context = torch::relu(Convolve(s == 1 ? context4_ : context2_, ref, low));
-    full = refine_scale(
-        s == 1 ? update4_ : update2_, iters[s], s,
-        [&](const torch::Tensor& coords) { return LocalCorrelation(ref, tgt, coords, options_.radii[s]); },
-        s == 2 ? &kHalfScaleParts : nullptr);
-  }
-  return finish(full.defined() ? full : ResizeFlow(flow, H, W));
+  const std::pair<torch::Tensor, torch::Tensor> attended4 = Attend4(feats, attended8, b, H, W, low, &section);
+  const torch::Tensor f4_0 = f32(attended4.first), f4_1 = f32(attended4.second);
+  out.flow = Fine(&cascade, {pick(f4_0, f4_1, true), ref2}, {pick(f4_0, f4_1, false), tgt2}, iters, &section);
+  return out;
 }
 
 }  // namespace rgm

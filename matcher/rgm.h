@@ -8,6 +8,7 @@
 #include <torch/torch.h>
 
 #include <array>
+#include <functional>
 #include <optional>
 #include <vector>
 
@@ -78,9 +79,6 @@ class RGMImpl : public torch::nn::Module {
   bool bfloat16_ = false;
   double min_overlap_ = 0;
   bool LowPrecision(const torch::Tensor& like) const;
-  // The transformers at 1/8 and 1/4 on both images' pyramids (`b` pairs of
-  // H x W), under the network's precision: the attended 1/8 and 1/4 features
-  // and the 1/2 ones of each image, as float32. Times its parts in `section`.
   // One refinement step of `block` under the network's precision; the flow
   // update and the upsampling mask come back as float32.
   UpdateBlockImpl::Output Update(UpdateBlock& block, const torch::Tensor& hidden, const torch::Tensor& context,
@@ -99,6 +97,32 @@ class RGMImpl : public torch::nn::Module {
   std::pair<torch::Tensor, torch::Tensor> Attend4(const FeaturePyramidOutput& feats,
                                                   const std::pair<torch::Tensor, torch::Tensor>& f8, int64_t b,
                                                   int64_t H, int64_t W, bool low, std::optional<ProfileScope>* section);
+  // The GRU cascade's state, carried from scale to scale.
+  struct Cascade {
+    torch::Tensor flow, hidden, context;  // [B', 2 | Hd | Cd, h, w] at the current scale
+    int64_t H = 0, W = 0;                 // the input's size
+    bool low = false;                     // the network's precision (bfloat16)
+    RGMOutput* record = nullptr;          // where every prediction goes (training), or none
+  };
+  using Correlate = std::function<torch::Tensor(const torch::Tensor& coords)>;
+  // One scale of the cascade: `iterations` updates of `block`, each on the
+  // correlation `correlate(coords)` at the current flow (detached before
+  // every update, as RAFT). Each prediction at full resolution (bilinear, or
+  // convex upsampling at 1/2 with the step's mask) is recorded when asked; the
+  // last one is returned at 1/2, where matching needs it. `profile` (three
+  // section names: correlation, update, upsampling) times the parts of each
+  // update at 1/2, where most of the time goes.
+  torch::Tensor RefineScale(Cascade* c, UpdateBlock& block, int iterations, int scale, const Correlate& correlate,
+                            const std::array<const char*, 3>* profile);
+  // 1/8: the all-pairs correlation pyramid (a volume, or on the fly when
+  // large), the initial hidden state and context, global matching (or zero
+  // flow), then `iterations` updates.
+  Cascade Coarse(const torch::Tensor& ref8, const torch::Tensor& tgt8, int iterations, int64_t H, int64_t W, bool low,
+                 RGMOutput* record, std::optional<ProfileScope>* section);
+  // 1/4, then 1/2: local correlation, the hidden state upsampled from the
+  // scale before; at 1/2 convex upsampling to full resolution, returned.
+  torch::Tensor Fine(Cascade* c, const std::array<torch::Tensor, 2>& ref, const std::array<torch::Tensor, 2>& tgt,
+                     const std::array<int, 3>& iters, std::optional<ProfileScope>* section);
   torch::Tensor mean_, std_;
   FeaturePyramid pyramid_{nullptr};
   FeatureTransformer transformer8_{nullptr}, transformer4_{nullptr};
