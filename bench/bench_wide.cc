@@ -13,7 +13,8 @@
 // RGM_BENCH_FEATURES=none|sift|orb|akaze: the feature hypothesis; RGM_BENCH_ADJUST=0:
 // the matches as snapped, without keypoint adjustment; RGM_BENCH_SNAP / RGM_BENCH_MAX_MOVE: the
 // snap radius and the adjustment's largest move (px); RGM_BENCH_MAX_MATCH_ERROR: the re-check
-// after adjustment (px, 0: off); RGM_BENCH_MIN_OVERLAP: --Matcher.min_overlap.
+// after adjustment (px, 0: off); RGM_BENCH_MIN_OVERLAP: --Matcher.min_overlap; RGM_BENCH_SEARCH=0: no
+// coarse search over turns and scales.
 #include <cstdio>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
@@ -85,6 +86,7 @@ int main(int argc, char** argv) {
   if (const char* e = std::getenv("RGM_BENCH_FEATURES")) {
     align.features = rgm::ParseChoice(rgm::AlignmentFeaturesChoices(), e, "RGM_BENCH_FEATURES");
   }
+  if (const char* e = std::getenv("RGM_BENCH_SEARCH")) align.search = std::string(e) != "0";
   rgm::PairAligner aligner(align);
   if (matcher_ptr) aligner.SetBfloat16(matcher_ptr->PrecisionName() == "bfloat16");
   const bool adjust = !std::getenv("RGM_BENCH_ADJUST") || std::string(std::getenv("RGM_BENCH_ADJUST")) != "0";
@@ -186,9 +188,11 @@ int main(int argc, char** argv) {
             }
             std::sort(errors.begin(), errors.end());
             const auto at = [&](double f) { return errors.empty() ? -1.0 : errors[static_cast<size_t>(f * (errors.size() - 1))]; };
-            std::fprintf(stderr, "  support %d%s -> %d (%s, %d inliers); match error median %.2f, 90 %% %.2f px\n",
+            std::fprintf(stderr, "  support %d%s -> %d (%s, %d inliers%s); match error median %.2f, 90 %% %.2f px\n",
                          r.first_support, r.weak ? " (weak)" : "", r.support,
-                         r.aligned_by.empty() ? "first pass" : r.aligned_by.c_str(), r.aligned_inliers, at(0.5), at(0.9));
+                         r.aligned_by.empty() ? "first pass" : r.aligned_by.c_str(), r.aligned_inliers,
+                         r.searched ? (", search " + std::to_string(r.search_inliers) + " cells").c_str() : "", at(0.5),
+                         at(0.9));
           }
         }
         cv::Mat E;

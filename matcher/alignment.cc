@@ -37,6 +37,8 @@ void AlignmentOptions::Check() const {
               "must be positive");
   CheckOption(min_seeds == 0 || min_seeds >= 8, "Alignment.min_seeds", min_seeds, "must be 0 (no seeds) or at least 8");
   CheckOption(seed_radius > 0, "Alignment.seed_radius", seed_radius, "must be positive");
+  CheckOption(search_scales >= 0 && search_scales <= 8, "Alignment.search_scales", search_scales, "must be in [0, 8]");
+  CheckOption(search_min_inliers >= 3, "Alignment.search_min_inliers", search_min_inliers, "must be at least 3");
   CheckOption(grow_rounds >= 0, "Alignment.grow_rounds", grow_rounds, "must not be negative");
   CheckOption(grow_radius > 0, "Alignment.grow_radius", grow_radius, "must be positive");
   CheckOption(seed_max_turn_spread > 0 && seed_max_turn_spread <= 180, "Alignment.seed_max_turn_spread",
@@ -521,6 +523,15 @@ DenseMatch GrownMatch(const std::vector<Correspondence>& matches, const cv::Size
 PairAligner::PairAligner(const AlignmentOptions& options)
     : options_(options), features_(int64_t{256} << 20, [](const Features& f) {
         return static_cast<int64_t>(f.points.size() * sizeof(cv::Point2f) + f.descriptors.total() * f.descriptors.elemSize());
+      }),
+      search_views_(int64_t{256} << 20, [](const SearchViews& v) {
+        int64_t bytes = 0;
+        for (const auto* maps : {&v.turned, &v.reduced}) {
+          for (const SearchMap& m : *maps) {
+            bytes += m.descriptors.numel() * 4 + static_cast<int64_t>(m.points.size() * sizeof(cv::Point2f));
+          }
+        }
+        return bytes;
       }) {
   options_.Check();
 }
@@ -597,21 +608,25 @@ std::vector<AlignmentHypothesis> PairAligner::Hypotheses(const ImageView& a, con
   }
   std::vector<AlignmentHypothesis> kept;
   for (AlignmentHypothesis& h : all) {
-    if (h.inliers < options_.min_inliers || !Plausible(h.a_from_b, size_a, size_b, options_.max_scale)) continue;
-    // Where the two images see the same thing: the inliers' mean (every kept
-    // hypothesis has at least min_inliers >= 4; a foreshortened pair's overlap
-    // polygon reaches far beyond them, to where the homography's scale is
-    // another), as the network saw the pair: both images at one longer side.
-    h.scale = LocalScale(h.a_from_b, h.centre_b) * std::max(size_b.width, size_b.height) /
-              std::max(size_a.width, size_a.height);
-    h.rotation_deg = LocalRotationDeg(h.a_from_b, h.centre_b);
-    const bool in_range = std::max(h.scale, 1.0 / h.scale) < options_.min_scale_change &&
-                          std::abs(h.rotation_deg) < options_.min_rotation_deg;
-    if (!in_range) kept.push_back(h);
+    if (h.inliers >= options_.min_inliers && Gate(size_a, size_b, &h)) kept.push_back(h);
   }
   std::stable_sort(kept.begin(), kept.end(), [](const auto& u, const auto& v) { return u.inliers > v.inliers; });
   if (static_cast<int>(kept.size()) > options_.max_hypotheses) kept.resize(options_.max_hypotheses);
   return kept;
+}
+
+bool PairAligner::Gate(const cv::Size& size_a, const cv::Size& size_b, AlignmentHypothesis* h) const {
+  if (!Plausible(h->a_from_b, size_a, size_b, options_.max_scale)) return false;
+  // Where the two images see the same thing: the inliers' mean (a
+  // foreshortened pair's overlap polygon reaches far beyond them, to where
+  // the homography's scale is another), as the network saw the pair: both
+  // images at one longer side.
+  h->scale = LocalScale(h->a_from_b, h->centre_b) * std::max(size_b.width, size_b.height) /
+             std::max(size_a.width, size_a.height);
+  h->rotation_deg = LocalRotationDeg(h->a_from_b, h->centre_b);
+  const bool in_range = std::max(h->scale, 1.0 / h->scale) < options_.min_scale_change &&
+                        std::abs(h->rotation_deg) < options_.min_rotation_deg;
+  return !in_range;
 }
 
 DenseMatch PairAligner::MatchAligned(DenseMatcherInterface& matcher, const ImageView& a, const ImageView& b,
@@ -642,6 +657,172 @@ DenseMatch PairAligner::MatchAligned(DenseMatcherInterface& matcher, const Image
   return out;
 }
 
+namespace {
+
+// The cells of a 1/8 feature map of `canvas` (as LocalFeatures returns them,
+// row-major) whose centres, mapped back by `image_from_canvas`, lie inside the
+// image of `size` by at least `margin` px (the image's own pixels): their
+// descriptors (unit rows) and those centres.
+void KeepInside(const cv::Mat& features, const cv::Size& canvas, const cv::Matx23d& image_from_canvas,
+                const cv::Size& size, double margin, std::vector<float>* kept, std::vector<cv::Point2f>* points,
+                int* dims) {
+  const int w = std::max(1, canvas.width / 8), h = std::max(1, canvas.height / 8);
+  RGM_CHECK(features.rows == w * h) << "search features: " << features.rows << " rows for " << w << "x" << h << " cells";
+  *dims = features.cols;
+  for (int i = 0; i < h; ++i) {
+    for (int j = 0; j < w; ++j) {
+      const double cx = 8 * j + 3.5, cy = 8 * i + 3.5;
+      const double x = image_from_canvas(0, 0) * cx + image_from_canvas(0, 1) * cy + image_from_canvas(0, 2);
+      const double y = image_from_canvas(1, 0) * cx + image_from_canvas(1, 1) * cy + image_from_canvas(1, 2);
+      if (x < margin - 0.5 || y < margin - 0.5 || x > size.width - 0.5 - margin || y > size.height - 0.5 - margin) continue;
+      const float* row = features.ptr<float>(i * w + j);
+      double norm = 0;
+      for (int c = 0; c < features.cols; ++c) norm += static_cast<double>(row[c]) * row[c];
+      if (norm <= 0) continue;
+      const float inv = static_cast<float>(1.0 / std::sqrt(norm));
+      for (int c = 0; c < features.cols; ++c) kept->push_back(row[c] * inv);
+      points->emplace_back(static_cast<float>(x), static_cast<float>(y));
+    }
+  }
+}
+
+}  // namespace
+
+std::shared_ptr<const PairAligner::SearchViews> PairAligner::SearchViewsOf(DenseMatcherInterface& matcher,
+                                                                       const ImageView& image) {
+  const auto make = [&] {
+    ProfileScope scope("./search features");
+    SearchViews views;
+    const cv::Mat rgb = ToRgb8(image.pixels);
+    const cv::Size size = rgb.size();
+    const int max_side = matcher.WorkingMaxSide() > 0 ? matcher.WorkingMaxSide() : std::max(size.width, size.height);
+    const auto map_of = [&](const cv::Mat& canvas, const cv::Matx23d& image_from_canvas, double cell, double margin) {
+      SearchMap m;
+      m.cell = cell;
+      std::vector<float> kept;
+      int dims = 0;
+      KeepInside(matcher.LocalFeatures({"", canvas}), canvas.size(), image_from_canvas, size, margin, &kept, &m.points,
+                 &dims);
+      m.descriptors = torch::from_blob(kept.data(), {static_cast<int64_t>(m.points.size()), dims}, torch::kFloat32).clone();
+      return m;
+    };
+    // A view: the image turned by k * 45 degrees about its centre and scaled
+    // to 1 / `reduction` of the size at which, so turned, it fills a canvas
+    // of longer side max_side (the matcher's working size, so that it sees
+    // the canvas as it is), in that canvas's corner; the rest of the canvas
+    // filled by reflection and its cells, like those of a turned image's
+    // corners, left out.
+    const auto view = [&](int k, double reduction) {
+      const double t = k * M_PI / 4, c = std::abs(std::cos(t)), sn = std::abs(std::sin(t));
+      const double bw = c * size.width + sn * size.height, bh = sn * size.width + c * size.height;
+      const double fill = static_cast<double>(max_side) / std::max(bw, bh), s = fill / reduction;
+      const auto side = [](double v) { return std::max(8, static_cast<int>(std::lround(v))); };
+      const cv::Size canvas(side(bw * fill), side(bh * fill)), box(side(bw * s), side(bh * s));
+      cv::Mat small;
+      cv::resize(rgb, small, cv::Size(side(size.width * s), side(size.height * s)), 0, 0, cv::INTER_AREA);
+      const double sx = static_cast<double>(small.cols) / size.width, sy = static_cast<double>(small.rows) / size.height;
+      // box_from_image = T(box centre) R(t) S(sx, sy) T(-image centre), pixel centres at integers.
+      const double ct = std::cos(t), st = std::sin(t);
+      const cv::Matx33d T1(1, 0, (box.width - 1) / 2.0, 0, 1, (box.height - 1) / 2.0, 0, 0, 1);
+      const cv::Matx33d R(ct, -st, 0, st, ct, 0, 0, 0, 1);
+      const cv::Matx33d S(sx, 0, 0, 0, sy, 0, 0, 0, 1);
+      const cv::Matx33d T0(1, 0, -(size.width - 1) / 2.0, 0, 1, -(size.height - 1) / 2.0, 0, 0, 1);
+      const cv::Matx33d box_from_image = T1 * R * S * T0;
+      const cv::Matx33d image_from_small(1 / sx, 0, 0.5 / sx - 0.5, 0, 1 / sy, 0.5 / sy - 0.5, 0, 0, 1);
+      cv::Mat turned, full;
+      if (k == 0) {
+        turned = small;
+      } else {
+        cv::warpAffine(small, turned, cv::Mat(cv::Matx23d((box_from_image * image_from_small).val)), box,
+                       cv::INTER_LINEAR, cv::BORDER_REFLECT_101);
+      }
+      cv::copyMakeBorder(turned, full, 0, std::max(0, canvas.height - turned.rows), 0,
+                         std::max(0, canvas.width - turned.cols), cv::BORDER_REFLECT_101);
+      const cv::Matx33d image_from_box = box_from_image.inv();
+      return map_of(full, cv::Matx23d(image_from_box.val), 8 / s, k % 2 == 0 ? 0.0 : 4 / s);
+    };
+    // The turned views one sqrt(2) step below the working size, the reduced
+    // ones below that: every turn meets every scale change up to
+    // sqrt(2)^search_scales either way.
+    for (int k = 0; k < 8; ++k) views.turned.push_back(view(k, std::sqrt(2.0)));
+    for (int k = 1; k <= options_.search_scales; ++k) views.reduced.push_back(view(0, std::pow(std::sqrt(2.0), k + 1)));
+    return views;
+  };
+  if (image.name.empty()) return std::make_shared<const SearchViews>(make());
+  std::ostringstream key;
+  key << image.name << '\n' << image.pixels.cols << 'x' << image.pixels.rows << '\n' << matcher.Fingerprint();
+  return search_views_.Get(key.str(), make);
+}
+
+AlignmentHypothesis PairAligner::SearchHypothesis(DenseMatcherInterface& matcher, const ImageView& a,
+                                                  const ImageView& b) {
+  const auto va = SearchViewsOf(matcher, a), vb = SearchViewsOf(matcher, b);
+  ProfileScope scope("./search");
+  AlignmentHypothesis best;
+  best.source = "search";
+  // Mutual nearest neighbours of `big`'s cells and each map of `small`'s,
+  // then one similarity B -> A per map.
+  const auto score = [&](const SearchMap& big, const std::vector<const SearchMap*>& small, bool big_is_a) {
+    if (big.points.size() < 8) return;
+    torch::Tensor lhs = big.descriptors;
+    std::vector<torch::Tensor> parts;
+    for (const SearchMap* m : small) parts.push_back(m->descriptors);
+    torch::Tensor rhs = torch::cat(parts, 0);
+    if (bfloat16_) lhs = lhs.to(torch::kBFloat16), rhs = rhs.to(torch::kBFloat16);
+    const torch::Tensor sims = torch::mm(lhs, rhs.t()).to(torch::kFloat32);  // [rows, all small cells]
+    int64_t offset = 0;
+    for (const SearchMap* m : small) {
+      const int64_t n = static_cast<int64_t>(m->points.size());
+      if (n < 8) {
+        offset += n;
+        continue;
+      }
+      const torch::Tensor block = sims.slice(1, offset, offset + n);
+      const torch::Tensor best_col = std::get<1>(block.max(1)).contiguous();  // per big row
+      const torch::Tensor best_row = std::get<1>(block.max(0)).contiguous();  // per small cell
+      const int64_t* bc = best_col.data_ptr<int64_t>();
+      const int64_t* br = best_row.data_ptr<int64_t>();
+      std::vector<cv::Point2f> pa, pb;
+      for (int64_t c = 0; c < n; ++c) {
+        const int64_t r = br[c];
+        if (bc[r] != c) continue;
+        const cv::Point2f& pbig = big.points[r];
+        const cv::Point2f& psmall = m->points[c];
+        pa.push_back(big_is_a ? pbig : psmall);
+        pb.push_back(big_is_a ? psmall : pbig);
+      }
+      offset += n;
+      if (static_cast<int>(pa.size()) < options_.search_min_inliers) continue;
+      const double cell_a = big_is_a ? big.cell : m->cell;
+      std::vector<uchar> inlier;
+      const cv::Mat affine = cv::estimateAffinePartial2D(pb, pa, inlier, cv::RANSAC, 1.5 * cell_a, 2000, 0.999, 10);
+      if (affine.empty()) continue;
+      const int count = cv::countNonZero(inlier);
+      if (count <= best.inliers) continue;
+      best.inliers = count;
+      best.a_from_b = cv::Matx33d(affine.at<double>(0, 0), affine.at<double>(0, 1), affine.at<double>(0, 2),
+                                  affine.at<double>(1, 0), affine.at<double>(1, 1), affine.at<double>(1, 2), 0, 0, 1);
+      cv::Point2d centre(0, 0);
+      for (size_t k = 0; k < inlier.size(); ++k) {
+        if (inlier[k]) centre += cv::Point2d(pb[k]);
+      }
+      best.centre_b = centre / count;
+    }
+  };
+  std::vector<const SearchMap*> reduced_a, reduced_b;
+  for (const SearchMap& m : va->reduced) reduced_a.push_back(&m);
+  for (const SearchMap& m : vb->reduced) reduced_b.push_back(&m);
+  for (int k = 0; k < 8; ++k) {
+    // B's content smaller in A (A zoomed in: A reduced) against B turned; B
+    // zoomed in against A turned; and the turn alone (not k = 0: the first pass).
+    score(vb->turned[k], reduced_a, false);
+    score(va->turned[k], reduced_b, true);
+    if (k > 0) score(va->turned[k], {&vb->turned[0]}, true);
+  }
+  if (best.inliers < options_.search_min_inliers) best.inliers = 0;
+  return best;
+}
+
 std::string PairAligner::Fingerprint() const {
   const AlignmentOptions& o = options_;
   if (!o.enabled) return "align=0";
@@ -652,6 +833,7 @@ std::string PairAligner::Fingerprint() const {
       << " seeds=" << o.min_seeds << "/" << o.seed_radius << "/" << o.seed_max_turn_spread << " grow=" << o.grow_rounds << "/" << o.grow_radius << " inl=" << o.min_inliers << " ransac=" << o.ransac_error
       << " hyp=" << o.max_hypotheses << " scale=" << o.max_scale << " change=" << o.min_scale_change << "/"
       << o.min_rotation_deg;
+  if (o.search) out << " search=" << o.search_scales << "/" << o.search_min_inliers;
   return out.str();
 }
 
@@ -681,48 +863,70 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
     r.aligned_by = h.source;
     r.aligned_inliers = h.inliers;
   }
-  if (r.support >= o.min_support || o.min_seeds == 0) return r;
   // Still weak: the anchors around the feature seeds, united with the kept matches (an anchor of
   // either image in one match only, the kept ones first).
-  const FeaturePairs seeds = SeedsOf(features, o.support_max_error, o.min_seeds, o.seed_max_turn_spread);
-  r.seeds = static_cast<int>(seeds.size());
-  if (seeds.size() == 0) return r;
-  std::vector<Correspondence> united = r.matches;
-  {
-    ProfileScope scope("./seeds");
-    AddUnused(SeededMatch(seeds, a.pixels.size(), b.pixels.size(), o.seed_radius), anchors_a, anchors_b, image_a,
-              image_b, scaled, refinement, &united);
-  }
-  {  // which seeds produced the added matches (the nearest seed in A)
-    std::vector<char> productive(seeds.size(), 0);
-    for (size_t k = r.matches.size(); k < united.size(); ++k) {
-      size_t best = 0;
-      double best_d = 1e30;
-      for (size_t s = 0; s < seeds.size(); ++s) {
-        const double d = std::hypot(FromColmapPixel(united[k].x1) - seeds.a[s].x, FromColmapPixel(united[k].y1) - seeds.a[s].y);
-        if (d < best_d) best_d = d, best = s;
+  const auto seed = [&] {
+    const FeaturePairs seeds = SeedsOf(features, o.support_max_error, o.min_seeds, o.seed_max_turn_spread);
+    r.seeds = static_cast<int>(seeds.size());
+    if (seeds.size() == 0) return;
+    std::vector<Correspondence> united = r.matches;
+    {
+      ProfileScope scope("./seeds");
+      AddUnused(SeededMatch(seeds, a.pixels.size(), b.pixels.size(), o.seed_radius), anchors_a, anchors_b, image_a,
+                image_b, scaled, refinement, &united);
+    }
+    {  // which seeds produced the added matches (the nearest seed in A)
+      std::vector<char> productive(seeds.size(), 0);
+      for (size_t k = r.matches.size(); k < united.size(); ++k) {
+        size_t best = 0;
+        double best_d = 1e30;
+        for (size_t s = 0; s < seeds.size(); ++s) {
+          const double d = std::hypot(FromColmapPixel(united[k].x1) - seeds.a[s].x, FromColmapPixel(united[k].y1) - seeds.a[s].y);
+          if (d < best_d) best_d = d, best = s;
+        }
+        productive[best] = 1;
       }
-      productive[best] = 1;
+      r.productive_seeds = static_cast<int>(std::count(productive.begin(), productive.end(), 1));
     }
-    r.productive_seeds = static_cast<int>(std::count(productive.begin(), productive.end(), 1));
-  }
-  // Grown: the anchors around the pair's matches, predicted by the local affine maps of their
-  // neighbours, in rounds while they add matches.
-  const size_t seeded = united.size();
-  for (int round = 0; round < o.grow_rounds && united.size() > r.matches.size(); ++round) {
-    ProfileScope scope("./growth");
-    if (AddUnused(GrownMatch(united, a.pixels.size(), b.pixels.size(), o.grow_radius, 3 * o.grow_radius, 4), anchors_a,
-                  anchors_b, image_a, image_b, scaled, refinement, &united) == 0) {
-      break;
+    // Grown: the anchors around the pair's matches, predicted by the local affine maps of their
+    // neighbours, in rounds while they add matches.
+    const size_t seeded = united.size();
+    for (int round = 0; round < o.grow_rounds && united.size() > r.matches.size(); ++round) {
+      ProfileScope scope("./growth");
+      if (AddUnused(GrownMatch(united, a.pixels.size(), b.pixels.size(), o.grow_radius, 3 * o.grow_radius, 4), anchors_a,
+                    anchors_b, image_a, image_b, scaled, refinement, &united) == 0) {
+        break;
+      }
+    }
+    const int support = GeometricSupport(united, o.support_max_error);
+    if (support <= r.support) return;
+    r.seeded = static_cast<int>(united.size() - r.matches.size());
+    r.grown = static_cast<int>(united.size() - seeded);
+    r.matches = std::move(united);
+    r.support = support;
+    r.aligned_by = r.aligned_by.empty() ? "seeds" : r.aligned_by + " + seeds";
+  };
+  if (r.support < o.min_support && o.min_seeds > 0) seed();
+  // Still weak: the coarse search over turns and scales, its hypothesis matched as the others are.
+  if (r.support < o.min_support && o.search && matcher.MatchesAnyImage()) {
+    r.searched = true;
+    AlignmentHypothesis h = aligner.SearchHypothesis(matcher, a, b);
+    r.search_inliers = h.inliers;
+    if (h.inliers > 0 && aligner.Gate(a.pixels.size(), b.pixels.size(), &h)) {
+      const DenseMatch aligned = aligner.MatchAligned(matcher, a, b, h);
+      AnchorMatchStats stats;
+      auto found = MatchAnchors(aligned, anchors_a, anchors_b, image_a, image_b, scaled, refinement, &stats);
+      const int support = GeometricSupport(found, o.support_max_error);
+      if (support > r.support) {
+        r.matches = std::move(found);
+        r.stats = stats;
+        r.support = support;
+        r.aligned_by = h.source;
+        r.aligned_inliers = h.inliers;
+        r.seeded = r.grown = 0;
+      }
     }
   }
-  const int support = GeometricSupport(united, o.support_max_error);
-  if (support <= r.support) return r;
-  r.seeded = static_cast<int>(united.size() - r.matches.size());
-  r.grown = static_cast<int>(united.size() - seeded);
-  r.matches = std::move(united);
-  r.support = support;
-  r.aligned_by = r.aligned_by.empty() ? "seeds" : r.aligned_by + " + seeds";
   return r;
 }
 

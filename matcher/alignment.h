@@ -24,11 +24,19 @@
 // around the keypoint land in the other image. Those anchors are refined at
 // full resolution, snapped and united with the pair's matches, so the pair
 // gets what SIFT sees, on the anchors its tracks share.
+//
+// A pair that neither the hypotheses nor the seeds made strong (no
+// homography from the matches, too few feature matches: little texture SIFT
+// can use) gets a coarse search: the matcher's own 1/8 features of each image
+// turned in 45-degree steps and reduced in sqrt(2) steps, made once per image,
+// every turn against every scale change matched cell to cell and fitted with
+// one similarity; the best one is matched as a hypothesis.
 #pragma once
 
 #include <memory>
 #include <opencv2/core.hpp>
 #include <string>
+#include <torch/torch.h>
 #include <vector>
 
 #include "matcher/anchors.h"
@@ -104,6 +112,21 @@ struct AlignmentOptions {
   // the matches around it (within 3x that) and refined as the seeds' are.
   int grow_rounds = 2;
   double grow_radius = 24.0;
+  // Coarse search, for a pair still weak after the hypotheses and the seeds
+  // (no homography from the matches or the features): the matcher's own 1/8
+  // features of each image turned in 45-degree steps and reduced in sqrt(2)
+  // steps, made once per image; for every turn and scale change between the
+  // two, the mutual nearest neighbours of the two images' cells fitted with
+  // one similarity by RANSAC (1.5 cells). The combination with the most
+  // inliers, at least search_min_inliers, is matched as a hypothesis
+  // ("search"), through the same range gate as the others. Off by default:
+  // measured (BENCHMARKS.md, session 18), on rgm_bench_wide without the
+  // feature hypothesis it takes 12 of 64 pairs to 40; with it, the same 59 of
+  // 64; on the thinned development scenes it kept no pair and cost 0-27 % of
+  // the run (~450 ms an image, ~190 ms a pair searched).
+  bool search = false;
+  int search_scales = 4;         // reductions by sqrt(2)^1 .. sqrt(2)^search_scales (4: up to 4x either way)
+  int search_min_inliers = 20;   // cells
 
   // Each bad value a UserError naming its flag (the fields that are not
   // flags: a programmer's error). Commands call it after parsing; the
@@ -204,12 +227,20 @@ class PairAligner {
   std::vector<AlignmentHypothesis> Hypotheses(const ImageView& a, const ImageView& b,
                                               const std::vector<Correspondence>& matches,
                                               const FeaturePairs& features);
+  // Whether hypothesis `h` is to be matched: plausible (not folding, under
+  // max_scale) and outside the network's range (min_scale_change,
+  // min_rotation_deg); sets its scale and rotation at centre_b.
+  bool Gate(const cv::Size& size_a, const cv::Size& size_b, AlignmentHypothesis* h) const;
   // The pair's feature matches (empty when features are off).
   FeaturePairs FeaturePairsOf(const ImageView& a, const ImageView& b);
   // The pair matched on the canvas of `h` by `matcher` (at its working size);
   // flows composed back to the original images' pixels.
   DenseMatch MatchAligned(DenseMatcherInterface& matcher, const ImageView& a, const ImageView& b,
                           const AlignmentHypothesis& h);
+  // The coarse search's best hypothesis of how B sits in A (inliers 0 when
+  // none has search_min_inliers; not gated by range or plausibility). Needs a
+  // matcher with LocalFeatures.
+  AlignmentHypothesis SearchHypothesis(DenseMatcherInterface& matcher, const ImageView& a, const ImageView& b);
   // What changes results, for caches and logs.
   std::string Fingerprint() const;
   // Feature matching in bfloat16 (MatchDescriptors): set by the caller from
@@ -223,10 +254,24 @@ class PairAligner {
     cv::Mat descriptors;
   };
   std::shared_ptr<const Features> FeaturesOf(const ImageView& image);
+  // One view of an image for the coarse search: the matcher's 1/8 features
+  // of its cells inside the image and where the cells' centres lie in the
+  // original image (network pixels).
+  struct SearchMap {
+    torch::Tensor descriptors;  // [N, D] float32, rows of unit length
+    std::vector<cv::Point2f> points;
+    double cell = 8;            // a cell's width in the original image's pixels
+  };
+  struct SearchViews {
+    std::vector<SearchMap> turned;   // by k * 45 degrees, k = 0..7, at the working size
+    std::vector<SearchMap> reduced;  // [k - 1]: reduced by sqrt(2)^k, k = 1..search_scales
+  };
+  std::shared_ptr<const SearchViews> SearchViewsOf(DenseMatcherInterface& matcher, const ImageView& image);
 
   AlignmentOptions options_;
   bool bfloat16_ = false;
   LruCache<std::string, Features> features_;
+  LruCache<std::string, SearchViews> search_views_;
 };
 
 // A weak pair aligned as rgm match does it, after its first pass and the
@@ -247,6 +292,8 @@ struct AlignedPairResult {
   int seeded = 0;                       // matches the seeds and their growth added (when kept)
   int grown = 0;                        // of those, by growth
   int productive_seeds = 0;             // seeds that produced at least one added match
+  int search_inliers = 0;               // the coarse search's best hypothesis (when searched)
+  bool searched = false;                // the coarse search ran
 };
 AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& aligner, const ImageView& a,
                                 const ImageView& b, std::vector<Correspondence> matches,

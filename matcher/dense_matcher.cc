@@ -331,18 +331,25 @@ DenseMatch RGMDenseMatcher::Match(const ImageView& view_a, const ImageView& view
   return MatchBatch({{view_a, view_b}}).front();
 }
 
-FeaturePyramidOutput RGMDenseMatcher::GroupFeatures(const std::vector<std::pair<ImageView, ImageView>>& pairs,
-                                                    const std::vector<PreparedPair>& prep,
-                                                    const std::vector<size_t>& group, const torch::Tensor& ta,
-                                                    const torch::Tensor& tb) {
+std::vector<std::shared_ptr<const FeaturePyramidOutput>> RGMDenseMatcher::KeptFeatures(
+    const std::vector<std::pair<ImageView, ImageView>>& pairs, const std::vector<PreparedPair>& prep,
+    const std::vector<size_t>& group, std::vector<std::string>* keys) {
   const cv::Size padded = prep[group.front()].padded;
-  std::vector<std::string> keys;
-  for (size_t k : group) keys.push_back(FeatureKey(pairs[k].first, prep[k].work_a, padded));
-  for (size_t k : group) keys.push_back(FeatureKey(pairs[k].second, prep[k].work_b, padded));
-  std::vector<std::shared_ptr<const FeaturePyramidOutput>> per_image(keys.size());
+  keys->clear();
+  for (size_t k : group) keys->push_back(FeatureKey(pairs[k].first, prep[k].work_a, padded));
+  for (size_t k : group) keys->push_back(FeatureKey(pairs[k].second, prep[k].work_b, padded));
+  std::vector<std::shared_ptr<const FeaturePyramidOutput>> kept(keys->size());
+  for (size_t i = 0; i < keys->size(); ++i) {
+    if (!(*keys)[i].empty()) kept[i] = feature_cache_.Find((*keys)[i]);
+  }
+  return kept;
+}
+
+FeaturePyramidOutput RGMDenseMatcher::GroupFeatures(std::vector<std::shared_ptr<const FeaturePyramidOutput>> per_image,
+                                                    const std::vector<std::string>& keys, const torch::Tensor& ta,
+                                                    const torch::Tensor& tb) {
   std::vector<int64_t> missing;
-  for (size_t i = 0; i < keys.size(); ++i) {
-    if (!keys[i].empty()) per_image[i] = feature_cache_.Find(keys[i]);
+  for (size_t i = 0; i < per_image.size(); ++i) {
     if (!per_image[i]) missing.push_back(static_cast<int64_t>(i));
   }
   if (!missing.empty()) {
@@ -405,10 +412,10 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
   std::vector<PreparedPair> prep;
   for (const auto& [va, vb] : pairs) {
     PreparedPair p;
-    p.a = ToRgb8(va.pixels);
-    p.b = ToRgb8(vb.pixels);
-    p.work_a = WorkingSize(p.a.size(), options_.max_image_size);
-    p.work_b = WorkingSize(p.b.size(), options_.max_image_size);
+    p.size_a = va.pixels.size();
+    p.size_b = vb.pixels.size();
+    p.work_a = WorkingSize(p.size_a, options_.max_image_size);
+    p.work_b = WorkingSize(p.size_b, options_.max_image_size);
     p.padded = PaddedSize(p.work_a, p.work_b, net_->options().SizeMultiple());
     prep.push_back(p);
   }
@@ -425,15 +432,24 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
       UseLowMemoryAllocation();
     }
     const cv::Size padded = prep[first].padded;
-    std::vector<torch::Tensor> as, bs;
-    for (size_t k : group) {
-      as.push_back(Canvas(prep[k].a, prep[k].work_a, padded));
-      bs.push_back(Canvas(prep[k].b, prep[k].work_b, padded));
-    }
     const int64_t n = static_cast<int64_t>(group.size());
+    std::vector<std::string> keys;
+    auto kept = KeptFeatures(pairs, prep, group, &keys);
+    // The canvases: only the network's features and the uncertainty head read
+    // them, so an image whose features are kept gets a blank one (no resize).
+    std::vector<torch::Tensor> as, bs;
+    for (int64_t i = 0; i < n; ++i) {
+      const auto& [va, vb] = pairs[group[i]];
+      const PreparedPair& p = prep[group[i]];
+      const auto canvas = [&](const ImageView& v, const cv::Size& work, bool have) {
+        return have && !use_head_ ? torch::zeros({3, padded.height, padded.width}) : Canvas(ToRgb8(v.pixels), work, padded);
+      };
+      as.push_back(canvas(va, p.work_a, kept[i] != nullptr));
+      bs.push_back(canvas(vb, p.work_b, kept[n + i] != nullptr));
+    }
     auto ta = torch::stack(as, 0).to(device_), tb = torch::stack(bs, 0).to(device_);
     section.emplace("./2 network");
-    const FeaturePyramidOutput feats = GroupFeatures(pairs, prep, group, ta, tb);
+    const FeaturePyramidOutput feats = GroupFeatures(std::move(kept), keys, ta, tb);
     RGMOutput out = net_->matcher->forward(ta, tb, feats, iters_, false, true);  // batch: [a->b x n, b->a x n]
     auto flow = out.flow;                                                 // [2n, 2, Hp, Wp]
 
@@ -444,13 +460,13 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
     for (int64_t i = 0; i < n; ++i) {
       const PreparedPair& p = prep[group[i]];
       DenseMatch& m = results[group[i]];
-      m.size_a = p.a.size();
-      m.size_b = p.b.size();
+      m.size_a = p.size_a;
+      m.size_b = p.size_b;
       m.work_a = p.work_a;
       m.work_b = p.work_b;
       if (options_.full_resolution) {
-        FlowToOriginal(flow[i], cert[i], p.a.size(), p.work_a, p.b.size(), p.work_b, &m.flow_ab, &m.certainty_ab);
-        FlowToOriginal(flow[n + i], cert[n + i], p.b.size(), p.work_b, p.a.size(), p.work_a, &m.flow_ba,
+        FlowToOriginal(flow[i], cert[i], p.size_a, p.work_a, p.size_b, p.work_b, &m.flow_ab, &m.certainty_ab);
+        FlowToOriginal(flow[n + i], cert[n + i], p.size_b, p.work_b, p.size_a, p.work_a, &m.flow_ba,
                        &m.certainty_ba);
       } else {
         const auto hw2 = [](const torch::Tensor& f) {  // [2, H, W] -> CV_32FC2
@@ -462,8 +478,8 @@ std::vector<DenseMatch> RGMDenseMatcher::MatchBatch(const std::vector<std::pair<
         m.work_certainty_ab = TensorToMat(cert[i], CV_32F);
         m.work_certainty_ba = TensorToMat(cert[n + i], CV_32F);
       }
-      m.scale_a = static_cast<double>(p.work_a.width) / p.a.cols;
-      m.scale_b = static_cast<double>(p.work_b.width) / p.b.cols;
+      m.scale_a = static_cast<double>(p.work_a.width) / p.size_a.width;
+      m.scale_b = static_cast<double>(p.work_b.width) / p.size_b.width;
     }
   }
   return results;

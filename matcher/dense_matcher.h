@@ -217,15 +217,19 @@ class RGMDenseMatcher : public DenseMatcherInterface {
  private:
   // A pair as the network sees it: RGB, its working sizes, the padded canvas.
   struct PreparedPair {
-    cv::Mat a, b;
-    cv::Size work_a, work_b, padded;
+    cv::Size size_a, size_b, work_a, work_b, padded;
   };
-  // The feature pyramids of a group of pairs of one padded size (`ta`, `tb`:
-  // their canvases), [a x n, b x n]: kept per image across its pairs, the
-  // missing ones computed in one batch.
-  FeaturePyramidOutput GroupFeatures(const std::vector<std::pair<ImageView, ImageView>>& pairs,
-                                     const std::vector<PreparedPair>& prep, const std::vector<size_t>& group,
-                                     const torch::Tensor& ta, const torch::Tensor& tb);
+  // The kept feature pyramids of a group of pairs of one padded size, [a x n,
+  // b x n] (null where not kept), and their cache keys.
+  std::vector<std::shared_ptr<const FeaturePyramidOutput>> KeptFeatures(
+      const std::vector<std::pair<ImageView, ImageView>>& pairs, const std::vector<PreparedPair>& prep,
+      const std::vector<size_t>& group, std::vector<std::string>* keys);
+  // The group's feature pyramids, [a x n, b x n]: those not in `kept`
+  // computed in one batch from the canvases `ta`, `tb` (made for those
+  // images at least) and kept per image across its pairs.
+  FeaturePyramidOutput GroupFeatures(std::vector<std::shared_ptr<const FeaturePyramidOutput>> kept,
+                                     const std::vector<std::string>& keys, const torch::Tensor& ta,
+                                     const torch::Tensor& tb);
   // The certainty of the group's flows [a->b x n, b->a x n] (the head, the
   // forward-backward check or their product), zero outside either image's
   // real area: [2n, Hp, Wp] on the CPU.

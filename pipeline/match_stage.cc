@@ -252,10 +252,16 @@ class MatchRun {
   const MatchStats& stats() const { return stats_; }
 
  private:
-  cv::Mat Read(int index) const {
-    ProfileScope scope("./read images");
-    return ReadImage((fs::path(image_path_) / names_[index]).string());
+  // An image as decoded, kept (kDecodedMb, least recently used dropped) for
+  // its next pairs: every pair of an exhaustive run reads its second image.
+  // Callers only read the pixels.
+  cv::Mat Read(int index) {
+    return *decoded_.Get(index, [&] {
+      ProfileScope scope("./read images");
+      return ReadImage((fs::path(image_path_) / names_[index]).string());
+    });
   }
+  static constexpr int64_t kDecodedMb = 256;
   std::shared_ptr<const RefinementImage> Prepared(int index) {
     return prepared_.Get(index, [&] { return Read(index); });
   }
@@ -266,6 +272,7 @@ class MatchRun {
   MatchStageOptions o_;
   PairAligner aligner_;
   RefinementImageCache prepared_;
+  LruCache<int, cv::Mat> decoded_{kDecodedMb << 20, [](const cv::Mat& m) { return static_cast<int64_t>(m.total() * m.elemSize()); }};
   std::vector<Image> images_;
   std::vector<std::string> names_;
   bool anchored_ = true, sharded_ = false, merging_shards_ = false, aligning_ = false, replace_ = false;
@@ -589,7 +596,7 @@ void MatchRun::Alignment() {
       aligned = r.aligned_by.empty() ? std::vector<Correspondence>() : r.matches;
       if (r.aligned_inliers > 0) {
         how = r.aligned_by.substr(0, r.aligned_by.find(" + ")) + " hypothesis, " + std::to_string(r.aligned_inliers) +
-              " inliers";
+              (r.aligned_by == "search" ? " cells" : " inliers");
       }
       if (r.seeded > 0) {
         how += (how.empty() ? "" : "; ") + std::to_string(r.seeds) + " feature seeds (" +

@@ -120,6 +120,12 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
   p.Add("Alignment.grow_radius", &al.grow_radius, "px around a match that a round of growth reaches");
   p.Add("Alignment.seed_max_turn_spread", &al.seed_max_turn_spread,
         "seeds turn within this many degrees of the pair's most common turn (180: any)");
+  p.Add("Alignment.search", &al.search,
+        "a pair still weak after the hypotheses and the seeds: a coarse search over turns (45-degree steps) and scale "
+        "changes (sqrt(2) steps) on the network's own 1/8 features, its best similarity matched as a hypothesis");
+  p.Add("Alignment.search_scales", &al.search_scales, "scale steps of sqrt(2) the search tries either way (4: up to 4x)");
+  p.Add("Alignment.search_min_inliers", &al.search_min_inliers,
+        "cells consistent with one similarity the search's best hypothesis needs to be matched");
   p.Add("Alignment.min_inliers", &al.min_inliers, "homography inliers a hypothesis needs to be matched");
   p.Add("Alignment.max_hypotheses", &al.max_hypotheses, "hypotheses matched by the network per weak pair");
   p.Add("Alignment.min_scale_change", &al.min_scale_change,

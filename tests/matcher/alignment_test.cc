@@ -66,7 +66,33 @@ class CoincidentMatcher : public DenseMatcherInterface {
   std::string Describe() const override { return "coincident"; }
   std::string Fingerprint() const override { return Describe(); }
   void SetFullResolution(bool) override {}
-  cv::Mat LocalFeatures(const ImageView& image) override { NoLocalFeatures(*this, image); }
+  // Stand-ins for the network's 1/8 features (the coarse search's input):
+  // each 8 px cell of the image at the working size described by its blurred
+  // grey patch, 4x4 samples 4 px apart, less their mean.
+  cv::Mat LocalFeatures(const ImageView& image) override {
+    cv::Mat grey;
+    cv::cvtColor(image.pixels, grey, cv::COLOR_BGR2GRAY);
+    const double s = 320.0 / std::max(grey.cols, grey.rows);
+    cv::resize(grey, grey, cv::Size(static_cast<int>(std::lround(grey.cols * s)), static_cast<int>(std::lround(grey.rows * s))),
+               0, 0, cv::INTER_AREA);
+    grey.convertTo(grey, CV_32F);
+    cv::GaussianBlur(grey, grey, cv::Size(0, 0), 2.0);
+    const int w = grey.cols / 8, h = grey.rows / 8;
+    cv::Mat out(w * h, 16, CV_32F);
+    for (int i = 0; i < h; ++i) {
+      for (int j = 0; j < w; ++j) {
+        float* row = out.ptr<float>(i * w + j);
+        float mean = 0;
+        for (int k = 0; k < 16; ++k) {
+          const int x = std::clamp(8 * j + 4 + 4 * (k % 4) - 6, 0, grey.cols - 1);
+          const int y = std::clamp(8 * i + 4 + 4 * (k / 4) - 6, 0, grey.rows - 1);
+          mean += row[k] = grey.at<float>(y, x);
+        }
+        for (int k = 0; k < 16; ++k) row[k] -= mean / 16;
+      }
+    }
+    return out;
+  }
   double CertaintyThreshold() const override { return 0.5; }
   int WorkingMaxSide() const override { return 320; }
   bool MatchesAnyImage() const override { return true; }
@@ -288,6 +314,43 @@ TEST(Alignment, AWeakPairNoHomographyAlignsIsSeededByItsFeatureMatches) {
   EXPECT_EQ(none.seeds, 0);
   EXPECT_TRUE(none.matches.empty());
   EXPECT_EQ(none.aligned_by, "");
+}
+
+TEST(Alignment, TheCoarseSearchFindsATurnAndZoomNoOtherHypothesisGives) {
+  // B: A's centre zoomed 2.5x and turned 135 degrees, with neither the first pass's matches nor
+  // features to make a hypothesis. The search over turns and scales on the matcher's 1/8 features
+  // (here patch descriptors) finds the similarity; the canvas it renders is matched and exact.
+  const WarpedPair pair(2.5, 135, 11);
+  CoincidentMatcher matcher;
+  AlignmentOptions options;
+  options.from_matches = false;
+  options.features = AlignmentFeatures::kNone;
+  options.search = true;
+  PairAligner aligner(options);
+  const AlignmentHypothesis h = aligner.SearchHypothesis(matcher, {"a", pair.image_a}, {"b", pair.image_b});
+  EXPECT_EQ(h.source, "search");
+  EXPECT_GE(h.inliers, options.search_min_inliers);
+  // Within a cell of the search's coarsest map in A (A at 320 px, reduced 2x or 2.8x: 16-23 px).
+  for (const cv::Point2d c : {cv::Point2d(0, 0), cv::Point2d(639, 0), cv::Point2d(639, 479), cv::Point2d(0, 479)}) {
+    EXPECT_LT(cv::norm(Apply(pair.a_from_b, c) - Apply(h.a_from_b, c)), 20.0) << c;
+  }
+  const AlignedPairResult r = pair.Align(matcher, aligner);
+  EXPECT_TRUE(r.weak);
+  EXPECT_TRUE(r.searched);
+  EXPECT_EQ(r.aligned_by, "search");
+  EXPECT_EQ(matcher.calls, 1);
+  ASSERT_GE(r.matches.size(), 100u);
+  EXPECT_GE(pair.Within(r.matches, 1.5), static_cast<int>(0.9 * r.matches.size()));
+  // Unrelated images: no similarity gathers enough cells, nothing is matched.
+  const cv::Mat other = Collage(WarpedPair::kSize, 12);
+  EXPECT_EQ(aligner.SearchHypothesis(matcher, {"a", pair.image_a}, {"o", other}).inliers, 0);
+  // A pair whose matches have the support asked for pays nothing.
+  AlignmentOptions enough = options;
+  enough.min_support = r.support;
+  PairAligner satisfied(enough);
+  const AlignedPairResult strong = pair.Align(matcher, satisfied, r.matches);
+  EXPECT_FALSE(strong.searched);
+  EXPECT_EQ(matcher.calls, 1);
 }
 
 TEST(Alignment, SeedsPredictThroughTheirSimilarityAtAnySize) {
