@@ -37,6 +37,15 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
                << "most of them)";
     }
   }
+  // Global bundle adjustments when the model has grown by 30 % in images or
+  // points (colmap's 10 % gives ~3x as many on a long collection of dense
+  // matches). Measured (BENCHMARKS.md, session 18): the map stage of a
+  // 200-image collection 412 -> 317 s, model AUC@5 97.2 -> 97.1; fountain-P11
+  // 13.0 -> 10.6 s, Herz-Jesus-P25 37.2 / 43.7 -> 34.3 / 36.4 s,
+  // Herz-Jesus-P8 7.3 -> 5.8 s, each at the same AUC.
+  for (const char* ratio : {"Mapper.ba_global_images_ratio", "Mapper.ba_global_points_ratio"}) {
+    if (!options.count(ratio)) options[ratio] = "1.3";
+  }
   return options;
 }
 
