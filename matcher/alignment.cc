@@ -850,19 +850,24 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
   r.weak = true;
   AnchorOptions scaled = anchors;
   scaled.scaled_snap = true;
-  const FeaturePairs features = aligner.FeaturePairsOf(a, b);
-  for (const AlignmentHypothesis& h : aligner.Hypotheses(a, b, r.matches, features)) {
+  // A hypothesis matched on its canvas and looked up at the anchors; its
+  // matches replace the kept ones (and whatever seeded them) when they have
+  // more support.
+  const auto try_hypothesis = [&](const AlignmentHypothesis& h) {
     const DenseMatch aligned = aligner.MatchAligned(matcher, a, b, h);
     AnchorMatchStats stats;
     auto found = MatchAnchors(aligned, anchors_a, anchors_b, image_a, image_b, scaled, refinement, &stats);
     const int support = GeometricSupport(found, o.support_max_error);
-    if (support <= r.support) continue;
+    if (support <= r.support) return;
     r.matches = std::move(found);
     r.stats = stats;
     r.support = support;
     r.aligned_by = h.source;
     r.aligned_inliers = h.inliers;
-  }
+    r.seeded = r.grown = 0;
+  };
+  const FeaturePairs features = aligner.FeaturePairsOf(a, b);
+  for (const AlignmentHypothesis& h : aligner.Hypotheses(a, b, r.matches, features)) try_hypothesis(h);
   // Still weak: the anchors around the feature seeds, united with the kept matches (an anchor of
   // either image in one match only, the kept ones first).
   const auto seed = [&] {
@@ -912,20 +917,7 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
     r.searched = true;
     AlignmentHypothesis h = aligner.SearchHypothesis(matcher, a, b);
     r.search_inliers = h.inliers;
-    if (h.inliers > 0 && aligner.Gate(a.pixels.size(), b.pixels.size(), &h)) {
-      const DenseMatch aligned = aligner.MatchAligned(matcher, a, b, h);
-      AnchorMatchStats stats;
-      auto found = MatchAnchors(aligned, anchors_a, anchors_b, image_a, image_b, scaled, refinement, &stats);
-      const int support = GeometricSupport(found, o.support_max_error);
-      if (support > r.support) {
-        r.matches = std::move(found);
-        r.stats = stats;
-        r.support = support;
-        r.aligned_by = h.source;
-        r.aligned_inliers = h.inliers;
-        r.seeded = r.grown = 0;
-      }
-    }
+    if (h.inliers > 0 && aligner.Gate(a.pixels.size(), b.pixels.size(), &h)) try_hypothesis(h);
   }
   return r;
 }

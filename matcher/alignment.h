@@ -263,8 +263,8 @@ class PairAligner {
     double cell = 8;            // a cell's width in the original image's pixels
   };
   struct SearchViews {
-    std::vector<SearchMap> turned;   // by k * 45 degrees, k = 0..7, at the working size
-    std::vector<SearchMap> reduced;  // [k - 1]: reduced by sqrt(2)^k, k = 1..search_scales
+    std::vector<SearchMap> turned;   // by k * 45 degrees, k = 0..7, one sqrt(2) step below the working size
+    std::vector<SearchMap> reduced;  // [k - 1]: unturned, sqrt(2)^k below the turned ones, k = 1..search_scales
   };
   std::shared_ptr<const SearchViews> SearchViewsOf(DenseMatcherInterface& matcher, const ImageView& image);
 
