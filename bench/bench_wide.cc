@@ -13,7 +13,8 @@
 // RGM_BENCH_FEATURES=none|sift|orb|akaze: the feature hypothesis; RGM_BENCH_ADJUST=0:
 // the matches as snapped, without keypoint adjustment; RGM_BENCH_SNAP / RGM_BENCH_MAX_MOVE: the
 // snap radius and the adjustment's largest move (px); RGM_BENCH_MAX_MATCH_ERROR: the re-check
-// after adjustment (px, 0: off); RGM_BENCH_MIN_OVERLAP: --Matcher.min_overlap; RGM_BENCH_SEARCH=0: no
+// after adjustment (px, 0: off); RGM_BENCH_MIN_OVERLAP: --Matcher.min_overlap; RGM_BENCH_MAX_IMAGE_SIZE:
+// --Matcher.max_image_size; RGM_BENCH_SEARCH=0: no
 // coarse search over turns and scales.
 #include <cstdio>
 #include <opencv2/calib3d.hpp>
@@ -76,6 +77,7 @@ int main(int argc, char** argv) {
   const rgm::RefinementOptions refinement;
   mo.full_resolution = false;  // anchors look the flow up at points
   if (const char* e = std::getenv("RGM_BENCH_MIN_OVERLAP")) mo.min_overlap = std::atof(e);
+  if (const char* e = std::getenv("RGM_BENCH_MAX_IMAGE_SIZE")) mo.max_image_size = std::atoi(e);
   if (!sift) {
     matcher_ptr = std::make_unique<rgm::RGMDenseMatcher>(mo);
     anchor_options.min_certainty = matcher_ptr->CertaintyThreshold();

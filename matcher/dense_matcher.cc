@@ -187,7 +187,8 @@ void DenseMatch::MakeFullResolution() {
 
 namespace {
 int64_t FeatureBytes(const FeaturePyramidOutput& f) {
-  return static_cast<int64_t>(f.f8.nbytes() + f.f4.nbytes() + f.f2.nbytes());
+  return static_cast<int64_t>(f.f8.nbytes() + f.f4.nbytes() + f.f2.nbytes() +
+                              (f.first8.defined() ? f.first8.nbytes() : 0));
 }
 }  // namespace
 
@@ -359,13 +360,18 @@ FeaturePyramidOutput RGMDenseMatcher::GroupFeatures(std::vector<std::shared_ptr<
     for (size_t m = 0; m < missing.size(); ++m) {
       const int64_t i = missing[m];
       FeaturePyramidOutput one{computed.f8.narrow(0, m, 1).clone(), computed.f4.narrow(0, m, 1).clone(),
-                               computed.f2.narrow(0, m, 1).clone()};
+                               computed.f2.narrow(0, m, 1).clone(),
+                               computed.first8.defined() ? computed.first8.narrow(0, m, 1).clone() : torch::Tensor()};
       per_image[i] = KeepFeatures(keys[i], std::move(one));
     }
   }
-  std::vector<torch::Tensor> f8, f4, f2;
-  for (const auto& f : per_image) f8.push_back(f->f8), f4.push_back(f->f4), f2.push_back(f->f2);
-  return {torch::cat(f8, 0), torch::cat(f4, 0), torch::cat(f2, 0)};
+  std::vector<torch::Tensor> f8, f4, f2, first8;
+  for (const auto& f : per_image) {
+    f8.push_back(f->f8), f4.push_back(f->f4), f2.push_back(f->f2);
+    if (f->first8.defined()) first8.push_back(f->first8);
+  }
+  return {torch::cat(f8, 0), torch::cat(f4, 0), torch::cat(f2, 0),
+          first8.size() == per_image.size() ? torch::cat(first8, 0) : torch::Tensor()};
 }
 
 torch::Tensor RGMDenseMatcher::GroupCertainty(const RGMOutput& out, const std::vector<PreparedPair>& prep,

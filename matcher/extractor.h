@@ -24,6 +24,11 @@ struct FeaturePyramidOutput {
   torch::Tensor f8;  // [B, D8, H/8, W/8]
   torch::Tensor f4;  // [B, D4, H/4, W/4]
   torch::Tensor f2;  // [B, D2, H/2, W/2]
+  // The 1/8 transformer's first self-attention of each image
+  // (FeatureTransformer::FirstSelfAttention), [B, H/8 * W/8, D8]: what of the
+  // transformer depends on one image alone. Set by RGM::Features(); undefined
+  // from the pyramid alone.
+  torch::Tensor first8;
 };
 
 class FeaturePyramidImpl : public torch::nn::Module {

@@ -83,7 +83,10 @@ FeaturePyramidOutput RGMImpl::Features(const torch::Tensor& images) {
   const bool low = LowPrecision(images);
   CpuBfloat16Scope scope(low);
   auto x = (images - mean_) / std_;
-  return pyramid_(low ? x.contiguous(torch::MemoryFormat::ChannelsLast) : x);
+  FeaturePyramidOutput out = pyramid_(low ? x.contiguous(torch::MemoryFormat::ChannelsLast) : x);
+  ProfileScope attention("./first self-attention 1-8");
+  out.first8 = transformer8_->FirstSelfAttention(out.f8);
+  return out;
 }
 
 UpdateBlockImpl::Output RGMImpl::Update(UpdateBlock& block, const torch::Tensor& hidden, const torch::Tensor& context,
@@ -112,7 +115,9 @@ std::pair<torch::Tensor, torch::Tensor> RGMImpl::Attend8(const FeaturePyramidOut
                                                          std::optional<ProfileScope>* section) {
   CpuBfloat16Scope scope(low);
   section->emplace("./2 transformer 1-8");
-  return transformer8_(feats.f8.slice(0, 0, b), feats.f8.slice(0, b));  // [B, D8, H/8, W/8]
+  const torch::Tensor f0 = feats.f8.slice(0, 0, b), f1 = feats.f8.slice(0, b);
+  if (!feats.first8.defined()) return transformer8_(f0, f1);
+  return transformer8_->ForwardFromFirst(f0, f1, feats.first8);  // [B, D8, H/8, W/8]
 }
 
 std::pair<torch::Tensor, torch::Tensor> RGMImpl::Attend4(const FeaturePyramidOutput& feats,

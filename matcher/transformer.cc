@@ -133,8 +133,17 @@ TransformerBlockImpl::TransformerBlockImpl(int dim, int ffn_expansion) {
 
 torch::Tensor TransformerBlockImpl::forward(const torch::Tensor& source, const torch::Tensor& target,
                                             int64_t h, int64_t w, int64_t splits, bool shift) {
-  auto x = self_attn_(source, source, h, w, splits, shift);
-  return cross_attn_(x, target, h, w, splits, shift);
+  return CrossAttend(SelfAttend(source, h, w, splits, shift), target, h, w, splits, shift);
+}
+
+torch::Tensor TransformerBlockImpl::SelfAttend(const torch::Tensor& source, int64_t h, int64_t w, int64_t splits,
+                                               bool shift) {
+  return self_attn_(source, source, h, w, splits, shift);
+}
+
+torch::Tensor TransformerBlockImpl::CrossAttend(const torch::Tensor& attended, const torch::Tensor& target, int64_t h,
+                                                int64_t w, int64_t splits, bool shift) {
+  return cross_attn_(attended, target, h, w, splits, shift);
 }
 
 FeatureTransformerImpl::FeatureTransformerImpl(int dim, int layers, int splits, int ffn_expansion)
@@ -143,22 +152,47 @@ FeatureTransformerImpl::FeatureTransformerImpl(int dim, int layers, int splits, 
   for (int i = 0; i < layers; ++i) blocks_->push_back(TransformerBlock(dim, ffn_expansion));
 }
 
+torch::Tensor FeatureTransformerImpl::Tokens(const torch::Tensor& f) const {
+  TORCH_CHECK(f.dim() == 4 && f.size(1) == dim_, "FeatureTransformer: expected [B,", dim_, ",H,W] maps");
+  const int64_t c = f.size(1), h = f.size(2), w = f.size(3);
+  TORCH_CHECK(h % (2 * splits_) == 0 && w % (2 * splits_) == 0,
+              "FeatureTransformer: H and W must be multiples of ", 2 * splits_);
+  auto pos = SinePositionEncoding(c, h / splits_, w / splits_, f.options()).repeat({1, splits_, splits_});
+  return (f + pos).flatten(2).transpose(1, 2);  // [B, H*W, C]
+}
+
+torch::Tensor FeatureTransformerImpl::FirstSelfAttention(const torch::Tensor& f) {
+  if (blocks_->size() == 0) return {};
+  return blocks_[0]->as<TransformerBlock>()->SelfAttend(Tokens(f), f.size(2), f.size(3), splits_, false);
+}
+
 std::pair<torch::Tensor, torch::Tensor> FeatureTransformerImpl::forward(const torch::Tensor& f0,
                                                                        const torch::Tensor& f1) {
   TORCH_CHECK(f0.sizes() == f1.sizes() && f0.dim() == 4 && f0.size(1) == dim_,
               "FeatureTransformer: expected two [B,", dim_, ",H,W] maps of one size");
-  const int64_t b = f0.size(0), c = f0.size(1), h = f0.size(2), w = f0.size(3);
-  TORCH_CHECK(h % (2 * splits_) == 0 && w % (2 * splits_) == 0,
-              "FeatureTransformer: H and W must be multiples of ", 2 * splits_);
   if (blocks_->size() == 0) return {f0, f1};
-  auto pos = SinePositionEncoding(c, h / splits_, w / splits_, f0.options()).repeat({1, splits_, splits_});
-  auto x0 = (f0 + pos).flatten(2).transpose(1, 2);  // [B, H*W, C]
-  auto x1 = (f1 + pos).flatten(2).transpose(1, 2);
-  auto x = torch::cat({x0, x1}, 0);  // [2B, H*W, C]
+  return ForwardFromFirst(f0, f1, FirstSelfAttention(torch::cat({f0, f1}, 0)));
+}
+
+std::pair<torch::Tensor, torch::Tensor> FeatureTransformerImpl::ForwardFromFirst(const torch::Tensor& f0,
+                                                                                const torch::Tensor& f1,
+                                                                                const torch::Tensor& first) {
+  TORCH_CHECK(f0.sizes() == f1.sizes() && f0.dim() == 4 && f0.size(1) == dim_,
+              "FeatureTransformer: expected two [B,", dim_, ",H,W] maps of one size");
+  if (blocks_->size() == 0) return {f0, f1};
+  const int64_t b = f0.size(0), c = f0.size(1), h = f0.size(2), w = f0.size(3);
+  TORCH_CHECK(first.dim() == 3 && first.size(0) == 2 * b && first.size(1) == h * w && first.size(2) == c,
+              "FeatureTransformer: the first self-attention does not belong to these maps");
+  // Each block's cross-attention attends to the other image as the block
+  // received it (GMFlow): the first block's, to the tokens before its self-attention.
+  const auto swap = [b](const torch::Tensor& x) { return torch::cat({x.slice(0, b), x.slice(0, 0, b)}, 0); };
+  torch::Tensor x = first;
   for (size_t i = 0; i < blocks_->size(); ++i) {
     const bool shift = splits_ > 1 && i % 2 == 1;
-    auto swapped = torch::cat({x.slice(0, b), x.slice(0, 0, b)}, 0);
-    x = blocks_[i]->as<TransformerBlock>()->forward(x, swapped, h, w, splits_, shift);
+    auto* block = blocks_[i]->as<TransformerBlock>();
+    const torch::Tensor target = swap(i == 0 ? Tokens(torch::cat({f0, f1}, 0)) : x);
+    if (i > 0) x = block->SelfAttend(x, h, w, splits_, shift);
+    x = block->CrossAttend(x, target, h, w, splits_, shift);
   }
   auto out = x.transpose(1, 2).reshape({2 * b, c, h, w});
   return {out.slice(0, 0, b), out.slice(0, b)};

@@ -46,6 +46,10 @@ class TransformerBlockImpl : public torch::nn::Module {
   TransformerBlockImpl(int dim, int ffn_expansion);
   torch::Tensor forward(const torch::Tensor& source, const torch::Tensor& target, int64_t height,
                         int64_t width, int64_t splits, bool shift);
+  // The two halves of forward(): cross(self(source), target).
+  torch::Tensor SelfAttend(const torch::Tensor& source, int64_t height, int64_t width, int64_t splits, bool shift);
+  torch::Tensor CrossAttend(const torch::Tensor& attended, const torch::Tensor& target, int64_t height, int64_t width,
+                            int64_t splits, bool shift);
 
  private:
   TransformerLayer self_attn_{nullptr}, cross_attn_{nullptr};
@@ -59,7 +63,18 @@ class FeatureTransformerImpl : public torch::nn::Module {
   // symmetrically (each attends to the other) and returns them.
   std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& f0, const torch::Tensor& f1);
 
+  // The part of forward() that depends on one image alone: the first block's
+  // self-attention of each map of f [N, C, H, W] (position encoding added),
+  // [N, H*W, C]; undefined without blocks. forward(f0, f1) equals
+  // ForwardFromFirst(f0, f1, FirstSelfAttention(cat(f0, f1))).
+  torch::Tensor FirstSelfAttention(const torch::Tensor& f);
+  // forward() from FirstSelfAttention's output for cat(f0, f1) ([2B, H*W, C]).
+  std::pair<torch::Tensor, torch::Tensor> ForwardFromFirst(const torch::Tensor& f0, const torch::Tensor& f1,
+                                                           const torch::Tensor& first);
+
  private:
+  // [N, H*W, C] with the position encoding added.
+  torch::Tensor Tokens(const torch::Tensor& f) const;
   int dim_;
   int splits_;
   torch::nn::ModuleList blocks_{nullptr};

@@ -116,6 +116,40 @@ TEST(Network, ShiftedWindowMaskSeparatesWrappedRegions) {
   EXPECT_EQ(mask.diagonal(0, 1, 2).sum().item<int64_t>(), 0);
 }
 
+TEST(Network, TheTransformerFromEachImagesFirstSelfAttentionEqualsTheJointPass) {
+  // The per-image part (cached with the feature pyramid) computed for each
+  // image alone, then the pair's part, against the blocks run as GMFlow runs
+  // them: each block's self-attention, then cross-attention to the other
+  // image as the block received it.
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(9);
+  const int64_t c = 16, h = 8, w = 12, splits = 2;
+  FeatureTransformer t(c, 3, splits, 2);
+  auto f0 = torch::randn({1, c, h, w}), f1 = torch::randn({1, c, h, w});
+  auto pos = SinePositionEncoding(c, h / splits, w / splits, f0.options()).repeat({1, splits, splits});
+  auto x = torch::cat({f0 + pos, f1 + pos}, 0).flatten(2).transpose(1, 2);
+  std::vector<std::shared_ptr<TransformerBlockImpl>> blocks;
+  for (const auto& m : t->modules(false)) {
+    if (auto b = std::dynamic_pointer_cast<TransformerBlockImpl>(m)) blocks.push_back(b);
+  }
+  ASSERT_EQ(blocks.size(), 3u);
+  for (size_t i = 0; i < blocks.size(); ++i) {
+    auto swapped = torch::cat({x.slice(0, 1), x.slice(0, 0, 1)}, 0);
+    x = blocks[i]->forward(x, swapped, h, w, splits, i % 2 == 1);
+  }
+  auto reference = x.transpose(1, 2).reshape({2, c, h, w});
+
+  const auto joint = t->forward(f0, f1);
+  const auto first = torch::cat({t->FirstSelfAttention(f0), t->FirstSelfAttention(f1)}, 0);
+  EXPECT_EQ(first.sizes(), (std::vector<int64_t>{2, h * w, c}));
+  const auto cached = t->ForwardFromFirst(f0, f1, first);
+  EXPECT_LT((joint.first - reference[0]).abs().max().item<float>(), 1e-5);
+  EXPECT_LT((joint.second - reference[1]).abs().max().item<float>(), 1e-5);
+  EXPECT_LT((cached.first - reference[0]).abs().max().item<float>(), 1e-5);
+  EXPECT_LT((cached.second - reference[1]).abs().max().item<float>(), 1e-5);
+  EXPECT_THROW(t->ForwardFromFirst(f0, f1, first.slice(0, 0, 1)), c10::Error);
+}
+
 TEST(Network, WindowAttentionWithoutAutogradEqualsTheAutogradPath) {
   torch::manual_seed(5);
   auto q = torch::randn({2, 16 * 12, 8}), k = torch::randn({2, 16 * 12, 8}), v = torch::randn({2, 16 * 12, 8});
