@@ -161,8 +161,18 @@ torch::Tensor GlobalMatchingFlowFromFeatures(const torch::Tensor& f_ref, const t
 }
 
 torch::Tensor GlobalMatchingFlow(const torch::Tensor& corr, int64_t h, int64_t w) {
+  const int64_t n = h * w;
+  TORCH_CHECK(corr.dim() == 3 && corr.size(1) == n && corr.size(2) == n, "GlobalMatchingFlow: corr must be [B,HW,HW]");
+  // Inference on CPU: one pass over each row, no probabilities kept.
+  if (!corr.is_cuda() && !(torch::GradMode::is_enabled() && corr.requires_grad()) &&
+      (corr.scalar_type() == torch::kFloat32 || corr.scalar_type() == torch::kBFloat16)) {
+    return GlobalMatchingFlowCpu(corr, h, w);
+  }
+  return GlobalMatchingFlowReference(corr, h, w);
+}
+
+torch::Tensor GlobalMatchingFlowReference(const torch::Tensor& corr, int64_t h, int64_t w) {
   const int64_t b = corr.size(0), n = h * w;
-  TORCH_CHECK(corr.size(1) == n && corr.size(2) == n, "GlobalMatchingFlow: corr must be [B,HW,HW]");
   auto grid = CoordsGrid(1, h, w, corr.options().dtype(torch::kFloat)).view({2, n}).t();  // [HW, 2]
   // Rows of the softmax at a time, kept cache-resident: at 640x448 global
   // matching took 83 ms a pair in chunks of 256 rows, 212 ms in chunks of 4096.

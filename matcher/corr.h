@@ -62,7 +62,10 @@ int64_t CorrPyramidBytes(int64_t batch, int64_t height, int64_t width);
 // Flow from global matching: softmax over all target pixels of the
 // correlation, expected target position minus source position (GMFlow).
 // corr: [B, H*W, H*W]; returns [B, 2, H, W]. Row chunks bound the memory.
+// On CPU without autograd, corr_kernels.h's one-pass kernel; elsewhere the
+// reference below (LibTorch's softmax in row chunks).
 torch::Tensor GlobalMatchingFlow(const torch::Tensor& corr, int64_t height, int64_t width);
+torch::Tensor GlobalMatchingFlowReference(const torch::Tensor& corr, int64_t height, int64_t width);
 // The same from the feature maps [B, D, H, W], the correlation made one row
 // chunk at a time (never whole).
 torch::Tensor GlobalMatchingFlowFromFeatures(const torch::Tensor& f_ref, const torch::Tensor& f_tgt);

@@ -1,6 +1,9 @@
 #include "matcher/corr_kernels.h"
 
 #include <ATen/Parallel.h>
+#include <immintrin.h>
+#include <limits>
+#include <vector>
 #include <array>
 #include <cmath>
 #include <map>
@@ -276,6 +279,117 @@ torch::Tensor WindowLookupCpu(const torch::Tensor& map, const torch::Tensor& cen
 torch::Tensor LocalCorrelationCpu(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, const torch::Tensor& coords,
                                   int radius) {
   return LocalCorrFunction::apply(f_ref, f_tgt, coords, static_cast<int64_t>(radius));
+}
+
+namespace {
+
+// One row of global matching: the softmax of v[0..n) and the expected
+// position under it, sum_j p_j (gx_j, gy_j). Scalar reference of the AVX2 path.
+template <typename T>
+void SoftArgmaxRow(const T* v, const float* gx, const float* gy, int64_t n, float* out_x, float* out_y) {
+  float m = -std::numeric_limits<float>::infinity();
+  for (int64_t j = 0; j < n; ++j) m = std::max(m, static_cast<float>(v[j]));
+  double s = 0, sx = 0, sy = 0;
+  for (int64_t j = 0; j < n; ++j) {
+    const double e = std::exp(static_cast<double>(static_cast<float>(v[j]) - m));
+    s += e, sx += e * gx[j], sy += e * gy[j];
+  }
+  *out_x = static_cast<float>(sx / s);
+  *out_y = static_cast<float>(sy / s);
+}
+
+__attribute__((target("avx2,fma"))) inline __m256 Load8(const float* p) { return _mm256_loadu_ps(p); }
+__attribute__((target("avx2,fma"))) inline __m256 Load8(const c10::BFloat16* p) {
+  // bfloat16 is the upper half of a float32.
+  const __m128i raw = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
+  return _mm256_castsi256_ps(_mm256_slli_epi32(_mm256_cvtepu16_epi32(raw), 16));
+}
+
+// exp(x) for x <= 0 (Cephes' expf: range reduction by ln 2, a degree-5
+// polynomial; relative error ~2e-7), 0 below -87.
+__attribute__((target("avx2,fma"))) inline __m256 Exp8(__m256 x) {
+  x = _mm256_max_ps(x, _mm256_set1_ps(-87.0f));
+  const __m256 n = _mm256_round_ps(_mm256_mul_ps(x, _mm256_set1_ps(1.44269504088896341f)),
+                                   _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  x = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693359375f), x);
+  x = _mm256_fnmadd_ps(n, _mm256_set1_ps(-2.12194440e-4f), x);
+  __m256 y = _mm256_set1_ps(1.9875691500e-4f);
+  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(1.3981999507e-3f));
+  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(8.3334519073e-3f));
+  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(4.1665795894e-2f));
+  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(1.6666665459e-1f));
+  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(5.0000001201e-1f));
+  y = _mm256_fmadd_ps(y, _mm256_mul_ps(x, x), _mm256_add_ps(x, _mm256_set1_ps(1.0f)));
+  const __m256i e = _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23);
+  return _mm256_mul_ps(y, _mm256_castsi256_ps(e));
+}
+
+__attribute__((target("avx2,fma"))) inline float Sum8(__m256 v) {
+  const __m128 q = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  const __m128 d = _mm_add_ps(q, _mm_movehl_ps(q, q));
+  return _mm_cvtss_f32(_mm_add_ss(d, _mm_shuffle_ps(d, d, 1)));
+}
+
+template <typename T>
+__attribute__((target("avx2,fma"))) void SoftArgmaxRowAvx2(const T* v, const float* gx, const float* gy, int64_t n,
+                                                           float* out_x, float* out_y) {
+  const int64_t n8 = n / 8 * 8;
+  __m256 mv = _mm256_set1_ps(-std::numeric_limits<float>::infinity());
+  for (int64_t j = 0; j < n8; j += 8) mv = _mm256_max_ps(mv, Load8(v + j));
+  alignas(32) float lanes[8];
+  _mm256_store_ps(lanes, mv);
+  float m = lanes[0];
+  for (int k = 1; k < 8; ++k) m = std::max(m, lanes[k]);
+  for (int64_t j = n8; j < n; ++j) m = std::max(m, static_cast<float>(v[j]));
+  const __m256 mb = _mm256_set1_ps(m);
+  __m256 s = _mm256_setzero_ps(), sx = _mm256_setzero_ps(), sy = _mm256_setzero_ps();
+  for (int64_t j = 0; j < n8; j += 8) {
+    const __m256 e = Exp8(_mm256_sub_ps(Load8(v + j), mb));
+    s = _mm256_add_ps(s, e);
+    sx = _mm256_fmadd_ps(e, _mm256_loadu_ps(gx + j), sx);
+    sy = _mm256_fmadd_ps(e, _mm256_loadu_ps(gy + j), sy);
+  }
+  double ts = Sum8(s), tx = Sum8(sx), ty = Sum8(sy);
+  for (int64_t j = n8; j < n; ++j) {
+    const double e = std::exp(static_cast<double>(static_cast<float>(v[j]) - m));
+    ts += e, tx += e * gx[j], ty += e * gy[j];
+  }
+  *out_x = static_cast<float>(tx / ts);
+  *out_y = static_cast<float>(ty / ts);
+}
+
+template <typename T>
+void GlobalMatchingRows(const T* corr, int64_t b, int64_t n, int64_t w, float* flow) {
+  std::vector<float> gx(n), gy(n);
+  for (int64_t j = 0; j < n; ++j) gx[j] = static_cast<float>(j % w), gy[j] = static_cast<float>(j / w);
+  static const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  at::parallel_for(0, b * n, 16, [&](int64_t begin, int64_t end) {
+    for (int64_t r = begin; r < end; ++r) {
+      const int64_t bi = r / n, i = r % n;
+      float x, y;
+      if (avx2) SoftArgmaxRowAvx2(corr + r * n, gx.data(), gy.data(), n, &x, &y);
+      else SoftArgmaxRow(corr + r * n, gx.data(), gy.data(), n, &x, &y);
+      flow[(bi * 2) * n + i] = x - gx[i];
+      flow[(bi * 2 + 1) * n + i] = y - gy[i];
+    }
+  });
+}
+
+}  // namespace
+
+torch::Tensor GlobalMatchingFlowCpu(const torch::Tensor& corr, int64_t h, int64_t w) {
+  const int64_t b = corr.size(0), n = h * w;
+  TORCH_CHECK(corr.dim() == 3 && corr.size(1) == n && corr.size(2) == n && !corr.is_cuda(),
+              "GlobalMatchingFlowCpu: corr must be a CPU [B,HW,HW]");
+  const torch::Tensor c = corr.contiguous();
+  auto flow = torch::empty({b, 2, h, w}, corr.options().dtype(torch::kFloat32));
+  if (c.scalar_type() == torch::kBFloat16) {
+    GlobalMatchingRows(c.data_ptr<c10::BFloat16>(), b, n, w, flow.data_ptr<float>());
+  } else {
+    TORCH_CHECK(c.scalar_type() == torch::kFloat32, "GlobalMatchingFlowCpu: float32 or bfloat16 volumes only");
+    GlobalMatchingRows(c.data_ptr<float>(), b, n, w, flow.data_ptr<float>());
+  }
+  return flow;
 }
 
 }  // namespace rgm

@@ -34,4 +34,10 @@ torch::Tensor WindowLookupCpu(const torch::Tensor& map, const torch::Tensor& cen
 torch::Tensor LocalCorrelationCpu(const torch::Tensor& f_ref, const torch::Tensor& f_tgt, const torch::Tensor& coords,
                                   int radius);
 
+// Global matching's flow (corr.h's GlobalMatchingFlow) from a volume [B, N, N]
+// (float32 or bfloat16, contiguous, N = h * w) on CPU, without autograd:
+// each row's softmax and expected position in one pass over the row (AVX2
+// where the CPU has it), never the [N, N] probabilities. [B, 2, h, w].
+torch::Tensor GlobalMatchingFlowCpu(const torch::Tensor& corr, int64_t h, int64_t w);
+
 }  // namespace rgm

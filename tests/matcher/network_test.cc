@@ -150,6 +150,30 @@ TEST(Network, TheTransformerFromEachImagesFirstSelfAttentionEqualsTheJointPass) 
   EXPECT_THROW(t->ForwardFromFirst(f0, f1, first.slice(0, 0, 1)), c10::Error);
 }
 
+TEST(Network, OnePassGlobalMatchingEqualsTheSoftmaxReference) {
+  // Float32 and bfloat16 volumes, rows not a multiple of the vector width
+  // (13 x 17), scores spread as trained ones are (peaked rows and flat ones).
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(12);
+  const int64_t h = 13, w = 17, n = h * w;
+  auto corr = torch::randn({2, n, n}) * torch::linspace(0.1, 30.0, n).view({1, n, 1});
+  for (const auto type : {torch::kFloat32, torch::kBFloat16}) {
+    const auto v = corr.to(type);
+    const auto fast = GlobalMatchingFlow(v, h, w), ref = GlobalMatchingFlowReference(v, h, w);
+    ASSERT_EQ(fast.sizes(), (std::vector<int64_t>{2, 2, h, w}));
+    EXPECT_LT((fast - ref).abs().max().item<float>(), 1e-3) << type;
+  }
+  // A row with one clear peak lands on it.
+  auto peaked = torch::randn({1, n, n});
+  const auto target = torch::randperm(n);
+  for (int64_t i = 0; i < n; ++i) peaked[0][i][target[i].item<int64_t>()] = 60.0;
+  const auto flow = GlobalMatchingFlow(peaked, h, w);
+  const auto grid = CoordsGrid(1, h, w)[0].flatten(1);  // [2, n]
+  const auto expected_x = (target % w).to(torch::kFloat32) - grid[0], expected_y = torch::div(target, w, "floor").to(torch::kFloat32) - grid[1];
+  EXPECT_LT((flow[0][0].flatten() - expected_x).abs().max().item<float>(), 1e-3);
+  EXPECT_LT((flow[0][1].flatten() - expected_y).abs().max().item<float>(), 1e-3);
+}
+
 TEST(Network, WindowAttentionWithoutAutogradEqualsTheAutogradPath) {
   torch::manual_seed(5);
   auto q = torch::randn({2, 16 * 12, 8}), k = torch::randn({2, 16 * 12, 8}), v = torch::randn({2, 16 * 12, 8});
