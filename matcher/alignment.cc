@@ -8,6 +8,7 @@
 #include <sstream>
 #include <unordered_set>
 #include <limits>
+#include <ATen/Parallel.h>
 #include <torch/torch.h>
 
 #include "util/image_io.h"
@@ -221,6 +222,41 @@ int GeometricSupport(const std::vector<Correspondence>& matches, double max_erro
   return static_cast<int>(std::lround(cv::countNonZero(mask) * static_cast<double>(n) / p.size()));
 }
 
+namespace {
+// The columns of the k largest scores of each row of [n, m] (float32 or
+// bfloat16), in no particular order: one pass a row, a candidate list of k
+// (LibTorch's topk sorts a heap per row, ~3x slower here).
+template <typename T>
+std::vector<int> TopColumns(const torch::Tensor& scores, int k) {
+  const int64_t n = scores.size(0), m = scores.size(1);
+  const torch::Tensor c = scores.contiguous();
+  const T* data = c.data_ptr<T>();
+  std::vector<int> out(static_cast<size_t>(n * k));
+  at::parallel_for(0, n, 64, [&](int64_t begin, int64_t end) {
+    for (int64_t i = begin; i < end; ++i) {
+      const T* row = data + i * m;
+      float value[8];
+      int column[8], held = 0, low = 0;  // low: the smallest held value's slot
+      for (int64_t j = 0; j < m; ++j) {
+        const float v = static_cast<float>(row[j]);
+        if (held < k) {
+          value[held] = v, column[held] = static_cast<int>(j);
+          if (++held == k) {
+            for (int t = 1; t < k; ++t) low = value[t] < value[low] ? t : low;
+          }
+          continue;
+        }
+        if (v <= value[low]) continue;
+        value[low] = v, column[low] = static_cast<int>(j);
+        for (int t = 0; t < k; ++t) low = value[t] < value[low] ? t : low;
+      }
+      for (int t = 0; t < k; ++t) out[static_cast<size_t>(i * k + t)] = column[t];
+    }
+  });
+  return out;
+}
+}  // namespace
+
 std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Mat& b, double ratio, bool cross_check,
                                                   bool bfloat16) {
   std::vector<std::pair<int, int>> out;
@@ -243,14 +279,14 @@ std::vector<std::pair<int, int>> MatchDescriptors(const cv::Mat& a, const cv::Ma
       torch::Tensor ta = torch::from_blob(const_cast<float*>(a.ptr<float>(r0)), {n, a.cols}, torch::kFloat32);
       if (bfloat16) ta = ta.to(torch::kBFloat16);
       const torch::Tensor scores = torch::mm(ta, tb_t);
-      const torch::Tensor arg = std::get<1>(scores.topk(candidates, 1)).contiguous();
-      const auto arg_a = arg.accessor<int64_t, 2>();
+      const std::vector<int> columns =
+          bfloat16 ? TopColumns<c10::BFloat16>(scores, candidates) : TopColumns<float>(scores, candidates);
       for (int i = 0; i < n; ++i) {
         const float* x = a.ptr<float>(r0 + i);
         double top[2] = {-2, -2};
         int top_j = -1;
         for (int c = 0; c < candidates; ++c) {
-          const int j = static_cast<int>(arg_a[i][c]);
+          const int j = columns[static_cast<size_t>(i) * candidates + c];
           const float* y = b.ptr<float>(j);
           double dot = 0;
           for (int d = 0; d < a.cols; ++d) dot += static_cast<double>(x[d]) * y[d];

@@ -62,7 +62,8 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
         "from this many working megapixels on, free large buffers at once (lower peak memory, a little slower; 0: never)");
   p.Add("Matcher.use_cuda", &o->use_cuda, "use CUDA when LibTorch has it");
   p.Add("Matcher.feature_cache_mb", &o->feature_cache_mb,
-        "MiB of per-image feature pyramids kept for the image's other pairs (0: recompute for every pair)");
+        "MiB of per-image features (the pyramid and the first 1/8 self-attention) kept for the image's other pairs "
+        "(0: recompute for every pair)");
   p.Add("Matcher.min_overlap", &o->min_overlap,
         "overlap check: stop a pair after the coarsest scale, with no matches, when fewer than this fraction "
         "of its pixels pass the forward-backward check there (0: off)");
