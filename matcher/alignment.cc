@@ -229,6 +229,7 @@ namespace {
 template <typename T>
 std::vector<int> TopColumns(const torch::Tensor& scores, int k) {
   const int64_t n = scores.size(0), m = scores.size(1);
+  TORCH_CHECK(k >= 1 && k <= 8 && k <= m, "TopColumns: 1 to 8 columns of at most the row's ", m, ", not ", k);
   const torch::Tensor c = scores.contiguous();
   const T* data = c.data_ptr<T>();
   std::vector<int> out(static_cast<size_t>(n * k));

@@ -283,6 +283,18 @@ torch::Tensor LocalCorrelationCpu(const torch::Tensor& f_ref, const torch::Tenso
 
 namespace {
 
+// Adds exp(v_j - m), weighted by 1 and by the target coordinates (gx_j, gy_j),
+// for j in [begin, end) to the three sums: the scalar loop of global matching,
+// and the AVX2 path's tail.
+template <typename T>
+void AddExpSums(const T* v, const float* gx, const float* gy, int64_t begin, int64_t end, float m, double* s,
+                double* sx, double* sy) {
+  for (int64_t j = begin; j < end; ++j) {
+    const double e = std::exp(static_cast<double>(static_cast<float>(v[j]) - m));
+    *s += e, *sx += e * gx[j], *sy += e * gy[j];
+  }
+}
+
 // One row of global matching: the softmax of v[0..n) and the expected
 // position under it, sum_j p_j (gx_j, gy_j). Scalar reference of the AVX2 path.
 template <typename T>
@@ -290,10 +302,7 @@ void SoftArgmaxRow(const T* v, const float* gx, const float* gy, int64_t n, floa
   float m = -std::numeric_limits<float>::infinity();
   for (int64_t j = 0; j < n; ++j) m = std::max(m, static_cast<float>(v[j]));
   double s = 0, sx = 0, sy = 0;
-  for (int64_t j = 0; j < n; ++j) {
-    const double e = std::exp(static_cast<double>(static_cast<float>(v[j]) - m));
-    s += e, sx += e * gx[j], sy += e * gy[j];
-  }
+  AddExpSums(v, gx, gy, 0, n, m, &s, &sx, &sy);
   *out_x = static_cast<float>(sx / s);
   *out_y = static_cast<float>(sy / s);
 }
@@ -350,10 +359,7 @@ __attribute__((target("avx2,fma"))) void SoftArgmaxRowAvx2(const T* v, const flo
     sy = _mm256_fmadd_ps(e, _mm256_loadu_ps(gy + j), sy);
   }
   double ts = Sum8(s), tx = Sum8(sx), ty = Sum8(sy);
-  for (int64_t j = n8; j < n; ++j) {
-    const double e = std::exp(static_cast<double>(static_cast<float>(v[j]) - m));
-    ts += e, tx += e * gx[j], ty += e * gy[j];
-  }
+  AddExpSums(v, gx, gy, n8, n, m, &ts, &tx, &ty);
   *out_x = static_cast<float>(tx / ts);
   *out_y = static_cast<float>(ty / ts);
 }
