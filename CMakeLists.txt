@@ -63,7 +63,7 @@ target_link_libraries(rgm_synth PUBLIC rgm_util)
 # The network and its weights (all a training run needs of the matcher).
 set(RGM_NETWORK_SOURCES
   matcher/options.cc matcher/geometry.cc matcher/extractor.cc matcher/transformer.cc
-  matcher/corr.cc matcher/corr_kernels.cc matcher/precision.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
+  matcher/attention_kernels.cc matcher/corr.cc matcher/corr_kernels.cc matcher/precision.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
   matcher/flow_io.cc matcher/flops.cc)
 if(RGM_TRAINING_ONLY)
   add_library(rgm_matcher STATIC ${RGM_NETWORK_SOURCES})

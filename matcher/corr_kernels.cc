@@ -1,5 +1,7 @@
 #include "matcher/corr_kernels.h"
 
+#include "matcher/simd.h"
+
 #include <ATen/Parallel.h>
 #include <immintrin.h>
 #include <limits>
@@ -307,37 +309,9 @@ void SoftArgmaxRow(const T* v, const float* gx, const float* gy, int64_t n, floa
   *out_y = static_cast<float>(sy / s);
 }
 
-__attribute__((target("avx2,fma"))) inline __m256 Load8(const float* p) { return _mm256_loadu_ps(p); }
-__attribute__((target("avx2,fma"))) inline __m256 Load8(const c10::BFloat16* p) {
-  // bfloat16 is the upper half of a float32.
-  const __m128i raw = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
-  return _mm256_castsi256_ps(_mm256_slli_epi32(_mm256_cvtepu16_epi32(raw), 16));
-}
-
-// exp(x) for x <= 0 (Cephes' expf: range reduction by ln 2, a degree-5
-// polynomial; relative error ~2e-7), 0 below -87.
-__attribute__((target("avx2,fma"))) inline __m256 Exp8(__m256 x) {
-  x = _mm256_max_ps(x, _mm256_set1_ps(-87.0f));
-  const __m256 n = _mm256_round_ps(_mm256_mul_ps(x, _mm256_set1_ps(1.44269504088896341f)),
-                                   _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
-  x = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693359375f), x);
-  x = _mm256_fnmadd_ps(n, _mm256_set1_ps(-2.12194440e-4f), x);
-  __m256 y = _mm256_set1_ps(1.9875691500e-4f);
-  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(1.3981999507e-3f));
-  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(8.3334519073e-3f));
-  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(4.1665795894e-2f));
-  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(1.6666665459e-1f));
-  y = _mm256_fmadd_ps(y, x, _mm256_set1_ps(5.0000001201e-1f));
-  y = _mm256_fmadd_ps(y, _mm256_mul_ps(x, x), _mm256_add_ps(x, _mm256_set1_ps(1.0f)));
-  const __m256i e = _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23);
-  return _mm256_mul_ps(y, _mm256_castsi256_ps(e));
-}
-
-__attribute__((target("avx2,fma"))) inline float Sum8(__m256 v) {
-  const __m128 q = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-  const __m128 d = _mm_add_ps(q, _mm_movehl_ps(q, q));
-  return _mm_cvtss_f32(_mm_add_ss(d, _mm_shuffle_ps(d, d, 1)));
-}
+using simd::Exp8;
+using simd::Load8;
+using simd::Sum8;
 
 template <typename T>
 __attribute__((target("avx2,fma"))) void SoftArgmaxRowAvx2(const T* v, const float* gx, const float* gy, int64_t n,
@@ -345,10 +319,7 @@ __attribute__((target("avx2,fma"))) void SoftArgmaxRowAvx2(const T* v, const flo
   const int64_t n8 = n / 8 * 8;
   __m256 mv = _mm256_set1_ps(-std::numeric_limits<float>::infinity());
   for (int64_t j = 0; j < n8; j += 8) mv = _mm256_max_ps(mv, Load8(v + j));
-  alignas(32) float lanes[8];
-  _mm256_store_ps(lanes, mv);
-  float m = lanes[0];
-  for (int k = 1; k < 8; ++k) m = std::max(m, lanes[k]);
+  float m = simd::Max8(mv);
   for (int64_t j = n8; j < n; ++j) m = std::max(m, static_cast<float>(v[j]));
   const __m256 mb = _mm256_set1_ps(m);
   __m256 s = _mm256_setzero_ps(), sx = _mm256_setzero_ps(), sy = _mm256_setzero_ps();
@@ -368,7 +339,7 @@ template <typename T>
 void GlobalMatchingRows(const T* corr, int64_t b, int64_t n, int64_t w, float* flow) {
   std::vector<float> gx(n), gy(n);
   for (int64_t j = 0; j < n; ++j) gx[j] = static_cast<float>(j % w), gy[j] = static_cast<float>(j / w);
-  static const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  const bool avx2 = simd::HasAvx2Fma();
   at::parallel_for(0, b * n, 16, [&](int64_t begin, int64_t end) {
     for (int64_t r = begin; r < end; ++r) {
       const int64_t bi = r / n, i = r % n;

@@ -1,5 +1,7 @@
 #include "matcher/transformer.h"
 
+#include "matcher/attention_kernels.h"
+
 #include <cmath>
 
 namespace nn = torch::nn;
@@ -42,8 +44,7 @@ torch::Tensor MergeWindows(const torch::Tensor& x, int64_t k) {
   return x.view({b, k, k, hk, wk, c}).permute({0, 1, 3, 2, 4, 5}).reshape({b, k * hk, k * wk, c});
 }
 
-torch::Tensor ShiftedWindowMask(int64_t height, int64_t width, int64_t splits,
-                                const torch::Device& device) {
+torch::Tensor ShiftedWindowLabels(int64_t height, int64_t width, int64_t splits) {
   const int64_t wh = height / splits, ww = width / splits;
   const int64_t sh = wh / 2, sw = ww / 2;
   // Region labels: [0, H-wh), [H-wh, H-sh), [H-sh, H) and the same along x.
@@ -53,11 +54,15 @@ torch::Tensor ShiftedWindowMask(int64_t height, int64_t width, int64_t splits,
     return labels;
   };
   const auto ly = label_axis(height, wh, sh), lx = label_axis(width, ww, sw);
-  auto img = torch::empty({1, height, width, 1}, torch::kUInt8);
-  auto acc = img.accessor<uint8_t, 4>();
+  auto img = torch::empty({1, height, width, 1}, torch::kInt8);
+  auto acc = img.accessor<int8_t, 4>();
   for (int64_t y = 0; y < height; ++y)
-    for (int64_t x = 0; x < width; ++x) acc[0][y][x][0] = static_cast<uint8_t>(ly[y] * 3 + lx[x]);
-  auto windows = SplitWindows(img, splits).view({splits * splits, wh * ww}).to(device);
+    for (int64_t x = 0; x < width; ++x) acc[0][y][x][0] = static_cast<int8_t>(ly[y] * 3 + lx[x]);
+  return SplitWindows(img, splits).reshape({splits * splits, wh * ww});
+}
+
+torch::Tensor ShiftedWindowMask(int64_t height, int64_t width, int64_t splits, const torch::Device& device) {
+  const auto windows = ShiftedWindowLabels(height, width, splits).to(device);
   return windows.unsqueeze(2) != windows.unsqueeze(1);  // [K*K, N, N] bool
 }
 
@@ -78,20 +83,29 @@ torch::Tensor WindowAttention(const torch::Tensor& q, const torch::Tensor& k,
   auto vw = SplitWindows(v4, splits).reshape({-1, n, c});
   auto scores = torch::matmul(qw, kw.transpose(1, 2));  // [B*K*K, N, N], scaled by 1/sqrt(C) via q
   // The score tensors are the largest of the network (at 1024x768 each is
-  // 300 MB), so without autograd they are masked and normalised in place.
+  // 300 MB), so without autograd they are masked and normalised in place:
+  // on CPU each row in one pass (in float32, rounded once), elsewhere by
+  // LibTorch's operators.
   const bool in_place = !torch::GradMode::is_enabled();
-  if (shift) {
-    const auto mask = ShiftedWindowMask(h, w, splits, scores.device()).unsqueeze(0);  // [1, K*K, N, N]
-    auto view = scores.view({b, splits * splits, n, n});
-    scores = (in_place ? view.masked_fill_(mask, kMaskedScore) : view.masked_fill(mask, kMaskedScore))
-                 .view({-1, n, n});
-  }
   torch::Tensor attention;
-  if (in_place) {
-    scores.sub_(scores.amax(-1, true)).exp_();
-    attention = scores.div_(scores.sum(-1, true));
+  const bool cpu_kernel = in_place && !scores.is_cuda() && scores.is_contiguous() &&
+                          (scores.scalar_type() == torch::kFloat32 || scores.scalar_type() == torch::kBFloat16);
+  if (cpu_kernel) {
+    SoftmaxRowsInPlaceCpu(scores, shift ? ShiftedWindowLabels(h, w, splits) : torch::Tensor(), kMaskedScore);
+    attention = scores;
   } else {
-    attention = torch::softmax(scores, -1);
+    if (shift) {
+      const auto mask = ShiftedWindowMask(h, w, splits, scores.device()).unsqueeze(0);  // [1, K*K, N, N]
+      auto view = scores.view({b, splits * splits, n, n});
+      scores = (in_place ? view.masked_fill_(mask, kMaskedScore) : view.masked_fill(mask, kMaskedScore))
+                   .view({-1, n, n});
+    }
+    if (in_place) {
+      scores.sub_(scores.amax(-1, true)).exp_();
+      attention = scores.div_(scores.sum(-1, true));
+    } else {
+      attention = torch::softmax(scores, -1);
+    }
   }
   auto out = torch::matmul(attention, vw);  // [B*K*K, N, C]
   out = MergeWindows(out.view({-1, h / splits, w / splits, c}), splits);

@@ -16,12 +16,19 @@ torch::Tensor SinePositionEncoding(int64_t channels, int64_t height, int64_t wid
 torch::Tensor SplitWindows(const torch::Tensor& x, int64_t splits);
 torch::Tensor MergeWindows(const torch::Tensor& x, int64_t splits);
 
+// The region of each pixel of each window after the cyclic shift, [K*K, N]
+// int8 (N = H/K * W/K): pixels of different regions share a window only
+// through the shift.
+torch::Tensor ShiftedWindowLabels(int64_t height, int64_t width, int64_t splits);
+
 // Boolean mask [K*K, N, N], true between pixels that a cyclic shift brought
 // into one window from different regions (their scores are set to -100).
 torch::Tensor ShiftedWindowMask(int64_t height, int64_t width, int64_t splits,
                                 const torch::Device& device);
 
 // Window attention of q over (k, v), all [B, H*W, C]; returns [B, H*W, C].
+// Without autograd on CPU the softmax runs in place, masked in the same pass
+// (matcher/attention_kernels.h).
 torch::Tensor WindowAttention(const torch::Tensor& q, const torch::Tensor& k,
                               const torch::Tensor& v, int64_t height, int64_t width,
                               int64_t splits, bool shift);

@@ -6,6 +6,7 @@
 
 #include <filesystem>
 
+#include "matcher/attention_kernels.h"
 #include "matcher/corr.h"
 #include "matcher/geometry.h"
 #include "matcher/options.h"
@@ -175,14 +176,52 @@ TEST(Network, OnePassGlobalMatchingEqualsTheSoftmaxReference) {
 }
 
 TEST(Network, WindowAttentionWithoutAutogradEqualsTheAutogradPath) {
+  // Windows of 8 x 6 and of 5 x 7 pixels (35: not a multiple of the vector
+  // width); float32 within rounding, bfloat16 within its precision.
   torch::manual_seed(5);
-  auto q = torch::randn({2, 16 * 12, 8}), k = torch::randn({2, 16 * 12, 8}), v = torch::randn({2, 16 * 12, 8});
-  for (const bool shift : {false, true}) {
-    const auto with_grad = WindowAttention(q, k, v, 16, 12, 2, shift);
-    torch::NoGradGuard no_grad;
-    const auto in_place = WindowAttention(q, k, v, 16, 12, 2, shift);
-    EXPECT_LT((with_grad - in_place).abs().max().item<float>(), 1e-5) << "shift " << shift;
+  for (const auto& [h, w] : std::vector<std::pair<int64_t, int64_t>>{{16, 12}, {10, 14}}) {
+    auto q = torch::randn({2, h * w, 8}), k = torch::randn({2, h * w, 8}), v = torch::randn({2, h * w, 8});
+    for (const bool shift : {false, true}) {
+      const auto with_grad = WindowAttention(q, k, v, h, w, 2, shift);
+      torch::NoGradGuard no_grad;
+      const auto in_place = WindowAttention(q, k, v, h, w, 2, shift);
+      EXPECT_LT((with_grad - in_place).abs().max().item<float>(), 1e-5) << h << "x" << w << " shift " << shift;
+      const auto low = WindowAttention(q.to(torch::kBFloat16), k.to(torch::kBFloat16), v.to(torch::kBFloat16), h, w, 2,
+                                       shift);
+      ASSERT_EQ(low.scalar_type(), torch::kBFloat16);
+      EXPECT_LT((with_grad - low.to(torch::kFloat32)).abs().max().item<float>(), 0.05) << h << "x" << w << " shift " << shift;
+    }
   }
+}
+
+TEST(Network, InPlaceSoftmaxEqualsTheMaskedSoftmax) {
+  // Rows of 35 (not a multiple of 8), two images of three windows, random
+  // regions; scores spread from flat to peaked, and rows of which all but
+  // one score are masked (their exponentials far below the maximum).
+  torch::manual_seed(21);
+  const int64_t windows = 3, n = 35;
+  auto scores = torch::randn({2 * windows, n, n}) * torch::linspace(0.1, 40.0, n).view({1, n, 1});
+  auto labels = torch::randint(0, 9, {windows, n}).to(torch::kInt8);
+  labels[1].fill_(0);
+  labels[1][4] = 1;  // token 4 of window 1 sees only itself
+  const auto mask = (labels.unsqueeze(2) != labels.unsqueeze(1)).repeat({2, 1, 1});
+  for (const bool masked : {false, true}) {
+    const auto ref = torch::softmax(masked ? scores.masked_fill(mask, -100.0) : scores, -1);
+    for (const auto type : {torch::kFloat32, torch::kBFloat16}) {
+      auto fast = scores.to(type).contiguous();
+      SoftmaxRowsInPlaceCpu(fast, masked ? labels : torch::Tensor(), -100.0f);
+      const auto reference = type == torch::kFloat32 ? ref : torch::softmax(
+          masked ? scores.to(type).to(torch::kFloat32).masked_fill(mask, -100.0) : scores.to(type).to(torch::kFloat32), -1);
+      EXPECT_LT((fast.to(torch::kFloat32) - reference).abs().max().item<float>(), type == torch::kFloat32 ? 1e-6 : 4e-3)
+          << type << " masked " << masked;
+      EXPECT_LT((fast.to(torch::kFloat32).sum(-1) - 1).abs().max().item<float>(), type == torch::kFloat32 ? 1e-5 : 0.05);
+    }
+  }
+  auto lone = scores.clone();
+  lone[4][4][4] = 10.0;
+  SoftmaxRowsInPlaceCpu(lone, labels, -100.0f);
+  EXPECT_FLOAT_EQ(lone[1][4][4].item<float>(), 1.0f);
+  EXPECT_EQ(lone[4][4][3].item<float>(), 0.0f);  // image 2, window 1: exp(-100 - s) is taken as 0
 }
 
 TEST(Network, GradientsReachEveryMatcherParameter) {
