@@ -11,9 +11,15 @@
 
 namespace rgm::simd {
 
+// Tests set it to run the kernels' scalar paths on a CPU with AVX2.
+inline bool& ScalarOnlyForTesting() {
+  static bool scalar = false;
+  return scalar;
+}
+
 inline bool HasAvx2Fma() {
   static const bool yes = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  return yes;
+  return yes && !ScalarOnlyForTesting();
 }
 
 __attribute__((target("avx2,fma"))) inline __m256 Load8(const float* p) { return _mm256_loadu_ps(p); }
@@ -53,8 +59,13 @@ __attribute__((target("avx2,fma"))) inline __m256 Exp8(__m256 x) {
   return _mm256_mul_ps(y, _mm256_castsi256_ps(e));
 }
 
+// Lanes i and i + 4 added: four sums.
+__attribute__((target("avx2,fma"))) inline __m128 AddHalves(__m256 v) {
+  return _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+}
+
 __attribute__((target("avx2,fma"))) inline float Sum8(__m256 v) {
-  const __m128 q = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  const __m128 q = AddHalves(v);
   const __m128 d = _mm_add_ps(q, _mm_movehl_ps(q, q));
   return _mm_cvtss_f32(_mm_add_ss(d, _mm_shuffle_ps(d, d, 1)));
 }

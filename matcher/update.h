@@ -53,7 +53,8 @@ TORCH_MODULE(UpdateBlock);
 
 // RAFT's convex upsampling by 2: every full-resolution pixel is a softmax-
 // weighted combination of the 3x3 coarse neighbours. flow: [B, 2, H, W],
-// mask: [B, 9*4, H, W] -> [B, 2, 2H, 2W].
+// mask: [B, 9*4, H, W] -> [B, 2, 2H, 2W]. Without autograd on CPU, one pass
+// over the coarse pixels (AVX2 where the CPU has it).
 torch::Tensor ConvexUpsample2(const torch::Tensor& flow, const torch::Tensor& mask);
 
 }  // namespace rgm

@@ -10,7 +10,9 @@
 #include "matcher/corr.h"
 #include "matcher/geometry.h"
 #include "matcher/options.h"
+#include "matcher/simd.h"
 #include "matcher/transformer.h"
+#include "matcher/update.h"
 #include "matcher/weights.h"
 #include "tests/support/test_util.h"
 #include "train/loss.h"
@@ -160,9 +162,14 @@ TEST(Network, OnePassGlobalMatchingEqualsTheSoftmaxReference) {
   auto corr = torch::randn({2, n, n}) * torch::linspace(0.1, 30.0, n).view({1, n, 1});
   for (const auto type : {torch::kFloat32, torch::kBFloat16}) {
     const auto v = corr.to(type);
-    const auto fast = GlobalMatchingFlow(v, h, w), ref = GlobalMatchingFlowReference(v, h, w);
-    ASSERT_EQ(fast.sizes(), (std::vector<int64_t>{2, 2, h, w}));
-    EXPECT_LT((fast - ref).abs().max().item<float>(), 1e-3) << type;
+    const auto ref = GlobalMatchingFlowReference(v, h, w);
+    for (const bool scalar : {false, true}) {
+      simd::ScalarOnlyForTesting() = scalar;
+      const auto fast = GlobalMatchingFlow(v, h, w);
+      simd::ScalarOnlyForTesting() = false;
+      ASSERT_EQ(fast.sizes(), (std::vector<int64_t>{2, 2, h, w}));
+      EXPECT_LT((fast - ref).abs().max().item<float>(), 1e-3) << type << " scalar " << scalar;
+    }
   }
   // A row with one clear peak lands on it.
   auto peaked = torch::randn({1, n, n});
@@ -207,13 +214,15 @@ TEST(Network, InPlaceSoftmaxEqualsTheMaskedSoftmax) {
   const auto mask = (labels.unsqueeze(2) != labels.unsqueeze(1)).repeat({2, 1, 1});
   for (const bool masked : {false, true}) {
     const auto ref = torch::softmax(masked ? scores.masked_fill(mask, -100.0) : scores, -1);
-    for (const auto type : {torch::kFloat32, torch::kBFloat16}) {
-      auto fast = scores.to(type).contiguous();
+    for (const auto type : {torch::kFloat32, torch::kBFloat16}) for (const bool scalar : {false, true}) {
+      auto fast = scores.to(type).clone();
+      simd::ScalarOnlyForTesting() = scalar;
       SoftmaxRowsInPlaceCpu(fast, masked ? labels : torch::Tensor(), -100.0f);
+      simd::ScalarOnlyForTesting() = false;
       const auto reference = type == torch::kFloat32 ? ref : torch::softmax(
           masked ? scores.to(type).to(torch::kFloat32).masked_fill(mask, -100.0) : scores.to(type).to(torch::kFloat32), -1);
       EXPECT_LT((fast.to(torch::kFloat32) - reference).abs().max().item<float>(), type == torch::kFloat32 ? 1e-6 : 4e-3)
-          << type << " masked " << masked;
+          << type << " masked " << masked << " scalar " << scalar;
       EXPECT_LT((fast.to(torch::kFloat32).sum(-1) - 1).abs().max().item<float>(), type == torch::kFloat32 ? 1e-5 : 0.05);
     }
   }
@@ -222,6 +231,30 @@ TEST(Network, InPlaceSoftmaxEqualsTheMaskedSoftmax) {
   SoftmaxRowsInPlaceCpu(lone, labels, -100.0f);
   EXPECT_FLOAT_EQ(lone[1][4][4].item<float>(), 1.0f);
   EXPECT_EQ(lone[4][4][3].item<float>(), 0.0f);  // image 2, window 1: exp(-100 - s) is taken as 0
+}
+
+TEST(Network, ConvexUpsamplingWithoutAutogradEqualsTheAutogradPath) {
+  // 5 x 7 coarse pixels (borders on every side), masks from flat to peaked,
+  // the mask channels-last as the update block's convolutions leave it.
+  torch::manual_seed(8);
+  const auto flow = torch::randn({2, 2, 5, 7}) * 4;
+  const auto mask = (torch::randn({2, 36, 5, 7}) * torch::linspace(0.1, 30.0, 36).view({1, 36, 1, 1}))
+                        .contiguous(torch::MemoryFormat::ChannelsLast);
+  const auto with_grad = ConvexUpsample2(flow, mask);
+  torch::NoGradGuard no_grad;
+  for (const bool scalar : {false, true}) {
+    simd::ScalarOnlyForTesting() = scalar;
+    const auto fast = ConvexUpsample2(flow, mask);
+    simd::ScalarOnlyForTesting() = false;
+    ASSERT_EQ(fast.sizes(), (std::vector<int64_t>{2, 2, 10, 14}));
+    EXPECT_LT((fast - with_grad).abs().max().item<float>(), 1e-4) << "scalar " << scalar;
+  }
+  // A mask that puts all weight on one neighbour copies twice its flow.
+  auto one = torch::full({1, 36, 5, 7}, -50.0);
+  for (int s = 0; s < 4; ++s) one[0][1 * 4 + s].fill_(10.0);  // neighbour (dy, dx) = (-1, 0)
+  const auto up = ConvexUpsample2(flow.slice(0, 0, 1), one);
+  EXPECT_NEAR(up[0][0][4][6].item<float>(), 2 * flow[0][0][1][3].item<float>(), 1e-4);
+  EXPECT_NEAR(up[0][1][0][0].item<float>(), 0.0f, 1e-6);  // above the first row: zero padding
 }
 
 TEST(Network, GradientsReachEveryMatcherParameter) {
