@@ -92,7 +92,7 @@ int main(int argc, char** argv) {
   std::printf("%-6s %4dx%-4d  %8.0f ms/pair  peak %6.0f MiB  %7.1f GFLOP/pair  %6.1f GFLOP/s  (%d threads, iters %d,%d,%d, certainty %s, %s)\n",
               preset.c_str(), width, height, ms, PeakMemoryMiB(), gflops, gflops / (ms / 1000.0), threads,
               iters[0], iters[1], iters[2], ChoiceName(CertaintySourceChoices(), o.certainty).c_str(),
-              matcher.net()->matcher->bfloat16() ? "bfloat16" : "float32");
+              matcher.PrecisionName().c_str());
   std::printf("       GFLOP: pyramid %.1f, transformers %.1f, correlation %.1f, refinement %.1f, uncertainty %.1f; "
               "%.2fM matcher parameters\n",
               2e-9 * count.pyramid, 2e-9 * count.transformers, 2e-9 * count.correlation, 2e-9 * count.refinement,

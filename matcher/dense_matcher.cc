@@ -237,6 +237,11 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   }
   bfloat16_ = UseBfloat16(options_.precision, device_.is_cuda());
   net_->matcher->set_bfloat16(bfloat16_);
+  if (bfloat16_ && options_.precision == Precision::kMixed) net_->matcher->set_float32_refinement(true);
+  // auto: mixed where bfloat16 convolutions are the slower (precision.h).
+  if (bfloat16_ && options_.precision == Precision::kAuto && CpuPrefersFloat32Refinement()) {
+    net_->matcher->set_float32_refinement(true);
+  }
   net_->matcher->set_min_overlap(options_.min_overlap);
   model_checksum_ = meta["file.content_hash"];
   certainty_name_ = ChoiceName(CertaintySourceChoices(), certainty);
@@ -257,7 +262,7 @@ std::string RGMDenseMatcher::Describe() const {
   if (!model_label_.empty()) d << ", " << model_label_;
   d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
     << ", certainty " << certainty_name_ << " (certain from " << certainty_threshold_ << ")"
-    << (bfloat16_ ? ", bfloat16" : "")
+    << (bfloat16_ ? ", " + PrecisionName() : std::string())
     << (options_.min_overlap > 0 ? ", overlap check " + std::to_string(options_.min_overlap) : std::string()) << ", "
     << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
   return d.str();
@@ -276,9 +281,10 @@ std::string RGMDenseMatcher::Fingerprint() const {
 bool RGMDenseMatcher::AdoptPrecision(const std::string& precision) {
   if (precision == PrecisionName()) return true;
   if (options_.precision != Precision::kAuto || device_.is_cuda()) return false;
-  if (precision != "float32" && precision != "bfloat16") return false;
-  bfloat16_ = precision == "bfloat16";
+  if (precision != "float32" && precision != "bfloat16" && precision != "mixed") return false;
+  bfloat16_ = precision != "float32";
   net_->matcher->set_bfloat16(bfloat16_);
+  net_->matcher->set_float32_refinement(precision == "mixed");
   return true;
 }
 

@@ -127,8 +127,8 @@ class DenseMatcherInterface {
   // Whether Match takes any pixels (false: only images it knows by name, as
   // the renderer's exact matcher in tests): aligned canvases need it.
   virtual bool MatchesAnyImage() const = 0;
-  // The arithmetic the network runs in: "float32" or "bfloat16" ("" for a
-  // matcher without the choice).
+  // The arithmetic the network runs in: "float32", "bfloat16" or "mixed"
+  // (bfloat16 but the refinement) ("" for a matcher without the choice).
   virtual std::string PrecisionName() const = 0;
   // Runs in `precision` from now on where the precision was left to the
   // machine (--Matcher.precision auto): a workspace keeps the first run's
@@ -203,7 +203,9 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   int WorkingMaxSide() const override { return options_.max_image_size; }
   bool MatchesAnyImage() const override { return true; }
   void SetFullResolution(bool full) override { options_.full_resolution = full; }
-  std::string PrecisionName() const override { return bfloat16_ ? "bfloat16" : "float32"; }
+  std::string PrecisionName() const override {
+    return !bfloat16_ ? "float32" : net_->matcher->float32_refinement() ? "mixed" : "bfloat16";
+  }
   bool AdoptPrecision(const std::string& precision) override;
   // The image's 1/8-scale pyramid features (the network's coarsest, before
   // attention), one row per location; the pyramid is kept in the feature

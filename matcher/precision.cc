@@ -11,13 +11,17 @@ namespace rgm {
 
 const ChoiceTable<Precision>& PrecisionChoices() {
   static const ChoiceTable<Precision> table = {
-      {"float32", Precision::kFloat32}, {"bfloat16", Precision::kBfloat16}, {"auto", Precision::kAuto}};
+      {"float32", Precision::kFloat32},
+      {"bfloat16", Precision::kBfloat16},
+      {"mixed", Precision::kMixed},
+      {"auto", Precision::kAuto}};
   return table;
 }
 
 bool UseBfloat16(Precision precision, bool on_gpu) {
   if (on_gpu) return false;
-  return precision == Precision::kBfloat16 || (precision == Precision::kAuto && CpuHasNativeBfloat16());
+  return precision == Precision::kBfloat16 || precision == Precision::kMixed ||
+         (precision == Precision::kAuto && CpuHasNativeBfloat16());
 }
 
 bool CpuHasNativeBfloat16() {
@@ -37,6 +41,27 @@ bool CpuHasNativeBfloat16() {
     return false;
   }();
   return has;
+}
+
+bool CpuPrefersFloat32Refinement() {
+  static const bool prefers = [] {
+    std::ifstream in("/proc/cpuinfo");
+    std::string line;
+    bool intel = false;
+    while (std::getline(in, line)) {
+      if (line.rfind("vendor_id", 0) == 0) intel = line.find("GenuineIntel") != std::string::npos;
+      if (line.rfind("flags", 0) != 0) continue;
+      std::istringstream words(line);
+      bool bf16 = false, amx = false;
+      for (std::string w; words >> w;) {
+        bf16 = bf16 || w == "avx512_bf16";
+        amx = amx || w == "amx_bf16";
+      }
+      return intel && bf16 && !amx;
+    }
+    return false;
+  }();
+  return prefers;
 }
 
 // LibTorch 2.4 made autocast's switches per device type (the CPU ones

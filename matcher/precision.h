@@ -14,10 +14,14 @@ namespace rgm {
 enum class Precision {
   kFloat32,
   kBfloat16,  // CPU autocast for the convolutions, linear layers and attention
-  kAuto,      // bfloat16 where the CPU computes it natively, else float32
+  // As bfloat16, but the GRU refinement (its convolutions and gates) in
+  // float32 at inference: faster where bfloat16 convolutions are slower than
+  // float32 ones (CpuPrefersFloat32Refinement).
+  kMixed,
+  kAuto,  // where the CPU computes bfloat16 natively, mixed or bfloat16 (CpuPrefersFloat32Refinement); else float32
 };
 const ChoiceTable<Precision>& PrecisionChoices();
-// Whether `precision` means bfloat16 on this CPU (never on a GPU device).
+// Whether `precision` means bfloat16 (or mixed) on this CPU (never on a GPU device).
 bool UseBfloat16(Precision precision, bool on_gpu);
 
 // Whether this CPU multiplies bfloat16 natively (avx512_bf16 or amx_bf16 in
@@ -25,6 +29,16 @@ bool UseBfloat16(Precision precision, bool on_gpu);
 // RGM_CPU_BFLOAT16=0 or 1 in the environment overrides the detection: a
 // mixed cluster tried on one machine (tests), or a CPU that misreports.
 bool CpuHasNativeBfloat16();
+
+// Whether --Matcher.precision auto takes mixed rather than bfloat16 here: on
+// Intel processors with avx512_bf16 and no AMX. Measured (BENCHMARKS.md,
+// session 20) on an Intel Xeon (family 6, model 207) with avx512_bf16, no
+// AMX: oneDNN's bfloat16 convolutions of the refinement's widths run at half
+// the speed of its float32 ones (its bfloat16 dot product has the float32
+// FMA's throughput there), the matrix products at the same speed or faster;
+// AMD's Zen 4 and AMX double bfloat16's throughput. A rule of the processor,
+// not a timing, so that every run on one machine makes the same matches.
+bool CpuPrefersFloat32Refinement();
 
 // Autocast to bfloat16 on CPU for the lifetime of the scope (when `enabled`);
 // the previous state is restored after.

@@ -91,9 +91,13 @@ FeaturePyramidOutput RGMImpl::Features(const torch::Tensor& images) {
 
 UpdateBlockImpl::Output RGMImpl::Update(UpdateBlock& block, const torch::Tensor& hidden, const torch::Tensor& context,
                                         const torch::Tensor& corr, const torch::Tensor& flow, bool low) {
-  CpuBfloat16Scope scope(low);
-  // oneDNN's bfloat16 convolutions are several times faster channels-last.
-  const auto cl = [&](const torch::Tensor& t) { return low ? t.contiguous(torch::MemoryFormat::ChannelsLast) : t; };
+  // oneDNN's bfloat16 convolutions are several times faster channels-last;
+  // float32 refinement (mixed precision) is channels-last too.
+  const bool f32 = low && Float32Refinement();
+  CpuBfloat16Scope scope(low && !f32);
+  const auto cl = [&](const torch::Tensor& t) {
+    return low ? (f32 ? t.to(torch::kFloat32) : t).contiguous(torch::MemoryFormat::ChannelsLast) : t;
+  };
   auto step = block(cl(hidden), cl(context), cl(corr), cl(flow));
   step.delta = Float32(step.delta);
   if (step.mask.defined()) step.mask = Float32(step.mask);
@@ -101,9 +105,12 @@ UpdateBlockImpl::Output RGMImpl::Update(UpdateBlock& block, const torch::Tensor&
 }
 
 torch::Tensor RGMImpl::Convolve(torch::nn::Conv2d& layer, const torch::Tensor& x, bool low) {
+  if (low && Float32Refinement()) return layer(x.to(torch::kFloat32).contiguous(torch::MemoryFormat::ChannelsLast));
   CpuBfloat16Scope scope(low);
   return layer(x);
 }
+
+bool RGMImpl::Float32Refinement() const { return float32_refinement_ && !torch::GradMode::is_enabled(); }
 
 bool RGMImpl::TooLittleOverlap(const torch::Tensor& flow8, int64_t b) const {
   auto ab = flow8.slice(0, 0, b), ba = flow8.slice(0, b);

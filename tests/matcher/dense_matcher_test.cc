@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "matcher/dense_match_store.h"
 #include "matcher/flow_io.h"
@@ -335,6 +336,40 @@ TEST(DenseMatcher, FingerprintLeavesOutThreadsAndPathsButNotWhatChangesMatches) 
   EXPECT_TRUE(automatic.AdoptPrecision("bfloat16"));
   EXPECT_EQ(automatic.Fingerprint(), bf16.Fingerprint());
   EXPECT_FALSE(automatic.AdoptPrecision("float16"));
+  // Mixed: bfloat16 but the refinement, its own matches; auto adopts it too.
+  o.precision = Precision::kMixed;
+  RGMDenseMatcher mixed(o);
+  EXPECT_EQ(mixed.PrecisionName(), "mixed");
+  EXPECT_NE(mixed.Fingerprint(), bf16.Fingerprint());
+  EXPECT_FALSE(mixed.AdoptPrecision("bfloat16"));
+  EXPECT_TRUE(automatic.AdoptPrecision("mixed"));
+  EXPECT_EQ(automatic.Fingerprint(), mixed.Fingerprint());
+  EXPECT_TRUE(automatic.AdoptPrecision("bfloat16"));
+  EXPECT_EQ(automatic.Fingerprint(), bf16.Fingerprint());
+}
+
+// Mixed precision matches as float32 does, to bfloat16's rounding, and its
+// refinement runs in float32 (a different flow from all-bfloat16 at the last bits).
+TEST(DenseMatcher, MixedPrecisionMatchesAsFloat32Does) {
+  DenseMatcherOptions o;
+  o.weights_path = std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw";
+  o.max_image_size = 128;
+  o.certainty = CertaintySource::kForwardBackward;
+  o.min_overlap = 0;
+  const cv::Mat a = RandomImage(96, 128);
+  cv::Mat b;
+  cv::warpAffine(a, b, cv::getRotationMatrix2D({64.0f, 48.0f}, 4.0, 1.05), a.size(), cv::INTER_LINEAR,
+                 cv::BORDER_REFLECT);
+  std::map<std::string, DenseMatch> m;
+  for (const auto p : {Precision::kFloat32, Precision::kBfloat16, Precision::kMixed}) {
+    o.precision = p;
+    RGMDenseMatcher matcher(o);
+    m[matcher.PrecisionName()] = matcher.Match(a, b);
+  }
+  const double range = cv::norm(m["float32"].flow_ab, cv::NORM_INF);
+  EXPECT_LT(cv::norm(m["mixed"].flow_ab, m["float32"].flow_ab, cv::NORM_L1) / m["float32"].flow_ab.total(),
+            0.02 * range + 0.05);
+  EXPECT_GT(cv::norm(m["mixed"].flow_ab, m["bfloat16"].flow_ab, cv::NORM_INF), 0.0);
 }
 
 // A matcher whose every answer is its own, to see that a wrapper passes each on.

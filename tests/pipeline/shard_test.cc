@@ -207,7 +207,9 @@ TEST_F(Shards, ShardsOfNodesWithOtherCoresAndCpusMergeIntoTheSingleRunsDatabase)
     r = RunOnCpu(cpus[i], "match" + Matching(db, "--Shard.index " + std::to_string(i) + " --Shard.count 3", threads[i]));
     ASSERT_EQ(r.exit_code, 0) << r.output;
     if (i > 0) {
-      EXPECT_NE(r.output.find("precision: bfloat16, as this workspace's first run recorded"), std::string::npos)
+      // bfloat16 or mixed, by the first node's processor (precision.h).
+      EXPECT_TRUE(r.output.find("precision: bfloat16, as this workspace's first run recorded") != std::string::npos ||
+                  r.output.find("precision: mixed, as this workspace's first run recorded") != std::string::npos)
           << r.output;
     }
   }
@@ -220,7 +222,9 @@ TEST_F(Shards, ShardsOfNodesWithOtherCoresAndCpusMergeIntoTheSingleRunsDatabase)
   r = testing::RunRgm("match" + Matching(db, "--Shard.index 0 --Shard.count 3 --Matcher.precision float32 "
                                               "--Shard.path " + dir_->File("float32.shard-0-of-3")));
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("this workspace's matches were made in bfloat16"), std::string::npos) << r.output;
+  EXPECT_TRUE(r.output.find("this workspace's matches were made in bfloat16") != std::string::npos ||
+              r.output.find("this workspace's matches were made in mixed") != std::string::npos)
+      << r.output;
 }
 
 // A finished workspace rerun with another thread count, from a copy of the

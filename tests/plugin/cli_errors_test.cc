@@ -129,7 +129,7 @@ TEST_F(CliErrors, BadTrainingOptionsNameTheirFlagBeforeAnythingIsWritten) {
   ExpectOneError(testing::RunRgm(base + "--batch_size 0"), "--batch_size 0: must be at least 1");
   ExpectOneError(testing::RunRgm(base + "--height 100"), "--height 100: must be a multiple of 8");
   ExpectOneError(testing::RunRgm(base + "--stage both"), "--stage must be one of matching, uncertainty, got 'both'");
-  ExpectOneError(testing::RunRgm(base + "--precision half"), "--precision must be one of float32, bfloat16, auto");
+  ExpectOneError(testing::RunRgm(base + "--precision half"), "--precision must be one of float32, bfloat16, mixed, auto");
   EXPECT_FALSE(fs::exists(out));
 }
 
