@@ -49,7 +49,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (argc < 4) {
-    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS [ITERATIONS [CERTAINTY head|fb [PRECISION float32|bfloat16]]]] | --matmul\n");
+    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS [ITERATIONS [CERTAINTY head|fb [PRECISION float32|bfloat16|mixed|auto]]]] | --matmul\n");
     return 1;
   }
   const std::string preset = argv[1];

@@ -71,7 +71,10 @@ std::string ModelLine() {
 void PrintVersion() {
   std::cout << "rgm " << RGM_VERSION << " (RGM for COLMAP), built from " << RGM_GIT_REVISION << "\n"
             << "LibTorch " << TORCH_VERSION << (torch::cuda::is_available() ? ", CUDA available" : ", CPU") << "; OpenCV "
-            << CV_VERSION << "; bfloat16 on this CPU: " << (rgm::CpuHasNativeBfloat16() ? "native" : "emulated") << "\n"
+            << CV_VERSION << "; bfloat16 on this CPU: " << (rgm::CpuHasNativeBfloat16() ? "native" : "emulated")
+            << "; --Matcher.precision auto: "
+            << (!rgm::CpuHasNativeBfloat16() ? "float32" : rgm::CpuPrefersFloat32Refinement() ? "mixed" : "bfloat16")
+            << "\n"
             << "BLAS (float32 products): " << rgm::BlasLibrary() << "\n"
             << "model: " << ModelLine() << "\n"
             << "databases: COLMAP 3.8 schema; mapping: the colmap binary on PATH (or --colmap_path)\n";
