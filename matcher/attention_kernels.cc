@@ -101,7 +101,7 @@ void SoftmaxRows(T* data, int64_t rows, int64_t n, const int8_t* labels, int64_t
 }  // namespace
 
 void SoftmaxRowsInPlaceCpu(torch::Tensor& scores, const torch::Tensor& labels, float masked_score) {
-  TORCH_CHECK(!scores.is_cuda() && scores.is_contiguous() && scores.dim() >= 1,
+  TORCH_CHECK(scores.device().is_cpu() && scores.is_contiguous() && scores.dim() >= 1,
               "SoftmaxRowsInPlaceCpu: scores must be a contiguous CPU tensor");
   const int64_t n = scores.size(-1), rows = n == 0 ? 0 : scores.numel() / n;
   const int8_t* label_data = nullptr;

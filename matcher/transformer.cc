@@ -88,7 +88,7 @@ torch::Tensor WindowAttention(const torch::Tensor& q, const torch::Tensor& k,
   // LibTorch's operators.
   const bool in_place = !torch::GradMode::is_enabled();
   torch::Tensor attention;
-  const bool cpu_kernel = in_place && !scores.is_cuda() && scores.is_contiguous() &&
+  const bool cpu_kernel = in_place && scores.device().is_cpu() && scores.is_contiguous() &&
                           (scores.scalar_type() == torch::kFloat32 || scores.scalar_type() == torch::kBFloat16);
   if (cpu_kernel) {
     SoftmaxRowsInPlaceCpu(scores, shift ? ShiftedWindowLabels(h, w, splits) : torch::Tensor(), kMaskedScore);

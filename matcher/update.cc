@@ -172,8 +172,8 @@ torch::Tensor ConvexUpsample2Cpu(const torch::Tensor& flow, const torch::Tensor&
 }  // namespace
 
 torch::Tensor ConvexUpsample2(const torch::Tensor& flow, const torch::Tensor& mask) {
-  const bool fast = !torch::GradMode::is_enabled() && !flow.is_cuda() && !mask.is_cuda() && flow.dim() == 4 &&
-                    flow.size(1) == 2 && mask.dim() == 4 && mask.size(1) == 36;
+  const bool fast = !torch::GradMode::is_enabled() && flow.device().is_cpu() && mask.device().is_cpu() &&
+                    flow.dim() == 4 && flow.size(1) == 2 && mask.dim() == 4 && mask.size(1) == 36;
   return fast ? ConvexUpsample2Cpu(flow, mask) : ConvexUpsample2Reference(flow, mask);
 }
 

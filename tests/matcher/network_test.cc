@@ -196,7 +196,8 @@ TEST(Network, WindowAttentionWithoutAutogradEqualsTheAutogradPath) {
       const auto low = WindowAttention(q.to(torch::kBFloat16), k.to(torch::kBFloat16), v.to(torch::kBFloat16), h, w, 2,
                                        shift);
       ASSERT_EQ(low.scalar_type(), torch::kBFloat16);
-      EXPECT_LT((with_grad - low.to(torch::kFloat32)).abs().max().item<float>(), 0.05) << h << "x" << w << " shift " << shift;
+      EXPECT_LT((with_grad - low.to(torch::kFloat32)).abs().max().item<float>(), 0.05)
+          << h << "x" << w << " shift " << shift;
     }
   }
 }
@@ -219,11 +220,14 @@ TEST(Network, InPlaceSoftmaxEqualsTheMaskedSoftmax) {
       simd::ScalarOnlyForTesting() = scalar;
       SoftmaxRowsInPlaceCpu(fast, masked ? labels : torch::Tensor(), -100.0f);
       simd::ScalarOnlyForTesting() = false;
-      const auto reference = type == torch::kFloat32 ? ref : torch::softmax(
-          masked ? scores.to(type).to(torch::kFloat32).masked_fill(mask, -100.0) : scores.to(type).to(torch::kFloat32), -1);
-      EXPECT_LT((fast.to(torch::kFloat32) - reference).abs().max().item<float>(), type == torch::kFloat32 ? 1e-6 : 4e-3)
+      // bfloat16 against the softmax of the rounded scores.
+      const auto rounded = scores.to(type).to(torch::kFloat32);
+      const auto reference =
+          type == torch::kFloat32 ? ref : torch::softmax(masked ? rounded.masked_fill(mask, -100.0) : rounded, -1);
+      const bool exact = type == torch::kFloat32;
+      EXPECT_LT((fast.to(torch::kFloat32) - reference).abs().max().item<float>(), exact ? 1e-6 : 4e-3)
           << type << " masked " << masked << " scalar " << scalar;
-      EXPECT_LT((fast.to(torch::kFloat32).sum(-1) - 1).abs().max().item<float>(), type == torch::kFloat32 ? 1e-5 : 0.05);
+      EXPECT_LT((fast.to(torch::kFloat32).sum(-1) - 1).abs().max().item<float>(), exact ? 1e-5 : 0.05);
     }
   }
   auto lone = scores.clone();
