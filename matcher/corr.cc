@@ -164,7 +164,7 @@ torch::Tensor GlobalMatchingFlow(const torch::Tensor& corr, int64_t h, int64_t w
   const int64_t n = h * w;
   TORCH_CHECK(corr.dim() == 3 && corr.size(1) == n && corr.size(2) == n, "GlobalMatchingFlow: corr must be [B,HW,HW]");
   // Inference on CPU: one pass over each row, no probabilities kept.
-  if (!corr.is_cuda() && !(torch::GradMode::is_enabled() && corr.requires_grad()) &&
+  if (corr.device().is_cpu() && !(torch::GradMode::is_enabled() && corr.requires_grad()) &&
       (corr.scalar_type() == torch::kFloat32 || corr.scalar_type() == torch::kBFloat16)) {
     return GlobalMatchingFlowCpu(corr, h, w);
   }

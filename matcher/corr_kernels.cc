@@ -356,7 +356,7 @@ void GlobalMatchingRows(const T* corr, int64_t b, int64_t n, int64_t w, float* f
 
 torch::Tensor GlobalMatchingFlowCpu(const torch::Tensor& corr, int64_t h, int64_t w) {
   const int64_t b = corr.size(0), n = h * w;
-  TORCH_CHECK(corr.dim() == 3 && corr.size(1) == n && corr.size(2) == n && !corr.is_cuda(),
+  TORCH_CHECK(corr.dim() == 3 && corr.size(1) == n && corr.size(2) == n && corr.device().is_cpu(),
               "GlobalMatchingFlowCpu: corr must be a CPU [B,HW,HW]");
   const torch::Tensor c = corr.contiguous();
   auto flow = torch::empty({b, 2, h, w}, corr.options().dtype(torch::kFloat32));

@@ -235,13 +235,7 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   if (certainty == CertaintySource::kHead && meta.count("certainty.threshold")) {
     certainty_threshold_ = std::stod(meta.at("certainty.threshold"));
   }
-  bfloat16_ = UseBfloat16(options_.precision, device_.is_cuda());
-  net_->matcher->set_bfloat16(bfloat16_);
-  if (bfloat16_ && options_.precision == Precision::kMixed) net_->matcher->set_float32_refinement(true);
-  // auto: mixed where bfloat16 convolutions are the slower (precision.h).
-  if (bfloat16_ && options_.precision == Precision::kAuto && CpuPrefersFloat32Refinement()) {
-    net_->matcher->set_float32_refinement(true);
-  }
+  UsePrecision(ResolvePrecision(options_.precision, device_.is_cuda()));
   net_->matcher->set_min_overlap(options_.min_overlap);
   model_checksum_ = meta["file.content_hash"];
   certainty_name_ = ChoiceName(CertaintySourceChoices(), certainty);
@@ -262,7 +256,7 @@ std::string RGMDenseMatcher::Describe() const {
   if (!model_label_.empty()) d << ", " << model_label_;
   d << "), " << options_.max_image_size << " px, iterations " << iters_[0] << "," << iters_[1] << "," << iters_[2]
     << ", certainty " << certainty_name_ << " (certain from " << certainty_threshold_ << ")"
-    << (bfloat16_ ? ", " + PrecisionName() : std::string())
+    << (precision_ != Precision::kFloat32 ? ", " + PrecisionName() : std::string())
     << (options_.min_overlap > 0 ? ", overlap check " + std::to_string(options_.min_overlap) : std::string()) << ", "
     << (device_.is_cuda() ? "CUDA" : "CPU " + std::to_string(torch::get_num_threads()) + " threads");
   return d.str();
@@ -274,18 +268,28 @@ std::string RGMDenseMatcher::Fingerprint() const {
     << " it=" << iters_[0] << "," << iters_[1] << "," << iters_[2] << " certainty=" << certainty_name_ << "@"
     << certainty_threshold_ << " fb=" << options_.fb_alpha1 << "/" << options_.fb_alpha2
     << " overlap=" << options_.min_overlap << " " << PrecisionName();
-  if (bfloat16_) f << " volume=bfloat16";  // since session 12: the 1/8 all-pairs volume in bfloat16 too
+  if (precision_ != Precision::kFloat32) f << " volume=bfloat16";  // since session 12: the 1/8 all-pairs volume in bfloat16 too
   return f.str();
 }
 
 bool RGMDenseMatcher::AdoptPrecision(const std::string& precision) {
   if (precision == PrecisionName()) return true;
   if (options_.precision != Precision::kAuto || device_.is_cuda()) return false;
-  if (precision != "float32" && precision != "bfloat16" && precision != "mixed") return false;
-  bfloat16_ = precision != "float32";
-  net_->matcher->set_bfloat16(bfloat16_);
-  net_->matcher->set_float32_refinement(precision == "mixed");
-  return true;
+  for (const auto& [name, p] : PrecisionChoices()) {
+    if (name == precision && p != Precision::kAuto) {
+      UsePrecision(p);
+      return true;
+    }
+  }
+  return false;
+}
+
+std::string RGMDenseMatcher::PrecisionName() const { return ChoiceName(PrecisionChoices(), precision_); }
+
+void RGMDenseMatcher::UsePrecision(Precision precision) {
+  precision_ = precision;
+  net_->matcher->set_bfloat16(precision != Precision::kFloat32);
+  net_->matcher->set_float32_refinement(precision == Precision::kMixed);
 }
 
 std::shared_ptr<const FeaturePyramidOutput> RGMDenseMatcher::KeepFeatures(const std::string& key,

@@ -203,9 +203,7 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   int WorkingMaxSide() const override { return options_.max_image_size; }
   bool MatchesAnyImage() const override { return true; }
   void SetFullResolution(bool full) override { options_.full_resolution = full; }
-  std::string PrecisionName() const override {
-    return !bfloat16_ ? "float32" : net_->matcher->float32_refinement() ? "mixed" : "bfloat16";
-  }
+  std::string PrecisionName() const override;
   bool AdoptPrecision(const std::string& precision) override;
   // The image's 1/8-scale pyramid features (the network's coarsest, before
   // attention), one row per location; the pyramid is kept in the feature
@@ -237,6 +235,8 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   // real area: [2n, Hp, Wp] on the CPU.
   torch::Tensor GroupCertainty(const RGMOutput& out, const std::vector<PreparedPair>& prep,
                                const std::vector<size_t>& group);
+  // Runs in `precision` (not auto) from now on.
+  void UsePrecision(Precision precision);
   // The feature cache's key of an image ("" when it is not cached).
   std::string FeatureKey(const ImageView& view, const cv::Size& work, const cv::Size& padded) const;
   // Computed features, kept in the cache under `key` (not kept when it is "").
@@ -252,7 +252,7 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   bool use_head_ = false;
   bool use_fb_ = true;
   torch::Device device_ = torch::kCPU;
-  bool bfloat16_ = false;
+  Precision precision_ = Precision::kFloat32;  // resolved (never auto); UsePrecision sets the network's
   std::string model_checksum_;  // of the weights file's bytes
   std::string model_label_;     // "uncertainty step 10000"
   std::string certainty_name_;  // the certainty in use ("head", "fb", "both")

@@ -18,10 +18,15 @@ const ChoiceTable<Precision>& PrecisionChoices() {
   return table;
 }
 
+Precision ResolvePrecision(Precision precision, bool on_gpu) {
+  if (on_gpu) return Precision::kFloat32;
+  if (precision != Precision::kAuto) return precision;
+  if (!CpuHasNativeBfloat16()) return Precision::kFloat32;
+  return CpuPrefersFloat32Refinement() ? Precision::kMixed : Precision::kBfloat16;
+}
+
 bool UseBfloat16(Precision precision, bool on_gpu) {
-  if (on_gpu) return false;
-  return precision == Precision::kBfloat16 || precision == Precision::kMixed ||
-         (precision == Precision::kAuto && CpuHasNativeBfloat16());
+  return ResolvePrecision(precision, on_gpu) != Precision::kFloat32;
 }
 
 bool CpuHasNativeBfloat16() {

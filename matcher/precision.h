@@ -21,6 +21,9 @@ enum class Precision {
   kAuto,  // where the CPU computes bfloat16 natively, mixed or bfloat16 (CpuPrefersFloat32Refinement); else float32
 };
 const ChoiceTable<Precision>& PrecisionChoices();
+// What `precision` means on this machine: auto resolved, and float32 on a
+// GPU device (never kAuto).
+Precision ResolvePrecision(Precision precision, bool on_gpu);
 // Whether `precision` means bfloat16 (or mixed) on this CPU (never on a GPU device).
 bool UseBfloat16(Precision precision, bool on_gpu);
 

@@ -10,6 +10,7 @@
 #define RGM_REFINEMENT_AVX2 1
 #endif
 
+#include "matcher/simd.h"
 #include "util/image_io.h"
 #include "util/logging.h"
 #include "util/options.h"
@@ -133,10 +134,6 @@ __attribute__((target("avx2,fma"))) WindowSums SumsInsideAvx2(const cv::Mat& b, 
   return s;
 }
 
-bool HasAvx2() {
-  static const bool has = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  return has;
-}
 #endif
 
 // Lucas-Kanade of one point at one level: q (level coordinates) updated in
@@ -233,7 +230,7 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
     }
     WindowSums sums;
 #ifdef RGM_REFINEMENT_AVX2
-    if (inside && HasAvx2() && g_vector_sums.load(std::memory_order_relaxed)) {
+    if (inside && simd::HasAvx2Fma() && g_vector_sums.load(std::memory_order_relaxed)) {
       sums = SumsInsideAvx2(b, x_start, y_start, jac, side, t, gx, gy);
     } else
 #endif
@@ -408,7 +405,7 @@ void SetVectorRefinement(bool enabled) { g_vector_sums.store(enabled); }
 
 bool VectorRefinementAvailable() {
 #ifdef RGM_REFINEMENT_AVX2
-  return HasAvx2();
+  return simd::HasAvx2Fma();
 #else
   return false;
 #endif

@@ -73,7 +73,7 @@ void PrintVersion() {
             << "LibTorch " << TORCH_VERSION << (torch::cuda::is_available() ? ", CUDA available" : ", CPU") << "; OpenCV "
             << CV_VERSION << "; bfloat16 on this CPU: " << (rgm::CpuHasNativeBfloat16() ? "native" : "emulated")
             << "; --Matcher.precision auto: "
-            << (!rgm::CpuHasNativeBfloat16() ? "float32" : rgm::CpuPrefersFloat32Refinement() ? "mixed" : "bfloat16")
+            << rgm::ChoiceName(rgm::PrecisionChoices(), rgm::ResolvePrecision(rgm::Precision::kAuto, false))
             << "\n"
             << "BLAS (float32 products): " << rgm::BlasLibrary() << "\n"
             << "model: " << ModelLine() << "\n"
