@@ -67,6 +67,11 @@ int main(int argc, char** argv) {
   o.certainty = ParseChoice(CertaintySourceChoices(), argc > 6 ? argv[6] : "head", "certainty");
   if (argc > 7) o.precision = ParseChoice(PrecisionChoices(), argv[7], "precision");
   if (argc > 5) o.iterations = argv[5];
+  // Random images under a random network rarely pass the forward-backward
+  // check at 1/8, so the overlap check would stop every pair there and this
+  // would time a third of the network. A benchmark of the whole network
+  // (a pair that overlaps) turns it off.
+  o.min_overlap = 0;
   RGMDenseMatcher matcher(o);
   cv::Mat a(height, width, CV_8UC3), b(height, width, CV_8UC3);
   cv::randu(a, 0, 255);

@@ -14,7 +14,7 @@
 // the matches as snapped, without keypoint adjustment; RGM_BENCH_SNAP / RGM_BENCH_MAX_MOVE: the
 // snap radius and the adjustment's largest move (px); RGM_BENCH_MAX_MATCH_ERROR: the re-check
 // after adjustment (px, 0: off); RGM_BENCH_MIN_OVERLAP: --Matcher.min_overlap; RGM_BENCH_MAX_IMAGE_SIZE:
-// --Matcher.max_image_size; RGM_BENCH_SEARCH=0: no
+// --Matcher.max_image_size; RGM_BENCH_ITERATIONS: --Matcher.iterations; RGM_BENCH_SEARCH=0: no
 // coarse search over turns and scales.
 #include <cstdio>
 #include <opencv2/calib3d.hpp>
@@ -78,6 +78,7 @@ int main(int argc, char** argv) {
   mo.full_resolution = false;  // anchors look the flow up at points
   if (const char* e = std::getenv("RGM_BENCH_MIN_OVERLAP")) mo.min_overlap = std::atof(e);
   if (const char* e = std::getenv("RGM_BENCH_MAX_IMAGE_SIZE")) mo.max_image_size = std::atoi(e);
+  if (const char* e = std::getenv("RGM_BENCH_ITERATIONS")) mo.iterations = e;
   if (!sift) {
     matcher_ptr = std::make_unique<rgm::RGMDenseMatcher>(mo);
     anchor_options.min_certainty = matcher_ptr->CertaintyThreshold();
@@ -90,7 +91,8 @@ int main(int argc, char** argv) {
   }
   if (const char* e = std::getenv("RGM_BENCH_SEARCH")) align.search = std::string(e) != "0";
   rgm::PairAligner aligner(align);
-  if (matcher_ptr) aligner.SetBfloat16(matcher_ptr->PrecisionName() == "bfloat16");
+  // As rgm match sets it (pipeline/match_stage.cc): bfloat16 descriptor products under either low precision.
+  if (matcher_ptr) aligner.SetBfloat16(matcher_ptr->PrecisionName() == "bfloat16" || matcher_ptr->PrecisionName() == "mixed");
   const bool adjust = !std::getenv("RGM_BENCH_ADJUST") || std::string(std::getenv("RGM_BENCH_ADJUST")) != "0";
   rgm::KeypointAdjustmentOptions adjustment;  // rgm match's defaults
   if (const char* e = std::getenv("RGM_BENCH_SNAP")) anchor_options.snap_radius = std::atof(e);

@@ -8,6 +8,23 @@ nn::Conv2d Conv(int in, int out, int k, int stride = 1) {
   return nn::Conv2d(nn::Conv2dOptions(in, out, k).stride(stride).padding(k / 2));
 }
 nn::InstanceNorm2d Norm(int dim) { return nn::InstanceNorm2d(nn::InstanceNorm2dOptions(dim)); }
+
+// Instance norm (no affine weights, no running statistics). Without autograd
+// as a mean and variance over each map, which keeps a channels-last input
+// channels-last: LibTorch's instance norm returns contiguous maps, and
+// oneDNN then reorders every following convolution's input and falls back
+// to slower kernels (BENCHMARKS.md, session 21).
+torch::Tensor Normalize(nn::InstanceNorm2d& norm, const torch::Tensor& x) {
+  if (torch::GradMode::is_enabled() || !x.is_contiguous(torch::MemoryFormat::ChannelsLast)) return norm(x);
+  const int64_t b = x.size(0), c = x.size(1), h = x.size(2), w = x.size(3);
+  // [B, H*W, C], a view: the statistics are sums over its middle dimension,
+  // vectorised over the channels (torch::var_mean is 4x slower here).
+  const auto v = x.permute({0, 2, 3, 1}).reshape({b, h * w, c}).to(torch::kFloat32);
+  auto centred = v - v.mean(1, true);
+  const auto var = centred.square().mean(1, true);
+  centred.mul_(torch::rsqrt(var + norm->options.eps()));
+  return centred.to(x.scalar_type()).view({b, h, w, c}).permute({0, 3, 1, 2});  // channels-last [B, C, H, W]
+}
 }  // namespace
 
 ResidualBlockImpl::ResidualBlockImpl(int in_dim, int out_dim, int stride) {
@@ -22,9 +39,9 @@ ResidualBlockImpl::ResidualBlockImpl(int in_dim, int out_dim, int stride) {
 }
 
 torch::Tensor ResidualBlockImpl::forward(const torch::Tensor& x) {
-  auto y = torch::relu(norm1_(conv1_(x)));
-  y = torch::relu(norm2_(conv2_(y)));
-  auto skip = down_ ? norm3_(down_(x)) : x;
+  auto y = torch::relu(Normalize(norm1_, conv1_(x)));
+  y = torch::relu(Normalize(norm2_, conv2_(y)));
+  auto skip = down_ ? Normalize(norm3_, down_(x)) : x;
   return torch::relu(skip + y);
 }
 
@@ -46,7 +63,7 @@ FeaturePyramidOutput FeaturePyramidImpl::forward(const torch::Tensor& image) {
   TORCH_CHECK(image.dim() == 4 && image.size(1) == 3, "FeaturePyramid: expected [B,3,H,W]");
   TORCH_CHECK(image.size(2) % 8 == 0 && image.size(3) % 8 == 0,
               "FeaturePyramid: H and W must be multiples of 8");
-  auto x2 = torch::relu(stem_norm_(stem_(image)));  // [B, c2, H/2, W/2]
+  auto x2 = torch::relu(Normalize(stem_norm_, stem_(image)));  // [B, c2, H/2, W/2]
   x2 = layer2_(x2);
   auto x4 = layer4b_(layer4a_(x2));  // [B, c4, H/4, W/4]
   auto x8 = layer8b_(layer8a_(x4));  // [B, c8, H/8, W/8]

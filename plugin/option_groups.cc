@@ -69,7 +69,7 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
         "of its pixels pass the forward-backward check there (0: off)");
   p.Add("Matcher.precision", &o->precision, PrecisionChoices(),
         "the network's convolutions, linear layers and attention in bfloat16 on CPU "
-        "(flows and correlations stay float32); mixed: bfloat16 but the GRU refinement in float32; auto: where the "
+        "(flows and correlations stay float32); mixed: bfloat16 but the convolutions (feature pyramid, GRU refinement) in float32; auto: where the "
         "CPU has bfloat16 natively (avx512_bf16 / amx), mixed on Intel processors without AMX and bfloat16 on the "
         "others, else float32; or what the workspace's first run recorded, so that every node of a cluster "
         "matches alike");

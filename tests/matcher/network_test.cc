@@ -8,6 +8,7 @@
 
 #include "matcher/attention_kernels.h"
 #include "matcher/corr.h"
+#include "matcher/extractor.h"
 #include "matcher/geometry.h"
 #include "matcher/options.h"
 #include "matcher/simd.h"
@@ -235,6 +236,28 @@ TEST(Network, InPlaceSoftmaxEqualsTheMaskedSoftmax) {
   SoftmaxRowsInPlaceCpu(lone, labels, -100.0f);
   EXPECT_FLOAT_EQ(lone[1][4][4].item<float>(), 1.0f);
   EXPECT_EQ(lone[4][4][3].item<float>(), 0.0f);  // image 2, window 1: exp(-100 - s) is taken as 0
+}
+
+TEST(Network, ChannelsLastPyramidWithoutAutogradEqualsTheAutogradPath) {
+  // Without autograd a channels-last image keeps its maps channels-last
+  // through the instance norms (their statistics taken as sums over pixels);
+  // with autograd LibTorch's instance norm runs. Same features either way.
+  torch::manual_seed(9);
+  FeaturePyramid pyramid(Tiny());
+  const auto image = (torch::randn({2, 3, 48, 64}) * 2 + 0.5).contiguous(torch::MemoryFormat::ChannelsLast);
+  const FeaturePyramidOutput with_grad = pyramid(image);
+  torch::NoGradGuard no_grad;
+  const FeaturePyramidOutput fast = pyramid(image);
+  EXPECT_TRUE(fast.f2.is_contiguous(torch::MemoryFormat::ChannelsLast));
+  const std::vector<std::pair<torch::Tensor, torch::Tensor>> maps = {
+      {fast.f8, with_grad.f8}, {fast.f4, with_grad.f4}, {fast.f2, with_grad.f2}};
+  for (const auto& [a, b] : maps) {
+    ASSERT_EQ(a.sizes(), b.sizes());
+    EXPECT_LT((a - b).abs().max().item<float>(), 1e-4 * (1 + b.abs().max().item<float>()));
+  }
+  // NCHW input takes LibTorch's instance norm without autograd as well.
+  const FeaturePyramidOutput plain = pyramid(image.contiguous());
+  EXPECT_LT((plain.f8 - with_grad.f8).abs().max().item<float>(), 1e-4 * (1 + with_grad.f8.abs().max().item<float>()));
 }
 
 TEST(Network, ConvexUpsamplingWithoutAutogradEqualsTheAutogradPath) {
