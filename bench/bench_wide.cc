@@ -76,6 +76,7 @@ int main(int argc, char** argv) {
   rgm::AnchorOptions anchor_options;  // rgm match's defaults
   const rgm::RefinementOptions refinement;
   mo.full_resolution = false;  // anchors look the flow up at points
+  mo.refined_at_full_resolution = true;  // and refine it there, as rgm match does
   if (const char* e = std::getenv("RGM_BENCH_MIN_OVERLAP")) mo.min_overlap = std::atof(e);
   if (const char* e = std::getenv("RGM_BENCH_MAX_IMAGE_SIZE")) mo.max_image_size = std::atoi(e);
   if (const char* e = std::getenv("RGM_BENCH_ITERATIONS")) mo.iterations = e;

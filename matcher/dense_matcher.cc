@@ -221,6 +221,7 @@ RGMDenseMatcher::RGMDenseMatcher(const DenseMatcherOptions& options)
   net_->to(device_);
   iters_ = net_->options().eval_iters;
   if (!options_.iterations.empty()) iters_ = ParseIterations(options_.iterations, "Matcher.iterations");
+  else if (options_.refined_at_full_resolution) iters_[2] = 0;
   const bool head_trained = meta.count("train.stage") && meta.at("train.stage") == "uncertainty";
   CertaintySource certainty = options_.certainty;
   if (certainty == CertaintySource::kAuto) {
@@ -269,7 +270,6 @@ std::string RGMDenseMatcher::Fingerprint() const {
     << certainty_threshold_ << " fb=" << options_.fb_alpha1 << "/" << options_.fb_alpha2
     << " overlap=" << options_.min_overlap << " " << PrecisionName();
   if (precision_ != Precision::kFloat32) f << " volume=bfloat16";  // since session 12: the 1/8 all-pairs volume in bfloat16 too
-  if (precision_ == Precision::kMixed) f << " pyramid=float32";  // since session 21: mixed's pyramid in float32 too
   return f.str();
 }
 
@@ -290,7 +290,7 @@ std::string RGMDenseMatcher::PrecisionName() const { return ChoiceName(Precision
 void RGMDenseMatcher::UsePrecision(Precision precision) {
   precision_ = precision;
   net_->matcher->set_bfloat16(precision != Precision::kFloat32);
-  net_->matcher->set_float32_convolutions(precision == Precision::kMixed);
+  net_->matcher->set_float32_refinement(precision == Precision::kMixed);
 }
 
 std::shared_ptr<const FeaturePyramidOutput> RGMDenseMatcher::KeepFeatures(const std::string& key,

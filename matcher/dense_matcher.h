@@ -153,7 +153,12 @@ const ChoiceTable<CertaintySource>& CertaintySourceChoices();
 struct DenseMatcherOptions {
   std::string weights_path;          // an RGM weights file
   int max_image_size = 576;          // longer side at the working resolution (BENCHMARKS.md: as accurate as 640, 1.5x faster)
-  std::string iterations;            // "12,12,2"; empty: the model's eval iterations
+  std::string iterations;            // "12,12,2"; empty: the model's eval iterations (see below)
+  // The caller refines every match at full resolution (anchored keypoints):
+  // without `iterations`, the model's iterations but none at 1/2, whose
+  // precision the full-resolution refinement replaces (BENCHMARKS.md,
+  // session 21: as accurate on the development scenes, 15 % less network).
+  bool refined_at_full_resolution = false;
   CertaintySource certainty = CertaintySource::kAuto;
   double fb_alpha1 = 0.05;           // forward-backward check (working pixels)
   double fb_alpha2 = 0.5;

@@ -1,5 +1,11 @@
 #include "matcher/extractor.h"
 
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cmath>
+#include <utility>
+
 namespace nn = torch::nn;
 
 namespace rgm {
@@ -9,21 +15,55 @@ nn::Conv2d Conv(int in, int out, int k, int stride = 1) {
 }
 nn::InstanceNorm2d Norm(int dim) { return nn::InstanceNorm2d(nn::InstanceNorm2dOptions(dim)); }
 
+// Mean and 1 / standard deviation of each channel of each map of v
+// ([B, N, C] float32 contiguous: channels-last pixels), [B, 1, C] each. Every
+// sum runs over the pixels in order, in double, one thread per channel
+// group: the same bits for any thread count and batch (a cached image's
+// features are the ones computed beside its pair's other image), which
+// LibTorch's parallel reductions do not give.
+std::pair<torch::Tensor, torch::Tensor> ChannelStatistics(const torch::Tensor& v, double eps) {
+  const int64_t b = v.size(0), n = v.size(1), c = v.size(2);
+  constexpr int64_t kGroup = 8;
+  const int64_t groups = (c + kGroup - 1) / kGroup;
+  auto mean = torch::empty({b, 1, c}, v.options()), rstd = torch::empty({b, 1, c}, v.options());
+  const float* x = v.data_ptr<float>();
+  float* m = mean.data_ptr<float>();
+  float* r = rstd.data_ptr<float>();
+  at::parallel_for(0, b * groups, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t t = begin; t < end; ++t) {
+      const int64_t bi = t / groups, c0 = (t % groups) * kGroup, width = std::min(kGroup, c - c0);
+      const float* base = x + bi * n * c + c0;
+      double sum[kGroup] = {}, sq[kGroup] = {};
+      for (int64_t i = 0; i < n; ++i)
+        for (int64_t k = 0; k < width; ++k) sum[k] += base[i * c + k];
+      for (int64_t k = 0; k < width; ++k) sum[k] /= static_cast<double>(n);
+      for (int64_t i = 0; i < n; ++i)
+        for (int64_t k = 0; k < width; ++k) {
+          const double d = base[i * c + k] - sum[k];
+          sq[k] += d * d;
+        }
+      for (int64_t k = 0; k < width; ++k) {
+        m[bi * c + c0 + k] = static_cast<float>(sum[k]);
+        r[bi * c + c0 + k] = static_cast<float>(1.0 / std::sqrt(sq[k] / static_cast<double>(n) + eps));
+      }
+    }
+  });
+  return {mean, rstd};
+}
+
 // Instance norm (no affine weights, no running statistics). Without autograd
-// as a mean and variance over each map, which keeps a channels-last input
+// on channels-last maps, from ChannelStatistics, which keeps them
 // channels-last: LibTorch's instance norm returns contiguous maps, and
 // oneDNN then reorders every following convolution's input and falls back
 // to slower kernels (BENCHMARKS.md, session 21).
 torch::Tensor Normalize(nn::InstanceNorm2d& norm, const torch::Tensor& x) {
-  if (torch::GradMode::is_enabled() || !x.is_contiguous(torch::MemoryFormat::ChannelsLast)) return norm(x);
+  if (torch::GradMode::is_enabled() || !x.is_contiguous(torch::MemoryFormat::ChannelsLast) || !x.device().is_cpu()) {
+    return norm(x);
+  }
   const int64_t b = x.size(0), c = x.size(1), h = x.size(2), w = x.size(3);
-  // [B, H*W, C], a view: the statistics are sums over its middle dimension,
-  // vectorised over the channels (torch::var_mean is 4x slower here).
-  const auto v = x.permute({0, 2, 3, 1}).reshape({b, h * w, c}).to(torch::kFloat32);
-  auto centred = v - v.mean(1, true);
-  const auto var = centred.square().mean(1, true);
-  centred.mul_(torch::rsqrt(var + norm->options.eps()));
-  return centred.to(x.scalar_type()).view({b, h, w, c}).permute({0, 3, 1, 2});  // channels-last [B, C, H, W]
+  const auto v = x.permute({0, 2, 3, 1}).reshape({b, h * w, c}).to(torch::kFloat32).contiguous();  // a view of x
+  const auto [mean, rstd] = ChannelStatistics(v, norm->options.eps());
+  return ((v - mean) * rstd).to(x.scalar_type()).view({b, h, w, c}).permute({0, 3, 1, 2});  // channels-last
 }
 }  // namespace
 

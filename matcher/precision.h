@@ -14,10 +14,9 @@ namespace rgm {
 enum class Precision {
   kFloat32,
   kBfloat16,  // CPU autocast for the convolutions, linear layers and attention
-  // As bfloat16, but the convolutions (the feature pyramid, the GRU
-  // refinement with its gates) in float32 channels-last at inference: faster
-  // where bfloat16 convolutions are slower than float32 ones
-  // (CpuPrefersFloat32Refinement).
+  // As bfloat16, but the GRU refinement (its convolutions and gates) in
+  // float32 at inference: faster where bfloat16 convolutions are slower than
+  // float32 ones (CpuPrefersFloat32Refinement).
   kMixed,
   kAuto,  // where the CPU computes bfloat16 natively, mixed or bfloat16 (CpuPrefersFloat32Refinement); else float32
 };

@@ -81,17 +81,13 @@ bool RGMImpl::LowPrecision(const torch::Tensor& like) const {
 FeaturePyramidOutput RGMImpl::Features(const torch::Tensor& images) {
   ProfileScope section("./1 pyramid");
   const bool low = LowPrecision(images);
-  // Mixed precision: the pyramid's convolutions in float32, which oneDNN
-  // runs at twice its bfloat16 speed on the CPUs that take mixed
-  // (BENCHMARKS.md, session 21); channels-last either way.
-  const bool f32 = low && Float32Convolutions();
-  FeaturePyramidOutput out;
-  {
-    CpuBfloat16Scope scope(low && !f32);
-    auto x = (images - mean_) / std_;
-    out = pyramid_(low ? x.contiguous(torch::MemoryFormat::ChannelsLast) : x);
-  }
+  // The pyramid stays bfloat16 under mixed precision: oneDNN's float32
+  // kernels of its 1x1 convolutions sum in an order that depends on the
+  // thread count, and the shards of one workspace must match alike on nodes
+  // of any size (BENCHMARKS.md, session 21).
   CpuBfloat16Scope scope(low);
+  auto x = (images - mean_) / std_;
+  FeaturePyramidOutput out = pyramid_(low ? x.contiguous(torch::MemoryFormat::ChannelsLast) : x);
   ProfileScope attention("./first self-attention 1-8");
   out.first8 = transformer8_->FirstSelfAttention(out.f8);
   return out;
@@ -101,7 +97,7 @@ UpdateBlockImpl::Output RGMImpl::Update(UpdateBlock& block, const torch::Tensor&
                                         const torch::Tensor& corr, const torch::Tensor& flow, bool low) {
   // oneDNN's bfloat16 convolutions are several times faster channels-last;
   // float32 refinement (mixed precision) is channels-last too.
-  const bool f32 = low && Float32Convolutions();
+  const bool f32 = low && Float32Refinement();
   CpuBfloat16Scope scope(low && !f32);
   const auto cl = [&](const torch::Tensor& t) {
     return low ? (f32 ? t.to(torch::kFloat32) : t).contiguous(torch::MemoryFormat::ChannelsLast) : t;
@@ -113,12 +109,12 @@ UpdateBlockImpl::Output RGMImpl::Update(UpdateBlock& block, const torch::Tensor&
 }
 
 torch::Tensor RGMImpl::Convolve(torch::nn::Conv2d& layer, const torch::Tensor& x, bool low) {
-  if (low && Float32Convolutions()) return layer(x.to(torch::kFloat32).contiguous(torch::MemoryFormat::ChannelsLast));
+  if (low && Float32Refinement()) return layer(x.to(torch::kFloat32).contiguous(torch::MemoryFormat::ChannelsLast));
   CpuBfloat16Scope scope(low);
   return layer(x);
 }
 
-bool RGMImpl::Float32Convolutions() const { return float32_convolutions_ && !torch::GradMode::is_enabled(); }
+bool RGMImpl::Float32Refinement() const { return float32_refinement_ && !torch::GradMode::is_enabled(); }
 
 bool RGMImpl::TooLittleOverlap(const torch::Tensor& flow8, int64_t b) const {
   auto ab = flow8.slice(0, 0, b), ba = flow8.slice(0, b);

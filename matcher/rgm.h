@@ -68,12 +68,12 @@ class RGMImpl : public torch::nn::Module {
   // the gradients back to the float32 weights). A run-time option.
   void set_bfloat16(bool on) { bfloat16_ = on; }
   bool bfloat16() const { return bfloat16_; }
-  // With bfloat16 on: the convolutions (feature pyramid, GRU refinement,
-  // hidden-state and context convolutions) in float32, channels-last, at
-  // inference; linear layers and attention stay bfloat16
+  // With bfloat16 on: the GRU refinement (update blocks, hidden-state and
+  // context convolutions) in float32, channels-last, at inference; the
+  // pyramid, linear layers and attention stay bfloat16
   // (--Matcher.precision mixed). A run-time option.
-  void set_float32_convolutions(bool on) { float32_convolutions_ = on; }
-  bool float32_convolutions() const { return float32_convolutions_; }
+  void set_float32_refinement(bool on) { float32_refinement_ = on; }
+  bool float32_refinement() const { return float32_refinement_; }
   // Inference with both directions: stop after the 1/8 scale when, in every
   // pair, fewer than this fraction of 1/8 pixels pass the forward-backward
   // check (images that do not overlap). 0: never. A run-time option.
@@ -83,11 +83,11 @@ class RGMImpl : public torch::nn::Module {
   RGMOptions options_;
   int64_t max_corr_bytes_ = int64_t{256} << 20;
   bool bfloat16_ = false;
-  bool float32_convolutions_ = false;
+  bool float32_refinement_ = false;
   double min_overlap_ = 0;
   bool LowPrecision(const torch::Tensor& like) const;
-  // Mixed precision at inference: the convolutions in float32.
-  bool Float32Convolutions() const;
+  // Mixed precision at inference: the refinement's layers in float32.
+  bool Float32Refinement() const;
   // One refinement step of `block` under the network's precision; the flow
   // update and the upsampling mask come back as float32.
   UpdateBlockImpl::Output Update(UpdateBlock& block, const torch::Tensor& hidden, const torch::Tensor& context,

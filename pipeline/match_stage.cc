@@ -103,8 +103,8 @@ std::string RefinementFingerprint(const RefinementOptions& r) {
   if (!r.enabled) return "refine=0";
   std::ostringstream out;
   out << "refine=1 win=" << r.window << " lev=" << r.levels << " it=" << r.max_iterations << " eps=" << r.epsilon
-      << " aff=" << r.affine << " fb=" << r.max_fb_error << " ncc=" << r.min_ncc << " eig=" << r.min_eigenvalue
-      << " shift=" << r.max_shift << " keep=" << r.keep_unrefined << "/" << r.unrefined_score_factor;
+      << " aff=" << r.affine << " fb=" << r.max_fb_error << " ncc=" << r.min_ncc << "/coarse-" << kCoarseNccMargin
+      << " eig=" << r.min_eigenvalue << " shift=" << r.max_shift << " keep=" << r.keep_unrefined << "/" << r.unrefined_score_factor;
   return out.str();
 }
 
@@ -679,6 +679,11 @@ void MatchRun::Write() {
            << "; mean shift to the shared keypoint " << merged_.mean_snap_distance << " px";
 }
 }  // namespace
+
+DenseMatcherOptions MatcherOptionsFor(const MatchStageOptions& stage, DenseMatcherOptions matcher) {
+  matcher.refined_at_full_resolution = stage.keypoints == KeypointSource::kAnchored && stage.refinement.enabled;
+  return matcher;
+}
 
 std::string DefaultShardPath(const std::string& database_path, int shard_index, int shard_count) {
   return database_path + ".shard-" + std::to_string(shard_index) + "-of-" + std::to_string(shard_count);

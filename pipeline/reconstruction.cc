@@ -49,7 +49,7 @@ ReconstructionResult RunReconstruction(const ReconstructionOptions& given) {
   if (!o.skip_match) {
     Banner(2, 4, "match");
     t.Restart();
-    auto matcher = MakeMatcher(o.matcher);
+    auto matcher = MakeMatcher(MatcherOptionsFor(o.match, o.matcher));
     r.match = RunMatchStage(db, o.image_path, *matcher, o.match);
     r.stage_seconds.emplace_back("match", t.ElapsedSeconds());
   }

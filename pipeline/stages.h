@@ -133,6 +133,9 @@ struct MatchStats {
 
 MatchStats RunMatchStage(Database& database, const std::string& image_path, DenseMatcherInterface& matcher,
                          const MatchStageOptions& options);
+// The matcher's options as the match stage runs it: refined at full
+// resolution where its keypoints are anchored and refinement is on.
+DenseMatcherOptions MatcherOptionsFor(const MatchStageOptions& stage, DenseMatcherOptions matcher);
 
 // ---- verification ----
 

@@ -123,7 +123,7 @@ int MatchCommand(int argc, char** argv, bool merge) {
   for (const Image& im : db.ReadAllImages()) names.push_back(im.name);
   if (o.pairing.mode != PairingMode::kRetrieval) MakePairs(names, o.pairing);  // bad pair lists fail before the model loads
   Timer total;
-  auto matcher = MakeMatcher(matcher_options);
+  auto matcher = MakeMatcher(MatcherOptionsFor(o, matcher_options));
   if (!dense_store.empty()) {
     StoredDenseMatcher stored(matcher.get(), dense_store);
     RunMatchStage(db, image_path, stored, o);

@@ -51,7 +51,9 @@ void AddImageReaderOptions(OptionParser& p, ImageReaderOptions* o) {
 void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.weights_path", &o->weights_path, "RGM weights file (default: the shipped model)");
   p.Add("Matcher.max_image_size", &o->max_image_size, "longer image side at which the network matches");
-  p.Add("Matcher.iterations", &o->iterations, "refinement iterations at 1/8,1/4,1/2 (default: the model's)");
+  p.Add("Matcher.iterations", &o->iterations,
+        "refinement iterations at 1/8,1/4,1/2 (default: the model's; where rgm match and reconstruct refine "
+        "anchored keypoints at full resolution, none at 1/2)");
   p.Add("Matcher.certainty", &o->certainty, CertaintySourceChoices(),
         "certainty from the uncertainty head, the forward-backward check, their product; auto: head once trained, "
         "else fb");
@@ -69,7 +71,7 @@ void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
         "of its pixels pass the forward-backward check there (0: off)");
   p.Add("Matcher.precision", &o->precision, PrecisionChoices(),
         "the network's convolutions, linear layers and attention in bfloat16 on CPU "
-        "(flows and correlations stay float32); mixed: bfloat16 but the convolutions (feature pyramid, GRU refinement) in float32; auto: where the "
+        "(flows and correlations stay float32); mixed: bfloat16 but the GRU refinement in float32; auto: where the "
         "CPU has bfloat16 natively (avx512_bf16 / amx), mixed on Intel processors without AMX and bfloat16 on the "
         "others, else float32; or what the workspace's first run recorded, so that every node of a cluster "
         "matches alike");

@@ -12,6 +12,7 @@
 #include "matcher/sampling.h"
 #include "matcher/weights.h"
 #include "pipeline/match_cache.h"
+#include "pipeline/stages.h"
 #include "tests/support/test_util.h"
 #include "util/logging.h"
 
@@ -350,6 +351,27 @@ TEST(DenseMatcher, FingerprintLeavesOutThreadsAndPathsButNotWhatChangesMatches) 
 
 // Mixed precision matches as float32 does, to bfloat16's rounding, and its
 // refinement runs in float32 (a different flow from all-bfloat16 at the last bits).
+TEST(DenseMatcher, MatchesRefinedAtFullResolutionSkipTheHalfScaleUnlessTold) {
+  // The match stage refines anchored keypoints at full resolution: the
+  // model's iterations, none at 1/2; sampled keypoints or no refinement keep
+  // all of them, and --Matcher.iterations always wins.
+  MatchStageOptions stage;
+  DenseMatcherOptions o;
+  o.weights_path = std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw";
+  const std::array<int, 3> model = RGMDenseMatcher(o).iterations();
+  ASSERT_GT(model[2], 0);
+  const auto iterations = [](const DenseMatcherOptions& m) { return RGMDenseMatcher(m).iterations(); };
+  EXPECT_EQ(iterations(MatcherOptionsFor(stage, o)), (std::array<int, 3>{model[0], model[1], 0}));
+  DenseMatcherOptions told = o;
+  told.iterations = "3,2,1";
+  EXPECT_EQ(iterations(MatcherOptionsFor(stage, told)), (std::array<int, 3>{3, 2, 1}));
+  stage.keypoints = KeypointSource::kSampled;
+  EXPECT_EQ(iterations(MatcherOptionsFor(stage, o)), model);
+  stage.keypoints = KeypointSource::kAnchored;
+  stage.refinement.enabled = false;
+  EXPECT_EQ(iterations(MatcherOptionsFor(stage, o)), model);
+}
+
 TEST(DenseMatcher, MixedPrecisionMatchesAsFloat32Does) {
   DenseMatcherOptions o;
   o.weights_path = std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw";
