@@ -61,7 +61,8 @@ torch::Tensor Normalize(nn::InstanceNorm2d& norm, const torch::Tensor& x) {
     return norm(x);
   }
   const int64_t b = x.size(0), c = x.size(1), h = x.size(2), w = x.size(3);
-  const auto v = x.permute({0, 2, 3, 1}).reshape({b, h * w, c}).to(torch::kFloat32).contiguous();  // a view of x
+  // [B, H*W, C]: a view of x when x is float32, a float32 copy of a bfloat16 x.
+  const auto v = x.permute({0, 2, 3, 1}).reshape({b, h * w, c}).to(torch::kFloat32).contiguous();
   const auto [mean, rstd] = ChannelStatistics(v, norm->options.eps());
   return ((v - mean) * rstd).to(x.scalar_type()).view({b, h, w, c}).permute({0, 3, 1, 2});  // channels-last
 }

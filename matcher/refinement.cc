@@ -274,11 +274,6 @@ RefinedPoint RefineOne(const RefinementImage& a, const RefinementImage& b, const
                     ws)) {
       return out;
     }
-    // A window this unlike its match at a coarse level almost never passes
-    // min_ncc at full resolution (Herz-Jesus-P8: 0.05 % of the accepted
-    // points had a coarse NCC under 0.3; a third of all seeds fail after
-    // running every level, half of the Gauss-Newton iterations): stop here.
-    if (l > 0 && ncc < o.min_ncc - kCoarseNccMargin) return out;
     if (l > 0) {
       qx = ToLevel(FromLevel(qx, l), l - 1);
       qy = ToLevel(FromLevel(qy, l), l - 1);

@@ -9,9 +9,7 @@
 // Gauss-Newton with gain and bias normalisation, coarse to fine over a
 // Gaussian pyramid). A refined match must pass three checks:
 //   - the solve converged, well conditioned (structure tensor of the window);
-//   - zero-normalised cross-correlation of the final windows >= min_ncc
-//     (a point whose window at a coarser level is under min_ncc - 0.5
-//     stops there);
+//   - zero-normalised cross-correlation of the final windows >= min_ncc;
 //   - the same refinement from q back to A, seeded at p, returns within
 //     max_fb_error px of p (forward-backward check).
 // The match's score becomes certainty x max(0, ncc).
@@ -31,10 +29,6 @@
 #include "util/correspondence.h"
 
 namespace rgm {
-
-// A point stops at a coarser pyramid level whose NCC is below min_ncc by
-// more than this.
-constexpr double kCoarseNccMargin = 0.5;
 
 struct RefinementOptions {
   bool enabled = true;          // refine at the original resolution

@@ -103,8 +103,8 @@ std::string RefinementFingerprint(const RefinementOptions& r) {
   if (!r.enabled) return "refine=0";
   std::ostringstream out;
   out << "refine=1 win=" << r.window << " lev=" << r.levels << " it=" << r.max_iterations << " eps=" << r.epsilon
-      << " aff=" << r.affine << " fb=" << r.max_fb_error << " ncc=" << r.min_ncc << "/coarse-" << kCoarseNccMargin
-      << " eig=" << r.min_eigenvalue << " shift=" << r.max_shift << " keep=" << r.keep_unrefined << "/" << r.unrefined_score_factor;
+      << " aff=" << r.affine << " fb=" << r.max_fb_error << " ncc=" << r.min_ncc << " eig=" << r.min_eigenvalue
+      << " shift=" << r.max_shift << " keep=" << r.keep_unrefined << "/" << r.unrefined_score_factor;
   return out.str();
 }
 
