@@ -92,8 +92,8 @@ int main(int argc, char** argv) {
   }
   if (const char* e = std::getenv("RGM_BENCH_SEARCH")) align.search = std::string(e) != "0";
   rgm::PairAligner aligner(align);
-  // As rgm match sets it (pipeline/match_stage.cc): bfloat16 descriptor products under either low precision.
-  if (matcher_ptr) aligner.SetBfloat16(matcher_ptr->PrecisionName() == "bfloat16" || matcher_ptr->PrecisionName() == "mixed");
+  // As rgm match sets it (pipeline/match_stage.cc).
+  if (matcher_ptr) aligner.SetBfloat16(rgm::PrecisionNameIsBfloat16(matcher_ptr->PrecisionName()));
   const bool adjust = !std::getenv("RGM_BENCH_ADJUST") || std::string(std::getenv("RGM_BENCH_ADJUST")) != "0";
   rgm::KeypointAdjustmentOptions adjustment;  // rgm match's defaults
   if (const char* e = std::getenv("RGM_BENCH_SNAP")) anchor_options.snap_radius = std::atof(e);

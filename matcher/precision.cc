@@ -29,44 +29,50 @@ bool UseBfloat16(Precision precision, bool on_gpu) {
   return ResolvePrecision(precision, on_gpu) != Precision::kFloat32;
 }
 
+namespace {
+// What /proc/cpuinfo says of the first processor, read once.
+struct CpuFeatures {
+  bool intel = false, avx512_bf16 = false, amx_bf16 = false;
+};
+
+const CpuFeatures& ThisCpu() {
+  static const CpuFeatures cpu = [] {
+    CpuFeatures f;
+    std::ifstream in("/proc/cpuinfo");
+    for (std::string line; std::getline(in, line);) {
+      if (line.rfind("vendor_id", 0) == 0) f.intel = line.find("GenuineIntel") != std::string::npos;
+      if (line.rfind("flags", 0) != 0) continue;
+      std::istringstream words(line);
+      for (std::string w; words >> w;) {
+        f.avx512_bf16 = f.avx512_bf16 || w == "avx512_bf16";
+        f.amx_bf16 = f.amx_bf16 || w == "amx_bf16";
+      }
+      break;
+    }
+    return f;
+  }();
+  return cpu;
+}
+}  // namespace
+
 bool CpuHasNativeBfloat16() {
   static const bool has = [] {
     if (const char* forced = std::getenv("RGM_CPU_BFLOAT16"); forced && *forced) return std::string(forced) != "0";
-    std::ifstream in("/proc/cpuinfo");
-    std::string line;
-    while (std::getline(in, line)) {
-      if (line.rfind("flags", 0) != 0) continue;
-      std::istringstream words(line);
-      std::string w;
-      while (words >> w) {
-        if (w == "avx512_bf16" || w == "amx_bf16") return true;
-      }
-      return false;
-    }
-    return false;
+    return ThisCpu().avx512_bf16 || ThisCpu().amx_bf16;
   }();
   return has;
 }
 
 bool CpuPrefersFloat32Refinement() {
-  static const bool prefers = [] {
-    std::ifstream in("/proc/cpuinfo");
-    std::string line;
-    bool intel = false;
-    while (std::getline(in, line)) {
-      if (line.rfind("vendor_id", 0) == 0) intel = line.find("GenuineIntel") != std::string::npos;
-      if (line.rfind("flags", 0) != 0) continue;
-      std::istringstream words(line);
-      bool bf16 = false, amx = false;
-      for (std::string w; words >> w;) {
-        bf16 = bf16 || w == "avx512_bf16";
-        amx = amx || w == "amx_bf16";
-      }
-      return intel && bf16 && !amx;
-    }
-    return false;
-  }();
-  return prefers;
+  const CpuFeatures& cpu = ThisCpu();
+  return cpu.intel && cpu.avx512_bf16 && !cpu.amx_bf16;
+}
+
+bool PrecisionNameIsBfloat16(const std::string& name) {
+  for (const auto& [choice, p] : PrecisionChoices()) {
+    if (choice == name) return p == Precision::kBfloat16 || p == Precision::kMixed;
+  }
+  return false;
 }
 
 // LibTorch 2.4 made autocast's switches per device type (the CPU ones

@@ -42,6 +42,9 @@ bool CpuHasNativeBfloat16();
 // AMD's Zen 4 and AMX double bfloat16's throughput. A rule of the processor,
 // not a timing, so that every run on one machine makes the same matches.
 bool CpuPrefersFloat32Refinement();
+// Whether a matcher's PrecisionName() runs its network in bfloat16 (bfloat16
+// or mixed); false for float32 and for "" (a matcher without the choice).
+bool PrecisionNameIsBfloat16(const std::string& name);
 
 // Autocast to bfloat16 on CPU for the lifetime of the scope (when `enabled`);
 // the previous state is restored after.

@@ -314,7 +314,7 @@ void MatchRun::Settings() {
   // alignment (after the guided rounds) keys its own rows (AlignedKey) and
   // the database's record.
   SettlePrecision(matcher_, main_cache_path);
-  aligner_.SetBfloat16(matcher_.PrecisionName() == "bfloat16" || matcher_.PrecisionName() == "mixed");
+  aligner_.SetBfloat16(PrecisionNameIsBfloat16(matcher_.PrecisionName()));
   const std::string stage_part = " | " + (anchored_ ? AnchorFingerprint(o_.anchors) : SamplingFingerprint(o_.sampling)) +
                                  " | " + RefinementFingerprint(o_.refinement);
   settings_ = {matcher_.Fingerprint() + stage_part, LegacyResultPart(matcher_.Describe() + stage_part)};

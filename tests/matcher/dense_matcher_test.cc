@@ -349,8 +349,6 @@ TEST(DenseMatcher, FingerprintLeavesOutThreadsAndPathsButNotWhatChangesMatches) 
   EXPECT_EQ(automatic.Fingerprint(), bf16.Fingerprint());
 }
 
-// Mixed precision matches as float32 does, to bfloat16's rounding, and its
-// refinement runs in float32 (a different flow from all-bfloat16 at the last bits).
 TEST(DenseMatcher, MatchesRefinedAtFullResolutionSkipTheHalfScaleUnlessTold) {
   // The match stage refines anchored keypoints at full resolution: the
   // model's iterations, none at 1/2; sampled keypoints or no refinement keep
@@ -372,6 +370,8 @@ TEST(DenseMatcher, MatchesRefinedAtFullResolutionSkipTheHalfScaleUnlessTold) {
   EXPECT_EQ(iterations(MatcherOptionsFor(stage, o)), model);
 }
 
+// Mixed precision matches as float32 does, to bfloat16's rounding, and its
+// refinement runs in float32 (a different flow from all-bfloat16 at the last bits).
 TEST(DenseMatcher, MixedPrecisionMatchesAsFloat32Does) {
   DenseMatcherOptions o;
   o.weights_path = std::string(RGM_SOURCE_DIR) + "/models/rgm_small.rgmw";
