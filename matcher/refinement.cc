@@ -26,10 +26,19 @@ inline bool Inside(const cv::Mat& im, float x, float y) {
 inline float ToLevel(float v, int l) { return (v + 0.5f) / static_cast<float>(1 << l) - 0.5f; }
 inline float FromLevel(float v, int l) { return (v + 0.5f) * static_cast<float>(1 << l) - 0.5f; }
 
+// A window of A at one level, ready for Gauss-Newton: the zero-mean template
+// and B's gradients through the local affine map (J^-T grad T), each [n + 8]
+// (the last 8 zero: the vector path reads past a row's end), and the sums
+// every iteration needs.
+struct Template {
+  std::vector<float> t, gx, gy;
+  double sum_t = 0, sum_gx = 0, sum_gy = 0, t_gx = 0, t_gy = 0, var_t = 0, std_t = 0;
+  double i00 = 0, i01 = 0, i11 = 0;  // the inverse of the Gauss-Newton matrix
+};
+
 // Scratch buffers of one thread.
 struct Workspace {
-  std::vector<float> t;       // template, [n + 8] (the last 8 zero: the vector path reads past a row's end)
-  std::vector<float> gx, gy;  // J^-T grad T, [n + 8]
+  Template fine, coarse;      // level 0's template, and the current coarser level's
   std::vector<float> wide;    // template with a 1-px border, [(side+2)^2]
 };
 
@@ -136,17 +145,18 @@ __attribute__((target("avx2,fma"))) WindowSums SumsInsideAvx2(const cv::Mat& b, 
 
 #endif
 
-// Lucas-Kanade of one point at one level: q (level coordinates) updated in
-// place. Returns false when the window is ill-conditioned, flat or leaves B.
-bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* qx, float* qy, const cv::Matx22f& jac,
-                const cv::Matx22f& jac_inv_t, const RefinementOptions& o, bool check_conditioning, float* ncc,
-                Workspace* ws) {
+// A's window at (px, py) of one level as a Template. False when it cannot
+// steer a match: flat, or (check_conditioning) its structure tensor's
+// smallest eigenvalue is under --Refinement.min_eigenvalue.
+bool BuildTemplate(const cv::Mat& a, float px, float py, const cv::Matx22f& jac_inv_t, const RefinementOptions& o,
+                   bool check_conditioning, Template* tp, std::vector<float>* wide_buffer) {
   const int half = o.window / 2, side = 2 * half + 1, wide = side + 2;
   const int n = side * side;
-  ws->t.assign(n + 8, 0.0f);
-  ws->gx.assign(n + 8, 0.0f);
-  ws->gy.assign(n + 8, 0.0f);
-  ws->wide.resize(wide * wide);
+  tp->t.assign(n + 8, 0.0f);
+  tp->gx.assign(n + 8, 0.0f);
+  tp->gy.assign(n + 8, 0.0f);
+  wide_buffer->resize(wide * wide);
+  float* border = wide_buffer->data();
   // Template with a border for central differences.
   const bool template_inside = px - half - 1 >= 0 && py - half - 1 >= 0 && px + half + 1 < a.cols - 1 &&
                                py + half + 1 < a.rows - 1;
@@ -158,7 +168,7 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
     for (int v = 0; v < wide; ++v) {
       const float* r0 = a.ptr<float>(iy + v - half - 1) + (ix - half - 1);
       const float* r1 = a.ptr<float>(iy + v - half) + (ix - half - 1);
-      float* out = ws->wide.data() + v * wide;
+      float* out = border + v * wide;
       for (int u = 0; u < wide; ++u) {
         out[u] = (1 - fy) * ((1 - fx) * r0[u] + fx * r0[u + 1]) + fy * ((1 - fx) * r1[u] + fx * r1[u + 1]);
       }
@@ -167,38 +177,41 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
     for (int v = 0; v < wide; ++v) {
       for (int u = 0; u < wide; ++u) {
         const float x = px + (u - half - 1), y = py + (v - half - 1);
-        ws->wide[v * wide + u] = SampleBilinear<float>(a, x, y);
+        border[v * wide + u] = SampleBilinear<float>(a, x, y);
       }
     }
   }
+  float* t = tp->t.data();
+  float* gx = tp->gx.data();
+  float* gy = tp->gy.data();
   double mean_t = 0;
   double h00 = 0, h01 = 0, h11 = 0;
   for (int v = 0; v < side; ++v) {
     for (int u = 0; u < side; ++u) {
       const int k = v * side + u, c = (v + 1) * wide + (u + 1);
-      const float dx = 0.5f * (ws->wide[c + 1] - ws->wide[c - 1]);
-      const float dy = 0.5f * (ws->wide[c + wide] - ws->wide[c - wide]);
-      ws->t[k] = ws->wide[c];
-      mean_t += ws->t[k];
+      const float dx = 0.5f * (border[c + 1] - border[c - 1]);
+      const float dy = 0.5f * (border[c + wide] - border[c - wide]);
+      t[k] = border[c];
+      mean_t += t[k];
       // Gradient of B in its own pixels: J^-T times the template's gradient.
-      ws->gx[k] = jac_inv_t(0, 0) * dx + jac_inv_t(0, 1) * dy;
-      ws->gy[k] = jac_inv_t(1, 0) * dx + jac_inv_t(1, 1) * dy;
-      h00 += ws->gx[k] * ws->gx[k];
-      h01 += ws->gx[k] * ws->gy[k];
-      h11 += ws->gy[k] * ws->gy[k];
+      gx[k] = jac_inv_t(0, 0) * dx + jac_inv_t(0, 1) * dy;
+      gy[k] = jac_inv_t(1, 0) * dx + jac_inv_t(1, 1) * dy;
+      h00 += gx[k] * gx[k];
+      h01 += gx[k] * gy[k];
+      h11 += gy[k] * gy[k];
     }
   }
   mean_t /= n;
   // The template's sums that every iteration needs (t zero-mean from here).
   double var_t = 0, sum_t = 0, sum_gx = 0, sum_gy = 0, t_gx = 0, t_gy = 0;
   for (int k = 0; k < n; ++k) {
-    ws->t[k] -= static_cast<float>(mean_t);
-    var_t += ws->t[k] * ws->t[k];
-    sum_t += ws->t[k];
-    sum_gx += ws->gx[k];
-    sum_gy += ws->gy[k];
-    t_gx += ws->t[k] * ws->gx[k];
-    t_gy += ws->t[k] * ws->gy[k];
+    t[k] -= static_cast<float>(mean_t);
+    var_t += t[k] * t[k];
+    sum_t += t[k];
+    sum_gx += gx[k];
+    sum_gy += gy[k];
+    t_gx += t[k] * gx[k];
+    t_gy += t[k] * gy[k];
   }
   const double det = h00 * h11 - h01 * h01;
   if (check_conditioning) {
@@ -207,11 +220,31 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
     if (min_eig < o.min_eigenvalue) return false;
   }
   if (det <= 1e-9 || var_t <= 1e-6 * n) return false;
-  const double i00 = h11 / det, i01 = -h01 / det, i11 = h00 / det;
-  const double std_t = std::sqrt(var_t / n);
-  const float* t = ws->t.data();
-  const float* gx = ws->gx.data();
-  const float* gy = ws->gy.data();
+  tp->sum_t = sum_t;
+  tp->sum_gx = sum_gx;
+  tp->sum_gy = sum_gy;
+  tp->t_gx = t_gx;
+  tp->t_gy = t_gy;
+  tp->var_t = var_t;
+  tp->std_t = std::sqrt(var_t / n);
+  tp->i00 = h11 / det;
+  tp->i01 = -h01 / det;
+  tp->i11 = h00 / det;
+  return true;
+}
+
+// Lucas-Kanade of one point at one level against its template: q (level
+// coordinates) updated in place, the correlation of the position returned in
+// *ncc. At level 0 (final), a point whose correlation after give_up_after
+// updates is still under give_up_ncc stops and fails: it would almost never
+// reach min_ncc. Returns false when the window is flat or leaves B.
+bool SolveLevel(const cv::Mat& b, const Template& tp, float* qx, float* qy, const cv::Matx22f& jac, bool final,
+                const RefinementOptions& o, float* ncc) {
+  const int half = o.window / 2, side = 2 * half + 1;
+  const int n = side * side;
+  const float* t = tp.t.data();
+  const float* gx = tp.gx.data();
+  const float* gy = tp.gy.data();
   bool converged = false;
   for (int it = 0;; ++it) {
     if (!Inside(b, *qx, *qy)) return false;
@@ -242,14 +275,15 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
     const double mean_w = s_w / n;
     const double var_w = s_ww - s_w * mean_w;  // sum of (w - mean)^2
     if (var_w <= 1e-6 * n) return false;
-    *ncc = static_cast<float>((s_wt - mean_w * sum_t) / std::sqrt(var_w * var_t));
+    *ncc = static_cast<float>((s_wt - mean_w * tp.sum_t) / std::sqrt(var_w * tp.var_t));
     // The correlation is always that of the position returned.
     if (converged || it == o.max_iterations) break;
+    if (final && it == o.give_up_after && *ncc < o.give_up_ncc) return false;
     // Residual r = alpha (w - mean) - t; the step solves H d = -sum g r.
-    const double alpha = std_t / std::sqrt(var_w / n);
-    const double b0 = alpha * (s_wgx - mean_w * sum_gx) - t_gx;
-    const double b1 = alpha * (s_wgy - mean_w * sum_gy) - t_gy;
-    const double dx = -(i00 * b0 + i01 * b1), dy = -(i01 * b0 + i11 * b1);
+    const double alpha = tp.std_t / std::sqrt(var_w / n);
+    const double b0 = alpha * (s_wgx - mean_w * tp.sum_gx) - tp.t_gx;
+    const double b1 = alpha * (s_wgy - mean_w * tp.sum_gy) - tp.t_gy;
+    const double dx = -(tp.i00 * b0 + tp.i01 * b1), dy = -(tp.i01 * b0 + tp.i11 * b1);
     *qx += static_cast<float>(dx);
     *qy += static_cast<float>(dy);
     converged = dx * dx + dy * dy < o.epsilon * o.epsilon;
@@ -257,7 +291,9 @@ bool SolveLevel(const cv::Mat& a, const cv::Mat& b, float px, float py, float* q
   return true;
 }
 
-// Coarse to fine for one point. Conditioning is checked at level 0.
+// Coarse to fine for one point. Level 0's template is built (and its
+// conditioning checked) first: a point that cannot be refined there costs no
+// coarser iterations.
 RefinedPoint RefineOne(const RefinementImage& a, const RefinementImage& b, const cv::Point2f& p,
                        const cv::Point2f& q0, const cv::Matx22f& jac, int levels, const RefinementOptions& o,
                        Workspace* ws) {
@@ -266,17 +302,20 @@ RefinedPoint RefineOne(const RefinementImage& a, const RefinementImage& b, const
   if (!(std::fabs(det) > 1e-3f) || !std::isfinite(det)) return out;
   const cv::Matx22f inv = jac.inv();
   const cv::Matx22f inv_t = inv.t();
+  if (!BuildTemplate(a.level(0), p.x, p.y, inv_t, o, true, &ws->fine, &ws->wide)) return out;
   levels = std::min({levels, a.levels(), b.levels()});
   float qx = ToLevel(q0.x, levels - 1), qy = ToLevel(q0.y, levels - 1);
   float ncc = 0;
   for (int l = levels - 1; l >= 0; --l) {
-    if (!SolveLevel(a.level(l), b.level(l), ToLevel(p.x, l), ToLevel(p.y, l), &qx, &qy, jac, inv_t, o, l == 0, &ncc,
-                    ws)) {
-      return out;
-    }
     if (l > 0) {
+      if (!BuildTemplate(a.level(l), ToLevel(p.x, l), ToLevel(p.y, l), inv_t, o, false, &ws->coarse, &ws->wide) ||
+          !SolveLevel(b.level(l), ws->coarse, &qx, &qy, jac, false, o, &ncc)) {
+        return out;
+      }
       qx = ToLevel(FromLevel(qx, l), l - 1);
       qy = ToLevel(FromLevel(qy, l), l - 1);
+    } else if (!SolveLevel(b.level(0), ws->fine, &qx, &qy, jac, true, o, &ncc)) {
+      return out;
     }
   }
   out.x = qx;
@@ -299,7 +338,9 @@ void RefinementOptions::Check() const {
   CheckOption(unrefined_score_factor > 0 && unrefined_score_factor <= 1, "Refinement.unrefined_score_factor",
               unrefined_score_factor, "must be in (0, 1]");
   CheckOption(image_cache_mb >= 0, "Refinement.image_cache_mb", image_cache_mb, "must not be negative");
-  RGM_CHECK(epsilon > 0) << "RefinementOptions::epsilon must be positive";  // not a flag
+  // Not flags.
+  RGM_CHECK(epsilon > 0) << "RefinementOptions::epsilon must be positive";
+  RGM_CHECK(give_up_after >= 0) << "RefinementOptions::give_up_after must not be negative";
 }
 
 RefinementImage::RefinementImage(const cv::Mat& pixels, int levels) {

@@ -36,6 +36,13 @@ struct RefinementOptions {
   int levels = 2;               // pyramid levels (1: full resolution only)
   int max_iterations = 12;      // Gauss-Newton iterations per level
   double epsilon = 0.02;        // px: a level stops when the update is smaller
+  // Level 0 gives a point up when its correlation after give_up_after updates
+  // is still under give_up_ncc (not flags; give_up_after past max_iterations:
+  // never). Measured on Herz-Jesus-P8's matching (BENCHMARKS.md, session 22):
+  // 71 k of 321 k refinements were under 0.5 after 3 updates, 241 of them
+  // ended over min_ncc; they had taken 23 updates each, a kept point 11.
+  int give_up_after = 3;
+  double give_up_ncc = 0.5;
   bool affine = true;           // warp the window by the flow's Jacobian
   double max_fb_error = 1.0;    // px: the backward refinement must land this close to p
   double min_ncc = 0.8;         // ZNCC of the final windows

@@ -201,6 +201,10 @@ torch::Tensor RGMImpl::Fine(Cascade* c, const std::array<torch::Tensor, 2>& ref,
   static const std::array<const char*, 3> kHalfScaleParts = {"./local correlation", "./update", "./upsampling"};
   torch::Tensor full;
   for (int s = 1; s <= 2; ++s) {
+    // No iterations at 1/2 (matches refined at full resolution): its hidden
+    // state and context would be thrown away, so the 1/4 flow goes straight
+    // to full resolution.
+    if (s == 2 && iters[2] == 0 && !c->record) break;
     section->emplace(s == 1 ? "./6 refinement 1-4" : "./7 refinement 1-2");
     const int64_t h = s == 1 ? c->H / 4 : c->H / 2, w = s == 1 ? c->W / 4 : c->W / 2;
     const torch::Tensor& r = ref[s - 1];

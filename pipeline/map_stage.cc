@@ -84,7 +84,8 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
     fs::rename(largest, zero);
     fs::rename(tmp, largest);
   }
-  if (o.bundle_adjust) {
+  // --BundleAdjustment.* given: the user asked for the bundle adjuster.
+  if (o.bundle_adjust || !o.colmap.ba_options.empty()) {
     timer.Restart();
     LOG_INFO << "running colmap bundle_adjuster on the largest model";
     RunBundleAdjuster(o.colmap, zero.string());

@@ -199,7 +199,9 @@ void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o) {
 
 void AddMapOptions(OptionParser& p, MapStageOptions* o) {
   AddColmapPath(p, &o->colmap);
-  p.Add("bundle_adjust", &o->bundle_adjust, "run colmap bundle_adjuster on the largest model");
+  p.Add("bundle_adjust", &o->bundle_adjust,
+        "run colmap bundle_adjuster on the largest model after the mapper (whose last step is already a global "
+        "bundle adjustment; any --BundleAdjustment.* option runs it too)");
   p.Add("Retriangulation.max_error", &o->retriangulation_max_error,
         "pixels; > 0: second pass of colmap point_triangulator (merge/complete/filter at this error) and "
         "bundle_adjuster on the model (0: off)");

@@ -190,6 +190,49 @@ TEST(Refinement, RejectsASeedThirtyPixelsOff) {
   EXPECT_EQ(accepted, 0);
 }
 
+TEST(Refinement, GivingUpEarlyKeepsWhatRefinesAndTheSamePositions) {
+  // B: A's texture shifted on its right half; on its left, the texture
+  // stretched and moved, so that the seeds land on unrelated windows.
+  const Texture texture(6);
+  const cv::Point2f shift(2.4f, -1.7f);
+  const RefinementImage a(texture.Render(320, 240, [](cv::Point2d p) { return p; }), 2);
+  const RefinementImage b(texture.Render(320, 240, [&](cv::Point2d p) {
+    return p.x >= 160 ? cv::Point2d(p.x - shift.x, p.y - shift.y) : cv::Point2d(p.x * 1.1 + 40, p.y);
+  }), 2);
+  std::vector<cv::Point2f> p, q0;
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<float> noise(-3.0f, 3.0f);
+  for (const auto& x : GridPoints(320, 240, 16, 9)) {
+    p.push_back(x);
+    q0.emplace_back(x.x + shift.x + noise(rng), x.y + shift.y + noise(rng));
+  }
+  RefinementOptions never;
+  never.give_up_after = never.max_iterations + 1;
+  const RefinementOptions shipped;
+  ASSERT_LE(shipped.give_up_after, shipped.max_iterations);
+  const auto full = RefinePoints(a, b, p, q0, {}, never);
+  const auto early = RefinePoints(a, b, p, q0, {}, shipped);
+  int kept_right = 0, full_right = 0, wrong_left = 0;
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (early[i].ok) {
+      // Giving up only removes points: a point it keeps is refined exactly as before.
+      ASSERT_TRUE(full[i].ok) << i;
+      EXPECT_EQ(early[i].x, full[i].x);
+      EXPECT_EQ(early[i].y, full[i].y);
+    }
+    const bool right = q0[i].x >= 176;  // well inside B's shifted half
+    if (right) {
+      full_right += full[i].ok;
+      kept_right += early[i].ok;
+    } else if (q0[i].x < 144) {
+      wrong_left += early[i].ok;
+    }
+  }
+  EXPECT_GT(full_right, 100);
+  EXPECT_GE(kept_right, full_right - 1);
+  EXPECT_EQ(wrong_left, 0);
+}
+
 TEST(Refinement, FlatWindowsAreRejected) {
   const cv::Mat flat(120, 160, CV_8UC1, cv::Scalar(90));
   const RefinementImage a(flat, 2), b(flat, 2);
