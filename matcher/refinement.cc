@@ -237,7 +237,10 @@ bool BuildTemplate(const cv::Mat& a, float px, float py, const cv::Matx22f& jac_
 // coordinates) updated in place, the correlation of the position returned in
 // *ncc. At level 0 (final), a point whose correlation after give_up_after
 // updates is still under give_up_ncc stops and fails: it would almost never
-// reach min_ncc. Returns false when the window is flat or leaves B.
+// reach min_ncc. (Not at the coarser levels: a seed 8-12 px off is still
+// travelling there, and rgm_bench_refinement's capture at 10 px fell 68 ->
+// 62 % with a give-up under 0.2 at level 1.) Returns false when the window is
+// flat or leaves B.
 bool SolveLevel(const cv::Mat& b, const Template& tp, float* qx, float* qy, const cv::Matx22f& jac, bool final,
                 const RefinementOptions& o, float* ncc) {
   const int half = o.window / 2, side = 2 * half + 1;

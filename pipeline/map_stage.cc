@@ -46,6 +46,13 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   for (const char* ratio : {"Mapper.ba_global_images_ratio", "Mapper.ba_global_points_ratio"}) {
     if (!options.count(ratio)) options[ratio] = "1.3";
   }
+  // One local bundle adjustment per registered image instead of up to two
+  // (the second reruns it after merging and completing tracks). Measured
+  // (BENCHMARKS.md, session 22, the mapper alone on fixed databases, twice
+  // each): Herz-Jesus-P25 20.3-20.8 -> 17.8-18.6 s, fountain-P11 6.8 ->
+  // 6.4-6.5 s, Herz-Jesus-P8 4.0 -> 3.2-3.5 s; reconstruction AUC@5 92.57,
+  // 93.01 and 93.47 before, 92.57, 93.01 and 93.54 after.
+  if (!options.count("Mapper.ba_local_max_refinements")) options["Mapper.ba_local_max_refinements"] = "1";
   return options;
 }
 
