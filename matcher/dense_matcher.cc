@@ -395,6 +395,21 @@ torch::Tensor RGMDenseMatcher::GroupCertainty(const RGMOutput& out, const std::v
     cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,
                                                      out.feat_half_tgt, flow)).squeeze(1);
   }
+  if (use_fb_ && !use_head_ && flow.device().is_cpu() && flow.scalar_type() == torch::kFloat32) {
+    // The forward-backward check and the inside masks in one pass a field
+    // (the tensor path below took 10 ms a pair at 576 x 384).
+    std::vector<torch::Tensor> masks(2 * n);
+    for (int64_t i = 0; i < n; ++i) {
+      const PreparedPair& p = prep[group[i]];
+      masks[i] = ForwardBackwardInsideMask(flow[i], flow[n + i], options_.fb_alpha1, options_.fb_alpha2,
+                                           p.work_a.width, p.work_a.height, p.work_b.width, p.work_b.height);
+      masks[n + i] = ForwardBackwardInsideMask(flow[n + i], flow[i], options_.fb_alpha1, options_.fb_alpha2,
+                                               p.work_b.width, p.work_b.height, p.work_a.width, p.work_a.height);
+    }
+    cert = torch::stack(masks, 0);
+    if (out.stopped_early) cert.zero_();  // no overlap: no matches
+    return cert;
+  }
   if (use_fb_) {
     auto ab = flow.slice(0, 0, n), ba = flow.slice(0, n, 2 * n);
     auto fb = torch::cat({ForwardBackwardMask(ab, ba, options_.fb_alpha1, options_.fb_alpha2),

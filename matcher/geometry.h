@@ -36,4 +36,15 @@ torch::Tensor ResizeBilinear(const torch::Tensor& input, int64_t height, int64_t
 torch::Tensor ForwardBackwardMask(const torch::Tensor& flow_fw, const torch::Tensor& flow_bw,
                                   double alpha1 = 0.05, double alpha2 = 0.5);
 
+// ForwardBackwardMask of one flow field and its reverse ([2, H, W] each,
+// float32 on the CPU, contiguous) times the field's inside mask, in one pass
+// over the pixels and as float 0/1 [H, W]: 1 where the check holds, p lies in
+// the reference's top-left ref_width x ref_height and p + F(p) within
+// [-0.5, tgt_width - 0.5] x [-0.5, tgt_height - 0.5]. Bilinear sampling as
+// grid_sample's (zeros outside, pixel centres at the ends), so it differs from
+// the tensor path only by rounding (tested).
+torch::Tensor ForwardBackwardInsideMask(const torch::Tensor& flow_fw, const torch::Tensor& flow_bw, double alpha1,
+                                        double alpha2, int64_t ref_width, int64_t ref_height, int64_t tgt_width,
+                                        int64_t tgt_height);
+
 }  // namespace rgm

@@ -24,6 +24,33 @@ namespace {
 
 RGMOptions Tiny() { return PresetOptions("tiny"); }
 
+TEST(Geometry, OnePassForwardBackwardMaskEqualsTheTensorPath) {
+  // A smooth flow and its reverse, noisy on part of the field (so the check
+  // both holds and fails), against ForwardBackwardMask times the inside mask.
+  torch::manual_seed(3);
+  const int64_t h = 96, w = 128;
+  auto coarse = 6.0 * torch::randn({1, 2, 6, 8});
+  auto fw = torch::nn::functional::interpolate(
+                coarse, torch::nn::functional::InterpolateFuncOptions().size(std::vector<int64_t>{h, w})
+                            .mode(torch::kBilinear).align_corners(false))[0];
+  auto noise = torch::randn({2, h, w}) * (torch::rand({1, h, w}) < 0.4).to(torch::kFloat32) * 3.0;
+  auto bw = (-fw + noise).contiguous();
+  fw = fw.contiguous();
+  const int64_t ref_w = 120, ref_h = 90, tgt_w = 110, tgt_h = 96;
+  const auto fb = ForwardBackwardMask(fw.unsqueeze(0), bw.unsqueeze(0), 0.05, 0.5)[0];
+  const auto grid = CoordsGrid(1, h, w, fw.options())[0] + fw;
+  const auto x = grid[0], y = grid[1];
+  auto inside = (x >= -0.5) & (x <= tgt_w - 0.5) & (y >= -0.5) & (y <= tgt_h - 0.5);
+  auto ref_ok = torch::zeros({h, w}, torch::kBool);
+  ref_ok.slice(0, 0, ref_h).slice(1, 0, ref_w).fill_(true);
+  const auto expected = (fb & inside & ref_ok).to(torch::kFloat32);
+  const auto fused = ForwardBackwardInsideMask(fw, bw, 0.05, 0.5, ref_w, ref_h, tgt_w, tgt_h);
+  const double ones = expected.sum().item<double>();
+  EXPECT_GT(ones, 0.2 * h * w);
+  EXPECT_LT(ones, 0.8 * h * w);
+  EXPECT_LE((fused != expected).sum().item<int64_t>(), 2);  // rounding at the threshold only
+}
+
 TEST(Network, OutputShapesAndFiniteness) {
   torch::manual_seed(0);
   MatcherNet net(Tiny());
