@@ -395,29 +395,23 @@ torch::Tensor RGMDenseMatcher::GroupCertainty(const RGMOutput& out, const std::v
     cert = torch::sigmoid(net_->uncertainty->forward(out.image_ref, out.image_tgt, out.feat_half_ref,
                                                      out.feat_half_tgt, flow)).squeeze(1);
   }
-  if (use_fb_ && !use_head_ && flow.device().is_cpu() && flow.scalar_type() == torch::kFloat32) {
-    // The forward-backward check and the inside masks in one pass a field
-    // (the tensor path below took 10 ms a pair at 576 x 384).
-    std::vector<torch::Tensor> masks(2 * n);
-    for (int64_t i = 0; i < n; ++i) {
-      const PreparedPair& p = prep[group[i]];
-      masks[i] = ForwardBackwardInsideMask(flow[i], flow[n + i], options_.fb_alpha1, options_.fb_alpha2,
-                                           p.work_a.width, p.work_a.height, p.work_b.width, p.work_b.height);
-      masks[n + i] = ForwardBackwardInsideMask(flow[n + i], flow[i], options_.fb_alpha1, options_.fb_alpha2,
-                                               p.work_b.width, p.work_b.height, p.work_a.width, p.work_a.height);
-    }
-    cert = torch::stack(masks, 0);
-    if (out.stopped_early) cert.zero_();  // no overlap: no matches
-    return cert;
-  }
-  if (use_fb_) {
+  // The forward-backward check alone (the shipped model's certainty) on the
+  // CPU: the check and the inside masks in one pass a field (the tensor path
+  // took 10 ms a pair at 576 x 384).
+  const bool one_pass = use_fb_ && !use_head_ && flow.device().is_cpu() && flow.scalar_type() == torch::kFloat32;
+  if (use_fb_ && !one_pass) {
     auto ab = flow.slice(0, 0, n), ba = flow.slice(0, n, 2 * n);
     auto fb = torch::cat({ForwardBackwardMask(ab, ba, options_.fb_alpha1, options_.fb_alpha2),
                           ForwardBackwardMask(ba, ab, options_.fb_alpha1, options_.fb_alpha2)}, 0)
                   .to(torch::kFloat32);
     cert = cert.defined() ? cert * fb : fb;
   }
-  auto inside = [&](const cv::Size& ref, const cv::Size& tgt, int64_t i) {
+  // Field i (reference `ref`, target `tgt`; its reverse field is `rev`).
+  auto mask = [&](const cv::Size& ref, const cv::Size& tgt, int64_t i, int64_t rev) {
+    if (one_pass) {
+      return ForwardBackwardInsideMask(flow[i], flow[rev], options_.fb_alpha1, options_.fb_alpha2, ref.width,
+                                       ref.height, tgt.width, tgt.height);
+    }
     auto grid = CoordsGrid(1, padded.height, padded.width, flow.options()).squeeze(0) + flow[i];
     auto x = grid[0], y = grid[1];
     auto target_ok = (x >= -0.5) & (x <= tgt.width - 0.5) & (y >= -0.5) & (y <= tgt.height - 0.5);
@@ -429,10 +423,11 @@ torch::Tensor RGMDenseMatcher::GroupCertainty(const RGMOutput& out, const std::v
   std::vector<torch::Tensor> masks(2 * n);
   for (int64_t i = 0; i < n; ++i) {
     const PreparedPair& p = prep[group[i]];
-    masks[i] = inside(p.work_a, p.work_b, i);
-    masks[n + i] = inside(p.work_b, p.work_a, n + i);
+    masks[i] = mask(p.work_a, p.work_b, i, n + i);
+    masks[n + i] = mask(p.work_b, p.work_a, n + i, i);
   }
-  cert = (cert * torch::stack(masks, 0)).to(torch::kCPU);
+  const torch::Tensor valid = torch::stack(masks, 0);
+  cert = (cert.defined() ? cert * valid : valid).to(torch::kCPU);
   if (out.stopped_early) cert.zero_();  // no overlap: no matches
   return cert;
 }

@@ -9,7 +9,9 @@
 // Gauss-Newton with gain and bias normalisation, coarse to fine over a
 // Gaussian pyramid). A refined match must pass three checks:
 //   - the solve converged, well conditioned (structure tensor of the window);
-//   - zero-normalised cross-correlation of the final windows >= min_ncc;
+//   - zero-normalised cross-correlation of the final windows >= min_ncc
+//     (a point still under give_up_ncc after give_up_after updates at full
+//     resolution stops there);
 //   - the same refinement from q back to A, seeded at p, returns within
 //     max_fb_error px of p (forward-backward check).
 // The match's score becomes certainty x max(0, ncc).
