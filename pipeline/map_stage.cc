@@ -28,8 +28,8 @@ namespace {
 std::map<std::string, std::string> MapperOptionsFor(const std::string& database_path,
                                                     const std::map<std::string, std::string>& given) {
   std::map<std::string, std::string> options = given;
+  const int64_t images = Database(database_path).NumImages();
   if (!options.count("Mapper.min_model_size")) {
-    const int64_t images = Database(database_path).NumImages();
     const int64_t limit = std::min<int64_t>(10, std::max<int64_t>(3, images / 2));
     if (limit < 10) {
       options["Mapper.min_model_size"] = std::to_string(limit);
@@ -38,13 +38,18 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
     }
   }
   // Global bundle adjustments when the model has grown by 30 % in images or
-  // points (colmap's 10 % gives ~3x as many on a long collection of dense
-  // matches). Measured (BENCHMARKS.md, session 18): the map stage of a
-  // 200-image collection 412 -> 317 s, model AUC@5 97.2 -> 97.1; fountain-P11
-  // 13.0 -> 10.6 s, Herz-Jesus-P25 37.2 / 43.7 -> 34.3 / 36.4 s,
-  // Herz-Jesus-P8 7.3 -> 5.8 s, each at the same AUC.
+  // points, from 100 images on when it has doubled (colmap's 10 % growth from
+  // the first two images to 200 is ~48 of them, 30 % ~17, doubling ~7, each
+  // over every dense track; the local adjustments hold the model between
+  // them, and the mapper ends with one). Measured, the mapper alone on fixed
+  // databases: a 200-image collection 412 s at 1.1 and 317 s at 1.3
+  // (BENCHMARKS.md session 18, model AUC@5 97.2 and 97.1), 248 s at 1.3 and
+  // 182 s at 2.0 (session 23, 97.24 and 97.11). Not below 100 images: there
+  // the early adjustments decide what registers and cost little. A weak
+  // 6-image scene (tests/pipeline/slurm_test.cc) registered 6 images up to
+  // 1.5 and 4 from 1.6; Herz-Jesus-P25 saved 2.6 s at 2.0 (17.5 -> 15 s).
   for (const char* ratio : {"Mapper.ba_global_images_ratio", "Mapper.ba_global_points_ratio"}) {
-    if (!options.count(ratio)) options[ratio] = "1.3";
+    if (!options.count(ratio)) options[ratio] = images >= 100 ? "2.0" : "1.3";
   }
   // One local bundle adjustment per registered image instead of up to two
   // (the second reruns it after merging and completing tracks). Measured
@@ -53,6 +58,14 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // 6.4-6.5 s, Herz-Jesus-P8 4.0 -> 3.2-3.5 s; reconstruction AUC@5 92.57,
   // 93.01 and 93.47 before, 92.57, 93.01 and 93.54 after.
   if (!options.count("Mapper.ba_local_max_refinements")) options["Mapper.ba_local_max_refinements"] = "1";
+  // A global bundle adjustment stops when an iteration lowers the cost by
+  // less than a millionth (Ceres's default; colmap's 0 runs on to the
+  // parameter tolerance or 50 iterations). Measured (BENCHMARKS.md, session
+  // 23, the mapper alone, twice each): Herz-Jesus-P25 18.3-18.4 -> 16.1 s,
+  // fountain-P11 6.6 -> 6.2 s, Herz-Jesus-P8 3.3 -> 3.1 s, AUC@5 within 0.005
+  // on each; the 200-image collection at 2.0, 182 -> 138 s, AUC@5 97.11 ->
+  // 97.20.
+  if (!options.count("Mapper.ba_global_function_tolerance")) options["Mapper.ba_global_function_tolerance"] = "1e-6";
   return options;
 }
 
