@@ -18,8 +18,6 @@ const ChoiceTable<MapperType>& MapperTypeChoices() {
   return table;
 }
 
-namespace {
-
 // colmap mapper keeps a model only when it has --Mapper.min_model_size (10)
 // images or more: on a small collection where two images do not belong, the
 // other nine are reconstructed, discarded and tried again from every initial
@@ -44,7 +42,8 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // them, and the mapper ends with one). Measured, the mapper alone on fixed
   // databases: a 200-image collection 412 s at 1.1 and 317 s at 1.3
   // (BENCHMARKS.md session 18, model AUC@5 97.2 and 97.1), 248 s at 1.3 and
-  // 182 s at 2.0 (session 23, 97.24 and 97.11). Not below 100 images: there
+  // 182 s at 2.0 (session 23, 97.24 and 97.11); 100 images 66 s at 1.3 and
+  // 52 s at 2.0 (97.38 and 97.57). Not below 100 images: there
   // the early adjustments decide what registers and cost little. A weak
   // 6-image scene (tests/pipeline/slurm_test.cc) registered 6 images up to
   // 1.5 and 4 from 1.6; Herz-Jesus-P25 saved 2.6 s at 2.0 (17.5 -> 15 s).
@@ -58,16 +57,15 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // 6.4-6.5 s, Herz-Jesus-P8 4.0 -> 3.2-3.5 s; reconstruction AUC@5 92.57,
   // 93.01 and 93.47 before, 92.57, 93.01 and 93.54 after.
   if (!options.count("Mapper.ba_local_max_refinements")) options["Mapper.ba_local_max_refinements"] = "1";
-  // A global bundle adjustment stops when an iteration lowers the cost by
-  // less than a millionth (Ceres's default; colmap's 0 runs on to the
-  // parameter tolerance or 50 iterations). Measured (BENCHMARKS.md, session
-  // 23, the mapper alone, twice each): Herz-Jesus-P25 18.3-18.4 -> 16.1 s,
-  // fountain-P11 6.6 -> 6.2 s, Herz-Jesus-P8 3.3 -> 3.1 s, AUC@5 within 0.005
-  // on each; the 200-image collection at 2.0, 182 -> 138 s, AUC@5 97.11 ->
-  // 97.20.
-  if (!options.count("Mapper.ba_global_function_tolerance")) options["Mapper.ba_global_function_tolerance"] = "1e-6";
+  // Not Ceres's function tolerance for the global adjustments
+  // (--Mapper.ba_global_function_tolerance 1e-6 instead of colmap's 0): 7-14 %
+  // faster on the development scenes, but the 50-image collection of
+  // scripts/scale_benchmark.sh came out wrong with it, every image registered
+  // and poses 89 degrees off (BENCHMARKS.md, session 23).
   return options;
 }
+
+namespace {
 
 MapStats RunIncremental(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& o) {

@@ -203,6 +203,12 @@ struct MapStats {
   double seconds_bundle_adjuster = 0;
 };
 
+// The options passed to colmap mapper: `given` (--Mapper.* of the command
+// line) and, where not given, rgm's defaults, each measured (their comments in
+// pipeline/map_stage.cc). Some depend on the database's image count.
+std::map<std::string, std::string> MapperOptionsFor(const std::string& database_path,
+                                                    const std::map<std::string, std::string>& given);
+
 // Incremental: colmap mapper into WS/sparse, the largest model renamed to
 // WS/sparse/0, then colmap bundle_adjuster on it in place. Global: the pose
 // graph (options.global) and triangulation into WS/sparse/0. Either way the

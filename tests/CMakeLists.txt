@@ -21,6 +21,7 @@ add_executable(rgm_tests
   train/readers_test.cc
   global/global_mapper_test.cc
   pipeline/end_to_end_test.cc
+  pipeline/map_options_test.cc
   pipeline/reliability_test.cc
   pipeline/shard_test.cc
   pipeline/slurm_test.cc
