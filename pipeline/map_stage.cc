@@ -43,10 +43,10 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // databases: a 200-image collection 412 s at 1.1 and 317 s at 1.3
   // (BENCHMARKS.md session 18, model AUC@5 97.2 and 97.1), 248 s at 1.3 and
   // 182 s at 2.0 (session 23, 97.24 and 97.11); 100 images 66 s at 1.3 and
-  // 52 s at 2.0 (97.38 and 97.57). Not below 100 images: there
-  // the early adjustments decide what registers and cost little. A weak
-  // 6-image scene (tests/pipeline/slurm_test.cc) registered 6 images up to
-  // 1.5 and 4 from 1.6; Herz-Jesus-P25 saved 2.6 s at 2.0 (17.5 -> 15 s).
+  // 52 s at 2.0 (97.38 and 97.57). Not below 100 images: there the early
+  // adjustments decide what registers, and they cost little. A weak 6-image
+  // scene (tests/pipeline/slurm_test.cc) registered 6 images up to 1.5 and 4
+  // from 1.6; Herz-Jesus-P25 would have saved 2.6 s at 2.0 (17.5 -> 15 s).
   for (const char* ratio : {"Mapper.ba_global_images_ratio", "Mapper.ba_global_points_ratio"}) {
     if (!options.count(ratio)) options[ratio] = images >= 100 ? "2.0" : "1.3";
   }
