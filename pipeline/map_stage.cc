@@ -25,6 +25,7 @@ const ChoiceTable<MapperType>& MapperTypeChoices() {
 // the limit is half the collection (at least 3), 10 from 20 images on.
 std::map<std::string, std::string> MapperOptionsFor(const std::string& database_path,
                                                     const std::map<std::string, std::string>& given) {
+  RequireDatabase(database_path);  // Database() would make an empty one
   std::map<std::string, std::string> options = given;
   const int64_t images = Database(database_path).NumImages();
   if (!options.count("Mapper.min_model_size")) {

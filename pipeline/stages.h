@@ -205,7 +205,8 @@ struct MapStats {
 
 // The options passed to colmap mapper: `given` (--Mapper.* of the command
 // line) and, where not given, rgm's defaults, each measured (their comments in
-// pipeline/map_stage.cc). Some depend on the database's image count.
+// pipeline/map_stage.cc). Some depend on the database's image count; a
+// database that does not exist is a UserError naming it.
 std::map<std::string, std::string> MapperOptionsFor(const std::string& database_path,
                                                     const std::map<std::string, std::string>& given);
 
