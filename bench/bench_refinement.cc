@@ -6,7 +6,8 @@
 //   rgm_bench_refinement IMAGE [IMAGE ...]
 // Prints, per seed error, the share of seeds refined to within 1 px of the
 // truth, the share accepted but wrong (> 1 px), and the share rejected.
-// RGM_BENCH_SCALAR=1: the window sums without AVX2 (matcher/refinement.h).
+// RGM_BENCH_SCALAR=1: the window sums without AVX2 (matcher/refinement.h);
+// RGM_BENCH_COARSE_GIVE_UP=x: RefinementOptions::coarse_give_up_ncc.
 #include <chrono>
 #include <cstdio>
 #include <opencv2/imgcodecs.hpp>
@@ -29,7 +30,9 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "usage: %s IMAGE [IMAGE ...]\n", argv[0]);
     return 1;
   }
-  const rgm::RefinementOptions o;
+  rgm::RefinementOptions o;
+  // RGM_BENCH_COARSE_GIVE_UP=x: the coarser levels' give-up correlation (0: never).
+  if (const char* g = std::getenv("RGM_BENCH_COARSE_GIVE_UP")) o.coarse_give_up_ncc = std::atof(g);
   const std::vector<double> errors = {0.5, 1, 2, 3, 4, 6, 8, 10, 12, 16, 24};
   std::vector<int64_t> good(errors.size()), wrong(errors.size()), total(errors.size());
   std::mt19937 rng(3);

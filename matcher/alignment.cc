@@ -878,8 +878,13 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
                                 const ImageView& b, std::vector<Correspondence> matches,
                                 const AnchorPoints& anchors_a, const AnchorPoints& anchors_b,
                                 const RefinementImage& image_a, const RefinementImage& image_b,
-                                const AnchorOptions& anchors, const RefinementOptions& refinement) {
+                                const AnchorOptions& anchors, const RefinementOptions& first_pass_refinement) {
   AlignedPairResult r;
+  // No give-up at the coarse level here: a seed predicted through a feature
+  // match's similarity, or a look-up on a canvas of a large scale change,
+  // may be 10 px off and still travelling there (matcher/refinement.h).
+  RefinementOptions refinement = first_pass_refinement;
+  refinement.coarse_give_up_ncc = 0;
   const AlignmentOptions& o = aligner.options();
   r.first_support = r.support = GeometricSupport(matches, o.support_max_error);
   r.matches = std::move(matches);

@@ -57,16 +57,19 @@ struct Link {
   float score;
 };
 
-// Anchors of `src` looked up in `flow`, refined in `dst` and snapped to its
-// anchors. Links are (src index, dst index).
+// Anchors of `src` (but those marked in `skip`, when given) looked up in
+// `flow`, refined in `dst` and snapped to its anchors. Links are (src index,
+// dst index).
 void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& dst,
             const AnchorGrid& dst_grid, const RefinementImage& image_src, const RefinementImage& image_dst,
-            const AnchorOptions& o, const RefinementOptions& r, std::vector<Link>* links, AnchorMatchStats* stats) {
+            const AnchorOptions& o, const RefinementOptions& r, const std::vector<char>& skip, std::vector<Link>* links,
+            AnchorMatchStats* stats) {
   std::vector<int> index;
   std::vector<cv::Point2f> p, q0;
   std::vector<cv::Matx22f> jac;
   std::vector<float> cert, radius;
   for (size_t i = 0; i < src.size(); ++i) {
+    if (!skip.empty() && skip[i]) continue;
     const float x = FromColmapPixel(src[i][0]), y = FromColmapPixel(src[i][1]);
     const float c = flow.Certainty(x, y);
     if (c < o.min_certainty) continue;
@@ -163,8 +166,17 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
   AnchorMatchStats local;
   const AnchorGrid grid_a(anchors_a, o.snap_radius), grid_b(anchors_b, o.snap_radius);
   std::vector<Link> ab, ba;
-  LookUp(dense.ab(), anchors_a, anchors_b, grid_b, image_a, image_b, o, r, &ab, &local);
-  LookUp(dense.ba(), anchors_b, anchors_a, grid_a, image_b, image_a, o, r, &ba, &local);
+  LookUp(dense.ab(), anchors_a, anchors_b, grid_b, image_a, image_b, o, r, {}, &ab, &local);
+  // B's anchors that an A -> B link snapped to are not looked up again: the
+  // link's backward check already refined that window back into A. Measured
+  // on Herz-Jesus-P25 (BENCHMARKS.md session 24): 1.44 M -> 1.32 M
+  // refinements, look-up and refinement 18.5 -> 17.2 s, the same
+  // reconstruction (AUC@5 92.57 -> 92.56).
+  std::vector<char> linked_b(anchors_b.size(), 0);
+  for (const Link& l : ab) {
+    if (l.b >= 0) linked_b[l.b] = 1;
+  }
+  LookUp(dense.ba(), anchors_b, anchors_a, grid_a, image_b, image_a, o, r, linked_b, &ba, &local);
   // Both directions as (anchor of A, anchor of B); closest snaps first.
   struct Candidate {
     int a, b;

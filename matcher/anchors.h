@@ -2,8 +2,9 @@
 // original resolution where refinement is well conditioned (Shi-Tomasi
 // corners with sub-pixel positions). Every pair looks the dense flow up at
 // image 1's anchors, refines the end in image 2 (matcher/refinement.h) and
-// snaps it to image 2's nearest anchor when close; both directions are
-// united one-to-one, closest snap first. A physical point then keeps the
+// snaps it to image 2's nearest anchor when close; both directions (image 2's
+// anchors that image 1's already reached are not looked up again) are united
+// one-to-one, closest snap first. A physical point then keeps the
 // same keypoint in every pair, so COLMAP's tracks grow across views instead
 // of ending after two (per-pair samples land in a different place each time).
 #pragma once

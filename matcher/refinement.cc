@@ -235,12 +235,10 @@ bool BuildTemplate(const cv::Mat& a, float px, float py, const cv::Matx22f& jac_
 
 // Lucas-Kanade of one point at one level against its template: q (level
 // coordinates) updated in place, the correlation of the position returned in
-// *ncc. At level 0 (final), a point whose correlation after give_up_after
-// updates is still under give_up_ncc stops and fails: it would almost never
-// reach min_ncc. (Not at the coarser levels: a seed 8-12 px off is still
-// travelling there, and rgm_bench_refinement's capture at 10 px fell 68 ->
-// 62 % with a give-up under 0.2 at level 1.) Returns false when the window is
-// flat or leaves B.
+// *ncc. A point whose correlation after give_up_after updates is still under
+// give_up_ncc (level 0, final) or coarse_give_up_ncc (the coarser levels)
+// stops and fails: it would almost never reach min_ncc. Returns false when
+// the window is flat or leaves B.
 bool SolveLevel(const cv::Mat& b, const Template& tp, float* qx, float* qy, const cv::Matx22f& jac, bool final,
                 const RefinementOptions& o, float* ncc) {
   const int half = o.window / 2, side = 2 * half + 1;
@@ -281,7 +279,7 @@ bool SolveLevel(const cv::Mat& b, const Template& tp, float* qx, float* qy, cons
     *ncc = static_cast<float>((s_wt - mean_w * tp.sum_t) / std::sqrt(var_w * tp.var_t));
     // The correlation is always that of the position returned.
     if (converged || it == o.max_iterations) break;
-    if (final && it == o.give_up_after && *ncc < o.give_up_ncc) return false;
+    if (it == o.give_up_after && *ncc < (final ? o.give_up_ncc : o.coarse_give_up_ncc)) return false;
     // Residual r = alpha (w - mean) - t; the step solves H d = -sum g r.
     const double alpha = tp.std_t / std::sqrt(var_w / n);
     const double b0 = alpha * (s_wgx - mean_w * tp.sum_gx) - tp.t_gx;

@@ -58,6 +58,15 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // 6.4-6.5 s, Herz-Jesus-P8 4.0 -> 3.2-3.5 s; reconstruction AUC@5 92.57,
   // 93.01 and 93.47 before, 92.57, 93.01 and 93.54 after.
   if (!options.count("Mapper.ba_local_max_refinements")) options["Mapper.ba_local_max_refinements"] = "1";
+  // Below 100 images every bundle adjustment on one thread: colmap starts
+  // Ceres's threads from 50000 residuals, and for adjustments of this size
+  // they cost more than they give. Measured, the mapper alone on fixed
+  // databases (BENCHMARKS.md, sessions 23 and 24): fountain-P11 6.4 -> 4.9 s,
+  // Herz-Jesus-P25 17.6 -> 15.3-16.0 s, the same models; at 200 images
+  // 256 s against 248 s, so not there.
+  if (images < 100 && !options.count("Mapper.ba_min_num_residuals_for_multi_threading")) {
+    options["Mapper.ba_min_num_residuals_for_multi_threading"] = "1000000000";
+  }
   // Not Ceres's function tolerance for the global adjustments
   // (--Mapper.ba_global_function_tolerance 1e-6 instead of colmap's 0): 7-14 %
   // faster on the development scenes, but the 50-image collection of

@@ -3,7 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
+#include <map>
 #include <random>
+#include <set>
 #include <ATen/Parallel.h>
 
 #include "matcher/anchors.h"
@@ -361,6 +364,36 @@ TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
 // A track joined to a second keypoint of one image (a neighbouring corner
 // matched in one pair) is still adjusted: the conflicting match is left out
 // of the track, not the whole track dropped.
+// Image B's anchors that A's look-up already reached (its backward check
+// refined them back into A) are not looked up again from B.
+TEST(Anchors, AnchorsReachedFromTheFirstImageAreNotLookedUpAgain) {
+  AnchorOptions anchor_options;
+  anchor_options.min_certainty = 0.5;
+  testing::TempDir dir;
+  const testing::SyntheticDataset data =
+      testing::RenderDataset(TestScene(7), ArcCameras(2, 480, 360, 5.0, 10.0, 1.0), dir.File("images"));
+  testing::GroundTruthMatcher matcher(&data);
+  const cv::Mat pixels_a = ReadImage(dir.File("images/" + data.names[0]));
+  const cv::Mat pixels_b = ReadImage(dir.File("images/" + data.names[1]));
+  const RefinementImage a(pixels_a, 2), b(pixels_b, 2);
+  const AnchorPoints anchors_a = DetectAnchors(a, anchor_options), anchors_b = DetectAnchors(b, anchor_options);
+  const DenseMatch dense = matcher.Match({data.names[0], pixels_a}, {data.names[1], pixels_b});
+  AnchorMatchStats stats;
+  const auto matches = MatchAnchors(dense, anchors_a, anchors_b, a, b, anchor_options, RefinementOptions(), &stats);
+  ASSERT_GT(matches.size(), 300u);
+  // Each match's anchor of B reached from A costs no second look-up: both
+  // directions looked up in full would be about twice the matches more.
+  const size_t total = anchors_a.size() + anchors_b.size();
+  std::printf("looked up %ld of %zu anchors, %zu matches\n", static_cast<long>(stats.looked_up), total, matches.size());
+  EXPECT_LE(stats.looked_up + static_cast<int64_t>(matches.size()) / 2, static_cast<int64_t>(total));
+  // Matches stay one-to-one.
+  std::set<std::pair<float, float>> ends_a, ends_b;
+  for (const Correspondence& c : matches) {
+    EXPECT_TRUE(ends_a.insert({c.x1, c.y1}).second);
+    EXPECT_TRUE(ends_b.insert({c.x2, c.y2}).second);
+  }
+}
+
 TEST(KeypointAdjustment, TracksWithAConflictingMatchAreStillAdjusted) {
   const Texture texture(11);
   const int w = 200, h = 160;

@@ -33,17 +33,22 @@ TEST(MapperOptions, DefaultsFollowTheCollectionsSizeAndGivenOptionsWin) {
   EXPECT_EQ(small.at("Mapper.ba_global_points_ratio"), "1.3");
   EXPECT_EQ(small.at("Mapper.ba_local_max_refinements"), "1");
   EXPECT_EQ(small.count("Mapper.ba_global_function_tolerance"), 0u);  // colmap's 0 (BENCHMARKS.md, session 23)
+  EXPECT_EQ(small.at("Mapper.ba_min_num_residuals_for_multi_threading"), "1000000000");  // one thread
 
   const auto under = MapperOptionsFor(DatabaseOf(dir, 99), {});
   EXPECT_EQ(under.count("Mapper.min_model_size"), 0u);  // colmap's 10
   EXPECT_EQ(under.at("Mapper.ba_global_images_ratio"), "1.3");
+  EXPECT_EQ(under.count("Mapper.ba_min_num_residuals_for_multi_threading"), 1u);
   const auto at = MapperOptionsFor(DatabaseOf(dir, 100), {});
   EXPECT_EQ(at.at("Mapper.ba_global_images_ratio"), "2.0");
   EXPECT_EQ(at.at("Mapper.ba_global_points_ratio"), "2.0");
+  EXPECT_EQ(at.count("Mapper.ba_min_num_residuals_for_multi_threading"), 0u);  // colmap's threads
 
   const auto given = MapperOptionsFor(DatabaseOf(dir, 101), {{"Mapper.ba_global_images_ratio", "1.1"},
                                                              {"Mapper.ba_local_max_refinements", "2"},
                                                              {"Mapper.min_model_size", "2"}});
+  const auto given_small = MapperOptionsFor(DatabaseOf(dir, 9), {{"Mapper.ba_min_num_residuals_for_multi_threading", "50000"}});
+  EXPECT_EQ(given_small.at("Mapper.ba_min_num_residuals_for_multi_threading"), "50000");
   EXPECT_EQ(given.at("Mapper.ba_global_images_ratio"), "1.1");
   EXPECT_EQ(given.at("Mapper.ba_global_points_ratio"), "2.0");  // not given: the default
   EXPECT_EQ(given.at("Mapper.ba_local_max_refinements"), "2");
