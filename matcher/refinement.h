@@ -46,12 +46,13 @@ struct RefinementOptions {
   int give_up_after = 3;
   double give_up_ncc = 0.5;
   // The same at the coarser levels, lower: a seed several pixels off is
-  // still travelling there (rgm_bench_refinement's capture of seeds 10 px off
-  // fell 68 -> 62 % at 0.2). Measured on Herz-Jesus-P25's matching (every
-  // 8th refinement's correlations traced, BENCHMARKS.md session 24): 60 % of
-  // the refinements that fail never converge at level 1 in max_iterations;
-  // under 0.3 after 3 updates there saves 16.5 % of all the updates and
-  // loses 0.20 % of the kept matches.
+  // still travelling there (rgm_bench_refinement, P25 0003 and 0010: seeds
+  // 10 px off refined 65.8 % without it, 59.4 % with it; the same 86.5 % from
+  // 0.5 to 4 px). Measured on Herz-Jesus-P25's matching (every 8th
+  // refinement's correlations traced, BENCHMARKS.md session 24): 60 % of the
+  // refinements that fail never converge at level 1 in max_iterations; under
+  // 0.3 after 3 updates there saves 16.5 % of all the updates and loses
+  // 0.20 % of the kept matches. Alignment passes 0 (AlignWeakPair).
   double coarse_give_up_ncc = 0.3;
   bool affine = true;           // warp the window by the flow's Jacobian
   double max_fb_error = 1.0;    // px: the backward refinement must land this close to p
