@@ -28,6 +28,8 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   RequireDatabase(database_path);  // Database() would make an empty one
   std::map<std::string, std::string> options = given;
   const int64_t images = Database(database_path).NumImages();
+  // From this many images on, the ratio and the threads below change.
+  const bool large = images >= 100;
   if (!options.count("Mapper.min_model_size")) {
     const int64_t limit = std::min<int64_t>(10, std::max<int64_t>(3, images / 2));
     if (limit < 10) {
@@ -49,7 +51,7 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // scene (tests/pipeline/slurm_test.cc) registered 6 images up to 1.5 and 4
   // from 1.6; Herz-Jesus-P25 would have saved 2.6 s at 2.0 (17.5 -> 15 s).
   for (const char* ratio : {"Mapper.ba_global_images_ratio", "Mapper.ba_global_points_ratio"}) {
-    if (!options.count(ratio)) options[ratio] = images >= 100 ? "2.0" : "1.3";
+    if (!options.count(ratio)) options[ratio] = large ? "2.0" : "1.3";
   }
   // One local bundle adjustment per registered image instead of up to two
   // (the second reruns it after merging and completing tracks). Measured
@@ -64,7 +66,7 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // databases (BENCHMARKS.md, sessions 23 and 24): fountain-P11 6.4 -> 4.9 s,
   // Herz-Jesus-P25 17.6 -> 15.3-16.0 s, the same models; at 200 images
   // 256 s against 248 s, so not there.
-  if (images < 100 && !options.count("Mapper.ba_min_num_residuals_for_multi_threading")) {
+  if (!large && !options.count("Mapper.ba_min_num_residuals_for_multi_threading")) {
     options["Mapper.ba_min_num_residuals_for_multi_threading"] = "1000000000";
   }
   // Not Ceres's function tolerance for the global adjustments

@@ -361,9 +361,6 @@ TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
   EXPECT_LT(after, 0.6 * before);
 }
 
-// A track joined to a second keypoint of one image (a neighbouring corner
-// matched in one pair) is still adjusted: the conflicting match is left out
-// of the track, not the whole track dropped.
 // Image B's anchors that A's look-up already reached (its backward check
 // refined them back into A) are not looked up again from B.
 TEST(Anchors, AnchorsReachedFromTheFirstImageAreNotLookedUpAgain) {
@@ -394,6 +391,9 @@ TEST(Anchors, AnchorsReachedFromTheFirstImageAreNotLookedUpAgain) {
   }
 }
 
+// A track joined to a second keypoint of one image (a neighbouring corner
+// matched in one pair) is still adjusted: the conflicting match is left out
+// of the track, not the whole track dropped.
 TEST(KeypointAdjustment, TracksWithAConflictingMatchAreStillAdjusted) {
   const Texture texture(11);
   const int w = 200, h = 160;

@@ -47,12 +47,13 @@ TEST(MapperOptions, DefaultsFollowTheCollectionsSizeAndGivenOptionsWin) {
   const auto given = MapperOptionsFor(DatabaseOf(dir, 101), {{"Mapper.ba_global_images_ratio", "1.1"},
                                                              {"Mapper.ba_local_max_refinements", "2"},
                                                              {"Mapper.min_model_size", "2"}});
-  const auto given_small = MapperOptionsFor(DatabaseOf(dir, 9), {{"Mapper.ba_min_num_residuals_for_multi_threading", "50000"}});
-  EXPECT_EQ(given_small.at("Mapper.ba_min_num_residuals_for_multi_threading"), "50000");
   EXPECT_EQ(given.at("Mapper.ba_global_images_ratio"), "1.1");
   EXPECT_EQ(given.at("Mapper.ba_global_points_ratio"), "2.0");  // not given: the default
   EXPECT_EQ(given.at("Mapper.ba_local_max_refinements"), "2");
   EXPECT_EQ(given.at("Mapper.min_model_size"), "2");
+  const auto given_small =
+      MapperOptionsFor(DatabaseOf(dir, 9), {{"Mapper.ba_min_num_residuals_for_multi_threading", "50000"}});
+  EXPECT_EQ(given_small.at("Mapper.ba_min_num_residuals_for_multi_threading"), "50000");
 }
 
 }  // namespace
