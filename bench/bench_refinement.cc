@@ -7,7 +7,8 @@
 // Prints, per seed error, the share of seeds refined to within 1 px of the
 // truth, the share accepted but wrong (> 1 px), and the share rejected.
 // RGM_BENCH_SCALAR=1: the window sums without AVX2 (matcher/refinement.h);
-// RGM_BENCH_COARSE_GIVE_UP=x: RefinementOptions::coarse_give_up_ncc.
+// RGM_BENCH_COARSE_GIVE_UP=x: RefinementOptions::coarse_give_up_ncc (0: no
+// give-up at the coarser levels).
 #include <chrono>
 #include <cstdio>
 #include <opencv2/imgcodecs.hpp>
@@ -31,7 +32,6 @@ int main(int argc, char** argv) {
     return 1;
   }
   rgm::RefinementOptions o;
-  // RGM_BENCH_COARSE_GIVE_UP=x: the coarser levels' give-up correlation (0: never).
   if (const char* g = std::getenv("RGM_BENCH_COARSE_GIVE_UP")) o.coarse_give_up_ncc = std::atof(g);
   const std::vector<double> errors = {0.5, 1, 2, 3, 4, 6, 8, 10, 12, 16, 24};
   std::vector<int64_t> good(errors.size()), wrong(errors.size()), total(errors.size());
