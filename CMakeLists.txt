@@ -57,7 +57,8 @@ target_include_directories(rgm_util PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rgm_util PUBLIC ${OpenCV_LIBS} Eigen3::Eigen Threads::Threads ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
 
 add_library(rgm_synth STATIC
-  synth/homography_pairs.cc synth/layer_pairs.cc synth/photo_bank.cc synth/camera.cc synth/scene.cc synth/renderer.cc)
+  synth/homography_pairs.cc synth/layer_pairs.cc synth/photo_bank.cc synth/camera.cc synth/scene.cc synth/renderer.cc
+  synth/courtyard.cc)
 target_link_libraries(rgm_synth PUBLIC rgm_util)
 
 # The network and its weights (all a training run needs of the matcher).
@@ -121,7 +122,7 @@ target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util "-Wl,--push-state,--no-as-n
 
 add_library(rgm_global STATIC
   global/view_graph.cc global/view_graph_calibration.cc global/global_positioning.cc global/rotation_averaging.cc global/translation_averaging.cc global/g2o_io.cc
-  global/global_mapper.cc)
+  global/global_mapper.cc global/global_bundle_adjustment.cc global/ground_truth_probe.cc)
 target_link_libraries(rgm_global PUBLIC rgm_sfm)
 
 add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc

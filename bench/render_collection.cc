@@ -1,12 +1,15 @@
-// rgm_render_collection OUT N [WIDTH HEIGHT SEED]: a rendered collection for
-// the scaling benchmark (scripts/scale_benchmark.sh): N photographs taken
+// rgm_render_collection OUT N [WIDTH HEIGHT SEED [street|courtyard]]: a
+// rendered collection. `street` (the default), for the scaling benchmark
+// (scripts/scale_benchmark.sh): N photographs taken
 // along a street with textured facades, a floor and boxes (procedural
 // textures), walking down it and back on the other side of the road, both
 // laps facing the same facade, so that the way back sees again what the way
 // out saw (loops). The street grows with N and the spacing between
 // photographs stays the same: a larger job, not a denser one. Writes
-// OUT/images/NNNN.png and the true cameras as a COLMAP text model in OUT/gt.
-// A benchmark input, not a test.
+// `courtyard` (synth/courtyard.h), for the global path: N photographs in
+// equal wide steps round a loop inside a yard whose four walls carry the same
+// facade. Writes OUT/images/NNNN.png and the true cameras as a COLMAP text
+// model in OUT/gt. A benchmark input, not a test.
 #include <Eigen/Geometry>
 #include <cmath>
 #include <cstdio>
@@ -14,8 +17,11 @@
 #include <filesystem>
 #include <opencv2/imgproc.hpp>
 #include <random>
+#include <string>
+#include <vector>
 
 #include "sfm/model_io.h"
+#include "synth/courtyard.h"
 #include "synth/renderer.h"
 #include "synth/scene.h"
 #include "util/image_io.h"
@@ -53,53 +59,49 @@ Scene Street(double length, uint32_t seed) {
   return scene;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  if (argc < 3) {
-    std::fprintf(stderr, "usage: rgm_render_collection OUT N [WIDTH HEIGHT SEED]\n");
-    return 1;
-  }
-  const fs::path out = argv[1];
-  const int n = std::atoi(argv[2]);
-  const int width = argc > 3 ? std::atoi(argv[3]) : 640, height = argc > 4 ? std::atoi(argv[4]) : 480;
-  const uint32_t seed = argc > 5 ? static_cast<uint32_t>(std::atoi(argv[5])) : 7;
-  if (n < 4 || width < 64 || height < 64) {
-    std::fprintf(stderr, "rgm_render_collection: N at least 4, sizes at least 64\n");
-    return 1;
-  }
+// The street's cameras: out along +x at z = -3, eye 1.6 high; back along -x
+// at z = -1, eye 2.4 high, half a step shifted. Both look at the facade
+// z = +6, turned 25 degrees the way they walk.
+std::vector<PinholeCamera> StreetCameras(int n, int width, int height) {
   const int first_lap = (n + 1) / 2;
-  const Scene scene = Street(kStep * first_lap, seed);
-  fs::create_directories(out / "images");
-  fs::create_directories(out / "gt");
-  Model gt;
-  Camera cam;
-  cam.camera_id = 1;
-  cam.model_id = static_cast<int>(CameraModelId::kPinhole);
-  cam.width = width;
-  cam.height = height;
   const double focal = 0.8 * std::max(width, height);
-  gt.cameras[1] = cam;
-  ProgressBar bar("rendering", n, "images");
+  std::vector<PinholeCamera> cameras;
   for (int i = 0; i < n; ++i) {
-    // Out: along +x at z = -3, eye 1.6 high; back: along -x at z = -1, eye 2.4 high, half a step shifted.
-    // Both look at the facade z = +6, turned 25 degrees the way they walk.
     const bool back = i >= first_lap;
     const int k = back ? i - first_lap : i;
     const double x = back ? kStep * (n - first_lap - 1 - k) + 0.5 * kStep : kStep * k;
     const Eigen::Vector3d centre(x, 1 - (back ? 2.4 : 1.6), back ? -1.0 : -3.0);
     const double yaw = (back ? -25.0 : 25.0) * M_PI / 180;
     const Eigen::Vector3d target = centre + Eigen::Vector3d(std::sin(yaw), 0.15, std::cos(yaw));
-    PinholeCamera c = PinholeCamera::LookAt(centre, target, 0.02 * std::sin(0.7 * i), width, height, focal);
+    cameras.push_back(PinholeCamera::LookAt(centre, target, 0.02 * std::sin(0.7 * i), width, height, focal));
+  }
+  return cameras;
+}
+
+// Renders every camera into OUT/images and writes their true poses (one
+// PINHOLE camera) to OUT/gt.
+void WriteCollection(const fs::path& out, const Scene& scene, const std::vector<PinholeCamera>& cameras) {
+  fs::create_directories(out / "images");
+  fs::create_directories(out / "gt");
+  Model gt;
+  Camera cam;
+  cam.camera_id = 1;
+  cam.model_id = static_cast<int>(CameraModelId::kPinhole);
+  cam.width = cameras.front().width;
+  cam.height = cameras.front().height;
+  gt.cameras[1] = cam;
+  ProgressBar bar("rendering", static_cast<int64_t>(cameras.size()), "images");
+  for (size_t i = 0; i < cameras.size(); ++i) {
+    const PinholeCamera& c = cameras[i];
     gt.cameras[1].params = {c.fx, c.fy, c.cx + 0.5, c.cy + 0.5};  // COLMAP's pixel convention
     const RenderResult r = Render(scene, c);
     cv::Mat bgr;
     cv::cvtColor(r.image, bgr, cv::COLOR_RGB2BGR);
     char name[32];
-    std::snprintf(name, sizeof(name), "%04d.png", i);
+    std::snprintf(name, sizeof(name), "%04zu.png", i);
     WriteImage((out / "images" / name).string(), bgr);
     ModelImage im;
-    im.image_id = i + 1;
+    im.image_id = static_cast<int64_t>(i) + 1;
     im.camera_id = 1;
     im.name = name;
     const Eigen::Quaterniond q(c.R);
@@ -110,6 +112,29 @@ int main(int argc, char** argv) {
   }
   bar.Finish();
   WriteTextModel(gt, (out / "gt").string());
-  LOG_INFO << "wrote " << n << " images and their cameras to " << out.string();
+  LOG_INFO << "wrote " << cameras.size() << " images and their cameras to " << out.string();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 3) {
+    std::fprintf(stderr, "usage: rgm_render_collection OUT N [WIDTH HEIGHT SEED [street|courtyard]]\n");
+    return 1;
+  }
+  const fs::path out = argv[1];
+  const int n = std::atoi(argv[2]);
+  const int width = argc > 3 ? std::atoi(argv[3]) : 640, height = argc > 4 ? std::atoi(argv[4]) : 480;
+  const uint32_t seed = argc > 5 ? static_cast<uint32_t>(std::atoi(argv[5])) : 7;
+  const std::string kind = argc > 6 ? argv[6] : "street";
+  if (n < 4 || width < 64 || height < 64 || (kind != "street" && kind != "courtyard")) {
+    std::fprintf(stderr, "rgm_render_collection: N at least 4, sizes at least 64, street or courtyard\n");
+    return 1;
+  }
+  if (kind == "courtyard") {
+    WriteCollection(out, CourtyardScene(seed), CourtyardCameras(n, width, height, seed));
+  } else {
+    WriteCollection(out, Street(kStep * ((n + 1) / 2), seed), StreetCameras(n, width, height));
+  }
   return 0;
 }

@@ -2,6 +2,7 @@
 
 #include <Eigen/Geometry>
 #include <filesystem>
+#include <memory>
 
 #include "global/g2o_io.h"
 #include "sfm/metrics.h"
@@ -49,6 +50,36 @@ std::map<std::string, std::string> PermissiveTriangulation(std::map<std::string,
   return user;
 }
 
+// The numbered steps' banners and times, and the ground-truth probe when
+// one was given.
+class Steps {
+ public:
+  Steps(const GlobalMapperOptions& o, GlobalMapperResult* result) : result_(result) {
+    if (!o.ground_truth_path.empty()) probe_ = std::make_unique<GroundTruthProbe>(o.ground_truth_path);
+  }
+  // The probe's rows into the result (before it is returned).
+  void Finish() {
+    if (probe_) result_->ground_truth = probe_->rows();
+  }
+  void Begin(const std::string& name) {
+    name_ = std::to_string(result_->step_seconds.size() + 1) + ". " + name;
+    LOG_INFO << "global path | " << name_;
+    timer_.Restart();
+  }
+  void End() {
+    const double s = timer_.ElapsedSeconds();
+    result_->step_seconds.emplace_back(name_, s);
+    LOG_INFO << "global path | " << name_ << ": " << s << " s";
+  }
+  GroundTruthProbe* probe() { return probe_.get(); }
+
+ private:
+  GlobalMapperResult* result_;
+  std::unique_ptr<GroundTruthProbe> probe_;
+  std::string name_;
+  Timer timer_;
+};
+
 }  // namespace
 
 const ChoiceTable<Positioning>& PositioningChoices() {
@@ -62,6 +93,7 @@ void GlobalMapperOptions::Check() const {
   rotation.Check();
   translation.Check();
   global_positioning.Check();
+  bundle.Check();
   CheckOption(max_edge_rotation_error_deg > 0, "PoseGraph.max_edge_rotation_error_deg", max_edge_rotation_error_deg,
               "must be positive");
   CheckOption(triangulation_rounds >= 1, "PoseGraph.triangulation_rounds", triangulation_rounds, "must be at least 1");
@@ -88,9 +120,10 @@ Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix
 
 namespace {
 
-// The database's view graph (calibrated, filtered by rotation triangles,
-// its largest component), each step logged.
-ViewGraph ReadFilteredViewGraph(const std::string& database_path, const GlobalMapperOptions& o, GlobalMapperResult* result) {
+// Step 1: the database's view graph, its focal lengths calibrated, each
+// figure logged.
+ViewGraph ReadCalibratedViewGraph(const std::string& database_path, const GlobalMapperOptions& o,
+                                  GlobalMapperResult* result) {
   GlobalMapperResult& res = *result;
   ViewGraph graph;
   {
@@ -114,14 +147,138 @@ ViewGraph ReadFilteredViewGraph(const std::string& database_path, const GlobalMa
   for (int64_t camera_id : vr.calibration.cameras_not_accepted) {
     LOG_WARN << "camera " << camera_id << ": the calibrated focal length left the accepted range; kept the start value";
   }
-  res.view_graph.edges_cycles = FilterByTriangles(&graph, o.view_graph.max_cycle_error_deg);
-  res.view_graph.images_outside = KeepLargestComponent(&graph, false);
+  return graph;
+}
+
+// Step 2: edges inconsistent in their rotation triangles dropped, the
+// largest connected component kept.
+void FilterViewGraph(const std::string& database_path, const GlobalMapperOptions& o, ViewGraph* graph,
+                     GlobalMapperResult* result) {
+  ViewGraphReport& vr = result->view_graph;
+  vr.edges_cycles = FilterByTriangles(graph, o.view_graph.max_cycle_error_deg);
+  vr.images_outside = KeepLargestComponent(graph, false);
   LOG_INFO << "dropped " << vr.edges_cycles << " edges inconsistent in their rotation triangles (> "
            << o.view_graph.max_cycle_error_deg << " deg); " << vr.images_outside
            << " images outside the largest connected component";
-  if (graph.images.size() < 2) RGM_USER_ERROR << database_path << ": the view graph has fewer than 2 connected images";
+  if (graph->images.size() < 2) RGM_USER_ERROR << database_path << ": the view graph has fewer than 2 connected images";
+}
 
-  return graph;
+// Step 3: rotations averaged; edges far from them dropped, and the images
+// left without a translation edge.
+std::map<int64_t, Eigen::Matrix3d> AverageAndFilterRotations(const GlobalMapperOptions& o, ViewGraph* graph,
+                                                              GlobalMapperResult* result) {
+  auto rotations = AverageRotations(*graph, o.rotation);
+  result->edges_rotation_outliers = KeepEdges(&graph->edges, [&](size_t k) {
+    return EdgeRotationErrorDeg(graph->edges[k], rotations) <= o.max_edge_rotation_error_deg;
+  });
+  const int outside = KeepLargestComponent(graph, true);
+  LOG_INFO << "rotations averaged over " << graph->edges.size() << " edges; " << result->edges_rotation_outliers
+           << " edges off by more than " << o.max_edge_rotation_error_deg << " deg dropped; " << outside
+           << " images left without translation constraints";
+  for (auto it = rotations.begin(); it != rotations.end();) {
+    it = graph->images.count(it->first) ? std::next(it) : rotations.erase(it);
+  }
+  return rotations;
+}
+
+// Steps 4 and 5: the centres (and, positioned jointly, the points, then
+// adjusted together with the rotations and focal lengths).
+std::map<int64_t, Eigen::Vector3d> PositionAndAdjust(const GlobalMapperOptions& o, ViewGraph* graph,
+                                                     std::map<int64_t, Eigen::Matrix3d>* rotations, Steps* steps,
+                                                     GlobalMapperResult* result) {
+  GlobalMapperResult& res = *result;
+  std::map<int64_t, Eigen::Vector3d> centres;
+  steps->Begin(o.positioning == Positioning::kJoint ? "global positioning" : "translation averaging");
+  if (o.positioning == Positioning::kTranslationAveraging) {
+    centres = AverageTranslations(*graph, *rotations, o.translation, &res.translation);
+    res.edges_used = res.translation.edges_used;
+    LOG_INFO << "positions averaged over " << res.translation.edges_used << " edges ("
+             << res.translation.edges_rejected << " rejected; " << res.translation.images_unconstrained
+             << " images with under 2 translation edges left out)";
+    steps->End();
+    if (steps->probe()) steps->probe()->Poses("positions averaged", PosesToModel(*graph, *rotations, centres));
+    return centres;
+  }
+  std::vector<GraphTrack> used;
+  std::vector<Eigen::Vector3d> points;
+  centres = PositionCamerasAndPoints(*graph, *rotations, o.global_positioning, &res.global_positioning, &used, &points);
+  res.edges_used = static_cast<int>(graph->edges.size());
+  const GlobalPositioningReport& g = res.global_positioning;
+  LOG_INFO << "cameras and points positioned together: " << g.tracks_used << " of " << g.tracks_built
+           << " tracks (" << g.observations << " observations), " << g.iterations << " iterations, " << g.seconds
+           << " s; " << g.images_unconstrained << " images seen by under 2 tracks left out";
+  steps->End();
+  if (steps->probe()) steps->probe()->Poses("cameras and points positioned", PosesToModel(*graph, *rotations, centres));
+  if (!o.bundle_adjust || centres.size() < 2) return centres;
+
+  steps->Begin("global bundle adjustment");
+  std::vector<BundleTrack> tracks;
+  for (size_t k = 0; k < used.size(); ++k) {
+    if (used[k].size() >= 2) tracks.push_back({std::move(used[k]), points[k], static_cast<int64_t>(k)});
+  }
+  res.bundle = AdjustGlobally(o.bundle, &tracks, rotations, &centres, graph);
+  const GlobalBundleReport& b = res.bundle;
+  LOG_INFO << "bundle adjusted in " << b.rounds << " rounds: " << b.tracks_kept << " of " << b.tracks_in << " tracks, "
+           << b.observations_kept << " of " << b.observations_in << " observations kept (" << b.observations_angle_filtered
+           << " off their ray by > " << o.bundle.max_angle_error_deg << " deg, " << b.observations_reprojection_filtered
+           << " over the reprojection thresholds, " << b.tracks_angle_filtered << " tracks under "
+           << o.bundle.min_triangulation_angle_deg << " deg); median reprojection error " << b.median_error_px_before
+           << " -> " << b.median_error_px_after << " px";
+  steps->End();
+  if (steps->probe()) steps->probe()->Poses("bundle adjusted", PosesToModel(*graph, *rotations, centres));
+  return centres;
+}
+
+// Steps 2-5 on the graph read.
+GraphPoses PoseGraph(const std::string& source, const GlobalMapperOptions& o, ViewGraph* graph, Steps* steps,
+                     GlobalMapperResult* res) {
+  steps->Begin("triangle filter");
+  FilterViewGraph(source, o, graph, res);
+  steps->End();
+  if (steps->probe()) steps->probe()->Edges("after the triangle filter", *graph);
+  steps->Begin("rotation averaging");
+  GraphPoses poses;
+  poses.rotations = AverageAndFilterRotations(o, graph, res);
+  steps->End();
+  if (steps->probe()) steps->probe()->Edges("after rotation averaging's edge filter", *graph);
+  poses.centres = PositionAndAdjust(o, graph, &poses.rotations, steps, res);
+  return poses;
+}
+
+// A model's poses and cameras without its points and observations.
+Model PosesOnly(Model m) {
+  m.points.clear();
+  for (auto& [id, im] : m.images) {
+    im.points2D.clear();
+    im.point3D_ids.clear();
+    im.num_points2D = im.num_points3D = 0;
+  }
+  return m;
+}
+
+void RemoveTextModel(const fs::path& folder) {
+  std::error_code ec;
+  for (const char* f : {"cameras.txt", "images.txt", "points3D.txt"}) fs::remove(folder / f, ec);
+}
+
+// Between colmap's triangulation and its bundle adjustment: rgm's robust
+// adjustment of the triangulated model, whose tracks include those of the
+// database's wrong pairs (colmap's adjustment has no robust loss), and the
+// observations it filters unlinked; written back as text for
+// bundle_adjuster, which then refines the rest of the intrinsics on the
+// cleaned model.
+void AdjustRobustly(const GlobalMapperOptions& o, int round, const fs::path& sparse) {
+  Model model = ReadModel(sparse.string());
+  const GlobalBundleReport r = AdjustModel(o.bundle, &model);
+  LOG_INFO << "round " << round << ": rgm's robust bundle adjustment: " << r.observations_kept << " of "
+           << r.observations_in << " observations kept (" << r.observations_reprojection_filtered << " over "
+           << o.bundle.max_reprojection_error_px << "-" << 3 * o.bundle.max_reprojection_error_px << " px, "
+           << r.tracks_angle_filtered << " points under " << o.bundle.min_triangulation_angle_deg
+           << " deg); median reprojection error " << r.median_error_px_before << " -> " << r.median_error_px_after
+           << " px, " << r.seconds << " s";
+  std::error_code ec;
+  for (const char* f : {"cameras.bin", "images.bin", "points3D.bin"}) fs::remove(sparse / f, ec);
+  WriteTextModel(model, sparse.string());
 }
 
 // From the initial poses in `initial`: colmap point_triangulator and
@@ -129,7 +286,7 @@ ViewGraph ReadFilteredViewGraph(const std::string& database_path, const GlobalMa
 // stop changing (or the round limit); OUTPUT/sparse/0 swapped in at the end.
 void TriangulateInRounds(const std::string& database_path, const std::string& image_path,
                          const std::string& output_path, const std::string& initial, const GlobalMapperOptions& o,
-                         const ColmapOptions& colmap, GlobalMapperResult* result) {
+                         const ColmapOptions& colmap, GroundTruthProbe* probe, GlobalMapperResult* result) {
   GlobalMapperResult& res = *result;
   std::error_code ec;
   Timer timer;
@@ -148,8 +305,7 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
     const bool permissive = round == 1 && o.triangulation_rounds > 1 && o.positioning == Positioning::kTranslationAveraging;
     if (round > 1) {
       // Re-triangulate from the adjusted poses, without the old points.
-      Model poses = ReadModel(sparse.string());
-      poses.points.clear();
+      const Model poses = PosesOnly(ReadModel(sparse.string()));
       input = fs::path(output_path) / "adjusted_poses";
       fs::remove_all(input, ec);
       WriteTextModel(poses, input.string());
@@ -165,8 +321,10 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
     RunColmap(colmap, "point_triangulator", args);
     res.seconds_triangulation += timer.ElapsedSeconds();
     timer.Restart();
+    if (o.bundle_adjust) AdjustRobustly(o, round, sparse);
     LOG_INFO << "round " << round << ": colmap bundle_adjuster";
     RunBundleAdjuster(colmap, sparse.string());
+    RemoveTextModel(sparse);
     res.seconds_bundle_adjustment += timer.ElapsedSeconds();
     res.rounds = round;
     const Model now = ReadModel(sparse.string());
@@ -179,6 +337,7 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
     LOG_INFO << "  " << s.num_images << " images, " << s.num_points << " points, mean track " << s.mean_track_length
              << ", mean reprojection error " << s.mean_reprojection_error << " px; poses moved by " << rotation
              << " deg and " << 100 * centre << " % of the scene (median)";
+    if (probe) probe->Poses("round " + std::to_string(round) + " triangulated and adjusted", now);
     if (!permissive && round > 1 && change.registered == static_cast<int>(previous.images.size()) &&
         rotation < o.converged_rotation_deg && centre < o.converged_centre_share) {
       res.converged = true;
@@ -195,6 +354,14 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
 
 }  // namespace
 
+GraphPoses PoseViewGraph(ViewGraph* graph, const GlobalMapperOptions& o, GlobalMapperResult* result) {
+  o.Check();
+  Steps steps(o, result);
+  GraphPoses poses = PoseGraph("the view graph", o, graph, &steps, result);
+  steps.Finish();
+  return poses;
+}
+
 GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::string& image_path,
                                    const std::string& output_path, const GlobalMapperOptions& o,
                                    const ColmapOptions* triangulation) {
@@ -206,34 +373,15 @@ GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::
     triangulation->Check("point_triangulator");
   }
   GlobalMapperResult res;
+  Steps steps(o, &res);
   Timer timer;
-  ViewGraph graph = ReadFilteredViewGraph(database_path, o, &res);
-  auto rotations = AverageRotations(graph, o.rotation);
-  res.edges_rotation_outliers = KeepEdges(&graph.edges, [&](size_t k) {
-    return EdgeRotationErrorDeg(graph.edges[k], rotations) <= o.max_edge_rotation_error_deg;
-  });
-  const int outside = KeepLargestComponent(&graph, true);
-  LOG_INFO << "rotations averaged over " << graph.edges.size() << " edges; " << res.edges_rotation_outliers
-           << " edges off by more than " << o.max_edge_rotation_error_deg << " deg dropped; " << outside
-           << " images left without translation constraints";
-  for (auto it = rotations.begin(); it != rotations.end();) {
-    it = graph.images.count(it->first) ? std::next(it) : rotations.erase(it);
-  }
-  std::map<int64_t, Eigen::Vector3d> centres;
-  if (o.positioning == Positioning::kTranslationAveraging) {
-    centres = AverageTranslations(graph, rotations, o.translation, &res.translation);
-    res.edges_used = res.translation.edges_used;
-    LOG_INFO << "positions averaged over " << res.translation.edges_used << " edges ("
-             << res.translation.edges_rejected << " rejected; " << res.translation.images_unconstrained
-             << " images with under 2 translation edges left out)";
-  } else {
-    centres = PositionCamerasAndPoints(graph, rotations, o.global_positioning, &res.global_positioning);
-    res.edges_used = static_cast<int>(graph.edges.size());
-    const GlobalPositioningReport& g = res.global_positioning;
-    LOG_INFO << "cameras and points positioned together: " << g.tracks_used << " of " << g.tracks_built
-             << " tracks (" << g.observations << " observations), " << g.iterations << " iterations, "
-             << g.seconds << " s; " << g.images_unconstrained << " images seen by under 2 tracks left out";
-  }
+  steps.Begin("view graph and calibration");
+  ViewGraph graph = ReadCalibratedViewGraph(database_path, o, &res);
+  steps.End();
+  if (steps.probe()) steps.probe()->Edges("view graph, calibrated", graph);
+  const GraphPoses poses = PoseGraph(database_path, o, &graph, &steps, &res);
+  const auto& rotations = poses.rotations;
+  const auto& centres = poses.centres;
   res.images_posed = static_cast<int>(centres.size());
   res.seconds_averaging = timer.ElapsedSeconds();
   LOG_INFO << centres.size() << " of " << res.images_in_database << " images posed in " << res.seconds_averaging
@@ -245,9 +393,15 @@ GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::
   WriteTextModel(res.initial, initial.string());
   WriteG2o(ToG2o(graph, rotations, centres), (fs::path(output_path) / "posegraph.g2o").string());
   LOG_INFO << "wrote " << (fs::path(output_path) / "posegraph.g2o").string() << " and the model " << initial.string();
-  if (!triangulation) return res;
+  if (!triangulation) {
+    steps.Finish();
+    return res;
+  }
 
-  TriangulateInRounds(database_path, image_path, output_path, initial.string(), o, *triangulation, &res);
+  steps.Begin("triangulation and bundle adjustment rounds (colmap)");
+  TriangulateInRounds(database_path, image_path, output_path, initial.string(), o, *triangulation, steps.probe(), &res);
+  steps.End();
+  steps.Finish();
   return res;
 }
 

@@ -1,14 +1,24 @@
-// The global reconstruction path (GLOMAP's order): view graph with the
-// focal lengths calibrated from it -> rotation averaging -> cameras and
-// points positioned together (or centres alone) -> initial poses (g2o pose
-// graph and COLMAP text model) -> optionally rounds of colmap
-// point_triangulator + bundle_adjuster until the poses stop changing.
+// The global reconstruction path (GLOMAP's order), in numbered, timed steps:
+//   1. view graph: the database's verified pairs, focal lengths calibrated
+//      from them, relative poses recomputed;
+//   2. triangle filter and the largest connected component;
+//   3. rotation averaging, edges far from the averaged rotations dropped;
+//   4. cameras and points positioned together (or centres alone);
+//   5. rgm's own robust global bundle adjustment on those tracks
+//      (global_bundle_adjustment.h) -> initial poses (g2o pose graph and
+//      COLMAP text model);
+//   6. optionally rounds of colmap point_triangulator + bundle_adjuster on
+//      all of the database's matches until the poses stop changing.
 #pragma once
 
 #include <map>
 #include <string>
+#include <utility>
+#include <vector>
 
+#include "global/global_bundle_adjustment.h"
 #include "global/global_positioning.h"
+#include "global/ground_truth_probe.h"
 #include "global/rotation_averaging.h"
 #include "global/translation_averaging.h"
 #include "global/view_graph.h"
@@ -31,6 +41,11 @@ struct GlobalMapperOptions {
   Positioning positioning = Positioning::kJoint;
   TranslationAveragingOptions translation;  // kTranslationAveraging
   GlobalPositioningOptions global_positioning;  // kJoint
+  bool bundle_adjust = true;        // step 5 (kJoint): rgm's robust adjustment of the positioned cameras and points
+  GlobalBundleOptions bundle;
+  // Ground-truth cameras (a COLMAP model) to measure every step against, in
+  // the log and report.json; a diagnostic that changes nothing ("": none).
+  std::string ground_truth_path;
   double max_edge_rotation_error_deg = 5.0;  // edges this far from the averaged rotations are dropped
   // Rounds of re-triangulation (from the adjusted poses, old points dropped,
   // COLMAP's filtering) + bundle adjustment (after centre-only positioning
@@ -53,12 +68,15 @@ struct GlobalMapperResult {
   int edges_rotation_outliers = 0;  // dropped after rotation averaging
   TranslationAveragingReport translation;    // kTranslationAveraging
   GlobalPositioningReport global_positioning;  // kJoint
+  GlobalBundleReport bundle;                   // step 5
   int images_posed = 0;
   Model initial;                    // the initial poses, no points
   ModelSummary summary;             // after triangulation (when asked)
   int rounds = 0;                   // triangulation rounds run
   bool converged = false;           // stopped because the poses stopped changing
   double seconds_averaging = 0, seconds_triangulation = 0, seconds_bundle_adjustment = 0;
+  std::vector<std::pair<std::string, double>> step_seconds;  // each numbered step, in order
+  std::vector<ProbeRow> ground_truth;  // with ground_truth_path: each step measured
 };
 
 // Writes OUT/posegraph.g2o and OUT/initial/ (text model); given `triangulation`
@@ -68,6 +86,17 @@ struct GlobalMapperResult {
 GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::string& image_path,
                                    const std::string& output_path, const GlobalMapperOptions& options,
                                    const ColmapOptions* triangulation = nullptr);
+
+// The poses of a view graph's images: cam_from_world rotations and centres.
+struct GraphPoses {
+  std::map<int64_t, Eigen::Matrix3d> rotations;
+  std::map<int64_t, Eigen::Vector3d> centres;  // the images posed
+};
+
+// Steps 2-5 on a view graph in memory (images, cameras, keypoints, edges
+// with their inliers), as RunGlobalMapper runs them after reading one: the
+// graph is filtered and its cameras' focal lengths adjusted in place.
+GraphPoses PoseViewGraph(ViewGraph* graph, const GlobalMapperOptions& options, GlobalMapperResult* result);
 
 // Cameras and poses as a model (no points) from rotations and centres.
 Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& rotations,

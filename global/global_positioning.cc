@@ -172,9 +172,12 @@ std::map<int64_t, Eigen::Vector3d> PositionFromRays(const std::map<int64_t, Eige
 std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const ViewGraph& graph,
                                                             const std::map<int64_t, Eigen::Matrix3d>& rotations,
                                                             const GlobalPositioningOptions& o,
-                                                            GlobalPositioningReport* report) {
+                                                            GlobalPositioningReport* report,
+                                                            std::vector<GraphTrack>* tracks_out,
+                                                            std::vector<Eigen::Vector3d>* points) {
   GlobalPositioningReport local;
   GlobalPositioningReport& rep = report ? *report : local;
+  if (tracks_out) tracks_out->clear();
   std::vector<GraphTrack> tracks = BuildTracks(graph, o.min_track_length);
   rep.tracks_built = static_cast<int>(tracks.size());
   // Longest first (ties in a fixed order), kept while one of its images is
@@ -190,9 +193,11 @@ std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const ViewGraph& gra
     for (const auto& [image_id, point] : track) wanted |= rotations.count(image_id) && per_image[image_id] < o.max_tracks_per_image;
     if (!wanted) continue;
     std::vector<RayObservation> r;
+    GraphTrack used;
     for (const auto& [image_id, point] : track) {
       if (!rotations.count(image_id)) continue;
       per_image[image_id]++;
+      used.emplace_back(image_id, point);
       const auto it = graph.keypoints.find(image_id);
       RGM_CHECK(it != graph.keypoints.end()) << "view graph without the keypoints of image " << image_id;
       RGM_CHECK(point < static_cast<int>(it->second.size())) << "keypoint index out of range";
@@ -201,11 +206,13 @@ std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const ViewGraph& gra
       r.push_back({image_id, Eigen::Vector3d(x.x(), x.y(), 1.0).normalized()});
     }
     rays.push_back(std::move(r));
+    if (tracks_out) tracks_out->push_back(std::move(used));
   }
-  return PositionFromRays(rotations, rays, o, nullptr, &rep);
+  return PositionFromRays(rotations, rays, o, points, &rep);
 }
 
 void GlobalPositioningOptions::Check() const {
+  CheckOption(max_tracks_per_image > 0, "PoseGraph.max_tracks_per_image", max_tracks_per_image, "must be positive");
   RGM_CHECK(min_track_length >= 2 && max_tracks_per_image > 0 && loss_scale > 0 && max_num_iterations > 0)
       << "global positioning: min_track_length >= 2, max_tracks_per_image, loss_scale, max_num_iterations > 0";
 }

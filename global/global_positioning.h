@@ -33,7 +33,7 @@ struct GlobalPositioningOptions {
   double loss_scale = 0.1;            // Huber scale on the unit-ray residual
   int max_num_iterations = 200;
   unsigned seed = 1;                  // the random start of centres and points
-  void Check() const;  // none is a flag: RGM_CHECK
+  void Check() const;  // --PoseGraph.max_tracks_per_image named; the rest RGM_CHECK
 };
 
 struct GlobalPositioningReport {
@@ -64,10 +64,14 @@ std::map<int64_t, Eigen::Vector3d> PositionFromRays(const std::map<int64_t, Eige
 
 // The same from a view graph whose edges carry their inliers: tracks built,
 // subsampled and turned into rays with the graph's cameras and keypoints
-// (ViewGraph::keypoints; nothing is read again).
+// (ViewGraph::keypoints; nothing is read again). `tracks` and `points`
+// (if given) get the tracks used, their observations in rotated images
+// only, and one position each, in the centres' frame.
 std::map<int64_t, Eigen::Vector3d> PositionCamerasAndPoints(const ViewGraph& graph,
                                                             const std::map<int64_t, Eigen::Matrix3d>& rotations,
                                                             const GlobalPositioningOptions& options,
-                                                            GlobalPositioningReport* report = nullptr);
+                                                            GlobalPositioningReport* report = nullptr,
+                                                            std::vector<GraphTrack>* tracks = nullptr,
+                                                            std::vector<Eigen::Vector3d>* points = nullptr);
 
 }  // namespace rgm

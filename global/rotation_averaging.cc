@@ -58,17 +58,65 @@ double EdgeRotationErrorDeg(const ViewGraphEdge& e, const std::map<int64_t, Eige
   return RotationAngleDeg(e.R.transpose() * R.at(e.image_id2) * R.at(e.image_id1).transpose());
 }
 
-std::map<int64_t, Eigen::Matrix3d> AverageRotations(const ViewGraph& graph, const RotationAveragingOptions& o) {
-  o.Check();
-  std::map<int64_t, Eigen::Matrix3d> rotations;
-  if (graph.images.empty()) return rotations;
-  // Index the images; the root (most edges) is fixed to the identity.
+namespace {
+
+// The image with most edges: the gauge, held at the identity.
+int64_t RootImage(const ViewGraph& graph) {
   std::map<int64_t, int> degree;
   for (const auto& e : graph.edges) degree[e.image_id1]++, degree[e.image_id2]++;
   int64_t root = graph.images.begin()->first;
   for (const auto& [id, d] : degree) {
     if (d > degree[root]) root = id;
   }
+  return root;
+}
+
+// The rotations along the maximum spanning tree of the inlier counts
+// (Kruskal), from the root (GLOMAP's start): each image reached through its
+// strongest chain of pairs, so a minority of wrong edges, however
+// consistent among themselves, cannot pull it.
+std::map<int64_t, Eigen::Matrix3d> SpanningTreeRotations(const ViewGraph& graph, int64_t root) {
+  std::vector<size_t> order(graph.edges.size());
+  for (size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](size_t a, size_t b) { return graph.edges[a].num_inliers > graph.edges[b].num_inliers; });
+  std::map<int64_t, int64_t> parent;
+  for (const auto& [id, im] : graph.images) parent[id] = id;
+  auto find = [&](int64_t x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  std::map<int64_t, std::vector<size_t>> tree;  // image -> its tree edges
+  for (size_t k : order) {
+    const auto& e = graph.edges[k];
+    const int64_t a = find(e.image_id1), b = find(e.image_id2);
+    if (a == b) continue;
+    parent[a] = b;
+    tree[e.image_id1].push_back(k);
+    tree[e.image_id2].push_back(k);
+  }
+  std::map<int64_t, Eigen::Matrix3d> rotations = {{root, Eigen::Matrix3d::Identity()}};
+  std::vector<int64_t> queue = {root};
+  for (size_t q = 0; q < queue.size(); ++q) {
+    const int64_t at = queue[q];
+    for (size_t k : tree[at]) {
+      const auto& e = graph.edges[k];
+      const int64_t other = e.image_id1 == at ? e.image_id2 : e.image_id1;
+      if (rotations.count(other)) continue;
+      // cam2_from_world = R_12 cam1_from_world.
+      rotations[other] = e.image_id1 == at ? Eigen::Matrix3d(e.R * rotations[at]) : Eigen::Matrix3d(e.R.transpose() * rotations[at]);
+      queue.push_back(other);
+    }
+  }
+  for (const auto& [id, im] : graph.images) rotations.emplace(id, Eigen::Matrix3d::Identity());  // unreachable: none in a connected graph
+  return rotations;
+}
+
+// The weighted chordal solution, reweighted by a Cauchy function of the
+// residual angle.
+std::map<int64_t, Eigen::Matrix3d> ChordalRotations(const ViewGraph& graph, int64_t root, const RotationAveragingOptions& o,
+                                                    std::vector<double>* base_weights) {
+  std::map<int64_t, Eigen::Matrix3d> rotations;
   std::map<int64_t, int> index;
   std::vector<int64_t> ids;
   for (const auto& [id, im] : graph.images) {
@@ -126,9 +174,14 @@ std::map<int64_t, Eigen::Matrix3d> AverageRotations(const ViewGraph& graph, cons
       weight[k] = base[k] / (1 + r * r);
     }
   }
-  if (!o.refine) return rotations;
+  *base_weights = base;
+  return rotations;
+}
 
-  // Robust refinement on the angle-axis residuals.
+// Robust refinement (Cauchy) of the angle-axis residuals from `rotations`.
+void RefineRotations(const ViewGraph& graph, int64_t root, const std::vector<double>& base,
+                     const RotationAveragingOptions& o, std::map<int64_t, Eigen::Matrix3d>* rotations_io) {
+  std::map<int64_t, Eigen::Matrix3d>& rotations = *rotations_io;
   std::map<int64_t, Eigen::Vector3d> aa;
   for (const auto& [id, R] : rotations) {
     const Eigen::Matrix3d Rc = R;  // ceres expects column-major
@@ -151,7 +204,43 @@ std::map<int64_t, Eigen::Matrix3d> AverageRotations(const ViewGraph& graph, cons
     ceres::AngleAxisToRotationMatrix(aa[id].data(), ceres::ColumnMajorAdapter3x3(m));
     R = Eigen::Map<const Eigen::Matrix3d>(m);
   }
-  return rotations;
+}
+
+// Inliers of the edges the rotations agree with to within 5 degrees: how
+// much of the graph a solution explains.
+double Support(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& rotations) {
+  double support = 0;
+  for (const auto& e : graph.edges) support += EdgeRotationErrorDeg(e, rotations) < 5.0 ? e.num_inliers : 0;
+  return support;
+}
+
+}  // namespace
+
+std::map<int64_t, Eigen::Matrix3d> AverageRotations(const ViewGraph& graph, const RotationAveragingOptions& o) {
+  o.Check();
+  if (graph.images.empty()) return {};
+  const int64_t root = RootImage(graph);
+  std::vector<double> base;
+  std::map<int64_t, Eigen::Matrix3d> chordal = ChordalRotations(graph, root, o, &base);
+  if (!o.refine || graph.edges.empty()) return chordal;
+  RefineRotations(graph, root, base, o, &chordal);
+  if (!o.spanning_tree_start) return chordal;
+  // Where wrong pairs are many and agree among themselves (a repeated
+  // facade: each view also matches the opposite wall, and those matches
+  // compose consistently), the chordal start follows them and so does any
+  // count of agreeing edges: on the rendered courtyard the wrong solution
+  // explains 1.24x the inliers of the right one. The strongest pairs are
+  // the neighbours', so the spanning tree's start is kept (as GLOMAP does)
+  // unless the chordal one explains over `chordal_support_ratio` times as
+  // much, as when a wrong pair with many inliers broke the tree.
+  std::map<int64_t, Eigen::Matrix3d> tree = SpanningTreeRotations(graph, root);
+  RefineRotations(graph, root, base, o, &tree);
+  const double s_chordal = Support(graph, chordal), s_tree = Support(graph, tree);
+  const bool keep_tree = s_chordal <= o.chordal_support_ratio * s_tree;
+  LOG_INFO << "rotation averaging: from the spanning tree of the strongest pairs " << s_tree
+           << " inliers within 5 deg, from the chordal start " << s_chordal << "; kept the "
+           << (keep_tree ? "spanning tree's" : "chordal start's");
+  return keep_tree ? tree : chordal;
 }
 
 void RotationAveragingOptions::Check() const {

@@ -1,6 +1,7 @@
-// Rotation averaging over a view graph: a weighted chordal (linear)
-// initialisation, reweighted to resist outliers, refined by robust least
-// squares with Ceres on the angle-axis residual of every edge.
+// Rotation averaging over a view graph: two starts, the maximum spanning
+// tree of the pairs' inlier counts (GLOMAP's) and a weighted chordal
+// (linear) solution reweighted to resist outliers, each refined by robust
+// least squares with Ceres on the angle-axis residual of every edge.
 #pragma once
 
 #include <Eigen/Core>
@@ -15,6 +16,8 @@ struct RotationAveragingOptions {
   double loss_scale_deg = 2.0;     // Cauchy loss scale of the refinement
   int max_num_iterations = 100;    // Ceres iterations
   bool refine = true;              // run the Ceres refinement
+  bool spanning_tree_start = true; // also refine from the maximum spanning tree of the inlier counts, and prefer it
+  double chordal_support_ratio = 1.5;  // unless the chordal start's edges within 5 deg hold this many times its inliers
   void Check() const;  // --PoseGraph.rotation_loss_scale_deg named; the rest RGM_CHECK
 };
 

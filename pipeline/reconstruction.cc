@@ -143,7 +143,37 @@ RunReport& RunReport::GlobalMapper(const GlobalMapperResult& r, const GlobalMapp
     json_.Add("positioning_tracks", r.global_positioning.tracks_used)
         .Add("positioning_observations", r.global_positioning.observations);
   }
+  if (o.bundle_adjust && o.positioning == Positioning::kJoint) {
+    json_.Add("bundle_rounds", r.bundle.rounds)
+        .Add("bundle_tracks", r.bundle.tracks_kept)
+        .Add("bundle_observations", r.bundle.observations_kept)
+        .Add("bundle_median_error_px", r.bundle.median_error_px_after);
+  }
   json_.Add("seconds_averaging", r.seconds_averaging);
+  JsonObject steps;
+  for (const auto& [name, seconds] : r.step_seconds) steps.Add(name, seconds);
+  json_.Add("step_seconds", steps);
+  if (!r.ground_truth.empty()) {
+    JsonObject rows;  // keyed "k. step", in order
+    for (size_t k = 0; k < r.ground_truth.size(); ++k) {
+      const ProbeRow& g = r.ground_truth[k];
+      JsonObject row;
+      if (g.edges >= 0) {
+        row.Add("edges", g.edges).Add("edges_over_10deg", g.edges_over_10deg);
+        if (g.worst_edge_inliers >= 0) row.Add("worst_edge_inliers", g.worst_edge_inliers).Add("worst_edge_error_deg", g.worst_edge_error_deg);
+      }
+      if (g.images >= 0) {
+        row.Add("images", g.images)
+            .Add("rotation_median_deg", g.rotation_median_deg)
+            .Add("centre_median_share", g.centre_median_share)
+            .Add("pair_auc5", g.pair_auc5);
+      }
+      row.Add("relative_rotation_median_deg", g.relative_rotation_median_deg)
+          .Add("relative_rotation_p90_deg", g.relative_rotation_p90_deg);
+      rows.Add(std::to_string(k + 1) + ". " + g.step, row);
+    }
+    json_.Add("ground_truth_steps", rows);
+  }
   if (r.rounds > 0) {  // triangulated
     json_.Add("registered_images", r.summary.num_images)
         .Add("points", r.summary.num_points)

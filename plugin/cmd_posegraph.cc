@@ -26,13 +26,15 @@ int RunPoseGraphCommand(int argc, char** argv) {
       "or COLMAP's SIFT pipeline): focal lengths without a prior calibrated from every pair's inliers,\n"
       "relative poses from E (or F, H with the intrinsics), triangle-cycle filtering, rotation averaging\n"
       "(chordal + robust Ceres), cameras and points positioned together from the tracks (or camera centres\n"
-      "alone, LUD). Writes OUT/posegraph.g2o, OUT/initial/ (COLMAP text model) and OUT/report.json; with\n"
+      "alone, LUD), then a robust bundle adjustment of those cameras and points. Writes OUT/posegraph.g2o, OUT/initial/ (COLMAP text model) and OUT/report.json; with\n"
       "--triangulate also OUT/sparse/0 from rounds of colmap point_triangulator + bundle_adjuster until the\n"
       "poses stop changing.");
   AddDatabasePath(p, &database_path);
   p.AddRequired("output_path", &output_path, "output folder");
   AddImagePath(p, &image_path, false, "the image folder (needed by --triangulate)");
   p.Add("triangulate", &triangulate, "triangulate and bundle-adjust the initial poses with colmap");
+  p.Add("gt_path", &o.ground_truth_path,
+        "ground-truth cameras (a COLMAP model): every step measured against them, in the log and report.json");
   AddColmapPath(p, &colmap);
   AddGlobalMapperOptions(p, &o);
   p.PassThrough("Mapper.", &colmap.mapper_options);

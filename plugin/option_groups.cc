@@ -241,6 +241,17 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
   p.Add("PoseGraph.position_loss_scale", &o->translation.loss_scale, "pseudo-Huber scale of position averaging");
   p.Add("PoseGraph.max_direction_error_deg", &o->translation.max_direction_error_deg,
         "edges whose direction the positions contradict by more are dropped, then positions are solved again");
+  p.Add("PoseGraph.bundle_adjust", &o->bundle_adjust,
+        "after joint positioning, rgm's robust global bundle adjustment of the cameras and the tracks' points "
+        "(rounds with tightening reprojection filters) before colmap triangulates");
+  p.Add("PoseGraph.bundle_rounds", &o->bundle.rounds, "at most this many adjust-and-filter rounds");
+  p.Add("PoseGraph.bundle_loss_scale_px", &o->bundle.loss_scale_px, "pixels: Huber scale of the reprojection error");
+  p.Add("PoseGraph.bundle_max_reprojection_error_px", &o->bundle.max_reprojection_error_px,
+        "pixels: observations over this (3x, 2x in the first rounds) are dropped between rounds");
+  p.Add("PoseGraph.bundle_max_angle_error_deg", &o->bundle.max_angle_error_deg,
+        "observations whose ray misses its positioned point by more are dropped before the adjustment");
+  p.Add("PoseGraph.max_tracks_per_image", &o->global_positioning.max_tracks_per_image,
+        "tracks kept for positioning while one of their images has fewer (longest first)");
   p.Add("PoseGraph.triangulation_rounds", &o->triangulation_rounds,
         "at most this many rounds of point_triangulator + bundle_adjuster (the first permissive); they stop "
         "earlier when the poses stop changing");

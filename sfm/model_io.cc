@@ -81,12 +81,12 @@ void ReadPointsBinary(const std::string& path, Model* m) {
     ModelPoint p;
     p.point3D_id = static_cast<int64_t>(f.Get<uint64_t>());
     for (int k = 0; k < 3; ++k) p.xyz[k] = f.Get<double>();
-    for (int k = 0; k < 3; ++k) f.Get<uint8_t>();  // colour
+    for (int k = 0; k < 3; ++k) p.rgb[k] = f.Get<uint8_t>();
     p.error = f.Get<double>();
     p.track_length = static_cast<int64_t>(f.Get<uint64_t>());
     for (int64_t k = 0; k < p.track_length; ++k) {
-      f.Get<int32_t>();  // image_id, point2D_idx
-      f.Get<int32_t>();
+      const int32_t image_id = f.Get<int32_t>();
+      p.track.emplace_back(image_id, f.Get<int32_t>());
     }
     m->points.push_back(p);
   });
@@ -159,8 +159,12 @@ void ReadPointsText(const std::string& path, Model* m) {
     if (!(s >> p.point3D_id >> p.xyz[0] >> p.xyz[1] >> p.xyz[2] >> r >> g >> b >> p.error)) {
       RGM_USER_ERROR << path << ": bad point line";
     }
+    p.rgb = Eigen::Vector3i(r, g, b);
     int64_t image, idx;
-    while (s >> image >> idx) ++p.track_length;
+    while (s >> image >> idx) {
+      ++p.track_length;
+      p.track.emplace_back(image, static_cast<int>(idx));
+    }
     m->points.push_back(p);
   }
 }
@@ -206,11 +210,23 @@ void WriteTextModel(const Model& m, const std::string& path) {
   ims << std::setprecision(17);
   for (const auto& [id, im] : m.images) {
     ims << id << " " << im.qvec[0] << " " << im.qvec[1] << " " << im.qvec[2] << " " << im.qvec[3] << " " << im.tvec[0]
-        << " " << im.tvec[1] << " " << im.tvec[2] << " " << im.camera_id << " " << im.name << "\n\n";
+        << " " << im.tvec[1] << " " << im.tvec[2] << " " << im.camera_id << " " << im.name << "\n";
+    for (size_t k = 0; k < im.points2D.size(); ++k) {
+      ims << (k ? " " : "") << im.points2D[k].x() << " " << im.points2D[k].y() << " "
+          << (k < im.point3D_ids.size() ? im.point3D_ids[k] : -1);
+    }
+    ims << "\n";
   }
   std::ofstream pts(fs::path(path) / "points3D.txt");
   pts << "# 3D point list with one line of data per point:\n"
          "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n";
+  pts << std::setprecision(17);
+  for (const ModelPoint& p : m.points) {
+    pts << p.point3D_id << " " << p.xyz[0] << " " << p.xyz[1] << " " << p.xyz[2] << " " << p.rgb[0] << " " << p.rgb[1]
+        << " " << p.rgb[2] << " " << p.error;
+    for (const auto& [image_id, k] : p.track) pts << " " << image_id << " " << k;
+    pts << "\n";
+  }
   if (!cams || !ims || !pts) RGM_USER_ERROR << path << ": cannot write model";
 }
 

@@ -30,8 +30,10 @@ struct ModelImage {
 struct ModelPoint {
   int64_t point3D_id = -1;
   Eigen::Vector3d xyz;
+  Eigen::Vector3i rgb = Eigen::Vector3i::Zero();
   double error = 0;
   int64_t track_length = 0;
+  std::vector<std::pair<int64_t, int>> track;  // (image_id, point2D index), as read from a model
 };
 
 struct Model {
@@ -43,7 +45,8 @@ struct Model {
 // Reads cameras/images/points3D from `path`, binary (.bin) when present,
 // else text (.txt). Throws UserError naming the missing or corrupt file.
 Model ReadModel(const std::string& path);
-// Writes the text format.
+// Writes the text format: each image's points2D and each point's track when
+// the model has them (as one read from files does).
 void WriteTextModel(const Model& model, const std::string& path);
 
 struct ModelSummary {

@@ -20,6 +20,7 @@ add_executable(rgm_tests
   train/training_test.cc
   train/readers_test.cc
   global/global_mapper_test.cc
+  global/courtyard_test.cc
   pipeline/end_to_end_test.cc
   pipeline/map_options_test.cc
   pipeline/reliability_test.cc

@@ -11,6 +11,7 @@
 #include "global/g2o_io.h"
 #include "global/global_mapper.h"
 #include "global/view_graph_calibration.h"
+#include "synth/courtyard.h"
 #include "sfm/metrics.h"
 #include "tests/support/test_util.h"
 #include "util/logging.h"
@@ -350,6 +351,112 @@ TEST(GlobalPositioning, RecoversCamerasAndPointsUpToASimilarity) {
   EXPECT_LT(Median(errors), 0.03);
   EXPECT_LT(*std::max_element(errors.begin(), errors.end()), 0.1);
   EXPECT_LT(Median(point_errors), 0.1);
+}
+
+// A view graph of the courtyard's loop (synth/courtyard.h) built from the
+// true cameras: points on the four walls, each wall's points the quarter
+// turns of the first wall's, keypoints with 0.5 px noise, every pair with
+// 40 common points an edge with its true pose (0.3 deg noise) and inliers.
+// With `confused`, each pair a multiple of a quarter turn apart instead
+// matches every point to its copy on the wall the other view "sees", with
+// that wrong relative pose: outlier edges with hundreds of consistent inliers.
+ViewGraph CourtyardGraph(bool confused, const std::vector<PinholeCamera>& cams, int* outlier_edges) {
+  const int n = static_cast<int>(cams.size()), per_wall = 150;
+  std::mt19937 rng(53);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::normal_distribution<double> px(0, 0.5);
+  std::vector<Eigen::Vector3d> X;
+  for (int m = 0; m < per_wall; ++m) X.emplace_back(-7.5 + 15 * u(rng), 0.8 - 6.5 * u(rng), 8.0);
+  for (int k = 1; k < 4; ++k) {
+    for (int m = 0; m < per_wall; ++m) X.push_back(CourtyardQuarterTurn() * X[(k - 1) * per_wall + m]);
+  }
+  ViewGraph g;
+  std::vector<std::map<int, uint32_t>> keypoint_of(n);  // point -> keypoint index, per view
+  for (int i = 0; i < n; ++i) {
+    const int64_t id = i + 1;
+    g.images[id] = Image{id, "view" + std::to_string(i), 1};
+    Keypoints& kps = g.keypoints[id];
+    for (size_t p = 0; p < X.size(); ++p) {
+      Eigen::Vector2d x;
+      if (!cams[i].Project(X[p], &x) || x.x() < 0 || x.y() < 0 || x.x() > cams[i].width || x.y() > cams[i].height) continue;
+      keypoint_of[i][static_cast<int>(p)] = static_cast<uint32_t>(kps.size());
+      kps.push_back({static_cast<float>(x.x() + 0.5 + px(rng)), static_cast<float>(x.y() + 0.5 + px(rng))});
+    }
+  }
+  g.cameras[1] = MakeCamera(static_cast<int>(CameraModelId::kPinhole), cams[0].width, cams[0].height, cams[0].fx);
+  g.cameras[1].camera_id = 1;
+  *outlier_edges = 0;
+  for (int i = 0; i < n; ++i) {
+    for (int j = i + 1; j < n; ++j) {
+      const int steps = j - i;
+      const bool wrong = confused && steps % (n / 4) == 0;
+      Eigen::Matrix3d turn = Eigen::Matrix3d::Identity();
+      for (int k = 0; wrong && k < steps / (n / 4); ++k) turn = turn * CourtyardQuarterTurn().transpose();
+      ViewGraphEdge e;
+      e.image_id1 = i + 1, e.image_id2 = j + 1;
+      for (const auto& [p, kp] : keypoint_of[i]) {
+        // Without confusion the same point; confused, its copy the turn maps it to.
+        int q = p;
+        if (wrong) {
+          const Eigen::Vector3d Y = turn * X[p];
+          for (size_t c = 0; c < X.size(); ++c) {
+            if ((X[c] - Y).norm() < 1e-6) q = static_cast<int>(c);
+          }
+        }
+        const auto it = keypoint_of[j].find(q);
+        if (it != keypoint_of[j].end()) e.inliers.push_back({kp, it->second});
+      }
+      if (e.inliers.size() < 40) continue;
+      e.num_inliers = static_cast<int>(e.inliers.size());
+      const Eigen::Matrix3d Rj = cams[j].R * turn;  // the camera j is taken for
+      e.R = Noise(rng, 0.3) * Rj * cams[i].R.transpose();
+      e.t = (Noise(rng, 0.3) * (cams[j].t - e.R * cams[i].t)).normalized();
+      e.config = kCalibrated;
+      g.edges.push_back(e);
+      *outlier_edges += wrong;
+    }
+  }
+  return g;
+}
+
+TEST(GlobalMapper, OutlierEdgesOfARepeatedFacadeLeaveThePosesAsWithout) {
+  const std::vector<PinholeCamera> cams = CourtyardCameras(12, 320, 240, 5);
+  Model truth;
+  for (int i = 0; i < 12; ++i) {
+    ModelImage im;
+    im.image_id = i + 1;
+    im.name = "view" + std::to_string(i);
+    const Eigen::Quaterniond q(cams[i].R);
+    im.qvec = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
+    im.tvec = cams[i].t;
+    truth.images[im.image_id] = im;
+  }
+  int outliers = 0, none = 0;
+  ViewGraph clean = CourtyardGraph(false, cams, &none);
+  ViewGraph fooled = CourtyardGraph(true, cams, &outliers);
+  ASSERT_EQ(none, 0);
+  ASSERT_GE(outliers, 10);
+  GlobalMapperResult r_clean, r_fooled;
+  const GraphPoses clean_poses = PoseViewGraph(&clean, GlobalMapperOptions(), &r_clean);
+  const GraphPoses fooled_poses = PoseViewGraph(&fooled, GlobalMapperOptions(), &r_fooled);
+  const Model a = PosesToModel(clean, clean_poses.rotations, clean_poses.centres);
+  const Model b = PosesToModel(fooled, fooled_poses.rotations, fooled_poses.centres);
+  const AbsoluteErrors ea = CompareToGroundTruth(a, truth), eb = CompareToGroundTruth(b, truth);
+  // Each against the other: the outliers' effect alone.
+  const AbsoluteErrors between = CompareToGroundTruth(b, a);
+  std::printf("%d outlier edges of %zu; without: rotation %.3f deg, centre %.3f %%; with: %.3f deg, %.3f %%; "
+              "between the two: %.3f deg, %.3f %% (median)\n",
+              outliers, fooled.edges.size() + r_fooled.edges_rotation_outliers + r_fooled.view_graph.edges_cycles,
+              Median(ea.rotation_deg), 100 * Median(ea.centre_error) / ea.scene_size, Median(eb.rotation_deg),
+              100 * Median(eb.centre_error) / eb.scene_size, Median(between.rotation_deg),
+              100 * Median(between.centre_error) / between.scene_size);
+  ASSERT_EQ(ea.registered, 12);
+  ASSERT_EQ(eb.registered, 12);
+  for (const AbsoluteErrors* e : {&ea, &eb}) {
+    EXPECT_LT(Median(e->rotation_deg), 0.2);
+    EXPECT_LT(*std::max_element(e->centre_error.begin(), e->centre_error.end()), 0.01 * e->scene_size);
+  }
+  EXPECT_LT(*std::max_element(between.centre_error.begin(), between.centre_error.end()), 0.005 * between.scene_size);
 }
 
 TEST(ViewGraph, LargestComponentIsKept) {

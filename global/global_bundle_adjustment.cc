@@ -1,0 +1,313 @@
+#include "global/global_bundle_adjustment.h"
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <thread>
+
+#include "sfm/metrics.h"
+#include "util/logging.h"
+#include "util/options.h"
+#include "util/timer.h"
+
+namespace rgm {
+namespace {
+
+// f * (R (X - c)).xy / z - observed, the observation an undistorted offset
+// from the principal point in pixels (so any camera model adjusts as a
+// pinhole with its distortion held).
+struct ReprojectionResidual {
+  explicit ReprojectionResidual(const Eigen::Vector2d& observed) : observed(observed) {}
+  template <typename T>
+  bool operator()(const T* rotation, const T* centre, const T* point, const T* focal, T* r) const {
+    const T d[3] = {point[0] - centre[0], point[1] - centre[1], point[2] - centre[2]};
+    T p[3];
+    ceres::AngleAxisRotatePoint(rotation, d, p);
+    r[0] = focal[0] * p[0] / p[2] - T(observed.x());
+    r[1] = focal[0] * p[1] / p[2] - T(observed.y());
+    return true;
+  }
+  Eigen::Vector2d observed;
+};
+
+// The adjustment's parameters, in Ceres' layout.
+struct Parameters {
+  std::map<int64_t, Eigen::Vector3d> angle_axis;  // per image
+  std::map<int64_t, Eigen::Vector3d> centre;      // per image
+  std::map<int64_t, double> focal;                // per camera
+  std::map<int64_t, int64_t> camera_of;           // image -> camera
+  std::map<uint64_t, Eigen::Vector2d> observed;   // (image, keypoint) -> undistorted offset, pixels
+};
+
+uint64_t Key(int64_t image_id, int point) { return (static_cast<uint64_t>(image_id) << 32) | static_cast<uint32_t>(point); }
+
+// The camera-frame point, and its reprojection error in pixels (infinite behind the camera).
+double ReprojectionError(const Parameters& P, int64_t image_id, int point, const Eigen::Vector3d& X) {
+  const Eigen::Vector3d& aa = P.angle_axis.at(image_id);
+  const Eigen::Vector3d d = X - P.centre.at(image_id);
+  Eigen::Vector3d p;
+  ceres::AngleAxisRotatePoint(aa.data(), d.data(), p.data());
+  if (p.z() <= 1e-9 * d.norm()) return std::numeric_limits<double>::infinity();
+  const double f = P.focal.at(P.camera_of.at(image_id));
+  return (f * p.head<2>() / p.z() - P.observed.at(Key(image_id, point))).norm();
+}
+
+// Drops the observations over `max_error` px and the tracks left under
+// `min_length`; returns the observations dropped.
+int FilterByReprojection(const Parameters& P, double max_error, int min_length, std::vector<BundleTrack>* tracks) {
+  int dropped = 0;
+  std::vector<BundleTrack> kept;
+  kept.reserve(tracks->size());
+  for (BundleTrack& t : *tracks) {
+    GraphTrack obs;
+    for (const auto& [image_id, point] : t.observations) {
+      if (ReprojectionError(P, image_id, point, t.point) <= max_error) obs.emplace_back(image_id, point);
+    }
+    dropped += static_cast<int>(t.observations.size() - obs.size());
+    if (static_cast<int>(obs.size()) < min_length) continue;
+    t.observations = std::move(obs);
+    kept.push_back(std::move(t));
+  }
+  *tracks = std::move(kept);
+  return dropped;
+}
+
+double MedianError(const Parameters& P, const std::vector<BundleTrack>& tracks) {
+  std::vector<double> e;
+  for (const BundleTrack& t : tracks) {
+    for (const auto& [image_id, point] : t.observations) e.push_back(ReprojectionError(P, image_id, point, t.point));
+  }
+  return e.empty() ? 0.0 : Median(e);
+}
+
+// One Ceres solve over every track; rotations and focal lengths held unless `full`.
+void Solve(const GlobalBundleOptions& o, bool full, Parameters* P, std::vector<BundleTrack>* tracks) {
+  ceres::Problem::Options po;
+  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(po);
+  ceres::HuberLoss loss(o.loss_scale_px);
+  auto* ordering = new ceres::ParameterBlockOrdering;
+  std::set<int64_t> images, cameras;
+  for (BundleTrack& t : *tracks) {
+    for (const auto& [image_id, point] : t.observations) {
+      const int64_t camera_id = P->camera_of.at(image_id);
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<ReprojectionResidual, 2, 3, 3, 3, 1>(
+                                   new ReprojectionResidual(P->observed.at(Key(image_id, point)))),
+                               &loss, P->angle_axis.at(image_id).data(), P->centre.at(image_id).data(), t.point.data(),
+                               &P->focal.at(camera_id));
+      images.insert(image_id);
+      cameras.insert(camera_id);
+    }
+    ordering->AddElementToGroup(t.point.data(), 0);
+  }
+  if (images.empty()) {
+    delete ordering;
+    return;
+  }
+  for (int64_t id : images) {
+    ordering->AddElementToGroup(P->angle_axis.at(id).data(), 1);
+    ordering->AddElementToGroup(P->centre.at(id).data(), 1);
+    if (!full) problem.SetParameterBlockConstant(P->angle_axis.at(id).data());
+  }
+  for (int64_t id : cameras) {
+    ordering->AddElementToGroup(&P->focal.at(id), 1);
+    if (!full || !o.refine_focal_length) problem.SetParameterBlockConstant(&P->focal.at(id));
+  }
+  // The gauge's translation: the first image's centre held (rotation and
+  // scale are fixed by the held rotations in the first stage and left to
+  // the damping in the second).
+  problem.SetParameterBlockConstant(P->centre.at(*images.begin()).data());
+  ceres::Solver::Options so;
+  so.linear_solver_ordering.reset(ordering);
+  so.linear_solver_type = ceres::SPARSE_SCHUR;
+  so.max_num_iterations = o.max_num_iterations;
+  so.function_tolerance = 1e-6;
+  so.num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  so.logging_type = ceres::SILENT;
+  ceres::Solver::Summary summary;
+  ceres::Solve(so, &problem, &summary);
+}
+
+// Largest angle between two of a track's rays to its point, degrees.
+double TriangulationAngleDeg(const Parameters& P, const BundleTrack& t) {
+  double best = 0;
+  for (size_t a = 0; a < t.observations.size(); ++a) {
+    const Eigen::Vector3d ra = t.point - P.centre.at(t.observations[a].first);
+    for (size_t b = a + 1; b < t.observations.size(); ++b) {
+      best = std::max(best, AngleBetweenDeg(ra, t.point - P.centre.at(t.observations[b].first)));
+    }
+  }
+  return best;
+}
+
+}  // namespace
+
+void GlobalBundleOptions::Check() const {
+  CheckOption(rounds >= 1, "PoseGraph.bundle_rounds", rounds, "must be at least 1");
+  CheckOption(loss_scale_px > 0, "PoseGraph.bundle_loss_scale_px", loss_scale_px, "must be positive");
+  CheckOption(max_reprojection_error_px > 0, "PoseGraph.bundle_max_reprojection_error_px", max_reprojection_error_px,
+              "must be positive");
+  CheckOption(max_angle_error_deg > 0, "PoseGraph.bundle_max_angle_error_deg", max_angle_error_deg, "must be positive");
+  RGM_CHECK(min_triangulation_angle_deg >= 0 && min_track_length >= 2 && max_num_iterations > 0)
+      << "global bundle adjustment: min_triangulation_angle_deg >= 0, min_track_length >= 2, max_num_iterations > 0";
+}
+
+GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool filter_rays, BundleProblem* problem) {
+  o.Check();
+  Timer timer;
+  GlobalBundleReport rep;
+  BundleProblem& B = *problem;
+  Parameters P;
+  for (const auto& [id, c] : B.centres) {
+    Eigen::Vector3d aa;
+    const Eigen::Matrix3d R = B.rotations.at(id);
+    ceres::RotationMatrixToAngleAxis(ceres::ColumnMajorAdapter3x3(R.data()), aa.data());
+    P.angle_axis[id] = aa;
+    P.centre[id] = c;
+    const int64_t camera_id = B.camera_of.at(id);
+    P.camera_of[id] = camera_id;
+    P.focal[camera_id] = B.cameras.at(camera_id).MeanFocalLength();
+  }
+  // Observations of posed images only, as undistorted pixel offsets; with
+  // `filter_rays`, those whose ray misses the point by more than the angle
+  // go first (GLOMAP's filter after positioning).
+  std::vector<BundleTrack> kept;
+  rep.tracks_in = static_cast<int>(B.tracks.size());
+  for (BundleTrack& t : B.tracks) {
+    GraphTrack obs;
+    for (const auto& [image_id, point] : t.observations) {
+      if (!P.centre.count(image_id)) continue;
+      ++rep.observations_in;
+      const Camera& camera = B.cameras.at(P.camera_of.at(image_id));
+      const Eigen::Vector2d n = camera.ImageToWorld(B.pixels.at(image_id).at(point));
+      P.observed[Key(image_id, point)] = P.focal.at(P.camera_of.at(image_id)) * n;
+      const Eigen::Vector3d ray = B.rotations.at(image_id).transpose() * Eigen::Vector3d(n.x(), n.y(), 1.0);
+      if (filter_rays && AngleBetweenDeg(ray, t.point - P.centre.at(image_id)) > o.max_angle_error_deg) {
+        ++rep.observations_angle_filtered;
+        continue;
+      }
+      obs.emplace_back(image_id, point);
+    }
+    if (static_cast<int>(obs.size()) < o.min_track_length) continue;
+    t.observations = std::move(obs);
+    kept.push_back(std::move(t));
+  }
+  B.tracks = std::move(kept);
+  rep.median_error_px_before = MedianError(P, B.tracks);
+  for (int round = 0; round < o.rounds; ++round) {
+    Solve(o, false, &P, &B.tracks);
+    Solve(o, true, &P, &B.tracks);
+    rep.rounds = round + 1;
+    size_t observations = 0;
+    for (const BundleTrack& t : B.tracks) observations += t.observations.size();
+    const double threshold = o.max_reprojection_error_px * std::max(3 - round, 1);
+    const int dropped = FilterByReprojection(P, threshold, o.min_track_length, &B.tracks);
+    rep.observations_reprojection_filtered += dropped;
+    LOG_INFO << "  bundle round " << round + 1 << ": " << B.tracks.size() << " tracks; " << dropped
+             << " observations over " << threshold << " px dropped; median error " << MedianError(P, B.tracks) << " px";
+    if (dropped < 1e-3 * observations) break;  // settled: a further round would change little (GLOMAP's rule)
+  }
+  rep.observations_reprojection_filtered +=
+      FilterByReprojection(P, o.max_reprojection_error_px, o.min_track_length, &B.tracks);
+  const size_t before_angle = B.tracks.size();
+  B.tracks.erase(std::remove_if(B.tracks.begin(), B.tracks.end(),
+                                [&](const BundleTrack& t) {
+                                  return TriangulationAngleDeg(P, t) < o.min_triangulation_angle_deg;
+                                }),
+                 B.tracks.end());
+  rep.tracks_angle_filtered = static_cast<int>(before_angle - B.tracks.size());
+  rep.tracks_kept = static_cast<int>(B.tracks.size());
+  for (const BundleTrack& t : B.tracks) rep.observations_kept += static_cast<int>(t.observations.size());
+  rep.median_error_px_after = MedianError(P, B.tracks);
+
+  for (auto& [id, c] : B.centres) {
+    Eigen::Matrix3d R;
+    ceres::AngleAxisToRotationMatrix(P.angle_axis.at(id).data(), ceres::ColumnMajorAdapter3x3(R.data()));
+    B.rotations.at(id) = R;
+    c = P.centre.at(id);
+  }
+  if (o.refine_focal_length) {
+    for (const auto& [camera_id, f] : P.focal) B.cameras.at(camera_id).SetFocalLength(f);
+  }
+  rep.seconds = timer.ElapsedSeconds();
+  return rep;
+}
+
+GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, std::vector<BundleTrack>* tracks,
+                                  std::map<int64_t, Eigen::Matrix3d>* rotations,
+                                  std::map<int64_t, Eigen::Vector3d>* centres, ViewGraph* graph) {
+  BundleProblem B;
+  B.rotations = *rotations;
+  B.centres = *centres;
+  B.cameras = graph->cameras;
+  for (const auto& [id, c] : *centres) {
+    B.camera_of[id] = graph->images.at(id).camera_id;
+    std::vector<Eigen::Vector2d>& px = B.pixels[id];
+    for (const auto& k : graph->keypoints.at(id)) px.emplace_back(k[0], k[1]);
+  }
+  B.tracks = std::move(*tracks);
+  const GlobalBundleReport rep = AdjustGlobally(o, true, &B);
+  *rotations = std::move(B.rotations);
+  *centres = std::move(B.centres);
+  graph->cameras = std::move(B.cameras);
+  *tracks = std::move(B.tracks);
+  return rep;
+}
+
+GlobalBundleReport AdjustModel(const GlobalBundleOptions& o, Model* model) {
+  BundleProblem B;
+  B.cameras = model->cameras;
+  std::map<int64_t, size_t> track_of;  // point3D_id -> index in B.tracks
+  std::map<int64_t, ModelPoint> original;
+  for (const ModelPoint& p : model->points) {
+    track_of[p.point3D_id] = B.tracks.size();
+    B.tracks.push_back({{}, p.xyz, p.point3D_id});
+    original[p.point3D_id] = p;
+  }
+  for (const auto& [id, im] : model->images) {
+    B.rotations[id] = im.R();
+    B.centres[id] = im.Center();
+    B.camera_of[id] = im.camera_id;
+    B.pixels[id] = im.points2D;
+    for (size_t k = 0; k < im.point3D_ids.size(); ++k) {
+      const auto it = track_of.find(im.point3D_ids[k]);
+      if (it != track_of.end()) B.tracks[it->second].observations.emplace_back(id, static_cast<int>(k));
+    }
+  }
+  GlobalBundleOptions options = o;
+  options.min_track_length = std::min(o.min_track_length, 2);  // the model's own two-view points stay
+  const GlobalBundleReport rep = AdjustGlobally(options, false, &B);
+  model->cameras = B.cameras;
+  Model& m = *model;
+  m.points.clear();
+  for (auto& [id, im] : m.images) {
+    const Eigen::Quaterniond q(B.rotations.at(id));
+    im.qvec = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
+    im.tvec = -B.rotations.at(id) * B.centres.at(id);
+    std::fill(im.point3D_ids.begin(), im.point3D_ids.end(), -1);
+    im.num_points3D = 0;
+  }
+  for (const BundleTrack& t : B.tracks) {
+    ModelPoint p = original.at(t.id);
+    p.xyz = t.point;
+    p.track.clear();
+    double error = 0;
+    for (const auto& [image_id, k] : t.observations) {
+      ModelImage& im = m.images.at(image_id);
+      im.point3D_ids[k] = p.point3D_id;
+      ++im.num_points3D;
+      p.track.emplace_back(image_id, k);
+      const Eigen::Vector3d x = im.R() * t.point + im.tvec;
+      error += (m.cameras.at(im.camera_id).WorldToImage(x.head<2>() / x.z()) - im.points2D[k]).norm();
+    }
+    p.track_length = static_cast<int64_t>(t.observations.size());
+    p.error = error / std::max<int64_t>(1, p.track_length);
+    m.points.push_back(p);
+  }
+  return rep;
+}
+
+}  // namespace rgm

@@ -1,0 +1,91 @@
+// rgm's own global bundle adjustment of the jointly positioned cameras and
+// points, before colmap triangulates from all of the database's matches
+// (GLOMAP's step 6, Pan et al., ECCV 2024): rounds of a robust (Huber)
+// adjustment on the view graph's own tracks, first the positions alone with
+// the averaged rotations held, then everything with the focal lengths, each
+// round followed by dropping the observations whose reprojection error is
+// above a threshold that tightens from round to round (3x, 2x, then 1x);
+// then the tracks seen under too small an angle are dropped.
+//
+// Why it matters: positioning alone leaves the centres a few per cent of
+// the scene off where views are far apart (the rays' directions are all it
+// has), and colmap's point_triangulator + bundle_adjuster started from such
+// poses triangulate wrong tracks of the database's wrong pairs (repeated
+// facades) with its plain squared loss and converge slowly. Adjusted on
+// the clean tracks with a robust loss, the poses are right before colmap
+// sees the rest of the matches.
+#pragma once
+
+#include <Eigen/Core>
+#include <map>
+#include <vector>
+
+#include "global/global_positioning.h"
+#include "global/view_graph.h"
+#include "sfm/model_io.h"
+
+namespace rgm {
+
+struct GlobalBundleOptions {
+  int rounds = 3;                       // adjust-then-filter rounds (fewer when a round filters under 0.1 %)
+  double loss_scale_px = 1.0;           // Huber scale of the reprojection residual
+  double max_reprojection_error_px = 4.0;  // the last round's filter; earlier rounds 3x and 2x this
+  double max_angle_error_deg = 2.0;     // before the first round: observations whose ray misses its point by more go
+  double min_triangulation_angle_deg = 1.0;  // after the last round: tracks seen under a smaller angle go
+  int min_track_length = 3;             // observations a track needs to stay in the adjustment
+  bool refine_focal_length = true;      // the focal lengths with everything else (second stage of a round)
+  int max_num_iterations = 100;         // per stage
+  // Each bad value a UserError naming its --PoseGraph.* flag.
+  void Check() const;
+};
+
+struct GlobalBundleReport {
+  int rounds = 0;
+  int tracks_in = 0, tracks_kept = 0;
+  int observations_in = 0, observations_kept = 0;
+  int observations_angle_filtered = 0;     // before the first round
+  int observations_reprojection_filtered = 0;
+  int tracks_angle_filtered = 0;           // after the last round
+  double median_error_px_before = 0, median_error_px_after = 0;  // reprojection error of the kept observations
+  double seconds = 0;
+};
+
+// One point of the adjustment: its observations (image id, keypoint or
+// point2D index) and position.
+struct BundleTrack {
+  GraphTrack observations;
+  Eigen::Vector3d point = Eigen::Vector3d::Zero();
+  int64_t id = -1;  // the caller's (a model's point3D_id)
+};
+
+// What is adjusted, in place: poses (cam_from_world rotations, centres),
+// the cameras' focal lengths, the tracks' points; observations that fail a
+// filter leave their track, tracks left too short are removed. Images
+// without a centre are not touched.
+struct BundleProblem {
+  std::map<int64_t, Eigen::Matrix3d> rotations;
+  std::map<int64_t, Eigen::Vector3d> centres;
+  std::map<int64_t, Camera> cameras;
+  std::map<int64_t, int64_t> camera_of;                    // image -> camera
+  std::map<int64_t, std::vector<Eigen::Vector2d>> pixels;  // image -> its keypoints (COLMAP pixels), by index
+  std::vector<BundleTrack> tracks;
+};
+
+// The rounds on a problem; `filter_rays` applies the angle filter before the
+// first round (meant for freshly positioned points). Keypoints are
+// undistorted once with the cameras as given.
+GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& options, bool filter_rays, BundleProblem* problem);
+
+// The same on a view graph's tracks, with its cameras and keypoints: the
+// poses, the tracks' points and the graph's focal lengths adjusted.
+GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& options, std::vector<BundleTrack>* tracks,
+                                  std::map<int64_t, Eigen::Matrix3d>* rotations,
+                                  std::map<int64_t, Eigen::Vector3d>* centres, ViewGraph* graph);
+
+// The same on a COLMAP model with its points (points2D and tracks, as a model
+// read from files has them): each round on the model's own tracks, without
+// the angle filter; the model's poses, focal lengths and points updated,
+// filtered observations unlinked and emptied points removed.
+GlobalBundleReport AdjustModel(const GlobalBundleOptions& options, Model* model);
+
+}  // namespace rgm
