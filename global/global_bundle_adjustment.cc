@@ -16,43 +16,95 @@
 namespace rgm {
 namespace {
 
-// f * (R (X - c)).xy / z - observed, the observation an undistorted offset
-// from the principal point in pixels (so any camera model adjusts as a
-// pinhole with its distortion held).
+// A camera-frame point (x, y, z) to COLMAP pixels, for the models the
+// adjustment refines (SupportsModel), as colmap projects them.
+template <typename T>
+void ProjectToPixel(int model_id, const T* params, const T* p, T* u) {
+  const T x = p[0] / p[2], y = p[1] / p[2];
+  switch (static_cast<CameraModelId>(model_id)) {
+    case CameraModelId::kSimplePinhole:
+      u[0] = params[0] * x + params[1], u[1] = params[0] * y + params[2];
+      return;
+    case CameraModelId::kPinhole:
+      u[0] = params[0] * x + params[2], u[1] = params[1] * y + params[3];
+      return;
+    case CameraModelId::kSimpleRadial: {
+      const T d = params[3] * (x * x + y * y);
+      u[0] = params[0] * (x + x * d) + params[1], u[1] = params[0] * (y + y * d) + params[2];
+      return;
+    }
+    case CameraModelId::kRadial: {
+      const T r2 = x * x + y * y, d = params[3] * r2 + params[4] * r2 * r2;
+      u[0] = params[0] * (x + x * d) + params[1], u[1] = params[0] * (y + y * d) + params[2];
+      return;
+    }
+    default: {  // kOpenCV
+      const T r2 = x * x + y * y, radial = params[4] * r2 + params[5] * r2 * r2;
+      const T dx = x * radial + T(2) * params[6] * x * y + params[7] * (r2 + T(2) * x * x);
+      const T dy = y * radial + T(2) * params[7] * x * y + params[6] * (r2 + T(2) * y * y);
+      u[0] = params[0] * (x + dx) + params[2], u[1] = params[1] * (y + dy) + params[3];
+      return;
+    }
+  }
+}
+
+// The principal point's indices in a model's parameters (held: it is poorly
+// constrained, and colmap's bundle adjuster holds it too by default).
+std::vector<int> PrincipalPoint(int model_id) {
+  const auto id = static_cast<CameraModelId>(model_id);
+  return id == CameraModelId::kPinhole || id == CameraModelId::kOpenCV ? std::vector<int>{2, 3} : std::vector<int>{1, 2};
+}
+
+// Projected pixel - observed pixel.
+template <int kParams>
 struct ReprojectionResidual {
-  explicit ReprojectionResidual(const Eigen::Vector2d& observed) : observed(observed) {}
+  ReprojectionResidual(int model_id, const Eigen::Vector2d& observed) : model_id(model_id), observed(observed) {}
   template <typename T>
-  bool operator()(const T* rotation, const T* centre, const T* point, const T* focal, T* r) const {
+  bool operator()(const T* rotation, const T* centre, const T* point, const T* params, T* r) const {
     const T d[3] = {point[0] - centre[0], point[1] - centre[1], point[2] - centre[2]};
-    T p[3];
+    T p[3], u[2];
     ceres::AngleAxisRotatePoint(rotation, d, p);
-    r[0] = focal[0] * p[0] / p[2] - T(observed.x());
-    r[1] = focal[0] * p[1] / p[2] - T(observed.y());
+    ProjectToPixel(model_id, params, p, u);
+    r[0] = u[0] - T(observed.x());
+    r[1] = u[1] - T(observed.y());
     return true;
   }
+  int model_id;
   Eigen::Vector2d observed;
 };
 
+ceres::CostFunction* MakeResidual(int model_id, const Eigen::Vector2d& observed) {
+  switch (CameraModelById(model_id).num_params) {
+    case 3: return new ceres::AutoDiffCostFunction<ReprojectionResidual<3>, 2, 3, 3, 3, 3>(new ReprojectionResidual<3>(model_id, observed));
+    case 4: return new ceres::AutoDiffCostFunction<ReprojectionResidual<4>, 2, 3, 3, 3, 4>(new ReprojectionResidual<4>(model_id, observed));
+    case 5: return new ceres::AutoDiffCostFunction<ReprojectionResidual<5>, 2, 3, 3, 3, 5>(new ReprojectionResidual<5>(model_id, observed));
+    default: return new ceres::AutoDiffCostFunction<ReprojectionResidual<8>, 2, 3, 3, 3, 8>(new ReprojectionResidual<8>(model_id, observed));
+  }
+}
+
 // The adjustment's parameters, in Ceres' layout.
 struct Parameters {
-  std::map<int64_t, Eigen::Vector3d> angle_axis;  // per image
-  std::map<int64_t, Eigen::Vector3d> centre;      // per image
-  std::map<int64_t, double> focal;                // per camera
-  std::map<int64_t, int64_t> camera_of;           // image -> camera
-  std::map<uint64_t, Eigen::Vector2d> observed;   // (image, keypoint) -> undistorted offset, pixels
+  std::map<int64_t, Eigen::Vector3d> angle_axis;     // per image
+  std::map<int64_t, Eigen::Vector3d> centre;         // per image
+  std::map<int64_t, std::vector<double>> intrinsics;  // per camera: its model's parameters
+  std::map<int64_t, int> model_of;                    // camera -> model id
+  std::map<int64_t, int64_t> camera_of;               // image -> camera
+  std::map<uint64_t, Eigen::Vector2d> observed;       // (image, keypoint) -> pixel
 };
 
 uint64_t Key(int64_t image_id, int point) { return (static_cast<uint64_t>(image_id) << 32) | static_cast<uint32_t>(point); }
 
-// The camera-frame point, and its reprojection error in pixels (infinite behind the camera).
+// The reprojection error in pixels (infinite behind the camera).
 double ReprojectionError(const Parameters& P, int64_t image_id, int point, const Eigen::Vector3d& X) {
   const Eigen::Vector3d& aa = P.angle_axis.at(image_id);
   const Eigen::Vector3d d = X - P.centre.at(image_id);
   Eigen::Vector3d p;
   ceres::AngleAxisRotatePoint(aa.data(), d.data(), p.data());
   if (p.z() <= 1e-9 * d.norm()) return std::numeric_limits<double>::infinity();
-  const double f = P.focal.at(P.camera_of.at(image_id));
-  return (f * p.head<2>() / p.z() - P.observed.at(Key(image_id, point))).norm();
+  const int64_t camera_id = P.camera_of.at(image_id);
+  Eigen::Vector2d u;
+  ProjectToPixel(P.model_of.at(camera_id), P.intrinsics.at(camera_id).data(), p.data(), u.data());
+  return (u - P.observed.at(Key(image_id, point))).norm();
 }
 
 // Drops the observations over `max_error` px and the tracks left under
@@ -94,10 +146,9 @@ void Solve(const GlobalBundleOptions& o, bool full, Parameters* P, std::vector<B
   for (BundleTrack& t : *tracks) {
     for (const auto& [image_id, point] : t.observations) {
       const int64_t camera_id = P->camera_of.at(image_id);
-      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<ReprojectionResidual, 2, 3, 3, 3, 1>(
-                                   new ReprojectionResidual(P->observed.at(Key(image_id, point)))),
-                               &loss, P->angle_axis.at(image_id).data(), P->centre.at(image_id).data(), t.point.data(),
-                               &P->focal.at(camera_id));
+      problem.AddResidualBlock(MakeResidual(P->model_of.at(camera_id), P->observed.at(Key(image_id, point))), &loss,
+                               P->angle_axis.at(image_id).data(), P->centre.at(image_id).data(), t.point.data(),
+                               P->intrinsics.at(camera_id).data());
       images.insert(image_id);
       cameras.insert(camera_id);
     }
@@ -113,8 +164,14 @@ void Solve(const GlobalBundleOptions& o, bool full, Parameters* P, std::vector<B
     if (!full) problem.SetParameterBlockConstant(P->angle_axis.at(id).data());
   }
   for (int64_t id : cameras) {
-    ordering->AddElementToGroup(&P->focal.at(id), 1);
-    if (!full || !o.refine_focal_length) problem.SetParameterBlockConstant(&P->focal.at(id));
+    double* params = P->intrinsics.at(id).data();
+    ordering->AddElementToGroup(params, 1);
+    if (!full || !o.refine_intrinsics) {
+      problem.SetParameterBlockConstant(params);
+    } else {
+      problem.SetManifold(params, new ceres::SubsetManifold(static_cast<int>(P->intrinsics.at(id).size()),
+                                                            PrincipalPoint(P->model_of.at(id))));
+    }
   }
   // The gauge's translation: the first image's centre held (rotation and
   // scale are fixed by the held rotations in the first stage and left to
@@ -155,8 +212,19 @@ void GlobalBundleOptions::Check() const {
       << "global bundle adjustment: min_triangulation_angle_deg >= 0, min_track_length >= 2, max_num_iterations > 0";
 }
 
+bool SupportsCameraModel(int model_id) {
+  switch (static_cast<CameraModelId>(model_id)) {
+    case CameraModelId::kSimplePinhole: case CameraModelId::kPinhole: case CameraModelId::kSimpleRadial:
+    case CameraModelId::kRadial: case CameraModelId::kOpenCV: return true;
+    default: return false;
+  }
+}
+
 GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool filter_rays, BundleProblem* problem) {
   o.Check();
+  for (const auto& [id, camera] : problem->cameras) {
+    RGM_CHECK(SupportsCameraModel(camera.model_id)) << "global bundle adjustment: camera model " << camera.model_id;
+  }
   Timer timer;
   GlobalBundleReport rep;
   BundleProblem& B = *problem;
@@ -169,11 +237,12 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool filter_rays
     P.centre[id] = c;
     const int64_t camera_id = B.camera_of.at(id);
     P.camera_of[id] = camera_id;
-    P.focal[camera_id] = B.cameras.at(camera_id).MeanFocalLength();
+    P.intrinsics[camera_id] = B.cameras.at(camera_id).params;
+    P.model_of[camera_id] = B.cameras.at(camera_id).model_id;
   }
-  // Observations of posed images only, as undistorted pixel offsets; with
-  // `filter_rays`, those whose ray misses the point by more than the angle
-  // go first (GLOMAP's filter after positioning).
+  // Observations of posed images only; with `filter_rays`, those whose ray
+  // misses the point by more than the angle go first (GLOMAP's filter
+  // after positioning).
   std::vector<BundleTrack> kept;
   rep.tracks_in = static_cast<int>(B.tracks.size());
   for (BundleTrack& t : B.tracks) {
@@ -182,8 +251,9 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool filter_rays
       if (!P.centre.count(image_id)) continue;
       ++rep.observations_in;
       const Camera& camera = B.cameras.at(P.camera_of.at(image_id));
-      const Eigen::Vector2d n = camera.ImageToWorld(B.pixels.at(image_id).at(point));
-      P.observed[Key(image_id, point)] = P.focal.at(P.camera_of.at(image_id)) * n;
+      const Eigen::Vector2d& pixel = B.pixels.at(image_id).at(point);
+      const Eigen::Vector2d n = camera.ImageToWorld(pixel);
+      P.observed[Key(image_id, point)] = pixel;
       const Eigen::Vector3d ray = B.rotations.at(image_id).transpose() * Eigen::Vector3d(n.x(), n.y(), 1.0);
       if (filter_rays && AngleBetweenDeg(ray, t.point - P.centre.at(image_id)) > o.max_angle_error_deg) {
         ++rep.observations_angle_filtered;
@@ -229,8 +299,8 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool filter_rays
     B.rotations.at(id) = R;
     c = P.centre.at(id);
   }
-  if (o.refine_focal_length) {
-    for (const auto& [camera_id, f] : P.focal) B.cameras.at(camera_id).SetFocalLength(f);
+  if (o.refine_intrinsics) {
+    for (const auto& [camera_id, params] : P.intrinsics) B.cameras.at(camera_id).params = params;
   }
   rep.seconds = timer.ElapsedSeconds();
   return rep;

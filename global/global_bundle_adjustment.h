@@ -2,7 +2,7 @@
 // points, before colmap triangulates from all of the database's matches
 // (GLOMAP's step 6, Pan et al., ECCV 2024): rounds of a robust (Huber)
 // adjustment on the view graph's own tracks, first the positions alone with
-// the averaged rotations held, then everything with the focal lengths, each
+// the averaged rotations held, then everything with the intrinsics, each
 // round followed by dropping the observations whose reprojection error is
 // above a threshold that tightens from round to round (3x, 2x, then 1x);
 // then the tracks seen under too small an angle are dropped.
@@ -33,7 +33,7 @@ struct GlobalBundleOptions {
   double max_angle_error_deg = 2.0;     // before the first round: observations whose ray misses its point by more go
   double min_triangulation_angle_deg = 1.0;  // after the last round: tracks seen under a smaller angle go
   int min_track_length = 3;             // observations a track needs to stay in the adjustment
-  bool refine_focal_length = true;      // the focal lengths with everything else (second stage of a round)
+  bool refine_intrinsics = true;        // focal lengths and distortion (not the principal point), second stage of a round
   int max_num_iterations = 100;         // per stage
   // Each bad value a UserError naming its --PoseGraph.* flag.
   void Check() const;
@@ -70,6 +70,10 @@ struct BundleProblem {
   std::map<int64_t, std::vector<Eigen::Vector2d>> pixels;  // image -> its keypoints (COLMAP pixels), by index
   std::vector<BundleTrack> tracks;
 };
+
+// Whether the adjustment handles the camera model: SIMPLE_PINHOLE, PINHOLE,
+// SIMPLE_RADIAL, RADIAL, OPENCV (others are left to colmap's adjustment).
+bool SupportsCameraModel(int model_id);
 
 // The rounds on a problem; `filter_rays` applies the angle filter before the
 // first round (meant for freshly positioned points). Keypoints are

@@ -209,7 +209,9 @@ std::map<int64_t, Eigen::Vector3d> PositionAndAdjust(const GlobalMapperOptions& 
            << " s; " << g.images_unconstrained << " images seen by under 2 tracks left out";
   steps->End();
   if (steps->probe()) steps->probe()->Poses("cameras and points positioned", PosesToModel(*graph, *rotations, centres));
-  if (!o.bundle_adjust || centres.size() < 2) return centres;
+  bool supported = true;
+  for (const auto& [id, camera] : graph->cameras) supported &= SupportsCameraModel(camera.model_id);
+  if (!o.bundle_adjust || centres.size() < 2 || !supported) return centres;
 
   steps->Begin("global bundle adjustment");
   std::vector<BundleTrack> tracks;
@@ -297,6 +299,12 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
   fs::create_directories(sparse);
   fs::path input = initial;
   Model previous = res.initial;
+  // rgm's robust adjustment in each round, unless the cameras' model is one it
+  // does not handle or the user asked for colmap's (--BundleAdjustment.*).
+  bool robust = o.bundle_adjust && colmap.ba_options.empty();
+  for (const auto& [id, camera] : res.initial.cameras) robust &= SupportsCameraModel(camera.model_id);
+  LOG_INFO << "each round: colmap point_triangulator, then "
+           << (robust ? "rgm's robust bundle adjustment" : "colmap bundle_adjuster");
   for (int round = 1; round <= o.triangulation_rounds; ++round) {
     // Permissive thresholds first only after centre-only averaging: from
     // jointly positioned poses strict ones keep as much (measured on both
@@ -321,10 +329,12 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
     RunColmap(colmap, "point_triangulator", args);
     res.seconds_triangulation += timer.ElapsedSeconds();
     timer.Restart();
-    if (o.bundle_adjust) AdjustRobustly(o, round, sparse);
-    LOG_INFO << "round " << round << ": colmap bundle_adjuster";
-    RunBundleAdjuster(colmap, sparse.string());
-    RemoveTextModel(sparse);
+    if (robust) {
+      AdjustRobustly(o, round, sparse);
+    } else {
+      LOG_INFO << "round " << round << ": colmap bundle_adjuster";
+      RunBundleAdjuster(colmap, sparse.string());
+    }
     res.seconds_bundle_adjustment += timer.ElapsedSeconds();
     res.rounds = round;
     const Model now = ReadModel(sparse.string());
@@ -348,6 +358,11 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
   LOG_INFO << (res.converged ? "the poses stopped changing after " : "stopped at the round limit after ")
            << res.rounds << " rounds";
   fs::remove_all(fs::path(output_path) / "adjusted_poses", ec);
+  if (robust) {  // the binary files colmap writes, as every other model of rgm's
+    RunColmap(colmap, "model_converter",
+              {"--input_path", sparse.string(), "--output_path", sparse.string(), "--output_type", "BIN"});
+    RemoveTextModel(sparse);
+  }
   res.summary = Summarise(ReadModel(sparse.string()));
   staged.Commit();
 }

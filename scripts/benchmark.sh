@@ -4,7 +4,15 @@
 #   (a) COLMAP 3.8's SIFT pipeline on CPU: feature_extractor, exhaustive_matcher,
 #       mapper, bundle_adjuster;
 #   (b) rgm reconstruct with the shipped model (same camera settings);
-#   (c) the global path (rgm posegraph --triangulate) on both databases.
+#   (c) the global path (rgm posegraph --triangulate) on both databases;
+#   (d) where a COLMAP 4 is installed (colmap-4.2 on PATH, or COLMAP4=PATH;
+#       INSTALL_COLMAP4=1 installs it with scripts/install_colmap.sh 4.2):
+#       its global mapper (GLOMAP) and incremental mapper on copies of rgm's
+#       database, and its own SIFT pipeline (extraction, exhaustive matching,
+#       incremental and global mapping), timed the same way. COLMAP 4 is a
+#       benchmark tool here, not a dependency of rgm. Its global mapper wants
+#       focal-length priors: without EXIF ones, its view_graph_calibrator
+#       runs first (as COLMAP's documentation advises), and its time counts.
 # Writes OUT/table.md (markdown), OUT/recall.png (pair-pose recall curves)
 # and every log, database and model under OUT (default:
 # benchmark_results/SCENE_NAME). A benchmark, not a test: it prints figures.
@@ -73,6 +81,47 @@ if [ -f "$OUT/rgm/database.db" ]; then
     --triangulate --image_path "$SCENE/images" || true
 fi
 
+# (d) COLMAP 4 beside it.
+COLMAP4="${COLMAP4:-$(command -v colmap-4.2 || true)}"
+if [ -z "$COLMAP4" ] && [ "${INSTALL_COLMAP4:-0}" = 1 ]; then COLMAP4="$("$ROOT/scripts/install_colmap.sh" 4.2 | tail -1)"; fi
+# Whether a database's cameras lack a focal-length prior (then GLOMAP needs view_graph_calibrator).
+no_priors() { python3 -c "import sqlite3,sys; c=sqlite3.connect(sys.argv[1]); sys.exit(0 if c.execute('select count(*) from cameras where prior_focal_length=1').fetchone()[0]==0 else 1)" "$1"; }
+glomap() {  # glomap TAG DB: view_graph_calibrator when needed (timed as TAG_calibrator), then global_mapper into OUT/TAG
+  mkdir -p "$OUT/$1"
+  if no_priors "$2"; then run "$1_calibrator" "$COLMAP4" view_graph_calibrator --database_path "$2" || true; fi
+  run "$1" "$COLMAP4" global_mapper --database_path "$2" --image_path "$SCENE/images" --output_path "$OUT/$1" || true
+}
+if [ -n "$COLMAP4" ]; then
+  echo "benchmark: COLMAP 4 from $COLMAP4" >&2
+  if [ -f "$OUT/rgm/database.db" ]; then
+    cp "$OUT/rgm/database.db" "$OUT/rgm_glomap.db"; cp "$OUT/rgm/database.db" "$OUT/rgm_c4mapper.db"
+    glomap rgm_glomap "$OUT/rgm_glomap.db"
+    mkdir -p "$OUT/rgm_c4mapper"
+    run rgm_c4mapper "$COLMAP4" mapper --database_path "$OUT/rgm_c4mapper.db" --image_path "$SCENE/images" \
+      --output_path "$OUT/rgm_c4mapper" || true
+  fi
+  DB4="$OUT/sift4/database.db"
+  mkdir -p "$OUT/sift4/sparse"
+  run sift4_feature_extractor "$COLMAP4" feature_extractor --database_path "$DB4" --image_path "$SCENE/images" \
+    --ImageReader.single_camera 1 --ImageReader.camera_model SIMPLE_RADIAL \
+    --FeatureExtraction.use_gpu 0 --FeatureExtraction.num_threads "$THREADS"
+  run sift4_exhaustive_matcher "$COLMAP4" exhaustive_matcher --database_path "$DB4" \
+    --FeatureMatching.use_gpu 0 --FeatureMatching.num_threads "$THREADS"
+  cp "$DB4" "$OUT/sift4_glomap.db"
+  run sift4_mapper "$COLMAP4" mapper --database_path "$DB4" --image_path "$SCENE/images" --output_path "$OUT/sift4/sparse" || true
+  glomap sift4_glomap "$OUT/sift4_glomap.db"
+fi
+# The largest model under a folder of numbered models (colmap's layout), or "".
+largest() {
+  local best="" n=-1 m k
+  for m in "$1"/*/; do
+    [ -f "$m/images.bin" ] || continue
+    k="$(python3 -c "import struct,sys; print(struct.unpack('<Q', open(sys.argv[1],'rb').read(8))[0])" "$m/images.bin")"
+    if [ "$k" -gt "$n" ]; then n="$k"; best="${m%/}"; fi
+  done
+  echo "$best"
+}
+
 # Measurements against the ground truth.
 GT="$SCENE/gt"
 "$RGM" eval pose --database_path "$DB_SIFT" --gt_path "$GT" --errors_path "$OUT/sift_pairs.csv" \
@@ -89,6 +138,8 @@ sfm sift_init "$OUT/sift_global/initial"
 sfm sift_global "$OUT/sift_global/sparse/0"
 sfm rgm_init "$OUT/rgm_global/initial"
 sfm rgm_global "$OUT/rgm_global/sparse/0"
+for tag in rgm_glomap rgm_c4mapper sift4_glomap; do sfm "$tag" "$(largest "$OUT/$tag")"; done
+sfm sift4 "$(largest "$OUT/sift4/sparse")"
 
 PLOT_IN="$OUT/sift_pairs.csv"; LABELS="COLMAP SIFT (database)"
 [ -f "$OUT/rgm_pairs.csv" ] && PLOT_IN="$PLOT_IN,$OUT/rgm_pairs.csv" && LABELS="$LABELS,rgm (database)"

@@ -73,9 +73,10 @@ def row(label, key, digits=1, scale=1.0):
         v = sfm[k].get(key)
         vals.append(None if v is None else (v * scale if isinstance(v, float) else v))
     rows.append((label, vals if digits is None else [fmt(v, digits) if v is not None else None for v in vals]))
-def images(k):
-    d = sfm[k]
+def images_of(d):
     return f"{d['registered_images']} / {d['images']}" if d else None
+def images(k):
+    return images_of(sfm[k])
 rows.append(("registered images", [images(k) for k in order]))
 row("points", "points", None)
 row("mean track length", "mean_track_length", 2)
@@ -103,3 +104,29 @@ print()
 print(f"Recall curves: `{os.path.join(os.path.basename(out), 'recall.png')}`. Pair-pose AUC: E from each database's verified"
       " matches with the true intrinsics, RANSAC at 0.5 px (LoFTR/DKM protocol); a pair without matches is a failure."
       " The global columns reuse the same database as the column to their left two places (no second matching).")
+
+# COLMAP 4 beside it (where benchmark.sh found one): the mappers on rgm's
+# database, and COLMAP 4's own SIFT pipeline.
+sfm4 = {k: load(f"{k}_sfm.json") for k in ["rgm_glomap", "rgm_c4mapper", "sift4", "sift4_glomap"]}
+if any(sfm4.values()) or "sift4_feature_extractor" in times:
+    rgm_matching = total(rgm_stage.get("database_creator"), rgm_stage.get("match"), rgm_stage.get("verify"))
+    sift4_matching = total(t("sift4_feature_extractor"), t("sift4_exhaustive_matcher"))
+    glomap_rgm = total(t("rgm_glomap_calibrator"), t("rgm_glomap"))
+    glomap_sift = total(t("sift4_glomap_calibrator"), t("sift4_glomap"))
+    cols4 = [("rgm db: rgm global", sfm["rgm_global"], t("rgm_global"), total(rgm_matching, t("rgm_global"))),
+             ("rgm db: COLMAP 4 global_mapper (GLOMAP)", sfm4["rgm_glomap"], glomap_rgm, total(rgm_matching, glomap_rgm)),
+             ("rgm db: COLMAP 4 mapper", sfm4["rgm_c4mapper"], t("rgm_c4mapper"), total(rgm_matching, t("rgm_c4mapper"))),
+             ("rgm db: colmap 3.8 mapper (rgm reconstruct)", sfm["rgm"], total(rgm_stage.get("mapper"), rgm_stage.get("bundle_adjuster")),
+              t("rgm_reconstruct")),
+             ("COLMAP 4 SIFT: mapper", sfm4["sift4"], t("sift4_mapper"), total(sift4_matching, t("sift4_mapper"))),
+             ("COLMAP 4 SIFT: global_mapper", sfm4["sift4_glomap"], glomap_sift, total(sift4_matching, glomap_sift))]
+    print()
+    print(f"#### {name}: beside COLMAP 4\n")
+    print("| pipeline | registered | reconstruction AUC@5/10/20 | rotation median (deg) | map time (s) | total (s) |")
+    print("|---|---|---|---|---|---|")
+    for label, d, map_s, total_s in cols4:
+        print(f"| {label} | {images_of(d) if d else '–'} | {auc(d) or '–'} | {err(d, 'rotation_error_median_deg', 3) or '–'} |"
+              f" {fmt(map_s)} | {fmt(total_s)} |")
+    print()
+    print("COLMAP 4's global mapper without focal-length priors runs after its view_graph_calibrator; both count in its"
+          " map time. Total: matching (rgm's, or COLMAP 4's extraction and matching) plus the mapper.")

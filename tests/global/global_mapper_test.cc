@@ -354,22 +354,25 @@ TEST(GlobalPositioning, RecoversCamerasAndPointsUpToASimilarity) {
 }
 
 // A view graph of the courtyard's loop (synth/courtyard.h) built from the
-// true cameras: points on the four walls, each wall's points the quarter
-// turns of the first wall's, keypoints with 0.5 px noise, every pair with
-// 40 common points an edge with its true pose (0.3 deg noise) and inliers.
-// With `confused`, each pair a multiple of a quarter turn apart instead
-// matches every point to its copy on the wall the other view "sees", with
-// that wrong relative pose: outlier edges with hundreds of consistent inliers.
+// true cameras: points on the four walls, the south and west walls' the half
+// turns of the north and east walls', keypoints with 0.5 px noise, every pair
+// with 40 common points an edge with its true pose (0.3 deg noise) and
+// inliers. With `confused`, each pair about half a turn apart (5-7 of 12
+// steps) instead matches its points to their copies on the opposite wall,
+// with that wrong relative pose: outlier edges with many consistent inliers
+// (a quarter of the points: the facade matches, the doors, signs and
+// ground in front of it do not).
 ViewGraph CourtyardGraph(bool confused, const std::vector<PinholeCamera>& cams, int* outlier_edges) {
-  const int n = static_cast<int>(cams.size()), per_wall = 150;
+  const int n = static_cast<int>(cams.size()), per_wall = 400;
+  const CourtyardOptions yard;
   std::mt19937 rng(53);
   std::uniform_real_distribution<double> u(0, 1);
   std::normal_distribution<double> px(0, 0.5);
   std::vector<Eigen::Vector3d> X;
-  for (int m = 0; m < per_wall; ++m) X.emplace_back(-7.5 + 15 * u(rng), 0.8 - 6.5 * u(rng), 8.0);
-  for (int k = 1; k < 4; ++k) {
-    for (int m = 0; m < per_wall; ++m) X.push_back(CourtyardQuarterTurn() * X[(k - 1) * per_wall + m]);
-  }
+  for (int m = 0; m < per_wall; ++m) X.emplace_back(yard.half_length * (2 * u(rng) - 1), 0.8 - 6.5 * u(rng), yard.half_width);
+  for (int m = 0; m < per_wall; ++m) X.emplace_back(yard.half_length, 0.8 - 6.5 * u(rng), yard.half_width * (2 * u(rng) - 1));
+  const int half = static_cast<int>(X.size());
+  for (int m = 0; m < half; ++m) X.push_back(CourtyardHalfTurn() * X[m]);  // point m's copy is m + half
   ViewGraph g;
   std::vector<std::map<int, uint32_t>> keypoint_of(n);  // point -> keypoint index, per view
   for (int i = 0; i < n; ++i) {
@@ -388,27 +391,20 @@ ViewGraph CourtyardGraph(bool confused, const std::vector<PinholeCamera>& cams, 
   *outlier_edges = 0;
   for (int i = 0; i < n; ++i) {
     for (int j = i + 1; j < n; ++j) {
-      const int steps = j - i;
-      const bool wrong = confused && steps % (n / 4) == 0;
-      Eigen::Matrix3d turn = Eigen::Matrix3d::Identity();
-      for (int k = 0; wrong && k < steps / (n / 4); ++k) turn = turn * CourtyardQuarterTurn().transpose();
+      const bool wrong = confused && std::abs(j - i - n / 2) <= 1;
       ViewGraphEdge e;
       e.image_id1 = i + 1, e.image_id2 = j + 1;
       for (const auto& [p, kp] : keypoint_of[i]) {
-        // Without confusion the same point; confused, its copy the turn maps it to.
-        int q = p;
-        if (wrong) {
-          const Eigen::Vector3d Y = turn * X[p];
-          for (size_t c = 0; c < X.size(); ++c) {
-            if ((X[c] - Y).norm() < 1e-6) q = static_cast<int>(c);
-          }
-        }
+        // Without confusion the same point; confused, its copy on the opposite wall.
+        if (wrong && u(rng) > 0.25) continue;
+        const int q = wrong ? (p + half) % (2 * half) : p;
         const auto it = keypoint_of[j].find(q);
         if (it != keypoint_of[j].end()) e.inliers.push_back({kp, it->second});
       }
       if (e.inliers.size() < 40) continue;
       e.num_inliers = static_cast<int>(e.inliers.size());
-      const Eigen::Matrix3d Rj = cams[j].R * turn;  // the camera j is taken for
+      // The camera j is taken for: the one that projects X where j projects its copy.
+      const Eigen::Matrix3d Rj = wrong ? Eigen::Matrix3d(cams[j].R * CourtyardHalfTurn()) : cams[j].R;
       e.R = Noise(rng, 0.3) * Rj * cams[i].R.transpose();
       e.t = (Noise(rng, 0.3) * (cams[j].t - e.R * cams[i].t)).normalized();
       e.config = kCalibrated;
@@ -438,25 +434,35 @@ TEST(GlobalMapper, OutlierEdgesOfARepeatedFacadeLeaveThePosesAsWithout) {
   ASSERT_GE(outliers, 10);
   GlobalMapperResult r_clean, r_fooled;
   const GraphPoses clean_poses = PoseViewGraph(&clean, GlobalMapperOptions(), &r_clean);
-  const GraphPoses fooled_poses = PoseViewGraph(&fooled, GlobalMapperOptions(), &r_fooled);
+  testing::TempDir dir;
+  WriteTextModel(truth, dir.File("gt"));
+  GlobalMapperOptions probed;
+  probed.ground_truth_path = dir.File("gt");
+  const GraphPoses fooled_poses = PoseViewGraph(&fooled, probed, &r_fooled);
   const Model a = PosesToModel(clean, clean_poses.rotations, clean_poses.centres);
   const Model b = PosesToModel(fooled, fooled_poses.rotations, fooled_poses.centres);
   const AbsoluteErrors ea = CompareToGroundTruth(a, truth), eb = CompareToGroundTruth(b, truth);
   // Each against the other: the outliers' effect alone.
   const AbsoluteErrors between = CompareToGroundTruth(b, a);
   std::printf("%d outlier edges of %zu; without: rotation %.3f deg, centre %.3f %%; with: %.3f deg, %.3f %%; "
-              "between the two: %.3f deg, %.3f %% (median)\n",
+              "between the two: %.3f deg, %.3f %% (median), at most %.3f deg, %.3f %%\n",
               outliers, fooled.edges.size() + r_fooled.edges_rotation_outliers + r_fooled.view_graph.edges_cycles,
               Median(ea.rotation_deg), 100 * Median(ea.centre_error) / ea.scene_size, Median(eb.rotation_deg),
               100 * Median(eb.centre_error) / eb.scene_size, Median(between.rotation_deg),
-              100 * Median(between.centre_error) / between.scene_size);
+              100 * Median(between.centre_error) / between.scene_size,
+              *std::max_element(between.rotation_deg.begin(), between.rotation_deg.end()),
+              100 * *std::max_element(between.centre_error.begin(), between.centre_error.end()) / between.scene_size);
   ASSERT_EQ(ea.registered, 12);
   ASSERT_EQ(eb.registered, 12);
   for (const AbsoluteErrors* e : {&ea, &eb}) {
-    EXPECT_LT(Median(e->rotation_deg), 0.2);
+    EXPECT_LT(Median(e->rotation_deg), 0.5);
     EXPECT_LT(*std::max_element(e->centre_error.begin(), e->centre_error.end()), 0.01 * e->scene_size);
   }
-  EXPECT_LT(*std::max_element(between.centre_error.begin(), between.centre_error.end()), 0.005 * between.scene_size);
+  // Measured: at most 0.001 deg and 0.001 % apart. From the chordal start
+  // alone and without the bundle adjustment, half the loop is turned round
+  // (180 deg, 43 % of the scene).
+  EXPECT_LT(*std::max_element(between.rotation_deg.begin(), between.rotation_deg.end()), 0.05);
+  EXPECT_LT(*std::max_element(between.centre_error.begin(), between.centre_error.end()), 0.001 * between.scene_size);
 }
 
 TEST(ViewGraph, LargestComponentIsKept) {
