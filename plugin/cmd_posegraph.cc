@@ -27,8 +27,9 @@ int RunPoseGraphCommand(int argc, char** argv) {
       "relative poses from E (or F, H with the intrinsics), triangle-cycle filtering, rotation averaging\n"
       "(chordal + robust Ceres), cameras and points positioned together from the tracks (or camera centres\n"
       "alone, LUD), then a robust bundle adjustment of those cameras and points. Writes OUT/posegraph.g2o, OUT/initial/ (COLMAP text model) and OUT/report.json; with\n"
-      "--triangulate also OUT/sparse/0 from rounds of colmap point_triangulator + bundle_adjuster until the\n"
-      "poses stop changing.");
+      "--triangulate also OUT/sparse/0 from rounds of colmap point_triangulator + rgm's robust bundle\n"
+      "adjustment (colmap bundle_adjuster with --BundleAdjustment.* or --PoseGraph.bundle_adjust 0) until the\n"
+      "poses stop changing. --gt_path measures every step against true cameras.");
   AddDatabasePath(p, &database_path);
   p.AddRequired("output_path", &output_path, "output folder");
   AddImagePath(p, &image_path, false, "the image folder (needed by --triangulate)");

@@ -236,14 +236,17 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
   p.Add("PoseGraph.max_edge_rotation_error_deg", &o->max_edge_rotation_error_deg,
         "edges this far from the averaged rotations are dropped");
   p.Add("PoseGraph.rotation_loss_scale_deg", &o->rotation.loss_scale_deg, "Cauchy scale of rotation averaging");
+  p.Add("PoseGraph.rotation_spanning_tree", &o->rotation.spanning_tree_start,
+        "start rotation averaging from the maximum spanning tree of the pairs' inlier counts too, and keep it unless "
+        "the chordal start explains 1.5x as many inliers (0: the chordal start alone)");
   p.Add("PoseGraph.positioning", &o->positioning, PositioningChoices(),
         "cameras and points together from the tracks, or camera centres alone from the edges");
   p.Add("PoseGraph.position_loss_scale", &o->translation.loss_scale, "pseudo-Huber scale of position averaging");
   p.Add("PoseGraph.max_direction_error_deg", &o->translation.max_direction_error_deg,
         "edges whose direction the positions contradict by more are dropped, then positions are solved again");
   p.Add("PoseGraph.bundle_adjust", &o->bundle_adjust,
-        "after joint positioning, rgm's robust global bundle adjustment of the cameras and the tracks' points "
-        "(rounds with tightening reprojection filters) before colmap triangulates");
+        "rgm's robust global bundle adjustment (Huber; rounds with tightening reprojection filters): of the jointly "
+        "positioned cameras and points, and in each triangulation round in place of colmap bundle_adjuster");
   p.Add("PoseGraph.bundle_rounds", &o->bundle.rounds, "at most this many adjust-and-filter rounds");
   p.Add("PoseGraph.bundle_loss_scale_px", &o->bundle.loss_scale_px, "pixels: Huber scale of the reprojection error");
   p.Add("PoseGraph.bundle_max_reprojection_error_px", &o->bundle.max_reprojection_error_px,
@@ -253,8 +256,8 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
   p.Add("PoseGraph.max_tracks_per_image", &o->global_positioning.max_tracks_per_image,
         "tracks kept for positioning while one of their images has fewer (longest first)");
   p.Add("PoseGraph.triangulation_rounds", &o->triangulation_rounds,
-        "at most this many rounds of point_triangulator + bundle_adjuster (the first permissive); they stop "
-        "earlier when the poses stop changing");
+        "at most this many rounds of point_triangulator + bundle adjustment (the first permissive after centre-only "
+        "positioning); they stop earlier when the poses stop changing");
 }
 
 void AddReportOptions(OptionParser& p, ReportPageOptions* o) {

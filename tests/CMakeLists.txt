@@ -11,6 +11,7 @@ add_executable(rgm_tests
   sfm/keypoint_merging_test.cc
   sfm/two_view_geometry_test.cc
   sfm/metrics_test.cc
+  sfm/model_io_test.cc
   matcher/network_test.cc
   matcher/dense_matcher_test.cc
   matcher/alignment_test.cc
