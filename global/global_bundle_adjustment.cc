@@ -179,7 +179,9 @@ void Solve(const GlobalBundleOptions& o, bool full, Parameters* P, std::vector<B
   problem.SetParameterBlockConstant(P->centre.at(*images.begin()).data());
   ceres::Solver::Options so;
   so.linear_solver_ordering.reset(ordering);
-  so.linear_solver_type = ceres::SPARSE_SCHUR;
+  // Points eliminated; the cameras' system left is small for a few hundred
+  // images, where a dense factorisation is fastest.
+  so.linear_solver_type = images.size() <= 200 ? ceres::DENSE_SCHUR : ceres::SPARSE_SCHUR;
   so.max_num_iterations = o.max_num_iterations;
   so.function_tolerance = 1e-6;
   so.num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
@@ -220,7 +222,7 @@ bool SupportsCameraModel(int model_id) {
   }
 }
 
-GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool filter_rays, BundleProblem* problem) {
+GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool positioned, BundleProblem* problem) {
   o.Check();
   for (const auto& [id, camera] : problem->cameras) {
     RGM_CHECK(SupportsCameraModel(camera.model_id)) << "global bundle adjustment: camera model " << camera.model_id;
@@ -240,9 +242,9 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool filter_rays
     P.intrinsics[camera_id] = B.cameras.at(camera_id).params;
     P.model_of[camera_id] = B.cameras.at(camera_id).model_id;
   }
-  // Observations of posed images only; with `filter_rays`, those whose ray
-  // misses the point by more than the angle go first (GLOMAP's filter
-  // after positioning).
+  // Observations of posed images only; of freshly positioned points, those
+  // whose ray misses the point by more than the angle go first (GLOMAP's
+  // filter after positioning).
   std::vector<BundleTrack> kept;
   rep.tracks_in = static_cast<int>(B.tracks.size());
   for (BundleTrack& t : B.tracks) {
@@ -255,7 +257,7 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool filter_rays
       const Eigen::Vector2d n = camera.ImageToWorld(pixel);
       P.observed[Key(image_id, point)] = pixel;
       const Eigen::Vector3d ray = B.rotations.at(image_id).transpose() * Eigen::Vector3d(n.x(), n.y(), 1.0);
-      if (filter_rays && AngleBetweenDeg(ray, t.point - P.centre.at(image_id)) > o.max_angle_error_deg) {
+      if (positioned && AngleBetweenDeg(ray, t.point - P.centre.at(image_id)) > o.max_angle_error_deg) {
         ++rep.observations_angle_filtered;
         continue;
       }
@@ -268,7 +270,7 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool filter_rays
   B.tracks = std::move(kept);
   rep.median_error_px_before = MedianError(P, B.tracks);
   for (int round = 0; round < o.rounds; ++round) {
-    Solve(o, false, &P, &B.tracks);
+    Solve(o, false, &P, &B.tracks);  // positions first, rotations held: the full solve then converges in fewer steps
     Solve(o, true, &P, &B.tracks);
     rep.rounds = round + 1;
     size_t observations = 0;

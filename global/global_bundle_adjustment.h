@@ -75,10 +75,12 @@ struct BundleProblem {
 // SIMPLE_RADIAL, RADIAL, OPENCV (others are left to colmap's adjustment).
 bool SupportsCameraModel(int model_id);
 
-// The rounds on a problem; `filter_rays` applies the angle filter before the
-// first round (meant for freshly positioned points). Keypoints are
-// undistorted once with the cameras as given.
-GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& options, bool filter_rays, BundleProblem* problem);
+// The rounds on a problem. `positioned`: the points are freshly positioned
+// (global_positioning.h), not triangulated: the angle filter runs before the
+// first round. Each round adjusts the positions with the rotations held,
+// then everything (on Herz-Jesus-P25's triangulated model the full solve
+// alone took 3x as long).
+GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& options, bool positioned, BundleProblem* problem);
 
 // The same on a view graph's tracks, with its cameras and keypoints: the
 // poses, the tracks' points and the graph's focal lengths adjusted.
@@ -87,8 +89,8 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& options, std::vecto
                                   std::map<int64_t, Eigen::Vector3d>* centres, ViewGraph* graph);
 
 // The same on a COLMAP model with its points (points2D and tracks, as a model
-// read from files has them): each round on the model's own tracks, without
-// the angle filter; the model's poses, focal lengths and points updated,
+// read from files has them), its points triangulated (not `positioned`); the
+// model's poses, intrinsics and points updated,
 // filtered observations unlinked and emptied points removed.
 GlobalBundleReport AdjustModel(const GlobalBundleOptions& options, Model* model);
 

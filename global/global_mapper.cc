@@ -348,7 +348,10 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
              << ", mean reprojection error " << s.mean_reprojection_error << " px; poses moved by " << rotation
              << " deg and " << 100 * centre << " % of the scene (median)";
     if (probe) probe->Poses("round " + std::to_string(round) + " triangulated and adjusted", now);
-    if (!permissive && round > 1 && change.registered == static_cast<int>(previous.images.size()) &&
+    // Round 1 may end it too when the initial poses were bundle adjusted
+    // already (on the development scenes it moves them 0.013-0.026 deg).
+    const bool comparable = round > 1 || (o.bundle_adjust && o.positioning == Positioning::kJoint);
+    if (!permissive && comparable && change.registered == static_cast<int>(previous.images.size()) &&
         rotation < o.converged_rotation_deg && centre < o.converged_centre_share) {
       res.converged = true;
       break;

@@ -157,7 +157,7 @@ std::map<int64_t, Eigen::Vector3d> PositionFromRays(const std::map<int64_t, Eige
     solver.preconditioner_type = ceres::SCHUR_JACOBI;
   }
   solver.max_num_iterations = o.max_num_iterations;
-  solver.function_tolerance = 1e-9;
+  solver.function_tolerance = o.function_tolerance;
   solver.num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   solver.logging_type = ceres::SILENT;
   ceres::Solver::Summary summary;
