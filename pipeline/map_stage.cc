@@ -93,7 +93,14 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   Timer timer;
   std::vector<std::string> args = {"--database_path", database_path, "--image_path", image_path, "--output_path",
                                    sparse.string()};
-  const auto extra = OptionArgs(MapperOptionsFor(database_path, o.colmap.mapper_options));
+  // rgm's defaults as the binary at hand names them (COLMAP 4 renamed some).
+  const std::map<std::string, std::string>& given = o.colmap.mapper_options;
+  std::map<std::string, std::string> options = given, defaults;
+  for (const auto& [name, value] : MapperOptionsFor(database_path, given)) {
+    if (!given.count(name)) defaults[name] = value;
+  }
+  for (const auto& [name, value] : DefaultsForBinary(o.colmap, "mapper", defaults, given)) options[name] = value;
+  const auto extra = OptionArgs(options);
   args.insert(args.end(), extra.begin(), extra.end());
   LOG_INFO << "running colmap mapper (log: " << o.colmap.log_path << ")";
   RunColmap(o.colmap, "mapper", args);

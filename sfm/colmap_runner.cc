@@ -73,6 +73,29 @@ pid_t SpawnColmap(const std::string& binary, std::vector<std::string> argv_s, in
   return pid;
 }
 
+// A command's output (stdout and stderr), whatever its exit status.
+std::string ColmapOutput(const std::string& binary, const std::vector<std::string>& argv) {
+  int fds[2];
+  if (pipe2(fds, O_CLOEXEC) != 0) RGM_USER_ERROR << "cannot run " << binary << ": " << std::strerror(errno);
+  const pid_t pid = SpawnColmap(binary, argv, fds[1]);
+  close(fds[1]);
+  ChildGuard guard(pid);
+  std::string text;
+  char buf[4096];
+  ssize_t n;
+  while ((n = read(fds[0], buf, sizeof(buf))) != 0) {
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) break;
+    text.append(buf, static_cast<size_t>(n));
+  }
+  close(fds[0]);
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  guard.Release();
+  return text;
+}
+
 }  // namespace
 
 std::string FindColmapBinary(const std::string& binary) {
@@ -138,24 +161,7 @@ void RunColmap(const ColmapOptions& o, const std::string& command, const std::ve
 
 std::set<std::string> ColmapOptionNames(const ColmapOptions& o, const std::string& command) {
   const std::string binary = FindColmapBinary(o.binary);
-  int fds[2];
-  if (pipe2(fds, O_CLOEXEC) != 0) RGM_USER_ERROR << "cannot ask " << binary << " for its options: " << std::strerror(errno);
-  const pid_t pid = SpawnColmap(binary, {binary, command, "-h"}, fds[1]);
-  close(fds[1]);
-  ChildGuard guard(pid);
-  std::string text;
-  char buf[4096];
-  ssize_t n;
-  while ((n = read(fds[0], buf, sizeof(buf))) != 0) {
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) break;
-    text.append(buf, static_cast<size_t>(n));
-  }
-  close(fds[0]);
-  int status = 0;
-  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
-  }
-  guard.Release();
+  const std::string text = ColmapOutput(binary, {binary, command, "-h"});
   std::set<std::string> names;
   std::istringstream lines(text);
   std::string line;
@@ -166,9 +172,70 @@ std::set<std::string> ColmapOptionNames(const ColmapOptions& o, const std::strin
     names.insert(line.substr(start + 2, end == std::string::npos ? std::string::npos : end - start - 2));
   }
   if (names.size() < 3) {
-    RGM_USER_ERROR << binary << " " << command << " -h listed no options (not COLMAP 3.8?): " << text.substr(0, 200);
+    RGM_USER_ERROR << binary << " " << command << " -h listed no options (not a COLMAP binary?): " << text.substr(0, 200);
   }
   return names;
+}
+
+namespace {
+
+// Option names colmap renamed, old -> new (COLMAP 4.0: images became frames
+// of rigs, and the multi-threading threshold names its CPU).
+const std::map<std::string, std::string>& RenamedOptions() {
+  static const std::map<std::string, std::string> renamed = {
+      {"Mapper.ba_global_images_ratio", "Mapper.ba_global_frames_ratio"},
+      {"Mapper.ba_global_images_freq", "Mapper.ba_global_frames_freq"},
+      {"Mapper.ba_min_num_residuals_for_multi_threading", "Mapper.ba_min_num_residuals_for_cpu_multi_threading"},
+      {"SiftExtraction.use_gpu", "FeatureExtraction.use_gpu"},
+      {"SiftExtraction.num_threads", "FeatureExtraction.num_threads"},
+      {"SiftMatching.use_gpu", "FeatureMatching.use_gpu"},
+      {"SiftMatching.num_threads", "FeatureMatching.num_threads"},
+  };
+  return renamed;
+}
+
+}  // namespace
+
+std::string ColmapVersion(const ColmapOptions& o) {
+  static std::map<std::string, std::string> cache;
+  const std::string binary = FindColmapBinary(o.binary);
+  const auto it = cache.find(binary);
+  if (it != cache.end()) return it->second;
+  const std::string text = ColmapOutput(binary, {binary, "help"});
+  std::string version;
+  const auto at = text.find("COLMAP ");
+  if (at != std::string::npos) {
+    std::istringstream words(text.substr(at + 7));
+    words >> version;
+  }
+  return cache[binary] = version;
+}
+
+std::map<std::string, std::string> DefaultsForBinary(const ColmapOptions& o, const std::string& command,
+                                                     const std::map<std::string, std::string>& defaults,
+                                                     const std::map<std::string, std::string>& given) {
+  std::map<std::string, std::string> out;
+  bool any = false;
+  for (const auto& [name, value] : defaults) any |= !given.count(name);
+  if (!any) return out;
+  static std::set<std::string> logged;  // one line per binary, command and option
+  const std::set<std::string> known = ColmapOptionNames(o, command);
+  const std::string tag = FindColmapBinary(o.binary) + " " + command + " ";
+  for (const auto& [name, value] : defaults) {
+    if (given.count(name)) continue;
+    if (known.count(name)) {
+      out[name] = value;
+      continue;
+    }
+    const auto renamed = RenamedOptions().find(name);
+    const bool has_new = renamed != RenamedOptions().end() && known.count(renamed->second);
+    if (has_new && !given.count(renamed->second)) out[renamed->second] = value;
+    if (logged.insert(tag + name).second) {
+      LOG_INFO << "colmap " << ColmapVersion(o) << " " << command << ": rgm's default --" << name << " " << value
+               << (has_new ? " passed as --" + renamed->second : std::string(" left out (this colmap has no such option)"));
+    }
+  }
+  return out;
 }
 
 std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& options) {

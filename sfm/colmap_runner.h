@@ -34,6 +34,20 @@ void RunColmap(const ColmapOptions& options, const std::string& command, const s
 // (e.g. "Mapper.min_model_size"); throws UserError when colmap cannot say.
 std::set<std::string> ColmapOptionNames(const ColmapOptions& options, const std::string& command);
 
+// The colmap version a binary reports on the first line of `colmap help`
+// (e.g. "3.8", "4.2.1"); "" when it says none. Asked once per binary.
+std::string ColmapVersion(const ColmapOptions& options);
+
+// rgm's own defaults for `colmap command` made fit for the binary at hand:
+// each name the binary lists is kept, one it lists under its newer name
+// (COLMAP 4 renamed the mapper's image ratios to frame ratios, and more) is
+// passed under that name, and one it does not know at all is left out; each
+// change logged once. `given` (the user's options, checked elsewhere) wins
+// over any default and is not touched.
+std::map<std::string, std::string> DefaultsForBinary(const ColmapOptions& options, const std::string& command,
+                                                     const std::map<std::string, std::string>& defaults,
+                                                     const std::map<std::string, std::string>& given);
+
 // "--Mapper.x value" pairs as arguments.
 std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& options);
 
