@@ -32,11 +32,11 @@ struct GlobalPositioningOptions {
   int max_tracks_per_image = 400;     // tracks kept while an image of theirs has fewer (longest first)
   double loss_scale = 0.1;            // Huber scale on the unit-ray residual
   int max_num_iterations = 200;
-  // Ceres' relative cost change to stop at. The robust bundle adjustment
-  // after it (global_bundle_adjustment.h) takes the positions the rest of
-  // the way: 1e-5 (GLOMAP's) against 1e-9 cost the rendered courtyard 22 of
-  // its 135 iterations and changed no development scene's model AUC@5.
-  double function_tolerance = 1e-5;
+  // Ceres' relative cost change to stop at. On the rendered courtyard 1e-5
+  // (GLOMAP's) stopped after 50-101 iterations, where the threads' order of
+  // summation decided, and the model came out at AUC@5 96.1-97.8 from one
+  // run to the next; 1e-7 took 130-138 and gave 97.7 in five of five.
+  double function_tolerance = 1e-7;
   unsigned seed = 1;                  // the random start of centres and points
   void Check() const;  // --PoseGraph.max_tracks_per_image named; the rest RGM_CHECK
 };
