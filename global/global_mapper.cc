@@ -349,7 +349,8 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
              << " deg and " << 100 * centre << " % of the scene (median)";
     if (probe) probe->Poses("round " + std::to_string(round) + " triangulated and adjusted", now);
     // Round 1 may end it too when the initial poses were bundle adjusted
-    // already (on the development scenes it moves them 0.013-0.026 deg).
+    // already: on the development scenes and their thinned versions round 1
+    // moves them 0.012-0.029 deg, and a second round changed no model AUC@5.
     const bool comparable = round > 1 || (o.bundle_adjust && o.positioning == Positioning::kJoint);
     if (!permissive && comparable && change.registered == static_cast<int>(previous.images.size()) &&
         rotation < o.converged_rotation_deg && centre < o.converged_centre_share) {
@@ -362,8 +363,7 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
            << res.rounds << " rounds";
   fs::remove_all(fs::path(output_path) / "adjusted_poses", ec);
   if (robust) {  // the binary files colmap writes, as every other model of rgm's
-    RunColmap(colmap, "model_converter",
-              {"--input_path", sparse.string(), "--output_path", sparse.string(), "--output_type", "BIN"});
+    WriteBinaryModel(ReadModel(sparse.string()), sparse.string());
     RemoveTextModel(sparse);
   }
   res.summary = Summarise(ReadModel(sparse.string()));

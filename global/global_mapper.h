@@ -53,7 +53,7 @@ struct GlobalMapperOptions {
   // rotation change and centre change, as a share of the scene, under the
   // tolerances) or this many rounds have run.
   int triangulation_rounds = 4;
-  double converged_rotation_deg = 0.02;
+  double converged_rotation_deg = 0.03;
   double converged_centre_share = 3e-4;
   // Each bad value a UserError naming its --PoseGraph.* flag (the fields
   // that are not flags: RGM_CHECK); commands call it after parsing,

@@ -230,6 +230,75 @@ void WriteTextModel(const Model& m, const std::string& path) {
   if (!cams || !ims || !pts) RGM_USER_ERROR << path << ": cannot write model";
 }
 
+namespace {
+
+// A COLMAP binary model file, written value by value.
+class BinaryWriter {
+ public:
+  explicit BinaryWriter(const std::string& path) : path_(path), out_(path, std::ios::binary | std::ios::trunc) {
+    if (!out_) RGM_USER_ERROR << path << ": cannot write";
+  }
+  template <typename T>
+  void Put(T v) {
+    out_.write(reinterpret_cast<const char*>(&v), sizeof(T));
+  }
+  void Close() {
+    out_.close();
+    if (!out_) RGM_USER_ERROR << path_ << ": cannot write";
+  }
+
+ private:
+  std::string path_;
+  std::ofstream out_;
+};
+
+}  // namespace
+
+void WriteBinaryModel(const Model& m, const std::string& path) {
+  fs::create_directories(path);
+  BinaryWriter cams((fs::path(path) / "cameras.bin").string());
+  cams.Put<uint64_t>(m.cameras.size());
+  for (const auto& [id, c] : m.cameras) {
+    cams.Put<int32_t>(static_cast<int32_t>(id));
+    cams.Put<int32_t>(c.model_id);
+    cams.Put<uint64_t>(static_cast<uint64_t>(c.width));
+    cams.Put<uint64_t>(static_cast<uint64_t>(c.height));
+    for (double p : c.params) cams.Put<double>(p);
+  }
+  cams.Close();
+  BinaryWriter ims((fs::path(path) / "images.bin").string());
+  ims.Put<uint64_t>(m.images.size());
+  for (const auto& [id, im] : m.images) {
+    ims.Put<uint32_t>(static_cast<uint32_t>(id));
+    for (int k = 0; k < 4; ++k) ims.Put<double>(im.qvec[k]);
+    for (int k = 0; k < 3; ++k) ims.Put<double>(im.tvec[k]);
+    ims.Put<uint32_t>(static_cast<uint32_t>(im.camera_id));
+    for (char ch : im.name) ims.Put<char>(ch);
+    ims.Put<char>('\0');
+    ims.Put<uint64_t>(im.points2D.size());
+    for (size_t k = 0; k < im.points2D.size(); ++k) {
+      ims.Put<double>(im.points2D[k].x());
+      ims.Put<double>(im.points2D[k].y());
+      ims.Put<int64_t>(k < im.point3D_ids.size() ? im.point3D_ids[k] : -1);  // colmap's invalid id: all bits set
+    }
+  }
+  ims.Close();
+  BinaryWriter pts((fs::path(path) / "points3D.bin").string());
+  pts.Put<uint64_t>(m.points.size());
+  for (const ModelPoint& p : m.points) {
+    pts.Put<uint64_t>(static_cast<uint64_t>(p.point3D_id));
+    for (int k = 0; k < 3; ++k) pts.Put<double>(p.xyz[k]);
+    for (int k = 0; k < 3; ++k) pts.Put<uint8_t>(static_cast<uint8_t>(p.rgb[k]));
+    pts.Put<double>(p.error);
+    pts.Put<uint64_t>(p.track.size());
+    for (const auto& [image_id, k] : p.track) {
+      pts.Put<int32_t>(static_cast<int32_t>(image_id));
+      pts.Put<int32_t>(k);
+    }
+  }
+  pts.Close();
+}
+
 ModelSummary Summarise(const Model& m) {
   ModelSummary s;
   s.num_images = static_cast<int64_t>(m.images.size());

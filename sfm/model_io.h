@@ -48,6 +48,8 @@ Model ReadModel(const std::string& path);
 // Writes the text format: each image's points2D and each point's track when
 // the model has them (as one read from files does).
 void WriteTextModel(const Model& model, const std::string& path);
+// The same in COLMAP's binary format (cameras.bin, images.bin, points3D.bin).
+void WriteBinaryModel(const Model& model, const std::string& path);
 
 struct ModelSummary {
   int64_t num_images = 0;
