@@ -103,6 +103,8 @@ TEST(Courtyard, GlobalPathPosesEveryViewDespiteTheRepeatedFacade) {
               100 * Median(final_.centre_error) / final_.scene_size,
               100 * *std::max_element(final_.centre_error.begin(), final_.centre_error.end()) / final_.scene_size);
   ASSERT_EQ(final_.registered, kViews);
+  // The final model's binary files are rgm's own: colmap must read them.
+  RunColmap(colmap, "model_analyzer", {"--path", dir.File("global") + "/sparse/0"});
   for (size_t k = 0; k < final_.rotation_deg.size(); ++k) {
     EXPECT_LT(final_.rotation_deg[k], 0.5) << final_.names[k];
     EXPECT_LT(final_.centre_error[k], 0.006 * final_.scene_size) << final_.names[k];

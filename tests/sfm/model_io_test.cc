@@ -1,5 +1,5 @@
-// COLMAP text models written and read back: poses, keypoints with their
-// points' ids, and points with colour, error and track.
+// COLMAP models, text and binary, written and read back: poses, keypoints
+// with their points' ids, and points with colour, error and track.
 #include <gtest/gtest.h>
 
 #include "sfm/model_io.h"
@@ -8,7 +8,7 @@
 namespace rgm {
 namespace {
 
-TEST(ModelIo, TextModelWithTracksReadsBackTheSame) {
+Model SmallModel() {
   Model m;
   m.cameras[1] = MakeCamera(static_cast<int>(CameraModelId::kSimpleRadial), 640, 480, 500.0);
   m.cameras[1].camera_id = 1;
@@ -28,9 +28,10 @@ TEST(ModelIo, TextModelWithTracksReadsBackTheSame) {
   b.point3D_id = 9, b.xyz = {-1, 0.5, 4}, b.rgb = {200, 100, 0}, b.error = 0.25, b.track = {{1, 2}, {2, 2}};
   a.track_length = b.track_length = 2;
   m.points = {a, b};
-  testing::TempDir dir;
-  WriteTextModel(m, dir.path());
-  const Model r = ReadModel(dir.path());
+  return m;
+}
+
+void ExpectSameModel(const Model& m, const Model& r) {
   ASSERT_EQ(r.images.size(), 2u);
   for (const auto& [id, im] : m.images) {
     const ModelImage& got = r.images.at(id);
@@ -42,11 +43,27 @@ TEST(ModelIo, TextModelWithTracksReadsBackTheSame) {
     EXPECT_DOUBLE_EQ(got.points2D[2].x(), 50.125);
   }
   ASSERT_EQ(r.points.size(), 2u);
-  EXPECT_EQ(r.points[1].track, b.track);
-  EXPECT_EQ(r.points[1].rgb, b.rgb);
+  EXPECT_EQ(r.points[1].track, m.points[1].track);
+  EXPECT_EQ(r.points[1].rgb, m.points[1].rgb);
   EXPECT_EQ(r.points[0].track_length, 2);
   EXPECT_DOUBLE_EQ(r.points[0].error, 0.5);
-  EXPECT_LT((r.points[0].xyz - a.xyz).norm(), 1e-12);
+  EXPECT_LT((r.points[0].xyz - m.points[0].xyz).norm(), 1e-12);
+  ASSERT_EQ(r.cameras.size(), 1u);
+  EXPECT_EQ(r.cameras.at(1).params, m.cameras.at(1).params);
+}
+
+TEST(ModelIo, TextModelWithTracksReadsBackTheSame) {
+  const Model m = SmallModel();
+  testing::TempDir dir;
+  WriteTextModel(m, dir.path());
+  ExpectSameModel(m, ReadModel(dir.path()));
+}
+
+TEST(ModelIo, BinaryModelWithTracksReadsBackTheSame) {
+  const Model m = SmallModel();
+  testing::TempDir dir;
+  WriteBinaryModel(m, dir.path());
+  ExpectSameModel(m, ReadModel(dir.path()));
 }
 
 TEST(ModelIo, PosesWithoutKeypointsWriteAnEmptySecondLine) {
