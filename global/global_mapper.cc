@@ -8,6 +8,7 @@
 #include "sfm/metrics.h"
 #include "sfm/staged_folder.h"
 #include "util/logging.h"
+#include "util/profile.h"
 #include "util/timer.h"
 
 namespace fs = std::filesystem;
@@ -69,6 +70,7 @@ class Steps {
   void End() {
     const double s = timer_.ElapsedSeconds();
     result_->step_seconds.emplace_back(name_, s);
+    Profile::Global().Add("mapper/" + name_, s);  // the map stage's sections in the run's profile
     LOG_INFO << "global path | " << name_ << ": " << s << " s";
   }
   GroundTruthProbe* probe() { return probe_.get(); }
@@ -416,7 +418,7 @@ GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::
     return res;
   }
 
-  steps.Begin("triangulation and bundle adjustment rounds (colmap)");
+  steps.Begin("rounds of triangulation (colmap) and bundle adjustment");
   TriangulateInRounds(database_path, image_path, output_path, initial.string(), o, *triangulation, steps.probe(), &res);
   steps.End();
   steps.Finish();
