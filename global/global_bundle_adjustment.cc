@@ -214,19 +214,20 @@ void GlobalBundleOptions::Check() const {
       << "global bundle adjustment: min_triangulation_angle_deg >= 0, min_track_length >= 2, max_num_iterations > 0";
 }
 
-bool SupportsCameraModel(int model_id) {
-  switch (static_cast<CameraModelId>(model_id)) {
-    case CameraModelId::kSimplePinhole: case CameraModelId::kPinhole: case CameraModelId::kSimpleRadial:
-    case CameraModelId::kRadial: case CameraModelId::kOpenCV: return true;
-    default: return false;
+bool SupportsCameraModels(const std::map<int64_t, Camera>& cameras) {
+  for (const auto& [id, camera] : cameras) {
+    switch (static_cast<CameraModelId>(camera.model_id)) {
+      case CameraModelId::kSimplePinhole: case CameraModelId::kPinhole: case CameraModelId::kSimpleRadial:
+      case CameraModelId::kRadial: case CameraModelId::kOpenCV: break;
+      default: return false;
+    }
   }
+  return true;
 }
 
 GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool positioned, BundleProblem* problem) {
   o.Check();
-  for (const auto& [id, camera] : problem->cameras) {
-    RGM_CHECK(SupportsCameraModel(camera.model_id)) << "global bundle adjustment: camera model " << camera.model_id;
-  }
+  RGM_CHECK(SupportsCameraModels(problem->cameras)) << "global bundle adjustment: a camera model it does not handle";
   Timer timer;
   GlobalBundleReport rep;
   BundleProblem& B = *problem;

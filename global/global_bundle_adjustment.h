@@ -71,9 +71,10 @@ struct BundleProblem {
   std::vector<BundleTrack> tracks;
 };
 
-// Whether the adjustment handles the camera model: SIMPLE_PINHOLE, PINHOLE,
-// SIMPLE_RADIAL, RADIAL, OPENCV (others are left to colmap's adjustment).
-bool SupportsCameraModel(int model_id);
+// Whether the adjustment handles every one of the cameras' models:
+// SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV (others are left to
+// colmap's adjustment).
+bool SupportsCameraModels(const std::map<int64_t, Camera>& cameras);
 
 // The rounds on a problem. `positioned`: the points are freshly positioned
 // (global_positioning.h), not triangulated: the angle filter runs before the

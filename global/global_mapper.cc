@@ -211,9 +211,7 @@ std::map<int64_t, Eigen::Vector3d> PositionAndAdjust(const GlobalMapperOptions& 
            << " s; " << g.images_unconstrained << " images seen by under 2 tracks left out";
   steps->End();
   if (steps->probe()) steps->probe()->Poses("cameras and points positioned", PosesToModel(*graph, *rotations, centres));
-  bool supported = true;
-  for (const auto& [id, camera] : graph->cameras) supported &= SupportsCameraModel(camera.model_id);
-  if (!o.bundle_adjust || centres.size() < 2 || !supported) return centres;
+  if (!o.bundle_adjust || centres.size() < 2 || !SupportsCameraModels(graph->cameras)) return centres;
 
   steps->Begin("global bundle adjustment");
   std::vector<BundleTrack> tracks;
@@ -260,17 +258,10 @@ Model PosesOnly(Model m) {
   return m;
 }
 
-void RemoveTextModel(const fs::path& folder) {
-  std::error_code ec;
-  for (const char* f : {"cameras.txt", "images.txt", "points3D.txt"}) fs::remove(folder / f, ec);
-}
-
-// Between colmap's triangulation and its bundle adjustment: rgm's robust
-// adjustment of the triangulated model, whose tracks include those of the
-// database's wrong pairs (colmap's adjustment has no robust loss), and the
-// observations it filters unlinked; written back as text for
-// bundle_adjuster, which then refines the rest of the intrinsics on the
-// cleaned model.
+// After colmap's triangulation, in place of its bundle adjustment (which has
+// no robust loss): rgm's robust adjustment of the triangulated model, whose
+// tracks include those of the database's wrong pairs, the observations it
+// filters unlinked; written back over colmap's binary files.
 void AdjustRobustly(const GlobalMapperOptions& o, int round, const fs::path& sparse) {
   Model model = ReadModel(sparse.string());
   const GlobalBundleReport r = AdjustModel(o.bundle, &model);
@@ -280,13 +271,12 @@ void AdjustRobustly(const GlobalMapperOptions& o, int round, const fs::path& spa
            << r.tracks_angle_filtered << " points under " << o.bundle.min_triangulation_angle_deg
            << " deg); median reprojection error " << r.median_error_px_before << " -> " << r.median_error_px_after
            << " px, " << r.seconds << " s";
-  std::error_code ec;
-  for (const char* f : {"cameras.bin", "images.bin", "points3D.bin"}) fs::remove(sparse / f, ec);
-  WriteTextModel(model, sparse.string());
+  WriteBinaryModel(model, sparse.string());
 }
 
-// From the initial poses in `initial`: colmap point_triangulator and
-// bundle_adjuster, round after round from the adjusted poses, until they
+// From the initial poses in `initial`: colmap point_triangulator and a
+// bundle adjustment (rgm's robust one, or colmap's bundle_adjuster), round
+// after round from the adjusted poses, until they
 // stop changing (or the round limit); OUTPUT/sparse/0 swapped in at the end.
 void TriangulateInRounds(const std::string& database_path, const std::string& image_path,
                          const std::string& output_path, const std::string& initial, const GlobalMapperOptions& o,
@@ -303,8 +293,7 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
   Model previous = res.initial;
   // rgm's robust adjustment in each round, unless the cameras' model is one it
   // does not handle or the user asked for colmap's (--BundleAdjustment.*).
-  bool robust = o.bundle_adjust && colmap.ba_options.empty();
-  for (const auto& [id, camera] : res.initial.cameras) robust &= SupportsCameraModel(camera.model_id);
+  const bool robust = o.bundle_adjust && colmap.ba_options.empty() && SupportsCameraModels(res.initial.cameras);
   LOG_INFO << "each round: colmap point_triangulator, then "
            << (robust ? "rgm's robust bundle adjustment" : "colmap bundle_adjuster");
   for (int round = 1; round <= o.triangulation_rounds; ++round) {
@@ -364,10 +353,6 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
   LOG_INFO << (res.converged ? "the poses stopped changing after " : "stopped at the round limit after ")
            << res.rounds << " rounds";
   fs::remove_all(fs::path(output_path) / "adjusted_poses", ec);
-  if (robust) {  // the binary files colmap writes, as every other model of rgm's
-    WriteBinaryModel(ReadModel(sparse.string()), sparse.string());
-    RemoveTextModel(sparse);
-  }
   res.summary = Summarise(ReadModel(sparse.string()));
   staged.Commit();
 }
