@@ -120,7 +120,7 @@ struct AlignmentOptions {
   // one similarity by RANSAC (1.5 cells). The combination with the most
   // inliers, at least search_min_inliers, is matched as a hypothesis
   // ("search"), through the same range gate as the others. Off by default:
-  // measured (BENCHMARKS.md, session 18), on rgm_bench_wide without the
+  // measured (BENCHMARKS.md), on rgm_bench_wide without the
   // feature hypothesis it takes 12 of 64 pairs to 40; with it, the same 59 of
   // 64; on the thinned development scenes it kept no pair and cost 0-27 % of
   // the run (~450 ms an image, ~190 ms a pair searched).

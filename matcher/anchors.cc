@@ -169,7 +169,7 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
   LookUp(dense.ab(), anchors_a, anchors_b, grid_b, image_a, image_b, o, r, {}, &ab, &local);
   // B's anchors that an A -> B link snapped to are not looked up again: the
   // link's backward check already refined that window back into A. Measured
-  // on Herz-Jesus-P25 (BENCHMARKS.md session 24): 1.44 M -> 1.32 M
+  // on Herz-Jesus-P25 (BENCHMARKS.md): 1.44 M -> 1.32 M
   // refinements, look-up and refinement 18.5 -> 17.2 s, the same
   // reconstruction (AUC@5 92.57 -> 92.56).
   std::vector<char> linked_b(anchors_b.size(), 0);

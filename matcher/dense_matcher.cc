@@ -269,7 +269,7 @@ std::string RGMDenseMatcher::Fingerprint() const {
     << " it=" << iters_[0] << "," << iters_[1] << "," << iters_[2] << " certainty=" << certainty_name_ << "@"
     << certainty_threshold_ << " fb=" << options_.fb_alpha1 << "/" << options_.fb_alpha2
     << " overlap=" << options_.min_overlap << " " << PrecisionName();
-  if (precision_ != Precision::kFloat32) f << " volume=bfloat16";  // since session 12: the 1/8 all-pairs volume in bfloat16 too
+  if (precision_ != Precision::kFloat32) f << " volume=bfloat16";  // the 1/8 all-pairs volume is in bfloat16 too
   return f.str();
 }
 

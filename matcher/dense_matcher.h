@@ -156,8 +156,8 @@ struct DenseMatcherOptions {
   std::string iterations;            // "12,12,2"; empty: the model's eval iterations (see below)
   // The caller refines every match at full resolution (anchored keypoints):
   // without `iterations`, the model's iterations but none at 1/2, whose
-  // precision the full-resolution refinement replaces (BENCHMARKS.md,
-  // session 21: as accurate on the development scenes, 15 % less network).
+  // precision the full-resolution refinement replaces (BENCHMARKS.md: as
+  // accurate on the development scenes, 15 % less network).
   bool refined_at_full_resolution = false;
   CertaintySource certainty = CertaintySource::kAuto;
   double fb_alpha1 = 0.05;           // forward-backward check (working pixels)
@@ -181,7 +181,7 @@ struct DenseMatcherOptions {
   int feature_cache_mb = 512;
   // Overlap check: a pair stops after the 1/8 scale (no matches) when fewer
   // than this fraction of its 1/8 pixels pass the forward-backward check in
-  // both directions. 0: off. At 0.05 (BENCHMARKS.md, session 17) it stopped
+  // both directions. 0: off. At 0.05 (BENCHMARKS.md) it stopped
   // 15 of fountain-P11's 55 pairs and 45 of Herz-Jesus-P25's 300 with the
   // databases' and models' AUC as without it (the thinned scenes the same or
   // higher); a stopped pair can still be matched through third images and by

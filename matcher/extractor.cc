@@ -55,7 +55,7 @@ std::pair<torch::Tensor, torch::Tensor> ChannelStatistics(const torch::Tensor& v
 // on channels-last maps, from ChannelStatistics, which keeps them
 // channels-last: LibTorch's instance norm returns contiguous maps, and
 // oneDNN then reorders every following convolution's input and falls back
-// to slower kernels (BENCHMARKS.md, session 21).
+// to slower kernels (BENCHMARKS.md).
 torch::Tensor Normalize(nn::InstanceNorm2d& norm, const torch::Tensor& x) {
   if (torch::GradMode::is_enabled() || !x.is_contiguous(torch::MemoryFormat::ChannelsLast) || !x.device().is_cpu()) {
     return norm(x);

@@ -34,8 +34,8 @@ bool UseBfloat16(Precision precision, bool on_gpu);
 bool CpuHasNativeBfloat16();
 
 // Whether --Matcher.precision auto takes mixed rather than bfloat16 here: on
-// Intel processors with avx512_bf16 and no AMX. Measured (BENCHMARKS.md,
-// session 20) on an Intel Xeon (family 6, model 207) with avx512_bf16, no
+// Intel processors with avx512_bf16 and no AMX. Measured (BENCHMARKS.md)
+// on an Intel Xeon (family 6, model 207) with avx512_bf16, no
 // AMX: oneDNN's bfloat16 convolutions of the refinement's widths run at half
 // the speed of its float32 ones (its bfloat16 dot product has the float32
 // FMA's throughput there), the matrix products at the same speed or faster;

@@ -40,7 +40,7 @@ struct RefinementOptions {
   double epsilon = 0.02;        // px: a level stops when the update is smaller
   // Level 0 gives a point up when its correlation after give_up_after updates
   // is still under give_up_ncc (not flags; give_up_after past max_iterations:
-  // never). Measured on Herz-Jesus-P8's matching (BENCHMARKS.md, session 22):
+  // never). Measured on Herz-Jesus-P8's matching (BENCHMARKS.md):
   // 71 k of 321 k refinements were under 0.5 after 3 updates, 241 of them
   // ended over min_ncc; they had taken 23 updates each, a kept point 11.
   int give_up_after = 3;
@@ -49,7 +49,7 @@ struct RefinementOptions {
   // still travelling there (rgm_bench_refinement, P25 0003 and 0010: seeds
   // 10 px off refined 65.8 % without it, 59.4 % with it; the same 86.5 % from
   // 0.5 to 4 px). Measured on Herz-Jesus-P25's matching (every 8th
-  // refinement's correlations traced, BENCHMARKS.md session 24): 60 % of the
+  // refinement's correlations traced, BENCHMARKS.md): 60 % of the
   // refinements that fail never converge at level 1 in max_iterations; under
   // 0.3 after 3 updates there saves 16.5 % of all the updates and loses
   // 0.20 % of the kept matches. Alignment passes 0 (AlignWeakPair).

@@ -15,7 +15,7 @@ nn::Conv2d Conv1x1(int in, int out) { return nn::Conv2d(nn::Conv2dOptions(in, ou
 torch::Tensor Float32(const torch::Tensor& t) { return t.scalar_type() == torch::kFloat32 ? t : t.to(torch::kFloat32); }
 
 // The 1/8 all-pairs correlation: a volume (bfloat16 in bfloat16 inference,
-// measured on the flow sets: BENCHMARKS.md, session 12), or computed on the
+// measured on the flow sets: BENCHMARKS.md), or computed on the
 // fly where the volume would take more than `max_bytes` (CPU float32 inference).
 struct Correlation8 {
   Correlation8(const torch::Tensor& ref8, const torch::Tensor& tgt8, int levels, int radius, int64_t max_bytes,
@@ -84,7 +84,7 @@ FeaturePyramidOutput RGMImpl::Features(const torch::Tensor& images) {
   // The pyramid stays bfloat16 under mixed precision: oneDNN's float32
   // kernels of its 1x1 convolutions sum in an order that depends on the
   // thread count, and the shards of one workspace must match alike on nodes
-  // of any size (BENCHMARKS.md, session 21).
+  // of any size (BENCHMARKS.md).
   CpuBfloat16Scope scope(low);
   auto x = (images - mean_) / std_;
   FeaturePyramidOutput out = pyramid_(low ? x.contiguous(torch::MemoryFormat::ChannelsLast) : x);

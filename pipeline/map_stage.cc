@@ -44,8 +44,8 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // over every dense track; the local adjustments hold the model between
   // them, and the mapper ends with one). Measured, the mapper alone on fixed
   // databases: a 200-image collection 412 s at 1.1 and 317 s at 1.3
-  // (BENCHMARKS.md session 18, model AUC@5 97.2 and 97.1), 248 s at 1.3 and
-  // 182 s at 2.0 (session 23, 97.24 and 97.11); 100 images 66 s at 1.3 and
+  // (BENCHMARKS.md, model AUC@5 97.2 and 97.1), 248 s at 1.3 and
+  // 182 s at 2.0 (97.24 and 97.11); 100 images 66 s at 1.3 and
   // 52 s at 2.0 (97.38 and 97.57). Not below 100 images: there the early
   // adjustments decide what registers, and they cost little. A weak 6-image
   // scene (tests/pipeline/slurm_test.cc) registered 6 images up to 1.5 and 4
@@ -55,7 +55,7 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   }
   // One local bundle adjustment per registered image instead of up to two
   // (the second reruns it after merging and completing tracks). Measured
-  // (BENCHMARKS.md, session 22, the mapper alone on fixed databases, twice
+  // (BENCHMARKS.md, the mapper alone on fixed databases, twice
   // each): Herz-Jesus-P25 20.3-20.8 -> 17.8-18.6 s, fountain-P11 6.8 ->
   // 6.4-6.5 s, Herz-Jesus-P8 4.0 -> 3.2-3.5 s; reconstruction AUC@5 92.57,
   // 93.01 and 93.47 before, 92.57, 93.01 and 93.54 after.
@@ -63,7 +63,7 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // Below 100 images every bundle adjustment on one thread: colmap starts
   // Ceres's threads from 50000 residuals, and for adjustments of this size
   // they cost more than they give. Measured, the mapper alone on fixed
-  // databases (BENCHMARKS.md, sessions 23 and 24): fountain-P11 6.4 -> 4.9 s,
+  // databases (BENCHMARKS.md): fountain-P11 6.4 -> 4.9 s,
   // Herz-Jesus-P25 17.6 -> 15.3-16.0 s, the same models; at 200 images
   // 256 s against 248 s, so not there.
   if (!large && !options.count("Mapper.ba_min_num_residuals_for_multi_threading")) {
@@ -73,7 +73,7 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   // (--Mapper.ba_global_function_tolerance 1e-6 instead of colmap's 0): 7-14 %
   // faster on the development scenes, but the 50-image collection of
   // scripts/scale_benchmark.sh came out wrong with it, every image registered
-  // and poses 89 degrees off (BENCHMARKS.md, session 23).
+  // and poses 89 degrees off (BENCHMARKS.md).
   return options;
 }
 

@@ -105,8 +105,8 @@ std::string RefinementFingerprint(const RefinementOptions& r) {
   out << "refine=1 win=" << r.window << " lev=" << r.levels << " it=" << r.max_iterations << " eps=" << r.epsilon
       << " aff=" << r.affine << " fb=" << r.max_fb_error << " ncc=" << r.min_ncc << " eig=" << r.min_eigenvalue
       << " shift=" << r.max_shift << " keep=" << r.keep_unrefined << "/" << r.unrefined_score_factor;
-  // The give-ups, where they can happen. The coarse one (session 24) also
-  // keeps earlier builds' caches apart: they looked both directions up in full.
+  // The give-ups, where they can happen. The coarse one also keeps the
+  // caches of builds without it apart: they looked both directions up in full.
   if (r.give_up_after <= r.max_iterations) {
     out << " giveup=" << r.give_up_after << "/" << r.give_up_ncc << "/" << r.coarse_give_up_ncc;
   }

@@ -182,7 +182,7 @@ struct MapStageOptions {
   // kIncremental: run colmap bundle_adjuster on the largest model. Off: colmap
   // mapper ends with its own global bundle adjustment (after retriangulation),
   // and the second one changed reconstruction AUC@5 by at most 0.02 on the
-  // three development scenes (BENCHMARKS.md, session 22) for 1.3-4.1 s.
+  // three development scenes (BENCHMARKS.md) for 1.3-4.1 s.
   bool bundle_adjust = false;
   // > 0: a second pass on the largest model, colmap point_triangulator (merge,
   // complete, filter at this many px) + bundle_adjuster. Measured to bring
