@@ -105,7 +105,7 @@ if(RGM_TRAINING_ONLY)
   return()
 endif()
 
-add_library(rgm_db STATIC db/database.cc db/camera_models.cc db/exif.cc)
+add_library(rgm_db STATIC db/database.cc db/database_pairs.cc db/schema.cc db/camera_models.cc db/exif.cc)
 target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
 
 add_library(rgm_sfm STATIC

@@ -4,71 +4,16 @@
 #include <Eigen/LU>
 #include <cstring>
 #include <filesystem>
+#include <limits>
 
+#include "db/sqlite_rows.h"
 #include "util/logging.h"
 
 namespace rgm {
-namespace {
 
-// Finalises a statement when it goes out of scope.
-class Statement {
- public:
-  explicit Statement(sqlite3_stmt* stmt) : stmt_(stmt) {}
-  ~Statement() { sqlite3_finalize(stmt_); }
-  sqlite3_stmt* get() const { return stmt_; }
-  operator sqlite3_stmt*() const { return stmt_; }
-
- private:
-  sqlite3_stmt* stmt_;
-};
-
-template <typename T>
-std::vector<T> BlobToVector(sqlite3_stmt* stmt, int column) {
-  const int bytes = sqlite3_column_bytes(stmt, column);
-  std::vector<T> out(bytes / sizeof(T));
-  if (bytes > 0) std::memcpy(out.data(), sqlite3_column_blob(stmt, column), out.size() * sizeof(T));
-  return out;
-}
-
-Eigen::Matrix3d ReadMatrix3(sqlite3_stmt* stmt, int column) {
-  const auto v = BlobToVector<double>(stmt, column);
-  Eigen::Matrix3d m = Eigen::Matrix3d::Zero();
-  if (v.size() == 9) {
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) m(r, c) = v[r * 3 + c];  // row-major on disk
-  }
-  return m;
-}
-
-// A uint32 (idx1, idx2) match blob as COLMAP stores it.
-FeatureMatches BlobToMatches(sqlite3_stmt* stmt, int column) {
-  const auto data = BlobToVector<uint32_t>(stmt, column);
-  FeatureMatches matches(data.size() / 2);
-  for (size_t i = 0; i < matches.size(); ++i) matches[i] = {data[2 * i], data[2 * i + 1]};
-  return matches;
-}
-
-std::vector<double> RowMajor(const Eigen::Matrix3d& m) {
-  std::vector<double> v(9);
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) v[r * 3 + c] = m(r, c);
-  return v;
-}
-
-}  // namespace
-
-const std::vector<std::string>& Colmap38Schema() {
-  static const std::vector<std::string> schema = {
-      "CREATE TABLE IF NOT EXISTS cameras   (camera_id            INTEGER  PRIMARY KEY AUTOINCREMENT  NOT NULL,    model                INTEGER                             NOT NULL,    width                INTEGER                             NOT NULL,    height               INTEGER                             NOT NULL,    params               BLOB,    prior_focal_length   INTEGER                             NOT NULL);",
-      "CREATE TABLE IF NOT EXISTS images   (image_id   INTEGER  PRIMARY KEY AUTOINCREMENT  NOT NULL,    name       TEXT                                NOT NULL UNIQUE,    camera_id  INTEGER                             NOT NULL,    prior_qw   REAL,    prior_qx   REAL,    prior_qy   REAL,    prior_qz   REAL,    prior_tx   REAL,    prior_ty   REAL,    prior_tz   REAL,CONSTRAINT image_id_check CHECK(image_id >= 0 and image_id < 2147483647),FOREIGN KEY(camera_id) REFERENCES cameras(camera_id));",
-      "CREATE UNIQUE INDEX IF NOT EXISTS index_name ON images(name);",
-      "CREATE TABLE IF NOT EXISTS keypoints   (image_id  INTEGER  PRIMARY KEY  NOT NULL,    rows      INTEGER               NOT NULL,    cols      INTEGER               NOT NULL,    data      BLOB,FOREIGN KEY(image_id) REFERENCES images(image_id) ON DELETE CASCADE);",
-      "CREATE TABLE IF NOT EXISTS descriptors   (image_id  INTEGER  PRIMARY KEY  NOT NULL,    rows      INTEGER               NOT NULL,    cols      INTEGER               NOT NULL,    data      BLOB,FOREIGN KEY(image_id) REFERENCES images(image_id) ON DELETE CASCADE);",
-      "CREATE TABLE IF NOT EXISTS matches   (pair_id  INTEGER  PRIMARY KEY  NOT NULL,    rows     INTEGER               NOT NULL,    cols     INTEGER               NOT NULL,    data     BLOB);",
-      "CREATE TABLE IF NOT EXISTS two_view_geometries   (pair_id  INTEGER  PRIMARY KEY  NOT NULL,    rows     INTEGER               NOT NULL,    cols     INTEGER               NOT NULL,    data     BLOB,    config   INTEGER               NOT NULL,    F        BLOB,    E        BLOB,    H        BLOB,    qvec     BLOB,    tvec     BLOB);",
-  };
-  return schema;
-}
+using db_internal::Statement;
+using db_internal::BlobToVector;
+using db_internal::Step;
 
 const char* TwoViewConfigName(int config) {
   static const char* names[] = {"UNDEFINED", "DEGENERATE", "CALIBRATED", "UNCALIBRATED", "PLANAR",
@@ -108,7 +53,7 @@ std::pair<int64_t, int64_t> PairIdToImagePair(int64_t pair_id) {
   return {(pair_id - image_id2) / kMaxNumImages, image_id2};
 }
 
-Database::Database(const std::string& path) : path_(path) {
+Database::Database(const std::string& path, SchemaVersion create) : path_(path) {
   const auto parent = std::filesystem::path(path).parent_path();
   std::error_code ec;
   if (!parent.empty() && !std::filesystem::is_directory(parent, ec)) {
@@ -142,7 +87,30 @@ Database::Database(const std::string& path) : path_(path) {
     RGM_USER_ERROR << path << ": not a valid COLMAP database (" << message << ")";
   }
   Execute("PRAGMA foreign_keys = ON;");
-  CreateTables();
+  SchemaVersion found;
+  bool exists = false;
+  try {
+    exists = DetectSchema(db_, path_, &found);  // an unknown or newer schema: refused here
+  } catch (...) {
+    sqlite3_close(db_);
+    db_ = nullptr;
+    throw;
+  }
+  // Another process writing (a colmap command, the COLMAP GUI, a second rgm):
+  // refused before anything is written rather than failing half-way.
+  sqlite3_busy_timeout(db_, 2000);  // a short transaction of another writer may end meanwhile
+  const int probe = sqlite3_exec(db_, "BEGIN IMMEDIATE; ROLLBACK;", nullptr, nullptr, nullptr);
+  sqlite3_busy_timeout(db_, 10000);
+  if (probe != SQLITE_OK) {
+    const std::string message = sqlite3_errmsg(db_);
+    sqlite3_exec(db_, "ROLLBACK;", nullptr, nullptr, nullptr);
+    sqlite3_close(db_);
+    db_ = nullptr;
+    RGM_USER_ERROR << path << ": another process holds the database's write lock (" << message
+                   << "); nothing was written. Run again when it is done";
+  }
+  if (!exists) CreateTables(create);
+  schema();  // reads the schema and its cookie
 }
 
 Database::~Database() {
@@ -158,11 +126,30 @@ void Database::Execute(const std::string& sql) {
   }
 }
 
-void Database::CreateTables() {
+void Database::CopyTo(const std::string& path) {
+  std::error_code ec;
+  std::filesystem::remove(path, ec);
+  Statement s(Prepare("VACUUM INTO ?;"));
+  sqlite3_bind_text(s, 1, path.c_str(), -1, SQLITE_TRANSIENT);
+  if (sqlite3_step(s) != SQLITE_DONE) RGM_USER_ERROR << path_ << ": cannot copy it to " << path << ": " << sqlite3_errmsg(db_);
+}
+
+void Database::CreateTables(SchemaVersion version) {
+  const DatabaseSchema& schema = SchemaFor(version);
   DatabaseTransaction transaction(this);
-  for (const std::string& sql : Colmap38Schema()) Execute(sql);
-  Execute("PRAGMA user_version = 3800;");
+  for (const std::string& sql : schema.statements) Execute(sql);
+  Execute("PRAGMA user_version = " + std::to_string(schema.user_version) + ";");
   transaction.Commit();
+}
+
+const DatabaseSchema& Database::schema() const {
+  const int cookie = static_cast<int>(CountRows("PRAGMA schema_version;"));
+  if (cookie != schema_cookie_) {
+    SchemaVersion version;
+    if (DetectSchema(db_, path_, &version)) schema_ = version;
+    schema_cookie_ = cookie;
+  }
+  return SchemaFor(schema_);
 }
 
 sqlite3_stmt* Database::Prepare(const std::string& sql) const {
@@ -173,12 +160,6 @@ sqlite3_stmt* Database::Prepare(const std::string& sql) const {
   return stmt;
 }
 
-namespace {
-void Step(sqlite3* db, sqlite3_stmt* stmt, const std::string& path) {
-  const int rc = sqlite3_step(stmt);
-  if (rc != SQLITE_DONE && rc != SQLITE_ROW) RGM_USER_ERROR << path << ": database write failed: " << sqlite3_errmsg(db);
-}
-}  // namespace
 
 sqlite3_stmt* Database::PreparePair(const std::string& sql, int64_t image_id1, int64_t image_id2) const {
   sqlite3_stmt* s = Prepare(sql);
@@ -257,14 +238,99 @@ int64_t Database::NumCameras() const { return CountRows("SELECT COUNT(*) FROM ca
 // ---- images ----
 
 int64_t Database::WriteImage(const Image& image) {
-  Statement s(Prepare("INSERT INTO images(image_id, name, camera_id, prior_qw, prior_qx, prior_qy, prior_qz, "
-                      "prior_tx, prior_ty, prior_tz) VALUES(?, ?, ?, NULL, NULL, NULL, NULL, NULL, NULL, NULL);"));
+  // A database whose images have no frames (one from before 3.12 that a newer
+  // COLMAP migrated) stays without: COLMAP then makes one per image itself,
+  // but once one image has a frame it requires one of every image.
+  const bool frames = schema().frames && (NumFrames() > 0 || NumImages() == 0);
+  // The prior_* columns of 3.8 default to NULL, as COLMAP writes them.
+  Statement s(Prepare("INSERT INTO images(image_id, name, camera_id) VALUES(?, ?, ?);"));
   if (image.image_id > 0) sqlite3_bind_int64(s, 1, image.image_id);
   else sqlite3_bind_null(s, 1);
   sqlite3_bind_text(s, 2, image.name.c_str(), -1, SQLITE_TRANSIENT);
   sqlite3_bind_int64(s, 3, image.camera_id);
   Step(db_, s, path_);
-  return sqlite3_last_insert_rowid(db_);
+  const int64_t image_id = sqlite3_last_insert_rowid(db_);
+  if (frames) WriteFrameOfImage(image_id, image.camera_id);
+  return image_id;
+}
+
+void Database::WriteGpsPrior(int64_t image_id, int64_t camera_id, const Eigen::Vector3d& position) {
+  const DatabaseSchema& schema = this->schema();
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  const std::vector<double> covariance(9, kNaN), gravity(3, kNaN);
+  constexpr int kWgs84 = 0;  // COLMAP's PosePrior::CoordinateSystem::WGS84
+  const auto bind_blob = [](sqlite3_stmt* s, int column, const double* data, int count) {
+    sqlite3_bind_blob(s, column, data, count * static_cast<int>(sizeof(double)), SQLITE_TRANSIENT);
+  };
+  if (schema.image_priors) {
+    Statement s(Prepare("UPDATE images SET prior_tx=?, prior_ty=?, prior_tz=? WHERE image_id=?;"));
+    for (int k = 0; k < 3; ++k) sqlite3_bind_double(s, k + 1, position[k]);
+    sqlite3_bind_int64(s, 4, image_id);
+    Step(db_, s, path_);
+  } else if (schema.priors_per_datum) {
+    Statement s(Prepare("INSERT OR REPLACE INTO pose_priors(pose_prior_id, corr_data_id, corr_sensor_id, "
+                        "corr_sensor_type, position, position_covariance, gravity, coordinate_system) "
+                        "VALUES(NULL, ?, ?, 0, ?, ?, ?, ?);"));
+    sqlite3_bind_int64(s, 1, image_id);
+    sqlite3_bind_int64(s, 2, camera_id);
+    bind_blob(s, 3, position.data(), 3);
+    bind_blob(s, 4, covariance.data(), 9);
+    bind_blob(s, 5, gravity.data(), 3);
+    sqlite3_bind_int(s, 6, kWgs84);
+    Step(db_, s, path_);
+  } else if (schema.version == SchemaVersion::k310) {
+    Statement s(Prepare("INSERT OR REPLACE INTO pose_priors(image_id, position, coordinate_system) VALUES(?, ?, ?);"));
+    sqlite3_bind_int64(s, 1, image_id);
+    bind_blob(s, 2, position.data(), 3);
+    sqlite3_bind_int(s, 3, kWgs84);
+    Step(db_, s, path_);
+  } else {
+    Statement s(Prepare("INSERT OR REPLACE INTO pose_priors(image_id, position, coordinate_system, "
+                        "position_covariance) VALUES(?, ?, ?, ?);"));
+    sqlite3_bind_int64(s, 1, image_id);
+    bind_blob(s, 2, position.data(), 3);
+    sqlite3_bind_int(s, 3, kWgs84);
+    bind_blob(s, 4, covariance.data(), 9);
+    Step(db_, s, path_);
+  }
+}
+
+int64_t Database::NumPosePriors() const {
+  return schema().image_priors ? CountRows("SELECT COUNT(*) FROM images WHERE prior_tx IS NOT NULL;")
+                               : CountRows("SELECT COUNT(*) FROM pose_priors;");
+}
+
+void Database::WriteFrameOfImage(int64_t image_id, int64_t camera_id) {
+  constexpr int kCameraSensor = 0;  // COLMAP's SensorType::CAMERA
+  int64_t rig_id = -1;
+  {
+    Statement s(Prepare("SELECT rig_id FROM rigs WHERE ref_sensor_id=? AND ref_sensor_type=? UNION "
+                        "SELECT rig_id FROM rig_sensors WHERE sensor_id=? AND sensor_type=?;"));
+    for (int i : {1, 3}) {
+      sqlite3_bind_int64(s, i, camera_id);
+      sqlite3_bind_int(s, i + 1, kCameraSensor);
+    }
+    if (sqlite3_step(s) == SQLITE_ROW) rig_id = sqlite3_column_int64(s, 0);
+  }
+  if (rig_id < 0) {
+    Statement s(Prepare("INSERT INTO rigs(rig_id, ref_sensor_id, ref_sensor_type) VALUES(NULL, ?, ?);"));
+    sqlite3_bind_int64(s, 1, camera_id);
+    sqlite3_bind_int(s, 2, kCameraSensor);
+    Step(db_, s, path_);
+    rig_id = sqlite3_last_insert_rowid(db_);
+  }
+  {
+    Statement s(Prepare("INSERT INTO frames(frame_id, rig_id) VALUES(NULL, ?);"));
+    sqlite3_bind_int64(s, 1, rig_id);
+    Step(db_, s, path_);
+  }
+  const int64_t frame_id = sqlite3_last_insert_rowid(db_);
+  Statement s(Prepare("INSERT INTO frame_data(frame_id, data_id, sensor_id, sensor_type) VALUES(?, ?, ?, ?);"));
+  sqlite3_bind_int64(s, 1, frame_id);
+  sqlite3_bind_int64(s, 2, image_id);
+  sqlite3_bind_int64(s, 3, camera_id);
+  sqlite3_bind_int(s, 4, kCameraSensor);
+  Step(db_, s, path_);
 }
 
 bool Database::ExistsImageWithName(const std::string& name) const { return ReadImageWithName(name).has_value(); }
@@ -288,6 +354,8 @@ std::vector<Image> Database::ReadAllImages() const {
 }
 
 int64_t Database::NumImages() const { return CountRows("SELECT COUNT(*) FROM images;"); }
+
+int64_t Database::NumFrames() const { return schema().frames ? CountRows("SELECT COUNT(*) FROM frames;") : 0; }
 
 // ---- keypoints ----
 
@@ -326,125 +394,6 @@ std::map<int64_t, int64_t> Database::ReadKeypointCounts() const {
   while (sqlite3_step(s) == SQLITE_ROW) counts[sqlite3_column_int64(s, 0)] = sqlite3_column_int64(s, 1);
   return counts;
 }
-
-// ---- matches ----
-
-void Database::WriteMatches(int64_t image_id1, int64_t image_id2, const FeatureMatches& matches) {
-  RGM_CHECK(image_id1 != image_id2) << "matches of an image with itself";
-  FeatureMatches ordered = matches;
-  if (image_id1 > image_id2) {
-    for (auto& m : ordered) std::swap(m[0], m[1]);
-  }
-  Statement s(PreparePair("INSERT OR REPLACE INTO matches(pair_id, rows, cols, data) VALUES(?, ?, 2, ?);", image_id1,
-                          image_id2));
-  sqlite3_bind_int64(s, 2, static_cast<int64_t>(ordered.size()));
-  sqlite3_bind_blob(s, 3, ordered.data(), static_cast<int>(ordered.size() * sizeof(uint32_t) * 2), SQLITE_TRANSIENT);
-  Step(db_, s, path_);
-}
-
-bool Database::ExistsPairRow(const char* table, int64_t image_id1, int64_t image_id2) const {
-  return CountRows(std::string("SELECT COUNT(*) FROM ") + table +
-                   " WHERE pair_id=" + std::to_string(ImagePairToPairId(image_id1, image_id2)) + ";") > 0;
-}
-
-bool Database::ExistsMatches(int64_t image_id1, int64_t image_id2) const {
-  return ExistsPairRow("matches", image_id1, image_id2);
-}
-
-FeatureMatches Database::ReadMatches(int64_t image_id1, int64_t image_id2) const {
-  Statement s(PreparePair("SELECT rows, cols, data FROM matches WHERE pair_id=?;", image_id1, image_id2));
-  FeatureMatches matches;
-  if (sqlite3_step(s) != SQLITE_ROW) return matches;
-  matches = BlobToMatches(s, 2);
-  if (image_id1 > image_id2) {
-    for (auto& m : matches) std::swap(m[0], m[1]);
-  }
-  return matches;
-}
-
-std::vector<std::pair<int64_t, int64_t>> Database::ReadPairs(const char* sql) const {
-  Statement s(Prepare(sql));
-  std::vector<std::pair<int64_t, int64_t>> pairs;
-  while (sqlite3_step(s) == SQLITE_ROW) pairs.push_back(PairIdToImagePair(sqlite3_column_int64(s, 0)));
-  return pairs;
-}
-
-std::map<std::pair<int64_t, int64_t>, int64_t> Database::ReadPairCounts(const char* sql) const {
-  Statement s(Prepare(sql));
-  std::map<std::pair<int64_t, int64_t>, int64_t> counts;
-  while (sqlite3_step(s) == SQLITE_ROW) counts[PairIdToImagePair(sqlite3_column_int64(s, 0))] = sqlite3_column_int64(s, 1);
-  return counts;
-}
-
-std::map<std::pair<int64_t, int64_t>, int64_t> Database::ReadMatchCounts() const {
-  return ReadPairCounts("SELECT pair_id, rows FROM matches WHERE rows > 0;");
-}
-
-std::map<std::pair<int64_t, int64_t>, int64_t> Database::ReadInlierCounts() const {
-  return ReadPairCounts("SELECT pair_id, rows FROM two_view_geometries WHERE rows > 0;");
-}
-
-std::vector<std::pair<int64_t, int64_t>> Database::ReadMatchedPairs() const {
-  return ReadPairs("SELECT pair_id FROM matches WHERE rows > 0 ORDER BY pair_id;");
-}
-
-int64_t Database::NumMatchedPairs() const { return CountRows("SELECT COUNT(*) FROM matches WHERE rows > 0;"); }
-
-void Database::ClearMatches() { Execute("DELETE FROM matches;"); }
-
-// ---- two-view geometries ----
-
-void Database::WriteTwoViewGeometry(int64_t image_id1, int64_t image_id2, const TwoViewGeometry& geometry) {
-  RGM_CHECK(image_id1 != image_id2) << "two-view geometry of an image with itself";
-  const TwoViewGeometry g = image_id1 > image_id2 ? geometry.Inverted() : geometry;
-  Statement s(PreparePair("INSERT OR REPLACE INTO two_view_geometries(pair_id, rows, cols, data, config, F, E, H, "
-                          "qvec, tvec) VALUES(?, ?, 2, ?, ?, ?, ?, ?, ?, ?);",
-                          image_id1, image_id2));
-  sqlite3_bind_int64(s, 2, static_cast<int64_t>(g.inlier_matches.size()));
-  sqlite3_bind_blob(s, 3, g.inlier_matches.data(), static_cast<int>(g.inlier_matches.size() * sizeof(uint32_t) * 2),
-                    SQLITE_TRANSIENT);
-  sqlite3_bind_int64(s, 4, g.config);
-  if (!g.inlier_matches.empty()) {
-    const auto F = RowMajor(g.F), E = RowMajor(g.E), H = RowMajor(g.H);
-    sqlite3_bind_blob(s, 5, F.data(), 9 * sizeof(double), SQLITE_TRANSIENT);
-    sqlite3_bind_blob(s, 6, E.data(), 9 * sizeof(double), SQLITE_TRANSIENT);
-    sqlite3_bind_blob(s, 7, H.data(), 9 * sizeof(double), SQLITE_TRANSIENT);
-    sqlite3_bind_blob(s, 8, g.qvec.data(), 4 * sizeof(double), SQLITE_TRANSIENT);
-    sqlite3_bind_blob(s, 9, g.tvec.data(), 3 * sizeof(double), SQLITE_TRANSIENT);
-  } else {
-    // As COLMAP: empty blobs when there are no inliers.
-    for (int i = 5; i <= 9; ++i) sqlite3_bind_blob(s, i, "", 0, SQLITE_TRANSIENT);
-  }
-  Step(db_, s, path_);
-}
-
-bool Database::ExistsTwoViewGeometry(int64_t image_id1, int64_t image_id2) const {
-  return ExistsPairRow("two_view_geometries", image_id1, image_id2);
-}
-
-TwoViewGeometry Database::ReadTwoViewGeometry(int64_t image_id1, int64_t image_id2) const {
-  Statement s(PreparePair("SELECT rows, cols, data, config, F, E, H, qvec, tvec FROM two_view_geometries WHERE pair_id=?;",
-                          image_id1, image_id2));
-  TwoViewGeometry g;
-  if (sqlite3_step(s) != SQLITE_ROW) return g;
-  g.inlier_matches = BlobToMatches(s, 2);
-  g.config = static_cast<int>(sqlite3_column_int64(s, 3));
-  g.F = ReadMatrix3(s, 4);
-  g.E = ReadMatrix3(s, 5);
-  g.H = ReadMatrix3(s, 6);
-  const auto q = BlobToVector<double>(s, 7), t = BlobToVector<double>(s, 8);
-  if (q.size() == 4) g.qvec = Eigen::Vector4d(q[0], q[1], q[2], q[3]);
-  if (t.size() == 3) g.tvec = Eigen::Vector3d(t[0], t[1], t[2]);
-  return image_id1 > image_id2 ? g.Inverted() : g;
-}
-
-std::vector<std::pair<int64_t, int64_t>> Database::ReadTwoViewGeometryPairs() const {
-  return ReadPairs("SELECT pair_id FROM two_view_geometries ORDER BY pair_id;");
-}
-
-int64_t Database::NumVerifiedPairs() const { return CountRows("SELECT COUNT(*) FROM two_view_geometries WHERE rows > 0;"); }
-
-void Database::ClearTwoViewGeometries() { Execute("DELETE FROM two_view_geometries;"); }
 
 // ---- transactions ----
 

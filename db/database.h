@@ -1,15 +1,21 @@
-// The COLMAP 3.8 database, written with SQLite following COLMAP's schema
-// exactly (same tables, columns, index and user_version), so that COLMAP
-// reads what we write as its own and we read what COLMAP writes.
+// The COLMAP database, written with SQLite following COLMAP's schema of the
+// version at hand exactly (db/schema.h: 3.8 to 4.2, the same tables,
+// columns, indexes and user_version), so that COLMAP reads what we write as
+// its own and we read what COLMAP writes. An existing database keeps its
+// schema: rgm writes each version's rows as that version expects.
 //
-// Conventions (as COLMAP 3.8):
+// Conventions (as COLMAP):
 //  - keypoints: float32 rows (x, y[, ...]) with the first pixel's centre at
 //    (0.5, 0.5);
 //  - matches: uint32 (idx1, idx2) rows under pair_id = 2147483647 * min + max,
 //    the columns swapped when image_id1 > image_id2;
 //  - two-view geometries: config as TwoViewGeometry::ConfigurationType, F, E,
 //    H as row-major float64 3x3, qvec (w, x, y, z), tvec; when the ids are
-//    swapped the geometry is inverted (F^T, E^T, H^-1, inverse pose).
+//    swapped the geometry is inverted (F^T, E^T, H^-1, inverse pose); in
+//    4.x schemas an unset pose (identity) and unset matrices (zero) are NULL;
+//  - 3.12+ schemas with frames: each image added gets a frame of the rig
+//    whose reference sensor is its camera (made with the first image of the
+//    camera), as COLMAP's feature_extractor writes them.
 // Every public write is one statement; group them with DatabaseTransaction.
 #pragma once
 
@@ -24,6 +30,7 @@
 #include <vector>
 
 #include "db/camera_models.h"
+#include "db/schema.h"
 
 namespace rgm {
 
@@ -75,14 +82,20 @@ std::pair<int64_t, int64_t> PairIdToImagePair(int64_t pair_id);
 
 class Database {
  public:
-  // Opens or creates the database file. Throws UserError naming the file
-  // when it is not an SQLite database, is corrupt, or cannot be created.
-  explicit Database(const std::string& path);
+  // Opens or creates the database file; a new (empty) one gets the tables of
+  // `create`. Throws UserError naming the file, before anything is written,
+  // when it is not an SQLite database, is corrupt, cannot be created, is of a
+  // schema rgm does not know (or a newer COLMAP's), or another process holds
+  // its write lock.
+  explicit Database(const std::string& path, SchemaVersion create = SchemaVersion::k38);
   ~Database();
   Database(const Database&) = delete;
   Database& operator=(const Database&) = delete;
 
   const std::string& path() const { return path_; }
+  // The schema as it is now (a COLMAP that opened the file since may have
+  // migrated it: re-read when SQLite's schema_version changed).
+  const DatabaseSchema& schema() const;
 
   // Cameras.
   int64_t WriteCamera(const Camera& camera);  // returns the new camera_id
@@ -97,6 +110,13 @@ class Database {
   std::optional<Image> ReadImageWithName(const std::string& name) const;
   std::vector<Image> ReadAllImages() const;
   int64_t NumImages() const;
+  int64_t NumFrames() const;  // 0 without frames (schemas before 3.12)
+  // An image's GPS position (latitude, longitude, altitude: WGS84) as each
+  // version keeps it: 3.8 in images.prior_tx, _ty, _tz; 3.10-3.13 a
+  // pose_priors row per image; 4.x one per sensor datum (the image of its
+  // camera), covariance and gravity unknown (NaN), as feature_extractor.
+  void WriteGpsPrior(int64_t image_id, int64_t camera_id, const Eigen::Vector3d& position);
+  int64_t NumPosePriors() const;  // images with a prior position
 
   // Keypoints.
   void WriteKeypoints(int64_t image_id, const Keypoints& keypoints);
@@ -124,12 +144,18 @@ class Database {
   std::map<std::pair<int64_t, int64_t>, int64_t> ReadInlierCounts() const;
   void ClearTwoViewGeometries();
 
+  // A consistent copy of the whole database at `path` (SQLite's VACUUM
+  // INTO: committed rows, the write-ahead log's included).
+  void CopyTo(const std::string& path);
+
   // Raw SQL for transactions and tests.
   void Execute(const std::string& sql);
 
  private:
   friend class DatabaseTransaction;
-  void CreateTables();
+  void CreateTables(SchemaVersion version);
+  // A frame (and, for a camera's first image, its rig) for an image just added.
+  void WriteFrameOfImage(int64_t image_id, int64_t camera_id);
   sqlite3_stmt* Prepare(const std::string& sql) const;
   // Prepare, with the pair's pair_id bound to the first parameter.
   sqlite3_stmt* PreparePair(const std::string& sql, int64_t image_id1, int64_t image_id2) const;
@@ -143,6 +169,8 @@ class Database {
 
   std::string path_;
   sqlite3* db_ = nullptr;
+  mutable SchemaVersion schema_ = SchemaVersion::k38;
+  mutable int schema_cookie_ = -1;  // PRAGMA schema_version when schema_ was read
 };
 
 // BEGIN ... COMMIT. Without Commit(), the destructor rolls back, so a failure
@@ -157,8 +185,5 @@ class DatabaseTransaction {
   Database* database_;
   bool done_ = false;
 };
-
-// The CREATE statements of COLMAP 3.8, in its order.
-const std::vector<std::string>& Colmap38Schema();
 
 }  // namespace rgm

@@ -3,6 +3,7 @@
 #include <libexif/exif-data.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 
 namespace rgm {
@@ -22,7 +23,51 @@ std::optional<double> Rational(ExifData* data, ExifTag tag) {
   return std::nullopt;
 }
 
+// A GPS entry: the tag's rationals (degrees, minutes, seconds; or one
+// value) summed in their units, or the first character of an ASCII tag.
+ExifEntry* GpsEntry(ExifData* data, ExifTag tag) {
+  return data->ifd[EXIF_IFD_GPS] ? exif_content_get_entry(data->ifd[EXIF_IFD_GPS], tag) : nullptr;
+}
+
+std::optional<double> GpsValue(ExifData* data, ExifTag tag) {
+  ExifEntry* entry = GpsEntry(data, tag);
+  if (!entry || entry->format != EXIF_FORMAT_RATIONAL || entry->components < 1) return std::nullopt;
+  const ExifByteOrder order = exif_data_get_byte_order(data);
+  double value = 0, unit = 1;
+  for (unsigned long i = 0; i < std::min<unsigned long>(entry->components, 3); ++i) {
+    const ExifRational r = exif_get_rational(entry->data + 8 * i, order);
+    if (r.denominator == 0) return std::nullopt;
+    value += static_cast<double>(r.numerator) / r.denominator / unit;
+    unit *= 60;
+  }
+  return value;
+}
+
+char GpsReference(ExifData* data, ExifTag tag) {
+  ExifEntry* entry = GpsEntry(data, tag);
+  if (!entry || entry->size < 1) return 0;
+  if (entry->format == EXIF_FORMAT_BYTE) return static_cast<char>(entry->data[0]);  // altitude: 0 above, 1 below
+  return static_cast<char>(std::tolower(entry->data[0]));
+}
+
 }  // namespace
+
+std::optional<Eigen::Vector3d> ReadExifGpsPosition(const std::string& path) {
+  ExifData* data = exif_data_new_from_file(path.c_str());
+  if (!data) return std::nullopt;
+  const auto latitude = GpsValue(data, static_cast<ExifTag>(EXIF_TAG_GPS_LATITUDE));
+  const auto longitude = GpsValue(data, static_cast<ExifTag>(EXIF_TAG_GPS_LONGITUDE));
+  const auto altitude = GpsValue(data, static_cast<ExifTag>(EXIF_TAG_GPS_ALTITUDE));
+  std::optional<Eigen::Vector3d> position;
+  if (latitude && longitude && altitude) {
+    position = Eigen::Vector3d(*latitude, *longitude, *altitude);
+    if (GpsReference(data, static_cast<ExifTag>(EXIF_TAG_GPS_LATITUDE_REF)) == 's') position->x() *= -1;
+    if (GpsReference(data, static_cast<ExifTag>(EXIF_TAG_GPS_LONGITUDE_REF)) == 'w') position->y() *= -1;
+    if (GpsReference(data, static_cast<ExifTag>(EXIF_TAG_GPS_ALTITUDE_REF)) == 1) position->z() *= -1;
+  }
+  exif_data_unref(data);
+  return position;
+}
 
 std::optional<double> ReadExifFocalLengthPixels(const std::string& path, int width, int height) {
   ExifData* data = exif_data_new_from_file(path.c_str());

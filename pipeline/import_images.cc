@@ -101,7 +101,11 @@ ImportStats ImportImages(Database& db, const std::string& image_path, const Imag
     Image image;
     image.name = name;
     image.camera_id = camera_id;
-    db.WriteImage(image);
+    const int64_t image_id = db.WriteImage(image);
+    if (const auto gps = ReadExifGpsPosition(path)) {
+      db.WriteGpsPrior(image_id, camera_id, *gps);
+      ++stats.gps_priors;
+    }
     ++stats.images_added;
     bar.Advance();
   }

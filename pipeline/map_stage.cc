@@ -14,7 +14,8 @@ namespace rgm {
 
 const ChoiceTable<MapperType>& MapperTypeChoices() {
   static const ChoiceTable<MapperType> table = {{"incremental", MapperType::kIncremental},
-                                                {"global", MapperType::kGlobal}};
+                                                {"global", MapperType::kGlobal},
+                                                {"glomap", MapperType::kGlomap}};
   return table;
 }
 
@@ -79,6 +80,69 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
 
 namespace {
 
+// The largest model of a mapper's output folder renamed to 0 (swapped with
+// the 0 there); returns the number of models. UserError when there is none.
+int LargestModelFirst(const fs::path& sparse, const std::string& mapper, const std::string& log_path) {
+  const std::string largest = LargestModel(sparse.string());
+  if (largest.empty()) {
+    RGM_USER_ERROR << mapper << " produced no model (too few verified matches?); log: " << log_path;
+  }
+  int models = 0;
+  for (const auto& entry : fs::directory_iterator(sparse)) models += entry.is_directory();
+  const fs::path zero = sparse / "0";
+  if (fs::path(largest) != zero) {
+    const fs::path tmp = sparse / "tmp_swap";
+    fs::rename(zero, tmp);
+    fs::rename(largest, zero);
+    fs::rename(tmp, largest);
+  }
+  return models;
+}
+
+// COLMAP 4's global mapper (GLOMAP) into WS/sparse, the largest model as 0.
+// It and its view_graph_calibrator (run first when no camera has a focal
+// length prior: GLOMAP starts from the cameras' focal lengths) write into the
+// database they are given (focal lengths, two-view geometries, a schema
+// migration), so they get a copy: rgm's database stays as rgm made it, and
+// reruns resume from it.
+MapStats RunGlomap(const std::string& database_path, const std::string& image_path, const std::string& workspace_path,
+                   const MapStageOptions& o) {
+  MapStats stats;
+  std::error_code ec;
+  RequireDatabase(database_path);
+  if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
+  StagedFolder staged((fs::path(workspace_path) / "sparse").string());
+  const fs::path sparse = staged.path();
+  const std::string copy = (fs::path(workspace_path) / "glomap_database.db").string();
+  Timer timer;
+  bool priors = false;
+  {
+    Database db(database_path);
+    for (const Camera& camera : db.ReadAllCameras()) priors |= camera.prior_focal_length;
+    db.CopyTo(copy);
+  }
+  if (!priors) {
+    LOG_INFO << "no camera has a focal length prior: colmap view_graph_calibrator first (on " << copy << ")";
+    RunColmap(o.colmap, "view_graph_calibrator", {"--database_path", copy});
+  }
+  LOG_INFO << "running colmap global_mapper (GLOMAP) on " << copy << " (log: " << o.colmap.log_path << ")";
+  std::vector<std::string> args = {"--database_path", copy, "--image_path", image_path, "--output_path",
+                                   sparse.string()};
+  const auto extra = OptionArgs(o.colmap.global_mapper_options);
+  args.insert(args.end(), extra.begin(), extra.end());
+  RunColmap(o.colmap, "global_mapper", args);
+  stats.seconds_mapper = timer.ElapsedSeconds();
+  fs::remove(copy, ec);
+  for (const char* suffix : {"-wal", "-shm"}) fs::remove(copy + suffix, ec);
+  stats.num_models = LargestModelFirst(sparse, "colmap global_mapper", o.colmap.log_path);
+  stats.summary = Summarise(ReadModel((sparse / "0").string()));
+  staged.Commit();
+  LOG_INFO << "GLOMAP model 0: " << stats.summary.num_images << " images, " << stats.summary.num_points
+           << " points, mean track " << stats.summary.mean_track_length << ", mean reprojection error "
+           << stats.summary.mean_reprojection_error << " px (" << stats.num_models << " model(s))";
+  return stats;
+}
+
 MapStats RunIncremental(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& o) {
   MapStats stats;
@@ -93,34 +157,21 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   Timer timer;
   std::vector<std::string> args = {"--database_path", database_path, "--image_path", image_path, "--output_path",
                                    sparse.string()};
-  // rgm's defaults as the binary at hand names them (COLMAP 4 renamed some).
+  // rgm's defaults where the user gave none (under either version's name);
+  // RunColmap passes them as the binary at hand names them.
   const std::map<std::string, std::string>& given = o.colmap.mapper_options;
-  std::map<std::string, std::string> options = given, defaults;
+  std::map<std::string, std::string> options = given;
   for (const auto& [name, value] : MapperOptionsFor(database_path, given)) {
-    if (!given.count(name)) defaults[name] = value;
+    if (!given.count(OtherVersionName(name))) options.emplace(name, value);
   }
-  for (const auto& [name, value] : DefaultsForBinary(o.colmap, "mapper", defaults, given)) options[name] = value;
   const auto extra = OptionArgs(options);
   args.insert(args.end(), extra.begin(), extra.end());
   LOG_INFO << "running colmap mapper (log: " << o.colmap.log_path << ")";
   RunColmap(o.colmap, "mapper", args);
   stats.seconds_mapper = timer.ElapsedSeconds();
 
-  // Largest model first: rename it to 0 (swapping with the current 0).
-  const std::string largest = LargestModel(sparse.string());
-  if (largest.empty()) {
-    RGM_USER_ERROR << "colmap mapper produced no model (too few verified matches?); log: " << o.colmap.log_path;
-  }
-  for (const auto& entry : fs::directory_iterator(sparse)) {
-    if (entry.is_directory()) ++stats.num_models;
-  }
+  stats.num_models = LargestModelFirst(sparse, "colmap mapper", o.colmap.log_path);
   const fs::path zero = sparse / "0";
-  if (fs::path(largest) != zero) {
-    const fs::path tmp = sparse / "tmp_swap";
-    fs::rename(zero, tmp);
-    fs::rename(largest, zero);
-    fs::rename(tmp, largest);
-  }
   // --BundleAdjustment.* given: the user asked for the bundle adjuster.
   if (o.bundle_adjust || !o.colmap.ba_options.empty()) {
     timer.Restart();
@@ -164,13 +215,33 @@ void MapStageOptions::Check() const {
   CheckOption(retriangulation_max_error >= 0, "Retriangulation.max_error", retriangulation_max_error,
               "must not be negative (0: off)");
   if (type == MapperType::kGlobal) global.Check();
-  colmap.Check(type == MapperType::kGlobal ? "point_triangulator" : "mapper");
+  if (type != MapperType::kGlomap && !colmap.global_mapper_options.empty()) {
+    RGM_USER_ERROR << "--" << colmap.global_mapper_options.begin()->first
+                   << ": options of COLMAP 4's global_mapper apply with --Mapper.type glomap only";
+  }
+  if (type == MapperType::kGlomap) {
+    if (!ColmapHasCommand(colmap, "global_mapper")) {
+      const std::string version = ColmapVersion(colmap);
+      RGM_USER_ERROR << "--Mapper.type glomap: " << colmap.binary << (version.empty() ? "" : " (COLMAP " + version + ")")
+                     << " has no global_mapper, which came with COLMAP 4.0 (pass one with --colmap_path, or use "
+                     << "--Mapper.type global, rgm's own global path)";
+    }
+    if (!colmap.mapper_options.empty() || !colmap.ba_options.empty()) {
+      const auto& given = colmap.mapper_options.empty() ? colmap.ba_options : colmap.mapper_options;
+      RGM_USER_ERROR << "--" << given.begin()->first << ": --Mapper.type glomap runs COLMAP 4's global_mapper, "
+                     << "whose options are --GlobalMapper.*";
+    }
+  }
+  const char* command = type == MapperType::kGlobal ? "point_triangulator"
+                        : type == MapperType::kGlomap ? "global_mapper" : "mapper";
+  colmap.Check(command);
 }
 
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& map) {
   map.Check();
   if (map.type == MapperType::kIncremental) return RunIncremental(database_path, image_path, workspace_path, map);
+  if (map.type == MapperType::kGlomap) return RunGlomap(database_path, image_path, workspace_path, map);
   const GlobalMapperResult r = RunGlobalMapper(database_path, image_path, workspace_path, map.global, &map.colmap);
   MapStats stats;
   stats.num_models = 1;

@@ -22,6 +22,7 @@ void Banner(int index, int total, const std::string& name) {
 }  // namespace
 
 void ReconstructionOptions::Check() const {
+  if (!database_schema.empty()) ParseSchemaName(database_schema, "database_schema");
   reader.Check();
   matcher.Check();
   match.Check();
@@ -39,7 +40,7 @@ ReconstructionResult RunReconstruction(const ReconstructionOptions& given) {
   const FileLock database_lock = LockDatabase(o.database_path);
   ReconstructionResult r;
   Timer total, t;
-  Database db(o.database_path);
+  Database db(o.database_path, SchemaForNewDatabase(o.map.colmap, o.database_schema));
   if (!o.skip_database) {
     Banner(1, 4, "database_creator");
     r.import = ImportImages(db, o.image_path, o.reader);

@@ -19,6 +19,7 @@ struct ReconstructionOptions {
   std::string image_path;
   std::string workspace_path;
   std::string database_path;  // "": WS/database.db
+  std::string database_schema;  // a new database's COLMAP schema ("": that of map.colmap's binary)
   ImageReaderOptions reader;
   DenseMatcherOptions matcher;
   MatchStageOptions match;

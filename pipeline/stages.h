@@ -52,6 +52,7 @@ struct ImportStats {
   int images_added = 0;
   int cameras_added = 0;
   int exif_focal = 0;  // images whose focal length came from EXIF
+  int gps_priors = 0;  // images whose EXIF GPS position went in as a prior
 };
 
 // Images smaller than this on a side are refused (UserError naming the file):
@@ -172,6 +173,7 @@ VerifyStats RunVerifyStage(Database& database, const VerifyStageOptions& options
 enum class MapperType {
   kIncremental,  // colmap mapper + bundle_adjuster
   kGlobal,       // the pose graph (global/global_mapper.h) + point_triangulator + bundle_adjuster
+  kGlomap,       // COLMAP 4's global_mapper (GLOMAP), on a copy of the database
 };
 const ChoiceTable<MapperType>& MapperTypeChoices();
 

@@ -29,24 +29,34 @@ void RequireFolder(const std::string& path, const char* option) {
 }  // namespace
 
 int RunDatabaseCreator(int argc, char** argv) {
-  std::string database_path, image_path;
+  std::string database_path, image_path, schema;
   ImageReaderOptions reader;
+  ColmapOptions colmap;
   OptionParser p("rgm database_creator --database_path DB [--image_path IMAGES]\n\n"
-                 "Creates a COLMAP 3.8 database (the same schema as colmap database_creator). With --image_path,\n"
-                 "also adds the images and their cameras.");
+                 "Creates a COLMAP database with the schema of the colmap binary rgm drives (--colmap_path; the\n"
+                 "same tables as its colmap database_creator), or of --database_schema. An existing database\n"
+                 "keeps its schema. With --image_path, also adds the images and their cameras.");
   AddDatabasePath(p, &database_path);
   AddImagePath(p, &image_path, false, "folder of images to add (optional)");
+  AddColmapPath(p, &colmap);
+  AddDatabaseSchema(p, &schema);
   AddImageReaderOptions(p, &reader);
   if (!p.Parse(argc, argv)) return 0;
   reader.Check();
+  const SchemaVersion create = SchemaForNewDatabase(colmap, schema);
   const FileLock lock = LockDatabase(database_path);
-  Database db(database_path);
+  Database db(database_path, create);
+  if (db.schema().version != create) {
+    LOG_INFO << database_path << ": already a database of COLMAP " << db.schema().name << "'s schema; kept as it is";
+  }
   if (!image_path.empty()) {
     const ImportStats s = ImportImages(db, image_path, reader);
     LOG_INFO << "images: " << s.images_added << " added, " << s.images_total - s.images_added << " already present; "
-             << s.cameras_added << " cameras added (" << s.exif_focal << " with an EXIF focal length)";
+             << s.cameras_added << " cameras added (" << s.exif_focal << " with an EXIF focal length); "
+             << s.gps_priors << " EXIF GPS positions as priors";
   }
-  LOG_INFO << database_path << ": " << db.NumCameras() << " cameras, " << db.NumImages() << " images";
+  LOG_INFO << database_path << " (COLMAP " << db.schema().name << " schema): " << db.NumCameras() << " cameras, "
+           << db.NumImages() << " images";
   return 0;
 }
 
@@ -194,6 +204,7 @@ int RunReconstruct(int argc, char** argv) {
   AddImagePath(p, &o.image_path);
   AddWorkspacePath(p, &o.workspace_path);
   AddDatabasePath(p, &o.database_path, false, "the database (default: WS/database.db)");
+  AddDatabaseSchema(p, &o.database_schema);
   p.Add("skip_database_creator", &o.skip_database, "skip the database_creator stage");
   p.Add("skip_match", &o.skip_match, "skip the match stage");
   p.Add("skip_verify", &o.skip_verify, "skip the verify stage");

@@ -40,6 +40,7 @@ int RunPoseGraphCommand(int argc, char** argv) {
   AddGlobalMapperOptions(p, &o);
   p.PassThrough("Mapper.", &colmap.mapper_options);
   p.PassThrough("BundleAdjustment.", &colmap.ba_options);
+  p.PassThrough("BundleAdjustmentCeres.", &colmap.ba_options);  // COLMAP 4
   if (!p.Parse(argc, argv)) return 0;
   o.Check();
   if (triangulate) {

@@ -38,6 +38,11 @@ void AddColmapPath(OptionParser& p, ColmapOptions* o) {
   p.Add("colmap_path", &o->binary, "the colmap binary (a name on PATH or a path)");
 }
 
+void AddDatabaseSchema(OptionParser& p, std::string* schema) {
+  p.Add("database_schema", schema,
+        "the COLMAP schema of a new database: 3.8, 3.10, 3.11, 3.12, 4.0 or 4.2 (default: that of --colmap_path)");
+}
+
 void AddImageReaderOptions(OptionParser& p, ImageReaderOptions* o) {
   p.Add("ImageReader.camera_model", &o->camera_model, "COLMAP camera model (SIMPLE_RADIAL, PINHOLE, OPENCV, ...)");
   p.Add("ImageReader.single_camera", &o->single_camera, "one camera shared by all images");
@@ -206,10 +211,13 @@ void AddMapOptions(OptionParser& p, MapStageOptions* o) {
         "pixels; > 0: second pass of colmap point_triangulator (merge/complete/filter at this error) and "
         "bundle_adjuster on the model (0: off)");
   p.Add("Mapper.type", &o->type, MapperTypeChoices(),
-        "incremental (colmap mapper) or global (rotation and position averaging, then colmap point_triangulator "
-        "and bundle_adjuster)");
+        "incremental (colmap mapper), global (rgm's: rotation and position averaging, then colmap "
+        "point_triangulator and bundle adjustment) or glomap (COLMAP 4's global_mapper, on a copy of the database; "
+        "options --GlobalMapper.*)");
   p.PassThrough("Mapper.", &o->colmap.mapper_options);
   p.PassThrough("BundleAdjustment.", &o->colmap.ba_options);
+  p.PassThrough("BundleAdjustmentCeres.", &o->colmap.ba_options);  // COLMAP 4
+  p.PassThrough("GlobalMapper.", &o->colmap.global_mapper_options);  // --Mapper.type glomap
   AddGlobalMapperOptions(p, &o->global);
 }
 

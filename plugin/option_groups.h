@@ -24,6 +24,8 @@ void AddWorkspacePath(OptionParser& p, std::string* path, const std::string& hel
 void AddImagePairPaths(OptionParser& p, std::string* image1, std::string* image2, bool required);
 // --colmap_path
 void AddColmapPath(OptionParser& p, ColmapOptions* o);
+// --database_schema: the COLMAP version whose schema a new database gets.
+void AddDatabaseSchema(OptionParser& p, std::string* schema);
 
 void AddImageReaderOptions(OptionParser& p, ImageReaderOptions* o);
 void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o);

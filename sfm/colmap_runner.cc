@@ -122,7 +122,8 @@ void RunColmap(const ColmapOptions& o, const std::string& command, const std::ve
   RGM_CHECK(!o.log_path.empty()) << "colmap log path not set";
   const std::string binary = FindColmapBinary(o.binary);
   std::vector<std::string> argv_s = {binary, command};
-  argv_s.insert(argv_s.end(), args.begin(), args.end());
+  const std::vector<std::string> translated = ArgsForBinary(o, command, args);
+  argv_s.insert(argv_s.end(), translated.begin(), translated.end());
   {
     std::ofstream log(o.log_path, std::ios::app);
     if (!log) RGM_USER_ERROR << o.log_path << ": cannot write the colmap log";
@@ -161,6 +162,10 @@ void RunColmap(const ColmapOptions& o, const std::string& command, const std::ve
 
 std::set<std::string> ColmapOptionNames(const ColmapOptions& o, const std::string& command) {
   const std::string binary = FindColmapBinary(o.binary);
+  static std::map<std::string, std::set<std::string>> cache;  // binary + command -> names
+  const std::string key = binary + "\n" + command;
+  const auto cached = cache.find(key);
+  if (cached != cache.end()) return cached->second;
   const std::string text = ColmapOutput(binary, {binary, command, "-h"});
   std::set<std::string> names;
   std::istringstream lines(text);
@@ -174,18 +179,28 @@ std::set<std::string> ColmapOptionNames(const ColmapOptions& o, const std::strin
   if (names.size() < 3) {
     RGM_USER_ERROR << binary << " " << command << " -h listed no options (not a COLMAP binary?): " << text.substr(0, 200);
   }
-  return names;
+  return cache[key] = names;
 }
 
 namespace {
 
-// Option names colmap renamed, old -> new (COLMAP 4.0: images became frames
-// of rigs, and the multi-threading threshold names its CPU).
-const std::map<std::string, std::string>& RenamedOptions() {
-  static const std::map<std::string, std::string> renamed = {
+// Option names colmap renamed, 3.x -> 4.x (COLMAP 4.0: images became
+// frames of rigs, the multi-threading threshold names its CPU, the solver's
+// settings moved to BundleAdjustmentCeres.*); taken from each binary's -h.
+const std::vector<std::pair<std::string, std::string>>& RenamedOptions() {
+  static const std::vector<std::pair<std::string, std::string>> renamed = {
       {"Mapper.ba_global_images_ratio", "Mapper.ba_global_frames_ratio"},
       {"Mapper.ba_global_images_freq", "Mapper.ba_global_frames_freq"},
+      {"Mapper.snapshot_images_freq", "Mapper.snapshot_frames_freq"},
+      {"Mapper.fix_existing_images", "Mapper.fix_existing_frames"},
+      {"Mapper.local_ba_min_tri_angle", "Mapper.ba_local_min_tri_angle"},
       {"Mapper.ba_min_num_residuals_for_multi_threading", "Mapper.ba_min_num_residuals_for_cpu_multi_threading"},
+      {"BundleAdjustment.max_num_iterations", "BundleAdjustmentCeres.max_num_iterations"},
+      {"BundleAdjustment.max_linear_solver_iterations", "BundleAdjustmentCeres.max_linear_solver_iterations"},
+      {"BundleAdjustment.function_tolerance", "BundleAdjustmentCeres.function_tolerance"},
+      {"BundleAdjustment.gradient_tolerance", "BundleAdjustmentCeres.gradient_tolerance"},
+      {"BundleAdjustment.parameter_tolerance", "BundleAdjustmentCeres.parameter_tolerance"},
+      {"BundleAdjustment.refine_extrinsics", "BundleAdjustment.refine_rig_from_world"},
       {"SiftExtraction.use_gpu", "FeatureExtraction.use_gpu"},
       {"SiftExtraction.num_threads", "FeatureExtraction.num_threads"},
       {"SiftMatching.use_gpu", "FeatureMatching.use_gpu"},
@@ -194,7 +209,32 @@ const std::map<std::string, std::string>& RenamedOptions() {
   return renamed;
 }
 
+// The name `name` has in a binary that lists `known`: itself, its other
+// version's name (either way), or "" when the binary has neither.
+std::string NameInBinary(const std::string& name, const std::set<std::string>& known) {
+  if (known.count(name)) return name;
+  for (const auto& [old_name, new_name] : RenamedOptions()) {
+    if (name == old_name && known.count(new_name)) return new_name;
+    if (name == new_name && known.count(old_name)) return old_name;
+  }
+  return "";
+}
+
 }  // namespace
+
+std::string OtherVersionName(const std::string& name) {
+  for (const auto& [old_name, new_name] : RenamedOptions()) {
+    if (name == old_name) return new_name;
+    if (name == new_name) return old_name;
+  }
+  return "";
+}
+
+bool ColmapHasCommand(const ColmapOptions& o, const std::string& command) {
+  const std::string binary = FindColmapBinary(o.binary);
+  const std::string text = ColmapOutput(binary, {binary, command, "-h"});
+  return text.find("not recognized") == std::string::npos && text.find("--") != std::string::npos;
+}
 
 std::string ColmapVersion(const ColmapOptions& o) {
   static std::map<std::string, std::string> cache;
@@ -211,31 +251,47 @@ std::string ColmapVersion(const ColmapOptions& o) {
   return cache[binary] = version;
 }
 
-std::map<std::string, std::string> DefaultsForBinary(const ColmapOptions& o, const std::string& command,
-                                                     const std::map<std::string, std::string>& defaults,
-                                                     const std::map<std::string, std::string>& given) {
-  std::map<std::string, std::string> out;
-  bool any = false;
-  for (const auto& [name, value] : defaults) any |= !given.count(name);
-  if (!any) return out;
+std::vector<std::string> ArgsForBinary(const ColmapOptions& o, const std::string& command,
+                                       const std::vector<std::string>& args) {
+  std::vector<std::string> out;
+  std::set<std::string> known;
   static std::set<std::string> logged;  // one line per binary, command and option
-  const std::set<std::string> known = ColmapOptionNames(o, command);
-  const std::string tag = FindColmapBinary(o.binary) + " " + command + " ";
-  for (const auto& [name, value] : defaults) {
-    if (given.count(name)) continue;
-    if (known.count(name)) {
-      out[name] = value;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& arg = args[i];
+    const bool option = arg.rfind("--", 0) == 0 && arg.find('.') != std::string::npos && i + 1 < args.size();
+    if (!option) {
+      out.push_back(arg);
       continue;
     }
-    const auto renamed = RenamedOptions().find(name);
-    const bool has_new = renamed != RenamedOptions().end() && known.count(renamed->second);
-    if (has_new && !given.count(renamed->second)) out[renamed->second] = value;
-    if (logged.insert(tag + name).second) {
-      LOG_INFO << "colmap " << ColmapVersion(o) << " " << command << ": rgm's default --" << name << " " << value
-               << (has_new ? " passed as --" + renamed->second : std::string(" left out (this colmap has no such option)"));
+    if (known.empty()) known = ColmapOptionNames(o, command);
+    const std::string name = arg.substr(2), there = NameInBinary(name, known);
+    if (there != name && logged.insert(FindColmapBinary(o.binary) + " " + command + " " + name).second) {
+      LOG_INFO << "colmap " << ColmapVersion(o) << " " << command << ": --" << name << " "
+               << (there.empty() ? std::string("left out (this colmap has no such option)") : "passed as --" + there);
     }
+    if (!there.empty()) {
+      out.push_back("--" + there);
+      out.push_back(args[i + 1]);
+    }
+    ++i;
   }
   return out;
+}
+
+SchemaVersion SchemaForNewDatabase(const ColmapOptions& o, const std::string& name) {
+  if (!name.empty()) return ParseSchemaName(name, "database_schema");
+  std::string version;
+  try {
+    version = ColmapVersion(o);
+  } catch (const UserError&) {
+    LOG_INFO << "no colmap binary '" << o.binary << "' found: a new database gets COLMAP 3.8's schema";
+    return SchemaVersion::k38;
+  }
+  if (version.empty()) {
+    LOG_INFO << o.binary << " reports no version: a new database gets COLMAP 3.8's schema";
+    return SchemaVersion::k38;
+  }
+  return SchemaForColmapVersion(version);
 }
 
 std::vector<std::string> OptionArgs(const std::map<std::string, std::string>& options) {
@@ -253,14 +309,18 @@ void ColmapOptions::Check(const std::string& mapper_command) const {
     if (given.empty()) return;
     const std::set<std::string> known = ColmapOptionNames(*this, command);
     for (const auto& entry : given) {
-      if (!known.count(entry.first)) {
-        RGM_USER_ERROR << "--" << entry.first << ": colmap " << command << " has no such option (colmap " << command
+      if (NameInBinary(entry.first, known).empty()) {
+        const std::string version = ColmapVersion(*this);
+        RGM_USER_ERROR << "--" << entry.first << ": colmap " << command
+                       << " has no such option, under this name or its other version's ("
+                       << (version.empty() ? "" : "COLMAP " + version + "; ") << "colmap " << command
                        << " -h lists them)";
       }
     }
   };
   check_names(mapper_options, mapper_command);
   check_names(ba_options, "bundle_adjuster");
+  check_names(global_mapper_options, "global_mapper");
 }
 
 void RunBundleAdjuster(const ColmapOptions& options, const std::string& model_path) {

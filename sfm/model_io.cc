@@ -194,8 +194,25 @@ Model ReadModel(const std::string& path) {
   return m;
 }
 
-void WriteTextModel(const Model& m, const std::string& path) {
+namespace {
+
+// A model written to a folder replaces the one there, in either format: the
+// reader takes .bin before .txt, and COLMAP 4 takes the poses of frames.bin
+// (rigs.bin, frames.bin beside the usual files) over those of images.bin, so
+// a file left from the old model would shadow the new one. Without rigs and
+// frames files COLMAP 4 makes one rig per camera and one frame per image.
+void ClearModelFolder(const std::string& path) {
   fs::create_directories(path);
+  std::error_code ec;
+  for (const char* name : {"cameras", "images", "points3D", "rigs", "frames"}) {
+    for (const char* ext : {".bin", ".txt"}) fs::remove(fs::path(path) / (std::string(name) + ext), ec);
+  }
+}
+
+}  // namespace
+
+void WriteTextModel(const Model& m, const std::string& path) {
+  ClearModelFolder(path);
   std::ofstream cams(fs::path(path) / "cameras.txt");
   cams << "# Camera list with one line of data per camera:\n#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n";
   cams << std::setprecision(17);
@@ -255,7 +272,7 @@ class BinaryWriter {
 }  // namespace
 
 void WriteBinaryModel(const Model& m, const std::string& path) {
-  fs::create_directories(path);
+  ClearModelFolder(path);
   BinaryWriter cams((fs::path(path) / "cameras.bin").string());
   cams.Put<uint64_t>(m.cameras.size());
   for (const auto& [id, c] : m.cameras) {

@@ -43,10 +43,13 @@ struct Model {
 };
 
 // Reads cameras/images/points3D from `path`, binary (.bin) when present,
-// else text (.txt). Throws UserError naming the missing or corrupt file.
+// else text (.txt); COLMAP 4's rigs and frames files beside them are not
+// needed (its images file keeps each image's own pose). Throws UserError
+// naming the missing or corrupt file.
 Model ReadModel(const std::string& path);
 // Writes the text format: each image's points2D and each point's track when
-// the model has them (as one read from files does).
+// the model has them (as one read from files does). Replaces the model in
+// `path`, in either format, COLMAP 4's rigs and frames files included.
 void WriteTextModel(const Model& model, const std::string& path);
 // The same in COLMAP's binary format (cameras.bin, images.bin, points3D.bin).
 void WriteBinaryModel(const Model& model, const std::string& path);

@@ -6,6 +6,7 @@ add_executable(rgm_tests
   support/ground_truth_matcher.cc
   support/test_scene.cc
   db/database_test.cc
+  db/schema_test.cc
   db/camera_models_test.cc
   sfm/pairing_test.cc
   sfm/keypoint_merging_test.cc
@@ -35,3 +36,22 @@ target_compile_definitions(rgm_tests PRIVATE RGM_BINARY="$<TARGET_FILE:rgm>" RGM
                            RGM_TEST_VERSION="${PROJECT_VERSION}")
 add_dependencies(rgm_tests rgm)
 gtest_discover_tests(rgm_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 1200)
+
+# The tests against COLMAP 3.10 and 4.2.1 (pipeline/colmap_versions_test.cc):
+# a binary of their own, after the fixture that installs both versions with
+# the project's script (idempotent: seconds when they are there).
+add_executable(rgm_colmap_version_tests
+  support/test_util.cc
+  support/ground_truth_matcher.cc
+  support/test_scene.cc
+  pipeline/colmap_versions_test.cc)
+target_link_libraries(rgm_colmap_version_tests PRIVATE rgm_plugin GTest::gtest GTest::gtest_main)
+target_include_directories(rgm_colmap_version_tests PRIVATE ${CMAKE_SOURCE_DIR})
+target_compile_definitions(rgm_colmap_version_tests PRIVATE RGM_BINARY="$<TARGET_FILE:rgm>"
+                           RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(rgm_colmap_version_tests rgm)
+add_test(NAME install_colmap_versions
+         COMMAND bash -c "'${CMAKE_SOURCE_DIR}/scripts/install_colmap.sh' 4.2 && '${CMAKE_SOURCE_DIR}/scripts/install_colmap.sh' 3.10")
+set_tests_properties(install_colmap_versions PROPERTIES FIXTURES_SETUP colmap_versions TIMEOUT 1800 RUN_SERIAL TRUE)
+gtest_discover_tests(rgm_colmap_version_tests DISCOVERY_TIMEOUT 120
+                     PROPERTIES TIMEOUT 1200 FIXTURES_REQUIRED colmap_versions)

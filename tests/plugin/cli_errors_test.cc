@@ -75,7 +75,7 @@ TEST_F(CliErrors, BadOptionsOfEveryStageFailBeforeAnythingIsLoadedOrWritten) {
       {"--Matcher.certainty nonsense", "--Matcher.certainty must be one of auto, head, fb, both, got 'nonsense'"},
       {"--Matcher.threads -3", "--Matcher.threads -3: must not be negative"},
       {"--PoseGraph.min_num_inliers 4 --Mapper.type global", "--PoseGraph.min_num_inliers 4: must be at least 5"},
-      {"--Mapper.type sideways", "--Mapper.type must be one of incremental, global, got 'sideways'"},
+      {"--Mapper.type sideways", "--Mapper.type must be one of incremental, global, glomap, got 'sideways'"},
       {"--Mapper.min_modle_size 3", "--Mapper.min_modle_size: colmap mapper has no such option"},
       {"--BundleAdjustment.refine_focal 0", "--BundleAdjustment.refine_focal: colmap bundle_adjuster has no such option"},
       {"--ImageReader.camera_model FISHEYE9", "--ImageReader.camera_model FISHEYE9: unknown camera model (one of:"},

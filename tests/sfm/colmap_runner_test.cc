@@ -1,6 +1,6 @@
 // The colmap runner against a stand-in binary that answers `help` and
-// `mapper -h` as COLMAP 4.2 does: rgm's defaults reach it under the names it
-// has, or not at all; the user's options are left as given.
+// `mapper -h` as COLMAP 4.2 does: options reach it under the names it has,
+// or not at all; the user's are checked under either version's name.
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 
@@ -8,6 +8,7 @@
 
 #include "sfm/colmap_runner.h"
 #include "tests/support/test_util.h"
+#include "util/logging.h"
 
 namespace rgm {
 namespace {
@@ -27,41 +28,51 @@ std::string FakeColmap4(const testing::TempDir& dir) {
   return path;
 }
 
-TEST(ColmapRunner, DefaultsTakeTheNamesOfTheBinaryAtHand) {
+std::vector<std::string> Args(const std::map<std::string, std::string>& options) { return OptionArgs(options); }
+
+TEST(ColmapRunner, OptionsTakeTheNamesOfTheBinaryAtHand) {
   testing::TempDir dir;
   ColmapOptions o;
   o.binary = FakeColmap4(dir);
   EXPECT_EQ(ColmapVersion(o), "4.2.1");
-  const std::map<std::string, std::string> defaults = {
-      {"Mapper.ba_global_images_ratio", "1.3"},
-      {"Mapper.ba_global_points_ratio", "1.3"},
-      {"Mapper.ba_min_num_residuals_for_multi_threading", "1000000000"},
-      {"Mapper.ba_local_max_refinements", "1"},  // pretend this binary has none
-      {"Mapper.min_model_size", "3"}};
-  const std::map<std::string, std::string> given = {{"Mapper.min_model_size", "5"}};
-  const auto out = DefaultsForBinary(o, "mapper", defaults, given);
-  const std::map<std::string, std::string> expected = {
-      {"Mapper.ba_global_frames_ratio", "1.3"},
-      {"Mapper.ba_global_points_ratio", "1.3"},
-      {"Mapper.ba_min_num_residuals_for_cpu_multi_threading", "1000000000"}};
-  EXPECT_EQ(out, expected);  // the unknown one left out, the given one not overridden
+  const std::vector<std::string> args = {"--database_path", "db.db", "--Mapper.ba_global_images_ratio", "1.3",
+                                         "--Mapper.ba_global_points_ratio", "1.3",
+                                         "--Mapper.ba_min_num_residuals_for_multi_threading", "1000000000",
+                                         "--Mapper.ba_local_max_refinements", "1",  // this binary has none
+                                         "--Mapper.min_model_size", "3"};
+  const std::vector<std::string> expected = {"--database_path", "db.db", "--Mapper.ba_global_frames_ratio", "1.3",
+                                             "--Mapper.ba_global_points_ratio", "1.3",
+                                             "--Mapper.ba_min_num_residuals_for_cpu_multi_threading", "1000000000",
+                                             "--Mapper.min_model_size", "3"};
+  EXPECT_EQ(ArgsForBinary(o, "mapper", args), expected);
 }
 
-TEST(ColmapRunner, TheUsersNewNameWinsOverARenamedDefault) {
+TEST(ColmapRunner, TheUsersOptionsAreCheckedUnderEitherVersionsName) {
   testing::TempDir dir;
   ColmapOptions o;
   o.binary = FakeColmap4(dir);
-  const auto out = DefaultsForBinary(o, "mapper", {{"Mapper.ba_global_images_ratio", "1.3"}},
-                                     {{"Mapper.ba_global_frames_ratio", "1.7"}});
-  EXPECT_TRUE(out.empty());
+  o.mapper_options = {{"Mapper.ba_global_images_ratio", "1.7"}};  // 3.8's name, 4.2 has it renamed
+  EXPECT_NO_THROW(o.Check("mapper"));
+  o.mapper_options = {{"Mapper.ba_global_image_ratio", "1.7"}};  // a typo
+  try {
+    o.Check("mapper");
+    FAIL() << "a mistyped option was accepted";
+  } catch (const UserError& e) {
+    EXPECT_NE(std::string(e.what()).find("--Mapper.ba_global_image_ratio"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("COLMAP 4.2.1"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(OtherVersionName("Mapper.ba_global_frames_ratio"), "Mapper.ba_global_images_ratio");
+  EXPECT_EQ(OtherVersionName("Mapper.min_model_size"), "");
 }
 
 TEST(ColmapRunner, Colmap38KeepsItsOwnNames) {
   ColmapOptions o;  // Debian 12's colmap 3.8 on PATH
   EXPECT_EQ(ColmapVersion(o), "3.8");
-  const std::map<std::string, std::string> defaults = {{"Mapper.ba_global_images_ratio", "1.3"},
-                                                       {"Mapper.ba_local_max_refinements", "1"}};
-  EXPECT_EQ(DefaultsForBinary(o, "mapper", defaults, {}), defaults);
+  const auto args = Args({{"Mapper.ba_global_images_ratio", "1.3"}, {"Mapper.ba_local_max_refinements", "1"}});
+  EXPECT_EQ(ArgsForBinary(o, "mapper", args), args);
+  // and a 4.x name given to 3.8 goes under its 3.8 name
+  EXPECT_EQ(ArgsForBinary(o, "mapper", Args({{"Mapper.ba_global_frames_ratio", "1.3"}})),
+            Args({{"Mapper.ba_global_images_ratio", "1.3"}}));
 }
 
 }  // namespace
