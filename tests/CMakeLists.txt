@@ -7,6 +7,7 @@ add_executable(rgm_tests
   support/test_scene.cc
   db/database_test.cc
   db/schema_test.cc
+  db/exif_test.cc
   db/camera_models_test.cc
   sfm/pairing_test.cc
   sfm/keypoint_merging_test.cc

@@ -12,6 +12,8 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <cmath>
+#include <opencv2/imgcodecs.hpp>
 #include <regex>
 
 #include "db/database.h"
@@ -156,6 +158,13 @@ TEST_P(ColmapVersions, ReconstructDrivesThatVersion) {
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_EQ(Database(ws + "/database.db").schema().version >= GetParam().schema, true);
   ExpectTrueCameras(ws + "/sparse/0");
+  // That version's model files (COLMAP 4's rigs.bin and frames.bin beside
+  // the usual ones) read by rgm eval too.
+  EXPECT_EQ(fs::exists(ws + "/sparse/0/frames.bin"), GetParam().schema >= SchemaVersion::k40);
+  WriteTextModel(data_->ground_truth, work_ + "/gt");
+  r = testing::RunRgm("eval sfm --model_path " + ws + "/sparse/0 --gt_path " + work_ + "/gt");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_TRUE(std::regex_search(r.output, std::regex("registered images: 7 / 7"))) << r.output;
   r = testing::RunRgm(line + " --Mapper.type global");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_TRUE(std::regex_search(r.output, std::regex("0 pairs? to match|nothing to do")))
@@ -216,6 +225,71 @@ TEST_P(ColmapVersions, PosegraphReadsThatVersionsSiftDatabase) {
                       "/posegraph --triangulate 1 --colmap_path " + binary_);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   ExpectTrueCameras(work_ + "/posegraph/sparse/0");
+}
+
+// Doubles of a blob column (or the REAL columns given), per image name.
+std::map<std::string, std::vector<double>> Priors(const std::string& path, const std::string& sql) {
+  std::map<std::string, std::vector<double>> priors;
+  sqlite3* db = nullptr;
+  sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr);
+  sqlite3_stmt* s = nullptr;
+  EXPECT_EQ(sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
+  while (sqlite3_step(s) == SQLITE_ROW) {
+    auto& values = priors[reinterpret_cast<const char*>(sqlite3_column_text(s, 0))];
+    for (int c = 1; c < sqlite3_column_count(s); ++c) {
+      if (sqlite3_column_type(s, c) == SQLITE_BLOB) {
+        const double* d = static_cast<const double*>(sqlite3_column_blob(s, c));
+        values.insert(values.end(), d, d + sqlite3_column_bytes(s, c) / sizeof(double));
+      } else {
+        values.push_back(sqlite3_column_double(s, c));
+      }
+    }
+  }
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+  return priors;
+}
+
+// EXIF GPS positions go in as that version's feature_extractor puts them.
+TEST_P(ColmapVersions, GpsPriorsAsThatVersionKeepsThem) {
+  const std::string folder = work_ + "/gps";
+  fs::create_directories(folder);
+  const double positions[3][3] = {{47.37625, 8.5475, 408.25}, {47.3763, 8.5476, 409.5}, {-33.8568, -151.2153, -2.5}};
+  for (int i = 0; i < 3; ++i) {
+    std::vector<uchar> jpeg;
+    cv::imencode(".jpg", cv::imread(images_ + "/" + data_->names[i]), jpeg);
+    testing::WriteJpegWithGps(folder + "/gps" + std::to_string(i) + ".jpg", std::string(jpeg.begin(), jpeg.end()),
+                              positions[i][0], positions[i][1], positions[i][2]);
+  }
+  const std::string section = GetParam().schema >= SchemaVersion::k40 ? "Feature" : "Sift";
+  auto r = testing::RunCommand(Colmap("feature_extractor --database_path " + work_ + "/gps_colmap.db --image_path " +
+                                      folder + " --ImageReader.single_camera 1 --" + section + "Extraction.use_gpu 0"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = testing::RunRgm("database_creator --database_path " + work_ + "/gps_rgm.db --image_path " + folder +
+                      " --ImageReader.single_camera 1 --colmap_path " + binary_);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("3 EXIF GPS positions"), std::string::npos) << r.output;
+  const std::string sql =
+      GetParam().schema == SchemaVersion::k38
+          ? "SELECT name, prior_tx, prior_ty, prior_tz FROM images;"
+          : GetParam().schema >= SchemaVersion::k40
+                ? "SELECT name, position, position_covariance, gravity, coordinate_system, corr_sensor_type FROM "
+                  "pose_priors JOIN images ON corr_data_id = image_id AND corr_sensor_id = camera_id;"
+                : "SELECT name, position, coordinate_system FROM pose_priors JOIN images USING (image_id);";
+  const auto theirs = Priors(work_ + "/gps_colmap.db", sql), ours = Priors(work_ + "/gps_rgm.db", sql);
+  ASSERT_EQ(theirs.size(), 3u);
+  ASSERT_EQ(ours.size(), 3u);
+  for (const auto& [name, values] : theirs) {
+    ASSERT_EQ(ours.at(name).size(), values.size()) << name;
+    for (size_t k = 0; k < values.size(); ++k) {
+      double expected = values[k];
+      // COLMAP before 4.0 ignores GPSAltitudeRef, so below sea level comes out
+      // above it (its Bitmap::ExifAltitude); rgm reads it, as 4.x does.
+      if (k == 2 && name == "gps2.jpg" && GetParam().schema < SchemaVersion::k40) expected = -expected;
+      if (std::isnan(expected)) EXPECT_TRUE(std::isnan(ours.at(name)[k])) << name << " " << k;
+      else EXPECT_NEAR(ours.at(name)[k], expected, 1e-9) << name << " " << k;
+    }
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Real, ColmapVersions,

@@ -8,7 +8,9 @@
 
 #include <array>
 #include <cstdio>
+#include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <random>
 #include <sstream>
 
@@ -93,6 +95,66 @@ int SpawnRgm(const std::vector<std::string>& arguments, const std::string& log_p
   argv.push_back(nullptr);
   execv(RGM_BINARY, argv.data());
   _exit(127);
+}
+
+namespace {
+
+// Little-endian TIFF fields.
+void Put16(std::string* out, uint32_t v) { out->append({char(v & 255), char(v >> 8 & 255)}); }
+void Put32(std::string* out, uint32_t v) {
+  Put16(out, v & 0xffff);
+  Put16(out, v >> 16);
+}
+// One IFD entry: tag, type (1 byte, 2 ascii, 4 long, 5 rational), count, value or offset.
+void Entry(std::string* out, uint16_t tag, uint16_t type, uint32_t count, uint32_t value) {
+  Put16(out, tag);
+  Put16(out, type);
+  Put32(out, count);
+  Put32(out, value);
+}
+void Rational(std::string* out, double value, uint32_t denominator) {
+  Put32(out, static_cast<uint32_t>(std::llround(value * denominator)));
+  Put32(out, denominator);
+}
+// Degrees, minutes, seconds (seconds to 1/1000).
+void Dms(std::string* out, double degrees) {
+  degrees = std::fabs(degrees);
+  const double d = std::floor(degrees), m = std::floor((degrees - d) * 60), sec = ((degrees - d) * 60 - m) * 60;
+  Rational(out, d, 1);
+  Rational(out, m, 1);
+  Rational(out, sec, 1000);
+}
+
+}  // namespace
+
+void WriteJpegWithGps(const std::string& path, const std::string& jpeg, double latitude, double longitude,
+                      double altitude) {
+  // TIFF header, IFD0 (one entry: the GPS IFD at 26), the GPS IFD (6
+  // entries, 78 bytes), then its rationals from offset 104.
+  std::string tiff = "II*";
+  tiff.push_back(0);
+  Put32(&tiff, 8);
+  Put16(&tiff, 1);
+  Entry(&tiff, 0x8825, 4, 1, 26);
+  Put32(&tiff, 0);
+  Put16(&tiff, 6);
+  const uint32_t data = 26 + 2 + 6 * 12 + 4;
+  Entry(&tiff, 1, 2, 2, latitude < 0 ? 'S' : 'N');
+  Entry(&tiff, 2, 5, 3, data);
+  Entry(&tiff, 3, 2, 2, longitude < 0 ? 'W' : 'E');
+  Entry(&tiff, 4, 5, 3, data + 24);
+  Entry(&tiff, 5, 1, 1, altitude < 0 ? 1 : 0);
+  Entry(&tiff, 6, 5, 1, data + 48);
+  Put32(&tiff, 0);
+  Dms(&tiff, latitude);
+  Dms(&tiff, longitude);
+  Rational(&tiff, std::fabs(altitude), 100);
+  const std::string exif = std::string("Exif\0\0", 6) + tiff;
+  std::string app1 = "\xff\xe1";
+  app1.push_back(static_cast<char>((exif.size() + 2) >> 8));
+  app1.push_back(static_cast<char>((exif.size() + 2) & 255));
+  std::ofstream out(path, std::ios::binary);
+  out << jpeg.substr(0, 2) << app1 << exif << jpeg.substr(2);  // right after the start-of-image marker
 }
 
 }  // namespace rgm::testing

@@ -36,6 +36,13 @@ int SpawnRgm(const std::vector<std::string>& arguments, const std::string& log_p
 // blobs as hex: two databases are equal when their dumps are.
 std::string DumpDatabase(const std::string& path);
 
+// `jpeg` (a JPEG file's bytes) with an EXIF block carrying a GPS position:
+// degrees, minutes and seconds of latitude and longitude (south and west when
+// negative) and the altitude (below sea level when negative), as cameras
+// write them. Written to `path`.
+void WriteJpegWithGps(const std::string& path, const std::string& jpeg, double latitude, double longitude,
+                      double altitude);
+
 // Lines of the output that are not progress or log lines (start with "[").
 int CountErrorLines(const std::string& output);
 
