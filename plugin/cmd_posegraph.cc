@@ -22,7 +22,7 @@ int RunPoseGraphCommand(int argc, char** argv) {
   bool triangulate = false;
   OptionParser p(
       "rgm posegraph --database_path DB --output_path OUT [--triangulate --image_path IMAGES] [options]\n\n"
-      "Pose-graph initialisation from the verified two-view geometries of any COLMAP 3.8 database (rgm's\n"
+      "Pose-graph initialisation from the verified two-view geometries of any COLMAP database (3.8 to 4.2; rgm's\n"
       "or COLMAP's SIFT pipeline): focal lengths without a prior calibrated from every pair's inliers,\n"
       "relative poses from E (or F, H with the intrinsics), triangle-cycle filtering, rotation averaging\n"
       "(chordal + robust Ceres), cameras and points positioned together from the tracks (or camera centres\n"

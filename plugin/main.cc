@@ -28,7 +28,7 @@ const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
 #ifndef RGM_TRAINING_ONLY
       // The stages (plugin/cmd_pipeline.cc).
-      {"database_creator", rgm::RunDatabaseCreator, "create a COLMAP 3.8 database (and add images)"},
+      {"database_creator", rgm::RunDatabaseCreator, "create a COLMAP database (and add images)"},
       {"match", rgm::RunMatch, "dense RGM matching into keypoints and matches (or one shard of the pairs)"},
       {"merge_shards", rgm::RunMergeShards, "the shards of rgm match --Shard.* into the database's keypoints and matches"},
       {"verify", rgm::RunVerify, "geometric verification into two_view_geometries"},
@@ -49,7 +49,7 @@ const std::vector<Command>& Commands() {
 }
 
 void PrintUsage() {
-  std::cout << "RGM for COLMAP: learned dense matching into COLMAP 3.8 databases\n\n"
+  std::cout << "RGM for COLMAP: learned dense matching into COLMAP databases (3.8 to 4.2)\n\n"
             << "Usage: rgm COMMAND [options]   (rgm COMMAND --help lists the options)\n\nCommands:\n";
   for (const Command& c : Commands()) std::printf("  %-18s %s\n", c.name, c.help);
 }
@@ -77,7 +77,8 @@ void PrintVersion() {
             << "\n"
             << "BLAS (float32 products): " << rgm::BlasLibrary() << "\n"
             << "model: " << ModelLine() << "\n"
-            << "databases: COLMAP 3.8 schema; mapping: the colmap binary on PATH (or --colmap_path)\n";
+            << "databases: COLMAP 3.8 to 4.2 schemas (a new one: that of the colmap at hand); mapping: the colmap binary on "
+               "PATH (or --colmap_path)\n";
 }
 
 }  // namespace

@@ -1,5 +1,5 @@
 // COLMAP sparse models (cameras, images, points3D) in the text and binary
-// formats of COLMAP 3.8: read, write, and summarise.
+// formats of COLMAP 3.8 to 4.2 (the same files; 4.x adds rigs and frames): read, write, and summarise.
 #pragma once
 
 #include <Eigen/Core>
