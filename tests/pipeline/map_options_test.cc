@@ -32,7 +32,7 @@ TEST(MapperOptions, DefaultsFollowTheCollectionsSizeAndGivenOptionsWin) {
   EXPECT_EQ(small.at("Mapper.ba_global_images_ratio"), "1.3");
   EXPECT_EQ(small.at("Mapper.ba_global_points_ratio"), "1.3");
   EXPECT_EQ(small.at("Mapper.ba_local_max_refinements"), "1");
-  EXPECT_EQ(small.count("Mapper.ba_global_function_tolerance"), 0u);  // colmap's 0 (BENCHMARKS.md, session 23)
+  EXPECT_EQ(small.count("Mapper.ba_global_function_tolerance"), 0u);  // colmap's 0 (docs/history/BENCHMARKS-sessions-1-26.md)
   EXPECT_EQ(small.at("Mapper.ba_min_num_residuals_for_multi_threading"), "1000000000");  // one thread
 
   const auto under = MapperOptionsFor(DatabaseOf(dir, 99), {});
