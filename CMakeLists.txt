@@ -70,7 +70,7 @@ if(RGM_TRAINING_ONLY)
   add_library(rgm_matcher STATIC ${RGM_NETWORK_SOURCES})
 else()
   add_library(rgm_matcher STATIC ${RGM_NETWORK_SOURCES}
-    matcher/dense_matcher.cc matcher/alignment.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc
+    matcher/dense_matcher.cc matcher/dense_match.cc matcher/local_geometry.cc matcher/alignment.cc matcher/alignment_canvas.cc matcher/alignment_matches.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc
     matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/factory.cc)
 endif()
 target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})
@@ -91,7 +91,7 @@ add_custom_target(rgm_git_revision
 
 if(RGM_TRAINING_ONLY)
   # Training and export: the synthetic data, the dataset readers (their COLMAP model reader), the trainer.
-  add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc
+  add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc train/training_state.cc
     sfm/model_io.cc db/camera_models.cc)
   target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth)
   add_executable(rgm plugin/main.cc plugin/cmd_train.cc plugin/cmd_export.cc)
@@ -125,13 +125,13 @@ add_library(rgm_global STATIC
   global/global_mapper.cc global/global_bundle_adjustment.cc global/ground_truth_probe.cc)
 target_link_libraries(rgm_global PUBLIC rgm_sfm)
 
-add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc
+add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc train/training_state.cc
   train/flow_eval.cc)
 target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth rgm_sfm)
 
 add_library(rgm_pipeline STATIC
-  pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/verify_stage.cc
-  pipeline/map_stage.cc pipeline/reconstruction.cc pipeline/report_page.cc)
+  pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/match_setup.cc pipeline/match_options.cc pipeline/verify_stage.cc
+  pipeline/map_stage.cc pipeline/reconstruction.cc pipeline/report_page.cc pipeline/report_charts.cc)
 target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db rgm_global)
 
 add_library(rgm_plugin STATIC

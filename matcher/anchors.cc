@@ -1,5 +1,7 @@
 #include "matcher/anchors.h"
 
+#include <sstream>
+
 #include <algorithm>
 #include <cmath>
 #include <tuple>
@@ -130,7 +132,6 @@ void AnchorOptions::Check() const {
 }
 
 AnchorPoints DetectAnchors(const RefinementImage& image, const AnchorOptions& o) {
-  o.Check();
   std::vector<cv::Point2f> corners;
   const cv::Mat& grey = image.level(0);
   cv::goodFeaturesToTrack(grey, corners, o.max_keypoints, o.quality_level, o.min_distance, cv::noArray(), o.block_size);
@@ -160,8 +161,6 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
                                          const AnchorPoints& anchors_b, const RefinementImage& image_a,
                                          const RefinementImage& image_b, const AnchorOptions& o,
                                          const RefinementOptions& r, AnchorMatchStats* stats) {
-  o.Check();
-  r.Check();
   RGM_CHECK(o.min_certainty >= 0) << "--Anchors.min_certainty -1 is resolved to the matcher's threshold before matching";
   AnchorMatchStats local;
   const AnchorGrid grid_a(anchors_a, o.snap_radius), grid_b(anchors_b, o.snap_radius);
@@ -208,6 +207,14 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
   local.matches = static_cast<int64_t>(out.size());
   if (stats) stats->Add(local);
   return out;
+}
+
+std::string AnchorOptions::Fingerprint() const {
+  std::ostringstream out;
+  out << "anchors n=" << max_keypoints << " q=" << quality_level << " d=" << min_distance << " b=" << block_size
+      << " sub=" << subpixel << " snap=" << snap_radius << " minc=" << min_certainty << " unsnapped=" << keep_unsnapped;
+  if (scaled_snap) out << " scaled=1";  // alignment's look-ups set it; first passes never do
+  return out.str();
 }
 
 }  // namespace rgm

@@ -9,6 +9,8 @@
 // of ending after two (per-pair samples land in a different place each time).
 #pragma once
 
+#include <string>
+
 #include <array>
 #include <opencv2/core.hpp>
 #include <vector>
@@ -43,9 +45,14 @@ struct AnchorOptions {
   bool keep_unsnapped = false;
 
   // Each bad value a UserError naming its flag (the fields that are not
-  // flags: a programmer's error). Commands call it after parsing; the
-  // functions that take the options call it again.
+  // flags: a programmer's error). Commands call it after parsing, the match
+  // stage once per run (MatchStageOptions::Check); DetectAnchors and
+  // MatchAnchors, called per image and per pair, do not.
   void Check() const;
+  // What of these options changes the results, as text: a cached result is
+  // reused only under the same fingerprint (never threads, paths or cache
+  // sizes). tests/pipeline/fingerprint_test.cc changes each field.
+  std::string Fingerprint() const;
 };
 
 // Anchors of one image in COLMAP pixels, sorted by position (deterministic).

@@ -1,11 +1,14 @@
 #include "matcher/guided.h"
 
+#include <sstream>
+
 #include <algorithm>
 #include <cmath>
 #include <map>
 #include <opencv2/core.hpp>
 #include <unordered_map>
 
+#include "matcher/local_geometry.h"
 #include "util/logging.h"
 #include "util/options.h"
 
@@ -127,6 +130,12 @@ std::vector<Correspondence> VerifyProposals(const std::vector<Correspondence>& p
   local.verified = static_cast<int64_t>(out.size());
   if (stats) stats->Add(local);
   return out;
+}
+
+std::string GuidedOptions::Fingerprint() const {
+  std::ostringstream out;
+  out << "guided=" << enabled << " rounds=" << rounds << " nb=" << min_neighbours << " r=" << neighbour_radius;
+  return out.str();
 }
 
 }  // namespace rgm

@@ -10,6 +10,8 @@
 // the tracks.
 #pragma once
 
+#include <string>
+
 #include <vector>
 
 #include "matcher/anchors.h"
@@ -28,6 +30,10 @@ struct GuidedOptions {
   // flags: a programmer's error). Commands call it after parsing; the
   // functions that take the options call it again.
   void Check() const;
+  // What of these options changes the results, as text: a cached result is
+  // reused only under the same fingerprint (never threads, paths or cache
+  // sizes). tests/pipeline/fingerprint_test.cc changes each field.
+  std::string Fingerprint() const;
 };
 
 struct GuidedStats {

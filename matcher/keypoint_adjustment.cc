@@ -1,5 +1,7 @@
 #include "matcher/keypoint_adjustment.h"
 
+#include <sstream>
+
 #include <algorithm>
 #include <cmath>
 #include <iterator>
@@ -7,6 +9,7 @@
 #include <numeric>
 #include <optional>
 
+#include "matcher/local_geometry.h"
 #include "util/logging.h"
 #include "util/options.h"
 
@@ -211,6 +214,13 @@ int64_t DropInconsistentMatches(std::vector<KeypointPairMatches>* pairs,
     pair.matches.resize(out);
   }
   return dropped;
+}
+
+std::string KeypointAdjustmentOptions::Fingerprint() const {
+  std::ostringstream out;
+  out << "adjust=" << enabled << "/" << max_move << "/" << min_neighbours << "/" << neighbour_radius << "/"
+      << max_match_error;
+  return out.str();
 }
 
 }  // namespace rgm

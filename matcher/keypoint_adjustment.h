@@ -13,6 +13,8 @@
 // the reference's physical point, in every pair at once.
 #pragma once
 
+#include <string>
+
 #include <array>
 #include <cstdint>
 #include <functional>
@@ -37,6 +39,10 @@ struct KeypointAdjustmentOptions {
   // flags: a programmer's error). Commands call it after parsing; the
   // functions that take the options call it again.
   void Check() const;
+  // What of these options changes the results, as text: a cached result is
+  // reused only under the same fingerprint (never threads, paths or cache
+  // sizes). tests/pipeline/fingerprint_test.cc changes each field.
+  std::string Fingerprint() const;
 };
 
 struct KeypointAdjustmentStats {

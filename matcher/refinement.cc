@@ -1,5 +1,7 @@
 #include "matcher/refinement.h"
 
+#include <sstream>
+
 #include <algorithm>
 #include <cmath>
 #include <atomic>
@@ -364,50 +366,6 @@ size_t RefinementImage::bytes() const {
   return total;
 }
 
-cv::Matx22f FlowJacobian(const cv::Mat& flow, float x, float y, float step) {
-  return FlowJacobianAt([&](int ix, int iy) { return flow.at<cv::Vec2f>(iy, ix); }, flow.cols, flow.rows, x, y, step);
-}
-
-LocalAffineField::LocalAffineField(std::vector<std::pair<cv::Point2f, cv::Point2f>> pairs, double radius)
-    : pairs_(std::move(pairs)), radius_(radius) {
-  RGM_CHECK(radius > 0) << "radius must be positive";
-  for (size_t n = 0; n < pairs_.size(); ++n) {
-    grid_[Key(static_cast<int64_t>(std::floor(pairs_[n].first.x / radius_)),
-              static_cast<int64_t>(std::floor(pairs_[n].first.y / radius_)))]
-        .push_back(static_cast<int>(n));
-  }
-}
-
-bool LocalAffineField::At(float x, float y, int min_neighbours, cv::Matx22f* jacobian) const {
-  // Normal equations of [x y 1] -> x' and -> y', centred at (x, y).
-  cv::Matx33d ata = cv::Matx33d::zeros();
-  cv::Vec3d atx(0, 0, 0), aty(0, 0, 0);
-  int count = 0;
-  const int64_t cx = static_cast<int64_t>(std::floor(x / radius_)), cy = static_cast<int64_t>(std::floor(y / radius_));
-  for (int64_t dy = -1; dy <= 1; ++dy) {
-    for (int64_t dx = -1; dx <= 1; ++dx) {
-      const auto it = grid_.find(Key(cx + dx, cy + dy));
-      if (it == grid_.end()) continue;
-      for (int m : it->second) {
-        const cv::Point2f& a = pairs_[m].first;
-        const double u = a.x - x, v = a.y - y;
-        if (u * u + v * v > radius_ * radius_) continue;
-        const cv::Vec3d row(u, v, 1);
-        ata += row * row.t();
-        atx += row * static_cast<double>(pairs_[m].second.x);
-        aty += row * static_cast<double>(pairs_[m].second.y);
-        ++count;
-      }
-    }
-  }
-  if (count < min_neighbours) return false;
-  cv::Vec3d sx, sy;
-  if (!cv::solve(ata, atx, sx, cv::DECOMP_SVD) || !cv::solve(ata, aty, sy, cv::DECOMP_SVD)) return false;
-  *jacobian = cv::Matx22f(static_cast<float>(sx[0]), static_cast<float>(sx[1]), static_cast<float>(sy[0]),
-                          static_cast<float>(sy[1]));
-  const float det = (*jacobian)(0, 0) * (*jacobian)(1, 1) - (*jacobian)(0, 1) * (*jacobian)(1, 0);
-  return std::isfinite(det) && det > 0.05f && det < 20.0f;
-}
 
 std::vector<RefinedPoint> RefinePoints(const RefinementImage& a, const RefinementImage& b,
                                        const std::vector<cv::Point2f>& p, const std::vector<cv::Point2f>& q0,
@@ -494,6 +452,20 @@ RefinementStats RefineCorrespondences(const RefinementImage& a, const Refinement
   stats.mean_shift = stats.refined > 0 ? shift / stats.refined : 0.0;
   *matches = std::move(kept);
   return stats;
+}
+
+std::string RefinementOptions::Fingerprint() const {
+  if (!enabled) return "refine=0";
+  std::ostringstream out;
+  out << "refine=1 win=" << window << " lev=" << levels << " it=" << max_iterations << " eps=" << epsilon
+      << " aff=" << affine << " fb=" << max_fb_error << " ncc=" << min_ncc << " eig=" << min_eigenvalue
+      << " shift=" << max_shift << " keep=" << keep_unrefined << "/" << unrefined_score_factor;
+  // The give-ups, where they can happen. The coarse one also keeps the
+  // caches of builds without it apart: they looked both directions up in full.
+  if (give_up_after <= max_iterations) {
+    out << " giveup=" << give_up_after << "/" << give_up_ncc << "/" << coarse_give_up_ncc;
+  }
+  return out.str();
 }
 
 }  // namespace rgm

@@ -1,5 +1,7 @@
 #include "matcher/sampling.h"
 
+#include <sstream>
+
 #include <torch/torch.h>
 
 #include "util/logging.h"
@@ -50,7 +52,6 @@ void SamplingOptions::Check() const {
 }
 
 std::vector<Correspondence> SampleMatches(const DenseMatch& m, const SamplingOptions& o) {
-  o.Check();
   RGM_CHECK(o.min_certainty >= 0) << "--Sampling.min_certainty -1 is resolved to the matcher's threshold before sampling";
   torch::manual_seed(o.seed);
   const int64_t per_direction = static_cast<int64_t>(o.num_matches) * (o.balanced ? o.expansion : 1) / 2;
@@ -95,6 +96,16 @@ std::vector<Correspondence> SampleMatches(const DenseMatch& m, const SamplingOpt
                    ToColmapPixel(acc[i][3]), acc[i][4]});
   }
   return out;
+}
+
+std::string SamplingOptions::Fingerprint() const {
+  std::ostringstream out;
+  out << "n=" << num_matches << " minc=" << min_certainty << " sat=" << certainty_saturation << " bal=" << balanced
+      << " bw=" << kde_bandwidth << " exp=" << expansion << " iso=" << isolated_density << " lattice=" << lattice_step
+      << " seed=" << seed;
+  // Named only when not the default, so that earlier caches keep their key.
+  if (kde_reference_points != SamplingOptions().kde_reference_points) out << " kref=" << kde_reference_points;
+  return out.str();
 }
 
 }  // namespace rgm

@@ -6,6 +6,8 @@
 // dropped, the final draw without replacement.
 #pragma once
 
+#include <string>
+
 #include <vector>
 
 #include "matcher/dense_matcher.h"
@@ -31,8 +33,13 @@ struct SamplingOptions {
   int seed = 0;
 
   // Each bad value a UserError naming its flag (the fields that are not
-  // flags: a programmer's error); called after parsing and by SampleMatches.
+  // flags: a programmer's error). Commands call it after parsing, the match
+  // stage once per run (MatchStageOptions::Check), never per pair.
   void Check() const;
+  // What of these options changes the results, as text: a cached result is
+  // reused only under the same fingerprint (never threads, paths or cache
+  // sizes). tests/pipeline/fingerprint_test.cc changes each field.
+  std::string Fingerprint() const;
 };
 
 // Matches in COLMAP pixel coordinates with their certainty as score.

@@ -1,14 +1,9 @@
 #include <filesystem>
-#include <fstream>
-#include <functional>
-#include <iomanip>
-#include <map>
 #include <memory>
-#include <optional>
-#include <cstdio>
 #include <sstream>
 
 #include "pipeline/match_cache.h"
+#include "pipeline/match_setup.h"
 #include "pipeline/stages.h"
 #include "util/files.h"
 #include "util/hash.h"
@@ -17,223 +12,11 @@
 #include "util/lru_cache.h"
 #include "util/profile.h"
 #include "util/progress.h"
-#include "util/timer.h"
 
 namespace fs = std::filesystem;
 
 namespace rgm {
 namespace {
-
-// Every image of the database checked before any matching: readable, of the
-// size its camera says, and its content as the cache last saw it. A changed
-// image's cached pairs are forgotten (MatchCache); when its size changed, its
-// own camera is made again for the new size (a camera shared with other
-// images is an error). Returns a digest of all fingerprints, in order.
-std::string CheckImages(Database& db, const std::vector<Image>& images, const std::string& image_path,
-                        MatchCache& cache, bool read_only) {
-  ProfileScope scope("./check images");
-  std::map<int64_t, int> camera_users;
-  for (const Image& im : images) ++camera_users[im.camera_id];
-  uint64_t digest = kFnvOffset;
-  int changed = 0, dropped = 0, decoded = 0;
-  ProgressBar bar("checking images", static_cast<int64_t>(images.size()), "images");
-  for (const Image& im : images) {
-    const std::string path = (fs::path(image_path) / im.name).string();
-    std::error_code ec;
-    if (!fs::exists(path, ec)) {
-      RGM_USER_ERROR << path << ": image file does not exist, but the database " << db.path() << " holds '" << im.name
-                     << "' (removed, renamed, or the wrong --image_path?)";
-    }
-    const std::string fingerprint = FileFingerprint(path);
-    digest = Fnv1aField(Fnv1aField(digest, im.name), fingerprint);
-    const auto seen = cache.ReadImageRecord(im.name);
-    if (seen && seen->fingerprint == fingerprint) {
-      bar.Advance();
-      continue;
-    }
-    // New to the cache, or changed: decoded in full (a damaged file fails here, before any matching).
-    const cv::Size size = ReadImageSize(path);
-    RequireMatchableSize(path, size);
-    ++decoded;
-    Camera camera = db.ReadCamera(im.camera_id);
-    if (camera.width != size.width || camera.height != size.height) {
-      if (read_only) {
-        RGM_USER_ERROR << path << ": is " << size.width << "x" << size.height << " but its camera " << im.camera_id
-                       << " is " << camera.width << "x" << camera.height << "; shards and merges only read the "
-                       << "database: run rgm match (or database_creator) on it first";
-      }
-      if (camera_users[im.camera_id] > 1) {
-        RGM_USER_ERROR << path << ": is " << size.width << "x" << size.height << " but its camera " << im.camera_id
-                       << ", shared with " << camera_users[im.camera_id] - 1 << " other images, is " << camera.width
-                       << "x" << camera.height << " (a replaced file?); images of one camera must have one size";
-      }
-      // The focal length scaled with the image, the principal point at its centre.
-      const double focal = camera.MeanFocalLength() * std::max(size.width, size.height) /
-                           std::max<int64_t>(1, std::max(camera.width, camera.height));
-      Camera updated = MakeCamera(camera.model_id, size.width, size.height, focal);
-      updated.camera_id = camera.camera_id;
-      updated.prior_focal_length = false;
-      db.UpdateCamera(updated);
-      LOG_WARN << path << ": is now " << size.width << "x" << size.height << " (its camera was " << camera.width << "x"
-               << camera.height << "): camera " << camera.camera_id << " made again for the new size";
-    }
-    const int deleted = cache.UpdateImageRecord(im.name, {fingerprint, size.width, size.height});
-    if (seen) {
-      ++changed;
-      dropped += deleted;
-      LOG_INFO << im.name << ": the file changed since it was matched; its " << deleted << " cached pairs are matched again";
-    }
-    bar.Advance();
-  }
-  bar.Finish();
-  if (changed > 0) LOG_INFO << changed << " images changed since the last run (" << dropped << " cached pairs dropped)";
-  if (decoded > 0) LOG_INFO << decoded << " images read in full for the first time or after a change";
-  return Hex16(digest);
-}
-
-std::string SamplingFingerprint(const SamplingOptions& s) {
-  std::ostringstream out;
-  out << "n=" << s.num_matches << " minc=" << s.min_certainty << " sat=" << s.certainty_saturation
-      << " bal=" << s.balanced << " bw=" << s.kde_bandwidth << " exp=" << s.expansion << " iso=" << s.isolated_density
-      << " lattice=" << s.lattice_step << " seed=" << s.seed;
-  return out.str();
-}
-
-std::string RefinementFingerprint(const RefinementOptions& r) {
-  if (!r.enabled) return "refine=0";
-  std::ostringstream out;
-  out << "refine=1 win=" << r.window << " lev=" << r.levels << " it=" << r.max_iterations << " eps=" << r.epsilon
-      << " aff=" << r.affine << " fb=" << r.max_fb_error << " ncc=" << r.min_ncc << " eig=" << r.min_eigenvalue
-      << " shift=" << r.max_shift << " keep=" << r.keep_unrefined << "/" << r.unrefined_score_factor;
-  // The give-ups, where they can happen. The coarse one also keeps the
-  // caches of builds without it apart: they looked both directions up in full.
-  if (r.give_up_after <= r.max_iterations) {
-    out << " giveup=" << r.give_up_after << "/" << r.give_up_ncc << "/" << r.coarse_give_up_ncc;
-  }
-  return out.str();
-}
-
-std::string AnchorFingerprint(const AnchorOptions& a) {
-  std::ostringstream out;
-  out << "anchors n=" << a.max_keypoints << " q=" << a.quality_level << " d=" << a.min_distance << " b=" << a.block_size
-      << " sub=" << a.subpixel << " snap=" << a.snap_radius << " minc=" << a.min_certainty
-      << " unsnapped=" << a.keep_unsnapped;
-  return out.str();
-}
-
-std::string GuidedFingerprint(const GuidedOptions& g) {
-  std::ostringstream out;
-  out << "guided=" << g.enabled << " rounds=" << g.rounds << " nb=" << g.min_neighbours << " r=" << g.neighbour_radius;
-  return out.str();
-}
-
-// Full-resolution grey pyramids for refinement, least recently used dropped
-// beyond a byte budget (exhaustive matching revisits each image often).
-class RefinementImageCache {
- public:
-  RefinementImageCache(int levels, int64_t budget_bytes)
-      : levels_(levels), cache_(budget_bytes, [](const RefinementImage& image) { return static_cast<int64_t>(image.bytes()); }) {}
-  // The prepared image `index`, made from load() when not kept.
-  std::shared_ptr<const RefinementImage> Get(int index, const std::function<cv::Mat()>& load) {
-    return cache_.Get(index, [&] { return RefinementImage(load(), levels_); });
-  }
-
- private:
-  int levels_;
-  LruCache<int, RefinementImage> cache_;
-};
-
-// What a shard file records beside its pairs, checked by the merge.
-constexpr const char* kShardKey = "shard";           // "I/N"
-constexpr const char* kShardSettingsKey = "shard_settings";
-constexpr const char* kShardPairsKey = "shard_pair_list";  // count/digest of the whole pair list
-constexpr const char* kShardCompleteKey = "shard_complete";
-
-// Every shard checked against this run before anything is copied; then their
-// pairs read into `cache`. Returns the number of pairs copied.
-int MergeShards(const std::vector<std::string>& paths, const SettingsKey& settings, const std::string& pair_list,
-                const std::vector<std::pair<int, int>>& pairs, const std::vector<std::string>& names,
-                MatchCache& cache) {
-  const int n = static_cast<int>(paths.size());
-  std::vector<std::unique_ptr<MatchCache>> shards(n);
-  std::vector<std::string> by_index(n);
-  for (const std::string& path : paths) {
-    std::error_code ec;
-    if (!fs::is_regular_file(path, ec)) RGM_USER_ERROR << path << ": shard file does not exist";
-    auto shard = std::make_unique<MatchCache>(path, settings);
-    const std::string id = shard->ReadState(kShardKey);
-    int index = -1, count = -1;
-    if (std::sscanf(id.c_str(), "%d/%d", &index, &count) != 2) {
-      RGM_USER_ERROR << path << ": not a shard file of rgm match --Shard.index/--Shard.count";
-    }
-    if (count != n) {
-      RGM_USER_ERROR << path << ": is shard " << index << " of " << count << ", but " << n << " shard files were given";
-    }
-    if (!by_index[index].empty()) {
-      RGM_USER_ERROR << path << ": is shard " << index << " of " << count << " again (also " << by_index[index] << ")";
-    }
-    if (!settings.Matches(shard->ReadState(kShardSettingsKey))) {
-      RGM_USER_ERROR << path << ": was matched with other settings than this merge:\n  shard: "
-                     << shard->ReadState(kShardSettingsKey) << "\n  merge: " << settings.now;
-    }
-    if (shard->ReadState(kShardPairsKey) != pair_list) {
-      RGM_USER_ERROR << path << ": was made for another pair list (" << shard->ReadState(kShardPairsKey)
-                     << ", this merge: " << pair_list << "): other images or --match_type";
-    }
-    if (shard->ReadState(kShardCompleteKey) != "1") {
-      RGM_USER_ERROR << path << ": shard " << index << " of " << count << " is not complete (killed? run it again)";
-    }
-    by_index[index] = path;
-    shards[index] = std::move(shard);
-  }
-  // Every pair in its shard, read before anything is written.
-  std::vector<std::vector<Correspondence>> matches(pairs.size());
-  for (size_t k = 0; k < pairs.size(); ++k) {
-    const int index = static_cast<int>(k % n);
-    auto m = shards[index]->Read(names[pairs[k].first], names[pairs[k].second]);
-    if (!m) {
-      RGM_USER_ERROR << by_index[index] << ": lacks the pair " << names[pairs[k].first] << " - "
-                     << names[pairs[k].second] << " of its share";
-    }
-    matches[k] = std::move(*m);
-  }
-  for (size_t k = 0; k < pairs.size(); ++k) cache.Write(names[pairs[k].first], names[pairs[k].second], matches[k]);
-  LOG_INFO << "merged " << pairs.size() << " pairs from " << n << " shards";
-  return static_cast<int>(pairs.size());
-}
-
-// The workspace's precision, in its match cache (DB.rgm-cache).
-constexpr const char* kPrecisionKey = "precision";
-
-// Step 0: --Matcher.precision auto is bfloat16 on a CPU with it and float32
-// on one without; the matches differ (BENCHMARKS.md), so a workspace keeps
-// one: the first run or shard records its choice, and every later shard,
-// merge and rerun left on auto adopts it, saying so. A precision the user
-// chose is kept, with a warning where the workspace's matches were made in
-// the other (those are matched again).
-void SettlePrecision(DenseMatcherInterface& matcher, const std::string& main_cache_path) {
-  const std::string mine = matcher.PrecisionName();
-  if (mine.empty()) return;
-  std::string recorded;
-  {
-    MatchCache main(main_cache_path, {});
-    recorded = main.WriteStateOnce(kPrecisionKey, mine);
-  }
-  if (recorded == mine) return;
-  if (matcher.AdoptPrecision(recorded)) {
-    LOG_INFO << "precision: " << recorded << ", as this workspace's first run recorded (" << main_cache_path
-             << "); on its own this machine would use " << mine;
-  } else {
-    LOG_WARN << "precision: " << mine << " (--Matcher.precision), but this workspace's matches were made in "
-             << recorded << " (" << main_cache_path << "): they are matched again";
-  }
-}
-
-// The match cache's key of a pair's aligned matches (beside its first-pass
-// row), by the alignment settings they were made with.
-std::string AlignedKey(const std::string& name2, const PairAligner& aligner) {
-  return name2 + "\t(aligned " + Hex16(Fnv1aField(kFnvOffset, aligner.Fingerprint())) + ")";
-}
 
 // One run of the match stage. RunMatchStage calls its steps in order; each
 // is timed in the profile as "match/N <step>" and logs what it did.
@@ -320,8 +103,8 @@ void MatchRun::Settings() {
   // the database's record.
   SettlePrecision(matcher_, main_cache_path);
   aligner_.SetBfloat16(PrecisionNameIsBfloat16(matcher_.PrecisionName()));
-  const std::string stage_part = " | " + (anchored_ ? AnchorFingerprint(o_.anchors) : SamplingFingerprint(o_.sampling)) +
-                                 " | " + RefinementFingerprint(o_.refinement);
+  const std::string stage_part = " | " + (anchored_ ? o_.anchors.Fingerprint() : o_.sampling.Fingerprint()) +
+                                 " | " + o_.refinement.Fingerprint();
   settings_ = {matcher_.Fingerprint() + stage_part, LegacyResultPart(matcher_.Describe() + stage_part)};
   cache_ = std::make_unique<MatchCache>(cache_path_, settings_);
   images_digest_ = CheckImages(db_, images_, image_path_, *cache_, sharded_ || merging_shards_);
@@ -367,10 +150,7 @@ bool MatchRun::Resume() {
   // new pairs are matched and the keypoints and matches made again.
   std::ostringstream fp;
   if (aligning_) fp << " | " << aligner_.Fingerprint();
-  fp << " | " << GuidedFingerprint(o_.guided) << " | adjust=" << o_.adjustment.enabled << "/" << o_.adjustment.max_move
-     << "/" << o_.adjustment.min_neighbours << "/" << o_.adjustment.neighbour_radius << "/"
-     << o_.adjustment.max_match_error << " | cell=" << o_.merge.cell_size
-     << " max=" << o_.merge.max_keypoints;
+  fp << " | " << o_.guided.Fingerprint() << " | " << o_.adjustment.Fingerprint() << " | " << o_.merge.Fingerprint();
   settings_state_ = settings_.Then(fp.str());
   uint64_t pair_digest = kFnvOffset;
   for (const auto& [i, j] : pairs_) pair_digest = Fnv1aField(Fnv1aField(pair_digest, names_[i]), names_[j]);
@@ -440,7 +220,7 @@ bool MatchRun::Resume() {
   }
   LOG_INFO << "matcher: " << matcher_.Describe();
   LOG_INFO << "keypoints: " << ChoiceName(KeypointSourceChoices(), o_.keypoints)
-           << "; refinement: " << RefinementFingerprint(o_.refinement);
+           << "; refinement: " << o_.refinement.Fingerprint();
   return true;
 }
 
@@ -684,35 +464,6 @@ void MatchRun::Write() {
            << "; mean shift to the shared keypoint " << merged_.mean_snap_distance << " px";
 }
 }  // namespace
-
-DenseMatcherOptions MatcherOptionsFor(const MatchStageOptions& stage, DenseMatcherOptions matcher) {
-  matcher.refined_at_full_resolution = stage.keypoints == KeypointSource::kAnchored && stage.refinement.enabled;
-  return matcher;
-}
-
-std::string DefaultShardPath(const std::string& database_path, int shard_index, int shard_count) {
-  return database_path + ".shard-" + std::to_string(shard_index) + "-of-" + std::to_string(shard_count);
-}
-
-const ChoiceTable<KeypointSource>& KeypointSourceChoices() {
-  static const ChoiceTable<KeypointSource> table = {{"anchored", KeypointSource::kAnchored},
-                                                    {"sampled", KeypointSource::kSampled}};
-  return table;
-}
-
-void MatchStageOptions::Check() const {
-  pairing.Check();
-  sampling.Check();
-  anchors.Check();
-  refinement.Check();
-  alignment.Check();
-  guided.Check();
-  adjustment.Check();
-  merge.Check();
-  CheckOption(shard_count >= 1, "Shard.count", shard_count, "must be at least 1");
-  CheckOption(shard_index >= 0 && shard_index < shard_count, "Shard.index", shard_index,
-              "must be in [0, --Shard.count)");
-}
 
 MatchStats RunMatchStage(Database& db, const std::string& image_path, DenseMatcherInterface& matcher,
                          const MatchStageOptions& options) {

@@ -1,5 +1,7 @@
 #include "sfm/keypoint_merging.h"
 
+#include <sstream>
+
 #include <algorithm>
 #include <functional>
 #include <cmath>
@@ -163,6 +165,12 @@ TrackStats ComputeTrackStats(const std::vector<Keypoints>& keypoints, const std:
   }
   stats.mean_length = stats.num_tracks > 0 ? static_cast<double>(total) / stats.num_tracks : 0.0;
   return stats;
+}
+
+std::string KeypointMergeOptions::Fingerprint() const {
+  std::ostringstream out;
+  out << "cell=" << cell_size << " max=" << max_keypoints;
+  return out.str();
 }
 
 }  // namespace rgm

@@ -11,6 +11,8 @@
 // is taken yet (a mutual-best assignment).
 #pragma once
 
+#include <string>
+
 #include <array>
 #include <cstdint>
 #include <vector>
@@ -32,6 +34,10 @@ struct KeypointMergeOptions {
 
   // Each bad value a UserError naming its --Tracks.* flag.
   void Check() const;
+  // What of these options changes the results, as text: a cached result is
+  // reused only under the same fingerprint (never threads, paths or cache
+  // sizes). tests/pipeline/fingerprint_test.cc changes each field.
+  std::string Fingerprint() const;
 };
 
 struct MergedMatches {

@@ -29,6 +29,7 @@ add_executable(rgm_tests
   pipeline/map_options_test.cc
   pipeline/reliability_test.cc
   pipeline/shard_test.cc
+  pipeline/fingerprint_test.cc
   pipeline/slurm_test.cc
   plugin/cli_errors_test.cc)
 target_link_libraries(rgm_tests PRIVATE rgm_plugin GTest::gtest GTest::gtest_main)
