@@ -80,6 +80,14 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
 
 namespace {
 
+// The database and the image folder a mapper reads: UserErrors naming them
+// when missing (Database() would make an empty database).
+void RequireMapInputs(const std::string& database_path, const std::string& image_path) {
+  std::error_code ec;
+  RequireDatabase(database_path);
+  if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
+}
+
 // The largest model of a mapper's output folder renamed to 0 (swapped with
 // the 0 there); returns the number of models. UserError when there is none.
 int LargestModelFirst(const fs::path& sparse, const std::string& mapper, const std::string& log_path) {
@@ -108,9 +116,7 @@ int LargestModelFirst(const fs::path& sparse, const std::string& mapper, const s
 MapStats RunGlomap(const std::string& database_path, const std::string& image_path, const std::string& workspace_path,
                    const MapStageOptions& o) {
   MapStats stats;
-  std::error_code ec;
-  RequireDatabase(database_path);
-  if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
+  RequireMapInputs(database_path, image_path);
   StagedFolder staged((fs::path(workspace_path) / "sparse").string());
   const fs::path sparse = staged.path();
   const std::string copy = (fs::path(workspace_path) / "glomap_database.db").string();
@@ -132,6 +138,7 @@ MapStats RunGlomap(const std::string& database_path, const std::string& image_pa
   args.insert(args.end(), extra.begin(), extra.end());
   RunColmap(o.colmap, "global_mapper", args);
   stats.seconds_mapper = timer.ElapsedSeconds();
+  std::error_code ec;
   fs::remove(copy, ec);
   for (const char* suffix : {"-wal", "-shm"}) fs::remove(copy + suffix, ec);
   stats.num_models = LargestModelFirst(sparse, "colmap global_mapper", o.colmap.log_path);
@@ -146,9 +153,7 @@ MapStats RunGlomap(const std::string& database_path, const std::string& image_pa
 MapStats RunIncremental(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& o) {
   MapStats stats;
-  std::error_code ec;
-  RequireDatabase(database_path);
-  if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
+  RequireMapInputs(database_path, image_path);
   // A fresh mapper output, built beside WS/sparse and swapped in only when
   // complete: a failed run leaves the model in use as it was.
   StagedFolder staged((fs::path(workspace_path) / "sparse").string());
@@ -183,6 +188,7 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
     // Second pass: tracks merged, completed and filtered at a tighter
     // threshold on the finished model, then adjusted again.
     timer.Restart();
+    std::error_code ec;
     const fs::path second = sparse / "second_pass";
     fs::remove_all(second, ec);
     fs::create_directories(second);

@@ -30,6 +30,8 @@ add_executable(rgm_tests
   pipeline/reliability_test.cc
   pipeline/shard_test.cc
   pipeline/fingerprint_test.cc
+  pipeline/match_cache_test.cc
+  util/util_test.cc
   pipeline/slurm_test.cc
   plugin/cli_errors_test.cc)
 target_link_libraries(rgm_tests PRIVATE rgm_plugin GTest::gtest GTest::gtest_main)

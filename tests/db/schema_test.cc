@@ -47,23 +47,6 @@ std::string DatabaseFromFixture(const testing::TempDir& dir, const char* name, c
   return path;
 }
 
-// sqlite_master's statements and the user_version, as the fixtures hold them.
-std::string SchemaText(const std::string& path) {
-  sqlite3* db = nullptr;
-  sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr);
-  std::string text;
-  sqlite3_stmt* s = nullptr;
-  sqlite3_prepare_v2(db, "SELECT sql FROM sqlite_master WHERE sql IS NOT NULL AND name != 'sqlite_sequence' "
-                         "ORDER BY rowid;", -1, &s, nullptr);
-  while (sqlite3_step(s) == SQLITE_ROW) text += std::string(reinterpret_cast<const char*>(sqlite3_column_text(s, 0))) + ";\n";
-  sqlite3_finalize(s);
-  sqlite3_prepare_v2(db, "PRAGMA user_version;", -1, &s, nullptr);
-  sqlite3_step(s);
-  text += "PRAGMA user_version = " + std::to_string(sqlite3_column_int(s, 0)) + ";\n";
-  sqlite3_finalize(s);
-  sqlite3_close(db);
-  return text;
-}
 
 std::string Bytes(const std::string& path) { return ReadText(path); }
 
@@ -77,10 +60,10 @@ TEST(Schema, EachVersionIsCreatedAsItsOwnDatabaseAndRecognised) {
       Database db(ours, version);
       EXPECT_EQ(db.schema().version, version) << schema.name;
     }
-    EXPECT_EQ(SchemaText(ours), SchemaText(theirs)) << schema.name;
+    EXPECT_EQ(testing::SchemaText(ours), testing::SchemaText(theirs)) << schema.name;
     Database opened(theirs);  // the default (3.8) applies to new files only
     EXPECT_EQ(opened.schema().version, version) << schema.name;
-    EXPECT_EQ(SchemaText(theirs), SchemaText(ours)) << schema.name << ": opening changed the schema";
+    EXPECT_EQ(testing::SchemaText(theirs), testing::SchemaText(ours)) << schema.name << ": opening changed the schema";
   }
 }
 

@@ -89,23 +89,6 @@ testing::TempDir* ColmapVersions::dir_ = nullptr;
 testing::SyntheticDataset* ColmapVersions::data_ = nullptr;
 std::string ColmapVersions::images_;
 
-// sqlite_master's statements (sqlite_sequence aside) and the user_version.
-std::string SchemaText(const std::string& path) {
-  sqlite3* db = nullptr;
-  sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr);
-  std::string text;
-  sqlite3_stmt* s = nullptr;
-  sqlite3_prepare_v2(db, "SELECT sql FROM sqlite_master WHERE sql IS NOT NULL AND name != 'sqlite_sequence' ORDER BY rowid;", -1, &s,
-                     nullptr);
-  while (sqlite3_step(s) == SQLITE_ROW) text += std::string(reinterpret_cast<const char*>(sqlite3_column_text(s, 0))) + ";\n";
-  sqlite3_finalize(s);
-  sqlite3_prepare_v2(db, "PRAGMA user_version;", -1, &s, nullptr);
-  sqlite3_step(s);
-  text += "PRAGMA user_version = " + std::to_string(sqlite3_column_int(s, 0)) + ";\n";
-  sqlite3_finalize(s);
-  sqlite3_close(db);
-  return text;
-}
 
 int64_t Count(const std::string& path, const std::string& sql) {
   sqlite3* db = nullptr;
@@ -125,7 +108,7 @@ TEST_P(ColmapVersions, DatabaseCreatorMakesThatVersionsSchema) {
   ASSERT_EQ(theirs.exit_code, 0) << theirs.output;
   const auto ours = testing::RunRgm("database_creator --database_path " + work_ + "/rgm.db --colmap_path " + binary_);
   ASSERT_EQ(ours.exit_code, 0) << ours.output;
-  EXPECT_EQ(SchemaText(work_ + "/rgm.db"), SchemaText(work_ + "/colmap.db"));
+  EXPECT_EQ(testing::SchemaText(work_ + "/rgm.db"), testing::SchemaText(work_ + "/colmap.db"));
   EXPECT_EQ(Database(work_ + "/rgm.db").schema().version, GetParam().schema);
   // Images added to the database that version's database_creator made (4.2's
   // once failed: "table images has no column named prior_qw"): from 3.12 on
@@ -144,7 +127,7 @@ TEST_P(ColmapVersions, DatabaseCreatorMakesThatVersionsSchema) {
                     "WHERE ref_sensor_id = camera_id AND ref_sensor_type = 0;"),
               7);
   }
-  EXPECT_EQ(SchemaText(work_ + "/colmap.db"), SchemaText(work_ + "/rgm.db"));  // the schema as it was
+  EXPECT_EQ(testing::SchemaText(work_ + "/colmap.db"), testing::SchemaText(work_ + "/rgm.db"));  // the schema as it was
 }
 
 // rgm reconstruct driving that version: the database in its schema, the

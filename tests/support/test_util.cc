@@ -157,4 +157,21 @@ void WriteJpegWithGps(const std::string& path, const std::string& jpeg, double l
   out << jpeg.substr(0, 2) << app1 << exif << jpeg.substr(2);  // right after the start-of-image marker
 }
 
+std::string SchemaText(const std::string& path) {
+  sqlite3* db = nullptr;
+  sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr);
+  std::string text;
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db, "SELECT sql FROM sqlite_master WHERE sql IS NOT NULL AND name != 'sqlite_sequence' "
+                         "ORDER BY rowid;", -1, &s, nullptr);
+  while (sqlite3_step(s) == SQLITE_ROW) text += std::string(reinterpret_cast<const char*>(sqlite3_column_text(s, 0))) + ";\n";
+  sqlite3_finalize(s);
+  sqlite3_prepare_v2(db, "PRAGMA user_version;", -1, &s, nullptr);
+  sqlite3_step(s);
+  text += "PRAGMA user_version = " + std::to_string(sqlite3_column_int(s, 0)) + ";\n";
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+  return text;
+}
+
 }  // namespace rgm::testing

@@ -43,6 +43,11 @@ std::string DumpDatabase(const std::string& path);
 void WriteJpegWithGps(const std::string& path, const std::string& jpeg, double latitude, double longitude,
                       double altitude);
 
+// A database's schema as text: sqlite_master's statements in order
+// (SQLite's own tables and indexes left out) and its user_version, as the
+// fixtures of tests/db/schemas/ hold them.
+std::string SchemaText(const std::string& path);
+
 // Lines of the output that are not progress or log lines (start with "[").
 int CountErrorLines(const std::string& output);
 
