@@ -61,27 +61,33 @@ add_library(rgm_synth STATIC
   synth/courtyard.cc)
 target_link_libraries(rgm_synth PUBLIC rgm_util)
 
-# The network and its weights (all a training run needs of the matcher).
+# The network and its weights (network/: all a training run needs of the
+# matcher), and the flow files it reads and writes.
 set(RGM_NETWORK_SOURCES
-  matcher/options.cc matcher/geometry.cc matcher/extractor.cc matcher/transformer.cc
-  matcher/attention_kernels.cc matcher/corr.cc matcher/corr_kernels.cc matcher/precision.cc matcher/update.cc matcher/rgm.cc matcher/uncertainty.cc matcher/weights.cc
-  matcher/flow_io.cc matcher/flops.cc)
+  network/options.cc network/geometry.cc network/extractor.cc network/transformer.cc
+  network/attention_kernels.cc network/corr.cc network/corr_kernels.cc network/precision.cc network/update.cc
+  network/rgm.cc network/uncertainty.cc network/weights.cc network/flops.cc matcher/flow_io.cc)
+add_library(rgm_network STATIC ${RGM_NETWORK_SOURCES})
+target_link_libraries(rgm_network PUBLIC rgm_util ${TORCH_LIBRARIES})
+target_compile_definitions(rgm_network PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")  # where DefaultWeightsPath looks last
+# The correspondence pipeline after the network (matcher/).
 if(RGM_TRAINING_ONLY)
-  add_library(rgm_matcher STATIC ${RGM_NETWORK_SOURCES})
+  add_library(rgm_matcher INTERFACE)
+  target_link_libraries(rgm_matcher INTERFACE rgm_network)
 else()
-  add_library(rgm_matcher STATIC ${RGM_NETWORK_SOURCES}
-    matcher/dense_matcher.cc matcher/dense_match.cc matcher/local_geometry.cc matcher/alignment.cc matcher/alignment_canvas.cc matcher/alignment_matches.cc matcher/sampling.cc matcher/refinement.cc matcher/anchors.cc matcher/guided.cc
-    matcher/keypoint_adjustment.cc matcher/dense_match_store.cc matcher/factory.cc)
-endif()
-target_link_libraries(rgm_matcher PUBLIC rgm_util ${TORCH_LIBRARIES})
-if(NOT RGM_TRAINING_ONLY)
+  add_library(rgm_matcher STATIC
+    matcher/dense_matcher.cc matcher/dense_match.cc matcher/local_geometry.cc matcher/alignment.cc
+    matcher/alignment_canvas.cc matcher/alignment_matches.cc matcher/sampling.cc matcher/refinement.cc
+    matcher/anchors.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc
+    matcher/factory.cc)
+  target_link_libraries(rgm_matcher PUBLIC rgm_network)
   # at::parallel_for is inline: compiled without OpenMP it runs the whole loop on the calling thread. Debian's
   # LibTorch uses libgomp, as GCC's -fopenmp does, so the kernels share LibTorch's threads. (The device's
   # training-only build keeps them serial: its LibTorch brings its own OpenMP runtime, and there they run on CUDA.)
   find_package(OpenMP REQUIRED)
+  target_link_libraries(rgm_network PRIVATE OpenMP::OpenMP_CXX)
   target_link_libraries(rgm_matcher PRIVATE OpenMP::OpenMP_CXX)
 endif()
-target_compile_definitions(rgm_matcher PRIVATE RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")  # where DefaultWeightsPath looks last
 
 # The git revision of the build, for `rgm --version` (refreshed at every build).
 add_custom_target(rgm_git_revision

@@ -11,8 +11,8 @@
 #include <string>
 
 #include "matcher/dense_matcher.h"
-#include "matcher/flops.h"
-#include "matcher/weights.h"
+#include "network/flops.h"
+#include "network/weights.h"
 #include "util/allocator.h"
 #include "util/profile.h"
 #include "util/threads.h"

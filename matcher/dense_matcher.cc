@@ -8,8 +8,8 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
-#include "matcher/geometry.h"
-#include "matcher/precision.h"
+#include "network/geometry.h"
+#include "network/precision.h"
 #include "matcher/refinement.h"
 #include "util/hash.h"
 #include "util/image_io.h"

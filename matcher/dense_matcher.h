@@ -13,9 +13,9 @@
 #include <string>
 #include <vector>
 
-#include "matcher/options.h"
-#include "matcher/weights.h"
-#include "matcher/precision.h"
+#include "network/options.h"
+#include "network/weights.h"
+#include "network/precision.h"
 #include "util/lru_cache.h"
 #include "util/options.h"
 

@@ -6,7 +6,7 @@
 #include <string>
 
 #include "matcher/dense_matcher.h"
-#include "matcher/weights.h"  // DefaultWeightsPath
+#include "network/weights.h"  // DefaultWeightsPath
 
 namespace rgm {
 

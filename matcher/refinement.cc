@@ -12,7 +12,7 @@
 #define RGM_REFINEMENT_AVX2 1
 #endif
 
-#include "matcher/simd.h"
+#include "network/simd.h"
 #include "util/image_io.h"
 #include "util/logging.h"
 #include "util/options.h"

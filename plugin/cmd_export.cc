@@ -1,6 +1,6 @@
 // rgm export: turn a training output into a model file to ship: optimizer
 // state dropped, evaluation iterations set, optionally half precision.
-#include "matcher/weights.h"
+#include "network/weights.h"
 #include "plugin/commands.h"
 #include "util/logging.h"
 #include "util/options.h"

@@ -9,8 +9,8 @@
 #include <opencv2/core/version.hpp>
 
 #include "git_revision.h"
-#include "matcher/precision.h"
-#include "matcher/weights.h"
+#include "network/precision.h"
+#include "network/weights.h"
 #include "plugin/commands.h"
 #include "util/allocator.h"
 #include "util/logging.h"

@@ -15,7 +15,7 @@ add_executable(rgm_tests
   sfm/metrics_test.cc
   sfm/model_io_test.cc
   sfm/colmap_runner_test.cc
-  matcher/network_test.cc
+  network/network_test.cc
   matcher/dense_matcher_test.cc
   matcher/alignment_test.cc
   matcher/refinement_test.cc

@@ -4,7 +4,7 @@
 #include <string>
 #include <vector>
 
-#include "matcher/precision.h"
+#include "network/precision.h"
 #include "util/options.h"
 
 namespace rgm {
@@ -40,7 +40,7 @@ struct TrainOptions {
   int seed = 1234;
   int threads = 0;                     // 0: all cores
   // bfloat16: CPU autocast for forward and backward (the convolutions,
-  // linear layers and attention; matcher/precision.h).
+  // linear layers and attention; network/precision.h).
   Precision precision = Precision::kFloat32;
   bool prefetch = true;                // make the next batch on its own thread during the step
   int data_threads = 1;                // threads making a batch's samples, each with its own sources

@@ -8,8 +8,8 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
-#include "matcher/precision.h"
-#include "matcher/weights.h"
+#include "network/precision.h"
+#include "network/weights.h"
 #include "synth/homography_pairs.h"
 #include "train/loss.h"
 #include "train/training_state.h"

@@ -10,9 +10,9 @@
 #include <string>
 #include <vector>
 
-#include "matcher/precision.h"
+#include "network/precision.h"
 #include "util/options.h"
-#include "matcher/options.h"
+#include "network/options.h"
 #include "train/datasets.h"
 #include "train/train_options.h"
 

@@ -8,7 +8,7 @@
 #include <utility>
 #include <vector>
 
-#include "matcher/weights.h"
+#include "network/weights.h"
 
 namespace rgm {
 

@@ -10,7 +10,7 @@
 #include "matcher/dense_match_store.h"
 #include "matcher/flow_io.h"
 #include "matcher/sampling.h"
-#include "matcher/weights.h"
+#include "network/weights.h"
 #include "pipeline/match_cache.h"
 #include "pipeline/stages.h"
 #include "tests/support/test_util.h"

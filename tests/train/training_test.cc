@@ -4,7 +4,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "matcher/dense_matcher.h"
-#include "matcher/weights.h"
+#include "network/weights.h"
 #include "synth/homography_pairs.h"
 #include "synth/scene.h"
 #include "tests/support/test_util.h"

@@ -1,6 +1,6 @@
-#include "matcher/transformer.h"
+#include "network/transformer.h"
 
-#include "matcher/attention_kernels.h"
+#include "network/attention_kernels.h"
 
 #include <cmath>
 
@@ -130,7 +130,7 @@ TransformerLayerImpl::TransformerLayerImpl(int dim, int ffn_expansion, bool with
 torch::Tensor TransformerLayerImpl::forward(const torch::Tensor& source, const torch::Tensor& target,
                                             int64_t h, int64_t w, int64_t splits, bool shift) {
   // LibTorch 1.13's layer norm on CPU takes no bfloat16 input with float32
-  // weights (autocast, matcher/precision.h): normalise in float32.
+  // weights (autocast, network/precision.h): normalise in float32.
   const auto norm = [](nn::LayerNorm& layer, const torch::Tensor& x) {
     return x.scalar_type() == torch::kBFloat16 ? layer(x.to(torch::kFloat32)).to(torch::kBFloat16) : layer(x);
   };

@@ -1,6 +1,6 @@
-#include "matcher/uncertainty.h"
+#include "network/uncertainty.h"
 
-#include "matcher/geometry.h"
+#include "network/geometry.h"
 
 namespace nn = torch::nn;
 

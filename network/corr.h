@@ -7,7 +7,7 @@
 
 #include <vector>
 
-#include "matcher/corr_kernels.h"
+#include "network/corr_kernels.h"
 
 namespace rgm {
 

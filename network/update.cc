@@ -1,11 +1,11 @@
-#include "matcher/update.h"
+#include "network/update.h"
 
 #include <ATen/Parallel.h>
 
 #include <algorithm>
 #include <cmath>
 
-#include "matcher/simd.h"
+#include "network/simd.h"
 
 namespace nn = torch::nn;
 namespace F = torch::nn::functional;

@@ -1,4 +1,4 @@
-#include "matcher/attention_kernels.h"
+#include "network/attention_kernels.h"
 
 #include <ATen/Parallel.h>
 
@@ -7,7 +7,7 @@
 #include <limits>
 #include <vector>
 
-#include "matcher/simd.h"
+#include "network/simd.h"
 
 namespace rgm {
 namespace {

@@ -1,10 +1,10 @@
-#include "matcher/rgm.h"
+#include "network/rgm.h"
 
 #include <optional>
 #include <tuple>
 
-#include "matcher/geometry.h"
-#include "matcher/precision.h"
+#include "network/geometry.h"
+#include "network/precision.h"
 #include "util/profile.h"
 
 namespace nn = torch::nn;

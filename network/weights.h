@@ -17,9 +17,9 @@
 #include <utility>
 #include <vector>
 
-#include "matcher/options.h"
-#include "matcher/rgm.h"
-#include "matcher/uncertainty.h"
+#include "network/options.h"
+#include "network/rgm.h"
+#include "network/uncertainty.h"
 
 namespace rgm {
 

@@ -1,4 +1,4 @@
-#include "matcher/precision.h"
+#include "network/precision.h"
 
 #include <ATen/autocast_mode.h>
 #include <torch/version.h>

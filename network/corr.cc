@@ -1,12 +1,12 @@
-#include "matcher/corr.h"
+#include "network/corr.h"
 
 #include <ATen/Parallel.h>
 #include <array>
 #include <cmath>
 #include <map>
 
-#include "matcher/corr_kernels.h"
-#include "matcher/geometry.h"
+#include "network/corr_kernels.h"
+#include "network/geometry.h"
 
 namespace F = torch::nn::functional;
 

@@ -1,8 +1,8 @@
-#include "matcher/flops.h"
+#include "network/flops.h"
 
 #include <set>
 
-#include "matcher/weights.h"
+#include "network/weights.h"
 
 namespace rgm {
 namespace {

@@ -1,4 +1,4 @@
-#include "matcher/weights.h"
+#include "network/weights.h"
 
 #include <unistd.h>
 

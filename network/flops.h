@@ -6,7 +6,7 @@
 #include <array>
 #include <cstdint>
 
-#include "matcher/options.h"
+#include "network/options.h"
 
 namespace rgm {
 

@@ -1,6 +1,6 @@
-#include "matcher/corr_kernels.h"
+#include "network/corr_kernels.h"
 
-#include "matcher/simd.h"
+#include "network/simd.h"
 
 #include <ATen/Parallel.h>
 #include <immintrin.h>

@@ -28,7 +28,7 @@ torch::Tensor ShiftedWindowMask(int64_t height, int64_t width, int64_t splits,
 
 // Window attention of q over (k, v), all [B, H*W, C]; returns [B, H*W, C].
 // Without autograd on CPU the softmax runs in place, masked in the same pass
-// (matcher/attention_kernels.h).
+// (network/attention_kernels.h).
 torch::Tensor WindowAttention(const torch::Tensor& q, const torch::Tensor& k,
                               const torch::Tensor& v, int64_t height, int64_t width,
                               int64_t splits, bool shift);

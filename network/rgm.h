@@ -12,11 +12,11 @@
 #include <optional>
 #include <vector>
 
-#include "matcher/corr.h"
-#include "matcher/extractor.h"
-#include "matcher/options.h"
-#include "matcher/transformer.h"
-#include "matcher/update.h"
+#include "network/corr.h"
+#include "network/extractor.h"
+#include "network/options.h"
+#include "network/transformer.h"
+#include "network/update.h"
 #include "util/profile.h"
 
 namespace rgm {
@@ -64,7 +64,7 @@ class RGMImpl : public torch::nn::Module {
   // (same values, O(HW) memory). Not a trained option: a run-time one.
   void set_max_corr_bytes(int64_t bytes) { max_corr_bytes_ = bytes; }
   // On CPU: convolutions, linear layers and attention in bfloat16
-  // (matcher/precision.h), for inference and for training (autocast casts
+  // (network/precision.h), for inference and for training (autocast casts
   // the gradients back to the float32 weights). A run-time option.
   void set_bfloat16(bool on) { bfloat16_ = on; }
   bool bfloat16() const { return bfloat16_; }

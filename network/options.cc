@@ -1,4 +1,4 @@
-#include "matcher/options.h"
+#include "network/options.h"
 
 #include "util/logging.h"
 #include "util/options.h"

@@ -5,7 +5,7 @@
 
 #include <torch/torch.h>
 
-#include "matcher/options.h"
+#include "network/options.h"
 
 namespace rgm {
 

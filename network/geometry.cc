@@ -1,4 +1,4 @@
-#include "matcher/geometry.h"
+#include "network/geometry.h"
 
 #include <ATen/Parallel.h>
 

@@ -1,4 +1,4 @@
-// The attention's softmax on CPU without autograd (matcher/transformer.cc):
+// The attention's softmax on CPU without autograd (network/transformer.cc):
 // each row in one pass over memory, in float arithmetic, masked in the same
 // pass for shifted windows. Tested against LibTorch's masked_fill + softmax
 // (tests/matcher/network_test.cc).

@@ -1,4 +1,4 @@
-#include "matcher/extractor.h"
+#include "network/extractor.h"
 
 #include <ATen/Parallel.h>
 
