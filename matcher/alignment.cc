@@ -410,7 +410,8 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
                                 const ImageView& b, std::vector<Correspondence> matches,
                                 const AnchorPoints& anchors_a, const AnchorPoints& anchors_b,
                                 const RefinementImage& image_a, const RefinementImage& image_b,
-                                const AnchorOptions& anchors, const RefinementOptions& first_pass_refinement) {
+                                const AnchorOptions& anchors, const RefinementOptions& first_pass_refinement,
+                                int first_support) {
   AlignedPairResult r;
   // No give-up at the coarse level here: a seed predicted through a feature
   // match's similarity, or a look-up on a canvas of a large scale change,
@@ -418,7 +419,7 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
   RefinementOptions refinement = first_pass_refinement;
   refinement.coarse_give_up_ncc = 0;
   const AlignmentOptions& o = aligner.options();
-  r.first_support = r.support = GeometricSupport(matches, o.support_max_error);
+  r.first_support = r.support = first_support >= 0 ? first_support : GeometricSupport(matches, o.support_max_error);
   r.matches = std::move(matches);
   if (r.first_support >= o.min_support) return r;
   r.weak = true;

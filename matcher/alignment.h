@@ -284,6 +284,8 @@ class PairAligner {
 // canvas and looked up at the anchors; the aligned matches replace `matches`
 // when they have more support. A pair still under min_support then gets its
 // feature seeds' matches, united with the kept ones when that adds support.
+// `first_support`: the matches' GeometricSupport when the caller has it
+// (-1: computed here), so that each pair's matches are checked once.
 struct AlignedPairResult {
   std::vector<Correspondence> matches;  // the kept ones (`matches` when no hypothesis did better)
   AnchorMatchStats stats;               // of the aligned look-up (when a hypothesis is kept)
@@ -303,6 +305,7 @@ AlignedPairResult AlignWeakPair(DenseMatcherInterface& matcher, PairAligner& ali
                                 const ImageView& b, std::vector<Correspondence> matches,
                                 const AnchorPoints& anchors_a, const AnchorPoints& anchors_b,
                                 const RefinementImage& image_a, const RefinementImage& image_b,
-                                const AnchorOptions& anchors, const RefinementOptions& refinement);
+                                const AnchorOptions& anchors, const RefinementOptions& refinement,
+                                int first_support = -1);
 
 }  // namespace rgm

@@ -355,30 +355,35 @@ void MatchRun::Alignment() {
   if (!aligning_) return;
   ProfileScope scope("match/6 alignment");
   Timer timer;
-  std::vector<size_t> weak;
+  // Weak: under --Alignment.min_support inliers of a fundamental matrix. Each
+  // pair's matches are checked once here; AlignWeakPair takes the figure.
+  std::vector<std::pair<size_t, int>> weak;  // pair, its support
   for (size_t k = 0; k < pairs_.size(); ++k) {
-    if (GeometricSupport(raw_[k].matches, o_.alignment.support_max_error) < o_.alignment.min_support) weak.push_back(k);
+    const int support = GeometricSupport(raw_[k].matches, o_.alignment.support_max_error);
+    if (support < o_.alignment.min_support) weak.emplace_back(k, support);
   }
   if (weak.empty()) return;
   ProgressBar bar("aligning weak pairs", static_cast<int64_t>(weak.size()), "pairs");
   int reused = 0;
-  for (size_t k : weak) {
+  for (const auto& [k, support] : weak) {
     const auto [i, j] = pairs_[k];
     ++stats_.pairs_weak;
     std::vector<Correspondence>& matches = raw_[k].matches;
-    const int support = GeometricSupport(matches, o_.alignment.support_max_error);
     const std::string key = AlignedKey(names_[j], aligner_);
     std::optional<std::vector<Correspondence>> aligned;
     if (!matched_now_[k]) aligned = cache_->Read(names_[i], key);
     std::string how;
+    int aligned_support = -1;
     if (aligned) {
       ++reused;
       how = "cached";
+      aligned_support = GeometricSupport(*aligned, o_.alignment.support_max_error);
     } else {
       const AlignedPairResult r = AlignWeakPair(matcher_, aligner_, {names_[i], Read(i)}, {names_[j], Read(j)}, matches,
                                                 anchors_[i], anchors_[j], *Prepared(i), *Prepared(j), o_.anchors,
-                                                o_.refinement);
+                                                o_.refinement, support);
       aligned = r.aligned_by.empty() ? std::vector<Correspondence>() : r.matches;
+      aligned_support = r.aligned_by.empty() ? 0 : r.support;  // r.support is the kept matches' own
       if (r.aligned_inliers > 0) {
         how = r.aligned_by.substr(0, r.aligned_by.find(" + ")) + " hypothesis, " + std::to_string(r.aligned_inliers) +
               (r.aligned_by == "search" ? " cells" : " inliers");
@@ -390,7 +395,6 @@ void MatchRun::Alignment() {
       }
       cache_->Write(names_[i], key, *aligned);
     }
-    const int aligned_support = GeometricSupport(*aligned, o_.alignment.support_max_error);
     if (aligned_support > support) {
       matches = std::move(*aligned);
       ++stats_.pairs_aligned;
