@@ -19,6 +19,11 @@ add_executable(rgm_tests
   matcher/dense_matcher_test.cc
   matcher/alignment_test.cc
   matcher/refinement_test.cc
+  matcher/anchors_test.cc
+  matcher/keypoint_adjustment_test.cc
+  matcher/guided_test.cc
+  matcher/sampling_test.cc
+  matcher/dense_match_store_test.cc
   synth/renderer_test.cc
   synth/layer_pairs_test.cc
   train/training_test.cc

@@ -395,71 +395,6 @@ TEST(DenseMatcher, MixedPrecisionMatchesAsFloat32Does) {
 }
 
 // A matcher whose every answer is its own, to see that a wrapper passes each on.
-class ProbeMatcher : public DenseMatcherInterface {
- public:
-  DenseMatch Match(const ImageView& a, const ImageView&) override {
-    ++matches;
-    DenseMatch m;
-    m.flow_ab = cv::Mat(a.pixels.size(), CV_32FC2, cv::Scalar(1.5, -2));
-    m.certainty_ab = cv::Mat(a.pixels.size(), CV_32F, cv::Scalar(0.75));
-    m.flow_ba = cv::Mat(a.pixels.size(), CV_32FC2, cv::Scalar(-1.5, 2));
-    m.certainty_ba = cv::Mat(a.pixels.size(), CV_32F, cv::Scalar(0.25));
-    m.scale_a = 0.5;
-    m.scale_b = 0.25;
-    return m;
-  }
-  std::string Describe() const override { return "probe (for people)"; }
-  std::string Fingerprint() const override { return "probe " + precision; }
-  void SetFullResolution(bool f) override { full = f; }
-  cv::Mat LocalFeatures(const ImageView& image) override { return cv::Mat(3, 2, CV_32F, cv::Scalar(image.pixels.rows)); }
-  double CertaintyThreshold() const override { return 0.123; }
-  int WorkingMaxSide() const override { return 321; }
-  bool MatchesAnyImage() const override { return false; }
-  std::string PrecisionName() const override { return precision; }
-  bool AdoptPrecision(const std::string& p) override {
-    precision = p;
-    return true;
-  }
-  int matches = 0;
-  bool full = true;
-  std::string precision = "float32";
-};
-
-TEST(DenseMatchStore, PassesEveryCallThroughAndNamesItsFilesStably) {
-  testing::TempDir dir;
-  ProbeMatcher probe;
-  StoredDenseMatcher stored(&probe, dir.File("store"));
-  EXPECT_EQ(stored.Describe(), probe.Describe());
-  EXPECT_EQ(stored.Fingerprint(), probe.Fingerprint());
-  stored.SetFullResolution(false);
-  EXPECT_FALSE(probe.full);
-  const ImageView a{"a.png", cv::Mat(6, 8, CV_8UC3, cv::Scalar(1, 2, 3))}, b{"b.png", a.pixels};
-  EXPECT_EQ(stored.LocalFeatures(a).rows, 3);
-  EXPECT_EQ(stored.LocalFeatures(a).at<float>(0, 0), 6.0f);
-  EXPECT_EQ(stored.CertaintyThreshold(), 0.123);
-  EXPECT_EQ(stored.WorkingMaxSide(), 321);
-  EXPECT_FALSE(stored.MatchesAnyImage());
-  EXPECT_EQ(stored.PrecisionName(), "float32");
-  EXPECT_TRUE(stored.AdoptPrecision("bfloat16"));
-  EXPECT_EQ(probe.PrecisionName(), "bfloat16");
-  // Stored once, then read back as it was.
-  const DenseMatch first = stored.Match(a, b), second = stored.Match(a, b);
-  EXPECT_EQ(probe.matches, 1);
-  EXPECT_EQ(stored.hits(), 1);
-  EXPECT_EQ(cv::norm(first.flow_ab, second.flow_ab, cv::NORM_INF), 0.0);
-  EXPECT_EQ(second.certainty_ba.at<float>(2, 3), 0.25f);
-  EXPECT_EQ(second.scale_b, 0.25);
-  // The file name: FNV-1a of the names and the fingerprint, the same in every
-  // build (the value worked out apart from this code).
-  EXPECT_EQ(fs::path(stored.PathOf("a.png", "b.png")).filename().string(), "20cb5eb5f6e29952.dense");
-  EXPECT_TRUE(fs::exists(stored.PathOf("a.png", "b.png")));
-  // Another fingerprint (here: precision) is another file.
-  stored.AdoptPrecision("float32");
-  EXPECT_NE(stored.PathOf("a.png", "b.png"), dir.File("store") + "/20cb5eb5f6e29952.dense");
-}
-
-// rgm eval flow --output_path: the flow it measured, as a .flo file, and the
-// picture of both images, ground truth, prediction and error.
 TEST(DenseMatcher, EvalFlowWritesTheMeasuredFlowAndAPicture) {
   testing::TempDir dir;
   WriteWeightsFile(dir.File("tiny.rgmw"), TinyWeights(4));
@@ -486,51 +421,6 @@ TEST(DenseMatcher, EvalFlowWritesTheMeasuredFlowAndAPicture) {
   EXPECT_LT(cv::norm(flow, matcher.Match(a, b).flow_ab, cv::NORM_INF), 1e-3) << "the .flo is the measured flow";
   const cv::Mat picture = cv::imread(dir.File("out/a.png"));
   EXPECT_EQ(picture.size(), cv::Size(3 * 96, 2 * 64));
-}
-
-TEST(Sampling, DrawsFromCertainPixelsInColmapCoordinates) {
-  DenseMatch m;
-  m.flow_ab = cv::Mat(40, 60, CV_32FC2, cv::Scalar(5, -2));
-  m.flow_ba = cv::Mat(40, 60, CV_32FC2, cv::Scalar(-5, 2));
-  m.certainty_ab = cv::Mat::zeros(40, 60, CV_32F);
-  m.certainty_ba = cv::Mat::zeros(40, 60, CV_32F);
-  m.certainty_ab(cv::Rect(10, 10, 20, 20)).setTo(1.0f);  // only this block is certain
-  SamplingOptions o;
-  o.min_certainty = 0.5;  // callers resolve -1 (the matcher's threshold) first
-  o.num_matches = 200;
-  const auto matches = SampleMatches(m, o);
-  ASSERT_GT(matches.size(), 100u);
-  for (const auto& c : matches) {
-    EXPECT_GE(c.x1, 10.5f);
-    EXPECT_LE(c.x1, 29.5f);
-    EXPECT_NEAR(c.x2 - c.x1, 5.0f, 1e-5);
-    EXPECT_NEAR(c.y2 - c.y1, -2.0f, 1e-5);
-    EXPECT_EQ(c.x1 - std::floor(c.x1), 0.5f);  // pixel centres at .5
-  }
-}
-
-TEST(Sampling, BalancedSamplingSpreadsMatches) {
-  // Certain everywhere, far more certain in a central block: a certainty-
-  // weighted draw piles matches into the block, the KDE balancing spreads them.
-  DenseMatch m;
-  m.flow_ab = cv::Mat(200, 200, CV_32FC2, cv::Scalar(0, 0));
-  m.flow_ba = m.flow_ab.clone();
-  m.certainty_ab = cv::Mat(200, 200, CV_32F, cv::Scalar(0.05));
-  m.certainty_ab(cv::Rect(80, 80, 40, 40)).setTo(1.0f);
-  m.certainty_ba = cv::Mat::zeros(200, 200, CV_32F);
-  SamplingOptions balanced, plain;
-  balanced.num_matches = plain.num_matches = 2000;
-  balanced.certainty_saturation = plain.certainty_saturation = 1.1;  // keep certainties as weights
-  balanced.min_certainty = plain.min_certainty = 0.01;
-  plain.balanced = false;
-  auto block_share = [](const std::vector<Correspondence>& v) {
-    int n = 0;
-    for (const auto& c : v) n += (c.x1 > 80 && c.x1 < 120 && c.y1 > 80 && c.y1 < 120) ? 1 : 0;
-    return static_cast<double>(n) / v.size();
-  };
-  const double with_kde = block_share(SampleMatches(m, balanced)), without = block_share(SampleMatches(m, plain));
-  EXPECT_LT(with_kde, 0.5 * without) << with_kde << " vs " << without;
-  EXPECT_GT(with_kde, 0.0);
 }
 
 }  // namespace
