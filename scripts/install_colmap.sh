@@ -42,7 +42,9 @@ EOW
   $SUDO chmod +x "$WRAPPER"
 }
 
-works() { [ -x "$R/usr/bin/colmap" ] && "$WRAPPER" help 2>&1 | grep -q "COLMAP $VERSION"; }
+# grep reads all of the output (grep -q would stop at the match, and colmap's
+# SIGPIPE would fail the pipeline under pipefail).
+works() { [ -x "$R/usr/bin/colmap" ] && "$WRAPPER" help 2>&1 | grep "COLMAP $VERSION" > /dev/null; }
 
 if [ -x "$WRAPPER" ] && works; then
   echo "install_colmap: COLMAP $VERSION already in $R" >&2
@@ -53,17 +55,25 @@ command -v debootstrap >/dev/null || {
   $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends debootstrap >/dev/null
 }
 $SUDO mkdir -p "$TREES"
+# Each download step is tried twice (a mirror's hiccup should not fail a test run).
+bootstrap() {
+  $SUDO rm -rf "$R"
+  $SUDO debootstrap --variant=minbase "$SUITE" "$R" "$mirror" > "$R.debootstrap.log" 2>&1
+}
+install_colmap() {
+  $SUDO cp /etc/resolv.conf "$R/etc/resolv.conf" 2>/dev/null || true
+  $SUDO chroot "$R" bash -c 'apt-get -o Acquire::Check-Valid-Until=false update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends colmap' \
+    > "$R.install.log" 2>&1
+}
 if [ ! -x "$R/usr/bin/apt-get" ]; then
   echo "install_colmap: debootstrap $SUITE into $R (log $R.debootstrap.log)" >&2
-  $SUDO rm -rf "$R"
-  $SUDO debootstrap --variant=minbase "$SUITE" "$R" "$mirror" > "$R.debootstrap.log" 2>&1 || {
+  bootstrap || { echo "install_colmap: debootstrap failed, trying again" >&2; sleep 10; bootstrap; } || {
     echo "install_colmap: debootstrap failed, see $R.debootstrap.log" >&2; tail -5 "$R.debootstrap.log" >&2; exit 1; }
 fi
 if [ ! -x "$R/usr/bin/colmap" ]; then
   echo "install_colmap: apt-get install colmap in $R (log $R.install.log)" >&2
-  $SUDO cp /etc/resolv.conf "$R/etc/resolv.conf" 2>/dev/null || true
-  $SUDO chroot "$R" bash -c 'apt-get -o Acquire::Check-Valid-Until=false update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends colmap' \
-    > "$R.install.log" 2>&1 || { echo "install_colmap: apt-get failed, see $R.install.log" >&2; tail -5 "$R.install.log" >&2; exit 1; }
+  install_colmap || { echo "install_colmap: apt-get failed, trying again" >&2; sleep 10; install_colmap; } || {
+    echo "install_colmap: apt-get failed, see $R.install.log" >&2; tail -5 "$R.install.log" >&2; exit 1; }
 fi
 write_wrapper
 works || { echo "install_colmap: $WRAPPER does not run COLMAP $VERSION:" >&2; "$WRAPPER" help 2>&1 | head -3 >&2; exit 1; }
