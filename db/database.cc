@@ -110,7 +110,8 @@ Database::Database(const std::string& path, SchemaVersion create) : path_(path) 
                    << "); nothing was written. Run again when it is done";
   }
   if (!exists) CreateTables(create);
-  schema();  // reads the schema and its cookie
+  schema_ = exists ? found : create;
+  schema_cookie_ = static_cast<int>(CountRows("PRAGMA schema_version;"));
 }
 
 Database::~Database() {
@@ -241,7 +242,8 @@ int64_t Database::WriteImage(const Image& image) {
   // A database whose images have no frames (one from before 3.12 that a newer
   // COLMAP migrated) stays without: COLMAP then makes one per image itself,
   // but once one image has a frame it requires one of every image.
-  const bool frames = schema().frames && (NumFrames() > 0 || NumImages() == 0);
+  const bool frames = schema().frames && (CountRows("SELECT EXISTS(SELECT 1 FROM frames);") > 0 ||
+                                          CountRows("SELECT EXISTS(SELECT 1 FROM images);") == 0);
   // The prior_* columns of 3.8 default to NULL, as COLMAP writes them.
   Statement s(Prepare("INSERT INTO images(image_id, name, camera_id) VALUES(?, ?, ?);"));
   if (image.image_id > 0) sqlite3_bind_int64(s, 1, image.image_id);
@@ -278,26 +280,17 @@ void Database::WriteGpsPrior(int64_t image_id, int64_t camera_id, const Eigen::V
     bind_blob(s, 5, gravity.data(), 3);
     sqlite3_bind_int(s, 6, kWgs84);
     Step(db_, s, path_);
-  } else if (schema.version == SchemaVersion::k310) {
-    Statement s(Prepare("INSERT OR REPLACE INTO pose_priors(image_id, position, coordinate_system) VALUES(?, ?, ?);"));
-    sqlite3_bind_int64(s, 1, image_id);
-    bind_blob(s, 2, position.data(), 3);
-    sqlite3_bind_int(s, 3, kWgs84);
-    Step(db_, s, path_);
   } else {
-    Statement s(Prepare("INSERT OR REPLACE INTO pose_priors(image_id, position, coordinate_system, "
-                        "position_covariance) VALUES(?, ?, ?, ?);"));
+    // 3.10: position and coordinate system; 3.11-3.13 also the covariance.
+    const bool covariance_column = schema.version != SchemaVersion::k310;
+    Statement s(Prepare(std::string("INSERT OR REPLACE INTO pose_priors(image_id, position, coordinate_system") +
+                        (covariance_column ? ", position_covariance) VALUES(?, ?, ?, ?);" : ") VALUES(?, ?, ?);")));
     sqlite3_bind_int64(s, 1, image_id);
     bind_blob(s, 2, position.data(), 3);
     sqlite3_bind_int(s, 3, kWgs84);
-    bind_blob(s, 4, covariance.data(), 9);
+    if (covariance_column) bind_blob(s, 4, covariance.data(), 9);
     Step(db_, s, path_);
   }
-}
-
-int64_t Database::NumPosePriors() const {
-  return schema().image_priors ? CountRows("SELECT COUNT(*) FROM images WHERE prior_tx IS NOT NULL;")
-                               : CountRows("SELECT COUNT(*) FROM pose_priors;");
 }
 
 void Database::WriteFrameOfImage(int64_t image_id, int64_t camera_id) {

@@ -116,7 +116,6 @@ class Database {
   // pose_priors row per image; 4.x one per sensor datum (the image of its
   // camera), covariance and gravity unknown (NaN), as feature_extractor.
   void WriteGpsPrior(int64_t image_id, int64_t camera_id, const Eigen::Vector3d& position);
-  int64_t NumPosePriors() const;  // images with a prior position
 
   // Keypoints.
   void WriteKeypoints(int64_t image_id, const Keypoints& keypoints);

@@ -209,17 +209,6 @@ const std::vector<std::pair<std::string, std::string>>& RenamedOptions() {
   return renamed;
 }
 
-// The name `name` has in a binary that lists `known`: itself, its other
-// version's name (either way), or "" when the binary has neither.
-std::string NameInBinary(const std::string& name, const std::set<std::string>& known) {
-  if (known.count(name)) return name;
-  for (const auto& [old_name, new_name] : RenamedOptions()) {
-    if (name == old_name && known.count(new_name)) return new_name;
-    if (name == new_name && known.count(old_name)) return old_name;
-  }
-  return "";
-}
-
 }  // namespace
 
 std::string OtherVersionName(const std::string& name) {
@@ -230,10 +219,25 @@ std::string OtherVersionName(const std::string& name) {
   return "";
 }
 
+namespace {
+
+// The name `name` has in a binary that lists `known`: itself, its other
+// version's name (either way), or "" when the binary has neither.
+std::string NameInBinary(const std::string& name, const std::set<std::string>& known) {
+  if (known.count(name)) return name;
+  const std::string other = OtherVersionName(name);
+  return !other.empty() && known.count(other) ? other : "";
+}
+
+}  // namespace
+
 bool ColmapHasCommand(const ColmapOptions& o, const std::string& command) {
-  const std::string binary = FindColmapBinary(o.binary);
-  const std::string text = ColmapOutput(binary, {binary, command, "-h"});
-  return text.find("not recognized") == std::string::npos && text.find("--") != std::string::npos;
+  FindColmapBinary(o.binary);  // a missing binary stays its own error
+  try {
+    return !ColmapOptionNames(o, command).empty();  // its -h, asked once per binary and command
+  } catch (const UserError&) {
+    return false;  // "Command not recognized": no options listed
+  }
 }
 
 std::string ColmapVersion(const ColmapOptions& o) {

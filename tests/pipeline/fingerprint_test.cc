@@ -38,7 +38,9 @@ void ExpectEachChangeChangesIt(const Options& base, const std::vector<Change<Opt
     const std::string fingerprint = changed.Fingerprint();
     EXPECT_NE(fingerprint, reference) << change.field << " does not change the fingerprint";
     for (const std::string& other : seen) {
-      if (&other != &seen.front()) EXPECT_NE(fingerprint, other) << change.field << " prints like another field";
+      if (&other != &seen.front()) {
+        EXPECT_NE(fingerprint, other) << change.field << " prints like another field";
+      }
     }
     seen.push_back(fingerprint);
   }
