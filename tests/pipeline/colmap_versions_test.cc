@@ -70,9 +70,10 @@ class ColmapVersions : public ::testing::TestWithParam<Version> {
 
   // The model registers every image, each within 1 degree and 2 % of the
   // scene of its true pose.
-  static void ExpectTrueCameras(const std::string& model_path) {
+  static void ExpectTrueCameras(const std::string& model_path) { ExpectTrueCameras(model_path, data_->ground_truth); }
+  static void ExpectTrueCameras(const std::string& model_path, const Model& ground_truth) {
     ASSERT_TRUE(fs::exists(model_path)) << model_path;
-    const AbsoluteErrors errors = CompareToGroundTruth(ReadModel(model_path), data_->ground_truth);
+    const AbsoluteErrors errors = CompareToGroundTruth(ReadModel(model_path), ground_truth);
     ASSERT_EQ(errors.registered, 7) << model_path;
     for (size_t i = 0; i < errors.rotation_deg.size(); ++i) {
       EXPECT_LT(errors.rotation_deg[i], 1.0) << model_path << " image " << i;
@@ -195,19 +196,25 @@ TEST_P(ColmapVersions, MatchesGoIntoThatVersionsFeatureExtractorDatabase) {
 }
 
 // rgm posegraph on that version's own SIFT database (feature_extractor and
-// exhaustive_matcher), then its point_triangulator.
+// exhaustive_matcher), then its point_triangulator. The same views at
+// 640 x 480: at 320 x 240 SIFT verifies some pairs with 20-45 inliers, and
+// COLMAP 3.8 and 3.10 verify differently from run to run (even on one
+// thread), so pairs crossed the pose graph's 30-inlier edge threshold at
+// random and an image dropped out in about one run of four.
 TEST_P(ColmapVersions, PosegraphReadsThatVersionsSiftDatabase) {
-  const std::string db = work_ + "/sift_only.db";
+  const std::string db = work_ + "/sift_only.db", images = work_ + "/sift_images";
+  const testing::SyntheticDataset sift =
+      testing::RenderDataset(TestScene(11), ArcCameras(7, 640, 480, 5.0, 60.0, 1.0), images);
   const std::string section = GetParam().schema >= SchemaVersion::k40 ? "Feature" : "Sift";
-  auto r = testing::RunCommand(Colmap("feature_extractor --database_path " + db + " --image_path " + images_ +
+  auto r = testing::RunCommand(Colmap("feature_extractor --database_path " + db + " --image_path " + images +
                                       " --ImageReader.single_camera 1 --" + section + "Extraction.use_gpu 0"));
   ASSERT_EQ(r.exit_code, 0) << r.output;
   r = testing::RunCommand(Colmap("exhaustive_matcher --database_path " + db + " --" + section + "Matching.use_gpu 0"));
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  r = testing::RunRgm("posegraph --database_path " + db + " --image_path " + images_ + " --output_path " + work_ +
+  r = testing::RunRgm("posegraph --database_path " + db + " --image_path " + images + " --output_path " + work_ +
                       "/posegraph --triangulate 1 --colmap_path " + binary_);
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  ExpectTrueCameras(work_ + "/posegraph/sparse/0");
+  ExpectTrueCameras(work_ + "/posegraph/sparse/0", sift.ground_truth);
 }
 
 // Doubles of a blob column (or the REAL columns given), per image name.
