@@ -116,7 +116,7 @@ target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
 
 add_library(rgm_sfm STATIC
   sfm/pairing.cc sfm/retrieval.cc sfm/keypoint_merging.cc sfm/relative_pose.cc sfm/pose_eval.cc sfm/two_view_geometry.cc sfm/colmap_runner.cc sfm/model_io.cc
-  sfm/metrics.cc sfm/staged_folder.cc)
+  sfm/metrics.cc sfm/staged_folder.cc sfm/model_carry.cc)
 # LibTorch's matrix products call sgemm_ through libblas.so.3 (Debian's alternative: OpenBLAS, which
 # scripts/install_deps.sh installs). Ceres's exported link line also names ATLAS's libf77blas, which
 # exports the same symbols; listed first, it took every float32 product of the network (measured in rgm:

@@ -1,6 +1,8 @@
 #include <algorithm>
 #include <filesystem>
+#include <iomanip>
 #include <map>
+#include <optional>
 
 #include "global/global_mapper.h"
 #include "pipeline/stages.h"
@@ -150,6 +152,18 @@ MapStats RunGlomap(const std::string& database_path, const std::string& image_pa
   return stats;
 }
 
+// The --Mapper.* arguments of colmap mapper: the user's, and rgm's defaults
+// where the user gave none (under either version's name); RunColmap passes
+// them as the binary at hand names them.
+std::vector<std::string> MapperArgs(const std::string& database_path, const MapStageOptions& o) {
+  const std::map<std::string, std::string>& given = o.colmap.mapper_options;
+  std::map<std::string, std::string> options = given;
+  for (const auto& [name, value] : MapperOptionsFor(database_path, given)) {
+    if (!given.count(OtherVersionName(name))) options.emplace(name, value);
+  }
+  return OptionArgs(options);
+}
+
 MapStats RunIncremental(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& o) {
   MapStats stats;
@@ -162,14 +176,7 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   Timer timer;
   std::vector<std::string> args = {"--database_path", database_path, "--image_path", image_path, "--output_path",
                                    sparse.string()};
-  // rgm's defaults where the user gave none (under either version's name);
-  // RunColmap passes them as the binary at hand names them.
-  const std::map<std::string, std::string>& given = o.colmap.mapper_options;
-  std::map<std::string, std::string> options = given;
-  for (const auto& [name, value] : MapperOptionsFor(database_path, given)) {
-    if (!given.count(OtherVersionName(name))) options.emplace(name, value);
-  }
-  const auto extra = OptionArgs(options);
+  const auto extra = MapperArgs(database_path, o);
   args.insert(args.end(), extra.begin(), extra.end());
   LOG_INFO << "running colmap mapper (log: " << o.colmap.log_path << ")";
   RunColmap(o.colmap, "mapper", args);
@@ -215,9 +222,113 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   return stats;
 }
 
+// The workspace's model, when this run extends it: read, its images found in
+// the database under the same ids. Empty when it maps from scratch, saying why.
+std::optional<Model> ModelToExtend(const std::string& database_path, const std::string& workspace_path,
+                                   const MapStageOptions& o, int* images_to_add) {
+  const fs::path zero = fs::path(workspace_path) / "sparse" / "0";
+  std::error_code ec;
+  if (o.from_scratch || !fs::is_directory(zero, ec)) return std::nullopt;
+  Model model;
+  try {
+    model = ReadModel(zero.string());
+  } catch (const UserError& e) {
+    LOG_WARN << "the model in " << zero.string() << " cannot be read (" << e.what() << "): mapping from scratch";
+    return std::nullopt;
+  }
+  std::map<int64_t, std::string> names;
+  for (const Image& im : Database(database_path).ReadAllImages()) names[im.image_id] = im.name;
+  for (const auto& [id, image] : model.images) {
+    const auto it = names.find(id);
+    if (it == names.end() || it->second != image.name) {
+      LOG_WARN << zero.string() << ": its image " << id << " (" << image.name << ") is not image " << id
+               << " of the database: mapping from scratch";
+      return std::nullopt;
+    }
+  }
+  *images_to_add = static_cast<int>(names.size() - model.images.size());
+  if (*images_to_add == 0 || model.images.empty()) {
+    LOG_INFO << "the model in " << zero.string() << " holds every image of the database: mapping again from scratch";
+    return std::nullopt;
+  }
+  return model;
+}
+
+// colmap mapper --input_path on the workspace's model, its observations
+// carried onto the database's keypoints first; swapped in for WS/sparse only
+// when every image of the old model is still in it.
+MapStats ExtendModel(const Model& old, int images_to_add, const std::string& database_path,
+                     const std::string& image_path, const std::string& workspace_path, const MapStageOptions& o) {
+  MapStats stats;
+  GrowthStats& g = stats.growth;
+  g.images_before = static_cast<int>(old.images.size());
+  g.images_to_add = images_to_add;
+  LOG_INFO << "extending the model of " << g.images_before << " images with the " << images_to_add
+           << " images of the database it lacks (colmap mapper --input_path; --Mapper.from_scratch 1 maps every "
+           << "image again)";
+  StagedFolder staged((fs::path(workspace_path) / "sparse").string());
+  const fs::path sparse = staged.path(), input = sparse / "input", zero = sparse / "0";
+  fs::create_directories(input);
+  fs::create_directories(zero);
+  {
+    Database db(database_path);
+    std::map<int64_t, Keypoints> keypoints;
+    for (const auto& [id, image] : old.images) keypoints[id] = db.ReadKeypoints(id);
+    WriteBinaryModel(CarryOntoKeypoints(old, keypoints, o.carry_max_shift_px, &g.carry), input.string());
+  }
+  LOG_INFO << "the model's observations carried onto the database's keypoints: " << g.carry.carried << " of "
+           << g.carry.observations << " (mean shift " << std::setprecision(3) << g.carry.mean_shift_px << " px), "
+           << g.carry.points_kept << " of " << g.carry.points << " points kept";
+  Timer timer;
+  std::vector<std::string> args = {"--database_path", database_path, "--image_path", image_path, "--input_path",
+                                   input.string(), "--output_path", zero.string()};
+  const auto extra = MapperArgs(database_path, o);
+  args.insert(args.end(), extra.begin(), extra.end());
+  LOG_INFO << "running colmap mapper on the model (log: " << o.colmap.log_path << ")";
+  RunColmap(o.colmap, "mapper", args);
+  stats.seconds_mapper = timer.ElapsedSeconds();
+  std::error_code ec;
+  fs::remove_all(input, ec);
+  if (o.bundle_adjust || !o.colmap.ba_options.empty()) {
+    timer.Restart();
+    LOG_INFO << "running colmap bundle_adjuster on the extended model";
+    RunBundleAdjuster(o.colmap, zero.string());
+    stats.seconds_bundle_adjuster = timer.ElapsedSeconds();
+  }
+  const Model grown = ReadModel(zero.string());
+  int lost = 0;
+  for (const auto& [id, image] : old.images) lost += grown.images.count(id) ? 0 : 1;
+  if (lost > 0) {
+    RGM_USER_ERROR << "colmap mapper left " << lost << " of the model's " << g.images_before << " images out of the "
+                   << "extended model: the model in use is kept (log: " << o.colmap.log_path
+                   << "; --Mapper.from_scratch 1 maps every image again)";
+  }
+  for (const Image& im : Database(database_path).ReadAllImages()) {
+    if (old.images.count(im.image_id)) continue;
+    if (grown.images.count(im.image_id)) {
+      ++g.images_added;
+    } else {
+      g.not_registered.push_back(im.name);
+    }
+  }
+  g.old_poses = ComparePoses(old, grown);
+  g.extended = true;
+  stats.num_models = 1;
+  stats.summary = Summarise(grown);
+  staged.Commit();
+  LOG_INFO << "model 0 extended: " << g.images_added << " of " << images_to_add << " images added, "
+           << stats.summary.num_images << " images, " << stats.summary.num_points << " points; the old images moved "
+           << "by at most " << std::setprecision(3) << g.old_poses.max_rotation_deg << " degrees and "
+           << 100 * g.old_poses.max_centre_share << " % of the scene (median " << g.old_poses.median_rotation_deg
+           << " degrees, " << 100 * g.old_poses.median_centre_share << " %)";
+  for (const std::string& name : g.not_registered) LOG_WARN << name << ": not registered into the model";
+  return stats;
+}
+
 }  // namespace
 
 void MapStageOptions::Check() const {
+  CheckOption(carry_max_shift_px > 0, "Mapper.carry_max_shift", carry_max_shift_px, "must be positive");
   CheckOption(retriangulation_max_error >= 0, "Retriangulation.max_error", retriangulation_max_error,
               "must not be negative (0: off)");
   if (type == MapperType::kGlobal) global.Check();
@@ -246,6 +357,10 @@ void MapStageOptions::Check() const {
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& map) {
   map.Check();
+  int images_to_add = 0;
+  if (const auto old = ModelToExtend(database_path, workspace_path, map, &images_to_add)) {
+    return ExtendModel(*old, images_to_add, database_path, image_path, workspace_path, map);
+  }
   if (map.type == MapperType::kIncremental) return RunIncremental(database_path, image_path, workspace_path, map);
   if (map.type == MapperType::kGlomap) return RunGlomap(database_path, image_path, workspace_path, map);
   const GlobalMapperResult r = RunGlobalMapper(database_path, image_path, workspace_path, map.global, &map.colmap);

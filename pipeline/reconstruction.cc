@@ -106,6 +106,25 @@ RunReport& RunReport::Model(const MapStats& map) {
       .Add("mean_track_length", map.summary.mean_track_length)
       .Add("mean_reprojection_error", map.summary.mean_reprojection_error)
       .Add("models", map.num_models);
+  const GrowthStats& g = map.growth;
+  if (g.extended) {
+    std::string left_out = "[";
+    for (const std::string& name : g.not_registered) left_out += (left_out.size() > 1 ? ", " : "") + JsonString(name);
+    left_out += "]";
+    JsonObject growth;
+    growth.Add("images_before", g.images_before)
+        .Add("images_to_add", g.images_to_add)
+        .Add("images_added", g.images_added)
+        .AddJson("not_registered", left_out)
+        .Add("observations_carried", g.carry.carried)
+        .Add("observations_before", g.carry.observations)
+        .Add("carry_mean_shift_px", g.carry.mean_shift_px)
+        .Add("old_images_max_rotation_change_deg", g.old_poses.max_rotation_deg)
+        .Add("old_images_median_rotation_change_deg", g.old_poses.median_rotation_deg)
+        .Add("old_images_max_centre_change_share", g.old_poses.max_centre_share)
+        .Add("old_images_median_centre_change_share", g.old_poses.median_centre_share);
+    json_.Add("extended_model", growth);
+  }
   return *this;
 }
 

@@ -24,6 +24,7 @@
 #include "matcher/refinement.h"
 #include "matcher/sampling.h"
 #include "sfm/colmap_runner.h"
+#include "sfm/model_carry.h"
 #include "sfm/model_io.h"
 #include "sfm/keypoint_merging.h"
 #include "sfm/pairing.h"
@@ -190,6 +191,14 @@ struct MapStageOptions {
   // complete, filter at this many px) + bundle_adjuster. Measured to bring
   // little on the development scenes (docs/ACCURACY.md), so off.
   double retriangulation_max_error = 0;
+  // A workspace whose model lacks images of the database (added since, or
+  // not registered then) extends that model: colmap mapper --input_path
+  // registers them into it, whatever the type (the model's observations
+  // carried first onto the keypoints the match stage wrote again, each to
+  // the nearest within carry_max_shift_px). On: the collection mapped again
+  // from scratch.
+  bool from_scratch = false;
+  double carry_max_shift_px = 2.0;
 
   // Each bad value a UserError naming its flag; also finds colmap and asks it
   // for the names of the options passed through (`colmap mapper -h`, or
@@ -198,8 +207,20 @@ struct MapStageOptions {
   void Check() const;
 };
 
+// What a map stage that extended the workspace's model did.
+struct GrowthStats {
+  bool extended = false;
+  int images_before = 0;          // registered in the model it started from
+  int images_to_add = 0;          // in the database, not in that model
+  int images_added = 0;           // of those, registered
+  std::vector<std::string> not_registered;  // of those, the names left out
+  CarryStats carry;               // the old observations onto the new keypoints
+  PoseChange old_poses;           // how far the old images moved
+};
+
 struct MapStats {
   int num_models = 0;
+  GrowthStats growth;
   ModelSummary summary;  // of WS/sparse/0 (the largest model)
   double seconds_mapper = 0;
   double seconds_bundle_adjuster = 0;

@@ -214,6 +214,11 @@ void AddMapOptions(OptionParser& p, MapStageOptions* o) {
         "incremental (colmap mapper), global (rgm's: rotation and position averaging, then colmap "
         "point_triangulator and bundle adjustment) or glomap (COLMAP 4's global_mapper, on a copy of the database; "
         "options --GlobalMapper.*)");
+  p.Add("Mapper.from_scratch", &o->from_scratch,
+        "map every image again; off: a workspace whose model lacks images of the database extends that model "
+        "(colmap mapper --input_path)");
+  p.Add("Mapper.carry_max_shift", &o->carry_max_shift_px,
+        "pixels: extending a model, each observation moves to the nearest rewritten keypoint within this");
   p.PassThrough("Mapper.", &o->colmap.mapper_options);
   p.PassThrough("BundleAdjustment.", &o->colmap.ba_options);
   p.PassThrough("BundleAdjustmentCeres.", &o->colmap.ba_options);  // COLMAP 4

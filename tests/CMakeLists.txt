@@ -33,6 +33,7 @@ add_executable(rgm_tests
   pipeline/end_to_end_test.cc
   pipeline/map_options_test.cc
   pipeline/reliability_test.cc
+  pipeline/growth_test.cc
   pipeline/shard_test.cc
   pipeline/fingerprint_test.cc
   pipeline/match_cache_test.cc
