@@ -78,7 +78,7 @@ else()
   add_library(rgm_matcher STATIC
     matcher/dense_matcher.cc matcher/dense_match.cc matcher/local_geometry.cc matcher/alignment.cc
     matcher/alignment_canvas.cc matcher/alignment_matches.cc matcher/sampling.cc matcher/refinement.cc
-    matcher/anchors.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc
+    matcher/anchors.cc matcher/masks.cc matcher/guided.cc matcher/keypoint_adjustment.cc matcher/dense_match_store.cc
     matcher/factory.cc)
   target_link_libraries(rgm_matcher PUBLIC rgm_network)
   # at::parallel_for is inline: compiled without OpenMP it runs the whole loop on the calling thread. Debian's
@@ -116,7 +116,7 @@ target_link_libraries(rgm_db PUBLIC rgm_util SQLite::SQLite3 exif)
 
 add_library(rgm_sfm STATIC
   sfm/pairing.cc sfm/retrieval.cc sfm/keypoint_merging.cc sfm/relative_pose.cc sfm/pose_eval.cc sfm/two_view_geometry.cc sfm/colmap_runner.cc sfm/model_io.cc
-  sfm/metrics.cc sfm/staged_folder.cc sfm/model_carry.cc)
+  sfm/metrics.cc sfm/staged_folder.cc sfm/model_carry.cc sfm/absolute_pose.cc)
 # LibTorch's matrix products call sgemm_ through libblas.so.3 (Debian's alternative: OpenBLAS, which
 # scripts/install_deps.sh installs). Ceres's exported link line also names ATLAS's libf77blas, which
 # exports the same symbols; listed first, it took every float32 product of the network (measured in rgm:
@@ -137,11 +137,11 @@ target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth rgm_sfm)
 
 add_library(rgm_pipeline STATIC
   pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/match_setup.cc pipeline/match_options.cc pipeline/verify_stage.cc
-  pipeline/map_stage.cc pipeline/reconstruction.cc pipeline/report_page.cc pipeline/report_charts.cc)
+  pipeline/map_stage.cc pipeline/localize.cc pipeline/reconstruction.cc pipeline/report_page.cc pipeline/report_charts.cc)
 target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db rgm_global)
 
 add_library(rgm_plugin STATIC
-  plugin/option_groups.cc plugin/cmd_pipeline.cc plugin/cmd_pair.cc plugin/cmd_train.cc plugin/cmd_eval.cc plugin/cmd_export.cc
+  plugin/option_groups.cc plugin/cmd_pipeline.cc plugin/cmd_localize.cc plugin/cmd_pair.cc plugin/cmd_train.cc plugin/cmd_eval.cc plugin/cmd_export.cc
   plugin/cmd_posegraph.cc plugin/cmd_report.cc)
 target_link_libraries(rgm_plugin PUBLIC rgm_pipeline rgm_global rgm_train)
 

@@ -1,4 +1,5 @@
 #include "matcher/alignment.h"
+#include "matcher/masks.h"
 
 #include <algorithm>
 #include <cmath>
@@ -114,12 +115,19 @@ std::shared_ptr<const PairAligner::Features> PairAligner::FeaturesOf(const Image
     const double fx = static_cast<double>(grey.cols) / image.pixels.cols;
     const double fy = static_cast<double>(grey.rows) / image.pixels.rows;
     std::vector<cv::KeyPoint> keypoints;
-    MakeDetector(options_)->detectAndCompute(grey, cv::noArray(), keypoints, f.descriptors);
-    for (const cv::KeyPoint& k : keypoints) {
-      f.points.emplace_back(static_cast<float>((k.pt.x + 0.5) / fx - 0.5), static_cast<float>((k.pt.y + 0.5) / fy - 0.5));
+    cv::Mat descriptors;
+    MakeDetector(options_)->detectAndCompute(grey, cv::noArray(), keypoints, descriptors);
+    const cv::Mat mask = mask_of_ && !image.name.empty() ? mask_of_(image.name) : cv::Mat();
+    for (size_t n = 0; n < keypoints.size(); ++n) {
+      const cv::KeyPoint& k = keypoints[n];
+      const cv::Point2f p(static_cast<float>((k.pt.x + 0.5) / fx - 0.5), static_cast<float>((k.pt.y + 0.5) / fy - 0.5));
+      if (!Unmasked(mask, ToColmapPixel(p.x), ToColmapPixel(p.y))) continue;
+      f.points.push_back(p);
       f.sizes.push_back(static_cast<float>(k.size / std::sqrt(fx * fy)));
       f.angles.push_back(k.angle);
+      if (!mask.empty()) f.descriptors.push_back(descriptors.row(static_cast<int>(n)));
     }
+    if (mask.empty()) f.descriptors = descriptors;
     if (f.descriptors.type() == CV_32F) {
       // RootSIFT (Arandjelovic and Zisserman; COLMAP's default): the square root of the L1-normalised
       // descriptor, of unit length, so that dot products rank as distances do.

@@ -33,6 +33,8 @@
 // one similarity; the best one is matched as a hypothesis.
 #pragma once
 
+#include <functional>
+
 #include <memory>
 #include <opencv2/core.hpp>
 #include <string>
@@ -250,6 +252,9 @@ class PairAligner {
   // Feature matching in bfloat16 (MatchDescriptors): set by the caller from
   // the matcher's precision, which is part of the pair's cache key.
   void SetBfloat16(bool bfloat16) { bfloat16_ = bfloat16; }
+  // The mask of an image by name (matcher/masks.h; empty: none): its ignored
+  // pixels get no feature. Unset: no masks.
+  void SetMasks(std::function<cv::Mat(const std::string&)> mask_of) { mask_of_ = std::move(mask_of); }
 
  private:
   struct Features {
@@ -258,6 +263,7 @@ class PairAligner {
     cv::Mat descriptors;
   };
   std::shared_ptr<const Features> FeaturesOf(const ImageView& image);
+  std::function<cv::Mat(const std::string&)> mask_of_;
   // One view of an image for the coarse search: the matcher's 1/8 features
   // of its cells inside the image and where the cells' centres lie in the
   // original image (network pixels).

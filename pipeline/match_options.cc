@@ -1,5 +1,6 @@
 // The match stage's options: their check, the keypoint sources, the matcher's
 // options as the stage uses them, the shard files' default names.
+#include <filesystem>
 #include <string>
 
 #include "pipeline/stages.h"
@@ -34,6 +35,9 @@ void MatchStageOptions::Check() const {
   CheckOption(shard_count >= 1, "Shard.count", shard_count, "must be at least 1");
   CheckOption(shard_index >= 0 && shard_index < shard_count, "Shard.index", shard_index,
               "must be in [0, --Shard.count)");
+  std::error_code ec;
+  CheckOption(mask_path.empty() || std::filesystem::is_directory(mask_path, ec), "ImageReader.mask_path", mask_path,
+              "must be a folder of masks (NAME.png for image NAME)");
 }
 
 }  // namespace rgm

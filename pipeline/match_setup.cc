@@ -5,6 +5,7 @@
 #include <map>
 #include <memory>
 
+#include "matcher/masks.h"
 #include "pipeline/stages.h"
 #include "util/files.h"
 #include "util/hash.h"
@@ -23,7 +24,7 @@ namespace rgm {
 // own camera is made again for the new size (a camera shared with other
 // images is an error). Returns a digest of all fingerprints, in order.
 std::string CheckImages(Database& db, const std::vector<Image>& images, const std::string& image_path,
-                        MatchCache& cache, bool read_only) {
+                        MatchCache& cache, bool read_only, const std::string& mask_path) {
   ProfileScope scope("./check images");
   std::map<int64_t, int> camera_users;
   for (const Image& im : images) ++camera_users[im.camera_id];
@@ -37,7 +38,15 @@ std::string CheckImages(Database& db, const std::vector<Image>& images, const st
       RGM_USER_ERROR << path << ": image file does not exist, but the database " << db.path() << " holds '" << im.name
                      << "' (removed, renamed, or the wrong --image_path?)";
     }
-    const std::string fingerprint = FileFingerprint(path);
+    std::string fingerprint = FileFingerprint(path);
+    if (!mask_path.empty()) {
+      const std::string mask = MaskPath(mask_path, im.name);
+      if (!fs::is_regular_file(mask, ec)) {
+        RGM_USER_ERROR << mask << ": the mask of " << im.name << " does not exist (--ImageReader.mask_path "
+                       << mask_path << " needs DIR/NAME.png for every image)";
+      }
+      fingerprint += " mask " + FileFingerprint(mask);
+    }
     digest = Fnv1aField(Fnv1aField(digest, im.name), fingerprint);
     const auto seen = cache.ReadImageRecord(im.name);
     if (seen && seen->fingerprint == fingerprint) {
@@ -47,6 +56,7 @@ std::string CheckImages(Database& db, const std::vector<Image>& images, const st
     // New to the cache, or changed: decoded in full (a damaged file fails here, before any matching).
     const cv::Size size = ReadImageSize(path);
     RequireMatchableSize(path, size);
+    if (!mask_path.empty()) ReadMask(mask_path, im.name, size);  // exists, readable, of the image's size
     ++decoded;
     Camera camera = db.ReadCamera(im.camera_id);
     if (camera.width != size.width || camera.height != size.height) {

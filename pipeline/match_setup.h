@@ -35,8 +35,11 @@ inline constexpr const char* kPrecisionKey = "precision";
 // image's cached pairs are forgotten (MatchCache); when its size changed, its
 // own camera is made again for the new size (a camera shared with other
 // images is an error). Returns a digest of all fingerprints, in order.
+// With masks (mask_path non-empty) every image's mask must exist; its
+// fingerprint joins the image's (a changed mask re-matches the image's
+// pairs), and a new or changed one is read and its size checked.
 std::string CheckImages(Database& db, const std::vector<Image>& images, const std::string& image_path,
-                        MatchCache& cache, bool read_only);
+                        MatchCache& cache, bool read_only, const std::string& mask_path = "");
 
 // Every shard checked against this run before anything is copied; then their
 // pairs read into `cache`. Returns the number of pairs copied.

@@ -1,7 +1,9 @@
+#include <algorithm>
 #include <filesystem>
 #include <memory>
 #include <sstream>
 
+#include "matcher/masks.h"
 #include "pipeline/match_cache.h"
 #include "pipeline/match_setup.h"
 #include "pipeline/stages.h"
@@ -50,6 +52,15 @@ class MatchRun {
     });
   }
   static constexpr int64_t kDecodedMb = 256;
+  // An image's mask (empty without --ImageReader.mask_path), kept as decoded images are.
+  cv::Mat Mask(int index) {
+    if (o_.mask_path.empty()) return cv::Mat();
+    return *masks_.Get(index, [&] {
+      ProfileScope scope("./read masks");
+      const cv::Mat& image = Read(index);
+      return ReadMask(o_.mask_path, names_[index], image.size());
+    });
+  }
   std::shared_ptr<const RefinementImage> Prepared(int index) {
     return prepared_.Get(index, [&] { return Read(index); });
   }
@@ -61,6 +72,7 @@ class MatchRun {
   PairAligner aligner_;
   RefinementImageCache prepared_;
   LruCache<int, cv::Mat> decoded_{kDecodedMb << 20, [](const cv::Mat& m) { return static_cast<int64_t>(m.total() * m.elemSize()); }};
+  LruCache<int, cv::Mat> masks_{kDecodedMb << 20, [](const cv::Mat& m) { return static_cast<int64_t>(m.total()); }};
   std::vector<Image> images_;
   std::vector<std::string> names_;
   bool anchored_ = true, sharded_ = false, merging_shards_ = false, aligning_ = false, replace_ = false;
@@ -107,7 +119,14 @@ void MatchRun::Settings() {
                                  " | " + o_.refinement.Fingerprint();
   settings_ = {matcher_.Fingerprint() + stage_part, LegacyResultPart(matcher_.Describe() + stage_part)};
   cache_ = std::make_unique<MatchCache>(cache_path_, settings_);
-  images_digest_ = CheckImages(db_, images_, image_path_, *cache_, sharded_ || merging_shards_);
+  images_digest_ = CheckImages(db_, images_, image_path_, *cache_, sharded_ || merging_shards_, o_.mask_path);
+  if (!o_.mask_path.empty()) {
+    aligner_.SetMasks([this](const std::string& name) {
+      const auto it = std::find(names_.begin(), names_.end(), name);
+      return it == names_.end() ? cv::Mat() : Mask(static_cast<int>(it - names_.begin()));
+    });
+    LOG_INFO << "masks: " << o_.mask_path << " (NAME.png per image; black pixels get no keypoint and no match)";
+  }
 }
 
 void MatchRun::Pairs() {
@@ -235,6 +254,11 @@ void MatchRun::Anchors() {
   for (size_t i = 0; i < images_.size(); ++i) {
     const auto image = Prepared(static_cast<int>(i));
     anchors_[i] = DetectAnchors(*image, o_.anchors);
+    if (!o_.mask_path.empty()) {
+      const size_t before = anchors_[i].size();
+      anchors_[i] = KeepUnmasked(anchors_[i], Mask(static_cast<int>(i)));
+      stats_.masked_out += static_cast<int64_t>(before - anchors_[i].size());
+    }
     total += static_cast<int64_t>(anchors_[i].size());
     anchor_bar.Advance(1, names_[i] + ": " + std::to_string(anchors_[i].size()) + " anchors");
   }
@@ -279,6 +303,7 @@ void MatchRun::DenseMatching() {
         refinement_stats_.Add(RefineCorrespondences(*grey_a, *grey_b, dense.flow_ab, o_.refinement, &matches));
       }
     }
+    if (!o_.mask_path.empty()) stats_.masked_out += DropMaskedMatches(&matches, Mask(i), Mask(j));
     section.emplace("./cache write");
     cache_->Write(names_[i], names_[j], matches);
     section.reset();
@@ -412,6 +437,13 @@ void MatchRun::Alignment() {
 
 void MatchRun::SharedKeypoints() {
   ProfileScope scope("match/7 shared keypoints");
+  if (!o_.mask_path.empty()) {
+    // What the guided rounds and alignment added, too.
+    int64_t dropped = 0;
+    for (auto& p : raw_) dropped += DropMaskedMatches(&p.matches, Mask(p.image1), Mask(p.image2));
+    stats_.masked_out += dropped;
+    LOG_INFO << "masks: " << stats_.masked_out << " anchors and matches on masked pixels dropped";
+  }
   merged_ = MergeCorrespondences(static_cast<int>(images_.size()), raw_, o_.merge, anchored_ ? &anchors_ : nullptr);
   if (!o_.adjustment.enabled || !o_.refinement.enabled) return;
   ProfileScope part("./keypoint adjustment");

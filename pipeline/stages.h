@@ -87,6 +87,11 @@ struct MatchStageOptions {
   KeypointAdjustmentOptions adjustment;  // tracks' keypoints refined against one reference view
   KeypointMergeOptions merge;              // cell merging of sampled (and unsnapped) locations
   bool overwrite_keypoints = false;  // replace keypoints/matches that are already in the database
+  // --ImageReader.mask_path: the mask of image NAME at DIR/NAME.png
+  // (matcher/masks.h), every image's checked before matching; no keypoint
+  // and no match end on its black pixels (anchors, samples, refinement,
+  // guided rounds, alignment's features and results).
+  std::string mask_path;
   std::string cache_path;            // raw per-pair matches (default: DATABASE.rgm-cache)
   // A shard of a batch run (shard_count > 1): only the pairs k of the pair
   // list with k % shard_count == shard_index are matched, into the shard
@@ -126,6 +131,7 @@ struct MatchStats {
   int64_t guided_verified = 0;
   int64_t keypoints_moved = 0;
   int64_t matches_rechecked_out = 0;  // dropped by the re-check after keypoint adjustment
+  int64_t masked_out = 0;  // anchors and match ends on masked pixels, dropped
   int64_t keypoints = 0;
   int64_t matches = 0;
   double mean_track_length = 0;

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <set>
 #include <sstream>
 #include <filesystem>
 #include <iomanip>
@@ -11,6 +12,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "matcher/flow_io.h"
+#include "pipeline/localize.h"
 #include "sfm/metrics.h"
 #include "sfm/pose_eval.h"
 #include "util/plot.h"
@@ -279,17 +281,111 @@ int RunEvalRecallPlot(int argc, char** argv) {
 
 }  // namespace
 
+
+int RunEvalLocalize(int argc, char** argv) {
+  std::string poses_path, model_path, gt_path, query_path, errors_path, report_path;
+  OptionParser p("rgm eval localize --poses POSES.txt --model_path WS/sparse/0 --gt_path GT [--image_path QUERIES]\n\n"
+                 "Localised queries (rgm localize's poses file) against ground-truth cameras: the relative-pose\n"
+                 "AUC@5/10/20 of every pair of a query with a model image (a query not posed fails its pairs),\n"
+                 "and each query's rotation and centre error after the similarity that aligns the model's\n"
+                 "centres to the ground truth. The queries: the photographs of --image_path, else the poses'.");
+  p.AddRequired("poses", &poses_path, "the poses file (NAME QW QX QY QZ TX TY TZ)");
+  p.AddRequired("model_path", &model_path, "the model the queries were posed in");
+  p.Add("image_path", &query_path, "the query folder: queries missing from the poses count as failures");
+  AddGroundTruthOptions(p, &gt_path, &errors_path, &report_path);
+  if (!p.Parse(argc, argv, 3)) return 0;
+  const Model model = ReadModel(model_path);
+  const Model gt = ReadGroundTruth(gt_path);
+  const std::vector<ModelImage> poses = ReadPoses(poses_path);
+  std::vector<std::string> queries;
+  if (!query_path.empty()) {
+    queries = ListImages(query_path);
+  } else {
+    for (const ModelImage& q : poses) queries.push_back(q.name);
+  }
+  const std::set<std::string> query_set(queries.begin(), queries.end());
+  Model combined;
+  for (const auto& [id, im] : model.images) {
+    if (!query_set.count(im.name)) combined.images[id] = im;
+  }
+  int64_t next_id = combined.images.empty() ? 1 : combined.images.rbegin()->first + 1;
+  for (ModelImage q : poses) {
+    if (!query_set.count(q.name)) continue;
+    q.image_id = next_id++;
+    combined.images[q.image_id] = q;
+  }
+  // The ground truth of the queries and the model's images, so that pairs are (query, model image) or (query, query).
+  Model truth;
+  int gt_queries = 0;
+  for (const auto& [id, im] : gt.images) {
+    bool in_model = false;
+    for (const auto& [mid, mim] : model.images) in_model |= mim.name == im.name;
+    if (query_set.count(im.name)) ++gt_queries;
+    if (query_set.count(im.name) || in_model) truth.images[id] = im;
+  }
+  if (gt_queries == 0) RGM_USER_ERROR << gt_path << ": holds none of the " << queries.size() << " queries";
+  std::vector<PairPoseError> pairs;
+  for (const PairPoseError& e : PairwisePoseErrors(combined, truth)) {
+    if (query_set.count(e.name1) != query_set.count(e.name2)) pairs.push_back(e);
+  }
+  int posed = 0;
+  for (const ModelImage& q : poses) posed += query_set.count(q.name) ? 1 : 0;
+  std::printf("queries posed: %d / %d (%d in the ground truth)\n", posed, static_cast<int>(queries.size()), gt_queries);
+  PrintPoseSummary("query - model image pairs", pairs);
+  // Absolute errors: the model's centres aligned to the truth, the queries carried along.
+  std::vector<Eigen::Vector3d> src, dst;
+  std::map<std::string, const ModelImage*> truth_by_name;
+  for (const auto& [id, im] : truth.images) truth_by_name[im.name] = &im;
+  Eigen::Matrix3d rotation_sum = Eigen::Matrix3d::Zero();
+  for (const auto& [id, im] : combined.images) {
+    if (query_set.count(im.name) || !truth_by_name.count(im.name)) continue;
+    src.push_back(im.Center());
+    dst.push_back(truth_by_name[im.name]->Center());
+  }
+  std::vector<double> rotation, centre;
+  if (src.size() >= 3) {
+    const Similarity sim = AlignPoints(src, dst);
+    Eigen::Vector3d lo = dst.front(), hi = dst.front();
+    for (const auto& d : dst) lo = lo.cwiseMin(d), hi = hi.cwiseMax(d);
+    const double extent = (hi - lo).norm();
+    for (const auto& [id, im] : combined.images) {
+      if (!query_set.count(im.name) || !truth_by_name.count(im.name)) continue;
+      const ModelImage& t = *truth_by_name[im.name];
+      centre.push_back((sim.Apply(im.Center()) - t.Center()).norm() / extent);
+      rotation.push_back(RotationAngleDeg(im.R() * sim.R.transpose() * t.R().transpose()));
+    }
+    if (!centre.empty()) {
+      std::printf("  queries after aligning the model to the truth: rotation error median %.3f max %.3f deg; centre "
+                  "error median %.3f%% max %.3f%% of the model images' extent\n",
+                  Median(rotation), *std::max_element(rotation.begin(), rotation.end()), 100 * Median(centre),
+                  100 * *std::max_element(centre.begin(), centre.end()));
+    }
+  }
+  if (!errors_path.empty()) WritePairErrors(pairs, errors_path);
+  if (!report_path.empty()) {
+    JsonObject json;
+    json.Add("queries", queries.size()).Add("posed", posed).Merge(PoseJson(pairs));
+    if (!centre.empty()) {
+      json.Add("rotation_error_median_deg", Median(rotation)).Add("centre_error_median_share", Median(centre));
+    }
+    WriteFileAtomically(report_path, json.Inline() + "\n");
+  }
+  return 0;
+}
+
 int RunEval(int argc, char** argv) {
   const std::string usage =
       "usage: rgm eval SUBCOMMAND [options]   (rgm eval SUBCOMMAND --help)\n"
       "  flow         dense-matching AEPE / PCK against ground-truth flow, a homography or held-out synthetic pairs\n"
       "  pose         relative-pose AUC@5/10/20 of a database's matches against ground-truth cameras\n"
       "  sfm          a reconstruction against ground-truth cameras\n"
+      "  localize     rgm localize's poses against ground-truth cameras\n"
       "  recall_plot  PNG of pose-error recall curves from --errors_path files\n";
   const std::string sub = argc >= 3 ? argv[2] : "";
   if (sub == "flow") return RunEvalFlow(argc, argv);
   if (sub == "pose") return RunEvalPose(argc, argv);
   if (sub == "sfm") return RunEvalSfm(argc, argv);
+  if (sub == "localize") return RunEvalLocalize(argc, argv);
   if (sub == "recall_plot") return RunEvalRecallPlot(argc, argv);
   if (sub == "--help" || sub == "-h") {
     std::cout << usage;

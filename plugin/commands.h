@@ -16,6 +16,9 @@ int RunReconstruct(int argc, char** argv);
 int RunReportCommand(int argc, char** argv);
 int RunPoseGraphCommand(int argc, char** argv);
 
+// cmd_localize.cc
+int RunLocalizeCommand(int argc, char** argv);
+
 // cmd_pair.cc, cmd_train.cc, cmd_eval.cc, cmd_export.cc
 int RunPair(int argc, char** argv);
 int RunTrain(int argc, char** argv);

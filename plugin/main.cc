@@ -36,6 +36,7 @@ const std::vector<Command>& Commands() {
       // The whole job and what it shows (cmd_pipeline.cc, cmd_report.cc, cmd_posegraph.cc).
       {"reconstruct", rgm::RunReconstruct, "all of the above, from an image folder"},
       {"report", rgm::RunReportCommand, "WS/report.html: what registered, what did not, and why (any workspace)"},
+      {"localize", rgm::RunLocalizeCommand, "pose query photographs against a workspace's model (hloc's poses file)"},
       {"posegraph", rgm::RunPoseGraphCommand, "initial poses from the view graph (rotation + position averaging)"},
       // Pairs, the model and measurements (cmd_pair.cc, cmd_train.cc, cmd_eval.cc, cmd_export.cc).
       {"pair", rgm::RunPair, "match two images: flows, certainties, matches, pictures"},

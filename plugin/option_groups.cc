@@ -53,6 +53,12 @@ void AddImageReaderOptions(OptionParser& p, ImageReaderOptions* o) {
         "focal length = factor * max(width, height) when EXIF has none");
 }
 
+void AddMaskPath(OptionParser& p, std::string* path) {
+  p.Add("ImageReader.mask_path", path,
+        "folder of masks as COLMAP reads them: NAME.png for image NAME, of its size; no keypoint and no match on its "
+        "black pixels");
+}
+
 void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o) {
   p.Add("Matcher.weights_path", &o->weights_path, "RGM weights file (default: the shipped model)");
   p.Add("Matcher.max_image_size", &o->max_image_size, "longer image side at which the network matches");
@@ -94,6 +100,7 @@ void AddSamplingOptions(OptionParser& p, SamplingOptions* o) {
 }
 
 void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
+  AddMaskPath(p, &o->mask_path);
   p.Add("Keypoints.source", &o->keypoints, KeypointSourceChoices(),
         "anchored: corners fixed per image, the flow looked up and refined there; sampled: DKM samples per pair, "
         "merged in cells");

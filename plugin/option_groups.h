@@ -29,6 +29,8 @@ void AddDatabaseSchema(OptionParser& p, std::string* schema);
 
 void AddImageReaderOptions(OptionParser& p, ImageReaderOptions* o);
 void AddMatcherOptions(OptionParser& p, DenseMatcherOptions* o);
+// --ImageReader.mask_path (matcher/masks.h).
+void AddMaskPath(OptionParser& p, std::string* path);
 void AddSamplingOptions(OptionParser& p, SamplingOptions* o);
 // --match_type exhaustive|sequential|pairs|retrieval, --match_list_path, --SequentialMatching.*, --Retrieval.*
 void AddPairingOptions(OptionParser& p, PairingOptions* o);
