@@ -114,6 +114,11 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
   if (!fs::is_directory(o.model_image_path, ec)) {
     RGM_USER_ERROR << o.model_image_path << ": the model's image folder does not exist (--model_image_path)";
   }
+  {
+    const fs::path parent = fs::path(o.output_path).parent_path();
+    if (!parent.empty()) fs::create_directories(parent, ec);
+    if (ec) RGM_USER_ERROR << o.output_path << ": cannot create its folder (" << ec.message() << ")";
+  }
   const Model model = ReadModel(o.model_path);
   if (model.images.size() < 2) RGM_USER_ERROR << o.model_path << ": the model has fewer than 2 registered images";
   std::unordered_map<int64_t, Eigen::Vector3d> xyz;

@@ -23,6 +23,8 @@ add_executable(rgm_tests
   matcher/keypoint_adjustment_test.cc
   matcher/guided_test.cc
   matcher/sampling_test.cc
+  matcher/masks_test.cc
+  sfm/absolute_pose_test.cc
   matcher/dense_match_store_test.cc
   synth/renderer_test.cc
   synth/layer_pairs_test.cc
@@ -34,6 +36,7 @@ add_executable(rgm_tests
   pipeline/map_options_test.cc
   pipeline/reliability_test.cc
   pipeline/growth_test.cc
+  pipeline/localize_test.cc
   pipeline/shard_test.cc
   pipeline/fingerprint_test.cc
   pipeline/match_cache_test.cc
