@@ -166,6 +166,26 @@ TEST_P(ColmapVersions, ReconstructDrivesThatVersion) {
   }
 }
 
+// A workspace of 5 views given the other 2: that version's mapper extends
+// the model (--input_path; COLMAP 4 reads the carried model without rigs
+// and frames files and writes them).
+TEST_P(ColmapVersions, ModelGrowsWithThatVersion) {
+  const std::string images = work_ + "/growing", ws = work_ + "/grow";
+  fs::create_directories(images);
+  for (size_t k = 0; k < 5; ++k) fs::copy_file(images_ + "/" + data_->names[k], images + "/" + data_->names[k]);
+  const std::string line = "reconstruct --image_path " + images + " --workspace_path " + ws + " --colmap_path " +
+                           binary_ + " --ImageReader.single_camera 1" + Small();
+  auto r = testing::RunRgm(line);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(ReadModel(ws + "/sparse/0").images.size(), 5u);
+  for (size_t k = 5; k < 7; ++k) fs::copy_file(images_ + "/" + data_->names[k], images + "/" + data_->names[k]);
+  r = testing::RunRgm(line);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("extending the model of 5 images with the 2 images"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("2 of 2 images added"), std::string::npos) << r.output;
+  ExpectTrueCameras(ws + "/sparse/0");
+}
+
 // rgm's keypoints and matches in the database that version's
 // feature_extractor made (its rigs and frames kept), mapped by its mapper;
 // sharded matching and its merge on that schema.
