@@ -66,7 +66,8 @@ Camera QueryCamera(const std::string& path, const cv::Size& size, const Localize
 
 std::string DefaultReportPath(const std::string& output_path) {
   fs::path p(output_path);
-  return p.replace_extension(".json").string();
+  const std::string report = p.replace_extension(".json").string();
+  return report == output_path ? output_path + ".report.json" : report;
 }
 
 // The model's image folder as the workspace's report.json records it.
@@ -94,6 +95,10 @@ void LocalizeOptions::Check() const {
   refinement.Check();
   pose.Check();
   CheckOption(num_neighbors >= 1, "Localize.num_neighbors", num_neighbors, "must be at least 1");
+  CheckOption(max_neighbors >= num_neighbors, "Localize.max_neighbors", max_neighbors,
+              "must be at least --Localize.num_neighbors");
+  CheckOption(enough_correspondences >= 0, "Localize.enough_correspondences", enough_correspondences,
+              "must not be negative");
   std::error_code ec;
   CheckOption(mask_path.empty() || fs::is_directory(mask_path, ec), "ImageReader.mask_path", mask_path,
               "must be a folder of masks (NAME.png for image NAME)");
@@ -165,7 +170,7 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
   // Retrieval: the queries' and the model images' descriptors together.
   const int m = static_cast<int>(views.size());
   std::vector<std::vector<int>> neighbors(names.size());
-  if (m <= o.num_neighbors) {
+  if (m <= o.max_neighbors) {
     for (auto& n : neighbors) {
       for (int v = 0; v < m; ++v) n.push_back(v);
     }
@@ -187,7 +192,7 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
       std::vector<std::pair<double, int>> scored;
       for (int v = 0; v < m; ++v) scored.emplace_back(-d.row(m + static_cast<int>(q)).dot(d.row(v)), v);
       std::sort(scored.begin(), scored.end());
-      for (int k = 0; k < o.num_neighbors; ++k) neighbors[q].push_back(scored[k].second);
+      for (int k = 0; k < o.max_neighbors; ++k) neighbors[q].push_back(scored[k].second);
     }
   }
 
@@ -201,8 +206,14 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
     const std::string path = (fs::path(o.image_path) / names[q]).string();
     const cv::Mat pixels = ReadImage(path);
     const RefinementImage grey_q(pixels, o.refinement.levels);
-    AnchorPoints anchors_q = DetectAnchors(grey_q, o.anchors);
-    if (!o.mask_path.empty()) anchors_q = KeepUnmasked(anchors_q, ReadMask(o.mask_path, names[q], pixels.size()));
+    const cv::Mat mask_q = o.mask_path.empty() ? cv::Mat() : ReadMask(o.mask_path, names[q], pixels.size());
+    AnchorOptions anchor_options = o.anchors;
+    AnchorPoints anchors_q;
+    if (o.snap) {
+      anchors_q = KeepUnmasked(DetectAnchors(grey_q, o.anchors), mask_q);
+    } else {
+      anchor_options.keep_unsnapped = true;  // the refined ends, no corners to snap to
+    }
     bool known = false;
     std::string source;
     const Camera camera = QueryCamera(path, pixels.size(), o, model, &known, &source);
@@ -212,6 +223,10 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
     std::vector<Eigen::Vector2d> points2D;
     std::vector<Eigen::Vector3d> points3D;
     for (int v : neighbors[q]) {
+      if (static_cast<int>(out.neighbors.size()) >= o.num_neighbors &&
+          static_cast<int>(points2D.size()) >= o.enough_correspondences) {
+        break;
+      }
       const ModelView& view = views[v];
       out.neighbors.push_back(view.image->name);
       const cv::Mat model_image = model_pixels(v);
@@ -223,7 +238,8 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
       ProfileScope part("./look-up and refinement");
       const auto grey_m = prepared.Get(v, [&] { return model_image; });
       AnchorMatchStats stats;
-      const auto matches = MatchAnchors(dense, view.anchors, anchors_q, *grey_m, grey_q, o.anchors, o.refinement, &stats);
+      auto matches = MatchAnchors(dense, view.anchors, anchors_q, *grey_m, grey_q, anchor_options, o.refinement, &stats);
+      DropMaskedMatches(&matches, cv::Mat(), mask_q);
       out.matches += static_cast<int>(matches.size());
       for (const Correspondence& c : matches) {
         const auto it = view.point_of.find(ExactPointKey(c.x1, c.y1));
@@ -236,6 +252,26 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
     {
       ProfileScope part("./pose");
       out.pose = EstimateAbsolutePose(points2D, points3D, camera, known, o.pose);
+      if (!known && out.pose.posed && o.adopt_model_camera > 0) {
+        const double f = out.pose.camera.MeanFocalLength();
+        for (const auto& [id, c] : model.cameras) {
+          if (c.width != pixels.cols || c.height != pixels.rows ||
+              std::abs(c.MeanFocalLength() - f) > o.adopt_model_camera * f) {
+            continue;
+          }
+          const AbsolutePose with_model = EstimateAbsolutePose(points2D, points3D, c, true, o.pose);
+          if (with_model.posed && with_model.inliers >= 0.98 * out.pose.inliers &&
+              with_model.mean_error_px <= 1.05 * out.pose.mean_error_px) {
+            std::ostringstream s;
+            s << "model camera " << id << ": its own estimate, " << std::fixed << std::setprecision(1) << f
+              << " px, agreed";
+            source = s.str();
+            out.pose = with_model;
+            out.focal_estimated = false;
+            break;
+          }
+        }
+      }
     }
     out.seconds = timer.ElapsedSeconds();
     std::ostringstream line;
@@ -244,12 +280,12 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
       ++result.posed;
       line << names[q] << ": posed, " << out.pose.inliers << " of " << out.pose.correspondences
            << " correspondences inliers (mean " << std::setprecision(2) << out.pose.mean_error_px << " px; "
-           << neighbors[q].size() << " model images), f " << std::setprecision(1)
+           << out.neighbors.size() << " model images), f " << std::setprecision(1)
            << out.pose.camera.MeanFocalLength() << " px (" << source << "), " << out.seconds << " s";
       LOG_INFO << line.str();
     } else {
       line << names[q] << ": not posed: " << out.pose.why << " (" << out.matches << " matches with "
-           << neighbors[q].size() << " model images)";
+           << out.neighbors.size() << " model images)";
       LOG_WARN << line.str();
     }
     result.queries.push_back(std::move(out));

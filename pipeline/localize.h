@@ -32,7 +32,23 @@ struct LocalizeOptions {
   // Queries of a model camera's size take that camera (the same camera as the
   // model's photographs), instead of EXIF or an estimate.
   bool camera_from_model = false;
-  int num_neighbors = 5;          // model images matched per query
+  // A query whose focal length was estimated takes a model camera of its size
+  // when that camera's focal length is within this share of the estimate and
+  // poses it as well (inliers at least 98 %, mean error at most 5 % more): the
+  // model's camera, calibrated by many photographs, is the better estimate of
+  // the same camera (measured on Herz-Jesus-P25's last third: pair AUC@5 90.0
+  // estimated, 91.7 with the model's camera; BENCHMARKS.md). 0: off.
+  double adopt_model_camera = 0.03;
+  // Model images matched per query, most similar first: num_neighbors, then
+  // more, up to max_neighbors, while the query has fewer than
+  // enough_correspondences 2D-3D correspondences (measured on Herz-Jesus-P25's
+  // last third: 5 gave pair AUC@5 88.4, 10 gave 90.2; BENCHMARKS.md).
+  int num_neighbors = 5;
+  int max_neighbors = 10;
+  int enough_correspondences = 1000;
+  // The matches' query ends snapped to the query's own corners (as the match
+  // stage snaps), or left where the refinement put them.
+  bool snap = true;
   RetrievalOptions retrieval;
   AnchorOptions anchors;
   RefinementOptions refinement;

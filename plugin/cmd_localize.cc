@@ -31,9 +31,17 @@ int RunLocalizeCommand(int argc, char** argv) {
   AddImageReaderOptions(p, &o.reader);
   AddMaskPath(p, &o.mask_path);
   AddMatcherOptions(p, &matcher_options);
-  p.Add("Localize.num_neighbors", &o.num_neighbors, "model images matched with each query (the most similar)");
+  p.Add("Localize.num_neighbors", &o.num_neighbors, "model images matched with each query at least (the most similar)");
+  p.Add("Localize.max_neighbors", &o.max_neighbors,
+        "... and more, up to this many, while it has fewer than --Localize.enough_correspondences");
+  p.Add("Localize.enough_correspondences", &o.enough_correspondences,
+        "2D-3D correspondences after which no more model images are matched");
+  p.Add("Localize.snap", &o.snap, "snap the matches' query ends to the query's corners (0: keep the refined ends)");
   p.Add("Localize.camera_from_model", &o.camera_from_model,
         "queries of a model camera's size take that camera (photographs of the model's camera)");
+  p.Add("Localize.adopt_model_camera", &o.adopt_model_camera,
+        "a query whose focal length was estimated takes a model camera of its size within this share of the "
+        "estimate that poses it as well (0: off)");
   p.Add("Localize.max_error", &o.pose.max_error_px, "pixels: RANSAC's inlier threshold");
   p.Add("Localize.min_inliers", &o.pose.min_inliers, "inliers a query needs to be posed");
   p.Add("Localize.max_trials", &o.pose.max_trials, "RANSAC trials at most");

@@ -65,7 +65,15 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
   for (size_t k = 0; k < data.names.size(); ++k) {
     fs::copy_file(all + "/" + data.names[k], (k % 2 ? queries : images) + "/" + data.names[k]);
   }
-  // And a photograph of nothing: a flat grey query.
+  // A query of another camera (a wider lens, between views 4 and 6), and a
+  // photograph of nothing, a flat grey one.
+  {
+    const auto arc = ArcCameras(11, 320, 240, 5.0, 60.0, 1.0);
+    const Eigen::Vector3d centre = arc[5].Center();
+    const auto wide = PinholeCamera::LookAt(centre, Eigen::Vector3d(0, 0.1, 0.6), 0.0, 320, 240, 0.7 * 320);
+    const testing::SyntheticDataset other = testing::RenderDataset(TestScene(11), {wide}, dir.File("wide"));
+    fs::copy_file(dir.File("wide/" + other.names[0]), queries + "/wide.png");
+  }
   cv::imwrite(queries + "/zz_blank.png", cv::Mat(240, 320, CV_8UC3, cv::Scalar(128, 128, 128)));
   const std::string ws = dir.File("ws");
   const auto built = testing::RunRgm("reconstruct --image_path " + images + " --workspace_path " + ws +
@@ -88,14 +96,14 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
                                    poses + kSmall);
   ASSERT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("zz_blank.png: not posed: "), std::string::npos) << run.output;
-  EXPECT_NE(run.output.find("5 of 6 queries posed"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("6 of 7 queries posed"), std::string::npos) << run.output;
   EXPECT_EQ(ReadText(ws + "/sparse/0/images.bin") + ReadText(ws + "/sparse/0/points3D.bin"), model_files)
       << "the model changed";
 
   // The poses, in the model's frame: compared with the truth after the
   // similarity that takes the model's centres to the true ones.
   const std::vector<ModelImage> posed = ReadPoses(poses);
-  ASSERT_EQ(posed.size(), 5u);
+  ASSERT_EQ(posed.size(), 6u);
   std::map<std::string, const ModelImage*> truth;
   for (const auto& [id, im] : data.ground_truth.images) truth[im.name] = &im;
   std::vector<Eigen::Vector3d> src, dst;
@@ -106,6 +114,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
   const Similarity sim = AlignPoints(src, dst);
   const double extent = 2 * 5.0 * std::sin(30 * M_PI / 180);  // the arc's chord
   for (const ModelImage& q : posed) {
+    if (q.name == "wide.png") continue;  // not in the truth (below)
     ASSERT_TRUE(truth.count(q.name)) << q.name;
     const ModelImage& t = *truth.at(q.name);
     const double rotation = RotationAngleDeg(q.R() * sim.R.transpose() * t.R().transpose());
@@ -115,19 +124,27 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
     EXPECT_LT(centre, 0.01) << q.name;
   }
   const JsonValue report = ParseJson(ReadText(dir.File("out/poses.json")), "poses.json");
-  EXPECT_EQ(report.Number("posed"), 5);
+  EXPECT_EQ(report.Number("posed"), 6);
   const JsonValue* per_query = report.Find("per_query");
   ASSERT_NE(per_query, nullptr);
   const JsonValue* first = per_query->Find(data.names[1]);
   ASSERT_NE(first, nullptr);
   EXPECT_GT(first->Number("inliers"), 100);
-  EXPECT_TRUE(first->Find("focal_estimated")->boolean);
-  // Estimated for each query; the queries are photographs of the model's
-  // camera, whose focal length the reconstruction self-calibrated.
+  // Each query's focal length estimated; the queries of the model's camera
+  // then take that camera, whose own estimate agrees; the wider lens keeps
+  // its own.
   const double model_focal = model.cameras.begin()->second.MeanFocalLength();
-  std::printf("focal lengths: model %.1f px, true %.1f px, query %.1f px\n", model_focal, 0.9 * 320,
-              first->Number("focal_length"));
-  EXPECT_NEAR(first->Number("focal_length"), model_focal, 0.03 * model_focal);
+  EXPECT_FALSE(first->Find("focal_estimated")->boolean);
+  EXPECT_NEAR(first->Number("focal_length"), model_focal, 0.01);
+  EXPECT_NE(run.output.find(data.names[1] + ": posed"), std::string::npos);
+  EXPECT_NE(run.output.find("its own estimate"), std::string::npos) << run.output;
+  const JsonValue* wide = per_query->Find("wide.png");
+  ASSERT_NE(wide, nullptr);
+  EXPECT_TRUE(wide->Find("posed")->boolean);
+  EXPECT_TRUE(wide->Find("focal_estimated")->boolean);
+  std::printf("focal lengths: model %.1f px (true %.1f), wide query %.1f px (true %.1f)\n", model_focal, 0.9 * 320,
+              wide->Number("focal_length"), 0.7 * 320);
+  EXPECT_NEAR(wide->Number("focal_length"), 0.7 * 320, 0.03 * 0.7 * 320);
   EXPECT_NE(per_query->Find("zz_blank.png")->String("why"), "");
 
   // rgm eval localize reads the same files.
@@ -135,7 +152,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
                                     dir.File("gt") + " --image_path " + queries + " --report_path " + dir.File("eval.json"));
   ASSERT_EQ(eval.exit_code, 0) << eval.output;
   const JsonValue e = ParseJson(ReadText(dir.File("eval.json")), "eval.json");
-  EXPECT_EQ(e.Number("posed"), 5);
+  EXPECT_EQ(e.Number("posed"), 6);
   EXPECT_EQ(e.Number("pairs"), 30);  // 5 queries in the truth x 6 model images
   EXPECT_GT(e.Number("auc5"), 85);
 }
