@@ -155,9 +155,13 @@ MapStats RunGlomap(const std::string& database_path, const std::string& image_pa
 // The --Mapper.* arguments of colmap mapper: the user's, and rgm's defaults
 // where the user gave none (under either version's name); RunColmap passes
 // them as the binary at hand names them.
-std::vector<std::string> MapperArgs(const std::string& database_path, const MapStageOptions& o) {
+std::vector<std::string> MapperArgs(const std::string& database_path, const MapStageOptions& o,
+                                     const std::map<std::string, std::string>& defaults = {}) {
   const std::map<std::string, std::string>& given = o.colmap.mapper_options;
   std::map<std::string, std::string> options = given;
+  for (const auto& [name, value] : defaults) {
+    if (!given.count(name) && !given.count(OtherVersionName(name))) options.emplace(name, value);
+  }
   for (const auto& [name, value] : MapperOptionsFor(database_path, given)) {
     if (!given.count(OtherVersionName(name))) options.emplace(name, value);
   }
@@ -282,7 +286,12 @@ MapStats ExtendModel(const Model& old, int images_to_add, const std::string& dat
   Timer timer;
   std::vector<std::string> args = {"--database_path", database_path, "--image_path", image_path, "--input_path",
                                    input.string(), "--output_path", zero.string()};
-  const auto extra = MapperArgs(database_path, o);
+  // The model starts adjusted: global adjustments when it has doubled (and
+  // the mapper's last), not at 30 % growth. Measured on Herz-Jesus-P25 grown
+  // from 17 images by 8: 7.6 s with one at 1.3, 6.6 s without, both AUC@5
+  // 92.7 (BENCHMARKS.md).
+  const auto extra = MapperArgs(database_path, o, {{"Mapper.ba_global_images_ratio", "2.0"},
+                                                   {"Mapper.ba_global_points_ratio", "2.0"}});
   args.insert(args.end(), extra.begin(), extra.end());
   LOG_INFO << "running colmap mapper on the model (log: " << o.colmap.log_path << ")";
   RunColmap(o.colmap, "mapper", args);
