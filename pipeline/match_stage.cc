@@ -39,6 +39,7 @@ class MatchRun {
   void Alignment();       // 6: weak pairs aligned and matched again
   void SharedKeypoints(); // 7: merged into keypoints per image, adjusted along tracks
   void Write();           // 8: keypoints and matches in one transaction
+  void DropMaskedKeypoints();  // before the write: keypoints adjusted onto masked pixels
   const MatchStats& stats() const { return stats_; }
 
  private:
@@ -469,8 +470,41 @@ void MatchRun::SharedKeypoints() {
   }
 }
 
+// Keypoint adjustment moves keypoints by a fraction of a pixel: one that
+// crossed onto a masked pixel goes, with its matches (the others renumbered).
+void MatchRun::DropMaskedKeypoints() {
+  if (o_.mask_path.empty()) return;
+  std::vector<std::vector<int64_t>> renumber(images_.size());
+  int64_t dropped = 0;
+  for (size_t i = 0; i < images_.size(); ++i) {
+    const cv::Mat mask = Mask(static_cast<int>(i));
+    Keypoints kept;
+    renumber[i].assign(merged_.keypoints[i].size(), -1);
+    for (size_t k = 0; k < merged_.keypoints[i].size(); ++k) {
+      const auto& p = merged_.keypoints[i][k];
+      if (!Unmasked(mask, p[0], p[1])) continue;
+      renumber[i][k] = static_cast<int64_t>(kept.size());
+      kept.push_back(p);
+    }
+    dropped += static_cast<int64_t>(merged_.keypoints[i].size() - kept.size());
+    merged_.keypoints[i] = std::move(kept);
+  }
+  if (dropped == 0) return;
+  for (auto& pair : merged_.pairs) {
+    FeatureMatches kept;
+    for (const auto& m : pair.matches) {
+      const int64_t a = renumber[pair.image1][m[0]], b = renumber[pair.image2][m[1]];
+      if (a >= 0 && b >= 0) kept.push_back({static_cast<uint32_t>(a), static_cast<uint32_t>(b)});
+    }
+    pair.matches = std::move(kept);
+  }
+  stats_.masked_out += dropped;
+  LOG_INFO << "masks: " << dropped << " keypoints moved onto masked pixels by the adjustment dropped, with their matches";
+}
+
 void MatchRun::Write() {
   ProfileScope scope("match/8 database write");
+  DropMaskedKeypoints();
   const TrackStats tracks = ComputeTrackStats(merged_.keypoints, merged_.pairs);
   DatabaseTransaction transaction(&db_);
   if (replace_) {
