@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <sstream>
 
@@ -14,6 +15,7 @@
 #include "util/lru_cache.h"
 #include "util/profile.h"
 #include "util/progress.h"
+#include "util/timer.h"
 
 namespace fs = std::filesystem;
 
@@ -384,16 +386,32 @@ void MatchRun::Alignment() {
   // Weak: under --Alignment.min_support inliers of a fundamental matrix. Each
   // pair's matches are checked once here; AlignWeakPair takes the figure.
   std::vector<std::pair<size_t, int>> weak;  // pair, its support
+  std::map<std::pair<int, int>, int> support_of;
   for (size_t k = 0; k < pairs_.size(); ++k) {
     const int support = GeometricSupport(raw_[k].matches, o_.alignment.support_max_error);
+    support_of[pairs_[k]] = support;
     if (support < o_.alignment.min_support) weak.emplace_back(k, support);
   }
   if (weak.empty()) return;
+  const auto support_between = [&](int a, int b) {
+    const auto it = support_of.find({std::min(a, b), std::max(a, b)});
+    return it == support_of.end() ? 0 : it->second;
+  };
   ProgressBar bar("aligning weak pairs", static_cast<int64_t>(weak.size()), "pairs");
   int reused = 0;
   for (const auto& [k, support] : weak) {
     const auto [i, j] = pairs_[k];
     ++stats_.pairs_weak;
+    Timer pair_timer;
+    WeakPairRecord record;
+    record.name1 = names_[i];
+    record.name2 = names_[j];
+    record.support = support;
+    for (int third = 0; third < static_cast<int>(names_.size()); ++third) {
+      if (third == i || third == j) continue;
+      record.third_image_support =
+          std::max(record.third_image_support, std::min(support_between(i, third), support_between(third, j)));
+    }
     std::vector<Correspondence>& matches = raw_[k].matches;
     const std::string key = AlignedKey(names_[j], aligner_);
     std::optional<std::vector<Correspondence>> aligned;
@@ -421,6 +439,11 @@ void MatchRun::Alignment() {
       }
       cache_->Write(names_[i], key, *aligned);
     }
+    record.cached = how == "cached";
+    record.aligned_support = aligned->empty() ? -1 : aligned_support;
+    record.improved = aligned_support > support;
+    record.seconds = pair_timer.ElapsedSeconds();
+    stats_.weak_pairs.push_back(record);
     if (aligned_support > support) {
       matches = std::move(*aligned);
       ++stats_.pairs_aligned;

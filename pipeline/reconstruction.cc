@@ -139,6 +139,22 @@ RunReport& RunReport::Matching(const MatchStats& match, int64_t matched_pairs, i
       .Add("guided_matches", match.guided_verified)
       .Add("keypoints_adjusted", match.keypoints_moved)
       .Add("matches_dropped_after_adjustment", match.matches_rechecked_out);
+  if (match.masked_out > 0) json_.Add("masked_out", match.masked_out);
+  if (!match.weak_pairs.empty()) {
+    // What alignment did with each weak pair, and what it cost.
+    JsonObject weak;
+    for (const WeakPairRecord& w : match.weak_pairs) {
+      JsonObject pair;
+      pair.Add("support", w.support)
+          .Add("third_image_support", w.third_image_support)
+          .Add("aligned_support", w.aligned_support)
+          .Add("improved", w.improved)
+          .Add("cached", w.cached)
+          .Add("seconds", w.seconds);
+      weak.Add(w.name1 + " - " + w.name2, pair);
+    }
+    json_.Add("weak_pairs", weak);
+  }
   return *this;
 }
 

@@ -115,6 +115,19 @@ struct MatchStageOptions {
 // DATABASE.shard-I-of-N
 std::string DefaultShardPath(const std::string& database_path, int shard_index, int shard_count);
 
+// A pair weak after the first pass, as alignment found and left it.
+struct WeakPairRecord {
+  std::string name1, name2;
+  int support = 0;          // the first pass's (and guided rounds') fundamental-matrix inliers
+  // The best path through one third image k: max over k of min(support(i, k),
+  // support(k, j)), known before alignment runs.
+  int third_image_support = 0;
+  int aligned_support = -1;  // of what alignment made (-1: nothing)
+  bool improved = false;     // its matches replaced the first pass's
+  bool cached = false;       // read from the match cache, not aligned in this run
+  double seconds = 0;
+};
+
 struct MatchStats {
   int pairs_total = 0;
   int pairs_matched = 0;   // matched in this run
@@ -127,6 +140,7 @@ struct MatchStats {
   int64_t snapped = 0;
   int pairs_weak = 0;      // first pass under --Alignment.min_support (matched in this run)
   int pairs_aligned = 0;   // of those, aligned or seeded matches kept (more support)
+  std::vector<WeakPairRecord> weak_pairs;
   int64_t guided_proposed = 0;
   int64_t guided_verified = 0;
   int64_t keypoints_moved = 0;
