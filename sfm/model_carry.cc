@@ -5,49 +5,9 @@
 #include <cmath>
 #include <unordered_map>
 
+#include "util/point_grid.h"
+
 namespace rgm {
-namespace {
-
-// The keypoints of one image in square cells of the search radius: the
-// nearest within it is in the 3 x 3 cells around a position.
-class KeypointGrid {
- public:
-  KeypointGrid(const Keypoints& keypoints, double cell) : keypoints_(keypoints), cell_(std::max(cell, 1e-3)) {
-    for (size_t k = 0; k < keypoints.size(); ++k) cells_[Key(keypoints[k][0], keypoints[k][1])].push_back(static_cast<int>(k));
-  }
-  // Index of the nearest keypoint within `radius` of (x, y), or -1.
-  int Nearest(double x, double y, double radius, double* distance) const {
-    int best = -1;
-    double best_d2 = radius * radius;
-    const int64_t cx = Cell(x), cy = Cell(y);
-    for (int64_t dy = -1; dy <= 1; ++dy) {
-      for (int64_t dx = -1; dx <= 1; ++dx) {
-        const auto it = cells_.find(Pack(cx + dx, cy + dy));
-        if (it == cells_.end()) continue;
-        for (int k : it->second) {
-          const double ex = keypoints_[k][0] - x, ey = keypoints_[k][1] - y;
-          const double d2 = ex * ex + ey * ey;
-          if (d2 <= best_d2) {
-            best_d2 = d2;
-            best = k;
-          }
-        }
-      }
-    }
-    *distance = std::sqrt(best_d2);
-    return best;
-  }
-
- private:
-  int64_t Cell(double v) const { return static_cast<int64_t>(std::floor(v / cell_)); }
-  static int64_t Pack(int64_t cx, int64_t cy) { return (cx << 32) ^ (cy & 0xffffffff); }
-  int64_t Key(double x, double y) const { return Pack(Cell(x), Cell(y)); }
-  const Keypoints& keypoints_;
-  double cell_;
-  std::unordered_map<int64_t, std::vector<int>> cells_;
-};
-
-}  // namespace
 
 Model CarryOntoKeypoints(const Model& model, const std::map<int64_t, Keypoints>& keypoints, double max_shift_px,
                          CarryStats* stats) {
@@ -67,13 +27,14 @@ Model CarryOntoKeypoints(const Model& model, const std::map<int64_t, Keypoints>&
     carried.point3D_ids.assign(kps.size(), -1);
     // Each new keypoint to the nearest old observation that chose it.
     std::vector<double> claimed(kps.size(), std::numeric_limits<double>::infinity());
-    const KeypointGrid grid(kps, max_shift_px);
+    const PointGrid grid(kps, max_shift_px);
     for (size_t o = 0; o < image.points2D.size(); ++o) {
       const int64_t point = o < image.point3D_ids.size() ? image.point3D_ids[o] : -1;
       if (point < 0) continue;
       ++s.observations;
       double d = 0;
-      const int k = grid.Nearest(image.points2D[o].x(), image.points2D[o].y(), max_shift_px, &d);
+      const int k = grid.Nearest(static_cast<float>(image.points2D[o].x()), static_cast<float>(image.points2D[o].y()),
+                                max_shift_px, &d);
       if (k < 0 || d >= claimed[k]) continue;
       claimed[k] = d;
       carried.point3D_ids[k] = point;

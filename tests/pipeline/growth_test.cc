@@ -26,11 +26,6 @@ namespace fs = std::filesystem;
 namespace rgm {
 namespace {
 
-std::string ReadText(const std::string& path) {
-  std::ifstream in(path);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
-
 void ExpectTrueCameras(const Model& model, const Model& truth, size_t images, const std::string& what) {
   const AbsoluteErrors e = CompareToGroundTruth(model, truth);
   ASSERT_EQ(e.registered, static_cast<int>(images)) << what;
@@ -130,7 +125,7 @@ TEST(Growth, AddedImagesExtendTheModelAndTheOldPosesStay) {
     ASSERT_GE(pid, 0);
     int status = 0;
     bool finished = false;
-    while (!finished && ReadText(log).find("running colmap mapper on the model") == std::string::npos) {
+    while (!finished && testing::ReadFileText(log).find("running colmap mapper on the model") == std::string::npos) {
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
       finished = waitpid(pid, &status, WNOHANG) == pid;
     }
@@ -150,7 +145,7 @@ TEST(Growth, AddedImagesExtendTheModelAndTheOldPosesStay) {
               100 * change.max_centre_share);
   EXPECT_LT(change.max_rotation_deg, 0.3);
   EXPECT_LT(change.max_centre_share, 0.01);
-  const JsonValue report = ParseJson(ReadText(ws + "/report.json"), "report.json");
+  const JsonValue report = ParseJson(testing::ReadFileText(ws + "/report.json"), "report.json");
   const JsonValue* extended = report.Find("extended_model");
   ASSERT_NE(extended, nullptr);
   EXPECT_EQ(extended->Number("images_before"), 6);
@@ -162,7 +157,7 @@ TEST(Growth, AddedImagesExtendTheModelAndTheOldPosesStay) {
   ASSERT_EQ(scratch.exit_code, 0) << scratch.output;
   EXPECT_EQ(scratch.output.find("extending the model"), std::string::npos);
   ExpectTrueCameras(ReadModel(ws + "/sparse/0"), data.ground_truth, 9, "mapped from scratch");
-  EXPECT_EQ(ParseJson(ReadText(ws + "/report.json"), "report.json").Find("extended_model"), nullptr);
+  EXPECT_EQ(ParseJson(testing::ReadFileText(ws + "/report.json"), "report.json").Find("extended_model"), nullptr);
 }
 
 }  // namespace

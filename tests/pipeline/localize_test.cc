@@ -27,11 +27,6 @@ namespace fs = std::filesystem;
 namespace rgm {
 namespace {
 
-std::string ReadText(const std::string& path) {
-  std::ifstream in(path);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
-
 // Each image's keypoints from a database, by name.
 std::map<std::string, std::vector<std::array<float, 2>>> KeypointsByName(const std::string& path) {
   std::map<std::string, std::vector<std::array<float, 2>>> out;
@@ -79,7 +74,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
   const auto built = testing::RunRgm("reconstruct --image_path " + images + " --workspace_path " + ws +
                                      " --ImageReader.single_camera 1" + kSmall);
   ASSERT_EQ(built.exit_code, 0) << built.output;
-  const std::string model_files = ReadText(ws + "/sparse/0/images.bin") + ReadText(ws + "/sparse/0/points3D.bin");
+  const std::string model_files = testing::ReadFileText(ws + "/sparse/0/images.bin") + testing::ReadFileText(ws + "/sparse/0/points3D.bin");
   const Model model = ReadModel(ws + "/sparse/0");
   ASSERT_EQ(model.images.size(), 6u);
   {
@@ -97,7 +92,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
   ASSERT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("zz_blank.png: not posed: "), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("6 of 7 queries posed"), std::string::npos) << run.output;
-  EXPECT_EQ(ReadText(ws + "/sparse/0/images.bin") + ReadText(ws + "/sparse/0/points3D.bin"), model_files)
+  EXPECT_EQ(testing::ReadFileText(ws + "/sparse/0/images.bin") + testing::ReadFileText(ws + "/sparse/0/points3D.bin"), model_files)
       << "the model changed";
 
   // The poses, in the model's frame: compared with the truth after the
@@ -123,7 +118,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
     EXPECT_LT(rotation, 1.0) << q.name;  // measured 0.33-0.42 (the alignment from centres alone included)
     EXPECT_LT(centre, 0.01) << q.name;
   }
-  const JsonValue report = ParseJson(ReadText(dir.File("out/poses.json")), "poses.json");
+  const JsonValue report = ParseJson(testing::ReadFileText(dir.File("out/poses.json")), "poses.json");
   EXPECT_EQ(report.Number("posed"), 6);
   const JsonValue* per_query = report.Find("per_query");
   ASSERT_NE(per_query, nullptr);
@@ -151,7 +146,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
   const auto eval = testing::RunRgm("eval localize --poses " + poses + " --model_path " + ws + "/sparse/0 --gt_path " +
                                     dir.File("gt") + " --image_path " + queries + " --report_path " + dir.File("eval.json"));
   ASSERT_EQ(eval.exit_code, 0) << eval.output;
-  const JsonValue e = ParseJson(ReadText(dir.File("eval.json")), "eval.json");
+  const JsonValue e = ParseJson(testing::ReadFileText(dir.File("eval.json")), "eval.json");
   EXPECT_EQ(e.Number("posed"), 6);
   EXPECT_EQ(e.Number("pairs"), 30);  // 5 queries in the truth x 6 model images
   EXPECT_GT(e.Number("auc5"), 85);

@@ -174,4 +174,9 @@ std::string SchemaText(const std::string& path) {
   return text;
 }
 
+std::string ReadFileText(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
 }  // namespace rgm::testing

@@ -48,6 +48,9 @@ void WriteJpegWithGps(const std::string& path, const std::string& jpeg, double l
 // fixtures of tests/db/schemas/ hold them.
 std::string SchemaText(const std::string& path);
 
+// A file's whole content ("" when it cannot be read).
+std::string ReadFileText(const std::string& path);
+
 // Lines of the output that are not progress or log lines (start with "[").
 int CountErrorLines(const std::string& output);
 
