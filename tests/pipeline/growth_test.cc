@@ -1,8 +1,9 @@
 // Models that grow: a workspace reconstructed from part of a rendered scene,
 // then given the rest, extends its model (colmap mapper --input_path) on the
 // rerun; the old images keep their poses within a stated bound, every image
-// lands on its true camera, a rerun killed while mapping keeps the model in
-// use, and --Mapper.from_scratch 1 maps every image again.
+// lands on its true camera, reruns killed while matching and while mapping
+// keep the model in use and end with the database of an uninterrupted one,
+// and --Mapper.from_scratch 1 maps every image again.
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -115,24 +116,33 @@ TEST(Growth, AddedImagesExtendTheModelAndTheOldPosesStay) {
   ExpectTrueCameras(before, data.ground_truth, 6, "the first 6 images");
 
   for (size_t k = 6; k < data.names.size(); ++k) fs::copy_file(all + "/" + data.names[k], images + "/" + data.names[k]);
-  // A rerun killed as its mapper runs: the model in use stays whole.
-  {
-    const std::vector<std::string> argv = {"reconstruct", "--image_path", images, "--workspace_path", ws,
-                                           "--ImageReader.single_camera", "1", "--Matcher.max_image_size", "256",
-                                           "--Matcher.threads", "1"};
-    const std::string log = dir.File("killed.log");
+  // The same workspace grown without interruption, beside it.
+  const std::string straight = dir.File("straight");
+  fs::copy(ws, straight, fs::copy_options::recursive);
+  const auto uninterrupted = testing::RunRgm(args.substr(0, args.find(" --workspace_path")) + " --workspace_path " +
+                                             straight + args.substr(args.find(" --ImageReader")));
+  ASSERT_EQ(uninterrupted.exit_code, 0) << uninterrupted.output;
+  // Reruns killed as they match the new pairs, then as the mapper extends
+  // the model: the model in use stays whole each time.
+  const std::vector<std::string> argv = {"reconstruct", "--image_path", images, "--workspace_path", ws,
+                                         "--ImageReader.single_camera", "1", "--Matcher.max_image_size", "256",
+                                         "--Matcher.threads", "1"};
+  int kills = 0;
+  for (const char* moment : {"matching [", "running colmap mapper on the model"}) {
+    const std::string log = dir.File("killed" + std::to_string(kills) + ".log");
     const pid_t pid = testing::SpawnRgm(argv, log);
     ASSERT_GE(pid, 0);
     int status = 0;
     bool finished = false;
-    while (!finished && testing::ReadFileText(log).find("running colmap mapper on the model") == std::string::npos) {
+    while (!finished && testing::ReadFileText(log).find(moment) == std::string::npos) {
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
       finished = waitpid(pid, &status, WNOHANG) == pid;
     }
-    ASSERT_FALSE(finished) << "the rerun ended before it extended the model; log " << log;
+    ASSERT_FALSE(finished) << "the rerun ended before '" << moment << "'; log " << log;
     kill(pid, SIGKILL);
     waitpid(pid, &status, 0);
-    EXPECT_EQ(ReadModel(ws + "/sparse/0").images.size(), 6u);
+    ++kills;
+    EXPECT_EQ(ReadModel(ws + "/sparse/0").images.size(), 6u) << "after the kill at '" << moment << "'";
   }
   const auto grown = testing::RunRgm(args);
   ASSERT_EQ(grown.exit_code, 0) << grown.output;
@@ -151,6 +161,9 @@ TEST(Growth, AddedImagesExtendTheModelAndTheOldPosesStay) {
   EXPECT_EQ(extended->Number("images_before"), 6);
   EXPECT_EQ(extended->Number("images_added"), 3);
   EXPECT_GT(extended->Number("observations_carried"), 0.9 * extended->Number("observations_before"));
+  // The killed and resumed reruns end with the uninterrupted one's database.
+  EXPECT_EQ(testing::DumpDatabase(ws + "/database.db"), testing::DumpDatabase(straight + "/database.db"));
+  EXPECT_EQ(ReadModel(straight + "/sparse/0").images.size(), 9u);
 
   // The workspace complete, a repeat maps again from scratch, and so does the flag.
   const auto scratch = testing::RunRgm(args + " --Mapper.from_scratch 1");
