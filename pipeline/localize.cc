@@ -252,7 +252,8 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
     {
       ProfileScope part("./pose");
       out.pose = EstimateAbsolutePose(points2D, points3D, camera, known, o.pose);
-      if (!known && out.pose.posed && o.adopt_model_camera > 0) {
+      // An estimated or EXIF focal length (never given parameters) gives way to a model camera that agrees.
+      if ((!known || source == "EXIF") && out.pose.posed && o.adopt_model_camera > 0) {
         const double f = out.pose.camera.MeanFocalLength();
         for (const auto& [id, c] : model.cameras) {
           if (c.width != pixels.cols || c.height != pixels.rows ||
@@ -263,8 +264,8 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
           if (with_model.posed && with_model.inliers >= 0.98 * out.pose.inliers &&
               with_model.mean_error_px <= 1.05 * out.pose.mean_error_px) {
             std::ostringstream s;
-            s << "model camera " << id << ": its own estimate, " << std::fixed << std::setprecision(1) << f
-              << " px, agreed";
+            s << "model camera " << id << ": " << (known ? "its EXIF focal length, " : "its own estimate, ")
+              << std::fixed << std::setprecision(1) << f << " px, agreed";
             source = s.str();
             out.pose = with_model;
             out.focal_estimated = false;

@@ -32,8 +32,9 @@ struct LocalizeOptions {
   // Queries of a model camera's size take that camera (the same camera as the
   // model's photographs), instead of EXIF or an estimate.
   bool camera_from_model = false;
-  // A query whose focal length was estimated takes a model camera of its size
-  // when that camera's focal length is within this share of the estimate and
+  // A query whose focal length was estimated (or read from EXIF) takes a
+  // model camera of its size when that camera's focal length is within this
+  // share of it and
   // poses it as well (inliers at least 98 %, mean error at most 5 % more): the
   // model's camera, calibrated by many photographs, is the better estimate of
   // the same camera (measured on Herz-Jesus-P25's last third: pair AUC@5 90.0

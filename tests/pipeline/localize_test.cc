@@ -69,6 +69,13 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
     const testing::SyntheticDataset other = testing::RenderDataset(TestScene(11), {wide}, dir.File("wide"));
     fs::copy_file(dir.File("wide/" + other.names[0]), queries + "/wide.png");
   }
+  // View 5 again as a JPEG whose EXIF says 32 mm (35 mm equivalent): 292.6 px,
+  // 1.4 % from the model camera's self-calibrated focal length.
+  {
+    std::vector<uchar> jpeg;
+    cv::imencode(".jpg", cv::imread(all + "/" + data.names[5]), jpeg, {cv::IMWRITE_JPEG_QUALITY, 95});
+    testing::WriteJpegWithFocal35(queries + "/view_05_exif.jpg", std::string(jpeg.begin(), jpeg.end()), 32);
+  }
   cv::imwrite(queries + "/zz_blank.png", cv::Mat(240, 320, CV_8UC3, cv::Scalar(128, 128, 128)));
   const std::string ws = dir.File("ws");
   const auto built = testing::RunRgm("reconstruct --image_path " + images + " --workspace_path " + ws +
@@ -91,14 +98,14 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
                                    poses + kSmall);
   ASSERT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("zz_blank.png: not posed: "), std::string::npos) << run.output;
-  EXPECT_NE(run.output.find("6 of 7 queries posed"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("7 of 8 queries posed"), std::string::npos) << run.output;
   EXPECT_EQ(testing::ReadFileText(ws + "/sparse/0/images.bin") + testing::ReadFileText(ws + "/sparse/0/points3D.bin"), model_files)
       << "the model changed";
 
   // The poses, in the model's frame: compared with the truth after the
   // similarity that takes the model's centres to the true ones.
   const std::vector<ModelImage> posed = ReadPoses(poses);
-  ASSERT_EQ(posed.size(), 6u);
+  ASSERT_EQ(posed.size(), 7u);
   std::map<std::string, const ModelImage*> truth;
   for (const auto& [id, im] : data.ground_truth.images) truth[im.name] = &im;
   std::vector<Eigen::Vector3d> src, dst;
@@ -109,7 +116,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
   const Similarity sim = AlignPoints(src, dst);
   const double extent = 2 * 5.0 * std::sin(30 * M_PI / 180);  // the arc's chord
   for (const ModelImage& q : posed) {
-    if (q.name == "wide.png") continue;  // not in the truth (below)
+    if (q.name == "wide.png" || q.name == "view_05_exif.jpg") continue;  // not in the truth (below)
     ASSERT_TRUE(truth.count(q.name)) << q.name;
     const ModelImage& t = *truth.at(q.name);
     const double rotation = RotationAngleDeg(q.R() * sim.R.transpose() * t.R().transpose());
@@ -119,7 +126,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
     EXPECT_LT(centre, 0.01) << q.name;
   }
   const JsonValue report = ParseJson(testing::ReadFileText(dir.File("out/poses.json")), "poses.json");
-  EXPECT_EQ(report.Number("posed"), 6);
+  EXPECT_EQ(report.Number("posed"), 7);
   const JsonValue* per_query = report.Find("per_query");
   ASSERT_NE(per_query, nullptr);
   const JsonValue* first = per_query->Find(data.names[1]);
@@ -140,6 +147,9 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
   std::printf("focal lengths: model %.1f px (true %.1f), wide query %.1f px (true %.1f)\n", model_focal, 0.9 * 320,
               wide->Number("focal_length"), 0.7 * 320);
   EXPECT_NEAR(wide->Number("focal_length"), 0.7 * 320, 0.03 * 0.7 * 320);
+  // The EXIF focal length agrees with the model camera's: that camera taken.
+  EXPECT_NE(run.output.find("its EXIF focal length, 292.6 px, agreed"), std::string::npos) << run.output;
+  EXPECT_NEAR(per_query->Find("view_05_exif.jpg")->Number("focal_length"), model_focal, 0.01);
   EXPECT_NE(per_query->Find("zz_blank.png")->String("why"), "");
 
   // rgm eval localize reads the same files.
@@ -147,7 +157,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
                                     dir.File("gt") + " --image_path " + queries + " --report_path " + dir.File("eval.json"));
   ASSERT_EQ(eval.exit_code, 0) << eval.output;
   const JsonValue e = ParseJson(testing::ReadFileText(dir.File("eval.json")), "eval.json");
-  EXPECT_EQ(e.Number("posed"), 6);
+  EXPECT_EQ(e.Number("posed"), 7);
   EXPECT_EQ(e.Number("pairs"), 30);  // 5 queries in the truth x 6 model images
   EXPECT_GT(e.Number("auc5"), 85);
 }

@@ -125,6 +125,16 @@ void Dms(std::string* out, double degrees) {
   Rational(out, sec, 1000);
 }
 
+// `jpeg` with an APP1 Exif block of `tiff` right after its start-of-image marker, to `path`.
+void WriteJpegWithExif(const std::string& path, const std::string& jpeg, const std::string& tiff) {
+  const std::string exif = std::string("Exif\0\0", 6) + tiff;
+  std::string app1 = "\xff\xe1";
+  app1.push_back(static_cast<char>((exif.size() + 2) >> 8));
+  app1.push_back(static_cast<char>((exif.size() + 2) & 255));
+  std::ofstream out(path, std::ios::binary);
+  out << jpeg.substr(0, 2) << app1 << exif << jpeg.substr(2);
+}
+
 }  // namespace
 
 void WriteJpegWithGps(const std::string& path, const std::string& jpeg, double latitude, double longitude,
@@ -149,12 +159,22 @@ void WriteJpegWithGps(const std::string& path, const std::string& jpeg, double l
   Dms(&tiff, latitude);
   Dms(&tiff, longitude);
   Rational(&tiff, std::fabs(altitude), 100);
-  const std::string exif = std::string("Exif\0\0", 6) + tiff;
-  std::string app1 = "\xff\xe1";
-  app1.push_back(static_cast<char>((exif.size() + 2) >> 8));
-  app1.push_back(static_cast<char>((exif.size() + 2) & 255));
-  std::ofstream out(path, std::ios::binary);
-  out << jpeg.substr(0, 2) << app1 << exif << jpeg.substr(2);  // right after the start-of-image marker
+  WriteJpegWithExif(path, jpeg, tiff);
+}
+
+void WriteJpegWithFocal35(const std::string& path, const std::string& jpeg, int focal_35mm) {
+  // TIFF header, IFD0 (one entry: the Exif IFD at 26), the Exif IFD (one
+  // entry: FocalLengthIn35mmFilm, a SHORT).
+  std::string tiff = "II*";
+  tiff.push_back(0);
+  Put32(&tiff, 8);
+  Put16(&tiff, 1);
+  Entry(&tiff, 0x8769, 4, 1, 26);
+  Put32(&tiff, 0);
+  Put16(&tiff, 1);
+  Entry(&tiff, 0xa405, 3, 1, static_cast<uint32_t>(focal_35mm));
+  Put32(&tiff, 0);
+  WriteJpegWithExif(path, jpeg, tiff);
 }
 
 std::string SchemaText(const std::string& path) {

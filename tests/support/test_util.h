@@ -43,6 +43,9 @@ std::string DumpDatabase(const std::string& path);
 void WriteJpegWithGps(const std::string& path, const std::string& jpeg, double latitude, double longitude,
                       double altitude);
 
+// `jpeg` with an EXIF block carrying FocalLengthIn35mmFilm, to `path`.
+void WriteJpegWithFocal35(const std::string& path, const std::string& jpeg, int focal_35mm);
+
 // A database's schema as text: sqlite_master's statements in order
 // (SQLite's own tables and indexes left out) and its user_version, as the
 // fixtures of tests/db/schemas/ hold them.
