@@ -104,6 +104,10 @@ void LocalizeOptions::Check() const {
               "must be a folder of masks (NAME.png for image NAME)");
   if (output_path.empty()) RGM_USER_ERROR << "missing --output_path";
   if (workspace_path.empty() && model_path.empty()) RGM_USER_ERROR << "missing --workspace_path";
+  // The folders, before the network loads.
+  const std::string model = model_path.empty() ? (fs::path(workspace_path) / "sparse" / "0").string() : model_path;
+  if (!fs::is_directory(model, ec)) RGM_USER_ERROR << model << ": model folder does not exist";
+  if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": query folder does not exist";
 }
 
 LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& matcher) {
@@ -111,11 +115,11 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
   LocalizeOptions o = given;
   Timer total;
   if (o.model_path.empty()) o.model_path = (fs::path(o.workspace_path) / "sparse" / "0").string();
+  std::error_code ec;
+  if (!fs::is_directory(o.model_path, ec)) RGM_USER_ERROR << o.model_path << ": model folder does not exist";
   if (o.model_image_path.empty()) o.model_image_path = ModelImagePath(o.workspace_path);
   if (o.report_path.empty()) o.report_path = DefaultReportPath(o.output_path);
   if (o.anchors.min_certainty < 0) o.anchors.min_certainty = matcher.CertaintyThreshold();
-  std::error_code ec;
-  if (!fs::is_directory(o.model_path, ec)) RGM_USER_ERROR << o.model_path << ": model folder does not exist";
   if (!fs::is_directory(o.model_image_path, ec)) {
     RGM_USER_ERROR << o.model_image_path << ": the model's image folder does not exist (--model_image_path)";
   }
