@@ -152,6 +152,37 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
   EXPECT_NEAR(per_query->Find("view_05_exif.jpg")->Number("focal_length"), model_focal, 0.01);
   EXPECT_NE(per_query->Find("zz_blank.png")->String("why"), "");
 
+  // With --ImageReader.mask_path every query needs its mask: one missing is
+  // named before any query is matched.
+  fs::create_directories(dir.File("no_masks"));
+  const auto unmasked = testing::RunRgm("localize --workspace_path " + ws + " --image_path " + queries +
+                                        " --output_path " + dir.File("masked.txt") + " --ImageReader.mask_path " +
+                                        dir.File("no_masks") + kSmall);
+  EXPECT_NE(unmasked.exit_code, 0);
+  EXPECT_NE(unmasked.output.find(dir.File("no_masks") + "/" + data.names[1] + ".png"), std::string::npos)
+      << unmasked.output;
+  EXPECT_EQ(unmasked.output.find("localizing ["), std::string::npos) << unmasked.output;
+
+  // Masks given: a query with its left half masked is posed from fewer correspondences.
+  fs::create_directories(dir.File("masks"));
+  for (const std::string& name : ListImages(queries)) {
+    const cv::Size size = ReadImageSize(queries + "/" + name);
+    cv::Mat m(size, CV_8U, cv::Scalar(255));
+    if (name == data.names[5]) m(cv::Rect(0, 0, size.width / 2, size.height)).setTo(0);
+    ASSERT_TRUE(cv::imwrite(dir.File("masks/" + name + ".png"), m));
+  }
+  const auto masked = testing::RunRgm("localize --workspace_path " + ws + " --image_path " + queries +
+                                      " --output_path " + dir.File("masked.txt") + " --ImageReader.mask_path " +
+                                      dir.File("masks") + kSmall);
+  ASSERT_EQ(masked.exit_code, 0) << masked.output;
+  const JsonValue masked_report = ParseJson(testing::ReadFileText(dir.File("masked.json")), "masked.json");
+  EXPECT_EQ(masked_report.Number("posed"), 7);
+  const double all_half = per_query->Find(data.names[5])->Number("correspondences");
+  const double one_half = masked_report.Find("per_query")->Find(data.names[5])->Number("correspondences");
+  std::printf("%s: %.0f correspondences, %.0f with its left half masked\n", data.names[5].c_str(), all_half, one_half);
+  EXPECT_LT(one_half, 0.75 * all_half);
+  EXPECT_GT(one_half, 0.1 * all_half);
+
   // rgm eval localize reads the same files.
   const auto eval = testing::RunRgm("eval localize --poses " + poses + " --model_path " + ws + "/sparse/0 --gt_path " +
                                     dir.File("gt") + " --image_path " + queries + " --report_path " + dir.File("eval.json"));
