@@ -34,34 +34,40 @@ struct ModelView {
   std::unordered_map<uint64_t, int64_t> point_of;  // ExactPointKey -> point3D id
 };
 
-// The camera of a query of `size`; *known: its focal length is given (the
-// user's parameters, a model camera, EXIF), not to be estimated.
-Camera QueryCamera(const std::string& path, const cv::Size& size, const LocalizeOptions& o, const Model& model,
-                   bool* known, std::string* source) {
+// Where a query's camera came from. Given parameters and a model camera are
+// kept; an EXIF focal length or an estimate may give way to a model camera
+// that agrees (LocalizeOptions::adopt_model_camera).
+enum class CameraSource { kGiven, kModel, kExif, kEstimated };
+
+struct QueryCamera {
+  Camera camera;
+  CameraSource source = CameraSource::kEstimated;
+  std::string label;  // for the log: "given", "model camera 1", "EXIF", "estimated", ...
+  bool FocalKnown() const { return source != CameraSource::kEstimated; }
+};
+
+// The camera of a query of `size`, in the order of LocalizeOptions.
+QueryCamera CameraOfQuery(const std::string& path, const cv::Size& size, const LocalizeOptions& o,
+                          const Model& model) {
   const int model_id = static_cast<int>(CameraModelByName(o.reader.camera_model).id);
-  *known = true;
   if (!o.reader.camera_params.empty()) {
     Camera c = MakeCamera(model_id, size.width, size.height, 1.0);
     c.params = ParseCameraParams(o.reader.camera_params, model_id);
-    *source = "given";
-    return c;
+    return {c, CameraSource::kGiven, "given"};
   }
   if (o.camera_from_model) {
     for (const auto& [id, c] : model.cameras) {
       if (c.width == size.width && c.height == size.height) {
-        *source = "model camera " + std::to_string(id);
-        return c;
+        return {c, CameraSource::kModel, "model camera " + std::to_string(id)};
       }
     }
   }
   if (const auto exif = ReadExifFocalLengthPixels(path, size.width, size.height)) {
-    *source = "EXIF";
-    return MakeCamera(model_id, size.width, size.height, *exif);
+    return {MakeCamera(model_id, size.width, size.height, *exif), CameraSource::kExif, "EXIF"};
   }
-  *known = false;
-  *source = "estimated";
-  return MakeCamera(model_id, size.width, size.height,
-                    o.reader.default_focal_length_factor * std::max(size.width, size.height));
+  return {MakeCamera(model_id, size.width, size.height,
+                     o.reader.default_focal_length_factor * std::max(size.width, size.height)),
+          CameraSource::kEstimated, "estimated"};
 }
 
 std::string DefaultReportPath(const std::string& output_path) {
@@ -78,12 +84,13 @@ std::string ModelImagePath(const std::string& workspace_path) {
     RGM_USER_ERROR << report << ": no report of the reconstruction, which names its image folder: pass "
                    << "--model_image_path";
   }
-  std::ifstream in(report);
-  std::stringstream text;
-  text << in.rdbuf();
-  const std::string path = ParseJson(text.str(), report).String("image_path");
+  const std::string path = ReadJsonFile(report).String("image_path");
   if (path.empty()) RGM_USER_ERROR << report << ": names no image_path: pass --model_image_path";
   return path;
+}
+
+std::string ModelPathOf(const LocalizeOptions& o) {
+  return o.model_path.empty() ? (fs::path(o.workspace_path) / "sparse" / "0").string() : o.model_path;
 }
 
 }  // namespace
@@ -105,201 +112,245 @@ void LocalizeOptions::Check() const {
   if (output_path.empty()) RGM_USER_ERROR << "missing --output_path";
   if (workspace_path.empty() && model_path.empty()) RGM_USER_ERROR << "missing --workspace_path";
   // The folders, before the network loads.
-  const std::string model = model_path.empty() ? (fs::path(workspace_path) / "sparse" / "0").string() : model_path;
+  const std::string model = ModelPathOf(*this);
   if (!fs::is_directory(model, ec)) RGM_USER_ERROR << model << ": model folder does not exist";
   if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": query folder does not exist";
 }
 
-LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& matcher) {
-  given.Check();
-  LocalizeOptions o = given;
-  Timer total;
-  if (o.model_path.empty()) o.model_path = (fs::path(o.workspace_path) / "sparse" / "0").string();
+namespace {
+
+// One run of rgm localize. RunLocalize calls its steps in order.
+class LocalizeRun {
+ public:
+  LocalizeRun(const LocalizeOptions& given, DenseMatcherInterface& matcher)
+      : o_(given), matcher_(matcher),
+        prepared_(given.refinement.levels, static_cast<int64_t>(given.refinement.image_cache_mb) << 20) {}
+
+  void Settings();                // the options' defaults resolved, the output's folder made
+  void LoadModel();               // the model, each image's observed keypoints
+  void CheckInputs();             // every query and model image there before any matching
+  void Retrieve();                // each query's model images, most similar first
+  QueryPose Localize(size_t q);   // one query matched and posed
+  LocalizeResult Finish(std::vector<QueryPose> queries);  // the poses file and the report
+  size_t NumQueries() const { return names_.size(); }
+  const std::string& QueryName(size_t q) const { return names_[q]; }
+
+ private:
+  cv::Mat ModelPixels(int v) {
+    return *decoded_.Get(v, [&] { return ReadImage((fs::path(o_.model_image_path) / views_[v].image->name).string()); });
+  }
+  // The query's 2D-3D correspondences from its model images, each (query corner, point) once.
+  void Correspond(size_t q, const cv::Mat& pixels, const RefinementImage& grey, const cv::Mat& mask, QueryPose* out,
+                  std::vector<Eigen::Vector2d>* points2D, std::vector<Eigen::Vector3d>* points3D);
+  // An EXIF or estimated focal length gives way to a model camera of the
+  // query's size that agrees and poses it as well; true when one did.
+  bool AdoptModelCamera(const cv::Size& size, const std::vector<Eigen::Vector2d>& points2D,
+                        const std::vector<Eigen::Vector3d>& points3D, QueryCamera* camera, AbsolutePose* pose) const;
+
+  LocalizeOptions o_;
+  DenseMatcherInterface& matcher_;
+  Timer total_;
+  Model model_;
+  std::unordered_map<int64_t, Eigen::Vector3d> xyz_;
+  std::vector<ModelView> views_;
+  std::vector<std::string> names_;
+  std::vector<std::vector<int>> neighbors_;
+  LruCache<int, cv::Mat> decoded_{256ll << 20, [](const cv::Mat& m) { return static_cast<int64_t>(m.total() * m.elemSize()); }};
+  RefinementImageCache prepared_;
+};
+
+void LocalizeRun::Settings() {
+  o_.model_path = ModelPathOf(o_);
+  if (o_.model_image_path.empty()) o_.model_image_path = ModelImagePath(o_.workspace_path);
+  if (o_.report_path.empty()) o_.report_path = DefaultReportPath(o_.output_path);
+  if (o_.anchors.min_certainty < 0) o_.anchors.min_certainty = matcher_.CertaintyThreshold();
   std::error_code ec;
-  if (!fs::is_directory(o.model_path, ec)) RGM_USER_ERROR << o.model_path << ": model folder does not exist";
-  if (o.model_image_path.empty()) o.model_image_path = ModelImagePath(o.workspace_path);
-  if (o.report_path.empty()) o.report_path = DefaultReportPath(o.output_path);
-  if (o.anchors.min_certainty < 0) o.anchors.min_certainty = matcher.CertaintyThreshold();
-  if (!fs::is_directory(o.model_image_path, ec)) {
-    RGM_USER_ERROR << o.model_image_path << ": the model's image folder does not exist (--model_image_path)";
+  if (!fs::is_directory(o_.model_image_path, ec)) {
+    RGM_USER_ERROR << o_.model_image_path << ": the model's image folder does not exist (--model_image_path)";
   }
-  {
-    const fs::path parent = fs::path(o.output_path).parent_path();
-    if (!parent.empty()) fs::create_directories(parent, ec);
-    if (ec) RGM_USER_ERROR << o.output_path << ": cannot create its folder (" << ec.message() << ")";
-  }
-  const Model model = ReadModel(o.model_path);
-  if (model.images.size() < 2) RGM_USER_ERROR << o.model_path << ": the model has fewer than 2 registered images";
-  std::unordered_map<int64_t, Eigen::Vector3d> xyz;
-  for (const ModelPoint& p : model.points) xyz[p.point3D_id] = p.xyz;
-  std::vector<ModelView> views;
-  for (const auto& [id, image] : model.images) {
+  const fs::path parent = fs::path(o_.output_path).parent_path();
+  if (!parent.empty()) fs::create_directories(parent, ec);
+  if (ec) RGM_USER_ERROR << o_.output_path << ": cannot create its folder (" << ec.message() << ")";
+  matcher_.SetFullResolution(false);
+}
+
+void LocalizeRun::LoadModel() {
+  model_ = ReadModel(o_.model_path);
+  if (model_.images.size() < 2) RGM_USER_ERROR << o_.model_path << ": the model has fewer than 2 registered images";
+  for (const ModelPoint& p : model_.points) xyz_[p.point3D_id] = p.xyz;
+  for (const auto& [id, image] : model_.images) {
     ModelView v;
     v.image = &image;
     for (size_t k = 0; k < image.points2D.size(); ++k) {
-      if (k >= image.point3D_ids.size() || image.point3D_ids[k] < 0 || !xyz.count(image.point3D_ids[k])) continue;
+      if (k >= image.point3D_ids.size() || image.point3D_ids[k] < 0 || !xyz_.count(image.point3D_ids[k])) continue;
       const std::array<float, 2> a = {static_cast<float>(image.points2D[k].x()), static_cast<float>(image.points2D[k].y())};
       v.anchors.push_back(a);
       v.point_of[ExactPointKey(a[0], a[1])] = image.point3D_ids[k];
     }
-    views.push_back(std::move(v));
+    views_.push_back(std::move(v));
   }
+}
 
-  // Every query checked before any matching: readable, large enough, its mask there and of its size.
-  const std::vector<std::string> names = ListImages(o.image_path);
-  std::vector<cv::Size> sizes;
-  for (const std::string& name : names) {
-    const std::string path = (fs::path(o.image_path) / name).string();
-    sizes.push_back(ReadImageSize(path));
-    RequireMatchableSize(path, sizes.back());
-    if (!o.mask_path.empty()) ReadMask(o.mask_path, name, sizes.back());
+void LocalizeRun::CheckInputs() {
+  // Queries readable, large enough, their masks there and of their size.
+  names_ = ListImages(o_.image_path);
+  for (const std::string& name : names_) {
+    const std::string path = (fs::path(o_.image_path) / name).string();
+    const cv::Size size = ReadImageSize(path);
+    RequireMatchableSize(path, size);
+    if (!o_.mask_path.empty()) ReadMask(o_.mask_path, name, size);
   }
-  for (const ModelView& v : views) {
-    const std::string path = (fs::path(o.model_image_path) / v.image->name).string();
+  std::error_code ec;
+  for (const ModelView& v : views_) {
+    const std::string path = (fs::path(o_.model_image_path) / v.image->name).string();
     if (!fs::exists(path, ec)) {
-      RGM_USER_ERROR << path << ": an image of the model " << o.model_path << " is not in --model_image_path "
-                     << o.model_image_path;
+      RGM_USER_ERROR << path << ": an image of the model " << o_.model_path << " is not in --model_image_path "
+                     << o_.model_image_path;
     }
   }
-  LOG_INFO << names.size() << " queries against " << model.images.size() << " model images and "
-           << model.points.size() << " points (" << o.model_path << ")";
+  LOG_INFO << names_.size() << " queries against " << model_.images.size() << " model images and "
+           << model_.points.size() << " points (" << o_.model_path << ")";
+}
 
-  LruCache<int, cv::Mat> decoded(256ll << 20, [](const cv::Mat& m) { return static_cast<int64_t>(m.total() * m.elemSize()); });
-  const auto model_pixels = [&](int v) {
-    return *decoded.Get(v, [&] { return ReadImage((fs::path(o.model_image_path) / views[v].image->name).string()); });
-  };
-  RefinementImageCache prepared(o.refinement.levels, static_cast<int64_t>(o.refinement.image_cache_mb) << 20);
-  matcher.SetFullResolution(false);
-
-  // Retrieval: the queries' and the model images' descriptors together.
-  const int m = static_cast<int>(views.size());
-  std::vector<std::vector<int>> neighbors(names.size());
-  if (m <= o.max_neighbors) {
-    for (auto& n : neighbors) {
+void LocalizeRun::Retrieve() {
+  // The queries' and the model images' descriptors together (one vocabulary).
+  const int m = static_cast<int>(views_.size());
+  neighbors_.assign(names_.size(), {});
+  if (m <= o_.max_neighbors) {
+    for (auto& n : neighbors_) {
       for (int v = 0; v < m; ++v) n.push_back(v);
     }
-  } else {
-    ProfileScope scope("localize/retrieval");
-    ProgressBar bar("retrieval features", m + static_cast<int64_t>(names.size()), "images");
-    std::vector<cv::Mat> local;
-    for (int v = 0; v < m; ++v) {
-      local.push_back(matcher.LocalFeatures({views[v].image->name, model_pixels(v)}));
-      bar.Advance(1, views[v].image->name);
-    }
-    for (const std::string& name : names) {
-      local.push_back(matcher.LocalFeatures({"query:" + name, ReadImage((fs::path(o.image_path) / name).string())}));
-      bar.Advance(1, name);
-    }
-    bar.Finish();
-    const cv::Mat d = GlobalDescriptors(local, o.retrieval);
-    for (size_t q = 0; q < names.size(); ++q) {
-      std::vector<std::pair<double, int>> scored;
-      for (int v = 0; v < m; ++v) scored.emplace_back(-d.row(m + static_cast<int>(q)).dot(d.row(v)), v);
-      std::sort(scored.begin(), scored.end());
-      for (int k = 0; k < o.max_neighbors; ++k) neighbors[q].push_back(scored[k].second);
-    }
+    return;
   }
-
-  LocalizeResult result;
-  ProgressBar bar("localizing", static_cast<int64_t>(names.size()), "queries");
-  for (size_t q = 0; q < names.size(); ++q) {
-    ProfileScope scope("localize/queries");
-    Timer timer;
-    QueryPose out;
-    out.name = names[q];
-    const std::string path = (fs::path(o.image_path) / names[q]).string();
-    const cv::Mat pixels = ReadImage(path);
-    const RefinementImage grey_q(pixels, o.refinement.levels);
-    const cv::Mat mask_q = o.mask_path.empty() ? cv::Mat() : ReadMask(o.mask_path, names[q], pixels.size());
-    AnchorOptions anchor_options = o.anchors;
-    AnchorPoints anchors_q;
-    if (o.snap) {
-      anchors_q = KeepUnmasked(DetectAnchors(grey_q, o.anchors), mask_q);
-    } else {
-      anchor_options.keep_unsnapped = true;  // the refined ends, no corners to snap to
-    }
-    bool known = false;
-    std::string source;
-    const Camera camera = QueryCamera(path, pixels.size(), o, model, &known, &source);
-    out.focal_estimated = !known;
-    // 2D-3D correspondences, each (query corner, point) once.
-    std::map<std::pair<uint64_t, int64_t>, size_t> seen;
-    std::vector<Eigen::Vector2d> points2D;
-    std::vector<Eigen::Vector3d> points3D;
-    for (int v : neighbors[q]) {
-      if (static_cast<int>(out.neighbors.size()) >= o.num_neighbors &&
-          static_cast<int>(points2D.size()) >= o.enough_correspondences) {
-        break;
-      }
-      const ModelView& view = views[v];
-      out.neighbors.push_back(view.image->name);
-      const cv::Mat model_image = model_pixels(v);
-      DenseMatch dense;
-      {
-        ProfileScope part("./matcher");
-        dense = matcher.Match({view.image->name, model_image}, {"query:" + names[q], pixels});
-      }
-      ProfileScope part("./look-up and refinement");
-      const auto grey_m = prepared.Get(v, [&] { return model_image; });
-      AnchorMatchStats stats;
-      auto matches = MatchAnchors(dense, view.anchors, anchors_q, *grey_m, grey_q, anchor_options, o.refinement, &stats);
-      DropMaskedMatches(&matches, cv::Mat(), mask_q);
-      out.matches += static_cast<int>(matches.size());
-      for (const Correspondence& c : matches) {
-        const auto it = view.point_of.find(ExactPointKey(c.x1, c.y1));
-        if (it == view.point_of.end()) continue;
-        if (!seen.emplace(std::make_pair(ExactPointKey(c.x2, c.y2), it->second), points2D.size()).second) continue;
-        points2D.emplace_back(c.x2, c.y2);
-        points3D.push_back(xyz.at(it->second));
-      }
-    }
-    {
-      ProfileScope part("./pose");
-      out.pose = EstimateAbsolutePose(points2D, points3D, camera, known, o.pose);
-      // An estimated or EXIF focal length (never given parameters) gives way to a model camera that agrees.
-      if ((!known || source == "EXIF") && out.pose.posed && o.adopt_model_camera > 0) {
-        const double f = out.pose.camera.MeanFocalLength();
-        for (const auto& [id, c] : model.cameras) {
-          if (c.width != pixels.cols || c.height != pixels.rows ||
-              std::abs(c.MeanFocalLength() - f) > o.adopt_model_camera * f) {
-            continue;
-          }
-          const AbsolutePose with_model = EstimateAbsolutePose(points2D, points3D, c, true, o.pose);
-          if (with_model.posed && with_model.inliers >= 0.98 * out.pose.inliers &&
-              with_model.mean_error_px <= 1.05 * out.pose.mean_error_px) {
-            std::ostringstream s;
-            s << "model camera " << id << ": " << (known ? "its EXIF focal length, " : "its own estimate, ")
-              << std::fixed << std::setprecision(1) << f << " px, agreed";
-            source = s.str();
-            out.pose = with_model;
-            out.focal_estimated = false;
-            break;
-          }
-        }
-      }
-    }
-    out.seconds = timer.ElapsedSeconds();
-    std::ostringstream line;
-    line << std::fixed << std::setprecision(1);
-    if (out.pose.posed) {
-      ++result.posed;
-      line << names[q] << ": posed, " << out.pose.inliers << " of " << out.pose.correspondences
-           << " correspondences inliers (mean " << std::setprecision(2) << out.pose.mean_error_px << " px; "
-           << out.neighbors.size() << " model images), f " << std::setprecision(1)
-           << out.pose.camera.MeanFocalLength() << " px (" << source << "), " << out.seconds << " s";
-      LOG_INFO << line.str();
-    } else {
-      line << names[q] << ": not posed: " << out.pose.why << " (" << out.matches << " matches with "
-           << out.neighbors.size() << " model images)";
-      LOG_WARN << line.str();
-    }
-    result.queries.push_back(std::move(out));
-    bar.Advance(1, names[q]);
+  ProfileScope scope("localize/retrieval");
+  ProgressBar bar("retrieval features", m + static_cast<int64_t>(names_.size()), "images");
+  std::vector<cv::Mat> local;
+  for (int v = 0; v < m; ++v) {
+    local.push_back(matcher_.LocalFeatures({views_[v].image->name, ModelPixels(v)}));
+    bar.Advance(1, views_[v].image->name);
+  }
+  for (const std::string& name : names_) {
+    local.push_back(matcher_.LocalFeatures({"query:" + name, ReadImage((fs::path(o_.image_path) / name).string())}));
+    bar.Advance(1, name);
   }
   bar.Finish();
-  WritePoses(result.queries, o.output_path);
-  result.seconds = total.ElapsedSeconds();
+  const cv::Mat d = GlobalDescriptors(local, o_.retrieval);
+  for (size_t q = 0; q < names_.size(); ++q) {
+    std::vector<std::pair<double, int>> scored;
+    for (int v = 0; v < m; ++v) scored.emplace_back(-d.row(m + static_cast<int>(q)).dot(d.row(v)), v);
+    std::sort(scored.begin(), scored.end());
+    for (int k = 0; k < o_.max_neighbors; ++k) neighbors_[q].push_back(scored[k].second);
+  }
+}
 
+void LocalizeRun::Correspond(size_t q, const cv::Mat& pixels, const RefinementImage& grey, const cv::Mat& mask,
+                             QueryPose* out, std::vector<Eigen::Vector2d>* points2D,
+                             std::vector<Eigen::Vector3d>* points3D) {
+  AnchorOptions anchor_options = o_.anchors;
+  AnchorPoints anchors_q;
+  if (o_.snap) {
+    anchors_q = KeepUnmasked(DetectAnchors(grey, o_.anchors), mask);
+  } else {
+    anchor_options.keep_unsnapped = true;  // the refined ends, no corners to snap to
+  }
+  std::map<std::pair<uint64_t, int64_t>, size_t> seen;
+  for (int v : neighbors_[q]) {
+    if (static_cast<int>(out->neighbors.size()) >= o_.num_neighbors &&
+        static_cast<int>(points2D->size()) >= o_.enough_correspondences) {
+      break;
+    }
+    const ModelView& view = views_[v];
+    out->neighbors.push_back(view.image->name);
+    const cv::Mat model_image = ModelPixels(v);
+    DenseMatch dense;
+    {
+      ProfileScope part("./matcher");
+      dense = matcher_.Match({view.image->name, model_image}, {"query:" + names_[q], pixels});
+    }
+    ProfileScope part("./look-up and refinement");
+    const auto grey_m = prepared_.Get(v, [&] { return model_image; });
+    AnchorMatchStats stats;
+    auto matches = MatchAnchors(dense, view.anchors, anchors_q, *grey_m, grey, anchor_options, o_.refinement, &stats);
+    DropMaskedMatches(&matches, cv::Mat(), mask);
+    out->matches += static_cast<int>(matches.size());
+    for (const Correspondence& c : matches) {
+      const auto it = view.point_of.find(ExactPointKey(c.x1, c.y1));
+      if (it == view.point_of.end()) continue;
+      if (!seen.emplace(std::make_pair(ExactPointKey(c.x2, c.y2), it->second), points2D->size()).second) continue;
+      points2D->emplace_back(c.x2, c.y2);
+      points3D->push_back(xyz_.at(it->second));
+    }
+  }
+}
+
+bool LocalizeRun::AdoptModelCamera(const cv::Size& size, const std::vector<Eigen::Vector2d>& points2D,
+                                   const std::vector<Eigen::Vector3d>& points3D, QueryCamera* camera,
+                                   AbsolutePose* pose) const {
+  const bool adoptable = camera->source == CameraSource::kExif || camera->source == CameraSource::kEstimated;
+  if (!adoptable || !pose->posed || o_.adopt_model_camera <= 0) return false;
+  const double f = pose->camera.MeanFocalLength();
+  for (const auto& [id, c] : model_.cameras) {
+    if (c.width != size.width || c.height != size.height || std::abs(c.MeanFocalLength() - f) > o_.adopt_model_camera * f) {
+      continue;
+    }
+    const AbsolutePose with_model = EstimateAbsolutePose(points2D, points3D, c, true, o_.pose);
+    if (!with_model.posed || with_model.inliers < 0.98 * pose->inliers ||
+        with_model.mean_error_px > 1.05 * pose->mean_error_px) {
+      continue;
+    }
+    std::ostringstream label;
+    label << "model camera " << id << ": "
+          << (camera->source == CameraSource::kExif ? "its EXIF focal length, " : "its own estimate, ") << std::fixed
+          << std::setprecision(1) << f << " px, agreed";
+    *camera = {c, CameraSource::kModel, label.str()};
+    *pose = with_model;
+    return true;
+  }
+  return false;
+}
+
+QueryPose LocalizeRun::Localize(size_t q) {
+  ProfileScope scope("localize/queries");
+  Timer timer;
+  QueryPose out;
+  out.name = names_[q];
+  const std::string path = (fs::path(o_.image_path) / names_[q]).string();
+  const cv::Mat pixels = ReadImage(path);
+  const RefinementImage grey(pixels, o_.refinement.levels);
+  const cv::Mat mask = o_.mask_path.empty() ? cv::Mat() : ReadMask(o_.mask_path, names_[q], pixels.size());
+  QueryCamera camera = CameraOfQuery(path, pixels.size(), o_, model_);
+  std::vector<Eigen::Vector2d> points2D;
+  std::vector<Eigen::Vector3d> points3D;
+  Correspond(q, pixels, grey, mask, &out, &points2D, &points3D);
+  {
+    ProfileScope part("./pose");
+    out.pose = EstimateAbsolutePose(points2D, points3D, camera.camera, camera.FocalKnown(), o_.pose);
+    AdoptModelCamera(pixels.size(), points2D, points3D, &camera, &out.pose);
+  }
+  out.focal_estimated = !camera.FocalKnown();
+  out.seconds = timer.ElapsedSeconds();
+  std::ostringstream line;
+  line << std::fixed << std::setprecision(1);
+  if (out.pose.posed) {
+    line << names_[q] << ": posed, " << out.pose.inliers << " of " << out.pose.correspondences
+         << " correspondences inliers (mean " << std::setprecision(2) << out.pose.mean_error_px << " px; "
+         << out.neighbors.size() << " model images), f " << std::setprecision(1) << out.pose.camera.MeanFocalLength()
+         << " px (" << camera.label << "), " << out.seconds << " s";
+    LOG_INFO << line.str();
+  } else {
+    line << names_[q] << ": not posed: " << out.pose.why << " (" << out.matches << " matches with "
+         << out.neighbors.size() << " model images)";
+    LOG_WARN << line.str();
+  }
+  return out;
+}
+
+LocalizeResult LocalizeRun::Finish(std::vector<QueryPose> queries) {
+  LocalizeResult result;
+  result.queries = std::move(queries);
+  for (const QueryPose& p : result.queries) result.posed += p.pose.posed ? 1 : 0;
+  WritePoses(result.queries, o_.output_path);
+  result.seconds = total_.ElapsedSeconds();
   JsonObject per_query;
   for (const QueryPose& p : result.queries) {
     JsonObject j;
@@ -318,20 +369,39 @@ LocalizeResult RunLocalize(const LocalizeOptions& given, DenseMatcherInterface& 
     per_query.Add(p.name, j);
   }
   JsonObject report;
-  report.Add("model_path", o.model_path)
-      .Add("image_path", o.image_path)
-      .Add("poses_path", o.output_path)
+  report.Add("model_path", o_.model_path)
+      .Add("image_path", o_.image_path)
+      .Add("poses_path", o_.output_path)
       .Add("queries", static_cast<int64_t>(result.queries.size()))
       .Add("posed", result.posed)
       .Add("seconds", result.seconds)
       .Add("seconds_per_query", result.queries.empty() ? 0.0 : result.seconds / result.queries.size())
       .Add("per_query", per_query)
       .AddJson("profile", Profile::Global().Json());
-  WriteFileAtomically(o.report_path, report.Document());
-  result.report_path = o.report_path;
+  WriteFileAtomically(o_.report_path, report.Document());
+  result.report_path = o_.report_path;
   LOG_INFO << result.posed << " of " << result.queries.size() << " queries posed in "
-           << FormatDuration(result.seconds) << "; poses " << o.output_path << ", report " << o.report_path;
+           << FormatDuration(result.seconds) << "; poses " << o_.output_path << ", report " << o_.report_path;
   return result;
+}
+
+}  // namespace
+
+LocalizeResult RunLocalize(const LocalizeOptions& options, DenseMatcherInterface& matcher) {
+  options.Check();
+  LocalizeRun run(options, matcher);
+  run.Settings();
+  run.LoadModel();
+  run.CheckInputs();
+  run.Retrieve();
+  std::vector<QueryPose> queries;
+  ProgressBar bar("localizing", static_cast<int64_t>(run.NumQueries()), "queries");
+  for (size_t q = 0; q < run.NumQueries(); ++q) {
+    queries.push_back(run.Localize(q));
+    bar.Advance(1, run.QueryName(q));
+  }
+  bar.Finish();
+  return run.Finish(std::move(queries));
 }
 
 void WritePoses(const std::vector<QueryPose>& queries, const std::string& path) {
