@@ -1,5 +1,4 @@
 #include "matcher/alignment.h"
-#include "matcher/masks.h"
 
 #include <algorithm>
 #include <cmath>
@@ -55,7 +54,6 @@ using alignment_internal::LocalScale;
 using alignment_internal::LocalRotationDeg;
 using alignment_internal::Plausible;
 using alignment_internal::FitHomography;
-using alignment_internal::MakeDetector;
 
 
 namespace {
@@ -102,49 +100,6 @@ PairAligner::PairAligner(const AlignmentOptions& options)
         return bytes;
       }) {
   options_.Check();
-}
-
-std::shared_ptr<const PairAligner::Features> PairAligner::FeaturesOf(const ImageView& image) {
-  const auto detect = [&] {
-    ProfileScope scope("./features");
-    Features f;
-    cv::Mat grey = ToRgb8(image.pixels);
-    cv::cvtColor(grey, grey, cv::COLOR_RGB2GRAY);
-    const double s = std::min(1.0, static_cast<double>(options_.feature_image_size) / std::max(grey.cols, grey.rows));
-    if (s < 1.0) cv::resize(grey, grey, cv::Size(), s, s, cv::INTER_AREA);
-    const double fx = static_cast<double>(grey.cols) / image.pixels.cols;
-    const double fy = static_cast<double>(grey.rows) / image.pixels.rows;
-    std::vector<cv::KeyPoint> keypoints;
-    cv::Mat descriptors;
-    MakeDetector(options_)->detectAndCompute(grey, cv::noArray(), keypoints, descriptors);
-    const cv::Mat mask = mask_of_ && !image.name.empty() ? mask_of_(image.name) : cv::Mat();
-    for (size_t n = 0; n < keypoints.size(); ++n) {
-      const cv::KeyPoint& k = keypoints[n];
-      const cv::Point2f p(static_cast<float>((k.pt.x + 0.5) / fx - 0.5), static_cast<float>((k.pt.y + 0.5) / fy - 0.5));
-      if (!Unmasked(mask, ToColmapPixel(p.x), ToColmapPixel(p.y))) continue;
-      f.points.push_back(p);
-      f.sizes.push_back(static_cast<float>(k.size / std::sqrt(fx * fy)));
-      f.angles.push_back(k.angle);
-      if (!mask.empty()) f.descriptors.push_back(descriptors.row(static_cast<int>(n)));
-    }
-    if (mask.empty()) f.descriptors = descriptors;
-    if (f.descriptors.type() == CV_32F) {
-      // RootSIFT (Arandjelovic and Zisserman; COLMAP's default): the square root of the L1-normalised
-      // descriptor, of unit length, so that dot products rank as distances do.
-      for (int r = 0; r < f.descriptors.rows; ++r) {
-        float* d = f.descriptors.ptr<float>(r);
-        double sum = 0;
-        for (int c = 0; c < f.descriptors.cols; ++c) sum += std::abs(d[c]);
-        const double inv = sum > 0 ? 1.0 / sum : 0.0;
-        for (int c = 0; c < f.descriptors.cols; ++c) d[c] = static_cast<float>(std::sqrt(std::abs(d[c]) * inv));
-      }
-    }
-    return f;
-  };
-  if (image.name.empty()) return std::make_shared<const Features>(detect());
-  std::ostringstream key;
-  key << image.name << '\n' << image.pixels.cols << 'x' << image.pixels.rows;
-  return features_.Get(key.str(), detect);
 }
 
 FeaturePairs PairAligner::FeaturePairsOf(const ImageView& a, const ImageView& b) {
