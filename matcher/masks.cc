@@ -14,13 +14,18 @@ std::string MaskPath(const std::string& mask_dir, const std::string& image_name)
   return (fs::path(mask_dir) / (image_name + ".png")).string();
 }
 
-cv::Mat ReadMask(const std::string& mask_dir, const std::string& image_name, const cv::Size& size) {
+std::string RequireMask(const std::string& mask_dir, const std::string& image_name) {
   const std::string path = MaskPath(mask_dir, image_name);
   std::error_code ec;
   if (!fs::is_regular_file(path, ec)) {
     RGM_USER_ERROR << path << ": the mask of " << image_name << " does not exist (--ImageReader.mask_path " << mask_dir
                    << " needs DIR/NAME.png for every image)";
   }
+  return path;
+}
+
+cv::Mat ReadMask(const std::string& mask_dir, const std::string& image_name, const cv::Size& size) {
+  const std::string path = RequireMask(mask_dir, image_name);
   cv::Mat mask = cv::imread(path, cv::IMREAD_UNCHANGED);
   if (mask.empty()) RGM_USER_ERROR << path << ": cannot be read as an image (the mask of " << image_name << ")";
   if (mask.cols != size.width || mask.rows != size.height) {

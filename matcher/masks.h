@@ -14,6 +14,9 @@ namespace rgm {
 // DIR/NAME.png (NAME with its own extension and sub-folders, as COLMAP).
 std::string MaskPath(const std::string& mask_dir, const std::string& image_name);
 
+// DIR/NAME.png, which must exist: UserError naming it otherwise.
+std::string RequireMask(const std::string& mask_dir, const std::string& image_name);
+
 // The mask of an image of `size`, one byte per pixel (0: ignored). UserError
 // naming the file when it is missing, unreadable, or of another size.
 cv::Mat ReadMask(const std::string& mask_dir, const std::string& image_name, const cv::Size& size);

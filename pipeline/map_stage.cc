@@ -168,6 +168,16 @@ std::vector<std::string> MapperArgs(const std::string& database_path, const MapS
   return OptionArgs(options);
 }
 
+// --bundle_adjust 1, or --BundleAdjustment.* given (the user asked for the
+// bundle adjuster): colmap bundle_adjuster on the model, timed into stats.
+void BundleAdjustIfAsked(const MapStageOptions& o, const fs::path& model, const char* which, MapStats* stats) {
+  if (!o.bundle_adjust && o.colmap.ba_options.empty()) return;
+  Timer timer;
+  LOG_INFO << "running colmap bundle_adjuster on the " << which << " model";
+  RunBundleAdjuster(o.colmap, model.string());
+  stats->seconds_bundle_adjuster = timer.ElapsedSeconds();
+}
+
 MapStats RunIncremental(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& o) {
   MapStats stats;
@@ -188,13 +198,7 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
 
   stats.num_models = LargestModelFirst(sparse, "colmap mapper", o.colmap.log_path);
   const fs::path zero = sparse / "0";
-  // --BundleAdjustment.* given: the user asked for the bundle adjuster.
-  if (o.bundle_adjust || !o.colmap.ba_options.empty()) {
-    timer.Restart();
-    LOG_INFO << "running colmap bundle_adjuster on the largest model";
-    RunBundleAdjuster(o.colmap, zero.string());
-    stats.seconds_bundle_adjuster = timer.ElapsedSeconds();
-  }
+  BundleAdjustIfAsked(o, zero, "largest", &stats);
   if (o.retriangulation_max_error > 0) {
     // Second pass: tracks merged, completed and filtered at a tighter
     // threshold on the finished model, then adjusted again.
@@ -226,10 +230,17 @@ MapStats RunIncremental(const std::string& database_path, const std::string& ima
   return stats;
 }
 
-// The workspace's model, when this run extends it: read, its images found in
-// the database under the same ids. Empty when it maps from scratch, saying why.
-std::optional<Model> ModelToExtend(const std::string& database_path, const std::string& workspace_path,
-                                   const MapStageOptions& o, int* images_to_add) {
+// The workspace's model when this run extends it, and the database's images
+// by id (the model's among them under the same ids).
+struct Extension {
+  Model model;
+  std::map<int64_t, std::string> names;
+  int ImagesToAdd() const { return static_cast<int>(names.size() - model.images.size()); }
+};
+
+// Empty when the run maps from scratch, saying why.
+std::optional<Extension> ModelToExtend(const std::string& database_path, const std::string& workspace_path,
+                                       const MapStageOptions& o) {
   const fs::path zero = fs::path(workspace_path) / "sparse" / "0";
   std::error_code ec;
   if (o.from_scratch || !fs::is_directory(zero, ec)) return std::nullopt;
@@ -250,24 +261,25 @@ std::optional<Model> ModelToExtend(const std::string& database_path, const std::
       return std::nullopt;
     }
   }
-  *images_to_add = static_cast<int>(names.size() - model.images.size());
-  if (*images_to_add == 0 || model.images.empty()) {
+  Extension extension{std::move(model), std::move(names)};
+  if (extension.ImagesToAdd() == 0 || extension.model.images.empty()) {
     LOG_INFO << "the model in " << zero.string() << " holds every image of the database: mapping again from scratch";
     return std::nullopt;
   }
-  return model;
+  return extension;
 }
 
 // colmap mapper --input_path on the workspace's model, its observations
 // carried onto the database's keypoints first; swapped in for WS/sparse only
 // when every image of the old model is still in it.
-MapStats ExtendModel(const Model& old, int images_to_add, const std::string& database_path,
-                     const std::string& image_path, const std::string& workspace_path, const MapStageOptions& o) {
+MapStats ExtendModel(const Extension& extension, const std::string& database_path, const std::string& image_path,
+                     const std::string& workspace_path, const MapStageOptions& o) {
+  const Model& old = extension.model;
   MapStats stats;
   GrowthStats& g = stats.growth;
   g.images_before = static_cast<int>(old.images.size());
-  g.images_to_add = images_to_add;
-  LOG_INFO << "extending the model of " << g.images_before << " images with the " << images_to_add
+  g.images_to_add = extension.ImagesToAdd();
+  LOG_INFO << "extending the model of " << g.images_before << " images with the " << g.images_to_add
            << " images of the database it lacks (colmap mapper --input_path; --Mapper.from_scratch 1 maps every "
            << "image again)";
   StagedFolder staged((fs::path(workspace_path) / "sparse").string());
@@ -298,12 +310,7 @@ MapStats ExtendModel(const Model& old, int images_to_add, const std::string& dat
   stats.seconds_mapper = timer.ElapsedSeconds();
   std::error_code ec;
   fs::remove_all(input, ec);
-  if (o.bundle_adjust || !o.colmap.ba_options.empty()) {
-    timer.Restart();
-    LOG_INFO << "running colmap bundle_adjuster on the extended model";
-    RunBundleAdjuster(o.colmap, zero.string());
-    stats.seconds_bundle_adjuster = timer.ElapsedSeconds();
-  }
+  BundleAdjustIfAsked(o, zero, "extended", &stats);
   const Model grown = ReadModel(zero.string());
   int lost = 0;
   for (const auto& [id, image] : old.images) lost += grown.images.count(id) ? 0 : 1;
@@ -312,12 +319,12 @@ MapStats ExtendModel(const Model& old, int images_to_add, const std::string& dat
                    << "extended model: the model in use is kept (log: " << o.colmap.log_path
                    << "; --Mapper.from_scratch 1 maps every image again)";
   }
-  for (const Image& im : Database(database_path).ReadAllImages()) {
-    if (old.images.count(im.image_id)) continue;
-    if (grown.images.count(im.image_id)) {
+  for (const auto& [id, name] : extension.names) {
+    if (old.images.count(id)) continue;
+    if (grown.images.count(id)) {
       ++g.images_added;
     } else {
-      g.not_registered.push_back(im.name);
+      g.not_registered.push_back(name);
     }
   }
   g.old_poses = ComparePoses(old, grown);
@@ -325,7 +332,7 @@ MapStats ExtendModel(const Model& old, int images_to_add, const std::string& dat
   stats.num_models = 1;
   stats.summary = Summarise(grown);
   staged.Commit();
-  LOG_INFO << "model 0 extended: " << g.images_added << " of " << images_to_add << " images added, "
+  LOG_INFO << "model 0 extended: " << g.images_added << " of " << g.images_to_add << " images added, "
            << stats.summary.num_images << " images, " << stats.summary.num_points << " points; the old images moved "
            << "by at most " << std::setprecision(3) << g.old_poses.max_rotation_deg << " degrees and "
            << 100 * g.old_poses.max_centre_share << " % of the scene (median " << g.old_poses.median_rotation_deg
@@ -366,9 +373,8 @@ void MapStageOptions::Check() const {
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& map) {
   map.Check();
-  int images_to_add = 0;
-  if (const auto old = ModelToExtend(database_path, workspace_path, map, &images_to_add)) {
-    return ExtendModel(*old, images_to_add, database_path, image_path, workspace_path, map);
+  if (const auto extension = ModelToExtend(database_path, workspace_path, map)) {
+    return ExtendModel(*extension, database_path, image_path, workspace_path, map);
   }
   if (map.type == MapperType::kIncremental) return RunIncremental(database_path, image_path, workspace_path, map);
   if (map.type == MapperType::kGlomap) return RunGlomap(database_path, image_path, workspace_path, map);

@@ -57,8 +57,7 @@ class MatchRun {
     if (o_.mask_path.empty()) return cv::Mat();
     return *masks_.Get(index, [&] {
       ProfileScope scope("./read masks");
-      const cv::Mat& image = Read(index);
-      return ReadMask(o_.mask_path, names_[index], image.size());
+      return ReadMask(o_.mask_path, names_[index], sizes_[index]);
     });
   }
   std::shared_ptr<const RefinementImage> Prepared(int index) {
@@ -75,6 +74,7 @@ class MatchRun {
   LruCache<int, cv::Mat> masks_{kDecodedMb << 20, [](const cv::Mat& m) { return static_cast<int64_t>(m.total()); }};
   std::vector<Image> images_;
   std::vector<std::string> names_;
+  std::vector<cv::Size> sizes_;  // each image's, as its camera says (CheckImages holds them to the files)
   bool anchored_ = true, sharded_ = false, merging_shards_ = false, aligning_ = false, replace_ = false;
   std::string shard_path_, cache_path_, images_digest_, pair_list_;
   SettingsKey settings_, fingerprint_, settings_state_;

@@ -39,14 +39,7 @@ std::string CheckImages(Database& db, const std::vector<Image>& images, const st
                      << "' (removed, renamed, or the wrong --image_path?)";
     }
     std::string fingerprint = FileFingerprint(path);
-    if (!mask_path.empty()) {
-      const std::string mask = MaskPath(mask_path, im.name);
-      if (!fs::is_regular_file(mask, ec)) {
-        RGM_USER_ERROR << mask << ": the mask of " << im.name << " does not exist (--ImageReader.mask_path "
-                       << mask_path << " needs DIR/NAME.png for every image)";
-      }
-      fingerprint += " mask " + FileFingerprint(mask);
-    }
+    if (!mask_path.empty()) fingerprint += " mask " + FileFingerprint(RequireMask(mask_path, im.name));
     digest = Fnv1aField(Fnv1aField(digest, im.name), fingerprint);
     const auto seen = cache.ReadImageRecord(im.name);
     if (seen && seen->fingerprint == fingerprint) {

@@ -49,6 +49,9 @@ void MatchRun::Settings() {
   cache_ = std::make_unique<MatchCache>(cache_path_, settings_);
   images_digest_ = CheckImages(db_, images_, image_path_, *cache_, sharded_ || merging_shards_, o_.mask_path);
   if (!o_.mask_path.empty()) {
+    std::map<int64_t, cv::Size> camera_sizes;
+    for (const Camera& c : db_.ReadAllCameras()) camera_sizes[c.camera_id] = cv::Size(c.width, c.height);
+    for (const Image& im : images_) sizes_.push_back(camera_sizes.at(im.camera_id));
     aligner_.SetMasks([this](const std::string& name) {
       const auto it = std::find(names_.begin(), names_.end(), name);
       return it == names_.end() ? cv::Mat() : Mask(static_cast<int>(it - names_.begin()));

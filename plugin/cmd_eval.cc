@@ -317,11 +317,11 @@ int RunEvalLocalize(int argc, char** argv) {
   // The ground truth of the queries and the model's images, so that pairs are (query, model image) or (query, query).
   Model truth;
   int gt_queries = 0;
+  std::set<std::string> model_names;
+  for (const auto& [id, im] : model.images) model_names.insert(im.name);
   for (const auto& [id, im] : gt.images) {
-    bool in_model = false;
-    for (const auto& [mid, mim] : model.images) in_model |= mim.name == im.name;
     if (query_set.count(im.name)) ++gt_queries;
-    if (query_set.count(im.name) || in_model) truth.images[id] = im;
+    if (query_set.count(im.name) || model_names.count(im.name)) truth.images[id] = im;
   }
   if (gt_queries == 0) RGM_USER_ERROR << gt_path << ": holds none of the " << queries.size() << " queries";
   std::vector<PairPoseError> pairs;
@@ -336,7 +336,6 @@ int RunEvalLocalize(int argc, char** argv) {
   std::vector<Eigen::Vector3d> src, dst;
   std::map<std::string, const ModelImage*> truth_by_name;
   for (const auto& [id, im] : truth.images) truth_by_name[im.name] = &im;
-  Eigen::Matrix3d rotation_sum = Eigen::Matrix3d::Zero();
   for (const auto& [id, im] : combined.images) {
     if (query_set.count(im.name) || !truth_by_name.count(im.name)) continue;
     src.push_back(im.Center());

@@ -38,7 +38,6 @@ struct PoseResidual {
 // unknown one's relative to the principal point, f and k free.
 struct Frame {
   std::vector<Eigen::Vector2d> observed;
-  double f = 1, k = 0;
 };
 
 // The index of the first radial term of a model, -1 if none.
