@@ -64,7 +64,15 @@ void MatchRun::Pairs() {
   ProfileScope scope("match/1 pairs");
   // Retrieval: a global descriptor per image from the matcher's own features.
   cv::Mat descriptors;
-  if (o_.pairing.mode == PairingMode::kRetrieval) {
+  const PairingMode mode = ResolvedPairingMode(o_.pairing, static_cast<int>(names_.size()));
+  stats_.pairing = ChoiceName(PairingModeChoices(), mode);
+  if (o_.pairing.mode == PairingMode::kAuto) {
+    LOG_INFO << "pairs: auto: " << names_.size() << " images, "
+             << (mode == PairingMode::kRetrieval ? "more than" : "at most") << " --Retrieval.num_neighbors + 1 ("
+             << o_.pairing.retrieval.num_neighbors + 1 << "): " << stats_.pairing
+             << " (--match_type exhaustive matches every pair)";
+  }
+  if (mode == PairingMode::kRetrieval) {
     ProfileScope part("./retrieval descriptors");
     Timer retrieval_timer;
     ProgressBar retrieval_bar("retrieval features", static_cast<int64_t>(names_.size()), "images");
@@ -79,7 +87,7 @@ void MatchRun::Pairs() {
              << FormatDuration(retrieval_timer.ElapsedSeconds());
   }
   pairs_ = MakePairs(names_, o_.pairing, descriptors.empty() ? nullptr : &descriptors);
-  if (o_.pairing.mode == PairingMode::kRetrieval) {
+  if (mode == PairingMode::kRetrieval) {
     // The list in COLMAP's match-list format, for inspection or reuse (--match_type pairs).
     const std::string list_path = db_.path() + ".retrieval-pairs.txt";
     std::ostringstream list;

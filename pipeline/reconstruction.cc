@@ -129,7 +129,8 @@ RunReport& RunReport::Model(const MapStats& map) {
 }
 
 RunReport& RunReport::Matching(const MatchStats& match, int64_t matched_pairs, int64_t verified_pairs) {
-  json_.Add("matched_pairs", matched_pairs)
+  json_.Add("pairing", match.pairing)
+      .Add("matched_pairs", matched_pairs)
       .Add("verified_pairs", verified_pairs)
       .Add("keypoints", match.keypoints)
       .Add("refinement_input", match.refinement_input)

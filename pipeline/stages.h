@@ -129,6 +129,7 @@ struct WeakPairRecord {
 };
 
 struct MatchStats {
+  std::string pairing;     // the pairing mode the run used (--match_type auto resolved)
   int pairs_total = 0;
   int pairs_matched = 0;   // matched in this run
   int pairs_cached = 0;    // found in the cache from an earlier run (or in the merged shards)

@@ -131,7 +131,8 @@ int MatchCommand(int argc, char** argv, bool merge) {
   Database db(database_path);
   std::vector<std::string> names;
   for (const Image& im : db.ReadAllImages()) names.push_back(im.name);
-  if (o.pairing.mode != PairingMode::kRetrieval) MakePairs(names, o.pairing);  // bad pair lists fail before the model loads
+  // Bad pair lists fail before the model loads (retrieval's pairs need it).
+  if (ResolvedPairingMode(o.pairing, static_cast<int>(names.size())) != PairingMode::kRetrieval) MakePairs(names, o.pairing);
   Timer total;
   auto matcher = MakeMatcher(MatcherOptionsFor(o, matcher_options));
   if (!dense_store.empty()) {

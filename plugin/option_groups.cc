@@ -177,7 +177,9 @@ void AddKeypointOptions(OptionParser& p, MatchStageOptions* o) {
 }
 
 void AddPairingOptions(OptionParser& p, PairingOptions* o) {
-  p.Add("match_type", &o->mode, PairingModeChoices(), "which pairs (pairs: --match_list_path; retrieval: --Retrieval.*)");
+  p.Add("match_type", &o->mode, PairingModeChoices(),
+        "which pairs (auto: every pair up to --Retrieval.num_neighbors + 1 images, retrieval above; pairs: "
+        "--match_list_path; retrieval: --Retrieval.*)");
   p.Add("match_list_path", &o->match_list_path, "file of image-name pairs, one 'name1 name2' per line (COLMAP's format)");
   p.Add("SequentialMatching.overlap", &o->overlap, "sequential: images matched after each image");
   p.Add("SequentialMatching.quadratic_overlap", &o->quadratic_overlap, "sequential: also match images 2^k apart");

@@ -77,7 +77,8 @@ std::vector<std::pair<int, int>> FromFile(const std::vector<std::string>& names,
 }  // namespace
 
 const ChoiceTable<PairingMode>& PairingModeChoices() {
-  static const ChoiceTable<PairingMode> table = {{"exhaustive", PairingMode::kExhaustive},
+  static const ChoiceTable<PairingMode> table = {{"auto", PairingMode::kAuto},
+                                                 {"exhaustive", PairingMode::kExhaustive},
                                                  {"sequential", PairingMode::kSequential},
                                                  {"pairs", PairingMode::kPairs},
                                                  {"retrieval", PairingMode::kRetrieval}};
@@ -87,6 +88,9 @@ const ChoiceTable<PairingMode>& PairingModeChoices() {
 void PairingOptions::Check() const {
   switch (mode) {
     case PairingMode::kExhaustive:
+      break;
+    case PairingMode::kAuto:
+      retrieval.Check();
       break;
     case PairingMode::kSequential:
       CheckOption(overlap >= 1, "SequentialMatching.overlap", overlap, "must be at least 1");
@@ -100,10 +104,17 @@ void PairingOptions::Check() const {
   }
 }
 
+PairingMode ResolvedPairingMode(const PairingOptions& o, int num_images) {
+  if (o.mode != PairingMode::kAuto) return o.mode;
+  return num_images - 1 <= o.retrieval.num_neighbors ? PairingMode::kExhaustive : PairingMode::kRetrieval;
+}
+
 std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names, const PairingOptions& o,
                                            const cv::Mat* descriptors) {
   o.Check();
-  switch (o.mode) {
+  switch (ResolvedPairingMode(o, static_cast<int>(names.size()))) {
+    case PairingMode::kAuto:
+      break;  // resolved above
     case PairingMode::kExhaustive:
       return Exhaustive(static_cast<int>(names.size()));
     case PairingMode::kRetrieval:

@@ -15,6 +15,7 @@ namespace rgm {
 
 // --match_type: which pairs are matched.
 enum class PairingMode {
+  kAuto,        // exhaustive while every image has at most --Retrieval.num_neighbors others, else retrieval
   kExhaustive,  // every pair
   kSequential,  // each image with the next --SequentialMatching.overlap (and 2^k apart)
   kPairs,       // the pairs of --match_list_path
@@ -23,7 +24,7 @@ enum class PairingMode {
 const ChoiceTable<PairingMode>& PairingModeChoices();
 
 struct PairingOptions {
-  PairingMode mode = PairingMode::kExhaustive;
+  PairingMode mode = PairingMode::kAuto;
   int overlap = 10;                 // sequential: neighbours after each image
   bool quadratic_overlap = true;    // sequential: also neighbours at 2^k
   std::string match_list_path;      // kPairs: "name1 name2" per line
@@ -34,11 +35,20 @@ struct PairingOptions {
   void Check() const;
 };
 
+// The mode `options` gives for a collection of `num_images`: kAuto resolves
+// to kExhaustive while each image has at most retrieval.num_neighbors others
+// (retrieval would pick every pair), else to kRetrieval; the others are
+// themselves. Measured (BENCHMARKS.md, "Which pairs"): Herz-Jesus-P25 with 10
+// neighbours matches 132 of 300 pairs, AUC@5 92.7 against 92.6, in 0.55x the
+// time; a rendered 30-view courtyard of one repeated facade 98.4 against 69.4
+// (the dropped pairs were the repeated facade's false ones).
+PairingMode ResolvedPairingMode(const PairingOptions& options, int num_images);
+
 // Pairs of indices into `names` (sorted by name for sequential mode, as
 // COLMAP orders by name), each pair (i, j) with i != j, no duplicates
 // (either order). Throws UserError for bad options or unknown names.
-// Retrieval needs the images' global descriptors (GlobalDescriptors, one
-// row per name).
+// Retrieval (kAuto resolved to it) needs the images' global descriptors
+// (GlobalDescriptors, one row per name).
 std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names, const PairingOptions& options,
                                            const cv::Mat* descriptors = nullptr);
 

@@ -125,6 +125,28 @@ TEST(Retrieval, NeighboursComeFromTheSamePlace) {
   po.retrieval = o;
   const cv::Mat d = GlobalDescriptors(local, o);
   EXPECT_EQ(MakePairs(Names(10), po, &d), pairs);
+  // auto (the default): retrieval once an image has more others than
+  // num_neighbors; the same pairs as --match_type retrieval then.
+  po.mode = PairingMode::kAuto;
+  EXPECT_EQ(PairingOptions().mode, PairingMode::kAuto);
+  EXPECT_EQ(ResolvedPairingMode(po, 10), PairingMode::kRetrieval);
+  EXPECT_EQ(MakePairs(Names(10), po, &d), pairs);
+}
+
+// auto with few images: every pair, no descriptors needed; the other modes
+// are what they say.
+TEST(Pairing, AutoIsExhaustiveWhileRetrievalWouldPickEveryPair) {
+  PairingOptions o;
+  o.retrieval.num_neighbors = 4;
+  EXPECT_EQ(ResolvedPairingMode(o, 5), PairingMode::kExhaustive);
+  EXPECT_EQ(ResolvedPairingMode(o, 6), PairingMode::kRetrieval);
+  EXPECT_EQ(MakePairs(Names(5), o).size(), 10u);
+  EXPECT_ANY_THROW(MakePairs(Names(6), o));  // retrieval without descriptors: a programmer's error
+  o.mode = PairingMode::kExhaustive;
+  EXPECT_EQ(ResolvedPairingMode(o, 100), PairingMode::kExhaustive);
+  o.retrieval.num_neighbors = 0;
+  o.mode = PairingMode::kAuto;
+  EXPECT_ANY_THROW(o.Check());  // auto checks the retrieval options it may use
 }
 
 }  // namespace
