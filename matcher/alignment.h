@@ -71,8 +71,12 @@ struct AlignmentOptions {
   // pairs (1536 px; truth: the ground-truth epipolar geometry): at 1024 px
   // and 3000 features 6-13 correct of 56-80 matches, too few for a right
   // relative pose; at full size 22-36 correct, poses 0.3-7 deg off.
-  int max_features = 8000;
-  int feature_image_size = 1600;
+  // 4000 at 1200 px (issue 47; BENCHMARKS.md, "Alignment's features"): the
+  // thinned Herz-Jesus-P25 scenes' alignment 5.0 -> 3.0 s and 5.6 -> 3.1 s,
+  // 13 of 20 and 13 of 23 weak pairs improved (14 and 13 at 8000 and 1600
+  // px), every model's AUC@5 within 0.7 (higher on three of six scenes).
+  int max_features = 4000;
+  int feature_image_size = 1200;
   // SIFT's contrast threshold (OpenCV's, divided by its 3 layers an octave):
   // 0.02 is COLMAP's default peak threshold (0.0067); OpenCV's 0.04 keeps half
   // as many features and, on those pairs, half as many correct matches.

@@ -22,6 +22,7 @@ class StoredDenseMatcher : public DenseMatcherInterface {
   std::string Fingerprint() const override { return inner_->Fingerprint(); }
   void SetFullResolution(bool full) override { inner_->SetFullResolution(full); }
   cv::Mat LocalFeatures(const ImageView& image) override { return inner_->LocalFeatures(image); }
+  bool HasLocalFeatures() const override { return inner_->HasLocalFeatures(); }
   double CertaintyThreshold() const override { return inner_->CertaintyThreshold(); }
   int WorkingMaxSide() const override { return inner_->WorkingMaxSide(); }
   bool MatchesAnyImage() const override { return inner_->MatchesAnyImage(); }

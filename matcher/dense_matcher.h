@@ -116,6 +116,9 @@ class DenseMatcherInterface {
   // row per location. Matchers without features raise a user error
   // (NoLocalFeatures).
   virtual cv::Mat LocalFeatures(const ImageView& image) = 0;
+  // Whether LocalFeatures gives features (--match_type auto falls back to
+  // every pair without them).
+  virtual bool HasLocalFeatures() const = 0;
   // The certainty from which a match counts as certain: 0.5 for the
   // forward-backward check; for a trained head, the threshold calibrated on
   // held-out pairs and stored in the model file ("certainty.threshold").
@@ -214,6 +217,7 @@ class RGMDenseMatcher : public DenseMatcherInterface {
   // attention), one row per location; the pyramid is kept in the feature
   // cache for the image's pairs.
   cv::Mat LocalFeatures(const ImageView& image) override;
+  bool HasLocalFeatures() const override { return true; }
   // Feature pyramids reused from the per-image cache so far.
   int64_t feature_cache_hits() const { return feature_cache_.hits(); }
   const MatcherNet& net() const { return net_; }

@@ -64,13 +64,17 @@ void MatchRun::Pairs() {
   ProfileScope scope("match/1 pairs");
   // Retrieval: a global descriptor per image from the matcher's own features.
   cv::Mat descriptors;
-  const PairingMode mode = ResolvedPairingMode(o_.pairing, static_cast<int>(names_.size()));
+  PairingOptions pairing = o_.pairing;
+  const int n = static_cast<int>(names_.size());
+  pairing.mode = ResolvedPairingMode(o_.pairing, n, matcher_.HasLocalFeatures());
+  const PairingMode mode = pairing.mode;
   stats_.pairing = ChoiceName(PairingModeChoices(), mode);
   if (o_.pairing.mode == PairingMode::kAuto) {
-    LOG_INFO << "pairs: auto: " << names_.size() << " images, "
-             << (mode == PairingMode::kRetrieval ? "more than" : "at most") << " --Retrieval.num_neighbors + 1 ("
-             << o_.pairing.retrieval.num_neighbors + 1 << "): " << stats_.pairing
-             << " (--match_type exhaustive matches every pair)";
+    const bool many = n - 1 > o_.pairing.retrieval.num_neighbors;
+    LOG_INFO << "pairs: auto: " << n << " images, " << (many ? "more than" : "at most")
+             << " --Retrieval.num_neighbors + 1 (" << o_.pairing.retrieval.num_neighbors + 1 << ")"
+             << (many && mode != PairingMode::kRetrieval ? ", but the matcher has no retrieval features" : "") << ": "
+             << stats_.pairing << (mode == PairingMode::kRetrieval ? " (--match_type exhaustive matches every pair)" : "");
   }
   if (mode == PairingMode::kRetrieval) {
     ProfileScope part("./retrieval descriptors");
@@ -82,11 +86,11 @@ void MatchRun::Pairs() {
       retrieval_bar.Advance(1, names_[i]);
     }
     retrieval_bar.Finish();
-    descriptors = GlobalDescriptors(local, o_.pairing.retrieval);
+    descriptors = GlobalDescriptors(local, pairing.retrieval);
     LOG_INFO << "retrieval: global descriptors of " << names_.size() << " images in "
              << FormatDuration(retrieval_timer.ElapsedSeconds());
   }
-  pairs_ = MakePairs(names_, o_.pairing, descriptors.empty() ? nullptr : &descriptors);
+  pairs_ = MakePairs(names_, pairing, descriptors.empty() ? nullptr : &descriptors);
   if (mode == PairingMode::kRetrieval) {
     // The list in COLMAP's match-list format, for inspection or reuse (--match_type pairs).
     const std::string list_path = db_.path() + ".retrieval-pairs.txt";

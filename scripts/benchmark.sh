@@ -9,7 +9,8 @@
 #       INSTALL_COLMAP4=1 installs it with scripts/install_colmap.sh 4.2):
 #       its global mapper (GLOMAP) and incremental mapper on copies of rgm's
 #       database, and its own SIFT pipeline (extraction, exhaustive matching,
-#       incremental and global mapping), timed the same way. COLMAP 4 is a
+#       incremental and global mapping), timed the same way, and rgm
+#       reconstruct again with --colmap_path COLMAP 4 (its mapper). COLMAP 4 is a
 #       benchmark tool here, not a dependency of rgm. Its global mapper wants
 #       focal-length priors: without EXIF ones, its view_graph_calibrator
 #       runs first (as COLMAP's documentation advises), and its time counts.
@@ -100,6 +101,9 @@ if [ -n "$COLMAP4" ]; then
     run rgm_c4mapper "$COLMAP4" mapper --database_path "$OUT/rgm_c4mapper.db" --image_path "$SCENE/images" \
       --output_path "$OUT/rgm_c4mapper" || true
   fi
+  # rgm as a user who has COLMAP 4 runs it: its mapper COLMAP 4's.
+  run rgm4_reconstruct "$RGM" reconstruct --image_path "$SCENE/images" --workspace_path "$OUT/rgm4" \
+    --ImageReader.single_camera 1 --ImageReader.camera_model SIMPLE_RADIAL --colmap_path "$COLMAP4" "${EXTRA[@]}" || true
   DB4="$OUT/sift4/database.db"
   mkdir -p "$OUT/sift4/sparse"
   run sift4_feature_extractor "$COLMAP4" feature_extractor --database_path "$DB4" --image_path "$SCENE/images" \
@@ -138,6 +142,7 @@ sfm sift_init "$OUT/sift_global/initial"
 sfm sift_global "$OUT/sift_global/sparse/0"
 sfm rgm_init "$OUT/rgm_global/initial"
 sfm rgm_global "$OUT/rgm_global/sparse/0"
+sfm rgm4 "$OUT/rgm4/sparse/0"
 for tag in rgm_glomap rgm_c4mapper sift4_glomap; do sfm "$tag" "$(largest "$OUT/$tag")"; done
 sfm sift4 "$(largest "$OUT/sift4/sparse")"
 

@@ -107,7 +107,8 @@ print(f"Recall curves: `{os.path.join(os.path.basename(out), 'recall.png')}`. Pa
 
 # COLMAP 4 beside it (where benchmark.sh found one): the mappers on rgm's
 # database, and COLMAP 4's own SIFT pipeline.
-sfm4 = {k: load(f"{k}_sfm.json") for k in ["rgm_glomap", "rgm_c4mapper", "sift4", "sift4_glomap"]}
+sfm4 = {k: load(f"{k}_sfm.json") for k in ["rgm_glomap", "rgm_c4mapper", "sift4", "sift4_glomap", "rgm4"]}
+report4 = load("rgm4/report.json").get("stage_seconds", {})
 if any(sfm4.values()) or "sift4_feature_extractor" in times:
     rgm_matching = total(rgm_stage.get("database_creator"), rgm_stage.get("match"), rgm_stage.get("verify"))
     sift4_matching = total(t("sift4_feature_extractor"), t("sift4_exhaustive_matcher"))
@@ -118,15 +119,20 @@ if any(sfm4.values()) or "sift4_feature_extractor" in times:
              ("rgm db: COLMAP 4 mapper", sfm4["rgm_c4mapper"], t("rgm_c4mapper"), total(rgm_matching, t("rgm_c4mapper"))),
              ("rgm db: colmap 3.8 mapper (rgm reconstruct)", sfm["rgm"], total(rgm_stage.get("mapper"), rgm_stage.get("bundle_adjuster")),
               t("rgm_reconstruct")),
+             ("rgm reconstruct --colmap_path COLMAP 4 (its mapper)", sfm4["rgm4"],
+              total(report4.get("mapper"), report4.get("bundle_adjuster")), t("rgm4_reconstruct")),
              ("COLMAP 4 SIFT: mapper", sfm4["sift4"], t("sift4_mapper"), total(sift4_matching, t("sift4_mapper"))),
              ("COLMAP 4 SIFT: global_mapper", sfm4["sift4_glomap"], glomap_sift, total(sift4_matching, glomap_sift))]
     print()
     print(f"#### {name}: beside COLMAP 4\n")
-    print("| pipeline | registered | reconstruction AUC@5/10/20 | rotation median (deg) | map time (s) | total (s) |")
-    print("|---|---|---|---|---|---|")
+    sift4_total = total(sift4_matching, t("sift4_mapper"))
+    print("| pipeline | registered | reconstruction AUC@5/10/20 | rotation median (deg) | map time (s) | total (s) |"
+          " total / COLMAP 4 SIFT's |")
+    print("|---|---|---|---|---|---|---|")
     for label, d, map_s, total_s in cols4:
+        ratio = f"{total_s / sift4_total:.2f}x" if total_s is not None and sift4_total else "–"
         print(f"| {label} | {images_of(d) if d else '–'} | {auc(d) or '–'} | {err(d, 'rotation_error_median_deg', 3) or '–'} |"
-              f" {fmt(map_s)} | {fmt(total_s)} |")
+              f" {fmt(map_s)} | {fmt(total_s)} | {ratio} |")
     print()
     print("COLMAP 4's global mapper without focal-length priors runs after its view_graph_calibrator; both count in its"
           " map time. Total: matching (rgm's, or COLMAP 4's extraction and matching) plus the mapper.")

@@ -104,9 +104,10 @@ void PairingOptions::Check() const {
   }
 }
 
-PairingMode ResolvedPairingMode(const PairingOptions& o, int num_images) {
+PairingMode ResolvedPairingMode(const PairingOptions& o, int num_images, bool retrieval_available) {
   if (o.mode != PairingMode::kAuto) return o.mode;
-  return num_images - 1 <= o.retrieval.num_neighbors ? PairingMode::kExhaustive : PairingMode::kRetrieval;
+  return num_images - 1 <= o.retrieval.num_neighbors || !retrieval_available ? PairingMode::kExhaustive
+                                                                             : PairingMode::kRetrieval;
 }
 
 std::vector<std::pair<int, int>> MakePairs(const std::vector<std::string>& names, const PairingOptions& o,

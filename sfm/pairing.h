@@ -42,7 +42,9 @@ struct PairingOptions {
 // neighbours matches 132 of 300 pairs, AUC@5 92.7 against 92.6, in 0.55x the
 // time; a rendered 30-view courtyard of one repeated facade 98.4 against 69.4
 // (the dropped pairs were the repeated facade's false ones).
-PairingMode ResolvedPairingMode(const PairingOptions& options, int num_images);
+// A matcher without retrieval features (`retrieval_available` false) makes
+// kAuto exhaustive.
+PairingMode ResolvedPairingMode(const PairingOptions& options, int num_images, bool retrieval_available = true);
 
 // Pairs of indices into `names` (sorted by name for sequential mode, as
 // COLMAP orders by name), each pair (i, j) with i != j, no duplicates

@@ -69,6 +69,7 @@ class CoincidentMatcher : public DenseMatcherInterface {
   // Stand-ins for the network's 1/8 features (the coarse search's input):
   // each 8 px cell of the image at the working size described by its blurred
   // grey patch, 4x4 samples 4 px apart, less their mean.
+  bool HasLocalFeatures() const override { return true; }
   cv::Mat LocalFeatures(const ImageView& image) override {
     cv::Mat grey;
     cv::cvtColor(image.pixels, grey, cv::COLOR_BGR2GRAY);

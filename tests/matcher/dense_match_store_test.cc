@@ -38,6 +38,7 @@ class ProbeMatcher : public DenseMatcherInterface {
   std::string Fingerprint() const override { return "probe " + precision; }
   void SetFullResolution(bool f) override { full = f; }
   cv::Mat LocalFeatures(const ImageView& image) override { return cv::Mat(3, 2, CV_32F, cv::Scalar(image.pixels.rows)); }
+  bool HasLocalFeatures() const override { return true; }
   double CertaintyThreshold() const override { return 0.123; }
   int WorkingMaxSide() const override { return 321; }
   bool MatchesAnyImage() const override { return false; }

@@ -140,6 +140,7 @@ TEST(Pairing, AutoIsExhaustiveWhileRetrievalWouldPickEveryPair) {
   o.retrieval.num_neighbors = 4;
   EXPECT_EQ(ResolvedPairingMode(o, 5), PairingMode::kExhaustive);
   EXPECT_EQ(ResolvedPairingMode(o, 6), PairingMode::kRetrieval);
+  EXPECT_EQ(ResolvedPairingMode(o, 6, /*retrieval_available=*/false), PairingMode::kExhaustive);
   EXPECT_EQ(MakePairs(Names(5), o).size(), 10u);
   EXPECT_ANY_THROW(MakePairs(Names(6), o));  // retrieval without descriptors: a programmer's error
   o.mode = PairingMode::kExhaustive;

@@ -34,6 +34,7 @@ class GroundTruthMatcher : public DenseMatcherInterface {
   std::string Fingerprint() const override { return Describe(); }
   void SetFullResolution(bool) override {}
   cv::Mat LocalFeatures(const ImageView& image) override { NoLocalFeatures(*this, image); }
+  bool HasLocalFeatures() const override { return false; }
   double CertaintyThreshold() const override { return 0.5; }
   int WorkingMaxSide() const override { return 0; }
   bool MatchesAnyImage() const override { return false; }  // knows the rendered images only
