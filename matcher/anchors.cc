@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <tuple>
 #include <unordered_map>
 #include <opencv2/imgproc.hpp>
@@ -30,7 +31,8 @@ struct Link {
 // `flow`, refined in `dst` and snapped to its anchors. Links are (src index,
 // dst index).
 void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& dst,
-            const AnchorGrid& dst_grid, const RefinementImage& image_src, const RefinementImage& image_dst,
+            const AnchorGrid& dst_grid, const AnchorGrid* reach_grid, const RefinementImage& image_src,
+            const RefinementImage& image_dst,
             const AnchorOptions& o, const RefinementOptions& r, const std::vector<char>& skip, std::vector<Link>* links,
             AnchorMatchStats* stats) {
   std::vector<int> index;
@@ -45,19 +47,31 @@ void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& 
     const cv::Vec2f f = flow.Flow(x, y);
     const float qx = x + f[0], qy = y + f[1];
     if (qx < 0 || qy < 0 || qx > image_dst.size().width - 1 || qy > image_dst.size().height - 1) continue;
-    index.push_back(static_cast<int>(i));
-    p.emplace_back(x, y);
-    q0.emplace_back(qx, qy);
-    cert.push_back(c);
     const cv::Matx22f j = flow.Jacobian(x, y, static_cast<float>(r.window / 2));
-    if (r.affine) jac.push_back(j);
     // With scaled_snap, where the other image sees the point smaller (zoomed out), its pixels are coarser:
     // the snap radius shrinks with the scale, so that an anchor is taken only as close as snap_radius of
     // this image's pixels.
     const double scale = o.scaled_snap ? std::sqrt(std::abs(static_cast<double>(cv::determinant(j)))) : 1.0;
-    radius.push_back(static_cast<float>(o.snap_radius * std::clamp(scale, 0.25, 1.0)));
+    const float snap = static_cast<float>(o.snap_radius * std::clamp(scale, 0.25, 1.0));
+    ++stats->looked_up;
+    // Refinement moves the seed at most max_shift and the end snaps within
+    // `snap`: with no anchor within their sum of the seed, the link would be
+    // dropped unsnapped whatever the refinement found, so it is not refined.
+    // The same matches (Herz-Jesus-P25, row for row: BENCHMARKS.md, "Look-ups
+    // out of reach").
+    double unused = 0;
+    if (reach_grid && reach_grid->Nearest(ToColmapPixel(qx), ToColmapPixel(qy), snap + (r.enabled ? r.max_shift : 0.0),
+                                          &unused) < 0) {
+      ++stats->out_of_reach;
+      continue;
+    }
+    index.push_back(static_cast<int>(i));
+    p.emplace_back(x, y);
+    q0.emplace_back(qx, qy);
+    cert.push_back(c);
+    if (r.affine) jac.push_back(j);
+    radius.push_back(snap);
   }
-  stats->looked_up += static_cast<int64_t>(index.size());
   std::vector<RefinedPoint> refined;
   if (r.enabled) {
     refined = RefinePoints(image_src, image_dst, p, q0, jac, r);
@@ -119,6 +133,7 @@ AnchorPoints DetectAnchors(const RefinementImage& image, const AnchorOptions& o)
 
 void AnchorMatchStats::Add(const AnchorMatchStats& o) {
   looked_up += o.looked_up;
+  out_of_reach += o.out_of_reach;
   refined += o.refined;
   snapped += o.snapped;
   matches += o.matches;
@@ -131,8 +146,14 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
   RGM_CHECK(o.min_certainty >= 0) << "--Anchors.min_certainty -1 is resolved to the matcher's threshold before matching";
   AnchorMatchStats local;
   const AnchorGrid grid_a(anchors_a, o.snap_radius), grid_b(anchors_b, o.snap_radius);
+  // Grids of the reach (snap radius + the refinement's largest move); none
+  // where unsnapped ends are kept, since every look-up then counts.
+  const double reach = o.snap_radius + (r.enabled ? r.max_shift : 0.0);
+  std::optional<AnchorGrid> reach_a, reach_b;
+  if (!o.keep_unsnapped) reach_a.emplace(anchors_a, reach), reach_b.emplace(anchors_b, reach);
   std::vector<Link> ab, ba;
-  LookUp(dense.ab(), anchors_a, anchors_b, grid_b, image_a, image_b, o, r, {}, &ab, &local);
+  LookUp(dense.ab(), anchors_a, anchors_b, grid_b, reach_b ? &*reach_b : nullptr, image_a, image_b, o, r, {}, &ab,
+         &local);
   // B's anchors that an A -> B link snapped to are not looked up again: the
   // link's backward check already refined that window back into A. Measured
   // on Herz-Jesus-P25 (BENCHMARKS.md): 1.44 M -> 1.32 M
@@ -142,7 +163,8 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
   for (const Link& l : ab) {
     if (l.b >= 0) linked_b[l.b] = 1;
   }
-  LookUp(dense.ba(), anchors_b, anchors_a, grid_a, image_b, image_a, o, r, linked_b, &ba, &local);
+  LookUp(dense.ba(), anchors_b, anchors_a, grid_a, reach_a ? &*reach_a : nullptr, image_b, image_a, o, r, linked_b,
+         &ba, &local);
   // Both directions as (anchor of A, anchor of B); closest snaps first.
   struct Candidate {
     int a, b;

@@ -60,6 +60,7 @@ AnchorPoints DetectAnchors(const RefinementImage& image, const AnchorOptions& op
 
 struct AnchorMatchStats {
   int64_t looked_up = 0;  // anchors certain enough, both directions
+  int64_t out_of_reach = 0;  // of those, no anchor of the other image within reach: not refined (would not snap)
   int64_t refined = 0;    // passed the refinement's checks
   int64_t snapped = 0;    // refined ends that found an anchor
   int64_t matches = 0;    // after the one-to-one union

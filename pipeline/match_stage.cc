@@ -268,7 +268,10 @@ void MatchRun::DenseMatching() {
   if (stats_.refinement_input > 0 && o_.refinement.enabled) {
     LOG_INFO << "refinement kept " << stats_.refinement_kept << " of " << stats_.refinement_input << " ("
              << std::fixed << std::setprecision(1) << 100.0 * stats_.refinement_kept / stats_.refinement_input << " %)"
-             << (anchored_ ? ", " + std::to_string(stats_.snapped) + " snapped to an anchor" : std::string())
+             << (anchored_ ? ", " + std::to_string(stats_.snapped) + " snapped to an anchor; " +
+                                 std::to_string(anchor_stats_.out_of_reach) +
+                                 " not refined (no anchor within the snap radius and largest move)"
+                           : std::string())
              << (anchored_ ? "" : ", mean shift " + std::to_string(refinement_stats_.mean_shift) + " px");
   }
 }

@@ -12,7 +12,8 @@
 # not a test: it prints figures.
 #
 #   scripts/speed_benchmark.sh OUT RUNS SCENE [SCENE...]   (COLMAP4=PATH, else colmap-4.2 on PATH;
-#                                                          RGM_OPTIONS: extra rgm reconstruct options)
+#                                                          RGM_OPTIONS: extra rgm reconstruct options;
+#                                                          FIRST_RUN=K: runs K.. appended to OUT's)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="${1:?usage: scripts/speed_benchmark.sh OUT RUNS SCENE [SCENE...]}"
@@ -27,7 +28,8 @@ read -r -a EXTRA <<< "${RGM_OPTIONS:-}"
 THREADS="$(nproc)"
 mkdir -p "$OUT"
 TSV="$OUT/speed.tsv"
-printf "scene\trun\tpipeline\tseconds\tregistered\timages\tauc5\n" > "$TSV"
+FIRST_RUN="${FIRST_RUN:-1}"  # FIRST_RUN=K: number the runs from K and append to OUT/speed.tsv (runs added later)
+if [ "$FIRST_RUN" = 1 ] || [ ! -f "$TSV" ]; then printf "scene\trun\tpipeline\tseconds\tregistered\timages\tauc5\n" > "$TSV"; fi
 
 timed() {  # timed LOG CMD...: seconds of CMD (its output to LOG), or fails
   local start end
@@ -52,7 +54,7 @@ measure() {  # measure MODEL GT: "registered images auc5" (the largest model und
   python3 -c "import json, sys; r = json.load(open(sys.argv[1])); print(r['registered_images'], r['images'], round(r['auc5'], 2))" "$model.eval.json"
 }
 
-for run in $(seq 1 "$RUNS"); do
+for run in $(seq "$FIRST_RUN" $((FIRST_RUN + RUNS - 1))); do
   for scene in "$@"; do
     scene="$(cd "$scene" && pwd)"; name="$(basename "$scene")"
     W="$OUT/$name/run$run"; rm -rf "$W"; mkdir -p "$W/sift4/sparse"
