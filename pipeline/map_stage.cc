@@ -90,6 +90,28 @@ void RequireMapInputs(const std::string& database_path, const std::string& image
   if (!fs::is_directory(image_path, ec)) RGM_USER_ERROR << image_path << ": image folder does not exist";
 }
 
+}  // namespace
+
+// COLMAP opens older schemas (it migrates them); newer ones it cannot.
+void RequireColmapReadsSchema(const std::string& database_path, const ColmapOptions& colmap) {
+  std::string version;
+  try {
+    version = ColmapVersion(colmap);
+  } catch (const UserError&) {
+    return;  // no binary: running it names that
+  }
+  if (version.empty()) return;
+  const SchemaVersion reads = SchemaForColmapVersion(version);
+  const DatabaseSchema& has = Database(database_path).schema();
+  if (has.frames && !SchemaFor(reads).frames) {
+    RGM_USER_ERROR << database_path << ": a database in COLMAP " << has.name << "'s schema, which colmap " << version
+                   << " (" << colmap.binary << ") cannot read: pass --colmap_path a COLMAP " << has.name
+                   << " or newer (the colmap that made it)";
+  }
+}
+
+namespace {
+
 // The largest model of a mapper's output folder renamed to 0 (swapped with
 // the 0 there); returns the number of models. UserError when there is none.
 int LargestModelFirst(const fs::path& sparse, const std::string& mapper, const std::string& log_path) {
@@ -373,6 +395,8 @@ void MapStageOptions::Check() const {
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& map) {
   map.Check();
+  RequireDatabase(database_path);
+  RequireColmapReadsSchema(database_path, map.colmap);
   if (const auto extension = ModelToExtend(database_path, workspace_path, map)) {
     return ExtendModel(*extension, database_path, image_path, workspace_path, map);
   }

@@ -258,6 +258,11 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
 // WS/sparse/0, then colmap bundle_adjuster on it in place. Global: the pose
 // graph (options.global) and triangulation into WS/sparse/0. Either way the
 // model in use is replaced only by a complete one.
+// UserError naming the database and the colmap when the database is in
+// COLMAP 4's schema (frames, rigs) and the colmap is 3.x, which fails inside
+// with "SQL logic error". RunMapStage checks it; rgm reconstruct before
+// matching.
+void RequireColmapReadsSchema(const std::string& database_path, const ColmapOptions& colmap);
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& options);
 

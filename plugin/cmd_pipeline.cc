@@ -184,6 +184,8 @@ int RunMap(int argc, char** argv) {
   AddMapOptions(p, &o);
   if (!p.Parse(argc, argv)) return 0;
   o.Check();
+  RequireDatabase(database_path);
+  RequireColmapReadsSchema(database_path, o.colmap);  // before the workspace is made
   RequireWorkspace(workspace_path, "workspace_path");
   const FileLock lock = LockWorkspace(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -133,6 +134,51 @@ TEST(Anchors, AnchorsReachedFromTheFirstImageAreNotLookedUpAgain) {
     EXPECT_TRUE(ends_a.insert({c.x1, c.y1}).second);
     EXPECT_TRUE(ends_b.insert({c.x2, c.y2}).second);
   }
+}
+
+// A look-up whose seed has no anchor of the other image within the snap
+// radius plus the refinement's largest move is not refined (its link could
+// not snap): B's anchors of the right half removed, those look-ups count as
+// out of reach, and the matches away from the cut are the same as with all
+// of B's anchors.
+TEST(Anchors, LookUpsOutOfReachAreNotRefinedAndChangeNoMatch) {
+  AnchorOptions anchor_options;
+  anchor_options.min_certainty = 0.5;
+  testing::TempDir dir;
+  const testing::SyntheticDataset data =
+      testing::RenderDataset(TestScene(7), ArcCameras(2, 480, 360, 5.0, 10.0, 1.0), dir.File("images"));
+  testing::GroundTruthMatcher matcher(&data);
+  const cv::Mat pixels_a = ReadImage(dir.File("images/" + data.names[0]));
+  const cv::Mat pixels_b = ReadImage(dir.File("images/" + data.names[1]));
+  const RefinementImage a(pixels_a, 2), b(pixels_b, 2);
+  const AnchorPoints anchors_a = DetectAnchors(a, anchor_options), anchors_b = DetectAnchors(b, anchor_options);
+  const float cut = pixels_b.cols / 2.0f;
+  AnchorPoints left_b;
+  for (const auto& p : anchors_b) {
+    if (p[0] < cut) left_b.push_back(p);
+  }
+  const DenseMatch dense = matcher.Match({data.names[0], pixels_a}, {data.names[1], pixels_b});
+  const RefinementOptions refinement;
+  AnchorMatchStats all_stats, left_stats;
+  const auto all = MatchAnchors(dense, anchors_a, anchors_b, a, b, anchor_options, refinement, &all_stats);
+  const auto left = MatchAnchors(dense, anchors_a, left_b, a, b, anchor_options, refinement, &left_stats);
+  std::printf("out of reach: %ld of %ld look-ups (all of B's anchors: %ld of %ld)\n",
+              static_cast<long>(left_stats.out_of_reach), static_cast<long>(left_stats.looked_up),
+              static_cast<long>(all_stats.out_of_reach), static_cast<long>(all_stats.looked_up));
+  EXPECT_GT(left_stats.out_of_reach, left_stats.looked_up / 5) << "the seeds in B's right half have no anchor there";
+  EXPECT_LT(all_stats.out_of_reach, left_stats.out_of_reach);
+  const float margin = static_cast<float>(anchor_options.snap_radius + refinement.max_shift) + 25.0f;
+  std::set<std::array<float, 4>> far_all, far_left;
+  for (const Correspondence& c : all) {
+    EXPECT_FALSE(std::isnan(c.x2));
+    if (c.x2 < cut - margin) far_all.insert({c.x1, c.y1, c.x2, c.y2});
+  }
+  for (const Correspondence& c : left) {
+    EXPECT_LT(c.x2, cut + anchor_options.snap_radius) << "an end snapped to a removed anchor";
+    if (c.x2 < cut - margin) far_left.insert({c.x1, c.y1, c.x2, c.y2});
+  }
+  ASSERT_GT(far_all.size(), 100u);
+  EXPECT_EQ(far_left, far_all);
 }
 
 // A track joined to a second keypoint of one image (a neighbouring corner

@@ -121,6 +121,14 @@ TEST_F(CliErrors, MapAndPoseGraphOptionsNameTheirFlag) {
   ExpectOneError(testing::RunRgm(base + "--triangulate 1 --image_path " + images_ + " --Mapper.min_modle_size 3"),
                  "--Mapper.min_modle_size: colmap point_triangulator has no such option");
   EXPECT_FALSE(fs::exists(ws));
+  // A database in COLMAP 4's schema handed to colmap 3.8 (the default here):
+  // named before colmap fails inside with "SQL logic error".
+  const std::string db4 = dir_.File("four.db");
+  ASSERT_EQ(testing::RunRgm("database_creator --database_path " + db4 + " --image_path " + images_ +
+                            " --database_schema 4.2").exit_code, 0);
+  ExpectOneError(testing::RunRgm("map --database_path " + db4 + " --image_path " + images_ + " --workspace_path " + ws),
+                 db4 + ": a database in COLMAP 4.2's schema, which colmap 3.8");
+  EXPECT_FALSE(fs::exists(ws));
 }
 
 TEST_F(CliErrors, BadTrainingOptionsNameTheirFlagBeforeAnythingIsWritten) {
