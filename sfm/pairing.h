@@ -40,7 +40,8 @@ struct PairingOptions {
 // (retrieval would pick every pair), else to kRetrieval; the others are
 // themselves. Measured (BENCHMARKS.md, "Which pairs"): Herz-Jesus-P25 with 10
 // neighbours matches 132 of 300 pairs, AUC@5 92.7 against 92.6, in 0.55x the
-// time; a rendered 30-view courtyard of one repeated facade 98.4 against 69.4
+// time; rendered courtyards of one repeated facade 95.0 against 45.7 (19
+// views) and, with 12 neighbours, 98.4 against 69.4 (30 views)
 // (the dropped pairs were the repeated facade's false ones).
 // A matcher without retrieval features (`retrieval_available` false) makes
 // kAuto exhaustive.
