@@ -4,7 +4,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <optional>
 #include <tuple>
 #include <unordered_map>
 #include <opencv2/imgproc.hpp>
@@ -16,7 +15,9 @@
 namespace rgm {
 namespace {
 
-// Nearest-anchor look-ups on a grid of cells of the snap radius.
+// Nearest-anchor look-ups: snapping (within the snap radius) and the reach
+// check (the snap radius plus the refinement's largest move) on one grid of
+// cells of the larger.
 using AnchorGrid = PointGrid;
 
 // One candidate link between an anchor of A and one of B (or an unsnapped end).
@@ -31,7 +32,7 @@ struct Link {
 // `flow`, refined in `dst` and snapped to its anchors. Links are (src index,
 // dst index).
 void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& dst,
-            const AnchorGrid& dst_grid, const AnchorGrid* reach_grid, const RefinementImage& image_src,
+            const AnchorGrid& dst_grid, bool check_reach, const RefinementImage& image_src,
             const RefinementImage& image_dst,
             const AnchorOptions& o, const RefinementOptions& r, const std::vector<char>& skip, std::vector<Link>* links,
             AnchorMatchStats* stats) {
@@ -60,8 +61,8 @@ void LookUp(const FlowField& flow, const AnchorPoints& src, const AnchorPoints& 
     // The same matches (Herz-Jesus-P25, row for row: BENCHMARKS.md, "Look-ups
     // out of reach").
     double unused = 0;
-    if (reach_grid && reach_grid->Nearest(ToColmapPixel(qx), ToColmapPixel(qy), snap + (r.enabled ? r.max_shift : 0.0),
-                                          &unused) < 0) {
+    if (check_reach && dst_grid.Nearest(ToColmapPixel(qx), ToColmapPixel(qy), snap + (r.enabled ? r.max_shift : 0.0),
+                                        &unused) < 0) {
       ++stats->out_of_reach;
       continue;
     }
@@ -145,14 +146,12 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
                                          const RefinementOptions& r, AnchorMatchStats* stats) {
   RGM_CHECK(o.min_certainty >= 0) << "--Anchors.min_certainty -1 is resolved to the matcher's threshold before matching";
   AnchorMatchStats local;
-  const AnchorGrid grid_a(anchors_a, o.snap_radius), grid_b(anchors_b, o.snap_radius);
-  // Grids of the reach (snap radius + the refinement's largest move); none
-  // where unsnapped ends are kept, since every look-up then counts.
-  const double reach = o.snap_radius + (r.enabled ? r.max_shift : 0.0);
-  std::optional<AnchorGrid> reach_a, reach_b;
-  if (!o.keep_unsnapped) reach_a.emplace(anchors_a, reach), reach_b.emplace(anchors_b, reach);
+  // No reach check where unsnapped ends are kept: every look-up then counts.
+  const bool check_reach = !o.keep_unsnapped;
+  const double cell = o.snap_radius + (check_reach && r.enabled ? r.max_shift : 0.0);
+  const AnchorGrid grid_a(anchors_a, cell), grid_b(anchors_b, cell);
   std::vector<Link> ab, ba;
-  LookUp(dense.ab(), anchors_a, anchors_b, grid_b, reach_b ? &*reach_b : nullptr, image_a, image_b, o, r, {}, &ab,
+  LookUp(dense.ab(), anchors_a, anchors_b, grid_b, check_reach, image_a, image_b, o, r, {}, &ab,
          &local);
   // B's anchors that an A -> B link snapped to are not looked up again: the
   // link's backward check already refined that window back into A. Measured
@@ -163,7 +162,7 @@ std::vector<Correspondence> MatchAnchors(const DenseMatch& dense, const AnchorPo
   for (const Link& l : ab) {
     if (l.b >= 0) linked_b[l.b] = 1;
   }
-  LookUp(dense.ba(), anchors_b, anchors_a, grid_a, reach_a ? &*reach_a : nullptr, image_b, image_a, o, r, linked_b,
+  LookUp(dense.ba(), anchors_b, anchors_a, grid_a, check_reach, image_b, image_a, o, r, linked_b,
          &ba, &local);
   // Both directions as (anchor of A, anchor of B); closest snaps first.
   struct Candidate {

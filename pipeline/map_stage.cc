@@ -93,7 +93,7 @@ void RequireMapInputs(const std::string& database_path, const std::string& image
 }  // namespace
 
 // COLMAP opens older schemas (it migrates them); newer ones it cannot.
-void RequireColmapReadsSchema(const std::string& database_path, const ColmapOptions& colmap) {
+void RequireColmapReadsSchema(const Database& db, const ColmapOptions& colmap) {
   std::string version;
   try {
     version = ColmapVersion(colmap);
@@ -102,9 +102,9 @@ void RequireColmapReadsSchema(const std::string& database_path, const ColmapOpti
   }
   if (version.empty()) return;
   const SchemaVersion reads = SchemaForColmapVersion(version);
-  const DatabaseSchema& has = Database(database_path).schema();
+  const DatabaseSchema& has = db.schema();
   if (has.frames && !SchemaFor(reads).frames) {
-    RGM_USER_ERROR << database_path << ": a database in COLMAP " << has.name << "'s schema, which colmap " << version
+    RGM_USER_ERROR << db.path() << ": a database in COLMAP " << has.name << "'s schema, which colmap " << version
                    << " (" << colmap.binary << ") cannot read: pass --colmap_path a COLMAP " << has.name
                    << " or newer (the colmap that made it)";
   }
@@ -395,8 +395,6 @@ void MapStageOptions::Check() const {
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& map) {
   map.Check();
-  RequireDatabase(database_path);
-  RequireColmapReadsSchema(database_path, map.colmap);
   if (const auto extension = ModelToExtend(database_path, workspace_path, map)) {
     return ExtendModel(*extension, database_path, image_path, workspace_path, map);
   }

@@ -41,7 +41,7 @@ ReconstructionResult RunReconstruction(const ReconstructionOptions& given) {
   ReconstructionResult r;
   Timer total, t;
   Database db(o.database_path, SchemaForNewDatabase(o.map.colmap, o.database_schema));
-  if (!o.skip_map) RequireColmapReadsSchema(o.database_path, o.map.colmap);  // before hours of matching
+  if (!o.skip_map) RequireColmapReadsSchema(db, o.map.colmap);  // before hours of matching
   if (!o.skip_database) {
     Banner(1, 4, "database_creator");
     r.import = ImportImages(db, o.image_path, o.reader);

@@ -260,9 +260,9 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
 // model in use is replaced only by a complete one.
 // UserError naming the database and the colmap when the database is in
 // COLMAP 4's schema (frames, rigs) and the colmap is 3.x, which fails inside
-// with "SQL logic error". RunMapStage checks it; rgm reconstruct before
-// matching.
-void RequireColmapReadsSchema(const std::string& database_path, const ColmapOptions& colmap);
+// with "SQL logic error". The commands check it before any work: rgm
+// reconstruct before matching, rgm map before it makes its workspace.
+void RequireColmapReadsSchema(const Database& database, const ColmapOptions& colmap);
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& options);
 

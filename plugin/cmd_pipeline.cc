@@ -185,7 +185,7 @@ int RunMap(int argc, char** argv) {
   if (!p.Parse(argc, argv)) return 0;
   o.Check();
   RequireDatabase(database_path);
-  RequireColmapReadsSchema(database_path, o.colmap);  // before the workspace is made
+  RequireColmapReadsSchema(Database(database_path), o.colmap);  // before the workspace is made
   RequireWorkspace(workspace_path, "workspace_path");
   const FileLock lock = LockWorkspace(workspace_path);
   o.colmap.log_path = (fs::path(workspace_path) / "colmap.log").string();

@@ -116,15 +116,7 @@ if [ -n "$COLMAP4" ]; then
   glomap sift4_glomap "$OUT/sift4_glomap.db"
 fi
 # The largest model under a folder of numbered models (colmap's layout), or "".
-largest() {
-  local best="" n=-1 m k
-  for m in "$1"/*/; do
-    [ -f "$m/images.bin" ] || continue
-    k="$(python3 -c "import struct,sys; print(struct.unpack('<Q', open(sys.argv[1],'rb').read(8))[0])" "$m/images.bin")"
-    if [ "$k" -gt "$n" ]; then n="$k"; best="${m%/}"; fi
-  done
-  echo "$best"
-}
+largest() { "$ROOT/scripts/largest_model.sh" "$1"; }
 
 # Measurements against the ground truth.
 GT="$SCENE/gt"

@@ -38,17 +38,8 @@ timed() {  # timed LOG CMD...: seconds of CMD (its output to LOG), or fails
   end="$(date +%s.%N)"
   python3 -c "import sys; print(f'{float(sys.argv[2]) - float(sys.argv[1]):.2f}')" "$start" "$end"
 }
-measure() {  # measure MODEL GT: "registered images auc5" (the largest model under MODEL when it holds numbered ones)
+measure() {  # measure MODEL GT: "registered images auc5"
   local model="$1"
-  if [ ! -f "$model/images.bin" ] && [ ! -f "$model/images.txt" ]; then
-    local best="" n=-1 m k
-    for m in "$model"/*/; do
-      [ -f "$m/images.bin" ] || continue
-      k="$(python3 -c "import struct,sys; print(struct.unpack('<Q', open(sys.argv[1],'rb').read(8))[0])" "$m/images.bin")"
-      if [ "$k" -gt "$n" ]; then n="$k"; best="${m%/}"; fi
-    done
-    model="$best"
-  fi
   [ -n "$model" ] || { echo "0 0 0"; return; }
   "$RGM" eval sfm --model_path "$model" --gt_path "$2" --report_path "$model.eval.json" > /dev/null 2>&1 || { echo "0 0 0"; return; }
   python3 -c "import json, sys; r = json.load(open(sys.argv[1])); print(r['registered_images'], r['images'], round(r['auc5'], 2))" "$model.eval.json"
@@ -68,7 +59,7 @@ for run in $(seq "$FIRST_RUN" $((FIRST_RUN + RUNS - 1))); do
     s3="$(timed "$W/sift4.log" "$COLMAP4" mapper --database_path "$db" --image_path "$scene/images" \
       --output_path "$W/sift4/sparse")"
     sift="$(python3 -c "import sys; print(f'{sum(map(float, sys.argv[1:])):.2f}')" "$s1" "$s2" "$s3")"
-    printf "%s\t%s\tCOLMAP 4 SIFT\t%s\t%s\n" "$name" "$run" "$sift" "$(measure "$W/sift4/sparse" "$scene/gt" | tr ' ' '\t')" >> "$TSV"
+    printf "%s\t%s\tCOLMAP 4 SIFT\t%s\t%s\n" "$name" "$run" "$sift" "$(measure "$("$ROOT/scripts/largest_model.sh" "$W/sift4/sparse")" "$scene/gt" | tr ' ' '\t')" >> "$TSV"
     for variant in rgm_colmap4 rgm; do
       colmap_option=()
       [ "$variant" = rgm_colmap4 ] && colmap_option=(--colmap_path "$COLMAP4")

@@ -106,26 +106,41 @@ TEST(Anchors, OneKeypointPerPhysicalPointAcrossThreeViews) {
   EXPECT_LT(after, 0.6 * before);
 }
 
+// Two rendered views 10 degrees apart, their anchors and their exact dense
+// match (the ground truth's).
+struct TwoViews {
+  TwoViews() {
+    anchor_options.min_certainty = 0.5;
+    data = testing::RenderDataset(TestScene(7), ArcCameras(2, 480, 360, 5.0, 10.0, 1.0), dir.File("images"));
+    pixels_a = ReadImage(dir.File("images/" + data.names[0]));
+    pixels_b = ReadImage(dir.File("images/" + data.names[1]));
+    a = RefinementImage(pixels_a, 2);
+    b = RefinementImage(pixels_b, 2);
+    anchors_a = DetectAnchors(a, anchor_options);
+    anchors_b = DetectAnchors(b, anchor_options);
+    testing::GroundTruthMatcher matcher(&data);
+    dense = matcher.Match({data.names[0], pixels_a}, {data.names[1], pixels_b});
+  }
+  AnchorOptions anchor_options;
+  testing::TempDir dir;
+  testing::SyntheticDataset data;
+  cv::Mat pixels_a, pixels_b;
+  RefinementImage a, b;
+  AnchorPoints anchors_a, anchors_b;
+  DenseMatch dense;
+};
+
 // Image B's anchors that A's look-up already reached (its backward check
 // refined them back into A) are not looked up again from B.
 TEST(Anchors, AnchorsReachedFromTheFirstImageAreNotLookedUpAgain) {
-  AnchorOptions anchor_options;
-  anchor_options.min_certainty = 0.5;
-  testing::TempDir dir;
-  const testing::SyntheticDataset data =
-      testing::RenderDataset(TestScene(7), ArcCameras(2, 480, 360, 5.0, 10.0, 1.0), dir.File("images"));
-  testing::GroundTruthMatcher matcher(&data);
-  const cv::Mat pixels_a = ReadImage(dir.File("images/" + data.names[0]));
-  const cv::Mat pixels_b = ReadImage(dir.File("images/" + data.names[1]));
-  const RefinementImage a(pixels_a, 2), b(pixels_b, 2);
-  const AnchorPoints anchors_a = DetectAnchors(a, anchor_options), anchors_b = DetectAnchors(b, anchor_options);
-  const DenseMatch dense = matcher.Match({data.names[0], pixels_a}, {data.names[1], pixels_b});
+  TwoViews v;
   AnchorMatchStats stats;
-  const auto matches = MatchAnchors(dense, anchors_a, anchors_b, a, b, anchor_options, RefinementOptions(), &stats);
+  const auto matches =
+      MatchAnchors(v.dense, v.anchors_a, v.anchors_b, v.a, v.b, v.anchor_options, RefinementOptions(), &stats);
   ASSERT_GT(matches.size(), 300u);
   // Each match's anchor of B reached from A costs no second look-up: both
   // directions looked up in full would be about twice the matches more.
-  const size_t total = anchors_a.size() + anchors_b.size();
+  const size_t total = v.anchors_a.size() + v.anchors_b.size();
   std::printf("looked up %ld of %zu anchors, %zu matches\n", static_cast<long>(stats.looked_up), total, matches.size());
   EXPECT_LE(stats.looked_up + static_cast<int64_t>(matches.size()) / 2, static_cast<int64_t>(total));
   // Matches stay one-to-one.
@@ -142,39 +157,29 @@ TEST(Anchors, AnchorsReachedFromTheFirstImageAreNotLookedUpAgain) {
 // out of reach, and the matches away from the cut are the same as with all
 // of B's anchors.
 TEST(Anchors, LookUpsOutOfReachAreNotRefinedAndChangeNoMatch) {
-  AnchorOptions anchor_options;
-  anchor_options.min_certainty = 0.5;
-  testing::TempDir dir;
-  const testing::SyntheticDataset data =
-      testing::RenderDataset(TestScene(7), ArcCameras(2, 480, 360, 5.0, 10.0, 1.0), dir.File("images"));
-  testing::GroundTruthMatcher matcher(&data);
-  const cv::Mat pixels_a = ReadImage(dir.File("images/" + data.names[0]));
-  const cv::Mat pixels_b = ReadImage(dir.File("images/" + data.names[1]));
-  const RefinementImage a(pixels_a, 2), b(pixels_b, 2);
-  const AnchorPoints anchors_a = DetectAnchors(a, anchor_options), anchors_b = DetectAnchors(b, anchor_options);
-  const float cut = pixels_b.cols / 2.0f;
+  TwoViews v;
+  const float cut = v.pixels_b.cols / 2.0f;
   AnchorPoints left_b;
-  for (const auto& p : anchors_b) {
+  for (const auto& p : v.anchors_b) {
     if (p[0] < cut) left_b.push_back(p);
   }
-  const DenseMatch dense = matcher.Match({data.names[0], pixels_a}, {data.names[1], pixels_b});
   const RefinementOptions refinement;
   AnchorMatchStats all_stats, left_stats;
-  const auto all = MatchAnchors(dense, anchors_a, anchors_b, a, b, anchor_options, refinement, &all_stats);
-  const auto left = MatchAnchors(dense, anchors_a, left_b, a, b, anchor_options, refinement, &left_stats);
+  const auto all = MatchAnchors(v.dense, v.anchors_a, v.anchors_b, v.a, v.b, v.anchor_options, refinement, &all_stats);
+  const auto left = MatchAnchors(v.dense, v.anchors_a, left_b, v.a, v.b, v.anchor_options, refinement, &left_stats);
   std::printf("out of reach: %ld of %ld look-ups (all of B's anchors: %ld of %ld)\n",
               static_cast<long>(left_stats.out_of_reach), static_cast<long>(left_stats.looked_up),
               static_cast<long>(all_stats.out_of_reach), static_cast<long>(all_stats.looked_up));
   EXPECT_GT(left_stats.out_of_reach, left_stats.looked_up / 5) << "the seeds in B's right half have no anchor there";
   EXPECT_LT(all_stats.out_of_reach, left_stats.out_of_reach);
-  const float margin = static_cast<float>(anchor_options.snap_radius + refinement.max_shift) + 25.0f;
+  const float margin = static_cast<float>(v.anchor_options.snap_radius + refinement.max_shift) + 25.0f;
   std::set<std::array<float, 4>> far_all, far_left;
   for (const Correspondence& c : all) {
     EXPECT_FALSE(std::isnan(c.x2));
     if (c.x2 < cut - margin) far_all.insert({c.x1, c.y1, c.x2, c.y2});
   }
   for (const Correspondence& c : left) {
-    EXPECT_LT(c.x2, cut + anchor_options.snap_radius) << "an end snapped to a removed anchor";
+    EXPECT_LT(c.x2, cut + v.anchor_options.snap_radius) << "an end snapped to a removed anchor";
     if (c.x2 < cut - margin) far_left.insert({c.x1, c.y1, c.x2, c.y2});
   }
   ASSERT_GT(far_all.size(), 100u);
