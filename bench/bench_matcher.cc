@@ -43,13 +43,14 @@ double MatmulGflops() {
 
 int main(int argc, char** argv) {
   rgm::KeepLargeFreedBlocks();
-  const int threads = SetThreads(0);
+  const int threads = SetThreads(getenv("RGM_BENCH_THREADS") ? std::atoi(getenv("RGM_BENCH_THREADS")) : 0);
   if (argc == 2 && !std::strcmp(argv[1], "--matmul")) {
     std::printf("matmul %.1f GFLOP/s (2048^3 sgemm, %d threads)\n", MatmulGflops(), threads);
     return 0;
   }
   if (argc < 4) {
-    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS [ITERATIONS [CERTAINTY head|fb [PRECISION float32|bfloat16|mixed|auto]]]] | --matmul\n");
+    std::fprintf(stderr, "usage: rgm_bench_matcher PRESET WIDTH HEIGHT [REPEATS [ITERATIONS [CERTAINTY head|fb [PRECISION float32|bfloat16|mixed|auto]]]] | --matmul\n"
+                         "  RGM_BENCH_THREADS=N: N threads (default: all cores)\n");
     return 1;
   }
   const std::string preset = argv[1];
@@ -72,6 +73,7 @@ int main(int argc, char** argv) {
   // would time a third of the network. A benchmark of the whole network
   // (a pair that overlaps) turns it off.
   o.min_overlap = 0;
+  o.threads = threads;
   RGMDenseMatcher matcher(o);
   cv::Mat a(height, width, CV_8UC3), b(height, width, CV_8UC3);
   cv::randu(a, 0, 255);

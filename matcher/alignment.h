@@ -243,6 +243,20 @@ class PairAligner {
   bool Gate(const cv::Size& size_a, const cv::Size& size_b, AlignmentHypothesis* h) const;
   // The pair's feature matches (empty when features are off).
   FeaturePairs FeaturePairsOf(const ImageView& a, const ImageView& b);
+  // One image whose features PrepareFeatures detects: its name and size (as
+  // FeaturesOf keys it), its pixels and mask (called on worker threads: both
+  // must be safe to call concurrently).
+  struct FeatureSource {
+    std::string name;
+    cv::Size size;
+    std::function<cv::Mat()> pixels;
+    std::function<cv::Mat()> mask;  // empty function: no mask
+  };
+  // Detects the features of the images not kept yet, several images at once
+  // (one thread each), so that the pairs after it find them kept: OpenCV's
+  // SIFT keeps two cores busy on one image 1.5x, not 2x (BENCHMARKS.md).
+  // The same features as FeaturesOf's, image by image.
+  void PrepareFeatures(const std::vector<FeatureSource>& images);
   // The pair matched on the canvas of `h` by `matcher` (at its working size);
   // flows composed back to the original images' pixels.
   DenseMatch MatchAligned(DenseMatcherInterface& matcher, const ImageView& a, const ImageView& b,
@@ -267,6 +281,9 @@ class PairAligner {
     cv::Mat descriptors;
   };
   std::shared_ptr<const Features> FeaturesOf(const ImageView& image);
+  static std::string FeaturesKey(const std::string& name, const cv::Size& size);
+  // An image's features (pixels as ImageView's; mask empty: none).
+  Features Detect(const cv::Mat& pixels, const cv::Mat& mask) const;
   std::function<cv::Mat(const std::string&)> mask_of_;
   // One view of an image for the coarse search: the matcher's 1/8 features
   // of its cells inside the image and where the cells' centres lie in the

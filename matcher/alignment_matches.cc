@@ -8,6 +8,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <set>
 #include <sstream>
 #include <unordered_set>
 #include <limits>
@@ -25,50 +26,85 @@
 
 namespace rgm {
 
-// Features per image (SIFT by default), those on masked pixels dropped;
-// kept by name and size for the image's next pairs.
+// Features per image (SIFT by default), those on masked pixels dropped.
+PairAligner::Features PairAligner::Detect(const cv::Mat& pixels, const cv::Mat& mask) const {
+  Features f;
+  cv::Mat grey = ToRgb8(pixels);
+  cv::cvtColor(grey, grey, cv::COLOR_RGB2GRAY);
+  const double s = std::min(1.0, static_cast<double>(options_.feature_image_size) / std::max(grey.cols, grey.rows));
+  if (s < 1.0) cv::resize(grey, grey, cv::Size(), s, s, cv::INTER_AREA);
+  const double fx = static_cast<double>(grey.cols) / pixels.cols;
+  const double fy = static_cast<double>(grey.rows) / pixels.rows;
+  std::vector<cv::KeyPoint> keypoints;
+  cv::Mat descriptors;
+  alignment_internal::MakeDetector(options_)->detectAndCompute(grey, cv::noArray(), keypoints, descriptors);
+  for (size_t n = 0; n < keypoints.size(); ++n) {
+    const cv::KeyPoint& k = keypoints[n];
+    const cv::Point2f p(static_cast<float>((k.pt.x + 0.5) / fx - 0.5), static_cast<float>((k.pt.y + 0.5) / fy - 0.5));
+    if (!Unmasked(mask, ToColmapPixel(p.x), ToColmapPixel(p.y))) continue;
+    f.points.push_back(p);
+    f.sizes.push_back(static_cast<float>(k.size / std::sqrt(fx * fy)));
+    f.angles.push_back(k.angle);
+    if (!mask.empty()) f.descriptors.push_back(descriptors.row(static_cast<int>(n)));
+  }
+  if (mask.empty()) f.descriptors = descriptors;
+  if (f.descriptors.type() == CV_32F) {
+    // RootSIFT (Arandjelovic and Zisserman; COLMAP's default): the square root of the L1-normalised
+    // descriptor, of unit length, so that dot products rank as distances do.
+    for (int r = 0; r < f.descriptors.rows; ++r) {
+      float* d = f.descriptors.ptr<float>(r);
+      double sum = 0;
+      for (int c = 0; c < f.descriptors.cols; ++c) sum += std::abs(d[c]);
+      const double inv = sum > 0 ? 1.0 / sum : 0.0;
+      for (int c = 0; c < f.descriptors.cols; ++c) d[c] = static_cast<float>(std::sqrt(std::abs(d[c]) * inv));
+    }
+  }
+  return f;
+}
+
+std::string PairAligner::FeaturesKey(const std::string& name, const cv::Size& size) {
+  std::ostringstream key;
+  key << name << '\n' << size.width << 'x' << size.height;
+  return key.str();
+}
+
+// Kept by name and size for the image's next pairs.
 std::shared_ptr<const PairAligner::Features> PairAligner::FeaturesOf(const ImageView& image) {
-  using alignment_internal::MakeDetector;
   const auto detect = [&] {
     ProfileScope scope("./features");
-    Features f;
-    cv::Mat grey = ToRgb8(image.pixels);
-    cv::cvtColor(grey, grey, cv::COLOR_RGB2GRAY);
-    const double s = std::min(1.0, static_cast<double>(options_.feature_image_size) / std::max(grey.cols, grey.rows));
-    if (s < 1.0) cv::resize(grey, grey, cv::Size(), s, s, cv::INTER_AREA);
-    const double fx = static_cast<double>(grey.cols) / image.pixels.cols;
-    const double fy = static_cast<double>(grey.rows) / image.pixels.rows;
-    std::vector<cv::KeyPoint> keypoints;
-    cv::Mat descriptors;
-    MakeDetector(options_)->detectAndCompute(grey, cv::noArray(), keypoints, descriptors);
-    const cv::Mat mask = mask_of_ && !image.name.empty() ? mask_of_(image.name) : cv::Mat();
-    for (size_t n = 0; n < keypoints.size(); ++n) {
-      const cv::KeyPoint& k = keypoints[n];
-      const cv::Point2f p(static_cast<float>((k.pt.x + 0.5) / fx - 0.5), static_cast<float>((k.pt.y + 0.5) / fy - 0.5));
-      if (!Unmasked(mask, ToColmapPixel(p.x), ToColmapPixel(p.y))) continue;
-      f.points.push_back(p);
-      f.sizes.push_back(static_cast<float>(k.size / std::sqrt(fx * fy)));
-      f.angles.push_back(k.angle);
-      if (!mask.empty()) f.descriptors.push_back(descriptors.row(static_cast<int>(n)));
-    }
-    if (mask.empty()) f.descriptors = descriptors;
-    if (f.descriptors.type() == CV_32F) {
-      // RootSIFT (Arandjelovic and Zisserman; COLMAP's default): the square root of the L1-normalised
-      // descriptor, of unit length, so that dot products rank as distances do.
-      for (int r = 0; r < f.descriptors.rows; ++r) {
-        float* d = f.descriptors.ptr<float>(r);
-        double sum = 0;
-        for (int c = 0; c < f.descriptors.cols; ++c) sum += std::abs(d[c]);
-        const double inv = sum > 0 ? 1.0 / sum : 0.0;
-        for (int c = 0; c < f.descriptors.cols; ++c) d[c] = static_cast<float>(std::sqrt(std::abs(d[c]) * inv));
-      }
-    }
-    return f;
+    return Detect(image.pixels, mask_of_ && !image.name.empty() ? mask_of_(image.name) : cv::Mat());
   };
   if (image.name.empty()) return std::make_shared<const Features>(detect());
-  std::ostringstream key;
-  key << image.name << '\n' << image.pixels.cols << 'x' << image.pixels.rows;
-  return features_.Get(key.str(), detect);
+  return features_.Get(FeaturesKey(image.name, image.pixels.size()), detect);
+}
+
+void PairAligner::PrepareFeatures(const std::vector<FeatureSource>& images) {
+  if (options_.features == AlignmentFeatures::kNone) return;
+  std::vector<const FeatureSource*> todo;
+  std::set<std::string> seen;
+  for (const FeatureSource& image : images) {
+    const std::string key = FeaturesKey(image.name, image.size);
+    if (!image.name.empty() && seen.insert(key).second && !features_.Find(key)) todo.push_back(&image);
+  }
+  if (todo.empty()) return;
+  ProfileScope scope("./features");
+  // Each thread holds one image's pixels at a time; OpenCV runs the
+  // detector's own parallel loops inside this one serially.
+  std::vector<Features> found(todo.size());
+  std::vector<char> ok(todo.size(), 0);
+  cv::parallel_for_(cv::Range(0, static_cast<int>(todo.size())), [&](const cv::Range& range) {
+    for (int k = range.start; k < range.end; ++k) {
+      try {
+        found[k] = Detect(todo[k]->pixels(), todo[k]->mask ? todo[k]->mask() : cv::Mat());
+        ok[k] = 1;
+      } catch (const std::exception&) {
+        // Left to FeaturesOf, which raises the image's error where a pair needs it.
+      }
+    }
+  }, static_cast<double>(todo.size()));
+  for (size_t k = 0; k < todo.size(); ++k) {
+    if (ok[k]) features_.Put(FeaturesKey(todo[k]->name, todo[k]->size), std::move(found[k]));
+  }
 }
 
 namespace {

@@ -72,6 +72,19 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
   if (!large && !options.count("Mapper.ba_min_num_residuals_for_multi_threading")) {
     options["Mapper.ba_min_num_residuals_for_multi_threading"] = "1000000000";
   }
+  // Below 100 images at most 10 Gauss-Newton iterations per local bundle
+  // adjustment (colmap 3.8's default 25; COLMAP 4's none set): the global
+  // adjustments and the final one refine what a local one left. Measured
+  // (issue 47, the mapper alone on fixed databases, COLMAP 4.2.1):
+  // Herz-Jesus-P25 7.8 -> 6.6 s, P25 every 2nd 1.65 -> 1.28 s, fountain-P11
+  // 3.0 -> 2.8 s, Herz-Jesus-P8 1.73 -> 1.49 s, the rendered courtyard the
+  // same 1.3 s; colmap 3.8 on P25 14.5 -> 11.4 s. AUC@5 the same on all
+  // (fountain every 3rd +0.3), the courtyard's 94.9 included; 5 and 7
+  // iterations gave the same AUC@5 again, not kept for the margin. Not from
+  // 100 images, where the local adjustments hold the model between global ones.
+  if (!large && !options.count("Mapper.ba_local_max_num_iterations")) {
+    options["Mapper.ba_local_max_num_iterations"] = "10";
+  }
   // Not Ceres's function tolerance for the global adjustments
   // (--Mapper.ba_global_function_tolerance 1e-6 instead of colmap's 0): 7-14 %
   // faster on the development scenes, but the 50-image collection of

@@ -4,11 +4,15 @@
 #include <filesystem>
 #include <map>
 #include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
 #include <sstream>
 
 #include "pipeline/match_run.h"
 #include "util/files.h"
 #include "util/hash.h"
+#include "util/image_io.h"
 #include "util/logging.h"
 #include "util/progress.h"
 #include "util/timer.h"
@@ -75,9 +79,45 @@ void MatchRun::Alignment() {
     const auto it = support_of.find({std::min(a, b), std::max(a, b)});
     return it == support_of.end() ? 0 : it->second;
   };
+  // The aligned matches of earlier runs, then the features of the images
+  // whose pairs are aligned now, several images at once.
+  std::vector<std::optional<std::vector<Correspondence>>> cached(weak.size());
+  std::vector<PairAligner::FeatureSource> sources;
+  std::set<int> sourced;
+  std::mutex image_caches;  // decoded_ and masks_, from the feature threads
+  for (size_t w = 0; w < weak.size(); ++w) {
+    const auto [i, j] = pairs_[weak[w].first];
+    if (!matched_now_[weak[w].first]) cached[w] = cache_->Read(names_[i], AlignedKey(names_[j], aligner_));
+    if (cached[w]) continue;
+    for (const int index : {i, j}) {
+      if (!sourced.insert(index).second) continue;
+      PairAligner::FeatureSource source{names_[index], cv::Size(), nullptr, nullptr};
+      const Camera camera = db_.ReadCamera(images_[index].camera_id);
+      source.size = cv::Size(static_cast<int>(camera.width), static_cast<int>(camera.height));
+      source.pixels = [this, index, &image_caches] {
+        {
+          std::lock_guard<std::mutex> lock(image_caches);
+          if (auto hit = decoded_.Find(index)) return *hit;
+        }
+        cv::Mat pixels = ReadImage((std::filesystem::path(image_path_) / names_[index]).string());
+        std::lock_guard<std::mutex> lock(image_caches);
+        decoded_.Put(index, pixels);
+        return pixels;
+      };
+      if (!o_.mask_path.empty()) {
+        source.mask = [this, index, &image_caches] {
+          std::lock_guard<std::mutex> lock(image_caches);
+          return Mask(index);
+        };
+      }
+      sources.push_back(std::move(source));
+    }
+  }
+  aligner_.PrepareFeatures(sources);
   ProgressBar bar("aligning weak pairs", static_cast<int64_t>(weak.size()), "pairs");
   int reused = 0;
-  for (const auto& [k, support] : weak) {
+  for (size_t w = 0; w < weak.size(); ++w) {
+    const auto [k, support] = weak[w];
     const auto [i, j] = pairs_[k];
     ++stats_.pairs_weak;
     Timer pair_timer;
@@ -92,8 +132,7 @@ void MatchRun::Alignment() {
     }
     std::vector<Correspondence>& matches = raw_[k].matches;
     const std::string key = AlignedKey(names_[j], aligner_);
-    std::optional<std::vector<Correspondence>> aligned;
-    if (!matched_now_[k]) aligned = cache_->Read(names_[i], key);
+    std::optional<std::vector<Correspondence>> aligned = std::move(cached[w]);
     std::string how;
     int aligned_support = -1;
     if (aligned) {

@@ -4,6 +4,7 @@
 
 #include "db/database.h"
 #include "matcher/factory.h"
+#include "sfm/colmap_runner.h"
 #include "sfm/model_io.h"
 #include "util/files.h"
 #include "util/logging.h"
@@ -32,6 +33,9 @@ void ReconstructionOptions::Check() const {
 }
 
 ReconstructionResult RunReconstruction(const ReconstructionOptions& given) {
+  // colmap's version (the new database's schema) and its mapper's option
+  // names (the map stage), asked while the run starts and matches.
+  if (!given.skip_map && given.map.type == MapperType::kIncremental) PrefetchColmapHelp(given.map.colmap, {"mapper"});
   given.Check();
   ReconstructionOptions o = given;
   if (o.database_path.empty()) o.database_path = (fs::path(o.workspace_path) / "database.db").string();

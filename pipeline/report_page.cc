@@ -58,6 +58,9 @@ struct PageData {
   bool has_gt = false;
   Model gt;
   std::vector<std::string> files;
+  // Pictures' previews by (image, side), with their scale: an image is in
+  // several of the weakest pairs.
+  std::map<std::pair<int64_t, int>, std::pair<cv::Mat, double>> previews;
 };
 
 // Pairs of registered images and the 3D points both observe.
@@ -150,15 +153,25 @@ PageData Load(const ReportPageOptions& o) {
 // ---- pictures ----
 
 // The image at most `side` pixels on its longer side, RGB8, and the scale
-// from the database's pixels to it (empty when it cannot be read).
-cv::Mat Preview(const PageData& d, const ImageRow& row, int side, double* scale) {
-  if (d.options.image_path.empty()) return {};
-  const fs::path path = fs::path(d.options.image_path) / row.image.name;
-  const auto cam = d.cameras.find(row.image.camera_id);
-  if (cam == d.cameras.end()) return {};
+// from the database's pixels to it (empty when it cannot be read). JPEG
+// decodes at 1/2, 1/4 or 1/8 of the size where that is still at least
+// `side` (2-3x faster than decoding all of it); kept for the page's next picture.
+cv::Mat Preview(PageData* d, const ImageRow& row, int side, double* scale) {
+  const auto key = std::make_pair(row.image.image_id, side);
+  const auto kept = d->previews.find(key);
+  if (kept != d->previews.end()) {
+    *scale = kept->second.second;
+    return kept->second.first;
+  }
+  if (d->options.image_path.empty()) return {};
+  const fs::path path = fs::path(d->options.image_path) / row.image.name;
+  const auto cam = d->cameras.find(row.image.camera_id);
+  if (cam == d->cameras.end()) return {};
   const int64_t longer = std::max(cam->second.width, cam->second.height);
-  const int reduce = longer >= 8 * side ? cv::IMREAD_REDUCED_COLOR_4 : longer >= 4 * side ? cv::IMREAD_REDUCED_COLOR_2
-                                                                                            : cv::IMREAD_COLOR;
+  const int reduce = longer >= 8 * side   ? cv::IMREAD_REDUCED_COLOR_8
+                     : longer >= 4 * side ? cv::IMREAD_REDUCED_COLOR_4
+                     : longer >= 2 * side ? cv::IMREAD_REDUCED_COLOR_2
+                                          : cv::IMREAD_COLOR;
   cv::Mat bgr = cv::imread(path.string(), reduce);
   if (bgr.empty()) return {};
   const double s = std::min(1.0, static_cast<double>(side) / std::max(bgr.cols, bgr.rows));
@@ -166,6 +179,7 @@ cv::Mat Preview(const PageData& d, const ImageRow& row, int side, double* scale)
   cv::resize(bgr, small, cv::Size(), s, s, cv::INTER_AREA);
   cv::cvtColor(small, small, cv::COLOR_BGR2RGB);
   *scale = static_cast<double>(small.cols) / cam->second.width;
+  d->previews[key] = {small, *scale};
   return small;
 }
 
@@ -173,7 +187,7 @@ void WriteThumbnails(PageData* d) {
   const fs::path folder = fs::path(d->options.workspace_path) / "report_files";
   for (ImageRow& row : d->rows) {
     double scale = 1;
-    cv::Mat rgb = Preview(*d, row, d->options.thumbnail_side, &scale);
+    cv::Mat rgb = Preview(d, row, d->options.thumbnail_side, &scale).clone();
     if (rgb.empty()) continue;
     cv::cvtColor(rgb, rgb, cv::COLOR_RGB2BGR);
     row.thumbnail = "report_files/thumb_" + std::to_string(row.image.image_id) + ".jpg";
@@ -190,7 +204,7 @@ std::string WritePairPicture(PageData* d, const Database& db, int64_t id1, int64
   const ImageRow& r2 = d->rows[d->row_of.at(id2)];
   const int side = d->options.picture_width / 2;
   double s1 = 1, s2 = 1;
-  const cv::Mat a = Preview(*d, r1, side, &s1), b = Preview(*d, r2, side, &s2);
+  const cv::Mat a = Preview(d, r1, side, &s1), b = Preview(d, r2, side, &s2);
   if (a.empty() || b.empty()) return "";
   const Keypoints k1 = db.ReadKeypoints(id1), k2 = db.ReadKeypoints(id2);
   const TwoViewGeometry g = db.ReadTwoViewGeometry(id1, id2);

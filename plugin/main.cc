@@ -1,6 +1,8 @@
 // rgm: RGM dense matching for COLMAP.
 #include <torch/torch.h>
 
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <iostream>
 #include <string>
@@ -97,7 +99,14 @@ int main(int argc, char** argv) {
   for (const Command& c : Commands()) {
     if (std::strcmp(argv[1], c.name) != 0) continue;
     try {
-      return c.run(argc, argv);
+      const int status = c.run(argc, argv);
+      // The command's work is done and its files are closed: leave without
+      // the static destructors (LibTorch's operator registry, the thread
+      // pools), which took 0.05-0.1 s of every run.
+      std::cout.flush();
+      std::cerr.flush();
+      std::fflush(nullptr);
+      std::_Exit(status);
     } catch (const rgm::UserError& e) {
       std::cerr << "rgm " << c.name << ": error: " << e.what() << std::endl;
       return 1;

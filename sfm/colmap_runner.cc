@@ -10,6 +10,9 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <future>
+#include <map>
+#include <mutex>
 #include <sstream>
 
 #include "util/logging.h"
@@ -96,6 +99,23 @@ std::string ColmapOutput(const std::string& binary, const std::vector<std::strin
   return text;
 }
 
+// The output of `argv` (argv[0] the binary), run once per process: later
+// and concurrent callers get the first run's. `policy`: std::launch::async
+// starts it now on its own thread, deferred on the first get().
+std::shared_future<std::string> ColmapOutputRun(const std::string& binary, const std::vector<std::string>& argv,
+                                                std::launch policy) {
+  static std::mutex mutex;
+  static std::map<std::vector<std::string>, std::shared_future<std::string>> runs;
+  std::lock_guard<std::mutex> lock(mutex);
+  const auto it = runs.find(argv);
+  if (it != runs.end()) return it->second;
+  return runs[argv] = std::async(policy, [binary, argv] { return ColmapOutput(binary, argv); }).share();
+}
+
+std::string ColmapOutputOnce(const std::string& binary, const std::vector<std::string>& argv) {
+  return ColmapOutputRun(binary, argv, std::launch::deferred).get();
+}
+
 }  // namespace
 
 std::string FindColmapBinary(const std::string& binary) {
@@ -166,7 +186,7 @@ std::set<std::string> ColmapOptionNames(const ColmapOptions& o, const std::strin
   const std::string key = binary + "\n" + command;
   const auto cached = cache.find(key);
   if (cached != cache.end()) return cached->second;
-  const std::string text = ColmapOutput(binary, {binary, command, "-h"});
+  const std::string text = ColmapOutputOnce(binary, {binary, command, "-h"});
   std::set<std::string> names;
   std::istringstream lines(text);
   std::string line;
@@ -245,7 +265,7 @@ std::string ColmapVersion(const ColmapOptions& o) {
   const std::string binary = FindColmapBinary(o.binary);
   const auto it = cache.find(binary);
   if (it != cache.end()) return it->second;
-  const std::string text = ColmapOutput(binary, {binary, "help"});
+  const std::string text = ColmapOutputOnce(binary, {binary, "help"});
   std::string version;
   const auto at = text.find("COLMAP ");
   if (at != std::string::npos) {
@@ -253,6 +273,17 @@ std::string ColmapVersion(const ColmapOptions& o) {
     words >> version;
   }
   return cache[binary] = version;
+}
+
+void PrefetchColmapHelp(const ColmapOptions& o, const std::vector<std::string>& commands) {
+  std::string binary;
+  try {
+    binary = FindColmapBinary(o.binary);
+  } catch (const UserError&) {
+    return;
+  }
+  ColmapOutputRun(binary, {binary, "help"}, std::launch::async);
+  for (const std::string& command : commands) ColmapOutputRun(binary, {binary, command, "-h"}, std::launch::async);
 }
 
 std::vector<std::string> ArgsForBinary(const ColmapOptions& o, const std::string& command,

@@ -46,6 +46,12 @@ bool ColmapHasCommand(const ColmapOptions& options, const std::string& command);
 // (e.g. "3.8", "4.2.1"); "" when it says none. Asked once per binary.
 std::string ColmapVersion(const ColmapOptions& options);
 
+// Starts asking the binary, in the background, what ColmapVersion and
+// ColmapOptionNames(command) will want (`colmap help`, `colmap command -h`,
+// about 0.1 s each), so that they find the answer when the run gets there.
+// Nothing when the binary is missing: the caller's own checks say so.
+void PrefetchColmapHelp(const ColmapOptions& options, const std::vector<std::string>& commands);
+
 // The name an option has in COLMAP's other major version ("Mapper.ba_global_images_ratio" <->
 // "Mapper.ba_global_frames_ratio"); "" when it was not renamed.
 std::string OtherVersionName(const std::string& name);
