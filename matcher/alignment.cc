@@ -87,7 +87,7 @@ int AddUnused(const DenseMatch& predicted, const AnchorPoints& anchors_a, const 
 }  // namespace
 
 PairAligner::PairAligner(const AlignmentOptions& options)
-    : options_(options), features_(int64_t{256} << 20, [](const Features& f) {
+    : options_(options), features_(kFeaturesCacheBytes, [](const Features& f) {
         return static_cast<int64_t>(f.points.size() * sizeof(cv::Point2f) + f.descriptors.total() * f.descriptors.elemSize());
       }),
       search_views_(int64_t{256} << 20, [](const SearchViews& v) {

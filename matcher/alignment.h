@@ -281,6 +281,7 @@ class PairAligner {
     cv::Mat descriptors;
   };
   std::shared_ptr<const Features> FeaturesOf(const ImageView& image);
+  static constexpr int64_t kFeaturesCacheBytes = int64_t{256} << 20;
   static std::string FeaturesKey(const std::string& name, const cv::Size& size);
   // An image's features (pixels as ImageView's; mask empty: none).
   Features Detect(const cv::Mat& pixels, const cv::Mat& mask) const;

@@ -86,6 +86,11 @@ void PairAligner::PrepareFeatures(const std::vector<FeatureSource>& images) {
     const std::string key = FeaturesKey(image.name, image.size);
     if (!image.name.empty() && seen.insert(key).second && !features_.Find(key)) todo.push_back(&image);
   }
+  // No more than half the features cache holds (in the order given: the
+  // pairs' order), so that none is dropped before its pairs use it.
+  const int64_t per_image = std::max(1, options_.max_features) * int64_t{128 * 4 + 16};
+  const size_t most = static_cast<size_t>(std::max<int64_t>(2, kFeaturesCacheBytes / 2 / per_image));
+  if (todo.size() > most) todo.resize(most);
   if (todo.empty()) return;
   ProfileScope scope("./features");
   // Each thread holds one image's pixels at a time; OpenCV runs the

@@ -48,9 +48,10 @@ class MatchRun {
   cv::Mat Read(int index) {
     return *decoded_.Get(index, [&] {
       ProfileScope scope("./read images");
-      return ReadImage((std::filesystem::path(image_path_) / names_[index]).string());
+      return ReadImage(ImagePath(index));
     });
   }
+  std::string ImagePath(int index) const { return (std::filesystem::path(image_path_) / names_[index]).string(); }
   static constexpr int64_t kDecodedMb = 256;
   // An image's mask (empty without --ImageReader.mask_path), kept as decoded images are.
   cv::Mat Mask(int index) {

@@ -99,7 +99,7 @@ void MatchRun::Alignment() {
           std::lock_guard<std::mutex> lock(image_caches);
           if (auto hit = decoded_.Find(index)) return *hit;
         }
-        cv::Mat pixels = ReadImage((std::filesystem::path(image_path_) / names_[index]).string());
+        cv::Mat pixels = ReadImage(ImagePath(index));
         std::lock_guard<std::mutex> lock(image_caches);
         decoded_.Put(index, pixels);
         return pixels;

@@ -2,12 +2,15 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
+
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
 #include "matcher/anchors.h"
 #include "matcher/refinement.h"
+#include "util/logging.h"
 
 namespace rgm {
 namespace {
@@ -230,6 +233,45 @@ TEST(Alignment, FeatureHypothesisRecoversAStrongZoomAndTurn) {
   every.min_scale_change = 1;
   every.min_rotation_deg = 0;
   EXPECT_EQ(PairAligner(every).Hypotheses({"a", image_a}, {"near", near_b}, {}).size(), 1u);
+}
+
+TEST(Alignment, FeaturesPreparedAheadAreThoseOfEachPair) {
+  const cv::Size size(640, 480);
+  const cv::Matx33d a_from_b = ZoomAndTurn(size, size, 2.8, 135);
+  const cv::Mat image_a = Collage(size, 3);
+  cv::Mat image_b;
+  cv::warpPerspective(image_a, image_b, cv::Mat(a_from_b), size, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
+  const cv::Mat image_c = Collage(size, 4);
+  PairAligner serial(AlignmentOptions{});
+  const FeaturePairs expected = serial.FeaturePairsOf({"a", image_a}, {"b", image_b});
+  ASSERT_GE(expected.size(), 50u);
+
+  PairAligner ahead(AlignmentOptions{});
+  std::atomic<int> reads{0};
+  const auto source = [&](const std::string& name, const cv::Mat& pixels) {
+    return PairAligner::FeatureSource{name, pixels.size(), [&reads, pixels] {
+                                        ++reads;
+                                        return pixels;
+                                      },
+                                      nullptr};
+  };
+  ahead.PrepareFeatures({source("a", image_a), source("b", image_b), source("c", image_c), source("a", image_a)});
+  EXPECT_EQ(reads.load(), 3);  // each image once
+  // Blank pixels under the same names and sizes: the pairs find the prepared features, not these.
+  const cv::Mat blank(size, CV_8UC3, cv::Scalar(128, 128, 128));
+  const FeaturePairs found = ahead.FeaturePairsOf({"a", blank}, {"b", blank});
+  ASSERT_EQ(found.size(), expected.size());
+  for (size_t k = 0; k < found.size(); ++k) {
+    EXPECT_EQ(found.a[k], expected.a[k]);
+    EXPECT_EQ(found.b[k], expected.b[k]);
+    EXPECT_EQ(found.angle_b[k], expected.angle_b[k]);
+  }
+  ahead.PrepareFeatures({source("a", image_a)});
+  EXPECT_EQ(reads.load(), 3);  // kept: not read again
+  // An image that cannot be read then is left to the pair that needs it, which reads it.
+  ahead.PrepareFeatures({PairAligner::FeatureSource{"d", size, []() -> cv::Mat { throw UserError("d: unreadable"); },
+                                                    nullptr}});
+  EXPECT_EQ(ahead.FeaturePairsOf({"a", blank}, {"d", image_b}).size(), expected.size());
 }
 
 TEST(Alignment, AForeshortenedPairIsJudgedWhereItsMatchesAre) {

@@ -34,15 +34,18 @@ TEST(MapperOptions, DefaultsFollowTheCollectionsSizeAndGivenOptionsWin) {
   EXPECT_EQ(small.at("Mapper.ba_local_max_refinements"), "1");
   EXPECT_EQ(small.count("Mapper.ba_global_function_tolerance"), 0u);  // colmap's 0 (docs/history/BENCHMARKS-sessions-1-26.md)
   EXPECT_EQ(small.at("Mapper.ba_min_num_residuals_for_multi_threading"), "1000000000");  // one thread
+  EXPECT_EQ(small.at("Mapper.ba_local_max_num_iterations"), "10");
 
   const auto under = MapperOptionsFor(DatabaseOf(dir, 99), {});
   EXPECT_EQ(under.count("Mapper.min_model_size"), 0u);  // colmap's 10
   EXPECT_EQ(under.at("Mapper.ba_global_images_ratio"), "1.3");
   EXPECT_EQ(under.count("Mapper.ba_min_num_residuals_for_multi_threading"), 1u);
+  EXPECT_EQ(under.at("Mapper.ba_local_max_num_iterations"), "10");
   const auto at = MapperOptionsFor(DatabaseOf(dir, 100), {});
   EXPECT_EQ(at.at("Mapper.ba_global_images_ratio"), "2.0");
   EXPECT_EQ(at.at("Mapper.ba_global_points_ratio"), "2.0");
   EXPECT_EQ(at.count("Mapper.ba_min_num_residuals_for_multi_threading"), 0u);  // colmap's threads
+  EXPECT_EQ(at.count("Mapper.ba_local_max_num_iterations"), 0u);             // colmap's iterations
 
   const auto given = MapperOptionsFor(DatabaseOf(dir, 101), {{"Mapper.ba_global_images_ratio", "1.1"},
                                                              {"Mapper.ba_local_max_refinements", "2"},
@@ -52,8 +55,10 @@ TEST(MapperOptions, DefaultsFollowTheCollectionsSizeAndGivenOptionsWin) {
   EXPECT_EQ(given.at("Mapper.ba_local_max_refinements"), "2");
   EXPECT_EQ(given.at("Mapper.min_model_size"), "2");
   const auto given_small =
-      MapperOptionsFor(DatabaseOf(dir, 9), {{"Mapper.ba_min_num_residuals_for_multi_threading", "50000"}});
+      MapperOptionsFor(DatabaseOf(dir, 9), {{"Mapper.ba_min_num_residuals_for_multi_threading", "50000"},
+                                            {"Mapper.ba_local_max_num_iterations", "25"}});
   EXPECT_EQ(given_small.at("Mapper.ba_min_num_residuals_for_multi_threading"), "50000");
+  EXPECT_EQ(given_small.at("Mapper.ba_local_max_num_iterations"), "25");
 }
 
 }  // namespace

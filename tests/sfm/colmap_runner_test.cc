@@ -3,7 +3,9 @@
 // or not at all; the user's are checked under either version's name.
 #include <gtest/gtest.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
+#include <algorithm>
 #include <fstream>
 
 #include "sfm/colmap_runner.h"
@@ -45,6 +47,45 @@ TEST(ColmapRunner, OptionsTakeTheNamesOfTheBinaryAtHand) {
                                              "--Mapper.ba_min_num_residuals_for_cpu_multi_threading", "1000000000",
                                              "--Mapper.min_model_size", "3"};
   EXPECT_EQ(ArgsForBinary(o, "mapper", args), expected);
+}
+
+// The same stand-in, logging each call's arguments to `calls`.
+std::string CountingColmap4(const testing::TempDir& dir, const std::string& calls) {
+  const std::string inner = FakeColmap4(dir);
+  const std::string path = dir.File("colmap-counting-4");
+  std::ofstream out(path);
+  out << "#!/bin/sh\necho \"$*\" >> '" << calls << "'\nexec '" << inner << "' \"$@\"\n";
+  out.close();
+  chmod(path.c_str(), 0755);
+  return path;
+}
+
+TEST(ColmapRunner, HelpAskedAheadIsAskedOnce) {
+  testing::TempDir dir;
+  const std::string calls = dir.File("calls.txt");
+  ColmapOptions o;
+  o.binary = CountingColmap4(dir, calls);
+  const auto logged = [&] {
+    std::ifstream in(calls);
+    std::vector<std::string> lines;
+    for (std::string line; std::getline(in, line);) lines.push_back(line);
+    std::sort(lines.begin(), lines.end());
+    return lines;
+  };
+  const std::vector<std::string> both = {"help", "mapper -h"};
+  PrefetchColmapHelp(o, {"mapper"});
+  // Both asked in the background, before anything wants them.
+  for (int k = 0; k < 500 && logged() != both; ++k) usleep(10000);
+  EXPECT_EQ(logged(), both);
+  EXPECT_EQ(ColmapVersion(o), "4.2.1");
+  EXPECT_EQ(ColmapOptionNames(o, "mapper").count("Mapper.ba_global_frames_ratio"), 1u);
+  PrefetchColmapHelp(o, {"mapper"});
+  EXPECT_EQ(ColmapOptionNames(o, "mapper").count("Mapper.min_model_size"), 1u);
+  EXPECT_EQ(logged(), both);  // each once
+  ColmapOptions missing;
+  missing.binary = dir.File("no-colmap-here");
+  PrefetchColmapHelp(missing, {"mapper"});  // nothing: the run's own checks name the missing binary
+  EXPECT_THROW(ColmapVersion(missing), UserError);
 }
 
 TEST(ColmapRunner, TheUsersOptionsAreCheckedUnderEitherVersionsName) {
