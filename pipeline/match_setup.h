@@ -65,6 +65,13 @@ class RefinementImageCache {
   std::shared_ptr<const RefinementImage> Get(int index, const std::function<cv::Mat()>& load) {
     return cache_.Get(index, [&] { return RefinementImage(load(), levels_); });
   }
+  // The image prepared from `pixels` (not kept: Keep it), for callers that
+  // prepare several at once.
+  RefinementImage Make(const cv::Mat& pixels) const { return RefinementImage(pixels, levels_); }
+  std::shared_ptr<const RefinementImage> Find(int index) { return cache_.Find(index); }
+  std::shared_ptr<const RefinementImage> Keep(int index, RefinementImage image) {
+    return cache_.Put(index, std::move(image));
+  }
 
  private:
   int levels_;

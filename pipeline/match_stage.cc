@@ -4,12 +4,15 @@
 #include <algorithm>
 #include <filesystem>
 #include <map>
+#include <exception>
 #include <memory>
+#include <mutex>
 #include <sstream>
 
 #include "pipeline/match_run.h"
 #include "util/files.h"
 #include "util/hash.h"
+#include "util/image_io.h"
 #include "util/logging.h"
 #include "util/progress.h"
 #include "util/timer.h"
@@ -194,16 +197,47 @@ void MatchRun::Anchors() {
   ProgressBar anchor_bar("anchors", static_cast<int64_t>(images_.size()), "images");
   anchors_.resize(images_.size());
   int64_t total = 0;
+  // Several images at once, one thread each: an image's decoding is serial,
+  // and two threads on one image's corners gave 1.3-1.5 cores.
+  std::mutex caches;  // prepared_, decoded_, the bar
+  std::vector<std::exception_ptr> failed(images_.size());
+  cv::parallel_for_(cv::Range(0, static_cast<int>(images_.size())), [&](const cv::Range& range) {
+    for (int i = range.start; i < range.end; ++i) {
+      try {
+        std::shared_ptr<const RefinementImage> image;
+        cv::Mat pixels;
+        {
+          std::lock_guard<std::mutex> lock(caches);
+          image = prepared_.Find(i);
+          if (!image) {
+            if (auto hit = decoded_.Find(i)) pixels = *hit;
+          }
+        }
+        if (!image) {
+          if (pixels.empty()) pixels = ReadImage(ImagePath(i));
+          RefinementImage made = prepared_.Make(pixels);
+          std::lock_guard<std::mutex> lock(caches);
+          decoded_.Put(i, pixels);
+          image = prepared_.Keep(i, std::move(made));
+        }
+        anchors_[i] = DetectAnchors(*image, o_.anchors);
+        std::lock_guard<std::mutex> lock(caches);
+        anchor_bar.Advance(1, names_[i] + ": " + std::to_string(anchors_[i].size()) + " anchors");
+      } catch (...) {
+        failed[i] = std::current_exception();
+      }
+    }
+  }, static_cast<double>(images_.size()));
+  for (const std::exception_ptr& e : failed) {
+    if (e) std::rethrow_exception(e);
+  }
   for (size_t i = 0; i < images_.size(); ++i) {
-    const auto image = Prepared(static_cast<int>(i));
-    anchors_[i] = DetectAnchors(*image, o_.anchors);
     if (!o_.mask_path.empty()) {
       const size_t before = anchors_[i].size();
       anchors_[i] = KeepUnmasked(anchors_[i], Mask(static_cast<int>(i)));
       stats_.masked_out += static_cast<int64_t>(before - anchors_[i].size());
     }
     total += static_cast<int64_t>(anchors_[i].size());
-    anchor_bar.Advance(1, names_[i] + ": " + std::to_string(anchors_[i].size()) + " anchors");
   }
   anchor_bar.Finish();
   LOG_INFO << "anchors: " << total << " in " << images_.size() << " images ("
