@@ -137,7 +137,7 @@ target_link_libraries(rgm_train PUBLIC rgm_matcher rgm_synth rgm_sfm)
 
 add_library(rgm_pipeline STATIC
   pipeline/import_images.cc pipeline/match_cache.cc pipeline/match_stage.cc pipeline/match_tracks.cc pipeline/match_setup.cc pipeline/match_options.cc pipeline/verify_stage.cc
-  pipeline/map_stage.cc pipeline/localize.cc pipeline/reconstruction.cc pipeline/report_page.cc pipeline/report_charts.cc)
+  pipeline/map_stage.cc pipeline/localize.cc pipeline/reconstruction.cc pipeline/report_page.cc pipeline/report_pictures.cc pipeline/report_charts.cc)
 target_link_libraries(rgm_pipeline PUBLIC rgm_sfm rgm_matcher rgm_db rgm_global)
 
 add_library(rgm_plugin STATIC

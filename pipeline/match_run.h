@@ -5,6 +5,7 @@
 
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <utility>
 #include <vector>
@@ -52,6 +53,23 @@ class MatchRun {
     });
   }
   std::string ImagePath(int index) const { return (std::filesystem::path(image_path_) / names_[index]).string(); }
+  // Read and Mask for the threads of a step that works on several images at
+  // once (the anchors, the alignment's features): the caches under
+  // caches_mutex_, the decoding outside it.
+  cv::Mat ReadFromAnyThread(int index) {
+    {
+      std::lock_guard<std::mutex> lock(caches_mutex_);
+      if (auto hit = decoded_.Find(index)) return *hit;
+    }
+    cv::Mat pixels = ReadImage(ImagePath(index));
+    std::lock_guard<std::mutex> lock(caches_mutex_);
+    decoded_.Put(index, pixels);
+    return pixels;
+  }
+  cv::Mat MaskFromAnyThread(int index) {
+    std::lock_guard<std::mutex> lock(caches_mutex_);
+    return Mask(index);
+  }
   static constexpr int64_t kDecodedMb = 256;
   // An image's mask (empty without --ImageReader.mask_path), kept as decoded images are.
   cv::Mat Mask(int index) {
@@ -72,6 +90,7 @@ class MatchRun {
   PairAligner aligner_;
   RefinementImageCache prepared_;
   LruCache<int, cv::Mat> decoded_{kDecodedMb << 20, [](const cv::Mat& m) { return static_cast<int64_t>(m.total() * m.elemSize()); }};
+  std::mutex caches_mutex_;  // decoded_, masks_, prepared_ (and a step's progress bar) while threads share them
   LruCache<int, cv::Mat> masks_{kDecodedMb << 20, [](const cv::Mat& m) { return static_cast<int64_t>(m.total()); }};
   std::vector<Image> images_;
   std::vector<std::string> names_;

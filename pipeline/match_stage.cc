@@ -3,8 +3,8 @@
 // pipeline/match_tracks.cc.
 #include <algorithm>
 #include <filesystem>
-#include <map>
 #include <exception>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <sstream>
@@ -12,7 +12,6 @@
 #include "pipeline/match_run.h"
 #include "util/files.h"
 #include "util/hash.h"
-#include "util/image_io.h"
 #include "util/logging.h"
 #include "util/progress.h"
 #include "util/timer.h"
@@ -51,10 +50,10 @@ void MatchRun::Settings() {
   settings_ = {matcher_.Fingerprint() + stage_part, LegacyResultPart(matcher_.Describe() + stage_part)};
   cache_ = std::make_unique<MatchCache>(cache_path_, settings_);
   images_digest_ = CheckImages(db_, images_, image_path_, *cache_, sharded_ || merging_shards_, o_.mask_path);
+  std::map<int64_t, cv::Size> camera_sizes;
+  for (const Camera& c : db_.ReadAllCameras()) camera_sizes[c.camera_id] = cv::Size(c.width, c.height);
+  for (const Image& im : images_) sizes_.push_back(camera_sizes.at(im.camera_id));
   if (!o_.mask_path.empty()) {
-    std::map<int64_t, cv::Size> camera_sizes;
-    for (const Camera& c : db_.ReadAllCameras()) camera_sizes[c.camera_id] = cv::Size(c.width, c.height);
-    for (const Image& im : images_) sizes_.push_back(camera_sizes.at(im.camera_id));
     aligner_.SetMasks([this](const std::string& name) {
       const auto it = std::find(names_.begin(), names_.end(), name);
       return it == names_.end() ? cv::Mat() : Mask(static_cast<int>(it - names_.begin()));
@@ -199,29 +198,22 @@ void MatchRun::Anchors() {
   int64_t total = 0;
   // Several images at once, one thread each: an image's decoding is serial,
   // and two threads on one image's corners gave 1.3-1.5 cores.
-  std::mutex caches;  // prepared_, decoded_, the bar
   std::vector<std::exception_ptr> failed(images_.size());
   cv::parallel_for_(cv::Range(0, static_cast<int>(images_.size())), [&](const cv::Range& range) {
     for (int i = range.start; i < range.end; ++i) {
       try {
         std::shared_ptr<const RefinementImage> image;
-        cv::Mat pixels;
         {
-          std::lock_guard<std::mutex> lock(caches);
+          std::lock_guard<std::mutex> lock(caches_mutex_);
           image = prepared_.Find(i);
-          if (!image) {
-            if (auto hit = decoded_.Find(i)) pixels = *hit;
-          }
         }
         if (!image) {
-          if (pixels.empty()) pixels = ReadImage(ImagePath(i));
-          RefinementImage made = prepared_.Make(pixels);
-          std::lock_guard<std::mutex> lock(caches);
-          decoded_.Put(i, pixels);
+          RefinementImage made = prepared_.Make(ReadFromAnyThread(i));
+          std::lock_guard<std::mutex> lock(caches_mutex_);
           image = prepared_.Keep(i, std::move(made));
         }
         anchors_[i] = DetectAnchors(*image, o_.anchors);
-        std::lock_guard<std::mutex> lock(caches);
+        std::lock_guard<std::mutex> lock(caches_mutex_);
         anchor_bar.Advance(1, names_[i] + ": " + std::to_string(anchors_[i].size()) + " anchors");
       } catch (...) {
         failed[i] = std::current_exception();

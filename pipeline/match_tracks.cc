@@ -4,7 +4,6 @@
 #include <filesystem>
 #include <map>
 #include <memory>
-#include <mutex>
 #include <optional>
 #include <set>
 #include <sstream>
@@ -12,7 +11,6 @@
 #include "pipeline/match_run.h"
 #include "util/files.h"
 #include "util/hash.h"
-#include "util/image_io.h"
 #include "util/logging.h"
 #include "util/progress.h"
 #include "util/timer.h"
@@ -84,32 +82,15 @@ void MatchRun::Alignment() {
   std::vector<std::optional<std::vector<Correspondence>>> cached(weak.size());
   std::vector<PairAligner::FeatureSource> sources;
   std::set<int> sourced;
-  std::mutex image_caches;  // decoded_ and masks_, from the feature threads
   for (size_t w = 0; w < weak.size(); ++w) {
     const auto [i, j] = pairs_[weak[w].first];
     if (!matched_now_[weak[w].first]) cached[w] = cache_->Read(names_[i], AlignedKey(names_[j], aligner_));
     if (cached[w]) continue;
     for (const int index : {i, j}) {
       if (!sourced.insert(index).second) continue;
-      PairAligner::FeatureSource source{names_[index], cv::Size(), nullptr, nullptr};
-      const Camera camera = db_.ReadCamera(images_[index].camera_id);
-      source.size = cv::Size(static_cast<int>(camera.width), static_cast<int>(camera.height));
-      source.pixels = [this, index, &image_caches] {
-        {
-          std::lock_guard<std::mutex> lock(image_caches);
-          if (auto hit = decoded_.Find(index)) return *hit;
-        }
-        cv::Mat pixels = ReadImage(ImagePath(index));
-        std::lock_guard<std::mutex> lock(image_caches);
-        decoded_.Put(index, pixels);
-        return pixels;
-      };
-      if (!o_.mask_path.empty()) {
-        source.mask = [this, index, &image_caches] {
-          std::lock_guard<std::mutex> lock(image_caches);
-          return Mask(index);
-        };
-      }
+      PairAligner::FeatureSource source{names_[index], sizes_[index], nullptr, nullptr};
+      source.pixels = [this, index] { return ReadFromAnyThread(index); };
+      if (!o_.mask_path.empty()) source.mask = [this, index] { return MaskFromAnyThread(index); };
       sources.push_back(std::move(source));
     }
   }
