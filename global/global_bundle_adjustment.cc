@@ -136,7 +136,7 @@ double MedianError(const Parameters& P, const std::vector<BundleTrack>& tracks) 
 }
 
 // One Ceres solve over every track; rotations and focal lengths held unless `full`.
-void Solve(const GlobalBundleOptions& o, bool full, Parameters* P, std::vector<BundleTrack>* tracks) {
+void Solve(const GlobalBundleOptions& o, bool full, bool triangulated, Parameters* P, std::vector<BundleTrack>* tracks) {
   ceres::Problem::Options po;
   po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   ceres::Problem problem(po);
@@ -163,27 +163,43 @@ void Solve(const GlobalBundleOptions& o, bool full, Parameters* P, std::vector<B
     ordering->AddElementToGroup(P->centre.at(id).data(), 1);
     if (!full) problem.SetParameterBlockConstant(P->angle_axis.at(id).data());
   }
+  std::map<int64_t, int> images_of;
+  for (int64_t id : images) ++images_of[P->camera_of.at(id)];
   for (int64_t id : cameras) {
     double* params = P->intrinsics.at(id).data();
     ordering->AddElementToGroup(params, 1);
     if (!full || !o.refine_intrinsics) {
       problem.SetParameterBlockConstant(params);
     } else {
-      problem.SetManifold(params, new ceres::SubsetManifold(static_cast<int>(P->intrinsics.at(id).size()),
-                                                            PrincipalPoint(P->model_of.at(id))));
+      // A camera of one image only (rgm's default, one camera per image) has
+      // its focal length refined, not its distortion: alone, an image's
+      // radial term and focal length drift together (a 7-image arc: focal
+      // lengths 1.9x the truth with k1 1.4-2.4, and colmap triangulated
+      // nothing). Herz-Jesus-P8 every 3rd, one camera per image: AUC@5
+      // 51.9 -> 94.3 (colmap's incremental mapper 79.6).
+      std::vector<int> held = PrincipalPoint(P->model_of.at(id));
+      if (images_of[id] < 2) {
+        const int focals = P->model_of.at(id) == static_cast<int>(CameraModelId::kPinhole) ||
+                                   P->model_of.at(id) == static_cast<int>(CameraModelId::kOpenCV) ? 2 : 1;
+        held.clear();
+        for (int k = focals; k < static_cast<int>(P->intrinsics.at(id).size()); ++k) held.push_back(k);
+      }
+      problem.SetManifold(params, new ceres::SubsetManifold(static_cast<int>(P->intrinsics.at(id).size()), held));
     }
   }
-  // The gauge's translation: the first image's centre held (rotation and
-  // scale are fixed by the held rotations in the first stage and left to
-  // the damping in the second).
-  problem.SetParameterBlockConstant(P->centre.at(*images.begin()).data());
+  // The gauge: the first image's centre held, and its rotation in the full
+  // stage (the held rotations fix it in the first); the scale is left to the
+  // damping.
+  const int64_t first = *images.begin();
+  problem.SetParameterBlockConstant(P->centre.at(first).data());
+  if (full) problem.SetParameterBlockConstant(P->angle_axis.at(first).data());
   ceres::Solver::Options so;
   so.linear_solver_ordering.reset(ordering);
   // Points eliminated; the cameras' system left is small for a few hundred
   // images, where a dense factorisation is fastest.
   so.linear_solver_type = images.size() <= 200 ? ceres::DENSE_SCHUR : ceres::SPARSE_SCHUR;
   so.max_num_iterations = o.max_num_iterations;
-  so.function_tolerance = 1e-6;
+  so.function_tolerance = triangulated ? o.triangulated_function_tolerance : o.function_tolerance;
   so.num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   so.logging_type = ceres::SILENT;
   ceres::Solver::Summary summary;
@@ -271,8 +287,8 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool positioned,
   B.tracks = std::move(kept);
   rep.median_error_px_before = MedianError(P, B.tracks);
   for (int round = 0; round < o.rounds; ++round) {
-    Solve(o, false, &P, &B.tracks);  // positions first, rotations held: the full solve then converges in fewer steps
-    Solve(o, true, &P, &B.tracks);
+    Solve(o, false, !positioned, &P, &B.tracks);  // positions first, rotations held: the full solve then converges in fewer steps
+    Solve(o, true, !positioned, &P, &B.tracks);
     rep.rounds = round + 1;
     size_t observations = 0;
     for (const BundleTrack& t : B.tracks) observations += t.observations.size();

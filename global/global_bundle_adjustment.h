@@ -35,6 +35,14 @@ struct GlobalBundleOptions {
   int min_track_length = 3;             // observations a track needs to stay in the adjustment
   bool refine_intrinsics = true;        // focal lengths and distortion (not the principal point), second stage of a round
   int max_num_iterations = 100;         // per stage
+  // Ceres' relative cost change to stop at: on freshly positioned points,
+  // and on a model colmap triangulated from poses already adjusted, where
+  // the cost creeps down over some 35 iterations after the poses have
+  // settled (Herz-Jesus-P25: 1e-6 took 3.3 s, 1e-4 1.4 s; AUC@5 the same on
+  // the nine development scenes and the courtyard to 0.1, P8 every 3rd 0.2
+  // lower).
+  double function_tolerance = 1e-6;
+  double triangulated_function_tolerance = 1e-4;
   // Each bad value a UserError naming its --PoseGraph.* flag.
   void Check() const;
 };

@@ -210,7 +210,7 @@ void BundleAdjustIfAsked(const MapStageOptions& o, const fs::path& model, const 
   Timer timer;
   LOG_INFO << "running colmap bundle_adjuster on the " << which << " model";
   RunBundleAdjuster(o.colmap, model.string());
-  stats->seconds_bundle_adjuster = timer.ElapsedSeconds();
+  stats->seconds_bundle_adjuster += timer.ElapsedSeconds();
 }
 
 MapStats RunIncremental(const std::string& database_path, const std::string& image_path,
@@ -383,6 +383,10 @@ void MapStageOptions::Check() const {
   CheckOption(retriangulation_max_error >= 0, "Retriangulation.max_error", retriangulation_max_error,
               "must not be negative (0: off)");
   if (type == MapperType::kGlobal) global.Check();
+  if (type != MapperType::kIncremental && retriangulation_max_error > 0) {
+    RGM_USER_ERROR << "--Retriangulation.max_error: a second pass of colmap's incremental models, with "
+                   << "--Mapper.type incremental only (the global path triangulates in rounds of its own)";
+  }
   if (type != MapperType::kGlomap && !colmap.global_mapper_options.empty()) {
     RGM_USER_ERROR << "--" << colmap.global_mapper_options.begin()->first
                    << ": options of COLMAP 4's global_mapper apply with --Mapper.type glomap only";
@@ -419,6 +423,7 @@ MapStats RunMapStage(const std::string& database_path, const std::string& image_
   stats.summary = r.summary;
   stats.seconds_mapper = r.seconds_averaging + r.seconds_triangulation;
   stats.seconds_bundle_adjuster = r.seconds_bundle_adjustment;
+  if (map.bundle_adjust) BundleAdjustIfAsked(map, fs::path(workspace_path) / "sparse" / "0", "global", &stats);
   LOG_INFO << "global model: " << r.summary.num_images << " images, " << r.summary.num_points << " points, mean track "
            << r.summary.mean_track_length << ", mean reprojection error " << r.summary.mean_reprojection_error << " px";
   return stats;

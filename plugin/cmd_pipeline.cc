@@ -175,9 +175,9 @@ int RunMap(int argc, char** argv) {
   std::string database_path, image_path, workspace_path;
   MapStageOptions o;
   OptionParser p("rgm map --database_path DB --image_path IMAGES --workspace_path WS [--Mapper.* ...]\n\n"
-                 "Runs colmap mapper and colmap bundle_adjuster (or, with --Mapper.type global, the pose graph\n"
-                 "and colmap point_triangulator + bundle_adjuster); writes WS/sparse/0 (the largest model) and\n"
-                 "WS/report.json.");
+                 "The global path by default (rotation and position averaging, then colmap point_triangulator\n"
+                 "and rgm's robust bundle adjustment in rounds), or colmap mapper with --Mapper.type\n"
+                 "incremental; writes WS/sparse/0 (the largest model) and WS/report.json.");
   AddDatabasePath(p, &database_path);
   AddImagePath(p, &image_path);
   AddWorkspacePath(p, &workspace_path);
@@ -201,9 +201,9 @@ int RunMap(int argc, char** argv) {
 int RunReconstruct(int argc, char** argv) {
   ReconstructionOptions o;
   OptionParser p("rgm reconstruct --image_path IMAGES --workspace_path WS [options]\n\n"
-                 "The whole pipeline: database_creator -> match (RGM) -> verify -> map (colmap mapper +\n"
-                 "bundle_adjuster, or the global path with --Mapper.type global). Writes WS/database.db,\n"
-                 "WS/sparse/0 and WS/report.json. Rerunning resumes.");
+                 "The whole pipeline: database_creator -> match (RGM) -> verify -> map (the global path, or\n"
+                 "colmap mapper with --Mapper.type incremental). Writes WS/database.db, WS/sparse/0 and\n"
+                 "WS/report.json. Rerunning resumes.");
   AddImagePath(p, &o.image_path);
   AddWorkspacePath(p, &o.workspace_path);
   AddDatabasePath(p, &o.database_path, false, "the database (default: WS/database.db)");

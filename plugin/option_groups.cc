@@ -214,15 +214,16 @@ void AddVerifyOptions(OptionParser& p, VerifyStageOptions* o) {
 void AddMapOptions(OptionParser& p, MapStageOptions* o) {
   AddColmapPath(p, &o->colmap);
   p.Add("bundle_adjust", &o->bundle_adjust,
-        "run colmap bundle_adjuster on the largest model after the mapper (whose last step is already a global "
-        "bundle adjustment; any --BundleAdjustment.* option runs it too)");
+        "run colmap bundle_adjuster on the largest model after the mapper (whose last step is already a bundle "
+        "adjustment; any --BundleAdjustment.* option runs it too, and on the global path replaces rgm's own)");
   p.Add("Retriangulation.max_error", &o->retriangulation_max_error,
         "pixels; > 0: second pass of colmap point_triangulator (merge/complete/filter at this error) and "
         "bundle_adjuster on the model (0: off)");
   p.Add("Mapper.type", &o->type, MapperTypeChoices(),
-        "incremental (colmap mapper), global (rgm's: rotation and position averaging, then colmap "
-        "point_triangulator and bundle adjustment) or glomap (COLMAP 4's global_mapper, on a copy of the database; "
-        "options --GlobalMapper.*)");
+        "global (rgm's: rotation and position averaging, then colmap point_triangulator and robust bundle "
+        "adjustment; right on repeated facades where colmap mapper can build a wrong model), incremental (colmap "
+        "mapper, with --bundle_adjust and --Retriangulation.*) or glomap (COLMAP 4's global_mapper, on a copy of "
+        "the database; options --GlobalMapper.*)");
   p.Add("Mapper.from_scratch", &o->from_scratch,
         "map every image again; off: a workspace whose model lacks images of the database extends that model "
         "(colmap mapper --input_path)");
