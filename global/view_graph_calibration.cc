@@ -211,7 +211,9 @@ ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>
     Camera& c = cameras->at(id);
     const double size = static_cast<double>(std::max(c.width, c.height));
     const double f = focal.at(id);
-    if (f < o.min_focal_ratio * size || f > o.max_focal_ratio * size) {
+    const double change = f / start.at(id);
+    if (f < o.min_focal_ratio * size || f > o.max_focal_ratio * size || change > o.max_focal_change ||
+        change < 1 / o.max_focal_change) {
       rep.cameras_not_accepted.push_back(id);
       continue;
     }
@@ -226,7 +228,8 @@ void ViewGraphCalibrationOptions::Check() const {
   CheckOption(max_pair_error_px > 0, "PoseGraph.calibration_max_pair_error_px", max_pair_error_px, "must be positive");
   RGM_CHECK(max_correspondences_per_pair >= 8 && loss_scale_px > 0 && max_num_iterations > 0)
       << "view graph calibration: max_correspondences_per_pair >= 8, loss_scale_px > 0, max_num_iterations > 0";
-  RGM_CHECK(min_focal_ratio > 0 && max_focal_ratio > min_focal_ratio) << "view graph calibration: focal ratio bounds";
+  RGM_CHECK(min_focal_ratio > 0 && max_focal_ratio > min_focal_ratio && max_focal_change > 1)
+      << "view graph calibration: focal ratio bounds";
 }
 
 }  // namespace rgm

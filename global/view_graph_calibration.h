@@ -28,6 +28,12 @@ struct ViewGraphCalibrationOptions {
   double loss_scale_px = 1.0;              // Cauchy scale on the Sampson distance
   double max_pair_error_px = 2.0;          // pairs whose median Sampson distance ends above are rejected
   double min_focal_ratio = 0.1, max_focal_ratio = 10.0;  // accepted f / max(width, height)
+  // Accepted f / start f, either way. Cameras of one image each (rgm's
+  // default) have nothing but other images' free focal lengths to hold them,
+  // and on a narrow arc they drift together towards long focal lengths
+  // (nearly affine views fit as well): 7 views of 320 x 240 went from 384 to
+  // 1136-1882 px, after which no rotation triangle closed.
+  double max_focal_change = 2.5;
   int max_num_iterations = 100;
   void Check() const;  // --PoseGraph.calibration_max_pair_error_px named; the rest RGM_CHECK
 };
@@ -44,7 +50,7 @@ struct ViewGraphCalibrationReport {
   std::vector<bool> pair_ok;                       // per input pair: consistent with the calibrated cameras
   int pairs_rejected = 0;                          // used, but off by more than max_pair_error_px
   std::map<int64_t, std::pair<double, double>> focal;  // camera_id -> (start, calibrated) for the free cameras
-  std::vector<int64_t> cameras_not_accepted;       // converged outside the focal bounds: kept at the start value
+  std::vector<int64_t> cameras_not_accepted;       // converged outside the focal bounds or too far from the start: kept at the start value
   double median_pair_error_px = 0;                 // over the pairs kept, after calibration
   double seconds = 0;
 };

@@ -132,13 +132,14 @@ TEST_P(ColmapVersions, DatabaseCreatorMakesThatVersionsSchema) {
 }
 
 // rgm reconstruct driving that version: the database in its schema, the
-// mapper's options under its names; a rerun resumes (no pair matched again)
-// and the global paths map the same database.
+// incremental mapper's options under its names; a rerun resumes (no pair
+// matched again) and the global paths (rgm's, the default, and GLOMAP)
+// map the same database.
 TEST_P(ColmapVersions, ReconstructDrivesThatVersion) {
   const std::string ws = work_ + "/reconstruct";
   const std::string line = "reconstruct --image_path " + images_ + " --workspace_path " + ws + " --colmap_path " +
                            binary_ + " --ImageReader.single_camera 1" + Small();
-  auto r = testing::RunRgm(line);
+  auto r = testing::RunRgm(line + " --Mapper.type incremental");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_EQ(Database(ws + "/database.db").schema().version >= GetParam().schema, true);
   ExpectTrueCameras(ws + "/sparse/0");
@@ -149,8 +150,10 @@ TEST_P(ColmapVersions, ReconstructDrivesThatVersion) {
   r = testing::RunRgm("eval sfm --model_path " + ws + "/sparse/0 --gt_path " + work_ + "/gt");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_TRUE(std::regex_search(r.output, std::regex("registered images: 7 / 7"))) << r.output;
-  r = testing::RunRgm(line + " --Mapper.type global");
+  r = testing::RunRgm(line);
   ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("global path |"), std::string::npos) << "the default mapper is not the global path:\n"
+                                                                << r.output;
   EXPECT_TRUE(std::regex_search(r.output, std::regex("0 pairs? to match|nothing to do")))
       << "the rerun matched again:\n" << r.output;
   ExpectTrueCameras(ws + "/sparse/0");

@@ -77,9 +77,14 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
     testing::WriteJpegWithFocal35(queries + "/view_05_exif.jpg", std::string(jpeg.begin(), jpeg.end()), 32);
   }
   cv::imwrite(queries + "/zz_blank.png", cv::Mat(240, 320, CV_8UC3, cv::Scalar(128, 128, 128)));
+  // The model by colmap's incremental mapper: on these six 320 x 240 views
+  // the global path's shared focal length comes out at 291.2 px against the
+  // true 288 (the incremental mapper's 288.7), and the queries between the
+  // views, posed against its points, drift to 1.2 degrees and 3.7 % of the
+  // arc at its end (session 31).
   const std::string ws = dir.File("ws");
   const auto built = testing::RunRgm("reconstruct --image_path " + images + " --workspace_path " + ws +
-                                     " --ImageReader.single_camera 1" + kSmall);
+                                     " --ImageReader.single_camera 1 --Mapper.type incremental" + kSmall);
   ASSERT_EQ(built.exit_code, 0) << built.output;
   const std::string model_files = testing::ReadFileText(ws + "/sparse/0/images.bin") + testing::ReadFileText(ws + "/sparse/0/points3D.bin");
   const Model model = ReadModel(ws + "/sparse/0");
