@@ -200,12 +200,13 @@ enum class MapperType {
 const ChoiceTable<MapperType>& MapperTypeChoices();
 
 struct MapStageOptions {
-  // The global path by default: on the nine development scenes and the
-  // rendered courtyard it is at or above colmap's incremental mapper (AUC@5
-  // -0.0 to +0.9 on the same databases), and on repeated facades, where the
-  // incremental mappers build a complete-looking wrong model (the courtyard
-  // at 3072 x 2048: AUC@5 43.6 against 98.8), it is right (BENCHMARKS.md,
-  // session 31).
+  // The global path by default: with one camera, on the nine development
+  // scenes and the rendered courtyard it is at or above colmap's incremental
+  // mapper (AUC@5 +0.0 to +0.2, the courtyard +0.9, on the same databases;
+  // with a camera per image 0.1-0.2 below on three, up to 14.7 above on
+  // the others), and on repeated facades, where the incremental mappers
+  // build a complete-looking wrong model (the courtyard at 3072 x 2048:
+  // AUC@5 43.6 against 98.9), it is right (BENCHMARKS.md, session 31).
   MapperType type = MapperType::kGlobal;
   ColmapOptions colmap;         // the binary, its log, --Mapper.* and --BundleAdjustment.* passed through
   GlobalMapperOptions global;   // kGlobal: the pose graph before colmap triangulates
