@@ -99,12 +99,14 @@ void Distortion(CameraModelId id, const double* extra, double u, double v, doubl
 
 // Layout of the pinhole part: indices of fx, fy, cx, cy and of the first
 // extra parameter.
-struct Layout {
-  int fx, fy, cx, cy, extra;
-};
+using Layout = CameraParamLayout;
 
-Layout LayoutOf(CameraModelId id) {
-  switch (id) {
+Layout LayoutOf(CameraModelId id) { return ParamLayoutOf(static_cast<int>(id)); }
+
+}  // namespace
+
+CameraParamLayout ParamLayoutOf(int model_id) {
+  switch (static_cast<CameraModelId>(model_id)) {
     case CameraModelId::kSimplePinhole:
     case CameraModelId::kSimpleRadial:
     case CameraModelId::kRadial:
@@ -115,8 +117,6 @@ Layout LayoutOf(CameraModelId id) {
       return {0, 1, 2, 3, 4};
   }
 }
-
-}  // namespace
 
 const std::vector<CameraModelInfo>& CameraModels() {
   static const std::vector<CameraModelInfo> models = {

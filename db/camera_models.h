@@ -35,6 +35,14 @@ const std::vector<CameraModelInfo>& CameraModels();
 const CameraModelInfo& CameraModelByName(const std::string& name);
 const CameraModelInfo& CameraModelById(int id);
 
+// Where a model's parameters sit: fx and fy (the same index for one focal
+// length), the principal point, and the first distortion parameter (the
+// rest follow it).
+struct CameraParamLayout {
+  int fx, fy, cx, cy, extra;
+};
+CameraParamLayout ParamLayoutOf(int model_id);
+
 struct Camera {
   int64_t camera_id = -1;
   int model_id = static_cast<int>(CameraModelId::kSimpleRadial);

@@ -48,11 +48,20 @@ void ProjectToPixel(int model_id, const T* params, const T* p, T* u) {
   }
 }
 
-// The principal point's indices in a model's parameters (held: it is poorly
-// constrained, and colmap's bundle adjuster holds it too by default).
-std::vector<int> PrincipalPoint(int model_id) {
-  const auto id = static_cast<CameraModelId>(model_id);
-  return id == CameraModelId::kPinhole || id == CameraModelId::kOpenCV ? std::vector<int>{2, 3} : std::vector<int>{1, 2};
+// The indices of a camera's parameters the adjustment holds: the principal
+// point (poorly constrained; colmap's bundle adjuster holds it too by
+// default), and for a camera of one image only (rgm's default, one camera
+// per image) its distortion too: alone, an image's radial term and focal
+// length drift together (a 7-image arc: focal lengths 1.9x the truth with k1
+// 1.4-2.4, and colmap triangulated nothing). Herz-Jesus-P8 every 3rd, one
+// camera per image: AUC@5 51.9 -> 94.3 (colmap's incremental mapper 79.6).
+std::vector<int> HeldIntrinsics(int model_id, int num_params, bool one_image) {
+  const CameraParamLayout l = ParamLayoutOf(model_id);
+  std::vector<int> held = {l.cx, l.cy};
+  if (one_image) {
+    for (int k = l.extra; k < num_params; ++k) held.push_back(k);
+  }
+  return held;
 }
 
 // Projected pixel - observed pixel.
@@ -171,20 +180,9 @@ void Solve(const GlobalBundleOptions& o, bool full, bool triangulated, Parameter
     if (!full || !o.refine_intrinsics) {
       problem.SetParameterBlockConstant(params);
     } else {
-      // A camera of one image only (rgm's default, one camera per image) has
-      // its focal length refined, not its distortion: alone, an image's
-      // radial term and focal length drift together (a 7-image arc: focal
-      // lengths 1.9x the truth with k1 1.4-2.4, and colmap triangulated
-      // nothing). Herz-Jesus-P8 every 3rd, one camera per image: AUC@5
-      // 51.9 -> 94.3 (colmap's incremental mapper 79.6).
-      std::vector<int> held = PrincipalPoint(P->model_of.at(id));
-      if (images_of[id] < 2) {
-        const int focals = P->model_of.at(id) == static_cast<int>(CameraModelId::kPinhole) ||
-                                   P->model_of.at(id) == static_cast<int>(CameraModelId::kOpenCV) ? 2 : 1;
-        held.clear();
-        for (int k = focals; k < static_cast<int>(P->intrinsics.at(id).size()); ++k) held.push_back(k);
-      }
-      problem.SetManifold(params, new ceres::SubsetManifold(static_cast<int>(P->intrinsics.at(id).size()), held));
+      const int size = static_cast<int>(P->intrinsics.at(id).size());
+      problem.SetManifold(params, new ceres::SubsetManifold(
+                                      size, HeldIntrinsics(P->model_of.at(id), size, images_of[id] < 2)));
     }
   }
   // The gauge: the first image's centre held, and its rotation in the full

@@ -147,8 +147,9 @@ ViewGraph ReadCalibratedViewGraph(const std::string& database_path, const Global
              << o.view_graph.calibration.max_pair_error_px << " px) dropped, " << vr.calibration.seconds << " s";
   }
   for (int64_t camera_id : vr.calibration.cameras_not_accepted) {
-    LOG_WARN << "camera " << camera_id << ": the calibrated focal length left the accepted range (0.1-10x the "
-             << "larger image side, within " << o.view_graph.calibration.max_focal_change
+    const ViewGraphCalibrationOptions& c = o.view_graph.calibration;
+    LOG_WARN << "camera " << camera_id << ": the calibrated focal length left the accepted range (" << c.min_focal_ratio
+             << "-" << c.max_focal_ratio << "x the larger image side, within " << c.max_focal_change
              << "x of the start); kept the start value";
   }
   return graph;

@@ -423,6 +423,8 @@ MapStats RunMapStage(const std::string& database_path, const std::string& image_
   stats.summary = r.summary;
   stats.seconds_mapper = r.seconds_averaging + r.seconds_triangulation;
   stats.seconds_bundle_adjuster = r.seconds_bundle_adjustment;
+  // --BundleAdjustment.* alone already ran colmap's adjuster in each round,
+  // in place of rgm's: only --bundle_adjust 1 asks for it once more.
   if (map.bundle_adjust) BundleAdjustIfAsked(map, fs::path(workspace_path) / "sparse" / "0", "global", &stats);
   LOG_INFO << "global model: " << r.summary.num_images << " images, " << r.summary.num_points << " points, mean track "
            << r.summary.mean_track_length << ", mean reprojection error " << r.summary.mean_reprojection_error << " px";

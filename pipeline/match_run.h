@@ -53,9 +53,9 @@ class MatchRun {
     });
   }
   std::string ImagePath(int index) const { return (std::filesystem::path(image_path_) / names_[index]).string(); }
-  // Read and Mask for the threads of a step that works on several images at
-  // once (the anchors, the alignment's features): the caches under
-  // caches_mutex_, the decoding outside it.
+  // Read, Prepared and Mask for the threads of a step that works on several
+  // images at once (the anchors, the alignment's features): the caches under
+  // caches_mutex_, the decoding and preparing outside it.
   cv::Mat ReadFromAnyThread(int index) {
     {
       std::lock_guard<std::mutex> lock(caches_mutex_);
@@ -65,6 +65,15 @@ class MatchRun {
     std::lock_guard<std::mutex> lock(caches_mutex_);
     decoded_.Put(index, pixels);
     return pixels;
+  }
+  std::shared_ptr<const RefinementImage> PreparedFromAnyThread(int index) {
+    {
+      std::lock_guard<std::mutex> lock(caches_mutex_);
+      if (auto hit = prepared_.Find(index)) return hit;
+    }
+    RefinementImage made = prepared_.Make(ReadFromAnyThread(index));
+    std::lock_guard<std::mutex> lock(caches_mutex_);
+    return prepared_.Keep(index, std::move(made));
   }
   cv::Mat MaskFromAnyThread(int index) {
     std::lock_guard<std::mutex> lock(caches_mutex_);

@@ -202,17 +202,7 @@ void MatchRun::Anchors() {
   cv::parallel_for_(cv::Range(0, static_cast<int>(images_.size())), [&](const cv::Range& range) {
     for (int i = range.start; i < range.end; ++i) {
       try {
-        std::shared_ptr<const RefinementImage> image;
-        {
-          std::lock_guard<std::mutex> lock(caches_mutex_);
-          image = prepared_.Find(i);
-        }
-        if (!image) {
-          RefinementImage made = prepared_.Make(ReadFromAnyThread(i));
-          std::lock_guard<std::mutex> lock(caches_mutex_);
-          image = prepared_.Keep(i, std::move(made));
-        }
-        anchors_[i] = DetectAnchors(*image, o_.anchors);
+        anchors_[i] = DetectAnchors(*PreparedFromAnyThread(i), o_.anchors);
         std::lock_guard<std::mutex> lock(caches_mutex_);
         anchor_bar.Advance(1, names_[i] + ": " + std::to_string(anchors_[i].size()) + " anchors");
       } catch (...) {

@@ -206,7 +206,7 @@ struct MapStageOptions {
   // with a camera per image 0.1-0.2 below on three, up to 14.7 above on
   // the others), and on repeated facades, where the incremental mappers
   // build a complete-looking wrong model (the courtyard at 3072 x 2048:
-  // AUC@5 43.6 against 98.9), it is right (BENCHMARKS.md, session 31).
+  // AUC@5 43.6 against 98.9), it is right (docs/GLOBAL_PATH.md).
   MapperType type = MapperType::kGlobal;
   ColmapOptions colmap;         // the binary, its log, --Mapper.* and --BundleAdjustment.* passed through
   GlobalMapperOptions global;   // kGlobal: the pose graph before colmap triangulates

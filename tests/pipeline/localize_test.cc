@@ -81,7 +81,7 @@ TEST(Localize, QueriesPosedAgainstTheModelOfTheOtherViews) {
   // the global path's shared focal length comes out at 291.2 px against the
   // true 288 (the incremental mapper's 288.7), and the queries between the
   // views, posed against its points, drift to 1.2 degrees and 3.7 % of the
-  // arc at its end (session 31).
+  // arc at its end (with the incremental model 0.3-0.4 degrees).
   const std::string ws = dir.File("ws");
   const auto built = testing::RunRgm("reconstruct --image_path " + images + " --workspace_path " + ws +
                                      " --ImageReader.single_camera 1 --Mapper.type incremental" + kSmall);
