@@ -97,12 +97,6 @@ void Distortion(CameraModelId id, const double* extra, double u, double v, doubl
   }
 }
 
-// Layout of the pinhole part: indices of fx, fy, cx, cy and of the first
-// extra parameter.
-using Layout = CameraParamLayout;
-
-Layout LayoutOf(CameraModelId id) { return ParamLayoutOf(static_cast<int>(id)); }
-
 }  // namespace
 
 CameraParamLayout ParamLayoutOf(int model_id) {
@@ -152,18 +146,18 @@ const CameraModelInfo& CameraModelById(int id) {
 }
 
 double Camera::MeanFocalLength() const {
-  const Layout l = LayoutOf(static_cast<CameraModelId>(model_id));
+  const CameraParamLayout l = ParamLayoutOf(model_id);
   return 0.5 * (params.at(l.fx) + params.at(l.fy));
 }
 
 void Camera::SetFocalLength(double f) {
-  const Layout l = LayoutOf(static_cast<CameraModelId>(model_id));
+  const CameraParamLayout l = ParamLayoutOf(model_id);
   params.at(l.fx) = f;
   params.at(l.fy) = f;
 }
 
 Eigen::Matrix3d Camera::CalibrationMatrix() const {
-  const Layout l = LayoutOf(static_cast<CameraModelId>(model_id));
+  const CameraParamLayout l = ParamLayoutOf(model_id);
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
   K(0, 0) = params.at(l.fx);
   K(1, 1) = params.at(l.fy);
@@ -174,7 +168,7 @@ Eigen::Matrix3d Camera::CalibrationMatrix() const {
 
 Eigen::Vector2d Camera::WorldToImage(const Eigen::Vector2d& world) const {
   const auto id = static_cast<CameraModelId>(model_id);
-  const Layout l = LayoutOf(id);
+  const CameraParamLayout l = ParamLayoutOf(model_id);
   double du = 0, dv = 0;
   if (static_cast<int>(params.size()) > l.extra) Distortion(id, params.data() + l.extra, world.x(), world.y(), &du, &dv);
   return {params[l.fx] * (world.x() + du) + params[l.cx], params[l.fy] * (world.y() + dv) + params[l.cy]};
@@ -182,7 +176,7 @@ Eigen::Vector2d Camera::WorldToImage(const Eigen::Vector2d& world) const {
 
 Eigen::Vector2d Camera::ImageToWorld(const Eigen::Vector2d& image) const {
   const auto id = static_cast<CameraModelId>(model_id);
-  const Layout l = LayoutOf(id);
+  const CameraParamLayout l = ParamLayoutOf(model_id);
   const Eigen::Vector2d distorted((image.x() - params[l.cx]) / params[l.fx], (image.y() - params[l.cy]) / params[l.fy]);
   if (id == CameraModelId::kSimplePinhole || id == CameraModelId::kPinhole) return distorted;
   // Newton iterations on x + d(x) = distorted, numeric Jacobian (as COLMAP).
@@ -214,7 +208,7 @@ Camera MakeCamera(int model_id, int64_t width, int64_t height, double focal_leng
   camera.width = width;
   camera.height = height;
   camera.params.assign(info.num_params, 0.0);
-  const Layout l = LayoutOf(info.id);
+  const CameraParamLayout l = ParamLayoutOf(static_cast<int>(info.id));
   camera.params[l.fx] = focal_length;
   camera.params[l.fy] = focal_length;
   camera.params[l.cx] = width / 2.0;

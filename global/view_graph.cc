@@ -229,23 +229,41 @@ int FilterByTriangles(ViewGraph* graph, double max_error_deg) {
     }
   }
   // An inconsistent triangle blames all three edges, so one outlier makes
-  // its good neighbours look bad too. Edges are dropped in rounds, the most
-  // contradicted first, each round counting only triangles whose edges are
-  // all still in: once the outliers are gone their neighbours recover.
-  std::vector<bool> removed(edges.size(), false);
-  for (double share : {0.9, 0.8, 0.7, 0.6, 0.5}) {
-    for (int again = 0; again < 3; ++again) {
-      std::vector<int> good(edges.size(), 0), bad(edges.size(), 0);
-      for (const Triangle& t : triangles) {
-        if (removed[t.edges[0]] || removed[t.edges[1]] || removed[t.edges[2]]) continue;
-        for (int e : t.edges) (t.ok ? good : bad)[e]++;
-      }
-      bool any = false;
-      for (size_t k = 0; k < edges.size(); ++k) {
-        const int n = good[k] + bad[k];
-        if (!removed[k] && n > 0 && bad[k] > share * n) removed[k] = any = true;
-      }
-      if (!any) break;
+  // its good neighbours look bad too. Edges go one at a time, the most
+  // contradicted first (ties: more inconsistent triangles, then fewer
+  // inliers), and the triangles of a dropped edge stop counting for the
+  // other two: once an outlier is gone its neighbours recover. Dropping every
+  // edge over a share at once, in rounds, also took the strong edge of an
+  // image whose only other edge was wrong (their one triangle blamed both),
+  // and the image fell out of the model (a 4-image fountain: AUC@5 47.3
+  // against 92.4 one edge at a time; BENCHMARKS.md, the triangle filter).
+  std::vector<int> good(edges.size(), 0), bad(edges.size(), 0);
+  std::vector<std::vector<int>> triangles_of(edges.size());
+  for (size_t t = 0; t < triangles.size(); ++t) {
+    for (const int e : triangles[t].edges) {
+      (triangles[t].ok ? good : bad)[e]++;
+      triangles_of[e].push_back(static_cast<int>(t));
+    }
+  }
+  std::vector<bool> removed(edges.size(), false), counted(triangles.size(), true);
+  const auto more_contradicted = [&](size_t a, size_t b) {  // bad shares compared exactly: bad_a / n_a vs bad_b / n_b
+    const int64_t lhs = int64_t{bad[a]} * (good[b] + bad[b]), rhs = int64_t{bad[b]} * (good[a] + bad[a]);
+    if (lhs != rhs) return lhs > rhs;
+    if (bad[a] != bad[b]) return bad[a] > bad[b];
+    return edges[a].num_inliers < edges[b].num_inliers;
+  };
+  for (;;) {
+    int worst = -1;
+    for (size_t k = 0; k < edges.size(); ++k) {
+      if (removed[k] || 2 * bad[k] <= good[k] + bad[k]) continue;  // contradicted by at most half
+      if (worst < 0 || more_contradicted(k, static_cast<size_t>(worst))) worst = static_cast<int>(k);
+    }
+    if (worst < 0) break;
+    removed[worst] = true;
+    for (const int t : triangles_of[worst]) {
+      if (!counted[t]) continue;
+      counted[t] = false;
+      for (const int e : triangles[t].edges) (triangles[t].ok ? good : bad)[e]--;
     }
   }
   return KeepEdges(&edges, [&](size_t k) { return !removed[k]; });

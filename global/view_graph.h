@@ -73,8 +73,10 @@ double SelfCalibrateFocal(const std::vector<Eigen::Matrix3d>& fundamentals, cons
 // copying them (each carries its inlier matches); returns how many were dropped.
 int KeepEdges(std::vector<ViewGraphEdge>* edges, const std::function<bool(size_t k)>& keep);
 
-// Drops edges that are inconsistent in most of their rotation triangles;
-// returns how many were dropped. Edges in no triangle are kept.
+// Drops edges that are inconsistent in most of their rotation triangles, one
+// at a time, the most contradicted first (then the one with fewer inliers),
+// each counting only the triangles whose edges are all still in; returns how
+// many were dropped. Edges in no triangle are kept.
 int FilterByTriangles(ViewGraph* graph, double max_cycle_error_deg);
 
 // Keeps the largest connected component (over edges with a translation when

@@ -376,7 +376,20 @@ MapStats ExtendModel(const Extension& extension, const std::string& database_pat
   return stats;
 }
 
+// The colmap command that takes the stage's --Mapper.* options.
+const char* MapperCommandOf(MapperType type) {
+  return type == MapperType::kGlobal ? "point_triangulator" : type == MapperType::kGlomap ? "global_mapper" : "mapper";
+}
+
 }  // namespace
+
+void PrefetchMapStageHelp(const MapStageOptions& o) {
+  std::vector<std::string> commands = {MapperCommandOf(o.type)};
+  if (o.type == MapperType::kGlomap) commands.push_back("view_graph_calibrator");
+  if (o.retriangulation_max_error > 0) commands.push_back("point_triangulator");
+  if (o.bundle_adjust || o.retriangulation_max_error > 0) commands.push_back("bundle_adjuster");
+  PrefetchColmapHelp(o.colmap, commands);
+}
 
 void MapStageOptions::Check() const {
   CheckOption(carry_max_shift_px > 0, "Mapper.carry_max_shift", carry_max_shift_px, "must be positive");
@@ -404,9 +417,7 @@ void MapStageOptions::Check() const {
                      << "whose options are --GlobalMapper.*";
     }
   }
-  const char* command = type == MapperType::kGlobal ? "point_triangulator"
-                        : type == MapperType::kGlomap ? "global_mapper" : "mapper";
-  colmap.Check(command);
+  colmap.Check(MapperCommandOf(type));
 }
 
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,

@@ -33,9 +33,9 @@ void ReconstructionOptions::Check() const {
 }
 
 ReconstructionResult RunReconstruction(const ReconstructionOptions& given) {
-  // colmap's version (the new database's schema) and its mapper's option
+  // colmap's version (the new database's schema) and its commands' option
   // names (the map stage), asked while the run starts and matches.
-  if (!given.skip_map && given.map.type == MapperType::kIncremental) PrefetchColmapHelp(given.map.colmap, {"mapper"});
+  if (!given.skip_map) PrefetchMapStageHelp(given.map);
   given.Check();
   ReconstructionOptions o = given;
   if (o.database_path.empty()) o.database_path = (fs::path(o.workspace_path) / "database.db").string();

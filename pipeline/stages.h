@@ -270,6 +270,12 @@ std::map<std::string, std::string> MapperOptionsFor(const std::string& database_
 // with "SQL logic error". The commands check it before any work: rgm
 // reconstruct before matching, rgm map before it makes its workspace.
 void RequireColmapReadsSchema(const Database& database, const ColmapOptions& colmap);
+// Starts, in the background, the colmap runs the map stage will ask first:
+// `colmap help` (its version: the new database's schema) and `-h` of each
+// command the stage's type runs (their option names). COLMAP 4.2 takes
+// 0.2 s for the one and 0.12 s for each other here, which the run otherwise
+// waits for; colmap 3.8 0.01-0.02 s.
+void PrefetchMapStageHelp(const MapStageOptions& options);
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& options);
 

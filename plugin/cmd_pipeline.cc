@@ -183,6 +183,7 @@ int RunMap(int argc, char** argv) {
   AddWorkspacePath(p, &workspace_path);
   AddMapOptions(p, &o);
   if (!p.Parse(argc, argv)) return 0;
+  PrefetchMapStageHelp(o);
   o.Check();
   RequireDatabase(database_path);
   RequireColmapReadsSchema(Database(database_path), o.colmap);  // before the workspace is made

@@ -119,8 +119,43 @@ TEST(ViewGraph, TriangleFilterDropsMostOutliersAndFewInliers) {
   const int inliers_dropped = dropped - outliers_dropped;
   std::printf("dropped %d of %zu edges: %d of %zu outliers, %d inliers\n", dropped, before, outliers_dropped,
               s.outliers.size(), inliers_dropped);
-  EXPECT_GE(outliers_dropped, static_cast<int>(0.9 * s.outliers.size()));
-  EXPECT_LE(inliers_dropped, static_cast<int>(0.08 * (before - s.outliers.size())));
+  // One edge at a time, a triangle of two outliers stops counting once one
+  // of them is dropped: the other may be left in no counted triangle (52 of
+  // the 58 dropped here, and no inlier; all edges over a share at once
+  // dropped 56 and 10 inliers). Rotation averaging's own checks follow.
+  EXPECT_GE(outliers_dropped, static_cast<int>(0.85 * s.outliers.size()));
+  EXPECT_LE(inliers_dropped, static_cast<int>(0.02 * (before - s.outliers.size())));
+}
+
+// Image 4's only edges: a strong right one to 3 and a weak wrong one to 1.
+// Their one triangle (1, 3, 4) blames both alike; the weaker goes, and with
+// it the triangle, so the strong edge stays and image 4 with it.
+TEST(ViewGraph, TriangleFilterKeepsTheStrongEdgeBesideAWrongOne) {
+  std::mt19937 rng(3);
+  std::map<int64_t, Eigen::Matrix3d> R;
+  ViewGraph graph;
+  for (int i = 1; i <= 4; ++i) {
+    graph.images[i] = Image{i, "im" + std::to_string(i), 1};
+    R[i] = RandomRotation(rng, M_PI);
+  }
+  const auto add = [&](int64_t i, int64_t j, int inliers, bool wrong) {
+    ViewGraphEdge e;
+    e.image_id1 = i;
+    e.image_id2 = j;
+    e.R = R[j] * R[i].transpose();
+    if (wrong) e.R = Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitY()).toRotationMatrix() * e.R;
+    e.num_inliers = inliers;
+    graph.edges.push_back(e);
+  };
+  add(1, 2, 900, false);
+  add(1, 3, 800, false);
+  add(2, 3, 700, false);
+  add(3, 4, 716, false);
+  add(1, 4, 76, true);
+  EXPECT_EQ(FilterByTriangles(&graph, 5.0), 1);
+  std::set<std::pair<int64_t, int64_t>> left;
+  for (const auto& e : graph.edges) left.insert({e.image_id1, e.image_id2});
+  EXPECT_EQ(left, (std::set<std::pair<int64_t, int64_t>>{{1, 2}, {1, 3}, {2, 3}, {3, 4}}));
 }
 
 TEST(PositionAveraging, CentresCorrectUpToSimilarity) {

@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <fstream>
 
+#include "pipeline/stages.h"
 #include "sfm/colmap_runner.h"
 #include "tests/support/test_util.h"
 #include "util/logging.h"
@@ -60,18 +61,21 @@ std::string CountingColmap4(const testing::TempDir& dir, const std::string& call
   return path;
 }
 
+// The lines CountingColmap4 wrote to `calls`, sorted.
+std::vector<std::string> SortedCalls(const std::string& calls) {
+  std::ifstream in(calls);
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  std::sort(lines.begin(), lines.end());
+  return lines;
+}
+
 TEST(ColmapRunner, HelpAskedAheadIsAskedOnce) {
   testing::TempDir dir;
   const std::string calls = dir.File("calls.txt");
   ColmapOptions o;
   o.binary = CountingColmap4(dir, calls);
-  const auto logged = [&] {
-    std::ifstream in(calls);
-    std::vector<std::string> lines;
-    for (std::string line; std::getline(in, line);) lines.push_back(line);
-    std::sort(lines.begin(), lines.end());
-    return lines;
-  };
+  const auto logged = [&] { return SortedCalls(calls); };
   const std::vector<std::string> both = {"help", "mapper -h"};
   PrefetchColmapHelp(o, {"mapper"});
   // Both asked in the background, before anything wants them.
@@ -86,6 +90,30 @@ TEST(ColmapRunner, HelpAskedAheadIsAskedOnce) {
   missing.binary = dir.File("no-colmap-here");
   PrefetchColmapHelp(missing, {"mapper"});  // nothing: the run's own checks name the missing binary
   EXPECT_THROW(ColmapVersion(missing), UserError);
+}
+
+// What the map stage asks ahead follows its type: the global path runs
+// point_triangulator, not mapper (COLMAP 4.2 takes 0.12 s for each -h here).
+TEST(ColmapRunner, TheMapStageAsksAheadWhatItsTypeRuns) {
+  const auto asked = [](MapperType type, bool bundle_adjust, size_t expected) {
+    testing::TempDir dir;
+    const std::string calls = dir.File("calls.txt");
+    MapStageOptions o;
+    o.type = type;
+    o.bundle_adjust = bundle_adjust;
+    o.colmap.binary = CountingColmap4(dir, calls);
+    PrefetchMapStageHelp(o);
+    std::vector<std::string> lines = SortedCalls(calls);
+    for (int k = 0; k < 500 && lines.size() < expected; ++k) {
+      usleep(10000);
+      lines = SortedCalls(calls);
+    }
+    return lines;
+  };
+  EXPECT_EQ(asked(MapperType::kGlobal, false, 2), (std::vector<std::string>{"help", "point_triangulator -h"}));
+  EXPECT_EQ(asked(MapperType::kIncremental, false, 2), (std::vector<std::string>{"help", "mapper -h"}));
+  EXPECT_EQ(asked(MapperType::kGlobal, true, 3),
+            (std::vector<std::string>{"bundle_adjuster -h", "help", "point_triangulator -h"}));
 }
 
 TEST(ColmapRunner, TheUsersOptionsAreCheckedUnderEitherVersionsName) {
