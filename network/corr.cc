@@ -138,9 +138,9 @@ torch::Tensor OnTheFlyCorrPyramid::Lookup(const torch::Tensor& coords) const {
   return out;
 }
 
-int64_t CorrPyramidBytes(int64_t batch, int64_t height, int64_t width) {
+int64_t CorrPyramidBytes(int64_t batch, int64_t height, int64_t width, int64_t element_bytes) {
   const int64_t n = height * width;
-  return batch * n * n * 4 * 4 / 3;  // level 0 plus the pooled levels (1/4 + 1/16 + ...)
+  return batch * n * n * element_bytes * 4 / 3;  // level 0 plus the pooled levels (1/4 + 1/16 + ...)
 }
 
 torch::Tensor GlobalMatchingFlowFromFeatures(const torch::Tensor& f_ref, const torch::Tensor& f_tgt) {

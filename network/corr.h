@@ -56,8 +56,9 @@ class OnTheFlyCorrPyramid {
   std::vector<torch::Tensor> tgt_;   // [B, H/2^l, W/2^l, D]
 };
 
-// Bytes the all-pairs volume and its pyramid would take for [B, D, H, W] maps.
-int64_t CorrPyramidBytes(int64_t batch, int64_t height, int64_t width);
+// Bytes the all-pairs volume and its pyramid would take for [B, D, H, W] maps,
+// `element_bytes` a correlation (4: float32, 2: the bfloat16 volume).
+int64_t CorrPyramidBytes(int64_t batch, int64_t height, int64_t width, int64_t element_bytes = 4);
 
 // Flow from global matching: softmax over all target pixels of the
 // correlation, expected target position minus source position (GMFlow).

@@ -15,16 +15,21 @@ nn::Conv2d Conv1x1(int in, int out) { return nn::Conv2d(nn::Conv2dOptions(in, ou
 torch::Tensor Float32(const torch::Tensor& t) { return t.scalar_type() == torch::kFloat32 ? t : t.to(torch::kFloat32); }
 
 // The 1/8 all-pairs correlation: a volume (bfloat16 in bfloat16 inference,
-// measured on the flow sets: BENCHMARKS.md), or computed on the
-// fly where the volume would take more than `max_bytes` (CPU float32 inference).
+// measured on the flow sets: BENCHMARKS.md), or computed on the fly (float32)
+// where the volume would take more than `max_bytes` (CPU inference). The
+// bound counts the volume's own element size: a bfloat16 volume takes half
+// the bytes of a float32 one (counted as float32, the 576 x 576 canvas of an
+// aligned pair, 286 MiB, went on the fly: 370-410 ms of global matching a
+// pair against 15 ms, BENCHMARKS.md issue 47).
 struct Correlation8 {
   Correlation8(const torch::Tensor& ref8, const torch::Tensor& tgt8, int levels, int radius, int64_t max_bytes,
                bool low) {
-    const bool on_the_fly = !torch::GradMode::is_enabled() && !ref8.is_cuda() &&
-                            ref8.scalar_type() == torch::kFloat32 &&
-                            CorrPyramidBytes(ref8.size(0), ref8.size(2), ref8.size(3)) > max_bytes;
+    const bool low_volume = low && !torch::GradMode::is_enabled();
+    const bool on_the_fly =
+        !torch::GradMode::is_enabled() && !ref8.is_cuda() && ref8.scalar_type() == torch::kFloat32 &&
+        CorrPyramidBytes(ref8.size(0), ref8.size(2), ref8.size(3), low_volume ? 2 : 4) > max_bytes;
     if (on_the_fly) fly.emplace(ref8, tgt8, levels, radius);
-    else volume.emplace(ref8, tgt8, levels, radius, low && !torch::GradMode::is_enabled());
+    else volume.emplace(ref8, tgt8, levels, radius, low_volume);
   }
   torch::Tensor Lookup(const torch::Tensor& coords) const { return fly ? fly->Lookup(coords) : volume->Lookup(coords); }
 
