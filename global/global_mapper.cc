@@ -99,7 +99,10 @@ void GlobalMapperOptions::Check() const {
   CheckOption(max_edge_rotation_error_deg > 0, "PoseGraph.max_edge_rotation_error_deg", max_edge_rotation_error_deg,
               "must be positive");
   CheckOption(triangulation_rounds >= 1, "PoseGraph.triangulation_rounds", triangulation_rounds, "must be at least 1");
-  RGM_CHECK(converged_rotation_deg >= 0 && converged_centre_share >= 0) << "negative convergence tolerance";
+  CheckOption(converged_rotation_deg >= 0, "PoseGraph.converged_rotation_deg", converged_rotation_deg,
+              "must not be negative");
+  CheckOption(converged_centre_share >= 0, "PoseGraph.converged_centre_share", converged_centre_share,
+              "must not be negative");
 }
 
 Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& R,

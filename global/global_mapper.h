@@ -52,9 +52,14 @@ struct GlobalMapperOptions {
   // the first with permissive thresholds), until the poses stop changing (median
   // rotation change and centre change, as a share of the scene, under the
   // tolerances) or this many rounds have run.
+  // The centre tolerance 5e-4 (3e-4 until issue 47): on the 3072-px rendered
+  // courtyard round 1 moved the centres 0.043 % of the scene and round 2,
+  // 1.8 s of its 38 s, changed no AUC@5; the development scenes stop after
+  // round 1 with either, and the other rendered scenes (courtyards of 19 and
+  // 30 views, a street) kept their rounds and models (BENCHMARKS.md).
   int triangulation_rounds = 4;
   double converged_rotation_deg = 0.03;
-  double converged_centre_share = 3e-4;
+  double converged_centre_share = 5e-4;
   // Each bad value a UserError naming its --PoseGraph.* flag (the fields
   // that are not flags: RGM_CHECK); commands call it after parsing,
   // RunGlobalMapper again.

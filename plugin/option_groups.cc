@@ -281,6 +281,10 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
   p.Add("PoseGraph.triangulation_rounds", &o->triangulation_rounds,
         "at most this many rounds of point_triangulator + bundle adjustment (the first permissive after centre-only "
         "positioning); they stop earlier when the poses stop changing");
+  p.Add("PoseGraph.converged_rotation_deg", &o->converged_rotation_deg,
+        "degrees: the rounds stop when a round moves the poses' rotations less than this (median) ...");
+  p.Add("PoseGraph.converged_centre_share", &o->converged_centre_share,
+        "... and their centres less than this share of the scene (median)");
 }
 
 void AddReportOptions(OptionParser& p, ReportPageOptions* o) {

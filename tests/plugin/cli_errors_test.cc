@@ -92,6 +92,8 @@ TEST_F(CliErrors, BadOptionsOfEveryStageFailBeforeAnythingIsLoadedOrWritten) {
       {"--Retriangulation.max_error -1", "--Retriangulation.max_error -1: must not be negative"},
       {"--Mapper.type global --PoseGraph.rotation_loss_scale_deg 0", "--PoseGraph.rotation_loss_scale_deg 0: must be"},
       {"--Mapper.type global --PoseGraph.triangulation_rounds 0", "--PoseGraph.triangulation_rounds 0: must be at"},
+      {"--Mapper.type global --PoseGraph.converged_centre_share -1",
+       "--PoseGraph.converged_centre_share -1: must not be negative"},
       {"--Mapper.type global --PoseGraph.calibration_max_pair_error_px 0",
        "--PoseGraph.calibration_max_pair_error_px 0: must be positive"},
       {"--Mapper.type global --Mapper.min_modle_size 3", "--Mapper.min_modle_size: colmap point_triangulator has no"},
