@@ -8,7 +8,10 @@
 // truth, the share accepted but wrong (> 1 px), and the share rejected.
 // RGM_BENCH_SCALAR=1: the window sums without AVX2 (matcher/refinement.h);
 // RGM_BENCH_COARSE_GIVE_UP=x: RefinementOptions::coarse_give_up_ncc (0: no
-// give-up at the coarser levels).
+// give-up at the coarser levels); RGM_BENCH_WINDOW, RGM_BENCH_LEVELS, RGM_BENCH_MIN_NCC: those
+// RefinementOptions.
+// The precision column: the median error of the matches refined to < 1 px.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <opencv2/imgcodecs.hpp>
@@ -33,8 +36,13 @@ int main(int argc, char** argv) {
   }
   rgm::RefinementOptions o;
   if (const char* g = std::getenv("RGM_BENCH_COARSE_GIVE_UP")) o.coarse_give_up_ncc = std::atof(g);
+  if (const char* g = std::getenv("RGM_BENCH_WINDOW")) o.window = std::atoi(g);
+  if (const char* g = std::getenv("RGM_BENCH_LEVELS")) o.levels = std::atoi(g);
+  if (const char* g = std::getenv("RGM_BENCH_MIN_NCC")) o.min_ncc = std::atof(g);
+  o.Check();
   const std::vector<double> errors = {0.5, 1, 2, 3, 4, 6, 8, 10, 12, 16, 24};
   std::vector<int64_t> good(errors.size()), wrong(errors.size()), total(errors.size());
+  std::vector<std::vector<float>> residual(errors.size());  // errors of the matches refined to < 1 px
   std::mt19937 rng(3);
   double seconds = 0;  // inside RefinePoints
   for (int arg = 1; arg < argc; ++arg) {
@@ -87,6 +95,7 @@ int main(int argc, char** argv) {
           if (!refined[i].ok) continue;
           const double err = std::hypot(refined[i].x - truth[i].x, refined[i].y - truth[i].y);
           (err < 1.0 ? good : wrong)[e]++;
+          if (err < 1.0) residual[e].push_back(static_cast<float>(err));
         }
       }
     }
@@ -94,10 +103,19 @@ int main(int argc, char** argv) {
   }
   std::printf("refinement: window %d, levels %d, max shift %.0f px, min NCC %.2f\n", o.window, o.levels, o.max_shift,
               o.min_ncc);
-  std::printf("| seed error (px) | refined to < 1 px | accepted, wrong | rejected | seeds |\n|---|---|---|---|---|\n");
+  std::printf(
+      "| seed error (px) | refined to < 1 px | their median error (px) | accepted, wrong | rejected | seeds |\n"
+      "|---|---|---|---|---|---|\n");
   for (size_t e = 0; e < errors.size(); ++e) {
     const double n = std::max<int64_t>(1, total[e]);
-    std::printf("| %.1f | %.1f %% | %.2f %% | %.1f %% | %lld |\n", errors[e], 100 * good[e] / n, 100 * wrong[e] / n,
+    std::vector<float>& r = residual[e];
+    double median = 0;
+    if (!r.empty()) {
+      std::nth_element(r.begin(), r.begin() + r.size() / 2, r.end());
+      median = r[r.size() / 2];
+    }
+    std::printf("| %.1f | %.1f %% | %.3f | %.2f %% | %.1f %% | %lld |\n", errors[e], 100 * good[e] / n, median,
+                100 * wrong[e] / n,
                 100 * (total[e] - good[e] - wrong[e]) / n, static_cast<long long>(total[e]));
   }
   int64_t seeds = 0;
