@@ -186,25 +186,14 @@ void Solve(const GlobalBundleOptions& o, bool full, bool triangulated, Parameter
     }
   }
   // The gauge: the first image's centre held, and its rotation in the full
-  // stage (the held rotations fix it in the first); the scale by the
-  // coordinate along which the image farthest from it lies farthest. Left to
-  // the damping, the scale made the reduced camera system singular: on
-  // Herz-Jesus-P25 every 3rd the dense Cholesky factorisation failed in
-  // dozens of steps, each a step lost (the full stage 37 -> 24 iterations).
+  // stage (the held rotations fix it in the first); the scale is left to the
+  // damping. (Holding one coordinate of the camera farthest from the first
+  // instead, session 34, doubled the adjustment's time on the 100-image
+  // scaling collection, whose focal length starts at 1.9x the truth, and
+  // lowered its AUC@5 by 0.4.)
   const int64_t first = *images.begin();
   problem.SetParameterBlockConstant(P->centre.at(first).data());
   if (full) problem.SetParameterBlockConstant(P->angle_axis.at(first).data());
-  int64_t farthest = first;
-  double distance = 0;
-  for (int64_t id : images) {
-    const double d = (P->centre.at(id) - P->centre.at(first)).norm();
-    if (d > distance) distance = d, farthest = id;
-  }
-  if (farthest != first) {
-    int axis = 0;
-    (P->centre.at(farthest) - P->centre.at(first)).cwiseAbs().maxCoeff(&axis);
-    problem.SetManifold(P->centre.at(farthest).data(), new ceres::SubsetManifold(3, {axis}));
-  }
   ceres::Solver::Options so;
   so.linear_solver_ordering.reset(ordering);
   // Points eliminated; the cameras' system left is small for a few hundred
