@@ -187,10 +187,10 @@ void Solve(const GlobalBundleOptions& o, bool full, bool triangulated, Parameter
   }
   // The gauge: the first image's centre held, and its rotation in the full
   // stage (the held rotations fix it in the first); the scale is left to the
-  // damping. (Holding one coordinate of the camera farthest from the first
-  // instead, session 34, doubled the adjustment's time on the 100-image
-  // scaling collection, whose focal length starts at 1.9x the truth, and
-  // lowered its AUC@5 by 0.4.)
+  // damping. Holding one coordinate of the camera farthest from the first
+  // instead would stop the dense Cholesky failures, but it doubled the
+  // adjustment's time on the 100-image scaling collection (focal length
+  // starting at 1.9x the truth) and lowered its AUC@5 by 0.4.
   const int64_t first = *images.begin();
   problem.SetParameterBlockConstant(P->centre.at(first).data());
   if (full) problem.SetParameterBlockConstant(P->angle_axis.at(first).data());

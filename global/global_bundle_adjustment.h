@@ -40,12 +40,11 @@ struct GlobalBundleOptions {
   // the cost creeps down over some 35 iterations after the poses have
   // settled (Herz-Jesus-P25: 1e-6 took 3.3 s, 1e-4 1.4 s; AUC@5 the same on
   // the nine development scenes and the courtyard to 0.1, P8 every 3rd 0.2
-  // lower). On freshly positioned points the cost creeps too: 1e-6 -> 1e-5
-  // took the global bundle adjustment 0.53 -> 0.37 s on Herz-Jesus-P25 every
-  // 3rd, 1.34 -> 0.88 s on the 3072-px courtyard, 10.2 -> 7.4 s on the
-  // 100-image scaling collection, with the same AUC@5 on eleven scenes and
-  // that collection (1e-4, measured with the scale held: P8 every 3rd 0.3
-  // lower).
+  // lower). On freshly positioned points the cost creeps too, so 1e-5: the
+  // global bundle adjustment 0.37 s on Herz-Jesus-P25 every 3rd (1e-6: 0.53),
+  // 0.88 s on the 3072-px courtyard (1.34), 7.4 s on the 100-image scaling
+  // collection (10.2), the same AUC@5 on eleven scenes and that collection;
+  // 1e-4 lowers P8 every 3rd's by 0.3.
   double function_tolerance = 1e-5;
   double triangulated_function_tolerance = 1e-4;
   // Each bad value a UserError naming its --PoseGraph.* flag.
