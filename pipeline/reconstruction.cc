@@ -191,6 +191,15 @@ RunReport& RunReport::GlobalMapper(const GlobalMapperResult& r, const GlobalMapp
         .Add("bundle_observations", r.bundle.observations_kept)
         .Add("bundle_median_error_px", r.bundle.median_error_px_after);
   }
+  if (o.triangulation_max_error_px > 0 && r.model_check.pairs > 0) {
+    std::string left_out = "[";
+    for (const std::string& name : r.model_check.pairs_left_out_names) {
+      left_out += (left_out.size() > 1 ? ", " : "") + JsonString(name);
+    }
+    json_.Add("model_check_inliers", r.model_check.inliers)
+        .Add("model_check_inliers_left_out", r.model_check.inliers_left_out)
+        .AddJson("model_check_pairs_left_out", left_out + "]");
+  }
   json_.Add("seconds_averaging", r.seconds_averaging);
   JsonObject steps;
   for (const auto& [name, seconds] : r.step_seconds) steps.Add(name, seconds);

@@ -9,12 +9,15 @@
 
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <future>
 #include <map>
 #include <mutex>
 #include <sstream>
 
+#include "util/files.h"
+#include "util/hash.h"
 #include "util/logging.h"
 
 extern char** environ;
@@ -76,8 +79,9 @@ pid_t SpawnColmap(const std::string& binary, std::vector<std::string> argv_s, in
   return pid;
 }
 
-// A command's output (stdout and stderr), whatever its exit status.
-std::string ColmapOutput(const std::string& binary, const std::vector<std::string>& argv) {
+// A command's output (stdout and stderr), whatever its exit status (in
+// `status`, when given: waitpid's).
+std::string ColmapOutput(const std::string& binary, const std::vector<std::string>& argv, int* exit_status = nullptr) {
   int fds[2];
   if (pipe2(fds, O_CLOEXEC) != 0) RGM_USER_ERROR << "cannot run " << binary << ": " << std::strerror(errno);
   const pid_t pid = SpawnColmap(binary, argv, fds[1]);
@@ -96,6 +100,91 @@ std::string ColmapOutput(const std::string& binary, const std::vector<std::strin
   while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
   }
   guard.Release();
+  if (exit_status) *exit_status = status;
+  return text;
+}
+
+// The folder of the help texts kept between runs: $RGM_CACHE_DIR (set and
+// empty: none kept), else $XDG_CACHE_HOME/rgm, else $HOME/.cache/rgm; "" when
+// there is none.
+std::string HelpCacheFolder() {
+  if (const char* dir = std::getenv("RGM_CACHE_DIR")) return *dir ? std::string(dir) + "/colmap-help" : "";
+  if (const char* xdg = std::getenv("XDG_CACHE_HOME"); xdg && *xdg) return std::string(xdg) + "/rgm/colmap-help";
+  if (const char* home = std::getenv("HOME"); home && *home) return std::string(home) + "/.cache/rgm/colmap-help";
+  return "";
+}
+
+// What identifies the program a binary path runs: its size, change time and
+// inode, and for a script (a wrapper such as scripts/install_colmap.sh
+// writes) its text and the same of each executable file it names by
+// absolute path (the loader and the colmap it runs; not a log it appends
+// to). "" when the path is no executable file.
+std::string BinaryIdentity(const std::string& path) {
+  const auto stamp = [](const std::string& p, std::string* out) {
+    struct stat st;
+    if (stat(p.c_str(), &st) != 0 || !S_ISREG(st.st_mode) || access(p.c_str(), X_OK) != 0) return false;
+    std::ostringstream s;
+    s << p << ' ' << st.st_size << ' ' << st.st_mtim.tv_sec << '.' << st.st_mtim.tv_nsec << ' ' << st.st_ctim.tv_sec
+      << '.' << st.st_ctim.tv_nsec << ' ' << st.st_ino << '\n';
+    *out += s.str();
+    return true;
+  };
+  std::string id;
+  if (!stamp(path, &id)) return "";
+  std::ifstream in(path, std::ios::binary);
+  char head[2] = {0, 0};
+  in.read(head, 2);
+  if (head[0] == '#' && head[1] == '!') {
+    std::string text = "#!";
+    text.resize(1 << 16);
+    in.read(&text[2], static_cast<std::streamsize>(text.size() - 2));
+    text.resize(2 + static_cast<size_t>(in.gcount()));
+    id += text;
+    std::istringstream words(text);
+    std::string word;
+    while (words >> word) {
+      for (size_t at = word.find('/'); at != std::string::npos; at = word.find('/', at + 1)) {
+        if (at > 0 && word[at - 1] != '=' && word[at - 1] != ':' && word[at - 1] != '"' && word[at - 1] != '\'') continue;
+        const size_t end = word.find_first_of(":\"';", at);
+        stamp(word.substr(at, end == std::string::npos ? std::string::npos : end - at), &id);
+      }
+    }
+  }
+  return id;
+}
+
+// `argv`'s output as ColmapOutput gives it, kept on disk between runs (in
+// HelpCacheFolder) under the binary's identity and the arguments: COLMAP 4.2
+// takes 0.25-0.3 s of two cores to print its help here (3.8: 0.02 s), which
+// every run otherwise paid once for its version and once per command it asks
+// the options of. Only outputs of a run that exited 0 are kept.
+std::string KeptColmapOutput(const std::string& binary, const std::vector<std::string>& argv) {
+  const std::string folder = HelpCacheFolder();
+  const std::string identity = folder.empty() ? "" : BinaryIdentity(binary);
+  if (identity.empty()) return ColmapOutput(binary, argv);
+  uint64_t h = Fnv1aField(kFnvOffset, "colmap-help-1");
+  h = Fnv1aField(h, identity);
+  for (const std::string& a : std::vector<std::string>(argv.begin() + 1, argv.end())) h = Fnv1aField(h, a);
+  const std::string file = folder + "/" + Hex16(h) + ".txt";
+  {
+    std::ifstream in(file, std::ios::binary);
+    if (in) {
+      std::ostringstream text;
+      text << in.rdbuf();
+      if (in.good() || in.eof()) return text.str();
+    }
+  }
+  int status = -1;
+  std::string text = ColmapOutput(binary, argv, &status);
+  if (WIFEXITED(status) && WEXITSTATUS(status) == 0 && !text.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(folder, ec);
+    try {
+      WriteFileAtomically(file, text);
+    } catch (const UserError&) {
+      // An unwritable cache only costs the next run the same wait.
+    }
+  }
   return text;
 }
 
@@ -109,7 +198,7 @@ std::shared_future<std::string> ColmapOutputRun(const std::string& binary, const
   std::lock_guard<std::mutex> lock(mutex);
   const auto it = runs.find(argv);
   if (it != runs.end()) return it->second;
-  return runs[argv] = std::async(policy, [binary, argv] { return ColmapOutput(binary, argv); }).share();
+  return runs[argv] = std::async(policy, [binary, argv] { return KeptColmapOutput(binary, argv); }).share();
 }
 
 std::string ColmapOutputOnce(const std::string& binary, const std::vector<std::string>& argv) {

@@ -49,7 +49,9 @@ target_include_directories(rgm_tests PRIVATE ${CMAKE_SOURCE_DIR})
 target_compile_definitions(rgm_tests PRIVATE RGM_BINARY="$<TARGET_FILE:rgm>" RGM_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                            RGM_TEST_VERSION="${PROJECT_VERSION}")
 add_dependencies(rgm_tests rgm)
-gtest_discover_tests(rgm_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 1200)
+# colmap's help kept between runs (sfm/colmap_runner.cc) in the build tree, not the user's cache.
+gtest_discover_tests(rgm_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 1200
+                     ENVIRONMENT "RGM_CACHE_DIR=${CMAKE_BINARY_DIR}/test-cache")
 
 # The tests against COLMAP 3.10 and 4.2.1 (pipeline/colmap_versions_test.cc):
 # a binary of their own, after the fixture that installs both versions with
@@ -68,4 +70,5 @@ add_test(NAME install_colmap_versions
          COMMAND bash -c "'${CMAKE_SOURCE_DIR}/scripts/install_colmap.sh' 4.2 && '${CMAKE_SOURCE_DIR}/scripts/install_colmap.sh' 3.10")
 set_tests_properties(install_colmap_versions PROPERTIES FIXTURES_SETUP colmap_versions TIMEOUT 1800 RUN_SERIAL TRUE)
 gtest_discover_tests(rgm_colmap_version_tests DISCOVERY_TIMEOUT 120
-                     PROPERTIES TIMEOUT 1200 FIXTURES_REQUIRED colmap_versions)
+                     PROPERTIES TIMEOUT 1200 FIXTURES_REQUIRED colmap_versions
+                     ENVIRONMENT "RGM_CACHE_DIR=${CMAKE_BINARY_DIR}/test-cache")

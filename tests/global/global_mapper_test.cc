@@ -8,6 +8,7 @@
 #include <random>
 #include <set>
 
+#include "db/database.h"
 #include "global/g2o_io.h"
 #include "global/global_mapper.h"
 #include "global/view_graph_calibration.h"
@@ -498,6 +499,117 @@ TEST(GlobalMapper, OutlierEdgesOfARepeatedFacadeLeaveThePosesAsWithout) {
   // (180 deg, 43 % of the scene).
   EXPECT_LT(*std::max_element(between.rotation_deg.begin(), between.rotation_deg.end()), 0.05);
   EXPECT_LT(*std::max_element(between.centre_error.begin(), between.centre_error.end()), 0.001 * between.scene_size);
+}
+
+// Before triangulation each pair is checked against the posed model: a
+// match off its epipolar lines goes, a pair with a wrong cluster goes whole,
+// except the last link of an image. Four views of random points, true poses;
+// pair 1-3 carries 30 matches moved 8 px across their epipolar lines (a
+// cluster the pair's own geometry would bend to), pair 2-3 three moved 6 px,
+// pair 1-4 (image 4's only pair) a 20 % cluster moved 8 px.
+TEST(GlobalMapper, PairsContradictingThePosedModelAreLeftOutOfTriangulation) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const double f = 800, w = 1000, h = 800;
+  Model model;
+  Camera camera = MakeCamera(static_cast<int>(CameraModelId::kPinhole), 1000, 800, f);
+  camera.camera_id = 1;
+  model.cameras[1] = camera;
+  std::vector<Eigen::Matrix3d> R;
+  std::vector<Eigen::Vector3d> t;
+  for (int i = 0; i < 4; ++i) {
+    R.push_back(Eigen::AngleAxisd(0.12 * (i - 1.5), Eigen::Vector3d::UnitY()).toRotationMatrix());
+    t.push_back(-R.back() * Eigen::Vector3d(0.6 * (i - 1.5), 0.05 * i, 0));
+    ModelImage im;
+    im.image_id = i + 1;
+    im.camera_id = 1;
+    im.name = "view" + std::to_string(i + 1);
+    const Eigen::Quaterniond q(R.back());
+    im.qvec = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
+    im.tvec = t.back();
+    model.images[im.image_id] = im;
+  }
+  const auto project = [&](int i, const Eigen::Vector3d& X) {
+    const Eigen::Vector3d c = R[i] * X + t[i];
+    return Eigen::Vector2d(f * c.x() / c.z() + w / 2, f * c.y() / c.z() + h / 2);  // COLMAP pixels
+  };
+  std::vector<Keypoints> keypoints(4);
+  std::vector<std::vector<uint32_t>> index(4);  // point -> keypoint of each view
+  for (int p = 0; p < 400; ++p) {
+    const Eigen::Vector3d X(2.5 * u(rng), 1.5 * u(rng), 6 + 2 * u(rng));
+    for (int i = 0; i < 4; ++i) {
+      const Eigen::Vector2d x = project(i, X);
+      index[i].push_back(static_cast<uint32_t>(keypoints[i].size()));
+      keypoints[i].push_back({static_cast<float>(x.x()), static_cast<float>(x.y())});
+    }
+  }
+  // Matches of points [from, to); `moved` of them get a keypoint of their own in
+  // the second view, `px` pixels across the true epipolar line.
+  const auto pair = [&](int i, int j, int from, int to, int moved, double px) {
+    const Eigen::Matrix3d Rij = R[j] * R[i].transpose();
+    const Eigen::Vector3d tij = t[j] - Rij * t[i];
+    Eigen::Matrix3d K;
+    K << f, 0, w / 2, 0, f, h / 2, 0, 0, 1;
+    Eigen::Matrix3d tx;
+    tx << 0, -tij.z(), tij.y(), tij.z(), 0, -tij.x(), -tij.y(), tij.x(), 0;
+    const Eigen::Matrix3d F = K.inverse().transpose() * tx * Rij * K.inverse();
+    TwoViewGeometry g;
+    g.config = kCalibrated;
+    for (int p = from; p < to; ++p) {
+      uint32_t kj = index[j][p];
+      if (p - from < moved) {
+        const auto& a = keypoints[i][index[i][p]];
+        const Eigen::Vector3d line = F * Eigen::Vector3d(a[0], a[1], 1);
+        const Eigen::Vector2d normal = line.head<2>().normalized();
+        const auto& b = keypoints[j][kj];
+        kj = static_cast<uint32_t>(keypoints[j].size());
+        keypoints[j].push_back({static_cast<float>(b[0] + px * normal.x()), static_cast<float>(b[1] + px * normal.y())});
+      }
+      g.inlier_matches.push_back({index[i][p], kj});
+    }
+    return g;
+  };
+  const std::map<std::pair<int, int>, TwoViewGeometry> geometries = {
+      {{1, 2}, pair(0, 1, 0, 200, 0, 0)},
+      {{1, 3}, pair(0, 2, 100, 280, 30, 8)},
+      {{2, 3}, pair(1, 2, 150, 353, 3, 6)},
+      {{1, 4}, pair(0, 3, 200, 300, 20, 8)}};
+  testing::TempDir dir;
+  Database db(dir.File("db.db"));
+  db.WriteCamera(camera);
+  for (int i = 0; i < 4; ++i) {
+    db.WriteImage(Image{i + 1, "view" + std::to_string(i + 1), 1});
+    db.WriteKeypoints(i + 1, keypoints[i]);
+  }
+  for (const auto& [ids, g] : geometries) db.WriteTwoViewGeometry(ids.first, ids.second, g);
+
+  const ModelCheckReport r = CheckPairsAgainstModel(&db, model, GlobalMapperOptions());
+  EXPECT_EQ(r.pairs, 4);
+  EXPECT_EQ(r.inliers, 200 + 180 + 203 + 100);
+  EXPECT_EQ(r.pairs_left_out, 1);
+  ASSERT_EQ(r.pairs_left_out_names.size(), 1u);
+  EXPECT_EQ(r.pairs_left_out_names[0], "view1 - view3 (17 %)");
+  EXPECT_EQ(db.ReadTwoViewGeometry(1, 2).inlier_matches.size(), 200u);
+  EXPECT_EQ(db.ReadTwoViewGeometry(1, 3).inlier_matches.size(), 0u);
+  EXPECT_EQ(db.ReadTwoViewGeometry(2, 3).inlier_matches.size(), 200u);
+  // Image 4's only pair stays, without its cluster.
+  const FeatureMatches kept = db.ReadTwoViewGeometry(1, 4).inlier_matches;
+  EXPECT_EQ(kept, FeatureMatches(geometries.at({1, 4}).inlier_matches.begin() + 20,
+                                 geometries.at({1, 4}).inlier_matches.end()));
+  EXPECT_EQ(r.inliers_left_out, 180 + 3 + 20);
+  // 1: no pair left out whole.
+  GlobalMapperOptions lenient;
+  lenient.pair_max_off_share = 1;
+  testing::TempDir dir2;
+  Database db2(dir2.File("db.db"));
+  db2.WriteCamera(camera);
+  for (int i = 0; i < 4; ++i) {
+    db2.WriteImage(Image{i + 1, "view" + std::to_string(i + 1), 1});
+    db2.WriteKeypoints(i + 1, keypoints[i]);
+  }
+  for (const auto& [ids, g] : geometries) db2.WriteTwoViewGeometry(ids.first, ids.second, g);
+  EXPECT_EQ(CheckPairsAgainstModel(&db2, model, lenient).pairs_left_out, 0);
+  EXPECT_EQ(db2.ReadTwoViewGeometry(1, 3).inlier_matches.size(), 150u);
 }
 
 TEST(ViewGraph, LargestComponentIsKept) {

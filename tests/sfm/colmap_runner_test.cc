@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <fstream>
 
+#include "db/database.h"
 #include "pipeline/stages.h"
 #include "sfm/colmap_runner.h"
 #include "tests/support/test_util.h"
@@ -132,6 +133,41 @@ TEST(ColmapRunner, TheUsersOptionsAreCheckedUnderEitherVersionsName) {
   }
   EXPECT_EQ(OtherVersionName("Mapper.ba_global_frames_ratio"), "Mapper.ba_global_images_ratio");
   EXPECT_EQ(OtherVersionName("Mapper.min_model_size"), "");
+}
+
+// Between runs (rgm processes) colmap's help is kept on disk under the
+// binary's identity: a second run asks nothing, a changed binary is asked
+// again, and with the cache turned off every run asks.
+TEST(ColmapRunner, HelpIsKeptBetweenRunsUntilTheBinaryChanges) {
+  testing::TempDir dir;
+  const std::string calls = dir.File("calls.txt");
+  const std::string binary = CountingColmap4(dir, calls);
+  const auto run = [&](const std::string& cache, int k) {
+    const std::string db = dir.File("db" + std::to_string(k) + ".db");
+    const auto r = testing::RunCommand("RGM_CACHE_DIR='" + cache + "' " + std::string(RGM_BINARY) +
+                                       " database_creator --database_path " + db + " --colmap_path " + binary);
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    return Database(db).schema().version;
+  };
+  const auto helps = [&] {
+    const std::vector<std::string> lines = SortedCalls(calls);
+    return std::count(lines.begin(), lines.end(), "help");
+  };
+  const std::string cache = dir.File("cache");
+  EXPECT_EQ(run(cache, 1), SchemaVersion::k42);
+  EXPECT_EQ(helps(), 1);
+  EXPECT_EQ(run(cache, 2), SchemaVersion::k42);
+  EXPECT_EQ(helps(), 1) << "the second run asked colmap again";
+  // The colmap the wrapper runs (named in it by absolute path) replaced by a 3.10.
+  std::ofstream inner(dir.File("colmap-fake-4"));
+  inner << "#!/bin/sh\nif [ \"$1\" = help ]; then echo 'COLMAP 3.10 (Commit Unknown on Unknown without GPU support)'; "
+           "exit 0; fi\nexit 1\n";
+  inner.close();
+  EXPECT_EQ(run(cache, 3), SchemaVersion::k310);
+  EXPECT_EQ(helps(), 2);
+  EXPECT_EQ(run("", 4), SchemaVersion::k310);  // RGM_CACHE_DIR set and empty: nothing kept
+  EXPECT_EQ(run("", 5), SchemaVersion::k310);
+  EXPECT_EQ(helps(), 4);
 }
 
 TEST(ColmapRunner, Colmap38KeepsItsOwnNames) {
