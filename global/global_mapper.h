@@ -58,6 +58,14 @@ struct GlobalMapperOptions {
   // round 1 with either, and the other rendered scenes (courtyards of 19 and
   // 30 views, a street) kept their rounds and models (BENCHMARKS.md).
   int triangulation_rounds = 4;
+  // The rotation tolerance 0.05 deg (0.03 until session 35): with the check
+  // against the posed model below, fountain every 3rd's round 1 moved the
+  // rotations 0.038 deg (the data changed: its widest pair left out) and its
+  // round 2, 0.4 s of 4.9, moved nothing (1e-14 deg); the 30-view courtyard's
+  // round 1 moved them 0.034 deg and its round 2 changed no AUC@5 (98.3); on
+  // the other scenes round 1 moved them under 0.032 deg (BENCHMARKS.md).
+  double converged_rotation_deg = 0.05;
+  double converged_centre_share = 5e-4;
   // Before the rounds, each verified pair between posed images is checked
   // against the posed model (step 5's poses and cameras), in a copy of the
   // database that colmap triangulates from: inliers farther than
@@ -65,15 +73,14 @@ struct GlobalMapperOptions {
   // pixels) are left out, and so is a pair with more than pair_max_off_share
   // of its inliers beyond pair_check_error_px (its own geometry bent to a
   // wrong cluster), unless an image would lose its last pair of 30 inliers.
-  // Measured (BENCHMARKS.md, "Checked against the posed model"): fountain
-  // every 3rd's widest pair, seeded by the alignment, had 16 % of its
-  // inliers 5-13 px off the true epipolar lines in one cluster, within 4 px
-  // of its own; AUC@5 92.7 -> 93.3. 0: no check, no copy.
+  // Measured (BENCHMARKS.md, session 35): fountain every 3rd's widest pair,
+  // seeded by the alignment, had 11 of its 76 inliers 5.8-13.5 px off the
+  // true epipolar lines in one patch, within 4 px of its own geometry;
+  // AUC@5 92.7 -> 93.3, the rendered courtyards' +0.2-0.3, the other
+  // scenes within 0.1. 0: no check, no copy.
   double triangulation_max_error_px = 4.0;
   double pair_check_error_px = 2.0;
   double pair_max_off_share = 0.1;
-  double converged_rotation_deg = 0.03;
-  double converged_centre_share = 5e-4;
   // Each bad value a UserError naming its --PoseGraph.* flag (the fields
   // that are not flags: RGM_CHECK); commands call it after parsing,
   // RunGlobalMapper again.

@@ -274,7 +274,9 @@ void RequireColmapReadsSchema(const Database& database, const ColmapOptions& col
 // `colmap help` (its version: the new database's schema) and `-h` of each
 // command the stage's type runs (their option names). COLMAP 4.2 takes
 // 0.2 s for the one and 0.12 s for each other here, which the run otherwise
-// waits for; colmap 3.8 0.01-0.02 s.
+// waits for; colmap 3.8 0.01-0.02 s. Their outputs are kept on disk between
+// runs (sfm/colmap_runner.cc, under $RGM_CACHE_DIR or ~/.cache/rgm), so
+// only a binary's first run asks.
 void PrefetchMapStageHelp(const MapStageOptions& options);
 MapStats RunMapStage(const std::string& database_path, const std::string& image_path,
                      const std::string& workspace_path, const MapStageOptions& options);
