@@ -8,6 +8,7 @@
 #include <cmath>
 #include <thread>
 
+#include "global/solve.h"
 #include "sfm/metrics.h"
 #include "util/logging.h"
 #include "util/options.h"
@@ -201,7 +202,7 @@ void Solve(const GlobalBundleOptions& o, bool full, bool triangulated, Parameter
   so.linear_solver_type = images.size() <= 200 ? ceres::DENSE_SCHUR : ceres::SPARSE_SCHUR;
   so.max_num_iterations = o.max_num_iterations;
   so.function_tolerance = triangulated ? o.triangulated_function_tolerance : o.function_tolerance;
-  so.num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  so.num_threads = SolverThreads(problem);
   so.logging_type = ceres::SILENT;
   ceres::Solver::Summary summary;
   ceres::Solve(so, &problem, &summary);

@@ -9,6 +9,7 @@
 #include <thread>
 #include <unordered_map>
 
+#include "global/solve.h"
 #include "util/logging.h"
 #include "util/options.h"
 #include "util/timer.h"
@@ -158,7 +159,7 @@ std::map<int64_t, Eigen::Vector3d> PositionFromRays(const std::map<int64_t, Eige
   }
   solver.max_num_iterations = o.max_num_iterations;
   solver.function_tolerance = o.function_tolerance;
-  solver.num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  solver.num_threads = SolverThreads(problem);
   solver.logging_type = ceres::SILENT;
   ceres::Solver::Summary summary;
   ceres::Solve(solver, &problem, &summary);

@@ -9,6 +9,7 @@
 #include <set>
 #include <thread>
 
+#include "global/solve.h"
 #include "sfm/metrics.h"
 #include "sfm/relative_pose.h"
 #include "util/logging.h"
@@ -180,7 +181,7 @@ ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>
   ceres::Solver::Options solver;
   solver.linear_solver_type = free.size() <= 1000 ? ceres::DENSE_SCHUR : ceres::SPARSE_SCHUR;
   solver.max_num_iterations = o.max_num_iterations;
-  solver.num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  solver.num_threads = SolverThreads(problem);
   solver.logging_type = ceres::SILENT;
 
   // Solve; drop the pairs that disagree with the result; solve again once.
