@@ -452,7 +452,6 @@ ModelCheckReport CheckPairsAgainstModel(Database* database, const Model& model, 
     if (c.off_share > o.pair_max_off_share) order.push_back(&c);
   }
   std::sort(order.begin(), order.end(), [](const Checked* a, const Checked* b) { return a->off_share > b->off_share; });
-  std::vector<std::string> names;
   for (Checked* c : order) {
     const bool link = c->kept >= kMinKeptInliers;
     if (link && (links[c->id1] < 2 || links[c->id2] < 2)) continue;
@@ -524,9 +523,17 @@ GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::
   // The database colmap triangulates from: a copy with the pairs checked
   // against the posed model (the user's is never changed), removed after.
   std::string triangulation_database = database_path;
+  struct RemovedAfter {
+    std::string path;
+    ~RemovedAfter() {
+      std::error_code ignored;
+      if (!path.empty()) fs::remove(path, ignored);
+    }
+  } copy_removed;
   if (o.triangulation_max_error_px > 0) {
     Timer check_timer;
     triangulation_database = (fs::path(output_path) / "triangulation.db").string();
+    copy_removed.path = triangulation_database;
     Database(database_path).CopyTo(triangulation_database);
     Database copy(triangulation_database);
     res.model_check = CheckPairsAgainstModel(&copy, res.initial, o);
@@ -539,13 +546,12 @@ GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::
     if (c.pairs_left_out_names.size() > kNamed) left_out << " and " << c.pairs_left_out_names.size() - kNamed << " more";
     LOG_INFO << "checked against the posed model: " << c.inliers_left_out << " of " << c.inliers << " inliers ("
              << c.pairs << " pairs) left out of triangulation: those over " << o.triangulation_max_error_px
-             << " px from its epipolar lines, and " << c.pairs_left_out << " pairs whole, with over "
+             << " px from the model's epipolar lines, and " << c.pairs_left_out << " pairs whole, with over "
              << 100 * o.pair_max_off_share << " % of their inliers beyond " << o.pair_check_error_px << " px"
              << left_out.str() << " (" << check_timer.ElapsedSeconds() << " s)";
   }
   TriangulateInRounds(triangulation_database, image_path, output_path, initial.string(), o, *triangulation,
                       steps.probe(), &res);
-  if (triangulation_database != database_path) fs::remove(triangulation_database, ec);
   steps.End();
   steps.Finish();
   return res;

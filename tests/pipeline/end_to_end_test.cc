@@ -131,6 +131,11 @@ TEST_F(EndToEnd, GlobalPathRegistersEveryImageAccurately) {
   EXPECT_LT(Median(initial.rotation_deg), 0.5);
   EXPECT_LT(Median(initial.centre_error), 0.03 * initial.scene_size);
   EXPECT_TRUE(std::filesystem::exists(ws + "/posegraph.g2o"));
+  // Every pair between posed images checked against the model, in a copy
+  // that is gone after; the database itself unchanged.
+  EXPECT_GT(r.model_check.pairs, 0);
+  EXPECT_GT(r.model_check.inliers, 1000);
+  EXPECT_FALSE(std::filesystem::exists(ws + "/triangulation.db"));
   ASSERT_EQ(r.summary.num_images, 12);
   EXPECT_GT(r.summary.num_points, 1000);
   EXPECT_LT(r.summary.mean_reprojection_error, 1.0);
