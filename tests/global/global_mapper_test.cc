@@ -574,14 +574,17 @@ TEST(GlobalMapper, PairsContradictingThePosedModelAreLeftOutOfTriangulation) {
       {{1, 3}, pair(0, 2, 100, 280, 30, 8)},
       {{2, 3}, pair(1, 2, 150, 353, 3, 6)},
       {{1, 4}, pair(0, 3, 200, 300, 20, 8)}};
+  const auto write = [&](Database* db) {
+    db->WriteCamera(camera);
+    for (int i = 0; i < 4; ++i) {
+      db->WriteImage(Image{i + 1, "view" + std::to_string(i + 1), 1});
+      db->WriteKeypoints(i + 1, keypoints[i]);
+    }
+    for (const auto& [ids, g] : geometries) db->WriteTwoViewGeometry(ids.first, ids.second, g);
+  };
   testing::TempDir dir;
   Database db(dir.File("db.db"));
-  db.WriteCamera(camera);
-  for (int i = 0; i < 4; ++i) {
-    db.WriteImage(Image{i + 1, "view" + std::to_string(i + 1), 1});
-    db.WriteKeypoints(i + 1, keypoints[i]);
-  }
-  for (const auto& [ids, g] : geometries) db.WriteTwoViewGeometry(ids.first, ids.second, g);
+  write(&db);
 
   const ModelCheckReport r = CheckPairsAgainstModel(&db, model, GlobalMapperOptions());
   EXPECT_EQ(r.pairs, 4);
@@ -600,14 +603,8 @@ TEST(GlobalMapper, PairsContradictingThePosedModelAreLeftOutOfTriangulation) {
   // 1: no pair left out whole.
   GlobalMapperOptions lenient;
   lenient.pair_max_off_share = 1;
-  testing::TempDir dir2;
-  Database db2(dir2.File("db.db"));
-  db2.WriteCamera(camera);
-  for (int i = 0; i < 4; ++i) {
-    db2.WriteImage(Image{i + 1, "view" + std::to_string(i + 1), 1});
-    db2.WriteKeypoints(i + 1, keypoints[i]);
-  }
-  for (const auto& [ids, g] : geometries) db2.WriteTwoViewGeometry(ids.first, ids.second, g);
+  Database db2(dir.File("db2.db"));
+  write(&db2);
   EXPECT_EQ(CheckPairsAgainstModel(&db2, model, lenient).pairs_left_out, 0);
   EXPECT_EQ(db2.ReadTwoViewGeometry(1, 3).inlier_matches.size(), 150u);
 }
