@@ -18,6 +18,7 @@
 
 #include "global/global_bundle_adjustment.h"
 #include "global/global_positioning.h"
+#include "global/model_check.h"
 #include "global/ground_truth_probe.h"
 #include "global/rotation_averaging.h"
 #include "global/translation_averaging.h"
@@ -58,41 +59,19 @@ struct GlobalMapperOptions {
   // round 1 with either, and the other rendered scenes (courtyards of 19 and
   // 30 views, a street) kept their rounds and models (BENCHMARKS.md).
   int triangulation_rounds = 4;
-  // The rotation tolerance 0.05 deg (0.03 until session 35): with the check
-  // against the posed model below, fountain every 3rd's round 1 moved the
+  // The rotation tolerance 0.05 deg: with the check against the posed model
+  // (model_check), fountain every 3rd's round 1 moved the
   // rotations 0.038 deg (the data changed: its widest pair left out) and its
   // round 2, 0.4 s of 4.9, moved nothing (1e-14 deg); the 30-view courtyard's
   // round 1 moved them 0.034 deg and its round 2 changed no AUC@5 (98.3); on
   // the other scenes round 1 moved them under 0.032 deg (BENCHMARKS.md).
   double converged_rotation_deg = 0.05;
   double converged_centre_share = 5e-4;
-  // Before the rounds, each verified pair between posed images is checked
-  // against the posed model (step 5's poses and cameras), in a copy of the
-  // database that colmap triangulates from: inliers farther than
-  // triangulation_max_error_px from the model's epipolar lines (symmetric, in
-  // pixels) are left out, and so is a pair with more than pair_max_off_share
-  // of its inliers beyond pair_check_error_px (its own geometry bent to a
-  // wrong cluster), unless an image would lose its last pair of 30 inliers.
-  // Measured (BENCHMARKS.md, session 35): fountain every 3rd's widest pair,
-  // seeded by the alignment, had 11 of its 76 inliers 5.8-13.5 px off the
-  // true epipolar lines in one patch, within 4 px of its own geometry;
-  // AUC@5 92.7 -> 93.3, the rendered courtyards' +0.2-0.3, the other
-  // scenes within 0.1. 0: no check, no copy.
-  double triangulation_max_error_px = 4.0;
-  double pair_check_error_px = 2.0;
-  double pair_max_off_share = 0.1;
+  ModelCheckOptions model_check;  // before the rounds (model_check.h)
   // Each bad value a UserError naming its --PoseGraph.* flag (the fields
   // that are not flags: RGM_CHECK); commands call it after parsing,
   // RunGlobalMapper again.
   void Check() const;
-};
-
-// What the check against the posed model left out of triangulation.
-struct ModelCheckReport {
-  int64_t pairs = 0, inliers = 0;  // pairs between posed images checked, and their inliers
-  int64_t inliers_left_out = 0;    // those over the error, and those of the pairs left out
-  int pairs_left_out = 0;
-  std::vector<std::string> pairs_left_out_names;  // "A - B (share %)"
 };
 
 struct GlobalMapperResult {
@@ -132,16 +111,6 @@ struct GraphPoses {
 // with their inliers), as RunGlobalMapper runs them after reading one: the
 // graph is filtered and its cameras' focal lengths adjusted in place.
 GraphPoses PoseViewGraph(ViewGraph* graph, const GlobalMapperOptions& options, GlobalMapperResult* result);
-
-// Step 6's input: each verified pair of `database` between images `model`
-// poses checked against the model's epipolar geometry (its poses and
-// cameras), and what contradicts it taken out of `database`'s
-// two_view_geometries (GlobalMapperOptions::triangulation_max_error_px and
-// the two after it; RunGlobalMapper runs it on a copy). A pair's own
-// geometry bends to fit what it verified, a wrong cluster of matches
-// included; the model's relative pose, from every pair at once, does not.
-class Database;
-ModelCheckReport CheckPairsAgainstModel(Database* database, const Model& model, const GlobalMapperOptions& options);
 
 // Cameras and poses as a model (no points) from rotations and centres.
 Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& rotations,

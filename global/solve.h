@@ -17,7 +17,7 @@ namespace rgm {
 // against 0.32-0.65 s on two, the bundle adjustment 0.24 s against 0.19-0.38,
 // the two-thread figure the larger in about half the runs; Herz-Jesus-P25
 // 0.69 / 0.79 s against 0.90 / 0.96. On the 100-image scaling collection,
-// above the bound, each within 10 % either way (BENCHMARKS.md, session 35).
+// above the bound, each within 10 % either way (BENCHMARKS.md, "Against COLMAP 4.2").
 constexpr int kMinResidualsForThreads = 50000;
 inline int SolverThreads(const ceres::Problem& problem) {
   if (problem.NumResiduals() < kMinResidualsForThreads) return 1;

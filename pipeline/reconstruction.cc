@@ -191,7 +191,7 @@ RunReport& RunReport::GlobalMapper(const GlobalMapperResult& r, const GlobalMapp
         .Add("bundle_observations", r.bundle.observations_kept)
         .Add("bundle_median_error_px", r.bundle.median_error_px_after);
   }
-  if (o.triangulation_max_error_px > 0 && r.model_check.pairs > 0) {
+  if (o.model_check.triangulation_max_error_px > 0 && r.model_check.pairs > 0) {
     std::string left_out = "[";
     for (const std::string& name : r.model_check.pairs_left_out_names) {
       left_out += (left_out.size() > 1 ? ", " : "") + JsonString(name);

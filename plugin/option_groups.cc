@@ -281,12 +281,12 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
   p.Add("PoseGraph.triangulation_rounds", &o->triangulation_rounds,
         "at most this many rounds of point_triangulator + bundle adjustment (the first permissive after centre-only "
         "positioning); they stop earlier when the poses stop changing");
-  p.Add("PoseGraph.triangulation_max_error_px", &o->triangulation_max_error_px,
+  p.Add("PoseGraph.triangulation_max_error_px", &o->model_check.triangulation_max_error_px,
         "pixels: before the rounds, inliers farther than this from the posed model's epipolar lines are left out of "
         "triangulation (in a copy of the database; 0: no check, no copy)");
-  p.Add("PoseGraph.pair_check_error_px", &o->pair_check_error_px,
+  p.Add("PoseGraph.pair_check_error_px", &o->model_check.pair_check_error_px,
         "pixels: ... and a pair whose inliers lie beyond this from them in more than ...");
-  p.Add("PoseGraph.pair_max_off_share", &o->pair_max_off_share,
+  p.Add("PoseGraph.pair_max_off_share", &o->model_check.pair_max_off_share,
         "... this share is left out whole (unless an image would lose its last pair of 30 inliers; 1: none)");
   p.Add("PoseGraph.converged_rotation_deg", &o->converged_rotation_deg,
         "degrees: the rounds stop when a round moves the poses' rotations less than this (median) ...");

@@ -586,7 +586,7 @@ TEST(GlobalMapper, PairsContradictingThePosedModelAreLeftOutOfTriangulation) {
   Database db(dir.File("db.db"));
   write(&db);
 
-  const ModelCheckReport r = CheckPairsAgainstModel(&db, model, GlobalMapperOptions());
+  const ModelCheckReport r = CheckPairsAgainstModel(&db, model, ModelCheckOptions());
   EXPECT_EQ(r.pairs, 4);
   EXPECT_EQ(r.inliers, 200 + 180 + 203 + 100);
   EXPECT_EQ(r.pairs_left_out, 1);
@@ -601,7 +601,7 @@ TEST(GlobalMapper, PairsContradictingThePosedModelAreLeftOutOfTriangulation) {
                                  geometries.at({1, 4}).inlier_matches.end()));
   EXPECT_EQ(r.inliers_left_out, 180 + 3 + 20);
   // 1: no pair left out whole.
-  GlobalMapperOptions lenient;
+  ModelCheckOptions lenient;
   lenient.pair_max_off_share = 1;
   Database db2(dir.File("db2.db"));
   write(&db2);
