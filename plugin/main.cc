@@ -79,6 +79,7 @@ void PrintVersion() {
             << rgm::ChoiceName(rgm::PrecisionChoices(), rgm::ResolvePrecision(rgm::Precision::kAuto, false))
             << "\n"
             << "BLAS (float32 products): " << rgm::BlasLibrary() << "\n"
+            << "heap: " << rgm::HeapSetup() << "\n"
             << "model: " << ModelLine() << "\n"
             << "databases: COLMAP 3.8 to 4.2 schemas (a new one: that of the colmap at hand); mapping: the colmap binary on "
                "PATH (or --colmap_path)\n";

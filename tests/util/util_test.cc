@@ -1,13 +1,17 @@
 // util/ directly: the LRU cache's budget and order, the JSON writer and
-// reader, the option parser's forms and refusals.
+// reader, the option parser's forms and refusals, the heap's huge pages.
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
 #include <limits>
 #include <map>
 #include <string>
 #include <vector>
 
+#include "util/allocator.h"
 #include "util/json.h"
 #include "util/logging.h"
 #include "util/lru_cache.h"
@@ -15,6 +19,31 @@
 
 namespace rgm {
 namespace {
+
+// Each test runs in a process of its own (gtest_discover_tests), so the heap
+// set-up here does not reach the others.
+TEST(Heap, TheReservedRangeIsBackedByHugePagesOnceTouched) {
+  std::ifstream setting("/sys/kernel/mm/transparent_hugepage/enabled");
+  std::string modes;
+  if (!std::getline(setting, modes) || modes.find("[never]") != std::string::npos) {
+    GTEST_SKIP() << "transparent huge pages are off on this machine";
+  }
+  const long long before = HugePageHeapBytes();
+  ASSERT_GE(before, 0);
+  KeepLargeFreedBlocks();
+  EXPECT_NE(HeapSetup().find("MiB of heap advised for huge pages"), std::string::npos) << HeapSetup();
+  // 64 MiB from the reserved range, touched: backed by 2-MiB pages, not 16384 small ones.
+  constexpr size_t kBytes = size_t{64} << 20;
+  char* block = static_cast<char*>(std::malloc(kBytes));
+  ASSERT_NE(block, nullptr);
+  std::memset(block, 1, kBytes);
+  const long long after = HugePageHeapBytes();
+  long long sum = 0;  // read back, so that the block is not optimised away
+  for (size_t k = 0; k < kBytes; k += 4096) sum += block[k];
+  std::free(block);
+  EXPECT_EQ(sum, static_cast<long long>(kBytes / 4096));
+  EXPECT_GE(after - before, static_cast<long long>(kBytes / 2)) << "huge-page bytes before " << before << ", after " << after;
+}
 
 TEST(LruCache, DropsTheLeastRecentlyUsedBeyondItsBudget) {
   LruCache<int, std::string> cache(10, [](const std::string& s) { return static_cast<int64_t>(s.size()); });
