@@ -108,21 +108,34 @@ __attribute__((target("avx2,fma"))) WindowSums SumsInsideAvx2(const cv::Mat& b, 
     __m256 rw = _mm256_setzero_ps(), rww = rw, rwt = rw, rwgx = rw, rwgy = rw;
     for (int u = 0; u < side; u += 8) {
       const __m256 us = _mm256_add_ps(_mm256_set1_ps(static_cast<float>(u)), lane);
-      // Lanes past the row's end are masked: not gathered, zero in the sums.
+      // Lanes past the row's end are masked: zero in the sums.
       const __m256i mask = _mm256_castps_si256(_mm256_cmp_ps(us, _mm256_set1_ps(static_cast<float>(side)), _CMP_LT_OQ));
       const __m256 x = _mm256_fmadd_ps(us, j00, _mm256_set1_ps(xr));
       const __m256 y = _mm256_fmadd_ps(us, j10, _mm256_set1_ps(yr));
       const __m256i ix = _mm256_cvttps_epi32(x), iy = _mm256_cvttps_epi32(y);
       const __m256 fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(ix)), fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(iy));
+      // Masked lanes read pixel 0 (always there) and are zeroed below.
       const __m256i idx = _mm256_and_si256(_mm256_add_epi32(_mm256_mullo_epi32(iy, vstride), ix), mask);
-      const __m256 maskf = _mm256_castsi256_ps(mask), zero = _mm256_setzero_ps();
-      const __m256 p00 = _mm256_mask_i32gather_ps(zero, base, idx, maskf, 4);
-      const __m256 p01 = _mm256_mask_i32gather_ps(zero, base + 1, idx, maskf, 4);
-      const __m256 p10 = _mm256_mask_i32gather_ps(zero, base + stride, idx, maskf, 4);
-      const __m256 p11 = _mm256_mask_i32gather_ps(zero, base + stride + 1, idx, maskf, 4);
+      const __m256 maskf = _mm256_castsi256_ps(mask);
+      // Each sample's two horizontal neighbours are adjacent: one 64-bit
+      // gather element per row of the 2x2 cell, half the loads of four 32-bit
+      // gathers. Samples 0 1 4 5 go in the first gather, 2 3 6 7 in the
+      // second, so that the even / odd floats of the pair come out in order.
+      const __m256i order = _mm256_permutevar8x32_epi32(idx, _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7));
+      const __m128i first = _mm256_castsi256_si128(order), second = _mm256_extracti128_si256(order, 1);
+      const auto* row0 = reinterpret_cast<const long long*>(base);
+      const auto* row1 = reinterpret_cast<const long long*>(base + stride);
+      const __m256 t0 = _mm256_castsi256_ps(_mm256_i32gather_epi64(row0, first, 4));
+      const __m256 t1 = _mm256_castsi256_ps(_mm256_i32gather_epi64(row0, second, 4));
+      const __m256 b0 = _mm256_castsi256_ps(_mm256_i32gather_epi64(row1, first, 4));
+      const __m256 b1 = _mm256_castsi256_ps(_mm256_i32gather_epi64(row1, second, 4));
+      const __m256 p00 = _mm256_shuffle_ps(t0, t1, _MM_SHUFFLE(2, 0, 2, 0));
+      const __m256 p01 = _mm256_shuffle_ps(t0, t1, _MM_SHUFFLE(3, 1, 3, 1));
+      const __m256 p10 = _mm256_shuffle_ps(b0, b1, _MM_SHUFFLE(2, 0, 2, 0));
+      const __m256 p11 = _mm256_shuffle_ps(b0, b1, _MM_SHUFFLE(3, 1, 3, 1));
       const __m256 top = _mm256_fmadd_ps(fx, _mm256_sub_ps(p01, p00), p00);
       const __m256 bottom = _mm256_fmadd_ps(fx, _mm256_sub_ps(p11, p10), p10);
-      const __m256 w = _mm256_fmadd_ps(fy, _mm256_sub_ps(bottom, top), top);
+      const __m256 w = _mm256_and_ps(_mm256_fmadd_ps(fy, _mm256_sub_ps(bottom, top), top), maskf);
       const int k = row + u;
       rw = _mm256_add_ps(rw, w);
       rww = _mm256_fmadd_ps(w, w, rww);
