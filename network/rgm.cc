@@ -1,7 +1,5 @@
 #include "network/rgm.h"
 
-#include <cstdio>
-#include <cstdlib>
 #include <optional>
 #include <tuple>
 
@@ -126,9 +124,7 @@ bool RGMImpl::Float32Refinement() const { return float32_refinement_ && !torch::
 bool RGMImpl::TooLittleOverlap(const torch::Tensor& flow8, int64_t b) const {
   auto ab = flow8.slice(0, 0, b), ba = flow8.slice(0, b);
   auto consistent = torch::cat({ForwardBackwardMask(ab, ba, 0.05, 0.5), ForwardBackwardMask(ba, ab, 0.05, 0.5)}, 0);
-  const double ov = consistent.to(torch::kFloat32).flatten(1).mean(1).max().item<double>();
-  if (std::getenv("RGM_DEBUG_OVERLAP")) fprintf(stderr, "OVERLAP %.4f\n", ov);
-  return ov < min_overlap_;
+  return consistent.to(torch::kFloat32).flatten(1).mean(1).max().item<double>() < min_overlap_;
 }
 
 std::pair<torch::Tensor, torch::Tensor> RGMImpl::Attend8(const FeaturePyramidOutput& feats, int64_t b, bool low,

@@ -245,7 +245,6 @@ void MatchRun::DenseMatching() {
     const ImageView view_b{names_[j], Read(j)};
     std::optional<ProfileScope> section;
     section.emplace("./matcher");
-    if (std::getenv("RGM_DEBUG_OVERLAP")) fprintf(stderr, "PAIR %s - %s\n", names_[i].c_str(), names_[j].c_str());
     DenseMatch dense = matcher_.Match(view_a, view_b);
     section.emplace("./grey pyramids");
     const auto grey_a = prepared_.Get(i, [&] { return view_a.pixels; });
