@@ -78,12 +78,12 @@ int main(int argc, char** argv) {
   cv::Mat a(height, width, CV_8UC3), b(height, width, CV_8UC3);
   cv::randu(a, 0, 255);
   cv::randu(b, 0, 255);
+  matcher.SetFullResolution(false);  // as rgm reconstruct (anchored keypoints) runs it
   matcher.Match(a, b);  // warm-up
   if (getenv("RGM_PROFILE")) {
     torch::autograd::profiler::RecordProfile guard(getenv("RGM_PROFILE"));
     matcher.Match(a, b);
   }
-  matcher.SetFullResolution(false);  // as rgm reconstruct (anchored keypoints) runs it
   Profile::Global().Reset();
   Timer t;
   for (int i = 0; i < repeats; ++i) matcher.Match(a, b);
