@@ -4,7 +4,6 @@
 #include <sys/mman.h>
 #include <unistd.h>
 
-#include <cctype>
 #include <climits>
 #include <cstdint>
 #include <cstdlib>
