@@ -148,7 +148,8 @@ ViewGraph ReadCalibratedViewGraph(const std::string& database_path, const Global
   if (vr.calibration.pairs_used > 0) {
     LOG_INFO << "view-graph calibration: " << vr.calibration.pairs_used << " pairs, median Sampson distance "
              << vr.calibration.median_pair_error_px << " px, " << vr.edges_calibration << " pairs disagreeing (> "
-             << o.view_graph.calibration.max_pair_error_px << " px) dropped, " << vr.calibration.seconds << " s";
+             << o.view_graph.calibration.max_pair_error_px << " px) dropped, " << vr.calibration.iterations
+             << " iterations, " << vr.calibration.seconds << " s";
   }
   for (int64_t camera_id : vr.calibration.cameras_not_accepted) {
     const ViewGraphCalibrationOptions& c = o.view_graph.calibration;

@@ -188,6 +188,7 @@ ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>
   for (int round = 0; round < 2; ++round) {
     ceres::Solver::Summary summary;
     ceres::Solve(solver, &problem, &summary);
+    rep.iterations += static_cast<int>(summary.iterations.size());
     int rejected = 0;
     std::vector<double> kept_errors;
     for (PairState& s : states) {

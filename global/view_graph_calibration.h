@@ -52,6 +52,7 @@ struct ViewGraphCalibrationReport {
   std::map<int64_t, std::pair<double, double>> focal;  // camera_id -> (start, calibrated) for the free cameras
   std::vector<int64_t> cameras_not_accepted;       // converged outside the focal bounds or too far from the start: kept at the start value
   double median_pair_error_px = 0;                 // over the pairs kept, after calibration
+  int iterations = 0;                              // Ceres iterations, both solves together
   double seconds = 0;
 };
 
