@@ -69,13 +69,18 @@ std::string HeapSetup() {
   std::string s = "large freed blocks kept";
   if (advised == 0) return s + "; no range advised for huge pages";
   s += "; " + std::to_string(advised >> 20) + " MiB of heap advised for huge pages";
+  const std::string mode = TransparentHugePagesMode();
+  if (!mode.empty()) s += " (transparent_hugepage: " + mode + ")";
+  return s;
+}
+
+std::string TransparentHugePagesMode() {
   std::ifstream setting("/sys/kernel/mm/transparent_hugepage/enabled");
   std::string modes;
-  if (std::getline(setting, modes)) {
-    const size_t open = modes.find('['), close = modes.find(']');
-    if (open != std::string::npos && close > open) s += " (transparent_hugepage: " + modes.substr(open + 1, close - open - 1) + ")";
-  }
-  return s;
+  if (!std::getline(setting, modes)) return "";
+  const size_t open = modes.find('['), close = modes.find(']');
+  return open != std::string::npos && close != std::string::npos && close > open ? modes.substr(open + 1, close - open - 1)
+                                                                                   : "";
 }
 
 long long HugePageHeapBytes() {

@@ -24,8 +24,8 @@
 namespace rgm {
 
 // Keeps freed blocks up to 1 GiB in the heap (mmap and trim thresholds), one
-// arena for all threads, and reserves the heap's first kHugePageHeapBytes as
-// one range advised for huge pages; called once at start-up by the programs
+// arena for all threads, and grows the heap by kHugePageHeapBytes, that range
+// advised for huge pages; called once at start-up by the programs
 // that run the network. RGM_KEEP_FREED_BLOCKS=0 leaves glibc's defaults,
 // RGM_HUGE_PAGES=0 keeps the blocks but reserves nothing (for comparisons).
 void KeepLargeFreedBlocks();
@@ -36,6 +36,11 @@ constexpr size_t kHugePageHeapBytes = size_t{3} << 29;  // 1.5 GiB
 // blocks are kept, the range advised for huge pages, and the kernel's
 // transparent_hugepage setting.
 std::string HeapSetup();
+
+// The kernel's transparent huge page mode (the bracketed choice of
+// /sys/kernel/mm/transparent_hugepage/enabled: "always", "madvise" or
+// "never"); "" where it cannot tell.
+std::string TransparentHugePagesMode();
 
 // The bytes of the process's heap that the kernel backs with huge pages now
 // (AnonHugePages of [heap] in /proc/self/smaps); -1 where it cannot tell.

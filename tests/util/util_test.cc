@@ -5,7 +5,6 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
-#include <fstream>
 #include <limits>
 #include <map>
 #include <string>
@@ -23,11 +22,8 @@ namespace {
 // Each test runs in a process of its own (gtest_discover_tests), so the heap
 // set-up here does not reach the others.
 TEST(Heap, TheReservedRangeIsBackedByHugePagesOnceTouched) {
-  std::ifstream setting("/sys/kernel/mm/transparent_hugepage/enabled");
-  std::string modes;
-  if (!std::getline(setting, modes) || modes.find("[never]") != std::string::npos) {
-    GTEST_SKIP() << "transparent huge pages are off on this machine";
-  }
+  const std::string mode = TransparentHugePagesMode();
+  if (mode.empty() || mode == "never") GTEST_SKIP() << "transparent huge pages are off on this machine";
   const long long before = HugePageHeapBytes();
   ASSERT_GE(before, 0);
   KeepLargeFreedBlocks();
