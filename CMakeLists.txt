@@ -58,7 +58,7 @@ target_link_libraries(rgm_util PUBLIC ${OpenCV_LIBS} Eigen3::Eigen Threads::Thre
 
 add_library(rgm_synth STATIC
   synth/homography_pairs.cc synth/layer_pairs.cc synth/photo_bank.cc synth/camera.cc synth/scene.cc synth/renderer.cc
-  synth/courtyard.cc)
+  synth/courtyard.cc synth/street.cc)
 target_link_libraries(rgm_synth PUBLIC rgm_util)
 
 # The network and its weights (network/: all a training run needs of the

@@ -256,7 +256,8 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool positioned,
     ceres::RotationMatrixToAngleAxis(ceres::ColumnMajorAdapter3x3(R.data()), aa.data());
     P.angle_axis[id] = aa;
     P.centre[id] = c;
-    const int64_t camera_id = B.camera_of.at(id);
+    const auto shared = o.shared_intrinsics.find(B.camera_of.at(id));
+    const int64_t camera_id = shared == o.shared_intrinsics.end() ? B.camera_of.at(id) : shared->second;
     P.camera_of[id] = camera_id;
     P.intrinsics[camera_id] = B.cameras.at(camera_id).params;
     P.model_of[camera_id] = B.cameras.at(camera_id).model_id;
@@ -321,7 +322,11 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool positioned,
     c = P.centre.at(id);
   }
   if (o.refine_intrinsics) {
-    for (const auto& [camera_id, params] : P.intrinsics) B.cameras.at(camera_id).params = params;
+    for (auto& [camera_id, camera] : B.cameras) {
+      const auto shared = o.shared_intrinsics.find(camera_id);
+      const auto it = P.intrinsics.find(shared == o.shared_intrinsics.end() ? camera_id : shared->second);
+      if (it != P.intrinsics.end()) camera.params = it->second;
+    }
   }
   rep.seconds = timer.ElapsedSeconds();
   return rep;

@@ -47,6 +47,10 @@ struct GlobalBundleOptions {
   // 1e-4 lowers P8 every 3rd's by 0.3.
   double function_tolerance = 1e-5;
   double triangulated_function_tolerance = 1e-4;
+  // Not a flag: camera -> the camera whose intrinsics it takes in the
+  // adjustment (ViewGraph::alike_cameras: look-alike cameras of one image
+  // each adjusted as one; absent: its own).
+  std::map<int64_t, int64_t> shared_intrinsics;
   // Each bad value a UserError naming its --PoseGraph.* flag.
   void Check() const;
 };

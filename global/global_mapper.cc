@@ -141,6 +141,14 @@ ViewGraph ReadCalibratedViewGraph(const std::string& database_path, const Global
   LOG_INFO << "view graph: " << res.images_in_database << " images, " << vr.pairs_read << " verified pairs; "
            << graph.edges.size() << " edges with a pose (" << vr.edges_few_inliers << " under "
            << o.view_graph.min_num_inliers << " inliers, " << vr.edges_no_pose << " without a pose)";
+  std::map<int64_t, int> group_size;
+  for (const auto& [camera_id, first] : graph.alike_cameras) ++group_size[first];
+  for (const auto& [first, n] : group_size) {
+    const Camera& c = graph.cameras.at(first);
+    LOG_INFO << n << " cameras alike (" << CameraModelById(c.model_id).name << ", " << c.width << " x " << c.height
+             << ", no prior focal length; camera " << first << " and " << n - 1
+             << " more): calibrated and adjusted as one (--PoseGraph.share_alike_cameras 0: each alone)";
+  }
   for (const auto& [camera_id, f] : vr.self_calibrated) {
     LOG_INFO << "camera " << camera_id << " has no prior focal length: calibrated f = " << f.second
              << " px from the view graph (database: " << f.first << " px)";
@@ -155,7 +163,7 @@ ViewGraph ReadCalibratedViewGraph(const std::string& database_path, const Global
     const ViewGraphCalibrationOptions& c = o.view_graph.calibration;
     LOG_WARN << "camera " << camera_id << ": the calibrated focal length left the accepted range (" << c.min_focal_ratio
              << "-" << c.max_focal_ratio << "x the larger image side, within " << c.max_focal_change
-             << "x of the start); kept the start value";
+             << "x of the start or of the database's value); kept the start value";
   }
   return graph;
 }
@@ -240,8 +248,10 @@ std::map<int64_t, Eigen::Vector3d> PositionAndAdjust(const GlobalMapperOptions& 
 }
 
 // Steps 2-5 on the graph read.
-GraphPoses PoseGraph(const std::string& source, const GlobalMapperOptions& o, ViewGraph* graph, Steps* steps,
+GraphPoses PoseGraph(const std::string& source, const GlobalMapperOptions& given, ViewGraph* graph, Steps* steps,
                      GlobalMapperResult* res) {
+  GlobalMapperOptions o = given;
+  o.bundle.shared_intrinsics = graph->alike_cameras;
   steps->Begin("triangle filter");
   FilterViewGraph(source, o, graph, res);
   steps->End();
@@ -416,7 +426,9 @@ GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::
   // model (model_check.h), removed after; the user's database is never changed.
   const CheckedDatabase checked(database_path, (fs::path(output_path) / "triangulation.db").string(), res.initial,
                                 o.model_check, &res.model_check);
-  TriangulateInRounds(checked.path(), image_path, output_path, initial.string(), o, *triangulation,
+  GlobalMapperOptions tied = o;
+  tied.bundle.shared_intrinsics = graph.alike_cameras;
+  TriangulateInRounds(checked.path(), image_path, output_path, initial.string(), tied, *triangulation,
                       steps.probe(), &res);
   steps.End();
   steps.Finish();

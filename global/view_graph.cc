@@ -7,6 +7,7 @@
 #include <cmath>
 #include <numeric>
 #include <set>
+#include <tuple>
 
 #include "sfm/metrics.h"
 #include "sfm/relative_pose.h"
@@ -85,22 +86,46 @@ struct GeometryPair {
 // dropped from `pairs`).
 void SelfCalibrate(const std::function<const Keypoints&(int64_t)>& kp, const ViewGraphOptions& o, ViewGraph* graph,
                    std::vector<GeometryPair>* pairs, ViewGraphReport* rep) {
+  // Cameras without a prior that look alike (the same model, size,
+  // principal point and database focal length: COLMAP's camera per image of
+  // one body without EXIF) share the start, from the fundamental matrices of
+  // the pairs between any of them. A camera of one image has no pair of its
+  // own, and the joint refinement alone does not move it where the pairs
+  // barely pin the focal length: a rendered 24-view street of facades, one
+  // camera per image, kept the database's 1229 px against the true 819 and
+  // gave a model 7 deg off in rotation (AUC@5 0.9; started at 580 or 819 px,
+  // 93.0-93.2).
   std::map<int64_t, double> database_focal;
+  std::map<std::tuple<int, int64_t, int64_t, double, double, double>, std::set<int64_t>> alike;
   for (auto& [camera_id, camera] : graph->cameras) {
     if (camera.prior_focal_length) continue;
     database_focal[camera_id] = camera.MeanFocalLength();
+    const Eigen::Matrix3d K = camera.CalibrationMatrix();
+    // Not shared: the camera's id in the key's last place makes each a group of one.
+    const double last = o.share_alike_cameras ? camera.MeanFocalLength() : -static_cast<double>(camera_id);
+    alike[{camera.model_id, camera.width, camera.height, K(0, 2), K(1, 2), last}].insert(camera_id);
+  }
+  for (const auto& [key, members] : alike) {
     std::vector<Eigen::Matrix3d> Fs;
     std::vector<double> w;
     for (const GeometryPair& p : *pairs) {
       if (p.geometry.config != kUncalibrated) continue;
-      if (graph->images.at(p.id1).camera_id != camera_id || graph->images.at(p.id2).camera_id != camera_id) continue;
+      if (!members.count(graph->images.at(p.id1).camera_id) || !members.count(graph->images.at(p.id2).camera_id)) {
+        continue;
+      }
       Fs.push_back(p.geometry.F);
       w.push_back(std::sqrt(static_cast<double>(p.geometry.inlier_matches.size())));
     }
-    const Eigen::Matrix3d K = camera.CalibrationMatrix();
-    const double size = std::max(camera.width, camera.height);
+    const Camera& first = graph->cameras.at(*members.begin());
+    const Eigen::Matrix3d K = first.CalibrationMatrix();
+    const double size = std::max(first.width, first.height);
     const double f = SelfCalibrateFocal(Fs, w, K(0, 2), K(1, 2), 0.3 * size, 5.0 * size);
-    if (f > 0) camera.SetFocalLength(f);
+    if (f > 0) {
+      for (const int64_t camera_id : members) graph->cameras.at(camera_id).SetFocalLength(f);
+    }
+    if (members.size() > 1) {
+      for (const int64_t camera_id : members) graph->alike_cameras[camera_id] = *members.begin();
+    }
   }
   if (o.refine_calibration && !database_focal.empty()) {
     std::vector<CalibrationPair> calibration_pairs;
@@ -109,8 +134,13 @@ void SelfCalibrate(const std::function<const Keypoints&(int64_t)>& kp, const Vie
       const GeometryPair& p = (*pairs)[k];
       if (p.geometry.config != kUncalibrated && p.geometry.config != kCalibrated) continue;
       CalibrationPair c;
-      c.camera_id1 = graph->images.at(p.id1).camera_id;
-      c.camera_id2 = graph->images.at(p.id2).camera_id;
+      // Look-alike cameras as their group's first: one focal length.
+      const auto as_group = [&](int64_t camera_id) {
+        const auto it = graph->alike_cameras.find(camera_id);
+        return it == graph->alike_cameras.end() ? camera_id : it->second;
+      };
+      c.camera_id1 = as_group(graph->images.at(p.id1).camera_id);
+      c.camera_id2 = as_group(graph->images.at(p.id2).camera_id);
       const Keypoints& k1 = kp(p.id1);
       const Keypoints& k2 = kp(p.id2);
       for (const auto& m : p.geometry.inlier_matches) {
@@ -120,7 +150,10 @@ void SelfCalibrate(const std::function<const Keypoints&(int64_t)>& kp, const Vie
       calibration_pairs.push_back(std::move(c));
       used.push_back(k);
     }
-    rep->calibration = CalibrateViewGraph(calibration_pairs, &graph->cameras, o.calibration);
+    rep->calibration = CalibrateViewGraph(calibration_pairs, &graph->cameras, o.calibration, database_focal);
+    for (const auto& [camera_id, first] : graph->alike_cameras) {
+      graph->cameras.at(camera_id).SetFocalLength(graph->cameras.at(first).MeanFocalLength());
+    }
     std::vector<GeometryPair> kept;
     std::set<size_t> rejected;
     for (size_t q = 0; q < used.size(); ++q) {

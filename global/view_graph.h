@@ -30,12 +30,18 @@ struct ViewGraph {
   std::map<int64_t, Camera> cameras;  // the intrinsics the edges were computed with
   std::vector<ViewGraphEdge> edges;
   std::map<int64_t, Keypoints> keypoints;  // of every image with an edge, as read once from the database
+  // Cameras without a prior focal length that look alike (the same model,
+  // size and database intrinsics: COLMAP's camera per image of one body
+  // without EXIF): camera -> the group's first camera. Calibrated from one
+  // start, and adjusted as one by the global path's bundle adjustments.
+  std::map<int64_t, int64_t> alike_cameras;
 };
 
 struct ViewGraphOptions {
   int min_num_inliers = 30;            // edges with fewer verified inliers are not used
   bool self_calibrate = true;          // estimate f of cameras without a prior focal length from the F matrices
   bool refine_calibration = true;      // then refine them jointly from the inliers (view_graph_calibration.h)
+  bool share_alike_cameras = true;     // ViewGraph::alike_cameras: calibrated and adjusted as one
   ViewGraphCalibrationOptions calibration;
   double max_cycle_error_deg = 5.0;    // a triangle whose rotations compose to more than this is inconsistent
   bool reestimate_essential = true;    // E again from the inliers (5-point, LO-RANSAC) with the final intrinsics

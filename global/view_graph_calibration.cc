@@ -130,7 +130,8 @@ std::vector<PairState> StartPairs(const std::vector<CalibrationPair>& pairs, con
 
 ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>& pairs,
                                               std::map<int64_t, Camera>* cameras,
-                                              const ViewGraphCalibrationOptions& o) {
+                                              const ViewGraphCalibrationOptions& o,
+                                              const std::map<int64_t, double>& database) {
   o.Check();
   Timer timer;
   ViewGraphCalibrationReport rep;
@@ -213,9 +214,13 @@ ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>
     Camera& c = cameras->at(id);
     const double size = static_cast<double>(std::max(c.width, c.height));
     const double f = focal.at(id);
-    const double change = f / start.at(id);
-    if (f < o.min_focal_ratio * size || f > o.max_focal_ratio * size || change > o.max_focal_change ||
-        change < 1 / o.max_focal_change) {
+    const auto near = [&](double reference) {
+      const double change = f / reference;
+      return change <= o.max_focal_change && change >= 1 / o.max_focal_change;
+    };
+    const auto from_database = database.find(id);
+    const bool changed_little = near(start.at(id)) || (from_database != database.end() && near(from_database->second));
+    if (f < o.min_focal_ratio * size || f > o.max_focal_ratio * size || !changed_little) {
       rep.cameras_not_accepted.push_back(id);
       continue;
     }

@@ -58,9 +58,14 @@ struct ViewGraphCalibrationReport {
 
 // Refines in `cameras` the focal length of every camera without a prior
 // focal length that appears in `pairs` (start: the camera's current value).
-// Cameras with a prior stay fixed but constrain the others.
+// Cameras with a prior stay fixed but constrain the others. A result within
+// max_focal_change of the start or of the camera's value in `database`
+// (where given) is accepted: the start from the fundamental matrices can be
+// far off (an 80-degree arc of 320 x 240 views: 95 px for the true 288,
+// which the joint solve reached from it).
 ViewGraphCalibrationReport CalibrateViewGraph(const std::vector<CalibrationPair>& pairs,
                                               std::map<int64_t, Camera>* cameras,
-                                              const ViewGraphCalibrationOptions& options);
+                                              const ViewGraphCalibrationOptions& options,
+                                              const std::map<int64_t, double>& database = {});
 
 }  // namespace rgm

@@ -252,6 +252,9 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
         "estimate the focal length of cameras without a prior from the fundamental matrices");
   p.Add("PoseGraph.refine_calibration", &o->view_graph.refine_calibration,
         "then refine those focal lengths jointly from every pair's inliers (Sampson distances)");
+  p.Add("PoseGraph.share_alike_cameras", &o->view_graph.share_alike_cameras,
+        "cameras without a prior focal length of the same model, size and database intrinsics (one camera per image "
+        "of one body) calibrated and adjusted as one");
   p.Add("PoseGraph.calibration_max_pair_error_px", &o->view_graph.calibration.max_pair_error_px,
         "pairs whose median Sampson distance after calibration is above this are dropped");
   p.Add("PoseGraph.max_cycle_error_deg", &o->view_graph.max_cycle_error_deg,

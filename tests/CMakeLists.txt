@@ -32,6 +32,7 @@ add_executable(rgm_tests
   train/readers_test.cc
   global/global_mapper_test.cc
   global/courtyard_test.cc
+  global/street_test.cc
   global/global_bundle_adjustment_test.cc
   pipeline/end_to_end_test.cc
   pipeline/map_options_test.cc
