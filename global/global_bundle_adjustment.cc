@@ -256,8 +256,7 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool positioned,
     ceres::RotationMatrixToAngleAxis(ceres::ColumnMajorAdapter3x3(R.data()), aa.data());
     P.angle_axis[id] = aa;
     P.centre[id] = c;
-    const auto shared = o.shared_intrinsics.find(B.camera_of.at(id));
-    const int64_t camera_id = shared == o.shared_intrinsics.end() ? B.camera_of.at(id) : shared->second;
+    const int64_t camera_id = AlikeCameraOf(o.shared_intrinsics, B.camera_of.at(id));
     P.camera_of[id] = camera_id;
     P.intrinsics[camera_id] = B.cameras.at(camera_id).params;
     P.model_of[camera_id] = B.cameras.at(camera_id).model_id;
@@ -323,8 +322,7 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool positioned,
   }
   if (o.refine_intrinsics) {
     for (auto& [camera_id, camera] : B.cameras) {
-      const auto shared = o.shared_intrinsics.find(camera_id);
-      const auto it = P.intrinsics.find(shared == o.shared_intrinsics.end() ? camera_id : shared->second);
+      const auto it = P.intrinsics.find(AlikeCameraOf(o.shared_intrinsics, camera_id));
       if (it != P.intrinsics.end()) camera.params = it->second;
     }
   }

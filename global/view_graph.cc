@@ -135,12 +135,8 @@ void SelfCalibrate(const std::function<const Keypoints&(int64_t)>& kp, const Vie
       if (p.geometry.config != kUncalibrated && p.geometry.config != kCalibrated) continue;
       CalibrationPair c;
       // Look-alike cameras as their group's first: one focal length.
-      const auto as_group = [&](int64_t camera_id) {
-        const auto it = graph->alike_cameras.find(camera_id);
-        return it == graph->alike_cameras.end() ? camera_id : it->second;
-      };
-      c.camera_id1 = as_group(graph->images.at(p.id1).camera_id);
-      c.camera_id2 = as_group(graph->images.at(p.id2).camera_id);
+      c.camera_id1 = AlikeCameraOf(graph->alike_cameras, graph->images.at(p.id1).camera_id);
+      c.camera_id2 = AlikeCameraOf(graph->alike_cameras, graph->images.at(p.id2).camera_id);
       const Keypoints& k1 = kp(p.id1);
       const Keypoints& k2 = kp(p.id2);
       for (const auto& m : p.geometry.inlier_matches) {

@@ -37,6 +37,13 @@ struct ViewGraph {
   std::map<int64_t, int64_t> alike_cameras;
 };
 
+// The camera that stands for `camera_id` in `alike` (a ViewGraph's
+// alike_cameras): its group's first, or itself.
+inline int64_t AlikeCameraOf(const std::map<int64_t, int64_t>& alike, int64_t camera_id) {
+  const auto it = alike.find(camera_id);
+  return it == alike.end() ? camera_id : it->second;
+}
+
 struct ViewGraphOptions {
   int min_num_inliers = 30;            // edges with fewer verified inliers are not used
   bool self_calibrate = true;          // estimate f of cameras without a prior focal length from the F matrices
