@@ -33,7 +33,38 @@ struct GlobalBundleOptions {
   double max_angle_error_deg = 2.0;     // before the first round: observations whose ray misses its point by more go
   double min_triangulation_angle_deg = 1.0;  // after the last round: tracks seen under a smaller angle go
   int min_track_length = 3;             // observations a track needs to stay in the adjustment
-  bool refine_intrinsics = true;        // focal lengths and distortion (not the principal point), second stage of a round
+  bool refine_intrinsics = true;        // focal lengths and distortion, second stage of a round
+  // The principal point of a camera seen by two or more images, decided
+  // once per run, after the rounds of the first adjustment that can tell:
+  // where the adjustment pins it, i.e. where the larger axis of its standard
+  // deviation (the Gauss-Newton system with the points eliminated, scaled by
+  // the residuals' own spread), as an angle at the focal length, is under
+  // principal_point_max_sigma_deg (0: always held, as colmap's bundle
+  // adjuster holds it by default), and where the system's step with it free
+  // would move it at least principal_point_min_shift_deg, it is refined in
+  // one more solve, and by the run's later adjustments in their rounds
+  // (principal_point_decided); pinned but moving less, it is held for the
+  // run. Measured on rgm's databases (BENCHMARKS.md, session 38):
+  //   - the Strecha scenes' camera has its principal point 8 px (0.35 deg)
+  //     off the centre; held there, the translations absorb it (AUC@5 92-95
+  //     on the development scenes of 4 or more images); they pin it to
+  //     0.01-0.28 deg and the step moves it 0.33-0.64 deg; refined: AUC@5
+  //     96.7-98.3;
+  //   - the 3-image scenes pin it to 0.5-2.7 deg only: refined, it went
+  //     20-40 px astray (AUC@5 -2 to -10);
+  //   - rendered scenes, their principal point the centre, pin it to
+  //     0.02-0.06 deg and the step moves it 0.01-0.10 deg; refined whatever
+  //     the step, the 30-view courtyard's AUC@5 fell 98.3 -> 96.0.
+  double principal_point_max_sigma_deg = 0.3;
+  double principal_point_min_shift_deg = 0.2;
+  // Ceres' relative cost change to stop at in a solve that refines a
+  // principal point: it moves along a shallow valley with the rotations, and
+  // the first steps change the cost by less than the rounds' 1e-4.
+  double principal_point_function_tolerance = 1e-5;
+  // Not a flag: camera -> whether an earlier adjustment of the run decided to
+  // refine its principal point (true) or to hold it (false); cameras absent
+  // are decided by this one.
+  std::map<int64_t, bool> principal_point_decided;
   int max_num_iterations = 100;         // per stage
   // Ceres' relative cost change to stop at: on freshly positioned points,
   // and on a model colmap triangulated from poses already adjusted, where
@@ -63,6 +94,18 @@ struct GlobalBundleReport {
   int observations_reprojection_filtered = 0;
   int tracks_angle_filtered = 0;           // after the last round
   double median_error_px_before = 0, median_error_px_after = 0;  // reprojection error of the kept observations
+  // Per camera checked for a principal point (principal_point_max_sigma_deg):
+  // its standard deviation (infinite where the information is singular or
+  // the problem too large to check), whether it was refined, and where it was
+  // before and after.
+  struct PrincipalPoint {
+    double sigma_px = 0, sigma_deg = 0;  // the larger axis; as an angle at the focal length
+    double shift_deg = 0;                // how far the Gauss-Newton step with it free moves it
+    bool decided = false;                // pinned: refined or held for the rest of the run
+    bool refined = false;
+    Eigen::Vector2d before = Eigen::Vector2d::Zero(), after = Eigen::Vector2d::Zero();
+  };
+  std::map<int64_t, PrincipalPoint> principal_points;
   double seconds = 0;
 };
 

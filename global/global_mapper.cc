@@ -276,13 +276,24 @@ Model PosesOnly(Model m) {
   return m;
 }
 
+// The principal points an adjustment decided on, for the run's later ones.
+void NoteDecidedPrincipalPoints(const GlobalBundleReport& r, GlobalBundleOptions* o) {
+  for (const auto& [camera_id, pp] : r.principal_points) {
+    if (pp.decided) o->principal_point_decided[camera_id] = pp.refined;
+  }
+}
+
 // After colmap's triangulation, in place of its bundle adjustment (which has
 // no robust loss): rgm's robust adjustment of the triangulated model, whose
 // tracks include those of the database's wrong pairs, the observations it
 // filters unlinked; written back over colmap's binary files.
-void AdjustRobustly(const GlobalMapperOptions& o, int round, const fs::path& sparse) {
+// The cameras whose principal point it decided on go into `o` for the next
+// rounds.
+void AdjustRobustly(GlobalMapperOptions* options, int round, const fs::path& sparse) {
+  GlobalMapperOptions& o = *options;
   Model model = ReadModel(sparse.string());
   const GlobalBundleReport r = AdjustModel(o.bundle, &model);
+  NoteDecidedPrincipalPoints(r, &o.bundle);
   LOG_INFO << "round " << round << ": rgm's robust bundle adjustment: " << r.observations_kept << " of "
            << r.observations_in << " observations kept (" << r.observations_reprojection_filtered << " over "
            << o.bundle.max_reprojection_error_px << "-" << 3 * o.bundle.max_reprojection_error_px << " px, "
@@ -300,6 +311,7 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
                          const std::string& output_path, const std::string& initial, const GlobalMapperOptions& o,
                          const ColmapOptions& colmap, GroundTruthProbe* probe, GlobalMapperResult* result) {
   GlobalMapperResult& res = *result;
+  GlobalMapperOptions options = o;  // with the principal points decided on, round by round
   std::error_code ec;
   Timer timer;
   // A fresh output, built beside OUTPUT/sparse and swapped in only when
@@ -339,7 +351,7 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
     res.seconds_triangulation += timer.ElapsedSeconds();
     timer.Restart();
     if (robust) {
-      AdjustRobustly(o, round, sparse);
+      AdjustRobustly(&options, round, sparse);
     } else {
       LOG_INFO << "round " << round << ": colmap bundle_adjuster";
       RunBundleAdjuster(colmap, sparse.string());
@@ -428,6 +440,7 @@ GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::
                                 o.model_check, &res.model_check);
   GlobalMapperOptions tied = o;
   tied.bundle.shared_intrinsics = graph.alike_cameras;
+  NoteDecidedPrincipalPoints(res.bundle, &tied.bundle);
   TriangulateInRounds(checked.path(), image_path, output_path, initial.string(), tied, *triangulation,
                       steps.probe(), &res);
   steps.End();

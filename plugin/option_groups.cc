@@ -277,6 +277,11 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
   p.Add("PoseGraph.bundle_loss_scale_px", &o->bundle.loss_scale_px, "pixels: Huber scale of the reprojection error");
   p.Add("PoseGraph.bundle_max_reprojection_error_px", &o->bundle.max_reprojection_error_px,
         "pixels: observations over this (3x, 2x in the first rounds) are dropped between rounds");
+  p.Add("PoseGraph.principal_point_max_sigma_deg", &o->bundle.principal_point_max_sigma_deg,
+        "degrees: a camera's principal point (a camera of two or more images) is refined where the adjustment pins "
+        "it to this (its standard deviation as an angle at the focal length) ... (0: always held, as colmap holds it)");
+  p.Add("PoseGraph.principal_point_min_shift_deg", &o->bundle.principal_point_min_shift_deg,
+        "degrees: ... and freeing it would move it at least this far; else held where the database has it");
   p.Add("PoseGraph.bundle_max_angle_error_deg", &o->bundle.max_angle_error_deg,
         "observations whose ray misses its positioned point by more are dropped before the adjustment");
   p.Add("PoseGraph.max_tracks_per_image", &o->global_positioning.max_tracks_per_image,
