@@ -276,10 +276,13 @@ Model PosesOnly(Model m) {
   return m;
 }
 
-// The principal points an adjustment decided on, for the run's later ones.
-void NoteDecidedPrincipalPoints(const GlobalBundleReport& r, GlobalBundleOptions* o) {
+// The principal points an adjustment decided on, for the run's later ones;
+// each checked camera's first decision (or last undecided check) in `res`.
+void NoteDecidedPrincipalPoints(const GlobalBundleReport& r, GlobalBundleOptions* o, GlobalMapperResult* res) {
   for (const auto& [camera_id, pp] : r.principal_points) {
     if (pp.decided) o->principal_point_decided[camera_id] = pp.refined;
+    const auto it = res->principal_points.find(camera_id);
+    if (it == res->principal_points.end() || !it->second.decided) res->principal_points[camera_id] = pp;
   }
 }
 
@@ -289,11 +292,11 @@ void NoteDecidedPrincipalPoints(const GlobalBundleReport& r, GlobalBundleOptions
 // filters unlinked; written back over colmap's binary files.
 // The cameras whose principal point it decided on go into `o` for the next
 // rounds.
-void AdjustRobustly(GlobalMapperOptions* options, int round, const fs::path& sparse) {
+void AdjustRobustly(GlobalMapperOptions* options, int round, const fs::path& sparse, GlobalMapperResult* res) {
   GlobalMapperOptions& o = *options;
   Model model = ReadModel(sparse.string());
   const GlobalBundleReport r = AdjustModel(o.bundle, &model);
-  NoteDecidedPrincipalPoints(r, &o.bundle);
+  NoteDecidedPrincipalPoints(r, &o.bundle, res);
   LOG_INFO << "round " << round << ": rgm's robust bundle adjustment: " << r.observations_kept << " of "
            << r.observations_in << " observations kept (" << r.observations_reprojection_filtered << " over "
            << o.bundle.max_reprojection_error_px << "-" << 3 * o.bundle.max_reprojection_error_px << " px, "
@@ -351,7 +354,7 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
     res.seconds_triangulation += timer.ElapsedSeconds();
     timer.Restart();
     if (robust) {
-      AdjustRobustly(&options, round, sparse);
+      AdjustRobustly(&options, round, sparse, &res);
     } else {
       LOG_INFO << "round " << round << ": colmap bundle_adjuster";
       RunBundleAdjuster(colmap, sparse.string());
@@ -440,7 +443,7 @@ GlobalMapperResult RunGlobalMapper(const std::string& database_path, const std::
                                 o.model_check, &res.model_check);
   GlobalMapperOptions tied = o;
   tied.bundle.shared_intrinsics = graph.alike_cameras;
-  NoteDecidedPrincipalPoints(res.bundle, &tied.bundle);
+  NoteDecidedPrincipalPoints(res.bundle, &tied.bundle, &res);
   TriangulateInRounds(checked.path(), image_path, output_path, initial.string(), tied, *triangulation,
                       steps.probe(), &res);
   steps.End();

@@ -82,6 +82,9 @@ struct GlobalMapperResult {
   TranslationAveragingReport translation;    // kTranslationAveraging
   GlobalPositioningReport global_positioning;  // kJoint
   GlobalBundleReport bundle;                   // step 5
+  // Per camera, the principal point as the run decided on it (the first
+  // adjustment that did: step 5 or a triangulation round; pinned or not).
+  std::map<int64_t, GlobalBundleReport::PrincipalPoint> principal_points;
   ModelCheckReport model_check;                // before step 6
   int images_posed = 0;
   Model initial;                    // the initial poses, no points

@@ -191,6 +191,15 @@ RunReport& RunReport::GlobalMapper(const GlobalMapperResult& r, const GlobalMapp
         .Add("bundle_observations", r.bundle.observations_kept)
         .Add("bundle_median_error_px", r.bundle.median_error_px_after);
   }
+  if (!r.principal_points.empty()) {
+    JsonObject pps;
+    for (const auto& [camera_id, pp] : r.principal_points) {
+      JsonObject one;
+      one.Add("refined", pp.refined).Add("sigma_deg", pp.sigma_deg).Add("shift_deg", pp.shift_deg);
+      pps.Add(std::to_string(camera_id), one);
+    }
+    json_.Add("principal_points", pps);
+  }
   if (o.model_check.triangulation_max_error_px > 0 && r.model_check.pairs > 0) {
     std::string left_out = "[";
     for (const std::string& name : r.model_check.pairs_left_out_names) {
