@@ -235,7 +235,9 @@ double TriangulationAngleDeg(const Parameters& P, const BundleTrack& t) {
   return best;
 }
 
-constexpr int kMaxCheckedImages = 500;
+// Over this many images the system (6 columns an image, dense) is not
+// built: their principal points are held, unchecked.
+constexpr int kMaxCheckedImages = 300;
 
 // What the adjustment's information says of a camera's principal point.
 struct PrincipalPointInformation {
@@ -552,8 +554,12 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool positioned,
     } else {
       line << "held at (" << pp.before.x() << ", " << pp.before.y() << ")";
     }
-    line << ": pinned to " << pp.sigma_deg << " deg (" << pp.sigma_px << " px; refined under "
-         << o.principal_point_max_sigma_deg << ")";
+    if (std::isfinite(pp.sigma_px)) {
+      line << ": pinned to " << pp.sigma_deg << " deg (" << pp.sigma_px << " px; refined under "
+           << o.principal_point_max_sigma_deg << ")";
+    } else {
+      line << ": not checked (a singular system, or over " << kMaxCheckedImages << " images)";
+    }
     if (pp.decided) line << ", free it would move " << pp.shift_deg << " deg (refined from " << o.principal_point_min_shift_deg << ")";
     LOG_INFO << line.str();
   }

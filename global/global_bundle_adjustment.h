@@ -55,6 +55,9 @@ struct GlobalBundleOptions {
   //   - rendered scenes, their principal point the centre, pin it to
   //     0.02-0.06 deg and the step moves it 0.01-0.10 deg; refined whatever
   //     the step, the 30-view courtyard's AUC@5 fell 98.3 -> 96.0.
+  // Over 300 images the check is not made and the principal point is held.
+  // A camera calibrated beforehand (--ImageReader.camera_params) is treated
+  // alike: 0 holds its principal point.
   double principal_point_max_sigma_deg = 0.3;
   double principal_point_min_shift_deg = 0.2;
   // Ceres' relative cost change to stop at in a solve that refines a
