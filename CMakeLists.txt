@@ -128,7 +128,7 @@ target_link_libraries(rgm_sfm PUBLIC rgm_db rgm_util "-Wl,--push-state,--no-as-n
 
 add_library(rgm_global STATIC
   global/view_graph.cc global/view_graph_calibration.cc global/global_positioning.cc global/rotation_averaging.cc global/translation_averaging.cc global/g2o_io.cc
-  global/global_mapper.cc global/model_check.cc global/global_bundle_adjustment.cc global/ground_truth_probe.cc)
+  global/global_mapper.cc global/model_check.cc global/global_bundle_adjustment.cc global/principal_point.cc global/ground_truth_probe.cc)
 target_link_libraries(rgm_global PUBLIC rgm_sfm)
 
 add_library(rgm_train STATIC train/loss.cc train/datasets.cc train/readers.cc train/sources.cc train/trainer.cc train/training_state.cc

@@ -3,18 +3,14 @@
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 
-#include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
-#include <iomanip>
-#include <sstream>
 #include <limits>
-#include <memory>
 #include <set>
 #include <thread>
 
+#include "global/bundle_internal.h"
 #include "global/solve.h"
 #include "sfm/metrics.h"
 #include "util/logging.h"
@@ -22,7 +18,7 @@
 #include "util/timer.h"
 
 namespace rgm {
-namespace {
+namespace bundle_internal {
 
 // A camera-frame point (x, y, z) to COLMAP pixels, for the models the
 // adjustment refines (SupportsModel), as colmap projects them.
@@ -63,7 +59,7 @@ void ProjectToPixel(int model_id, const T* params, const T* p, T* u) {
 // length drift together (a 7-image arc: focal lengths 1.9x the truth with k1
 // 1.4-2.4, and colmap triangulated nothing). Herz-Jesus-P8 every 3rd, one
 // camera per image: AUC@5 51.9 -> 94.3 (colmap's incremental mapper 79.6).
-std::vector<int> HeldIntrinsics(int model_id, int num_params, bool one_image, bool free_principal_point = false) {
+std::vector<int> HeldIntrinsics(int model_id, int num_params, bool one_image, bool free_principal_point) {
   const CameraParamLayout l = ParamLayoutOf(model_id);
   std::vector<int> held;
   if (one_image || !free_principal_point) held = {l.cx, l.cy};
@@ -99,16 +95,6 @@ ceres::CostFunction* MakeResidual(int model_id, const Eigen::Vector2d& observed)
     default: return new ceres::AutoDiffCostFunction<ReprojectionResidual<8>, 2, 3, 3, 3, 8>(new ReprojectionResidual<8>(model_id, observed));
   }
 }
-
-// The adjustment's parameters, in Ceres' layout.
-struct Parameters {
-  std::map<int64_t, Eigen::Vector3d> angle_axis;     // per image
-  std::map<int64_t, Eigen::Vector3d> centre;         // per image
-  std::map<int64_t, std::vector<double>> intrinsics;  // per camera: its model's parameters
-  std::map<int64_t, int> model_of;                    // camera -> model id
-  std::map<int64_t, int64_t> camera_of;               // image -> camera
-  std::map<uint64_t, Eigen::Vector2d> observed;       // (image, keypoint) -> pixel
-};
 
 uint64_t Key(int64_t image_id, int point) { return (static_cast<uint64_t>(image_id) << 32) | static_cast<uint32_t>(point); }
 
@@ -153,11 +139,9 @@ double MedianError(const Parameters& P, const std::vector<BundleTrack>& tracks) 
   return e.empty() ? 0.0 : Median(e);
 }
 
-// One Ceres solve over every track; rotations and focal lengths held unless
-// `full`; the principal points of the cameras in `free_principal_points`
-// refined too (in the full solve).
+// (bundle_internal.h)
 void Solve(const GlobalBundleOptions& o, bool full, bool triangulated, Parameters* P, std::vector<BundleTrack>* tracks,
-           const std::set<int64_t>& free_principal_points = {}) {
+           const std::set<int64_t>& free_principal_points) {
   ceres::Problem::Options po;
   po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   ceres::Problem problem(po);
@@ -235,210 +219,9 @@ double TriangulationAngleDeg(const Parameters& P, const BundleTrack& t) {
   return best;
 }
 
-// Over this many images the system (6 columns an image, dense) is not
-// built: their principal points are held, unchecked.
-constexpr int kMaxCheckedImages = 300;
+}  // namespace bundle_internal
 
-// What the adjustment's information says of a camera's principal point.
-struct PrincipalPointInformation {
-  double sigma_px = std::numeric_limits<double>::infinity();  // the larger axis of its standard deviation
-  Eigen::Vector2d step = Eigen::Vector2d::Zero();  // the Gauss-Newton step with it free, from where the solve left it
-};
-
-// For each camera seen by two or more of the tracks' images, from the
-// Gauss-Newton system of the full problem at its current solution (every
-// intrinsic the full solve refines, and the principal point, free): the
-// residuals' rows weighted as the Huber loss weighs them, the points
-// eliminated (Schur complement), the gauge fixed by the first image's pose
-// and one coordinate of the centre farthest from it; the covariance scaled
-// by the weighted residuals' variance. Where the solve held the principal
-// point its gradient is what the step follows (the other parameters at
-// their optimum), so the step is what freeing it would do. Infinite sigma
-// where the system is singular or over kMaxCheckedImages images are seen.
-std::map<int64_t, PrincipalPointInformation> PrincipalPointSigmas(const GlobalBundleOptions& o, const Parameters& P,
-                                                                  const std::vector<BundleTrack>& tracks) {
-  std::map<int64_t, int> images_of;  // camera -> images seen
-  std::set<int64_t> images;
-  for (const BundleTrack& t : tracks) {
-    for (const auto& [image_id, point] : t.observations) images.insert(image_id);
-  }
-  for (int64_t id : images) ++images_of[P.camera_of.at(id)];
-  std::map<int64_t, PrincipalPointInformation> sigma;
-  for (const auto& [camera_id, n] : images_of) {
-    if (n >= 2) sigma[camera_id] = PrincipalPointInformation();
-  }
-  if (sigma.empty() || images.size() < 2 || static_cast<int>(images.size()) > kMaxCheckedImages) return sigma;
-  // Columns: 6 per image (angle-axis, centre), then each camera's free intrinsics.
-  std::map<int64_t, int> image_col, camera_col;
-  std::map<int64_t, std::vector<int>> free_of;  // camera -> its free parameter indices
-  int cols = 0;
-  for (int64_t id : images) image_col[id] = cols, cols += 6;
-  for (const auto& [camera_id, n] : images_of) {
-    const int size = static_cast<int>(P.intrinsics.at(camera_id).size());
-    const std::vector<int> held = HeldIntrinsics(P.model_of.at(camera_id), size, n < 2, true);
-    std::vector<int>& f = free_of[camera_id];
-    for (int k = 0; k < size; ++k) {
-      if (std::find(held.begin(), held.end(), k) == held.end()) f.push_back(k);
-    }
-    camera_col[camera_id] = cols;
-    cols += static_cast<int>(f.size());
-  }
-  Eigen::MatrixXd S = Eigen::MatrixXd::Zero(cols, cols);
-  Eigen::VectorXd g = Eigen::VectorXd::Zero(cols);  // the gradient, points eliminated
-  double weighted_sq = 0;
-  int64_t rows = 0, point_dof = 0;
-  std::vector<double> jr(6), jc(6), jx(6), ji(16), res(2);
-  for (const BundleTrack& t : tracks) {
-    const int m = static_cast<int>(t.observations.size());
-    // This point's columns: its images' poses, their cameras' intrinsics.
-    std::vector<int> local;  // global column of each local one
-    std::map<int, int> local_of;
-    auto local_index = [&](int col) {
-      const auto [it, added] = local_of.emplace(col, static_cast<int>(local.size()));
-      if (added) local.push_back(col);
-      return it->second;
-    };
-    Eigen::MatrixXd Jc = Eigen::MatrixXd::Zero(2 * m, 6 * m + 16 * m);
-    Eigen::MatrixXd Jx(2 * m, 3);
-    Eigen::VectorXd r = Eigen::VectorXd::Zero(2 * m);
-    for (int k = 0; k < m; ++k) {
-      const auto& [image_id, point] = t.observations[k];
-      const int64_t camera_id = P.camera_of.at(image_id);
-      const std::vector<double>& params = P.intrinsics.at(camera_id);
-      const int size = static_cast<int>(params.size());
-      std::unique_ptr<ceres::CostFunction> cost(MakeResidual(P.model_of.at(camera_id), P.observed.at(Key(image_id, point))));
-      const double* blocks[4] = {P.angle_axis.at(image_id).data(), P.centre.at(image_id).data(), t.point.data(),
-                                 params.data()};
-      double* jacobians[4] = {jr.data(), jc.data(), jx.data(), ji.data()};
-      if (!cost->Evaluate(blocks, res.data(), jacobians)) continue;
-      const double sq = res[0] * res[0] + res[1] * res[1];
-      const double delta = o.loss_scale_px;
-      const double w = sq <= delta * delta ? 1.0 : delta / std::sqrt(sq);  // Huber's weight
-      const double sw = std::sqrt(w);
-      weighted_sq += w * sq;
-      rows += 2;
-      const int pose = local_index(image_col.at(image_id));
-      for (int j = 1; j < 6; ++j) local_index(image_col.at(image_id) + j);
-      const std::vector<int>& f = free_of.at(camera_id);
-      for (int row = 0; row < 2; ++row) {
-        r(2 * k + row) = sw * res[row];
-        for (int j = 0; j < 3; ++j) {
-          Jc(2 * k + row, pose + j) = sw * jr[row * 3 + j];
-          Jc(2 * k + row, pose + 3 + j) = sw * jc[row * 3 + j];
-          Jx(2 * k + row, j) = sw * jx[row * 3 + j];
-        }
-        for (size_t j = 0; j < f.size(); ++j) {
-          Jc(2 * k + row, local_index(camera_col.at(camera_id) + static_cast<int>(j))) = sw * ji[row * size + f[j]];
-        }
-      }
-    }
-    const int K = static_cast<int>(local.size());
-    const Eigen::MatrixXd J = Jc.leftCols(K);
-    const Eigen::Matrix3d Hxx = Jx.transpose() * Jx;
-    Eigen::LDLT<Eigen::Matrix3d> ldlt(Hxx);
-    if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || Hxx.determinant() <= 1e-12 * std::pow(Hxx.trace(), 3)) {
-      continue;  // a point its rays do not pin: no information on the cameras
-    }
-    point_dof += 3;
-    const Eigen::MatrixXd Hxc = Jx.transpose() * J;
-    const Eigen::MatrixXd local_S = J.transpose() * J - Hxc.transpose() * ldlt.solve(Hxc);
-    const Eigen::VectorXd local_g = J.transpose() * r - Hxc.transpose() * ldlt.solve(Jx.transpose() * r);
-    for (int a = 0; a < K; ++a) {
-      g(local[a]) += local_g(a);
-      for (int b = 0; b < K; ++b) S(local[a], local[b]) += local_S(a, b);
-    }
-  }
-  // The gauge: the first image's pose, and one coordinate of the centre
-  // farthest from it (the scale).
-  const int64_t first = *images.begin();
-  int64_t far = first;
-  double far_distance = -1;
-  for (int64_t id : images) {
-    const double d = (P.centre.at(id) - P.centre.at(first)).norm();
-    if (d > far_distance) far_distance = d, far = id;
-  }
-  int axis = 0;
-  (P.centre.at(far) - P.centre.at(first)).cwiseAbs().maxCoeff(&axis);
-  std::vector<bool> fixed(cols, false);
-  for (int j = 0; j < 6; ++j) fixed[image_col.at(first) + j] = true;
-  fixed[image_col.at(far) + 3 + axis] = true;
-  std::vector<int> kept_cols, reduced_of(cols, -1);
-  for (int c = 0; c < cols; ++c) {
-    if (!fixed[c]) reduced_of[c] = static_cast<int>(kept_cols.size()), kept_cols.push_back(c);
-  }
-  const int n = static_cast<int>(kept_cols.size());
-  Eigen::MatrixXd R(n, n);
-  Eigen::VectorXd gr(n);
-  for (int a = 0; a < n; ++a) {
-    gr(a) = g(kept_cols[a]);
-    for (int b = 0; b < n; ++b) R(a, b) = S(kept_cols[a], kept_cols[b]);
-  }
-  const int64_t dof = rows - point_dof - n;
-  if (dof <= 0) return sigma;
-  const double variance = weighted_sq / static_cast<double>(dof);
-  Eigen::LDLT<Eigen::MatrixXd> ldlt(R);
-  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return sigma;
-  const Eigen::VectorXd step = -ldlt.solve(gr);
-  for (auto& [camera_id, info] : sigma) {
-    const CameraParamLayout l = ParamLayoutOf(P.model_of.at(camera_id));
-    const std::vector<int>& f = free_of.at(camera_id);
-    const int cx = reduced_of[camera_col.at(camera_id) +
-                              static_cast<int>(std::find(f.begin(), f.end(), l.cx) - f.begin())];
-    const int cy = reduced_of[camera_col.at(camera_id) +
-                              static_cast<int>(std::find(f.begin(), f.end(), l.cy) - f.begin())];
-    Eigen::MatrixXd E = Eigen::MatrixXd::Zero(n, 2);
-    E(cx, 0) = 1;
-    E(cy, 1) = 1;
-    const Eigen::MatrixXd X = ldlt.solve(E);
-    Eigen::Matrix2d C;
-    C << X(cx, 0), X(cx, 1), X(cy, 0), X(cy, 1);
-    C *= variance;
-    const double largest = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(0.5 * (C + C.transpose())).eigenvalues()(1);
-    if (std::isfinite(largest) && largest >= 0) info.sigma_px = std::sqrt(largest);
-    info.step = Eigen::Vector2d(step(cx), step(cy));
-  }
-  return sigma;
-}
-
-// The principal point a camera's parameters hold, and its mean focal length.
-Eigen::Vector2d PrincipalPointOf(const Parameters& P, int64_t camera_id) {
-  const CameraParamLayout l = ParamLayoutOf(P.model_of.at(camera_id));
-  return Eigen::Vector2d(P.intrinsics.at(camera_id)[l.cx], P.intrinsics.at(camera_id)[l.cy]);
-}
-double FocalOf(const Parameters& P, int64_t camera_id) {
-  const CameraParamLayout l = ParamLayoutOf(P.model_of.at(camera_id));
-  return 0.5 * (P.intrinsics.at(camera_id)[l.fx] + P.intrinsics.at(camera_id)[l.fy]);
-}
-double AngleDeg(double pixels, double focal) {
-  return focal > 0 ? std::atan2(pixels, focal) * 180.0 / M_PI : std::numeric_limits<double>::infinity();
-}
-
-// After the rounds: the principal point of each camera no earlier adjustment
-// decided on (options.principal_point_decided), checked
-// (PrincipalPointSigmas). One the adjustment pins and whose Gauss-Newton
-// step moves it at least options.principal_point_min_shift_deg is refined,
-// in one more solve with those refined before; one pinned that would move
-// less is held (both decided); one not pinned is held, undecided. Each
-// checked camera entered in the report.
-void DecidePrincipalPoints(const GlobalBundleOptions& o, const std::set<int64_t>& free_before, Parameters* P,
-                           std::vector<BundleTrack>* tracks, GlobalBundleReport* rep) {
-  std::set<int64_t> free = free_before;
-  for (const auto& [camera_id, info] : PrincipalPointSigmas(o, *P, *tracks)) {
-    if (o.principal_point_decided.count(camera_id)) continue;
-    GlobalBundleReport::PrincipalPoint& pp = rep->principal_points[camera_id];
-    const double focal = FocalOf(*P, camera_id);
-    pp.sigma_px = info.sigma_px;
-    pp.sigma_deg = AngleDeg(info.sigma_px, focal);
-    pp.shift_deg = AngleDeg(info.step.norm(), focal);
-    pp.before = pp.after = PrincipalPointOf(*P, camera_id);
-    pp.decided = pp.sigma_deg < o.principal_point_max_sigma_deg;
-    pp.refined = pp.decided && pp.shift_deg >= o.principal_point_min_shift_deg;
-    if (pp.refined) free.insert(camera_id);
-  }
-  if (free.size() > free_before.size()) Solve(o, true, true, P, tracks, free);
-}
-
-}  // namespace
+using namespace bundle_internal;
 
 void GlobalBundleOptions::Check() const {
   CheckOption(rounds >= 1, "PoseGraph.bundle_rounds", rounds, "must be at least 1");
@@ -534,35 +317,11 @@ GlobalBundleReport AdjustGlobally(const GlobalBundleOptions& o, bool positioned,
              << " observations over " << threshold << " px dropped; median error " << MedianError(P, B.tracks) << " px";
     if (dropped < 1e-3 * observations) break;  // settled: a further round would change little (GLOMAP's rule)
   }
-  for (const auto& [camera_id, start] : principal_point_at_start) {
-    const Eigen::Vector2d now = PrincipalPointOf(P, camera_id);
-    std::ostringstream line;
-    line << std::fixed << std::setprecision(2) << "  camera " << camera_id << ": principal point refined (as decided "
-         << "earlier in the run), (" << start.x() << ", " << start.y() << ") -> (" << now.x() << ", " << now.y() << ")";
-    LOG_INFO << line.str();
-  }
+  LogPrincipalPointsRefinedInRounds(P, principal_point_at_start);
   if (o.refine_intrinsics && o.principal_point_max_sigma_deg > 0) {
     DecidePrincipalPoints(o, free_principal_points, &P, &B.tracks, &rep);
   }
-  for (auto& [camera_id, pp] : rep.principal_points) {
-    pp.after = PrincipalPointOf(P, camera_id);
-    std::ostringstream line;
-    line << std::fixed << std::setprecision(2) << "  camera " << camera_id << ": principal point ";
-    if (pp.refined) {
-      line << "refined, (" << pp.before.x() << ", " << pp.before.y() << ") -> (" << pp.after.x() << ", "
-           << pp.after.y() << ")";
-    } else {
-      line << "held at (" << pp.before.x() << ", " << pp.before.y() << ")";
-    }
-    if (std::isfinite(pp.sigma_px)) {
-      line << ": pinned to " << pp.sigma_deg << " deg (" << pp.sigma_px << " px; refined under "
-           << o.principal_point_max_sigma_deg << ")";
-    } else {
-      line << ": not checked (a singular system, or over " << kMaxCheckedImages << " images)";
-    }
-    if (pp.decided) line << ", free it would move " << pp.shift_deg << " deg (refined from " << o.principal_point_min_shift_deg << ")";
-    LOG_INFO << line.str();
-  }
+  NotePrincipalPoints(o, P, &rep);
   rep.observations_reprojection_filtered +=
       FilterByReprojection(P, o.max_reprojection_error_px, o.min_track_length, &B.tracks);
   const size_t before_angle = B.tracks.size();

@@ -44,7 +44,7 @@ struct GlobalBundleOptions {
   // would move it at least principal_point_min_shift_deg, it is refined in
   // one more solve, and by the run's later adjustments in their rounds
   // (principal_point_decided); pinned but moving less, it is held for the
-  // run. Measured on rgm's databases (BENCHMARKS.md, session 38):
+  // run. Measured on rgm's databases (BENCHMARKS.md, "the principal point"):
   //   - the Strecha scenes' camera has its principal point 8 px (0.35 deg)
   //     off the centre; held there, the translations absorb it (AUC@5 92-95
   //     on the development scenes of 4 or more images); they pin it to
