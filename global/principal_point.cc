@@ -149,7 +149,8 @@ std::vector<int> ReducedColumns(const Parameters& P, const std::set<int64_t>& im
   return reduced_of;
 }
 
-// For each camera seen by two or more of the tracks' images, from the
+// For each camera seen by two or more of the tracks' images that no earlier
+// adjustment of the run decided on (options.principal_point_decided), from the
 // Gauss-Newton system of the full problem at its current solution (every
 // intrinsic the full solve refines, and the principal point, free): the
 // residuals' rows weighted as the Huber loss weighs them, the points
@@ -169,7 +170,7 @@ std::map<int64_t, PrincipalPointInformation> PrincipalPointSigmas(const GlobalBu
   for (int64_t id : images) ++images_of[P.camera_of.at(id)];
   std::map<int64_t, PrincipalPointInformation> sigma;
   for (const auto& [camera_id, n] : images_of) {
-    if (n >= 2) sigma[camera_id] = PrincipalPointInformation();
+    if (n >= 2 && !o.principal_point_decided.count(camera_id)) sigma[camera_id] = PrincipalPointInformation();
   }
   if (sigma.empty() || images.size() < 2 || static_cast<int>(images.size()) > kMaxCheckedImages) return sigma;
   const Columns cols = LayOutColumns(P, images, images_of);
@@ -242,7 +243,6 @@ void DecidePrincipalPoints(const GlobalBundleOptions& o, const std::set<int64_t>
                            std::vector<BundleTrack>* tracks, GlobalBundleReport* rep) {
   std::set<int64_t> free = free_before;
   for (const auto& [camera_id, info] : PrincipalPointSigmas(o, *P, *tracks)) {
-    if (o.principal_point_decided.count(camera_id)) continue;
     GlobalBundleReport::PrincipalPoint& pp = rep->principal_points[camera_id];
     const double focal = FocalOf(*P, camera_id);
     pp.sigma_px = info.sigma_px;
