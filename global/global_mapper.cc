@@ -104,6 +104,8 @@ void GlobalMapperOptions::Check() const {
               "must not be negative");
   CheckOption(converged_centre_share >= 0, "PoseGraph.converged_centre_share", converged_centre_share,
               "must not be negative");
+  CheckOption(two_view_tracks_max_images >= 0, "PoseGraph.two_view_tracks_max_images", two_view_tracks_max_images,
+              "must not be negative");
 }
 
 Model PosesToModel(const ViewGraph& graph, const std::map<int64_t, Eigen::Matrix3d>& R,
@@ -329,6 +331,14 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
   const bool robust = o.bundle_adjust && colmap.ba_options.empty() && SupportsCameraModels(res.initial.cameras);
   LOG_INFO << "each round: colmap point_triangulator, then "
            << (robust ? "rgm's robust bundle adjustment" : "colmap bundle_adjuster");
+  // A small model's tracks of two views too (GlobalMapperOptions::two_view_tracks_max_images).
+  std::map<std::string, std::string> mapper_options = colmap.mapper_options;
+  const int posed = static_cast<int>(res.initial.images.size());
+  if (posed <= o.two_view_tracks_max_images &&
+      mapper_options.emplace("Mapper.tri_ignore_two_view_tracks", "0").second) {
+    LOG_INFO << "tracks of two views triangulated too: " << posed << " images (--PoseGraph.two_view_tracks_max_images "
+             << o.two_view_tracks_max_images << ")";
+  }
   for (int round = 1; round <= o.triangulation_rounds; ++round) {
     // Permissive thresholds first only after centre-only averaging: from
     // jointly positioned poses strict ones keep as much (measured on both
@@ -345,8 +355,7 @@ void TriangulateInRounds(const std::string& database_path, const std::string& im
     timer.Restart();
     std::vector<std::string> args = {"--database_path", database_path, "--image_path",  image_path,
                                      "--input_path",    input.string(), "--output_path", sparse.string()};
-    const auto extra =
-        OptionArgs(permissive ? PermissiveTriangulation(colmap.mapper_options) : colmap.mapper_options);
+    const auto extra = OptionArgs(permissive ? PermissiveTriangulation(mapper_options) : mapper_options);
     args.insert(args.end(), extra.begin(), extra.end());
     LOG_INFO << "round " << round << ": colmap point_triangulator" << (permissive ? " (permissive thresholds)" : "")
              << " (log: " << colmap.log_path << ")";

@@ -67,6 +67,16 @@ struct GlobalMapperOptions {
   // the other scenes round 1 moved them under 0.032 deg (BENCHMARKS.md).
   double converged_rotation_deg = 0.05;
   double converged_centre_share = 5e-4;
+  // Models of at most this many images also triangulate the tracks of two
+  // views, which colmap ignores by default (--Mapper.tri_ignore_two_view_tracks;
+  // the user's setting wins). With anchored keypoints most inlier matches of
+  // a small scene lie in such tracks: Herz-Jesus-P8 every 3rd's 3 images
+  // kept 146 points of 1046 inliers without them, and its AUC@5 moved by 3
+  // points with float rounding in the network (92.7 / 95.9); with them 95.4 /
+  // 95.6, fountain every 3rd 93.3 -> 94.3 / 94.6 (its principal point then
+  // pinned), P8 every 2nd 97.9 -> 97.5 / 97.7 (BENCHMARKS.md, session 39).
+  // 0: never.
+  int two_view_tracks_max_images = 5;
   ModelCheckOptions model_check;  // before the rounds (model_check.h)
   // Each bad value a UserError naming its --PoseGraph.* flag (the fields
   // that are not flags: RGM_CHECK); commands call it after parsing,

@@ -292,31 +292,44 @@ cv::Size Scaled(const cv::Size& size, double s) {
 void FillPredicted(const std::vector<cv::Point2f>& src, const std::vector<cv::Point2f>& dst,
                    const std::vector<cv::Matx22d>& maps, const std::vector<double>& radius, int margin,
                    const cv::Vec2d& s_src, const cv::Vec2d& s_dst, cv::Mat* flow, cv::Mat* certainty) {
+  // The nearest point's distance so far per pixel.
   cv::Mat nearest(flow->size(), CV_32F, cv::Scalar(std::numeric_limits<float>::max()));
-  for (size_t k = 0; k < src.size(); ++k) {
-    const cv::Matx22d& m = maps[k];
-    const double reach = radius[k] + margin;
-    // Map pixel u is original pixel (u + 0.5) / s - 0.5.
-    const auto lo = [&](double v, double s, int n) { return std::clamp(static_cast<int>(std::floor((v - reach + 0.5) * s - 0.5)), 0, n - 1); };
-    const auto hi = [&](double v, double s, int n) { return std::clamp(static_cast<int>(std::ceil((v + reach + 0.5) * s - 0.5)), 0, n - 1); };
-    const int x0 = lo(src[k].x, s_src[0], flow->cols), x1 = hi(src[k].x, s_src[0], flow->cols);
-    const int y0 = lo(src[k].y, s_src[1], flow->rows), y1 = hi(src[k].y, s_src[1], flow->rows);
-    for (int v = y0; v <= y1; ++v) {
-      auto* f = flow->ptr<cv::Vec2f>(v);
-      float* w = certainty->ptr<float>(v);
-      float* near = nearest.ptr<float>(v);
-      const double y = (v + 0.5) / s_src[1] - 0.5;
-      for (int u = x0; u <= x1; ++u) {
-        const double x = (u + 0.5) / s_src[0] - 0.5;
-        const double dx = x - src[k].x, dy = y - src[k].y, d = std::hypot(dx, dy);
-        if (d > reach || d >= near[u]) continue;
-        near[u] = static_cast<float>(d);
-        const double qx = dst[k].x + m(0, 0) * dx + m(0, 1) * dy, qy = dst[k].y + m(1, 0) * dx + m(1, 1) * dy;
-        f[u] = {static_cast<float>((qx + 0.5) * s_dst[0] - 0.5 - u), static_cast<float>((qy + 0.5) * s_dst[1] - 0.5 - v)};
-        w[u] = d <= radius[k] ? 1.0f : 0.0f;
+  // Bands of rows on LibTorch's threads, every point in order in each: the
+  // same maps as one pass.
+  at::parallel_for(0, flow->rows, 16, [&](int64_t band_begin, int64_t band_end) {
+    for (size_t k = 0; k < src.size(); ++k) {
+      const cv::Matx22d& m = maps[k];
+      const double reach = radius[k] + margin;
+      // Pixels surely beyond the reach skip the square root (the margin
+      // covers its rounding).
+      const double beyond2 = reach * reach * (1 + 1e-9);
+      // Map pixel u is original pixel (u + 0.5) / s - 0.5.
+      const auto lo = [&](double v, double s, int n) { return std::clamp(static_cast<int>(std::floor((v - reach + 0.5) * s - 0.5)), 0, n - 1); };
+      const auto hi = [&](double v, double s, int n) { return std::clamp(static_cast<int>(std::ceil((v + reach + 0.5) * s - 0.5)), 0, n - 1); };
+      const int x0 = lo(src[k].x, s_src[0], flow->cols), x1 = hi(src[k].x, s_src[0], flow->cols);
+      const int y0 = std::max<int>(lo(src[k].y, s_src[1], flow->rows), static_cast<int>(band_begin));
+      const int y1 = std::min<int>(hi(src[k].y, s_src[1], flow->rows), static_cast<int>(band_end) - 1);
+      for (int v = y0; v <= y1; ++v) {
+        auto* f = flow->ptr<cv::Vec2f>(v);
+        float* w = certainty->ptr<float>(v);
+        float* near = nearest.ptr<float>(v);
+        const double y = (v + 0.5) / s_src[1] - 0.5;
+        const double dy = y - src[k].y, dy2 = dy * dy;
+        if (dy2 > beyond2) continue;
+        for (int u = x0; u <= x1; ++u) {
+          const double x = (u + 0.5) / s_src[0] - 0.5;
+          const double dx = x - src[k].x, d2 = dx * dx + dy2;
+          if (d2 > beyond2) continue;
+          const double d = std::sqrt(d2);
+          if (d > reach || d >= near[u]) continue;
+          near[u] = static_cast<float>(d);
+          const double qx = dst[k].x + m(0, 0) * dx + m(0, 1) * dy, qy = dst[k].y + m(1, 0) * dx + m(1, 1) * dy;
+          f[u] = {static_cast<float>((qx + 0.5) * s_dst[0] - 0.5 - u), static_cast<float>((qy + 0.5) * s_dst[1] - 0.5 - v)};
+          w[u] = d <= radius[k] ? 1.0f : 0.0f;
+        }
       }
     }
-  }
+  });
 }
 
 // One direction's maps of a predicted match: the full-resolution ones or the

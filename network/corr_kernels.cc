@@ -8,6 +8,8 @@
 #include <vector>
 #include <array>
 #include <cmath>
+#include <cstring>
+#include <algorithm>
 #include <map>
 
 
@@ -17,33 +19,102 @@ namespace {
 // Bilinear lookup of a (2r+1)^2 window in one correlation map per query:
 // map [N, h, w], centre [N, 2] (x, y) -> [N, (2r+1)^2], ordered (dy, dx)
 // row-major, zero outside the map (grid_sample's zeros padding).
-// The bilinear windows of WindowLookupCpu from a map of float or bfloat16
-// values (read as float; the output is float32).
+//
+// Each query's (2r+2)^2 cell corners are first copied (as float, zero where
+// they fall outside the map) into a patch whose rows are padded to a multiple
+// of 8 floats, then interpolated separably: along x within each row, then
+// along y between rows, as a + t (b - a). With AVX2 both passes run eight
+// columns at a time with FMA, the same arithmetic for a query inside the map
+// as for one at its border.
+template <typename T>
+inline void CopyPatchRow(const T* row, int64_t x0, int64_t w, int64_t count, float* out) {
+  for (int64_t i = 0; i < count; ++i) {
+    const int64_t x = x0 + i;
+    out[i] = (x >= 0 && x < w) ? static_cast<float>(row[x]) : 0.f;
+  }
+}
+
+// Eight columns of one patch row interpolated along x: a + t (b - a).
+__attribute__((target("avx2,fma"))) inline __m256 AlongX(const float* row, __m256 tx) {
+  const __m256 a = _mm256_loadu_ps(row), b = _mm256_loadu_ps(row + 1);
+  return _mm256_fmadd_ps(tx, _mm256_sub_ps(b, a), a);
+}
+
+// `count` map values from a row, as float (bfloat16 widened eight at a time with AVX2).
+inline void CopyInside(const float* row, int64_t count, bool, float* out) { std::memcpy(out, row, sizeof(float) * count); }
+__attribute__((target("avx2,fma"))) inline void WidenAvx2(const c10::BFloat16* row, int64_t count, float* out) {
+  int64_t i = 0;
+  for (; i + 8 <= count; i += 8) _mm256_storeu_ps(out + i, simd::Load8(row + i));
+  for (; i < count; ++i) out[i] = static_cast<float>(row[i]);
+}
+inline void CopyInside(const c10::BFloat16* row, int64_t count, bool avx2, float* out) {
+  if (avx2) return WidenAvx2(row, count, out);
+  for (int64_t i = 0; i < count; ++i) out[i] = static_cast<float>(row[i]);
+}
+
+__attribute__((target("avx2,fma"))) void InterpolatePatchAvx2(const float* v, int64_t stride, int64_t side,
+                                                               float ax, float ay, float* o) {
+  // v: side + 1 rows of `stride` floats (at least side + 9); o: side x side.
+  const __m256 tx = _mm256_set1_ps(ax), ty = _mm256_set1_ps(ay);
+  for (int64_t c = 0; c < side; c += 8) {
+    __m256 upper = AlongX(v + c, tx);
+    for (int64_t j = 0; j < side; ++j) {
+      const __m256 lower = AlongX(v + (j + 1) * stride + c, tx);
+      const __m256 value = _mm256_fmadd_ps(ty, _mm256_sub_ps(lower, upper), upper);
+      if (c + 8 <= side) {
+        _mm256_storeu_ps(o + j * side + c, value);
+      } else {
+        alignas(32) float last[8];
+        _mm256_store_ps(last, value);
+        std::memcpy(o + j * side + c, last, sizeof(float) * (side - c));
+      }
+      upper = lower;
+    }
+  }
+}
+
+void InterpolatePatchScalar(const float* v, int64_t stride, int64_t side, float ax, float ay, float* o) {
+  for (int64_t j = 0; j < side; ++j) {
+    const float* r0 = v + j * stride;
+    const float* r1 = r0 + stride;
+    for (int64_t i = 0; i < side; ++i) {
+      const float upper = r0[i] + ax * (r0[i + 1] - r0[i]), lower = r1[i] + ax * (r1[i + 1] - r1[i]);
+      o[j * side + i] = upper + ay * (lower - upper);
+    }
+  }
+}
+
 template <typename T>
 void WindowLookupForward(const T* pm, const float* pc, float* po, int64_t n, int64_t h, int64_t w, int64_t r) {
-  const int64_t side = 2 * r + 1;
+  const int64_t side = 2 * r + 1, corners = side + 1;
+  // Padded so that the vector pass may read one block past the last corner.
+  const int64_t stride = (corners + 7) / 8 * 8 + 8;
+  const bool avx2 = simd::HasAvx2Fma();
   at::parallel_for(0, n, 256, [&](int64_t begin, int64_t end) {
-    std::vector<float> v((side + 1) * (side + 1));
+    std::vector<float> v(corners * stride + 8, 0.f);
     for (int64_t q = begin; q < end; ++q) {
       const float cx = pc[2 * q], cy = pc[2 * q + 1];
       const float fx = std::floor(cx), fy = std::floor(cy);
       const float ax = cx - fx, ay = cy - fy;
       const int64_t x0 = static_cast<int64_t>(fx) - r, y0 = static_cast<int64_t>(fy) - r;
-      const T* row = pm + q * h * w;
-      for (int64_t j = 0; j <= side; ++j) {
+      const T* map = pm + q * h * w;
+      const bool inside_x = x0 >= 0 && x0 + corners <= w;
+      for (int64_t j = 0; j < corners; ++j) {
         const int64_t y = y0 + j;
-        for (int64_t i = 0; i <= side; ++i) {
-          const int64_t x = x0 + i;
-          v[j * (side + 1) + i] = (x >= 0 && y >= 0 && x < w && y < h) ? static_cast<float>(row[y * w + x]) : 0.f;
+        float* out = v.data() + j * stride;
+        if (y < 0 || y >= h) {
+          std::fill(out, out + corners, 0.f);
+        } else if (inside_x) {
+          CopyInside(map + y * w + x0, corners, avx2, out);
+        } else {
+          CopyPatchRow(map + y * w, x0, w, corners, out);
         }
       }
-      const float w00 = (1 - ax) * (1 - ay), w10 = ax * (1 - ay), w01 = (1 - ax) * ay, w11 = ax * ay;
       float* o = po + q * side * side;
-      for (int64_t j = 0; j < side; ++j) {
-        for (int64_t i = 0; i < side; ++i) {
-          const float* p = v.data() + j * (side + 1) + i;
-          o[j * side + i] = w00 * p[0] + w10 * p[1] + w01 * p[side + 1] + w11 * p[side + 2];
-        }
+      if (avx2) {
+        InterpolatePatchAvx2(v.data(), stride, side, ax, ay, o);
+      } else {
+        InterpolatePatchScalar(v.data(), stride, side, ax, ay, o);
       }
     }
   });

@@ -300,6 +300,9 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
         "degrees: the rounds stop when a round moves the poses' rotations less than this (median) ...");
   p.Add("PoseGraph.converged_centre_share", &o->converged_centre_share,
         "... and their centres less than this share of the scene (median)");
+  p.Add("PoseGraph.two_view_tracks_max_images", &o->two_view_tracks_max_images,
+        "models of at most this many images also triangulate the tracks of two views, which colmap ignores by "
+        "default (an explicit --Mapper.tri_ignore_two_view_tracks wins; 0: never)");
 }
 
 void AddReportOptions(OptionParser& p, ReportPageOptions* o) {

@@ -8,6 +8,7 @@
 
 #include "network/attention_kernels.h"
 #include "network/corr.h"
+#include "network/corr_kernels.h"
 #include "network/extractor.h"
 #include "network/geometry.h"
 #include "network/options.h"
@@ -367,6 +368,53 @@ TEST(Network, CorrelationLevelsArePooledVolumes) {
     level = torch::avg_pool2d(level, 2, 2);
     ASSERT_EQ(corr.Level(l).sizes(), level.sizes()) << "level " << l;
     EXPECT_LT((corr.Level(l) - level).abs().max().item<float>(), 1e-4) << "level " << l;
+  }
+}
+
+// The lookup kernel's windows, vector and scalar paths, against bilinear
+// sampling written out in double: windows inside the map, across its border
+// and wholly outside it; window sides under, at and over the vector width.
+TEST(Network, WindowLookupMatchesBilinearSampling) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(21);
+  const int64_t n = 300, h = 20, w = 30;
+  const auto map = torch::randn({n, h, w});
+  auto centre = torch::stack({torch::rand({n}) * (w + 16) - 8, torch::rand({n}) * (h + 16) - 8}, 1);
+  centre[0][0] = -30, centre[0][1] = 5;  // wholly outside
+  const auto sample = [&](const torch::Tensor& m, int64_t q, double x, double y) {
+    const double fx = std::floor(x), fy = std::floor(y), ax = x - fx, ay = y - fy;
+    double total = 0;
+    for (int k = 0; k < 4; ++k) {
+      const int64_t cx = static_cast<int64_t>(fx) + (k & 1), cy = static_cast<int64_t>(fy) + (k >> 1);
+      if (cx < 0 || cy < 0 || cx >= w || cy >= h) continue;
+      total += ((k & 1) ? ax : 1 - ax) * ((k >> 1) ? ay : 1 - ay) * m[q][cy][cx].item<double>();
+    }
+    return total;
+  };
+  for (const auto type : {torch::kFloat32, torch::kBFloat16}) {
+    const auto m = map.to(type);
+    const auto exact = m.to(torch::kFloat64);
+    for (const int64_t r : {2, 4, 7}) {
+      const int64_t side = 2 * r + 1;
+      for (const bool scalar : {false, true}) {
+        simd::ScalarOnlyForTesting() = scalar;
+        const auto out = WindowLookupCpu(m, centre, r);
+        simd::ScalarOnlyForTesting() = false;
+        ASSERT_EQ(out.sizes(), (std::vector<int64_t>{n, side * side}));
+        ASSERT_EQ(out.scalar_type(), torch::kFloat);
+        double worst = 0;
+        for (int64_t q = 0; q < n; q += 7) {
+          const double cx = centre[q][0].item<double>(), cy = centre[q][1].item<double>();
+          for (int64_t j = 0; j < side; ++j) {
+            for (int64_t i = 0; i < side; ++i) {
+              const double want = sample(exact, q, cx + i - r, cy + j - r);
+              worst = std::max(worst, std::abs(out[q][j * side + i].item<double>() - want));
+            }
+          }
+        }
+        EXPECT_LT(worst, 1e-5) << type << " radius " << r << " scalar " << scalar;
+      }
+    }
   }
 }
 

@@ -142,6 +142,29 @@ TEST_F(EndToEnd, GlobalPathRegistersEveryImageAccurately) {
   ExpectTrueCameras(ws + "/sparse/0", 0.5);
 }
 
+// A model of at most --PoseGraph.two_view_tracks_max_images images has its
+// tracks of two views triangulated too (colmap ignores them by default):
+// more points, shorter tracks on average, the cameras as accurate.
+TEST_F(EndToEnd, SmallModelsTriangulateTracksOfTwoViews) {
+  ColmapOptions colmap;
+  colmap.log_path = dir_->File("colmap_two_view.log");
+  GlobalMapperOptions without, with;
+  without.two_view_tracks_max_images = 0;
+  with.two_view_tracks_max_images = 12;
+  const GlobalMapperResult a = RunGlobalMapper(database_, images_, dir_->File("two_view_without"), without, &colmap);
+  const GlobalMapperResult b = RunGlobalMapper(database_, images_, dir_->File("two_view_with"), with, &colmap);
+  ASSERT_EQ(a.summary.num_images, 12);
+  ASSERT_EQ(b.summary.num_images, 12);
+  EXPECT_GT(b.summary.num_points, a.summary.num_points + 100);
+  EXPECT_LT(b.summary.mean_track_length, a.summary.mean_track_length);
+  ExpectTrueCameras(dir_->File("two_view_with") + "/sparse/0", 0.5);
+  // The user's own setting wins.
+  ColmapOptions ignore = colmap;
+  ignore.mapper_options["Mapper.tri_ignore_two_view_tracks"] = "1";
+  const GlobalMapperResult c = RunGlobalMapper(database_, images_, dir_->File("two_view_user"), with, &ignore);
+  EXPECT_EQ(c.summary.num_points, a.summary.num_points);
+}
+
 TEST_F(EndToEnd, DatabasePairPosesAreExactAndMissingImagesFail) {
   Model gt = data_->ground_truth;
   // An image the database does not have: its 12 pairs are failures.
