@@ -160,135 +160,6 @@ __attribute__((target("avx2,fma"))) WindowSums SumsInsideAvx2(const cv::Mat& b, 
 
 #endif
 
-// BuildTemplate's two passes over the window (border: the template with a
-// one-pixel border, `wide` = side + 2 a row): the template, its gradients in
-// B's pixels (J^-T times the template's) and the sums BuildTemplate returns
-// in `sums` (its order), the template made zero-mean on the way.
-void TemplatePassesScalar(const float* border, int side, int wide, const cv::Matx22f& jit, float* t, float* gx,
-                          float* gy, double* sums) {
-  const int n = side * side;
-  double mean_t = 0, h00 = 0, h01 = 0, h11 = 0;
-  for (int v = 0; v < side; ++v) {
-    for (int u = 0; u < side; ++u) {
-      const int k = v * side + u, c = (v + 1) * wide + (u + 1);
-      const float dx = 0.5f * (border[c + 1] - border[c - 1]);
-      const float dy = 0.5f * (border[c + wide] - border[c - wide]);
-      t[k] = border[c];
-      mean_t += t[k];
-      gx[k] = jit(0, 0) * dx + jit(0, 1) * dy;
-      gy[k] = jit(1, 0) * dx + jit(1, 1) * dy;
-      h00 += gx[k] * gx[k];
-      h01 += gx[k] * gy[k];
-      h11 += gy[k] * gy[k];
-    }
-  }
-  mean_t /= n;
-  double var_t = 0, sum_t = 0, sum_gx = 0, sum_gy = 0, t_gx = 0, t_gy = 0;
-  for (int k = 0; k < n; ++k) {
-    t[k] -= static_cast<float>(mean_t);
-    var_t += t[k] * t[k];
-    sum_t += t[k];
-    sum_gx += gx[k];
-    sum_gy += gy[k];
-    t_gx += t[k] * gx[k];
-    t_gy += t[k] * gy[k];
-  }
-  const double out[10] = {mean_t, h00, h01, h11, var_t, sum_t, sum_gx, sum_gy, t_gx, t_gy};
-  std::copy(out, out + 10, sums);
-}
-
-#ifdef RGM_REFINEMENT_AVX2
-// TemplatePassesScalar eight pixels at a time, the sums in double as there:
-// TemplateGradientsAvx2 the first pass (sums[0..3], the mean not yet
-// divided), TemplateSumsAvx2 the second (sums[4..9]).
-__attribute__((target("avx2,fma"))) inline __m256d Widened(__m256 v, bool high) {
-  return _mm256_cvtps_pd(high ? _mm256_extractf128_ps(v, 1) : _mm256_castps256_ps128(v));
-}
-
-__attribute__((target("avx2,fma"))) inline void Accumulate(__m256d* acc, __m256 v) {
-  acc[0] = _mm256_add_pd(acc[0], Widened(v, false));
-  acc[1] = _mm256_add_pd(acc[1], Widened(v, true));
-}
-
-__attribute__((target("avx2,fma"))) inline double Lanes(const __m256d* acc) {
-  alignas(32) double a[4], b[4];
-  _mm256_store_pd(a, acc[0]);
-  _mm256_store_pd(b, acc[1]);
-  return ((a[0] + a[1]) + (a[2] + a[3])) + ((b[0] + b[1]) + (b[2] + b[3]));
-}
-
-__attribute__((target("avx2,fma"))) void TemplateGradientsAvx2(const float* border, int side, int wide,
-                                                               const cv::Matx22f& jit, float* t, float* gx,
-                                                               float* gy, double* sums) {
-  const __m256 half = _mm256_set1_ps(0.5f);
-  const __m256 j00 = _mm256_set1_ps(jit(0, 0)), j01 = _mm256_set1_ps(jit(0, 1));
-  const __m256 j10 = _mm256_set1_ps(jit(1, 0)), j11 = _mm256_set1_ps(jit(1, 1));
-  __m256d acc[4][2] = {};
-  double tail[4] = {0, 0, 0, 0};
-  for (int v = 0; v < side; ++v) {
-    int u = 0;
-    for (; u + 8 <= side; u += 8) {
-      const int k = v * side + u, c = (v + 1) * wide + (u + 1);
-      const __m256 dx = _mm256_mul_ps(half, _mm256_sub_ps(_mm256_loadu_ps(border + c + 1), _mm256_loadu_ps(border + c - 1)));
-      const __m256 dy =
-          _mm256_mul_ps(half, _mm256_sub_ps(_mm256_loadu_ps(border + c + wide), _mm256_loadu_ps(border + c - wide)));
-      const __m256 tv = _mm256_loadu_ps(border + c);
-      const __m256 x = _mm256_add_ps(_mm256_mul_ps(j00, dx), _mm256_mul_ps(j01, dy));
-      const __m256 y = _mm256_add_ps(_mm256_mul_ps(j10, dx), _mm256_mul_ps(j11, dy));
-      _mm256_storeu_ps(t + k, tv);
-      _mm256_storeu_ps(gx + k, x);
-      _mm256_storeu_ps(gy + k, y);
-      Accumulate(acc[0], tv);
-      Accumulate(acc[1], _mm256_mul_ps(x, x));
-      Accumulate(acc[2], _mm256_mul_ps(x, y));
-      Accumulate(acc[3], _mm256_mul_ps(y, y));
-    }
-    for (; u < side; ++u) {
-      const int k = v * side + u, c = (v + 1) * wide + (u + 1);
-      const float dx = 0.5f * (border[c + 1] - border[c - 1]);
-      const float dy = 0.5f * (border[c + wide] - border[c - wide]);
-      t[k] = border[c];
-      gx[k] = jit(0, 0) * dx + jit(0, 1) * dy;
-      gy[k] = jit(1, 0) * dx + jit(1, 1) * dy;
-      tail[0] += t[k];
-      tail[1] += gx[k] * gx[k];
-      tail[2] += gx[k] * gy[k];
-      tail[3] += gy[k] * gy[k];
-    }
-  }
-  for (int s = 0; s < 4; ++s) sums[s] = Lanes(acc[s]) + tail[s];
-}
-
-__attribute__((target("avx2,fma"))) void TemplateSumsAvx2(int n, float mean, float* t, const float* gx,
-                                                          const float* gy, double* sums) {
-  const __m256 m = _mm256_set1_ps(mean);
-  __m256d acc[6][2] = {};
-  double tail[6] = {0, 0, 0, 0, 0, 0};
-  int k = 0;
-  for (; k + 8 <= n; k += 8) {
-    const __m256 tv = _mm256_sub_ps(_mm256_loadu_ps(t + k), m);
-    const __m256 x = _mm256_loadu_ps(gx + k), y = _mm256_loadu_ps(gy + k);
-    _mm256_storeu_ps(t + k, tv);
-    Accumulate(acc[0], _mm256_mul_ps(tv, tv));
-    Accumulate(acc[1], tv);
-    Accumulate(acc[2], x);
-    Accumulate(acc[3], y);
-    Accumulate(acc[4], _mm256_mul_ps(tv, x));
-    Accumulate(acc[5], _mm256_mul_ps(tv, y));
-  }
-  for (; k < n; ++k) {
-    t[k] -= mean;
-    tail[0] += t[k] * t[k];
-    tail[1] += t[k];
-    tail[2] += gx[k];
-    tail[3] += gy[k];
-    tail[4] += t[k] * gx[k];
-    tail[5] += t[k] * gy[k];
-  }
-  for (int s = 0; s < 6; ++s) sums[s] = Lanes(acc[s]) + tail[s];
-}
-#endif
-
 // A's window at (px, py) of one level as a Template. False when it cannot
 // steer a match: flat, or (check_conditioning) its structure tensor's
 // smallest eigenvalue is under --Refinement.min_eigenvalue.
@@ -328,21 +199,35 @@ bool BuildTemplate(const cv::Mat& a, float px, float py, const cv::Matx22f& jac_
   float* t = tp->t.data();
   float* gx = tp->gx.data();
   float* gy = tp->gy.data();
-  // mean, h00, h01, h11 (the structure tensor in B's pixels), then the
-  // sums of the zero-mean template: var, sum_t, sum_gx, sum_gy, t_gx, t_gy.
-  double sums[10];
-#ifdef RGM_REFINEMENT_AVX2
-  if (simd::HasAvx2Fma() && g_vector_sums.load(std::memory_order_relaxed)) {
-    TemplateGradientsAvx2(border, side, wide, jac_inv_t, t, gx, gy, sums);
-    sums[0] /= n;
-    TemplateSumsAvx2(n, static_cast<float>(sums[0]), t, gx, gy, sums + 4);
-  } else
-#endif
-  {
-    TemplatePassesScalar(border, side, wide, jac_inv_t, t, gx, gy, sums);
+  double mean_t = 0;
+  double h00 = 0, h01 = 0, h11 = 0;
+  for (int v = 0; v < side; ++v) {
+    for (int u = 0; u < side; ++u) {
+      const int k = v * side + u, c = (v + 1) * wide + (u + 1);
+      const float dx = 0.5f * (border[c + 1] - border[c - 1]);
+      const float dy = 0.5f * (border[c + wide] - border[c - wide]);
+      t[k] = border[c];
+      mean_t += t[k];
+      // Gradient of B in its own pixels: J^-T times the template's gradient.
+      gx[k] = jac_inv_t(0, 0) * dx + jac_inv_t(0, 1) * dy;
+      gy[k] = jac_inv_t(1, 0) * dx + jac_inv_t(1, 1) * dy;
+      h00 += gx[k] * gx[k];
+      h01 += gx[k] * gy[k];
+      h11 += gy[k] * gy[k];
+    }
   }
-  const double h00 = sums[1], h01 = sums[2], h11 = sums[3];
-  const double var_t = sums[4], sum_t = sums[5], sum_gx = sums[6], sum_gy = sums[7], t_gx = sums[8], t_gy = sums[9];
+  mean_t /= n;
+  // The template's sums that every iteration needs (t zero-mean from here).
+  double var_t = 0, sum_t = 0, sum_gx = 0, sum_gy = 0, t_gx = 0, t_gy = 0;
+  for (int k = 0; k < n; ++k) {
+    t[k] -= static_cast<float>(mean_t);
+    var_t += t[k] * t[k];
+    sum_t += t[k];
+    sum_gx += gx[k];
+    sum_gy += gy[k];
+    t_gx += t[k] * gx[k];
+    t_gy += t[k] * gy[k];
+  }
   const double det = h00 * h11 - h01 * h01;
   if (check_conditioning) {
     const double tr = 0.5 * (h00 + h11);

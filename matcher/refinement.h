@@ -101,9 +101,8 @@ struct RefinedPoint {
   bool ok = false;     // converged and passed every check
 };
 
-// The refinement's window sums and template passes with AVX2 where the CPU
-// has it (on by default; the same results up to float rounding). For tests
-// and benchmarks.
+// The refinement's window sums with AVX2 where the CPU has it (on by
+// default; the same results up to float rounding). For tests and benchmarks.
 void SetVectorRefinement(bool enabled);
 bool VectorRefinementAvailable();
 

@@ -87,9 +87,8 @@ TEST(Refinement, AffineWindowsFollowZoomAndRotation) {
   EXPECT_LT(ok_square, ok / 4) << "square windows should fail their checks under this warp";
 }
 
-// The window sums and the template's passes with AVX2 (the default where the
-// CPU has it) give the scalar path's results up to float rounding, and the
-// threads change nothing.
+// The window sums with AVX2 (the default where the CPU has it) give the
+// scalar path's results up to float rounding, and the threads change nothing.
 TEST(Refinement, VectorSumsAndThreadsGiveTheSameResults) {
   const Texture texture(6);
   const double s = 1.3, t = 20 * M_PI / 180;
