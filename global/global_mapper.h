@@ -70,12 +70,16 @@ struct GlobalMapperOptions {
   // Models of at most this many images also triangulate the tracks of two
   // views, which colmap ignores by default (--Mapper.tri_ignore_two_view_tracks;
   // the user's setting wins). With anchored keypoints most inlier matches of
-  // a small scene lie in such tracks: Herz-Jesus-P8 every 3rd's 3 images
-  // kept 146 points of 1046 inliers without them, and its AUC@5 moved by 3
-  // points with float rounding in the network (92.7 / 95.9); with them 95.4 /
-  // 95.6, fountain every 3rd 93.3 -> 94.3 / 94.6 (its principal point then
-  // pinned), P8 every 2nd 97.9 -> 97.5 / 97.7 (BENCHMARKS.md, session 39).
-  // 0: never.
+  // a small scene lie in such tracks: without them Herz-Jesus-P8 every 3rd's
+  // 3 images kept 146 points of 1046 inliers, and float rounding in the
+  // network alone moved its AUC@5 between 92.7 and 95.9; with them it stays
+  // at 95.4-95.6, fountain every 3rd goes 93.3 -> 94.3-94.6 (its principal
+  // point then pinned), P8 every 2nd 97.9 -> 97.5-97.7 (BENCHMARKS.md,
+  // "Two-view tracks on small models"). Larger models keep colmap's default
+  // for speed: there the tracks cost map time (+0.45 s on P25 every 3rd, +2.1
+  // s on P25 every 2nd) for AUC@5 +0.2-0.3 on those scenes, +0.9-2.1 on the
+  // rendered courtyards (--Mapper.tri_ignore_two_view_tracks 0 asks for
+  // them). 0: never.
   int two_view_tracks_max_images = 5;
   ModelCheckOptions model_check;  // before the rounds (model_check.h)
   // Each bad value a UserError naming its --PoseGraph.* flag (the fields

@@ -21,8 +21,8 @@ namespace {
 // row-major, zero outside the map (grid_sample's zeros padding).
 //
 // Each query's (2r+2)^2 cell corners are first copied (as float, zero where
-// they fall outside the map) into a patch whose rows are padded to a multiple
-// of 8 floats, then interpolated separably: along x within each row, then
+// they fall outside the map) into a patch whose rows are padded past a
+// multiple of 8 floats, then interpolated separably: along x within each row, then
 // along y between rows, as a + t (b - a). With AVX2 both passes run eight
 // columns at a time with FMA, the same arithmetic for a query inside the map
 // as for one at its border.
@@ -87,11 +87,12 @@ void InterpolatePatchScalar(const float* v, int64_t stride, int64_t side, float 
 template <typename T>
 void WindowLookupForward(const T* pm, const float* pc, float* po, int64_t n, int64_t h, int64_t w, int64_t r) {
   const int64_t side = 2 * r + 1, corners = side + 1;
-  // Padded so that the vector pass may read one block past the last corner.
+  // Padded so that the vector pass's last block of a row (it reads columns
+  // c to c + 8 for c < side) stays inside the row.
   const int64_t stride = (corners + 7) / 8 * 8 + 8;
   const bool avx2 = simd::HasAvx2Fma();
   at::parallel_for(0, n, 256, [&](int64_t begin, int64_t end) {
-    std::vector<float> v(corners * stride + 8, 0.f);
+    std::vector<float> v(corners * stride, 0.f);
     for (int64_t q = begin; q < end; ++q) {
       const float cx = pc[2 * q], cy = pc[2 * q + 1];
       const float fx = std::floor(cx), fy = std::floor(cy);
