@@ -69,7 +69,16 @@ std::vector<int> HeldIntrinsics(int model_id, int num_params, bool one_image, bo
   return held;
 }
 
-// Projected pixel - observed pixel.
+// Projected pixel - observed pixel; no value for a point behind the camera,
+// so that Ceres turns down a step that puts one there (the adjustment starts
+// with every point in front: positioned points whose rays miss them are
+// filtered first, triangulated ones are in front). A projection through the
+// centre fits as well behind the camera as in front of it: without this,
+// the adjustment of one database of the 100-image scaling collection (its
+// focal length starting at 1.9x the truth) went from a median error of 3.0
+// px to every observation over 12 px or behind its camera, and colmap
+// triangulated a complete-looking wrong model from those poses (100 of 100
+// images, AUC@5 0.0; with the check 97.8).
 template <int kParams>
 struct ReprojectionResidual {
   ReprojectionResidual(int model_id, const Eigen::Vector2d& observed) : model_id(model_id), observed(observed) {}
@@ -78,6 +87,7 @@ struct ReprojectionResidual {
     const T d[3] = {point[0] - centre[0], point[1] - centre[1], point[2] - centre[2]};
     T p[3], u[2];
     ceres::AngleAxisRotatePoint(rotation, d, p);
+    if (!(p[2] > T(0))) return false;
     ProjectToPixel(model_id, params, p, u);
     r[0] = u[0] - T(observed.x());
     r[1] = u[1] - T(observed.y());

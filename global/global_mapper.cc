@@ -170,12 +170,12 @@ ViewGraph ReadCalibratedViewGraph(const std::string& database_path, const Global
   return graph;
 }
 
-// Step 2: edges inconsistent in their rotation triangles dropped, the
-// largest connected component kept.
+// Step 2: edges inconsistent in their rotation triangles dropped (into
+// `dropped`), the largest connected component kept.
 void FilterViewGraph(const std::string& database_path, const GlobalMapperOptions& o, ViewGraph* graph,
-                     GlobalMapperResult* result) {
+                     std::vector<ViewGraphEdge>* dropped, GlobalMapperResult* result) {
   ViewGraphReport& vr = result->view_graph;
-  vr.edges_cycles = FilterByTriangles(graph, o.view_graph.max_cycle_error_deg);
+  vr.edges_cycles = FilterByTriangles(graph, o.view_graph.max_cycle_error_deg, dropped);
   vr.images_outside = KeepLargestComponent(graph, false);
   LOG_INFO << "dropped " << vr.edges_cycles << " edges inconsistent in their rotation triangles (> "
            << o.view_graph.max_cycle_error_deg << " deg); " << vr.images_outside
@@ -183,11 +183,39 @@ void FilterViewGraph(const std::string& database_path, const GlobalMapperOptions
   if (graph->images.size() < 2) RGM_USER_ERROR << database_path << ": the view graph has fewer than 2 connected images";
 }
 
-// Step 3: rotations averaged; edges far from them dropped, and the images
-// left without a translation edge.
+// Step 3: rotations averaged; the triangle filter's drops that agree with
+// them back and the rotations averaged again (GlobalMapperOptions::
+// recheck_triangle_drops); edges far from them dropped, and the images left
+// without a translation edge.
 std::map<int64_t, Eigen::Matrix3d> AverageAndFilterRotations(const GlobalMapperOptions& o, ViewGraph* graph,
+                                                              std::vector<ViewGraphEdge>* triangle_drops,
                                                               GlobalMapperResult* result) {
   auto rotations = AverageRotations(*graph, o.rotation);
+  if (o.recheck_triangle_drops && !triangle_drops->empty()) {
+    std::vector<ViewGraphEdge> back;
+    for (ViewGraphEdge& e : *triangle_drops) {
+      if (rotations.count(e.image_id1) && rotations.count(e.image_id2) &&
+          EdgeRotationErrorDeg(e, rotations) <= o.max_edge_rotation_error_deg) {
+        back.push_back(std::move(e));
+      }
+    }
+    result->edges_triangle_rechecked = static_cast<int>(back.size());
+    if (!back.empty()) {
+      std::string names;
+      for (const ViewGraphEdge& e : back) {
+        names += (names.empty() ? "" : ", ") + graph->images.at(e.image_id1).name + " - " +
+                 graph->images.at(e.image_id2).name;
+      }
+      for (ViewGraphEdge& e : back) graph->edges.push_back(std::move(e));
+      std::stable_sort(graph->edges.begin(), graph->edges.end(), [](const ViewGraphEdge& a, const ViewGraphEdge& b) {
+        return std::make_pair(a.image_id1, a.image_id2) < std::make_pair(b.image_id1, b.image_id2);
+      });
+      LOG_INFO << back.size() << " edges the triangle filter dropped agree with the averaged rotations within "
+               << o.max_edge_rotation_error_deg << " deg and are back (" << names
+               << "); rotations averaged again (--PoseGraph.recheck_triangle_drops 0: not)";
+      rotations = AverageRotations(*graph, o.rotation);
+    }
+  }
   result->edges_rotation_outliers = KeepEdges(&graph->edges, [&](size_t k) {
     return EdgeRotationErrorDeg(graph->edges[k], rotations) <= o.max_edge_rotation_error_deg;
   });
@@ -255,12 +283,13 @@ GraphPoses PoseGraph(const std::string& source, const GlobalMapperOptions& given
   GlobalMapperOptions o = given;
   o.bundle.shared_intrinsics = graph->alike_cameras;
   steps->Begin("triangle filter");
-  FilterViewGraph(source, o, graph, res);
+  std::vector<ViewGraphEdge> triangle_drops;
+  FilterViewGraph(source, o, graph, &triangle_drops, res);
   steps->End();
   if (steps->probe()) steps->probe()->Edges("after the triangle filter", *graph);
   steps->Begin("rotation averaging");
   GraphPoses poses;
-  poses.rotations = AverageAndFilterRotations(o, graph, res);
+  poses.rotations = AverageAndFilterRotations(o, graph, &triangle_drops, res);
   steps->End();
   if (steps->probe()) steps->probe()->Edges("after rotation averaging's edge filter", *graph);
   poses.centres = PositionAndAdjust(o, graph, &poses.rotations, steps, res);

@@ -48,6 +48,21 @@ struct GlobalMapperOptions {
   // the log and report.json; a diagnostic that changes nothing ("": none).
   std::string ground_truth_path;
   double max_edge_rotation_error_deg = 5.0;  // edges this far from the averaged rotations are dropped
+  // The triangle filter's drops checked again against the averaged
+  // rotations: those within max_edge_rotation_error_deg come back, and the
+  // rotations are averaged again. On a repeated facade the filter judges an
+  // edge by its triangles alone, and a strong wrong edge (the 3072-px
+  // rendered courtyard: 1423 inliers, 6 deg off in rotation, 68 in
+  // direction) can make an image's right edges look the worse: there the
+  // two right edges that tied image 0011 to the first block went, its
+  // rotation came out 4 deg off, and the model was complete and wrong
+  // (AUC@5 56.6). Back, they agree to 0.3-0.5 deg after the second
+  // averaging, and the model is right (99.2). Of 350 databases of the
+  // development and rendered scenes (rgm's and COLMAP's SIFT), 32 had an
+  // edge to bring back, all rendered courtyards or the 100-image
+  // collection; their AUC@5 changed by -0.2 to +0.4 but that one
+  // (BENCHMARKS.md).
+  bool recheck_triangle_drops = true;
   // Rounds of re-triangulation (from the adjusted poses, old points dropped,
   // COLMAP's filtering) + bundle adjustment (after centre-only positioning
   // the first with permissive thresholds), until the poses stop changing (median
@@ -93,6 +108,7 @@ struct GlobalMapperResult {
   int images_in_database = 0;
   int edges_used = 0;               // edges after every filter
   int edges_rotation_outliers = 0;  // dropped after rotation averaging
+  int edges_triangle_rechecked = 0; // dropped by the triangle filter, back after rotation averaging
   TranslationAveragingReport translation;    // kTranslationAveraging
   GlobalPositioningReport global_positioning;  // kJoint
   GlobalBundleReport bundle;                   // step 5

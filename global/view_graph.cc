@@ -232,7 +232,7 @@ ViewGraph ReadViewGraph(const Database& db, const ViewGraphOptions& o, ViewGraph
   return graph;
 }
 
-int FilterByTriangles(ViewGraph* graph, double max_error_deg) {
+int FilterByTriangles(ViewGraph* graph, double max_error_deg, std::vector<ViewGraphEdge>* dropped) {
   auto& edges = graph->edges;
   std::map<std::pair<int64_t, int64_t>, int> index;
   std::map<int64_t, std::set<int64_t>> adjacent;
@@ -293,6 +293,11 @@ int FilterByTriangles(ViewGraph* graph, double max_error_deg) {
       if (!counted[t]) continue;
       counted[t] = false;
       for (const int e : triangles[t].edges) (triangles[t].ok ? good : bad)[e]--;
+    }
+  }
+  if (dropped) {
+    for (size_t k = 0; k < edges.size(); ++k) {
+      if (removed[k]) dropped->push_back(std::move(edges[k]));
     }
   }
   return KeepEdges(&edges, [&](size_t k) { return !removed[k]; });

@@ -89,8 +89,9 @@ int KeepEdges(std::vector<ViewGraphEdge>* edges, const std::function<bool(size_t
 // Drops edges that are inconsistent in most of their rotation triangles, one
 // at a time, the most contradicted first (then the one with fewer inliers),
 // each counting only the triangles whose edges are all still in; returns how
-// many were dropped. Edges in no triangle are kept.
-int FilterByTriangles(ViewGraph* graph, double max_cycle_error_deg);
+// many were dropped. Edges in no triangle are kept. The dropped edges are
+// moved into `dropped` when it is given.
+int FilterByTriangles(ViewGraph* graph, double max_cycle_error_deg, std::vector<ViewGraphEdge>* dropped = nullptr);
 
 // Keeps the largest connected component (over edges with a translation when
 // `translation_only`); returns the number of images removed.

@@ -261,6 +261,9 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
         "rotation triangles composing to more than this are inconsistent");
   p.Add("PoseGraph.max_edge_rotation_error_deg", &o->max_edge_rotation_error_deg,
         "edges this far from the averaged rotations are dropped");
+  p.Add("PoseGraph.recheck_triangle_drops", &o->recheck_triangle_drops,
+        "edges the triangle filter dropped come back when they agree with the averaged rotations within "
+        "max_edge_rotation_error_deg, and the rotations are averaged again");
   p.Add("PoseGraph.rotation_loss_scale_deg", &o->rotation.loss_scale_deg, "Cauchy scale of rotation averaging");
   p.Add("PoseGraph.rotation_spanning_tree", &o->rotation.spanning_tree_start,
         "start rotation averaging from the maximum spanning tree of the pairs' inlier counts too, and keep it unless "

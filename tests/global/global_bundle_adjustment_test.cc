@@ -12,6 +12,7 @@
 #include <random>
 #include <vector>
 
+#include "global/bundle_internal.h"
 #include "global/global_bundle_adjustment.h"
 #include "sfm/model_io.h"
 
@@ -205,6 +206,32 @@ TEST(GlobalBundleAdjustment, OneCameraPerImageHoldsItsPrincipalPoint) {
   const GlobalBundleReport r = AdjustModel(GlobalBundleOptions{}, &m);
   EXPECT_TRUE(r.principal_points.empty());
   for (const auto& [id, camera] : m.cameras) EXPECT_EQ(camera.params[1], kCx) << "camera " << id;
+}
+
+// A projection through the centre fits as well behind the camera as in
+// front: the residual has no value there, so Ceres turns down any step that
+// takes a point behind a camera (an adjustment of the 100-image scaling
+// collection once ended with every observation over 12 px without this).
+TEST(GlobalBundleAdjustment, TheResidualHasNoValueBehindTheCamera) {
+  const Eigen::Vector2d observed(400, 200);
+  std::unique_ptr<ceres::CostFunction> cost(
+      bundle_internal::MakeResidual(static_cast<int>(CameraModelId::kSimpleRadial), observed));
+  const double angle_axis[3] = {0.1, -0.2, 0.05};
+  const double centre[3] = {0.5, -0.3, 1.0};
+  const double params[4] = {kFocal, kCx, kCy, 0.0};
+  // The point on the observation's ray, 4 units in front; its mirror behind.
+  Eigen::Vector3d ray_cam((observed.x() - kCx) / kFocal, (observed.y() - kCy) / kFocal, 1.0);
+  Eigen::Vector3d aa(angle_axis[0], angle_axis[1], angle_axis[2]);
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(aa.norm(), aa.normalized()).toRotationMatrix();
+  const Eigen::Vector3d c(centre[0], centre[1], centre[2]);
+  const Eigen::Vector3d front = c + 4 * (R.transpose() * ray_cam), behind = c - 4 * (R.transpose() * ray_cam);
+  double r[2];
+  const double* blocks_front[4] = {angle_axis, centre, front.data(), params};
+  ASSERT_TRUE(cost->Evaluate(blocks_front, r, nullptr));
+  EXPECT_NEAR(r[0], 0, 1e-9);
+  EXPECT_NEAR(r[1], 0, 1e-9);
+  const double* blocks_behind[4] = {angle_axis, centre, behind.data(), params};
+  EXPECT_FALSE(cost->Evaluate(blocks_behind, r, nullptr));
 }
 
 }  // namespace

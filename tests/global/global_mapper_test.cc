@@ -159,6 +159,44 @@ TEST(ViewGraph, TriangleFilterKeepsTheStrongEdgeBesideAWrongOne) {
   EXPECT_EQ(left, (std::set<std::pair<int64_t, int64_t>>{{1, 2}, {1, 3}, {2, 3}, {3, 4}}));
 }
 
+// The triangle filter judges an edge by its triangles alone: with 2 deg
+// noise some right edges sit in triangles that compose past 5 deg and go.
+// Checked again against the averaged rotations they come back (the random
+// outliers do not), and every image keeps its place.
+TEST(GlobalMapper, TriangleFilterDropsThatAgreeWithTheRotationsComeBack) {
+  const SyntheticGraph s = MakeGraph(40, 0.35, 2.0, 0.2, 7);
+  const auto count = [&](const ViewGraph& g, bool outliers) {
+    int n = 0;
+    for (const auto& e : g.edges) n += s.outliers.count({e.image_id1, e.image_id2}) == (outliers ? 1u : 0u);
+    return n;
+  };
+  ViewGraph filtered = s.graph;
+  FilterByTriangles(&filtered, 5.0);
+  const int right = count(s.graph, false), right_after_triangles = count(filtered, false);
+  ASSERT_LT(right_after_triangles, right);
+  GlobalMapperOptions o;
+  o.positioning = Positioning::kTranslationAveraging;
+  std::map<bool, int> kept_right, kept_wrong, back;
+  for (const bool recheck : {false, true}) {
+    ViewGraph g = s.graph;
+    GlobalMapperResult r;
+    o.recheck_triangle_drops = recheck;
+    const GraphPoses poses = PoseViewGraph(&g, o, &r);
+    EXPECT_GE(poses.rotations.size(), 39u);
+    kept_right[recheck] = count(g, false);
+    kept_wrong[recheck] = count(g, true);
+    back[recheck] = r.edges_triangle_rechecked;
+  }
+  std::printf("right edges %d: %d after the triangle filter; after every filter %d without the check, %d with it (%d "
+              "back); outliers kept %d / %d\n",
+              right, right_after_triangles, kept_right[false], kept_right[true], back[true], kept_wrong[false],
+              kept_wrong[true]);
+  EXPECT_EQ(back[false], 0);
+  EXPECT_GT(back[true], 0);
+  EXPECT_GT(kept_right[true], kept_right[false]);
+  EXPECT_LE(kept_wrong[true], kept_wrong[false]);
+}
+
 TEST(PositionAveraging, CentresCorrectUpToSimilarity) {
   SyntheticGraph s = MakeGraph(30, 0.4, 0.5, 0.2, 11);
   FilterByTriangles(&s.graph, 5.0);
