@@ -243,6 +243,8 @@ void GlobalBundleOptions::Check() const {
               principal_point_max_sigma_deg, "must be 0 (always held) or positive");
   CheckOption(principal_point_min_shift_deg >= 0, "PoseGraph.principal_point_min_shift_deg",
               principal_point_min_shift_deg, "must not be negative");
+  CheckOption(principal_point_max_shift_deg > principal_point_min_shift_deg, "PoseGraph.principal_point_max_shift_deg",
+              principal_point_max_shift_deg, "must be above --PoseGraph.principal_point_min_shift_deg");
   RGM_CHECK(principal_point_function_tolerance > 0) << "global bundle adjustment: principal_point_function_tolerance > 0";
   RGM_CHECK(min_triangulation_angle_deg >= 0 && min_track_length >= 2 && max_num_iterations > 0)
       << "global bundle adjustment: min_triangulation_angle_deg >= 0, min_track_length >= 2, max_num_iterations > 0";

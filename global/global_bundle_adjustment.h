@@ -55,11 +55,20 @@ struct GlobalBundleOptions {
   //   - rendered scenes, their principal point the centre, pin it to
   //     0.02-0.06 deg and the step moves it 0.01-0.10 deg; refined whatever
   //     the step, the 30-view courtyard's AUC@5 fell 98.3 -> 96.0.
+  //   - a rendered 24-view street (a level line of cameras before a
+  //     facade, the principal point the centre) pins it to 0.10 deg, but the
+  //     step would move it 4.9 deg: its height trades against a common
+  //     pitch of the cameras and the focal length. Refined, it went 122 px
+  //     up and crept back to 6 px over the rounds, and the model was
+  //     complete and wrong (AUC@5 52.9; held: 94.3). A step over
+  //     principal_point_max_shift_deg (1.5, 2.3x the Strecha scenes' largest)
+  //     holds it for the run.
   // Over 300 images the check is not made and the principal point is held.
   // A camera calibrated beforehand (--ImageReader.camera_params) is treated
   // alike: 0 holds its principal point.
   double principal_point_max_sigma_deg = 0.3;
   double principal_point_min_shift_deg = 0.2;
+  double principal_point_max_shift_deg = 1.5;
   // Ceres' relative cost change to stop at in a solve that refines a
   // principal point: it moves along a shallow valley with the rotations, and
   // the first steps change the cost by less than the rounds' 1e-4.

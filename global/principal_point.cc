@@ -235,9 +235,10 @@ Eigen::Vector2d PrincipalPointOf(const Parameters& P, int64_t camera_id) {
 // After the rounds: the principal point of each camera no earlier adjustment
 // decided on (options.principal_point_decided), checked
 // (PrincipalPointSigmas). One the adjustment pins and whose Gauss-Newton
-// step moves it at least options.principal_point_min_shift_deg is refined,
-// in one more solve with those refined before; one pinned that would move
-// less is held (both decided); one not pinned is held, undecided. Each
+// step moves it at least options.principal_point_min_shift_deg and at most
+// principal_point_max_shift_deg is refined, in one more solve with those
+// refined before; one pinned that would move less, or farther, is held (both
+// decided); one not pinned is held, undecided. Each
 // checked camera entered in the report.
 void DecidePrincipalPoints(const GlobalBundleOptions& o, const std::set<int64_t>& free_before, Parameters* P,
                            std::vector<BundleTrack>* tracks, GlobalBundleReport* rep) {
@@ -250,7 +251,8 @@ void DecidePrincipalPoints(const GlobalBundleOptions& o, const std::set<int64_t>
     pp.shift_deg = AngleDeg(info.step.norm(), focal);
     pp.before = pp.after = PrincipalPointOf(*P, camera_id);
     pp.decided = pp.sigma_deg < o.principal_point_max_sigma_deg;
-    pp.refined = pp.decided && pp.shift_deg >= o.principal_point_min_shift_deg;
+    pp.refined = pp.decided && pp.shift_deg >= o.principal_point_min_shift_deg &&
+                 pp.shift_deg <= o.principal_point_max_shift_deg;
     if (pp.refined) free.insert(camera_id);
   }
   if (free.size() > free_before.size()) Solve(o, true, true, P, tracks, free);
@@ -284,7 +286,14 @@ void NotePrincipalPoints(const GlobalBundleOptions& o, const Parameters& P, Glob
     } else {
       line << ": not checked (a singular system, or over " << kMaxCheckedImages << " images)";
     }
-    if (pp.decided) line << ", free it would move " << pp.shift_deg << " deg (refined from " << o.principal_point_min_shift_deg << ")";
+    if (pp.decided) {
+      line << ", free it would move " << pp.shift_deg << " deg (refined from " << o.principal_point_min_shift_deg
+           << " to " << o.principal_point_max_shift_deg << ")";
+      if (pp.shift_deg > o.principal_point_max_shift_deg) {
+        line << ": farther than a lens puts it, the views trading it against something else (a common pitch, the "
+                "focal length), so held";
+      }
+    }
     LOG_INFO << line.str();
   }
 }

@@ -284,7 +284,10 @@ void AddGlobalMapperOptions(OptionParser& p, GlobalMapperOptions* o) {
         "degrees: a camera's principal point (a camera of two or more images) is refined where the adjustment pins "
         "it to this (its standard deviation as an angle at the focal length) ... (0: always held, as colmap holds it)");
   p.Add("PoseGraph.principal_point_min_shift_deg", &o->bundle.principal_point_min_shift_deg,
-        "degrees: ... and freeing it would move it at least this far; else held where the database has it");
+        "degrees: ... and freeing it would move it at least this far ...");
+  p.Add("PoseGraph.principal_point_max_shift_deg", &o->bundle.principal_point_max_shift_deg,
+        "degrees: ... and at most this far (farther, the views trade it against a common pitch or the focal length); "
+        "else held where the database has it");
   p.Add("PoseGraph.bundle_max_angle_error_deg", &o->bundle.max_angle_error_deg,
         "observations whose ray misses its positioned point by more are dropped before the adjustment");
   p.Add("PoseGraph.max_tracks_per_image", &o->global_positioning.max_tracks_per_image,

@@ -160,6 +160,31 @@ TEST(GlobalBundleAdjustment, AnOffCentrePrincipalPointTheViewsPinIsRefined) {
   EXPECT_LT(refined_error, 0.5 * held_error) << "held " << held_error << " deg, refined " << refined_error << " deg";
 }
 
+// A step farther than a lens puts the principal point is the views trading
+// it against something else (a rendered street of rgm's matches: its height
+// against a common pitch of a level line of cameras, a 4.9 deg step, and
+// refined, a complete-looking wrong model): held, whatever the views say.
+// Here the arc's is truly 3.4 deg off; allowed that far, it is refined.
+TEST(GlobalBundleAdjustment, APrincipalPointStepFartherThanTheBoundIsHeld) {
+  Arc arc = OffCentre();
+  arc.principal_point = Eigen::Vector2d(kCx + 30, kCy);  // 3.4 deg off at f = 500
+  Model held = ArcModel(false, 0.0, kFocal, arc), refined = held;
+  const GlobalBundleReport r = AdjustModel(GlobalBundleOptions{}, &held);
+  ASSERT_EQ(r.principal_points.count(1), 1u);
+  const GlobalBundleReport::PrincipalPoint& pp = r.principal_points.at(1);
+  EXPECT_LT(pp.sigma_deg, 0.3);
+  EXPECT_GT(pp.shift_deg, GlobalBundleOptions{}.principal_point_max_shift_deg);
+  EXPECT_TRUE(pp.decided);
+  EXPECT_FALSE(pp.refined);
+  EXPECT_EQ(held.cameras.at(1).params[1], kCx);
+  GlobalBundleOptions far;
+  far.principal_point_max_shift_deg = 10;
+  const GlobalBundleReport r_far = AdjustModel(far, &refined);
+  ASSERT_EQ(r_far.principal_points.count(1), 1u);
+  EXPECT_TRUE(r_far.principal_points.at(1).refined);
+  EXPECT_NEAR(refined.cameras.at(1).params[1], arc.principal_point.x(), 1.0);
+}
+
 TEST(GlobalBundleAdjustment, ACentredPrincipalPointIsHeld) {
   Arc arc = OffCentre();
   arc.principal_point = Eigen::Vector2d(kCx, kCy);
