@@ -1,6 +1,7 @@
 #include "global/global_mapper.h"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <filesystem>
 #include <memory>
 
@@ -201,11 +202,14 @@ std::map<int64_t, Eigen::Matrix3d> AverageAndFilterRotations(const GlobalMapperO
     }
     result->edges_triangle_rechecked = static_cast<int>(back.size());
     if (!back.empty()) {
+      // The first few named, as the model check names the pairs it leaves out.
+      constexpr size_t kNamed = 5;
       std::string names;
-      for (const ViewGraphEdge& e : back) {
-        names += (names.empty() ? "" : ", ") + graph->images.at(e.image_id1).name + " - " +
-                 graph->images.at(e.image_id2).name;
+      for (size_t k = 0; k < std::min(kNamed, back.size()); ++k) {
+        names += (k ? ", " : "") + graph->images.at(back[k].image_id1).name + " - " +
+                 graph->images.at(back[k].image_id2).name;
       }
+      if (back.size() > kNamed) names += " and " + std::to_string(back.size() - kNamed) + " more";
       for (ViewGraphEdge& e : back) graph->edges.push_back(std::move(e));
       std::stable_sort(graph->edges.begin(), graph->edges.end(), [](const ViewGraphEdge& a, const ViewGraphEdge& b) {
         return std::make_pair(a.image_id1, a.image_id2) < std::make_pair(b.image_id1, b.image_id2);

@@ -173,6 +173,7 @@ RunReport& RunReport::GlobalMapper(const GlobalMapperResult& r, const GlobalMapp
       .Add("edges_without_pose", v.edges_no_pose)
       .Add("edges_dropped_by_calibration", v.edges_calibration)
       .Add("edges_dropped_by_cycles", v.edges_cycles)
+      .Add("edges_back_after_rotation_averaging", r.edges_triangle_rechecked)
       .Add("edges_dropped_after_rotation_averaging", r.edges_rotation_outliers)
       .Add("edges_rejected_by_positions", r.translation.edges_rejected)
       .Add("edges_used", r.edges_used);
